@@ -1,0 +1,92 @@
+//! Dihedral bending (MODEL-NOTES section 4): E_b = k_b sum over interior edges of
+//! (1 - n1 . n2), k_b = ratio * K_B with K_B = 1/E_G (the paper's ratio is 1.03).
+//! B = sum (1 - n1 . n2) is the wrinkling parameter, so E_b = k_b B.
+
+use super::ForceTerm;
+use crate::error::RhsError;
+use crate::mesh::{Hinge, Mesh};
+use crate::vec3::{add_to, cross, dot, norm, scale, sub, V3};
+
+/// Dihedral bending energy over the interior edges of the mesh.
+#[derive(Debug, Clone)]
+pub struct Bending {
+    k_b: f64,
+    triangles: Vec<[usize; 3]>,
+    hinges: Vec<Hinge>,
+    /// Scratch: unnormalised normals and their lengths, per triangle.
+    normals: Vec<(V3, f64)>,
+}
+
+impl Bending {
+    /// Bending with dihedral constant `k_b`.
+    pub fn new(mesh: &Mesh, k_b: f64) -> Bending {
+        Bending {
+            k_b,
+            triangles: mesh.triangles.clone(),
+            hinges: mesh.hinges.clone(),
+            normals: vec![([0.0; 3], 0.0); mesh.triangles.len()],
+        }
+    }
+
+    /// The dihedral constant k_b.
+    pub fn k_b(&self) -> f64 {
+        self.k_b
+    }
+}
+
+fn normal(t: [usize; 3], x: &[V3]) -> (V3, f64) {
+    let nn = cross(sub(x[t[1]], x[t[0]]), sub(x[t[2]], x[t[0]]));
+    (nn, norm(nn))
+}
+
+/// The wrinkling parameter B = sum over interior edges of (1 - cos theta).
+pub fn wrinkling(mesh: &Mesh, x: &[V3]) -> f64 {
+    mesh.hinges
+        .iter()
+        .map(|h| {
+            let (n1, l1) = normal(mesh.triangles[h.t1], x);
+            let (n2, l2) = normal(mesh.triangles[h.t2], x);
+            1.0 - dot(n1, n2) / (l1 * l2)
+        })
+        .sum()
+}
+
+impl ForceTerm for Bending {
+    fn name(&self) -> &'static str {
+        "bending"
+    }
+
+    fn energy(&self, x: &[V3]) -> f64 {
+        self.k_b
+            * self
+                .hinges
+                .iter()
+                .map(|h| {
+                    let (n1, l1) = normal(self.triangles[h.t1], x);
+                    let (n2, l2) = normal(self.triangles[h.t2], x);
+                    1.0 - dot(n1, n2) / (l1 * l2)
+                })
+                .sum::<f64>()
+    }
+
+    fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
+        for (k, t) in self.triangles.iter().enumerate() {
+            let (nn, l) = normal(*t, x);
+            self.normals[k] = (scale(1.0 / l, nn), l);
+        }
+        for h in &self.hinges {
+            let (n1, l1) = self.normals[h.t1];
+            let (n2, l2) = self.normals[h.t2];
+            let c = dot(n1, n2);
+            let g1 = scale(self.k_b / l1, sub(n2, scale(c, n1)));
+            let g2 = scale(self.k_b / l2, sub(n1, scale(c, n2)));
+            for (t, g) in [(self.triangles[h.t1], g1), (self.triangles[h.t2], g2)] {
+                let (a, b, cc) = (x[t[0]], x[t[1]], x[t[2]]);
+                add_to(&mut f[t[0]], cross(sub(b, cc), g));
+                add_to(&mut f[t[1]], cross(sub(cc, a), g));
+                add_to(&mut f[t[2]], cross(sub(a, b), g));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,207 @@
+//! Truncated Lennard-Jones repulsions (MODEL-NOTES section 5).
+//!
+//! Self-repulsion: E = 4 phi0 [(s/r)^12 - (s/r)^6] for r < s between nodes that are not
+//! within 3 rings of each other on the rest mesh. Pairs come from a neighbour list built
+//! with a spatial grid (O(N)) and reused until some node has moved, relative to the mean
+//! displacement, by more than half the list's skin; a sheet far from touching itself has an
+//! empty list and the term costs one O(N) displacement check. Forces are summed over the
+//! interacting pairs in lexicographic order, so the result does not depend on when the list
+//! was built (a resumed run gives the same bits).
+//!
+//! Wall repulsion: E = 4 phi_w [(d_lim/y)^12 - (d_lim/y)^6] for y < d_lim, acting along the
+//! wall normal (the y axis) only.
+
+use super::ForceTerm;
+use crate::error::RhsError;
+use crate::vec3::{add_to, dot, scale, sub, sub_from, V3};
+
+/// Self-repulsion between non-neighbouring nodes.
+#[derive(Debug, Clone)]
+pub struct SelfRepulsion {
+    sigma: f64,
+    phi0: f64,
+    skin: f64,
+    ring3: Vec<Vec<usize>>,
+    /// Candidate pairs (i < j), sorted, within sigma + skin at the last build.
+    pairs: Vec<(u32, u32)>,
+    /// Positions at the last build (empty: never built).
+    reference: Vec<V3>,
+    rebuilds: u64,
+}
+
+impl SelfRepulsion {
+    /// Repulsion of range `sigma` and strength `phi0`; `ring3` lists, per node, the sorted
+    /// nodes it never interacts with.
+    pub fn new(sigma: f64, phi0: f64, ring3: Vec<Vec<usize>>) -> SelfRepulsion {
+        SelfRepulsion {
+            sigma,
+            phi0,
+            skin: sigma,
+            ring3,
+            pairs: Vec::new(),
+            reference: Vec::new(),
+            rebuilds: 0,
+        }
+    }
+
+    /// How many times the neighbour list was rebuilt.
+    pub fn rebuilds(&self) -> u64 {
+        self.rebuilds
+    }
+
+    /// Number of candidate pairs in the current neighbour list.
+    pub fn candidate_pairs(&self) -> usize {
+        self.pairs.len()
+    }
+
+    fn pair_energy(&self, r2: f64) -> f64 {
+        let s6 = (self.sigma * self.sigma / r2).powi(3);
+        4.0 * self.phi0 * (s6 * s6 - s6)
+    }
+
+    fn needs_rebuild(&self, x: &[V3]) -> bool {
+        if self.reference.len() != x.len() {
+            return true;
+        }
+        let n = x.len() as f64;
+        let mut mean = [0.0; 3];
+        for (p, q) in x.iter().zip(&self.reference) {
+            add_to(&mut mean, sub(*p, *q));
+        }
+        let mean = scale(1.0 / n, mean);
+        let limit = (0.5 * self.skin).powi(2);
+        x.iter().zip(&self.reference).any(|(p, q)| {
+            let u = sub(sub(*p, *q), mean);
+            // `!(<=)` so that a NaN displacement also forces a rebuild
+            !(dot(u, u) <= limit)
+        })
+    }
+}
+
+/// Pairs (i < j), sorted, closer than `radius` and not within 3 rings, found with a grid of
+/// cells of size `radius`.
+fn close_pairs(x: &[V3], radius: f64, ring3: &[Vec<usize>]) -> Vec<(u32, u32)> {
+    let cell = |p: V3| -> [i64; 3] {
+        [
+            (p[0] / radius).floor() as i64,
+            (p[1] / radius).floor() as i64,
+            (p[2] / radius).floor() as i64,
+        ]
+    };
+    let mut order: Vec<([i64; 3], u32)> =
+        x.iter().enumerate().map(|(i, p)| (cell(*p), i as u32)).collect();
+    order.sort_unstable();
+    let r2max = radius * radius;
+    let mut pairs = Vec::new();
+    for (i, p) in x.iter().enumerate() {
+        let c = cell(*p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let key = [c[0] + dx, c[1] + dy, c[2] + dz];
+                    let start = order.partition_point(|e| e.0 < key);
+                    for e in order[start..].iter().take_while(|e| e.0 == key) {
+                        let j = e.1 as usize;
+                        if j <= i {
+                            continue;
+                        }
+                        let d = sub(x[j], *p);
+                        if dot(d, d) < r2max && ring3[i].binary_search(&j).is_err() {
+                            pairs.push((i as u32, j as u32));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    pairs.sort_unstable();
+    pairs
+}
+
+impl ForceTerm for SelfRepulsion {
+    fn name(&self) -> &'static str {
+        "self_repulsion"
+    }
+
+    fn energy(&self, x: &[V3]) -> f64 {
+        close_pairs(x, self.sigma, &self.ring3)
+            .iter()
+            .map(|&(i, j)| {
+                let d = sub(x[j as usize], x[i as usize]);
+                self.pair_energy(dot(d, d))
+            })
+            .sum()
+    }
+
+    fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
+        if self.needs_rebuild(x) {
+            if let Some(node) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+                return Err(RhsError::NonFinite { what: "position", node });
+            }
+            self.pairs = close_pairs(x, self.sigma + self.skin, &self.ring3);
+            self.reference.clear();
+            self.reference.extend_from_slice(x);
+            self.rebuilds += 1;
+        }
+        let s2 = self.sigma * self.sigma;
+        for &(i, j) in &self.pairs {
+            let (i, j) = (i as usize, j as usize);
+            let d = sub(x[j], x[i]);
+            let r2 = dot(d, d);
+            if r2 >= s2 {
+                continue;
+            }
+            // -dE/dr / r, with E(r) = 4 phi0 (s^12 r^-12 - s^6 r^-6)
+            let s6 = (s2 / r2).powi(3);
+            let coef = 4.0 * self.phi0 * (12.0 * s6 * s6 - 6.0 * s6) / r2;
+            let fij = scale(coef, d);
+            add_to(&mut f[j], fij);
+            sub_from(&mut f[i], fij);
+        }
+        Ok(())
+    }
+}
+
+/// Wall-normal repulsion from the wall y = 0.
+#[derive(Debug, Clone)]
+pub struct WallRepulsion {
+    d_lim: f64,
+    phi_w: f64,
+}
+
+impl WallRepulsion {
+    /// Repulsion acting within `d_lim` of the wall with strength `phi_w`.
+    pub fn new(d_lim: f64, phi_w: f64) -> WallRepulsion {
+        WallRepulsion { d_lim, phi_w }
+    }
+}
+
+impl ForceTerm for WallRepulsion {
+    fn name(&self) -> &'static str {
+        "wall_repulsion"
+    }
+
+    fn energy(&self, x: &[V3]) -> f64 {
+        x.iter()
+            .filter(|p| p[1] < self.d_lim)
+            .map(|p| {
+                let s6 = (self.d_lim / p[1]).powi(6);
+                4.0 * self.phi_w * (s6 * s6 - s6)
+            })
+            .sum()
+    }
+
+    fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
+        for (node, (p, fi)) in x.iter().zip(f.iter_mut()).enumerate() {
+            let y = p[1];
+            if y < self.d_lim {
+                if !(y > 0.0) {
+                    return Err(RhsError::WallPenetration { node, y });
+                }
+                let s6 = (self.d_lim / y).powi(6);
+                fi[1] += 4.0 * self.phi_w * (12.0 * s6 * s6 - 6.0 * s6) / y;
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,230 @@
+//! Regularized Stokeslet (free space) and regularized Blakelet (wall y = 0, fluid y > 0),
+//! exactly as in FORMULA-NOTES.md sections 1 and 2.1, with the blob
+//! delta_kappa = kappa^3 pi^-3/2 exp(-kappa^2 r^2) (5/2 - kappa^2 r^2).
+//!
+//! Velocities are in units of Delta_rho g h0 a / eta when forces are in Delta_rho g h0 a^2;
+//! `eta` is kept as a parameter so the kernels can be checked at any viscosity.
+//! The small-argument forms q(s) and q~(s) use their Taylor series below s = 1, so there is
+//! no cancellation at or near a node; the node's own term is finite and kept.
+
+use rayon::prelude::*;
+
+use crate::vec3::{add, dot, scale, sub, V3};
+
+const PI: f64 = std::f64::consts::PI;
+/// 2 / sqrt(pi)
+const TWO_OVER_SQRT_PI: f64 = std::f64::consts::FRAC_2_SQRT_PI;
+/// Below this s = kappa rho the series forms are used.
+const SERIES_BELOW: f64 = 1.0;
+
+/// erf(s)/s, finite at s = 0.
+#[inline]
+fn erf_over_s(s: f64) -> f64 {
+    if s < 1e-4 {
+        let s2 = s * s;
+        TWO_OVER_SQRT_PI * (1.0 - s2 / 3.0 + s2 * s2 / 10.0)
+    } else {
+        libm::erf(s) / s
+    }
+}
+
+/// q(s) = [erf(s)/s - 2 e^{-s^2}/sqrt(pi)] / s^2, so that C = kappa^3 q.
+pub fn q(s: f64) -> f64 {
+    if s < SERIES_BELOW {
+        // (2/sqrt pi) sum_{n>=1} (-1)^{n+1} 2n s^{2n-2} / (n! (2n+1))
+        let s2 = s * s;
+        let mut sum = 0.0;
+        let mut pow = 1.0; // s^{2n-2}
+        let mut fact = 1.0; // n!
+        let mut sign = 1.0;
+        for n in 1..=22 {
+            let nf = n as f64;
+            fact *= nf;
+            sum += sign * 2.0 * nf * pow / (fact * (2.0 * nf + 1.0));
+            pow *= s2;
+            sign = -sign;
+        }
+        TWO_OVER_SQRT_PI * sum
+    } else {
+        let s2 = s * s;
+        (libm::erf(s) / s - TWO_OVER_SQRT_PI * (-s2).exp()) / s2
+    }
+}
+
+/// q~(s) = q'(s)/s = [4 e^{-s^2}/sqrt(pi) - 3 q(s)] / s^2, so that C1 = kappa^5 q~.
+pub fn q_tilde(s: f64) -> f64 {
+    if s < SERIES_BELOW {
+        // (2/sqrt pi) sum_{n>=2} (-1)^{n+1} 2n (2n-2) s^{2n-4} / (n! (2n+1))
+        let s2 = s * s;
+        let mut sum = 0.0;
+        let mut pow = 1.0; // s^{2n-4}
+        let mut fact = 1.0; // n!
+        let mut sign = -1.0;
+        for n in 2..=23 {
+            let nf = n as f64;
+            fact *= nf;
+            sum += sign * 2.0 * nf * (2.0 * nf - 2.0) * pow / (fact * (2.0 * nf + 1.0));
+            pow *= s2;
+            sign = -sign;
+        }
+        TWO_OVER_SQRT_PI * sum
+    } else {
+        let s2 = s * s;
+        (2.0 * TWO_OVER_SQRT_PI * (-s2).exp() - 3.0 * q(s)) / s2
+    }
+}
+
+/// Radial functions of the regularized Stokeslet at distance rho:
+/// G_ij = [A delta_ij + C r_i r_j] / (8 pi eta).
+#[derive(Debug, Clone, Copy)]
+pub struct Radial {
+    /// A(rho) = erf(kappa rho)/rho + 2 kappa E / sqrt(pi)
+    pub a: f64,
+    /// C(rho) = kappa^3 q(kappa rho)
+    pub c: f64,
+    /// E = exp(-kappa^2 rho^2)
+    pub e: f64,
+    /// s = kappa rho
+    pub s: f64,
+}
+
+/// A, C and E at distance `rho` for regularization `kappa`.
+#[inline]
+pub fn radial(kappa: f64, rho: f64) -> Radial {
+    let s = kappa * rho;
+    let e = (-s * s).exp();
+    let a = kappa * (erf_over_s(s) + TWO_OVER_SQRT_PI * e);
+    let c = kappa * kappa * kappa * q(s);
+    Radial { a, c, e, s }
+}
+
+/// Velocity at `x` due to a regularized Stokeslet of strength `f` at `x0` in free space.
+#[inline]
+pub fn stokeslet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
+    let r = sub(x, x0);
+    let rad = radial(kappa, dot(r, r).sqrt());
+    let k = 1.0 / (8.0 * PI * eta);
+    scale(k, add(scale(rad.a, f), scale(rad.c * dot(r, f), r)))
+}
+
+/// Velocity at `x` due to a regularized Blakelet of strength `f` at `x0` (x0 in y >= 0;
+/// the wall is y = 0). FORMULA-NOTES 2.1:
+/// B F = G(r)F - G(R)F - 2h D(R) M F + (h^2/eta) P(R) M F + (h/eta) w (F R_y - e_y R.F)
+#[inline]
+pub fn blakelet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
+    let h = x0[1];
+    let k = 1.0 / (8.0 * PI * eta);
+    let r = sub(x, x0);
+    let big_r = [r[0], x[1] + h, r[2]];
+    let g = radial(kappa, dot(r, r).sqrt());
+    let rho = dot(big_r, big_r).sqrt();
+    let im = radial(kappa, rho);
+    // free-space Stokeslet minus the image Stokeslet
+    let rf = dot(r, f);
+    let bf = dot(big_r, f);
+    let mut u = [
+        k * (g.a * f[0] + g.c * rf * r[0] - im.a * f[0] - im.c * bf * big_r[0]),
+        k * (g.a * f[1] + g.c * rf * r[1] - im.a * f[1] - im.c * bf * big_r[1]),
+        k * (g.a * f[2] + g.c * rf * r[2] - im.a * f[2] - im.c * bf * big_r[2]),
+    ];
+    if h == 0.0 {
+        return u;
+    }
+    let k3 = kappa * kappa * kappa;
+    let k5 = k3 * kappa * kappa;
+    let qt = q_tilde(im.s);
+    let a1 = -im.c - 2.0 * TWO_OVER_SQRT_PI * k3 * im.e;
+    let c1 = k5 * qt;
+    let fm = [f[0], -f[1], f[2]]; // M F
+    let bfm = dot(big_r, fm);
+    let ry = big_r[1];
+    // D(R) M F = [A1 e_y (R.MF) + C1 R_y R (R.MF) + C (MF R_y + R (MF)_y)] / (8 pi eta)
+    let d = [
+        k * (c1 * ry * big_r[0] * bfm + im.c * (fm[0] * ry + big_r[0] * fm[1])),
+        k * (a1 * bfm + c1 * ry * big_r[1] * bfm + im.c * (fm[1] * ry + big_r[1] * fm[1])),
+        k * (c1 * ry * big_r[2] * bfm + im.c * (fm[2] * ry + big_r[2] * fm[1])),
+    ];
+    // P(R) M F = p1 MF + p2 R (R.MF)
+    let pi32 = PI * PI.sqrt();
+    let p1 = im.c / (4.0 * PI) - k3 * im.e / pi32;
+    let p2 = k5 * qt / (4.0 * PI);
+    let w = k3 * im.e / pi32;
+    let hp = h * h / eta;
+    let hw = h * w / eta;
+    for i in 0..3 {
+        let pm = p1 * fm[i] + p2 * big_r[i] * bfm;
+        let rot = f[i] * ry - if i == 1 { bf } else { 0.0 };
+        u[i] += -2.0 * h * d[i] + hp * pm + hw * rot;
+    }
+    u
+}
+
+/// Which fluid kernel a scene uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kernel {
+    /// Regularized Stokeslet, unbounded fluid.
+    Stokeslet {
+        /// Regularization parameter kappa.
+        kappa: f64,
+        /// Viscosity.
+        eta: f64,
+    },
+    /// Regularized Blakelet, no-slip wall at y = 0.
+    Blakelet {
+        /// Regularization parameter kappa.
+        kappa: f64,
+        /// Viscosity.
+        eta: f64,
+    },
+}
+
+impl Kernel {
+    /// Stable name for output.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Kernel::Stokeslet { .. } => "stokeslet",
+            Kernel::Blakelet { .. } => "blakelet",
+        }
+    }
+
+    /// Velocity at `x` induced by force `f` at `x0`.
+    #[inline]
+    pub fn apply(&self, x: V3, x0: V3, f: V3) -> V3 {
+        match *self {
+            Kernel::Stokeslet { kappa, eta } => stokeslet(kappa, eta, x, x0, f),
+            Kernel::Blakelet { kappa, eta } => blakelet(kappa, eta, x, x0, f),
+        }
+    }
+
+    /// The 3x3 tensor T_ij(x; x0) (row i = velocity component).
+    pub fn tensor(&self, x: V3, x0: V3) -> [[f64; 3]; 3] {
+        let mut t = [[0.0; 3]; 3];
+        for j in 0..3 {
+            let mut e = [0.0; 3];
+            e[j] = 1.0;
+            let u = self.apply(x, x0, e);
+            for i in 0..3 {
+                t[i][j] = u[i];
+            }
+        }
+        t
+    }
+
+    /// Velocities at `targets` induced by `forces` at `sources`, by direct summation,
+    /// parallel over targets; each target's sum runs over the sources in order on one
+    /// thread, so the result is bit-identical whatever the thread count.
+    pub fn velocities(&self, sources: &[V3], forces: &[V3], targets: &[V3], out: &mut [V3]) {
+        assert_eq!(sources.len(), forces.len());
+        assert_eq!(targets.len(), out.len());
+        out.par_iter_mut().zip(targets.par_iter()).with_min_len(8).for_each(|(u, x)| {
+            let mut acc = [0.0; 3];
+            for (x0, f) in sources.iter().zip(forces) {
+                let v = self.apply(*x, *x0, *f);
+                acc[0] += v[0];
+                acc[1] += v[1];
+                acc[2] += v[2];
+            }
+            *u = acc;
+        });
+    }
+}
