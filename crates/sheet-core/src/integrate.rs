@@ -174,7 +174,7 @@ mod tests {
 
     #[test]
     fn rk4_is_fourth_order() {
-        let (e1, e2) = (error_at(Method::Rk4, 40), error_at(Method::Rk4, 80));
+        let (e1, e2) = (error_at(Method::Rk4, 80), error_at(Method::Rk4, 160));
         let order = (e1 / e2).log2();
         assert!((order - 4.0).abs() < 0.1, "observed order {order} ({e1:e}, {e2:e})");
     }

@@ -1,0 +1,43 @@
+//! `settle rigid SCENE.toml`: the velocity at which the scene's initial sheet would settle
+//! if it were rigid, from a dense solve of the same regularized kernel (an independent
+//! check of the flexible solver's steady state for stiff sheets).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use serde_json::json;
+use sheet_core::observe::centre_of_mass;
+use sheet_core::rigid::rigid_motion;
+use sheet_core::vec3::dot;
+use sheet_core::Scene;
+
+use crate::simulate::load_scene;
+
+/// Arguments of `settle rigid`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scene file.
+    scene: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let spec = load_scene(&args.scene)?;
+    let mut scene = Scene::new(spec).with_context(|| format!("in scene file {}", args.scene.display()))?;
+    let x = scene.initial.clone();
+    let mut f = vec![[0.0; 3]; x.len()];
+    scene.forces(&x, &mut f).context("cannot evaluate the forces of the initial sheet")?;
+    let c = centre_of_mass(&scene.mesh.areas, &x);
+    let (u, w) = rigid_motion(&scene.kernel, &x, &f, c)?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&json!({
+            "kernel": scene.kernel.name(),
+            "nodes": x.len(),
+            "velocity": u,
+            "angular_velocity": w,
+            "v_sed": dot(u, scene.g_hat),
+        }))?
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,138 @@
+//! `settle simulate SCENE.toml --out DIR`: one scene, run to t_end, with samples.csv,
+//! summary.json, final_positions.csv and final_mesh.obj written to DIR.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde_json::json;
+use sheet_core::{Outcome, Scene, SceneSpec, Simulation, MODEL_VERSION};
+
+use crate::progress::{SimProgress, When};
+
+/// Arguments of `settle simulate`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scene file (TOML: [sheet], [wall], [start], [repulsion], [run]).
+    scene: PathBuf,
+    /// Output directory (created if needed).
+    #[arg(long)]
+    out: PathBuf,
+    /// Progress on stderr.
+    #[arg(long, value_enum, default_value = "auto")]
+    progress: When,
+}
+
+/// Reads and validates a scene file; errors name the file, and the key and value.
+pub fn load_scene(path: &Path) -> Result<SceneSpec> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scene file {}", path.display()))?;
+    let spec: SceneSpec = toml::from_str(&text).with_context(|| format!("in scene file {}", path.display()))?;
+    spec.validate().with_context(|| format!("in scene file {}", path.display()))?;
+    Ok(spec)
+}
+
+fn write_atomic(path: &Path, contents: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, contents).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let spec = load_scene(&args.scene)?;
+    let scene = Scene::new(spec).with_context(|| format!("in scene file {}", args.scene.display()))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    let mut sim = Simulation::new(scene).with_context(|| format!("in scene file {}", args.scene.display()))?;
+    let st = sim.stability();
+    let mut warnings = Vec::new();
+    if st.dt > st.dt_limit {
+        warnings.push(format!(
+            "dt = {:.3e} exceeds the estimated stability limit {:.3e} of {} for this scene; the run will likely blow up (set run.dt = \"stable\" or a smaller number)",
+            st.dt,
+            st.dt_limit,
+            sim.scene().spec.run.integrator.name()
+        ));
+    }
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    let t_end = sim.scene().spec.run.t_end;
+    let label = args.scene.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let mut bar = SimProgress::new(args.progress, t_end, &label);
+    let start = Instant::now();
+    let outcome = sim.run(&mut |p| bar.update(p.t, p.t_end));
+    let wall = start.elapsed().as_secs_f64();
+    bar.finish();
+
+    write_outputs(&args.out, &sim, &outcome, wall, &warnings)?;
+    match &outcome {
+        Outcome::Completed => {
+            eprintln!(
+                "completed t = {t_end} in {} steps, {wall:.1} s; wrote {}",
+                sim.steps(),
+                args.out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Outcome::Failed { step, t, reason, .. } => {
+            eprintln!("run ended at step {step} (t = {t:.4}): {reason}; partial results in {}", args.out.display());
+            Ok(ExitCode::from(3))
+        }
+    }
+}
+
+fn write_outputs(out: &Path, sim: &Simulation, outcome: &Outcome, wall: f64, warnings: &[String]) -> Result<()> {
+    let scene = sim.scene();
+    let mut csv = String::new();
+    if let Some(first) = sim.samples().first() {
+        csv.push_str(&first.csv_header().join(","));
+        csv.push('\n');
+    }
+    for s in sim.samples() {
+        let row: Vec<String> = s.csv_row().iter().map(|v| format!("{v:e}")).collect();
+        csv.push_str(&row.join(","));
+        csv.push('\n');
+    }
+    write_atomic(&out.join("samples.csv"), &csv)?;
+
+    let x = sim.positions();
+    let mut pos = String::from("node,x,y,z\n");
+    let mut obj = String::from("# settle final mesh\n");
+    for (i, p) in x.iter().enumerate() {
+        let _ = writeln!(pos, "{i},{:e},{:e},{:e}", p[0], p[1], p[2]);
+        let _ = writeln!(obj, "v {:e} {:e} {:e}", p[0], p[1], p[2]);
+    }
+    for t in &scene.mesh.triangles {
+        let _ = writeln!(obj, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    write_atomic(&out.join("final_positions.csv"), &pos)?;
+    write_atomic(&out.join("final_mesh.obj"), &obj)?;
+
+    let summary = json!({
+        "settle_version": env!("CARGO_PKG_VERSION"),
+        "model_version": MODEL_VERSION,
+        "scene": scene.spec,
+        "effects": scene.effects(),
+        "kernel": scene.kernel.name(),
+        "kappa": scene.kappa(),
+        "l_min": scene.mesh.l_min,
+        "k_b": scene.terms.bending.k_b(),
+        "shear_modulus": 1.0 / scene.spec.sheet.ca,
+        "nodes": scene.mesh.nodes(),
+        "triangles": scene.mesh.triangles.len(),
+        "integrator": scene.spec.run.integrator.name(),
+        "stability": sim.stability(),
+        "outcome": outcome,
+        "steps": sim.steps(),
+        "velocity_evaluations": sim.evals(),
+        "t_reached": sim.time(),
+        "wall_time_s": wall,
+        "threads": rayon::current_num_threads(),
+        "warnings": warnings,
+        "final": sim.samples().last(),
+    });
+    write_atomic(&out.join("summary.json"), &serde_json::to_string_pretty(&summary)?)?;
+    Ok(())
+}
