@@ -113,6 +113,10 @@ pub fn stokeslet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
 #[inline]
 pub fn blakelet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
     let h = x0[1];
+    if h == 0.0 {
+        // a source on the wall is its own image: B vanishes identically
+        return [0.0; 3];
+    }
     let k = 1.0 / (8.0 * PI * eta);
     let r = sub(x, x0);
     let big_r = [r[0], x[1] + h, r[2]];
@@ -127,9 +131,6 @@ pub fn blakelet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
         k * (g.a * f[1] + g.c * rf * r[1] - im.a * f[1] - im.c * bf * big_r[1]),
         k * (g.a * f[2] + g.c * rf * r[2] - im.a * f[2] - im.c * bf * big_r[2]),
     ];
-    if h == 0.0 {
-        return u;
-    }
     let k3 = kappa * kappa * kappa;
     let k5 = k3 * kappa * kappa;
     let qt = q_tilde(im.s);

@@ -1,0 +1,263 @@
+//! Every force term against a central difference of its energy on random deformed sheets;
+//! rigid-motion invariance of the energies; zero net force and torque of internal forces;
+//! the analytic anchors of MODEL-NOTES sections 3 and 4.
+
+mod common;
+
+use common::{rand_v3, rng, uniform};
+use sheet_core::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
+use sheet_core::mesh::Mesh;
+use sheet_core::vec3::{add, cross, norm, scale, sub, V3};
+
+/// A smoothly bent, stretched and randomly jittered sheet.
+fn deformed(mesh: &Mesh, seed: u64, jitter: f64) -> Vec<V3> {
+    let mut g = rng(seed);
+    mesh.rest
+        .iter()
+        .map(|p| {
+            let (x, y) = (p[0], p[1]);
+            let base = [
+                x * (1.0 + 0.03 * y),
+                y * (1.0 - 0.02 * x),
+                0.3 * (1.3 * x).sin() * (0.9 * y).cos() + 0.1 * x * y,
+            ];
+            add(base, rand_v3(&mut g, jitter))
+        })
+        .collect()
+}
+
+/// max over nodes and components of |F - F_fd| / max |F|, F_fd from central differences.
+fn fd_error(term: &mut dyn ForceTerm, x: &[V3], h: f64) -> f64 {
+    let mut f = vec![[0.0; 3]; x.len()];
+    term.add_forces(x, &mut f).unwrap();
+    let fmax = f.iter().map(|v| norm(*v)).fold(0.0, f64::max);
+    assert!(fmax > 0.0, "{}: no force at all", term.name());
+    let mut worst = 0.0f64;
+    let mut y = x.to_vec();
+    for i in 0..x.len() {
+        for d in 0..3 {
+            y[i][d] = x[i][d] + h;
+            let ep = term.energy(&y);
+            y[i][d] = x[i][d] - h;
+            let em = term.energy(&y);
+            y[i][d] = x[i][d];
+            let fd = -(ep - em) / (2.0 * h);
+            worst = worst.max((fd - f[i][d]).abs() / fmax);
+        }
+    }
+    worst
+}
+
+#[test]
+fn membrane_forces_match_energy_differences() {
+    let mesh = Mesh::square(7).unwrap();
+    for seed in 1..4 {
+        let x = deformed(&mesh, seed, 0.02);
+        let mut m = Membrane::new(&mesh, 100.0);
+        let err = fd_error(&mut m, &x, 1e-6);
+        assert!(err < 1e-7, "seed {seed}: {err:e}");
+    }
+}
+
+#[test]
+fn bending_forces_match_energy_differences() {
+    let mesh = Mesh::square(7).unwrap();
+    for seed in 1..4 {
+        let x = deformed(&mesh, seed, 0.05);
+        let mut b = Bending::new(&mesh, 1.03 / 8.0);
+        let err = fd_error(&mut b, &x, 1e-6);
+        assert!(err < 1e-7, "seed {seed}: {err:e}");
+    }
+}
+
+#[test]
+fn gravity_forces_match_energy_differences() {
+    let mesh = Mesh::square(5).unwrap();
+    let x = deformed(&mesh, 2, 0.05);
+    let a = 0.4f64;
+    let mut g = Gravity::new(&mesh, [a.cos(), -a.sin(), 0.0]);
+    assert!(fd_error(&mut g, &x, 1e-6) < 1e-8);
+    let mut f = vec![[0.0; 3]; x.len()];
+    g.add_forces(&x, &mut f).unwrap();
+    let total = f.iter().fold([0.0; 3], |s, v| add(s, *v));
+    assert!((norm(total) - 4.0).abs() < 1e-13, "total weight {}", norm(total));
+}
+
+/// An n = 9 sheet folded in half along X = 0 so that its halves face each other 0.045
+/// apart, closer than sigma = 0.06.
+fn folded(mesh: &Mesh, gap: f64, seed: u64) -> Vec<V3> {
+    let mut g = rng(seed);
+    mesh.rest
+        .iter()
+        .map(|p| {
+            let base = if p[0] > 0.0 { [-p[0], p[1], gap] } else { [p[0], p[1], 0.0] };
+            add(base, rand_v3(&mut g, 0.003))
+        })
+        .collect()
+}
+
+#[test]
+fn self_repulsion_forces_match_energy_differences() {
+    let mesh = Mesh::square(9).unwrap();
+    let x = folded(&mesh, 0.045, 4);
+    let mut s = SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone());
+    assert!(s.energy(&x) > 0.0);
+    let err = fd_error(&mut s, &x, 1e-7);
+    assert!(err < 1e-6, "{err:e}");
+    assert!(s.candidate_pairs() > 10);
+}
+
+#[test]
+fn self_repulsion_ignores_ring_neighbours_and_a_flat_sheet() {
+    let mesh = Mesh::square(25).unwrap();
+    let x: Vec<V3> = mesh.rest.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    let mut s = SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone());
+    let mut f = vec![[0.0; 3]; x.len()];
+    s.add_forces(&x, &mut f).unwrap();
+    assert_eq!(s.energy(&x), 0.0);
+    assert_eq!(s.candidate_pairs(), 0, "a flat sheet has no candidate pairs");
+    assert!(f.iter().all(|v| *v == [0.0; 3]));
+}
+
+#[test]
+fn self_repulsion_neighbour_list_never_changes_the_forces() {
+    // A persistent term (reusing its list) and a fresh term (building a new one) give the
+    // same bits at every step of a folding motion.
+    let mesh = Mesh::square(9).unwrap();
+    let mut kept = SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone());
+    let mut g = rng(9);
+    let mut x = folded(&mesh, 0.11, 1);
+    for step in 0..60 {
+        for p in x.iter_mut() {
+            if p[2] > 0.02 {
+                p[2] -= 0.0012;
+            }
+            *p = add(*p, rand_v3(&mut g, 5e-4));
+            p[0] += 0.002; // a common drift does not force rebuilds
+        }
+        let mut f1 = vec![[0.0; 3]; x.len()];
+        let mut f2 = vec![[0.0; 3]; x.len()];
+        kept.add_forces(&x, &mut f1).unwrap();
+        SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone()).add_forces(&x, &mut f2).unwrap();
+        assert_eq!(f1, f2, "step {step}");
+    }
+    assert!(kept.rebuilds() < 30, "{} rebuilds", kept.rebuilds());
+    assert!(kept.energy(&x) > 0.0);
+}
+
+#[test]
+fn wall_repulsion_forces_match_energy_differences() {
+    let mesh = Mesh::square(7).unwrap();
+    let mut g = rng(6);
+    let x: Vec<V3> = mesh.rest.iter().map(|p| [p[0], uniform(&mut g, 0.04, 0.095), p[1]]).collect();
+    let mut w = WallRepulsion::new(0.1, 4e-6);
+    let err = fd_error(&mut w, &x, 1e-8);
+    assert!(err < 1e-6, "{err:e}");
+    let mut f = vec![[0.0; 3]; x.len()];
+    w.add_forces(&x, &mut f).unwrap();
+    assert!(f.iter().all(|v| v[0] == 0.0 && v[2] == 0.0 && v[1] > 0.0), "wall-normal and repulsive only");
+    let far: Vec<V3> = x.iter().map(|p| [p[0], 0.1 + p[1], p[2]]).collect();
+    assert_eq!(w.energy(&far), 0.0);
+}
+
+fn rotate(x: &[V3], axis: V3, angle: f64, shift: V3) -> Vec<V3> {
+    let k = scale(1.0 / norm(axis), axis);
+    let (s, c) = angle.sin_cos();
+    x.iter()
+        .map(|v| {
+            // Rodrigues
+            let kv = cross(k, *v);
+            let kd = k[0] * v[0] + k[1] * v[1] + k[2] * v[2];
+            add(add(add(scale(c, *v), scale(s, kv)), scale((1.0 - c) * kd, k)), shift)
+        })
+        .collect()
+}
+
+fn internal_terms(mesh: &Mesh) -> Vec<Box<dyn ForceTerm>> {
+    vec![
+        Box::new(Membrane::new(mesh, 100.0)),
+        Box::new(Bending::new(mesh, 0.3)),
+        Box::new(SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone())),
+    ]
+}
+
+#[test]
+fn energies_are_invariant_under_rigid_motions() {
+    let mesh = Mesh::square(9).unwrap();
+    let mut tested = std::collections::BTreeSet::new();
+    for (k, x) in [deformed(&mesh, 3, 0.03), folded(&mesh, 0.045, 2)].into_iter().enumerate() {
+        let moved = rotate(&x, [0.3, -1.0, 0.7], 1.1, [2.0, -0.5, 3.0]);
+        for term in internal_terms(&mesh) {
+            let (e0, e1) = (term.energy(&x), term.energy(&moved));
+            assert!((e0 - e1).abs() <= 1e-12 * e0.abs(), "{} config {k}: {e0} vs {e1}", term.name());
+            if e0 > 0.0 {
+                tested.insert(term.name());
+            }
+        }
+    }
+    assert_eq!(tested.len(), 3, "every term must have energy in some configuration: {tested:?}");
+}
+
+#[test]
+fn internal_forces_have_zero_net_force_and_torque() {
+    let mesh = Mesh::square(9).unwrap();
+    let mut tested = std::collections::BTreeSet::new();
+    for x in [deformed(&mesh, 5, 0.03), folded(&mesh, 0.045, 3)] {
+        for mut term in internal_terms(&mesh) {
+            let mut f = vec![[0.0; 3]; x.len()];
+            term.add_forces(&x, &mut f).unwrap();
+            let size: f64 = f.iter().map(|v| norm(*v)).sum();
+            let total = f.iter().fold([0.0; 3], |s, v| add(s, *v));
+            let torque = x.iter().zip(&f).fold([0.0; 3], |s, (p, v)| add(s, cross(*p, *v)));
+            if size > 0.0 {
+                tested.insert(term.name());
+            }
+            assert!(norm(total) <= 1e-13 * size, "{}: net force {:e} of {size:e}", term.name(), norm(total));
+            assert!(norm(torque) <= 1e-13 * size, "{}: net torque {:e}", term.name(), norm(torque));
+        }
+    }
+    assert_eq!(tested.len(), 3, "every term must have forces in some configuration: {tested:?}");
+}
+
+#[test]
+fn membrane_energy_of_uniform_stretches() {
+    let mesh = Mesh::square(25).unwrap();
+    let m = Membrane::new(&mesh, 1.0);
+    let l: f64 = 1.1;
+    let uni: Vec<V3> = mesh.rest.iter().map(|p| [l * p[0], p[1], 0.0]).collect();
+    let want = 4.0 * 0.5 * (l * l + 1.0 + 1.0 / (l * l) - 3.0);
+    assert!((m.energy(&uni) - want).abs() < 1e-12, "{} vs {want}", m.energy(&uni));
+    let bi: Vec<V3> = mesh.rest.iter().map(|p| [l * p[0], l * p[1], 0.0]).collect();
+    let want = 2.0 * (2.0 * l * l + l.powi(-4) - 3.0);
+    assert!((m.energy(&bi) - want).abs() < 1e-12);
+    assert!((m.max_strain(&bi) - 0.1).abs() < 1e-12);
+    let rest: Vec<V3> = mesh.rest.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    assert!(m.energy(&rest).abs() < 1e-13);
+}
+
+#[test]
+fn bending_onto_a_cylinder_about_a_side() {
+    // MODEL-NOTES 4: a sheet bent onto a cylinder about a side axis has discrete energy
+    // k_b (n-2)/(n-1) times the continuum (K_B/2) c^2 * area when k_b = K_B.
+    for n in [9, 25] {
+        let mesh = Mesh::square(n).unwrap();
+        let c = 0.02;
+        let x: Vec<V3> = mesh.rest.iter().map(|p| [(c * p[0]).sin() / c, p[1], (1.0 - (c * p[0]).cos()) / c]).collect();
+        let b = Bending::new(&mesh, 1.0);
+        let ratio = b.energy(&x) / (0.5 * c * c * 4.0);
+        let want = (n - 2) as f64 / (n - 1) as f64;
+        assert!((ratio - want).abs() < 1e-3, "n = {n}: {ratio} vs {want}");
+    }
+}
+
+#[test]
+fn degenerate_triangles_are_reported_not_hidden() {
+    let mesh = Mesh::square(5).unwrap();
+    let mut x: Vec<V3> = mesh.rest.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    x[6] = x[7]; // collapse a triangle
+    let mut m = Membrane::new(&mesh, 100.0);
+    let mut f = vec![[0.0; 3]; x.len()];
+    let err = m.add_forces(&x, &mut f).unwrap_err();
+    assert!(err.to_string().contains("degenerated"), "{err}");
+    assert!(norm(sub(x[6], x[7])) == 0.0);
+}
