@@ -1,0 +1,188 @@
+//! Whole runs on coarse meshes: a stiff sheet settles like a rigid body, a flexible sheet
+//! folds symmetrically, an unstable step is an outcome, results do not depend on the thread
+//! count, and scenes build only what they call for.
+
+use sheet_core::observe::centre_of_mass;
+use sheet_core::rigid::rigid_motion;
+use sheet_core::scene::{StepRule, StepSize, WallSpec};
+use sheet_core::vec3::dot;
+use sheet_core::{Method, Outcome, Scene, SceneSpec, Simulation};
+
+fn free(n: usize, e_g: f64, t_end: f64) -> SceneSpec {
+    let mut s = SceneSpec::default();
+    s.sheet.n = n;
+    s.sheet.e_g = e_g;
+    s.run.t_end = t_end;
+    s.run.sample_dt = 0.1;
+    s
+}
+
+fn run(spec: SceneSpec) -> Simulation {
+    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    let out = sim.run(&mut |_| {});
+    assert_eq!(out, Outcome::Completed);
+    sim
+}
+
+#[test]
+fn stiff_flat_sheet_settles_broadside_like_a_rigid_body() {
+    // E_G = 0.1 at n = 9 relaxes in t ~ 0.1 (measured: v_sed 0.2445 at t = 0, 0.21188 at
+    // t = 1, constant to 1e-9 from t = 2)
+    let mut spec = free(9, 0.1, 2.5);
+    spec.run.dt = StepSize::Rule(StepRule::Stable);
+    let sim = run(spec);
+    let samples = sim.samples();
+    let last = samples.last().unwrap();
+    let before = &samples[samples.len() - 6];
+    assert!((last.t - before.t - 0.5).abs() < 1e-9);
+    assert!((last.v_sed - before.v_sed).abs() < 1e-7 * last.v_sed, "not steady: {} vs {}", before.v_sed, last.v_sed);
+    assert!(last.b < 1e-3, "did not stay flat: B = {}", last.b);
+    // the 1e-4 random perturbation makes a sheet drift by about 3e-6 of its fall
+    let fall = dot(sheet_core::vec3::sub(last.com, samples[0].com), sim.scene().g_hat);
+    assert!(last.drift < 1e-5 * fall, "drifted sideways by {} in a fall of {fall}", last.drift);
+    assert!((last.phi_deg - 90.0).abs() < 0.01);
+    // the same kernel, solved as a rigid body on the final shape with the final forces
+    let x = sim.positions().to_vec();
+    let mut scene = Scene::new(sim.scene().spec.clone()).unwrap();
+    let mut f = vec![[0.0; 3]; x.len()];
+    scene.forces(&x, &mut f).unwrap();
+    let c = centre_of_mass(&scene.mesh.areas, &x);
+    let (u, _) = rigid_motion(&scene.kernel, &x, &f, c).unwrap();
+    let rigid = dot(u, scene.g_hat);
+    assert!((last.v_sed - rigid).abs() < 1e-5 * rigid, "flexible {} vs rigid {rigid}", last.v_sed);
+}
+
+#[test]
+fn flexible_sheet_folds_and_stays_mirror_symmetric() {
+    let n = 9;
+    let mut spec = free(n, 8.0, 2.0);
+    spec.start.perturbation = 0.0;
+    let sim = run(spec);
+    let b: Vec<f64> = sim.samples().iter().map(|s| s.b).collect();
+    assert!(b.windows(2).all(|w| w[1] > w[0]), "B must grow: {b:?}");
+    assert!(*b.last().unwrap() > 0.01, "B = {}", b.last().unwrap());
+    // the checkerboard mesh is symmetric under (i, j) -> (j, i) (a reflection swapping the
+    // sheet's in-plane axes, here y and z) and under the half turn (i, j) -> (n-1-i, n-1-j)
+    let x = sim.positions();
+    let id = |i: usize, j: usize| j * n + i;
+    let com = centre_of_mass(&sim.scene().mesh.areas, x);
+    let mut worst = 0.0f64;
+    for j in 0..n {
+        for i in 0..n {
+            let (p, q, r) = (x[id(i, j)], x[id(j, i)], x[id(n - 1 - i, n - 1 - j)]);
+            worst = worst.max((p[0] - q[0]).abs()).max((p[1] - q[2]).abs()).max((p[2] - q[1]).abs());
+            worst = worst
+                .max((p[0] - r[0]).abs())
+                .max((p[1] - com[1] + r[1] - com[1]).abs())
+                .max((p[2] - com[2] + r[2] - com[2]).abs());
+        }
+    }
+    assert!(worst < 1e-10, "symmetry broken by {worst:e}");
+    // folded: the edges lag behind the centre along gravity
+    let centre = x[id(n / 2, n / 2)][0];
+    let corner = x[id(0, 0)][0];
+    assert!(corner < centre - 0.05, "corner {corner} centre {centre}");
+}
+
+#[test]
+fn an_unstable_step_ends_the_run_as_an_outcome() {
+    let spec = free(9, 8.0, 1.0);
+    let probe = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap();
+    let limit = probe.stability().dt_limit;
+    let mut spec = spec;
+    spec.run.dt = StepSize::Fixed(4.0 * limit);
+    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    match sim.run(&mut |_| {}) {
+        Outcome::Failed { step, kind, reason, .. } => {
+            assert!(step > 0);
+            assert!(["blow_up", "degenerate_triangle", "non_finite"].contains(&kind), "{kind}: {reason}");
+        }
+        Outcome::Completed => panic!("a step 4x above the stability limit completed"),
+    }
+}
+
+#[test]
+fn stability_estimate_brackets_the_real_euler_limit() {
+    // Euler just below the estimated limit is stable; 1.5x above it is not.
+    let spec = free(7, 8.0, 0.3);
+    let limit = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap().stability().dt_limit;
+    let mut ok = spec.clone();
+    ok.run.dt = StepSize::Fixed(0.9 * limit);
+    let mut bad = spec;
+    bad.run.dt = StepSize::Fixed(1.5 * limit);
+    let mut sim = Simulation::new(Scene::new(ok).unwrap()).unwrap();
+    assert_eq!(sim.run(&mut |_| {}), Outcome::Completed);
+    assert!(sim.samples().last().unwrap().max_strain < 1e-2);
+    let mut sim = Simulation::new(Scene::new(bad).unwrap()).unwrap();
+    assert!(matches!(sim.run(&mut |_| {}), Outcome::Failed { .. }));
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let mut spec = free(9, 8.0, 0.2);
+    spec.run.integrator = Method::Rk4;
+    spec.wall = Some(WallSpec { d0: 1.3, ..WallSpec::default() });
+    let mut runs = Vec::new();
+    for threads in [1, 2, 4] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let sim = pool.install(|| run(spec.clone()));
+        runs.push((sim.positions().to_vec(), sim.samples().to_vec()));
+    }
+    assert!(runs[0] == runs[1] && runs[0] == runs[2]);
+}
+
+#[test]
+fn scenes_build_only_what_they_call_for() {
+    let free_scene = Scene::new(free(5, 8.0, 1.0)).unwrap();
+    assert_eq!(free_scene.effects(), ["membrane", "bending", "gravity", "self_repulsion", "stokeslet"]);
+    let mut spec = free(5, 8.0, 1.0);
+    spec.wall = Some(WallSpec::default());
+    spec.repulsion.enabled = false;
+    let wall_scene = Scene::new(spec).unwrap();
+    assert_eq!(wall_scene.effects(), ["membrane", "bending", "gravity", "wall_repulsion", "blakelet"]);
+}
+
+#[test]
+fn sheet_beside_a_wall_runs_and_reports_wall_observables() {
+    let mut spec = free(9, 8.0, 0.5);
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    let sim = run(spec);
+    let first = &sim.samples()[0];
+    let last = sim.samples().last().unwrap();
+    assert!((first.d.unwrap() - 1.5).abs() < 1e-3);
+    let gap = last.min_wall_gap.unwrap();
+    assert!(gap > 0.1 && gap < last.d.unwrap());
+    // phi = 90 starts perpendicular to the tilted gravity
+    assert!((first.phi_deg - 90.0).abs() < 0.01);
+    // hindered by the wall: slower than in free space
+    let free_run = run(free(9, 8.0, 0.5));
+    assert!(last.v_sed < free_run.samples().last().unwrap().v_sed);
+}
+
+#[test]
+fn bad_scenes_are_refused_naming_key_and_value() {
+    let cases: Vec<(Box<dyn Fn(&mut SceneSpec)>, &str)> = vec![
+        (Box::new(|s| s.sheet.e_g = 0.0), "sheet.e_g"),
+        (Box::new(|s| s.sheet.e_g = f64::NAN), "sheet.e_g"),
+        (Box::new(|s| s.sheet.ca = -0.01), "sheet.ca"),
+        (Box::new(|s| s.sheet.ca = f64::INFINITY), "sheet.ca"),
+        (Box::new(|s| s.sheet.n = 2), "sheet.n"),
+        (Box::new(|s| s.wall = Some(WallSpec { alpha_deg: 90.0, ..WallSpec::default() })), "wall.alpha_deg"),
+        (Box::new(|s| s.wall = Some(WallSpec { alpha_deg: -1.0, ..WallSpec::default() })), "wall.alpha_deg"),
+        (Box::new(|s| s.wall = Some(WallSpec { d0: 1.05, ..WallSpec::default() })), "wall.d0"),
+        (Box::new(|s| s.run.t_end = -1.0), "run.t_end"),
+        (Box::new(|s| s.run.dt = StepSize::Fixed(0.0)), "run.dt"),
+    ];
+    for (edit, key) in cases {
+        let mut s = free(9, 8.0, 1.0);
+        edit(&mut s);
+        let err = Scene::new(s).err().unwrap_or_else(|| panic!("{key} accepted"));
+        assert_eq!(err.key, key, "{err}");
+        assert!(err.to_string().contains(key));
+    }
+    // edge-on (phi = 0) at d0 = 1.5 is fine: the sheet's normal is along the wall normal
+    let mut s = free(9, 8.0, 1.0);
+    s.wall = Some(WallSpec { d0: 0.5, ..WallSpec::default() });
+    s.start.phi_deg = 0.0;
+    assert!(Scene::new(s).is_ok());
+}
