@@ -14,7 +14,11 @@ use clap::{Parser, Subcommand};
 
 /// Command-line interface.
 #[derive(Parser)]
-#[command(name = "settle", version, about = "Elastic sheets sedimenting in Stokes flow: simulate, probe kernels, check against rigid-body hydrodynamics")]
+#[command(
+    name = "settle",
+    version,
+    about = "Elastic sheets sedimenting in Stokes flow: simulate, probe kernels, check against rigid-body hydrodynamics"
+)]
 struct Cli {
     /// Worker threads for the velocity sums (default: all cores). Results do not depend on it.
     #[arg(long, global = true)]

@@ -36,7 +36,10 @@ impl SimProgress {
             When::Never => None,
             When::Auto if !tty => None,
             _ => {
-                let b = ProgressBar::with_draw_target(Some((t_end * SCALE) as u64), ProgressDrawTarget::stderr_with_hz(4));
+                let b = ProgressBar::with_draw_target(
+                    Some((t_end * SCALE) as u64),
+                    ProgressDrawTarget::stderr_with_hz(4),
+                );
                 b.set_style(
                     ProgressStyle::with_template("{msg} [{bar:40}] t = {pos_t} / {len_t}  eta {eta}")
                         .unwrap()

@@ -27,8 +27,10 @@ pub struct Args {
 
 /// Reads and validates a scene file; errors name the file, and the key and value.
 pub fn load_scene(path: &Path) -> Result<SceneSpec> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scene file {}", path.display()))?;
-    let spec: SceneSpec = toml::from_str(&text).with_context(|| format!("in scene file {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read scene file {}", path.display()))?;
+    let spec: SceneSpec =
+        toml::from_str(&text).with_context(|| format!("in scene file {}", path.display()))?;
     spec.validate().with_context(|| format!("in scene file {}", path.display()))?;
     Ok(spec)
 }
@@ -36,15 +38,18 @@ pub fn load_scene(path: &Path) -> Result<SceneSpec> {
 fn write_atomic(path: &Path, contents: &str) -> Result<()> {
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, contents).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
     let spec = load_scene(&args.scene)?;
     let scene = Scene::new(spec).with_context(|| format!("in scene file {}", args.scene.display()))?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create output directory {}", args.out.display()))?;
-    let mut sim = Simulation::new(scene).with_context(|| format!("in scene file {}", args.scene.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    let mut sim =
+        Simulation::new(scene).with_context(|| format!("in scene file {}", args.scene.display()))?;
     let st = sim.stability();
     let mut warnings = Vec::new();
     if st.dt > st.dt_limit {
@@ -77,13 +82,22 @@ pub fn run(args: Args) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Outcome::Failed { step, t, reason, .. } => {
-            eprintln!("run ended at step {step} (t = {t:.4}): {reason}; partial results in {}", args.out.display());
+            eprintln!(
+                "run ended at step {step} (t = {t:.4}): {reason}; partial results in {}",
+                args.out.display()
+            );
             Ok(ExitCode::from(3))
         }
     }
 }
 
-fn write_outputs(out: &Path, sim: &Simulation, outcome: &Outcome, wall: f64, warnings: &[String]) -> Result<()> {
+fn write_outputs(
+    out: &Path,
+    sim: &Simulation,
+    outcome: &Outcome,
+    wall: f64,
+    warnings: &[String],
+) -> Result<()> {
     let scene = sim.scene();
     let mut csv = String::new();
     if let Some(first) = sim.samples().first() {

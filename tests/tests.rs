@@ -1,1 +1,4 @@
+//! Integration tests of the `settle` binary, run as a user would run it.
 
+// `settle simulate`: outputs, progress, bad scene files, numerical outcomes.
+mod cli;

@@ -204,9 +204,7 @@ mod tests {
     fn diagonals_alternate() {
         let m = Mesh::square(3).unwrap();
         // cell (0,0) has diagonal 0-4, cell (1,0) has diagonal 2-4
-        let has_edge = |a: usize, b: usize| {
-            m.triangles.iter().any(|t| t.contains(&a) && t.contains(&b))
-        };
+        let has_edge = |a: usize, b: usize| m.triangles.iter().any(|t| t.contains(&a) && t.contains(&b));
         assert!(has_edge(0, 4));
         assert!(!has_edge(1, 3));
         assert!(has_edge(2, 4));

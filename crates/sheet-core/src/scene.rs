@@ -136,7 +136,12 @@ pub struct RunSpec {
 
 impl Default for RunSpec {
     fn default() -> Self {
-        RunSpec { t_end: 300.0, sample_dt: 0.5, integrator: Method::Euler, dt: StepSize::Rule(StepRule::Paper) }
+        RunSpec {
+            t_end: 300.0,
+            sample_dt: 0.5,
+            integrator: Method::Euler,
+            dt: StepSize::Rule(StepRule::Paper),
+        }
     }
 }
 
@@ -201,7 +206,11 @@ impl SceneSpec {
         }
         non_negative("start.perturbation", self.start.perturbation)?;
         if self.start.perturbation > 0.1 {
-            return Err(SceneError::invalid("start.perturbation", self.start.perturbation, "must be at most 0.1"));
+            return Err(SceneError::invalid(
+                "start.perturbation",
+                self.start.perturbation,
+                "must be at most 0.1",
+            ));
         }
         positive("repulsion.sigma", self.repulsion.sigma)?;
         non_negative("repulsion.phi0", self.repulsion.phi0)?;

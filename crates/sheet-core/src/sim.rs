@@ -145,9 +145,11 @@ impl Simulation {
         self.stepper.evals()
     }
 
-    /// Current simulated time.
+    /// Current simulated time (exact multiples of sample_dt at the samples).
     pub fn time(&self) -> f64 {
-        self.step as f64 * self.dt
+        let k = self.step / self.steps_per_sample;
+        let m = self.step % self.steps_per_sample;
+        k as f64 * self.scene.spec.run.sample_dt + m as f64 * self.dt
     }
 
     fn sample(&mut self) -> Result<(), RhsError> {
@@ -176,7 +178,7 @@ impl Simulation {
                 return self.fail(e);
             }
             self.step += 1;
-            if self.step % self.steps_per_sample == 0 || self.step == self.total_steps {
+            if self.step.is_multiple_of(self.steps_per_sample) || self.step == self.total_steps {
                 if let Err(e) = self.sample() {
                     return self.fail(e);
                 }

@@ -35,7 +35,12 @@ fn stiff_flat_sheet_settles_broadside_like_a_rigid_body() {
     let last = samples.last().unwrap();
     let before = &samples[samples.len() - 6];
     assert!((last.t - before.t - 0.5).abs() < 1e-9);
-    assert!((last.v_sed - before.v_sed).abs() < 1e-7 * last.v_sed, "not steady: {} vs {}", before.v_sed, last.v_sed);
+    assert!(
+        (last.v_sed - before.v_sed).abs() < 1e-7 * last.v_sed,
+        "not steady: {} vs {}",
+        before.v_sed,
+        last.v_sed
+    );
     assert!(last.b < 1e-3, "did not stay flat: B = {}", last.b);
     // the 1e-4 random perturbation makes a sheet drift by about 3e-6 of its fall
     let fall = dot(sheet_core::vec3::sub(last.com, samples[0].com), sim.scene().g_hat);

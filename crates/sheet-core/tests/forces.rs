@@ -242,7 +242,8 @@ fn bending_onto_a_cylinder_about_a_side() {
     for n in [9, 25] {
         let mesh = Mesh::square(n).unwrap();
         let c = 0.02;
-        let x: Vec<V3> = mesh.rest.iter().map(|p| [(c * p[0]).sin() / c, p[1], (1.0 - (c * p[0]).cos()) / c]).collect();
+        let x: Vec<V3> =
+            mesh.rest.iter().map(|p| [(c * p[0]).sin() / c, p[1], (1.0 - (c * p[0]).cos()) / c]).collect();
         let b = Bending::new(&mesh, 1.0);
         let ratio = b.energy(&x) / (0.5 * c * c * 4.0);
         let want = (n - 2) as f64 / (n - 1) as f64;

@@ -74,7 +74,12 @@ fn small_argument_series_match_the_closed_forms() {
         let q_closed = (erf / s - 2.0 * e / PI.sqrt()) / (s * s);
         let qt_closed = (4.0 * e / PI.sqrt() - 3.0 * q_closed) / (s * s);
         assert!((q(s) - q_closed).abs() < 1e-14 * q_closed.abs(), "q({s})");
-        assert!((q_tilde(s) - qt_closed).abs() < 1e-12 * qt_closed.abs(), "q~({s}) {} vs {}", q_tilde(s), qt_closed);
+        assert!(
+            (q_tilde(s) - qt_closed).abs() < 1e-12 * qt_closed.abs(),
+            "q~({s}) {} vs {}",
+            q_tilde(s),
+            qt_closed
+        );
     }
     assert!((q(0.0) - 4.0 / (3.0 * PI.sqrt())).abs() < 1e-15);
     assert!((q_tilde(0.0) + 8.0 / (5.0 * PI.sqrt())).abs() < 1e-15);
@@ -143,7 +148,11 @@ fn kernels_are_divergence_free() {
             let x = [x0[0] + 0.5 * g.symmetric(), uniform(&mut g, 0.01, 1.0), x0[2] + 0.5 * g.symmetric()];
             let f = rand_v3(&mut g, 1.0);
             let (div, scale) = divergence(&kernel, x, x0, f);
-            assert!(div.abs() < 1e-7 * scale.max(1e-3), "{}: div = {div:e} (gradient scale {scale:e})", kernel.name());
+            assert!(
+                div.abs() < 1e-7 * scale.max(1e-3),
+                "{}: div = {div:e} (gradient scale {scale:e})",
+                kernel.name()
+            );
         }
     }
 }

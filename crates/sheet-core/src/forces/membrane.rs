@@ -102,29 +102,47 @@ impl ForceTerm for Membrane {
             let m00 = s.c11 * inv_det2;
             let m01 = -s.c01 * inv_det2;
             let m11 = s.c00 * inv_det2;
-            let p0 = scale(g, sub(s.f0, [
-                s.f0[0] * m00 + s.f1[0] * m01,
-                s.f0[1] * m00 + s.f1[1] * m01,
-                s.f0[2] * m00 + s.f1[2] * m01,
-            ]));
-            let p1 = scale(g, sub(s.f1, [
-                s.f0[0] * m01 + s.f1[0] * m11,
-                s.f0[1] * m01 + s.f1[1] * m11,
-                s.f0[2] * m01 + s.f1[2] * m11,
-            ]));
+            let p0 = scale(
+                g,
+                sub(
+                    s.f0,
+                    [
+                        s.f0[0] * m00 + s.f1[0] * m01,
+                        s.f0[1] * m00 + s.f1[1] * m01,
+                        s.f0[2] * m00 + s.f1[2] * m01,
+                    ],
+                ),
+            );
+            let p1 = scale(
+                g,
+                sub(
+                    s.f1,
+                    [
+                        s.f0[0] * m01 + s.f1[0] * m11,
+                        s.f0[1] * m01 + s.f1[1] * m11,
+                        s.f0[2] * m01 + s.f1[2] * m11,
+                    ],
+                ),
+            );
             // [f2, f3] = -A0 P D0^-T
             let a0 = self.area0[k];
             let di = self.dinv[k];
-            let f2 = scale(-a0, [
-                p0[0] * di[0][0] + p1[0] * di[0][1],
-                p0[1] * di[0][0] + p1[1] * di[0][1],
-                p0[2] * di[0][0] + p1[2] * di[0][1],
-            ]);
-            let f3 = scale(-a0, [
-                p0[0] * di[1][0] + p1[0] * di[1][1],
-                p0[1] * di[1][0] + p1[1] * di[1][1],
-                p0[2] * di[1][0] + p1[2] * di[1][1],
-            ]);
+            let f2 = scale(
+                -a0,
+                [
+                    p0[0] * di[0][0] + p1[0] * di[0][1],
+                    p0[1] * di[0][0] + p1[1] * di[0][1],
+                    p0[2] * di[0][0] + p1[2] * di[0][1],
+                ],
+            );
+            let f3 = scale(
+                -a0,
+                [
+                    p0[0] * di[1][0] + p1[0] * di[1][1],
+                    p0[1] * di[1][0] + p1[1] * di[1][1],
+                    p0[2] * di[1][0] + p1[2] * di[1][1],
+                ],
+            );
             let t = self.triangles[k];
             sub_from(&mut f[t[0]], f2);
             sub_from(&mut f[t[0]], f3);

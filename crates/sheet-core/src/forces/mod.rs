@@ -7,10 +7,10 @@ mod gravity;
 mod membrane;
 mod repulsion;
 
+pub use bending::wrinkling;
 pub use bending::Bending;
 pub use gravity::Gravity;
 pub use membrane::Membrane;
-pub use bending::wrinkling;
 pub use repulsion::{SelfRepulsion, WallRepulsion};
 
 use crate::error::RhsError;

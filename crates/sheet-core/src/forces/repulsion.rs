@@ -82,14 +82,9 @@ impl SelfRepulsion {
 /// cells of size `radius`.
 fn close_pairs(x: &[V3], radius: f64, ring3: &[Vec<usize>]) -> Vec<(u32, u32)> {
     let cell = |p: V3| -> [i64; 3] {
-        [
-            (p[0] / radius).floor() as i64,
-            (p[1] / radius).floor() as i64,
-            (p[2] / radius).floor() as i64,
-        ]
+        [(p[0] / radius).floor() as i64, (p[1] / radius).floor() as i64, (p[2] / radius).floor() as i64]
     };
-    let mut order: Vec<([i64; 3], u32)> =
-        x.iter().enumerate().map(|(i, p)| (cell(*p), i as u32)).collect();
+    let mut order: Vec<([i64; 3], u32)> = x.iter().enumerate().map(|(i, p)| (cell(*p), i as u32)).collect();
     order.sort_unstable();
     let r2max = radius * radius;
     let mut pairs = Vec::new();

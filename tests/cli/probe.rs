@@ -1,0 +1,58 @@
+//! `settle probe`: kernel values through the CLI, and refusals of bad requests.
+
+use super::{settle, stderr};
+use std::f64::consts::PI;
+
+fn velocities(req: &str) -> Vec<[f64; 3]> {
+    let o = settle(&["probe"], Some(req));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    serde_json::from_value(v["velocities"].clone()).unwrap()
+}
+
+#[test]
+fn stokeslet_at_the_source_is_the_self_mobility() {
+    let v = velocities(
+        r#"{"kernel": "stokeslet", "kappa": 26.21, "eta": 2.0,
+        "sources": [{"x": [0.1, 0.2, 0.3], "f": [1.0, 0.0, 0.0]}], "targets": [[0.1, 0.2, 0.3], [5.1, 0.2, 0.3]]}"#,
+    );
+    let mu0 = 26.21 / (2.0 * PI.powf(1.5) * 2.0);
+    assert!((v[0][0] - mu0).abs() < 1e-14 * mu0 && v[0][1] == 0.0 && v[0][2] == 0.0);
+    // far away along the force: the Oseen tensor, 2/(8 pi eta r)
+    let want = 2.0 / (8.0 * PI * 2.0 * 5.0);
+    assert!((v[1][0] - want).abs() < 1e-14 * want, "{} vs {want}", v[1][0]);
+}
+
+#[test]
+fn blakelet_vanishes_on_the_wall_and_defaults_eta() {
+    let v = velocities(
+        r#"{"kernel": "blakelet", "kappa": 12.0,
+        "sources": [{"x": [0.0, 0.2, 0.0], "f": [1.0, -0.5, 0.3]}, {"x": [0.3, 0.0, 0.1], "f": [1.0, 1.0, 1.0]}],
+        "targets": [[0.1, 0.0, 0.05], [0.4, 0.0, -0.3], [0.0, 0.2, 0.0]]}"#,
+    );
+    for u in &v[..2] {
+        assert!(u.iter().all(|c| c.abs() < 1e-14), "{u:?}");
+    }
+    assert!(v[2][0] > 0.0 && v[2][1] < 0.0);
+}
+
+#[test]
+fn bad_requests_are_refused() {
+    for (req, needle) in [
+        (r#"{"kernel": "oseen", "kappa": 1, "sources": [], "targets": []}"#, "oseen"),
+        (r#"{"kernel": "stokeslet", "kappa": -1, "sources": [], "targets": []}"#, "kappa"),
+        (
+            r#"{"kernel": "blakelet", "kappa": 1, "sources": [{"x": [0, -0.1, 0], "f": [1, 0, 0]}], "targets": []}"#,
+            "sources[0]",
+        ),
+        (r#"{"kernel": "stokeslet", "kappa": 1, "sources": [], "targets": [], "extra": 1}"#, "extra"),
+        (
+            r#"{"kernel": "stokeslet", "kappa": 1, "sources": [{"x": [0, 0], "f": [1, 0, 0]}], "targets": []}"#,
+            "line 1",
+        ),
+    ] {
+        let o = settle(&["probe"], Some(req));
+        assert_eq!(o.status.code(), Some(1), "accepted {req}");
+        assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
+    }
+}
