@@ -2,6 +2,7 @@
 //! flow. This file parses the command line and dispatches; each command lives in its own
 //! module and is a thin layer over the library crates.
 
+mod bench;
 mod probe;
 mod progress;
 mod rigid;
@@ -35,6 +36,8 @@ enum Command {
     Probe(probe::Args),
     /// Rigid-body settling velocity of a scene's initial sheet (dense mobility solve).
     Rigid(rigid::Args),
+    /// Benchmarks measured against baselines in the same run.
+    Bench(bench::Args),
 }
 
 fn run() -> Result<ExitCode> {
@@ -47,6 +50,7 @@ fn run() -> Result<ExitCode> {
         Command::Simulate(a) => simulate::run(a),
         Command::Probe(a) => probe::run(a),
         Command::Rigid(a) => rigid::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }
 

@@ -9,6 +9,13 @@
 
 use rayon::prelude::*;
 
+mod engine;
+pub mod fast;
+mod pool;
+pub mod vmath;
+
+pub use engine::FastVelocity;
+
 use crate::vec3::{add, dot, scale, sub, V3};
 
 const PI: f64 = std::f64::consts::PI;

@@ -1,0 +1,82 @@
+//! The fast velocity engine against the reference direct summation: equal within 1e-13
+//! relative on deformed, folded and near-wall sheets; bit-identical whatever the thread
+//! count and whenever its neighbour list was rebuilt.
+
+mod common;
+
+use common::{rand_v3, rng};
+use sheet_core::kernels::{FastVelocity, Kernel};
+use sheet_core::mesh::Mesh;
+use sheet_core::vec3::{add, norm, sub, V3};
+
+fn sheet(n: usize, seed: u64, lift: f64, tilt: f64) -> Vec<V3> {
+    let mesh = Mesh::square(n).unwrap();
+    let mut g = rng(seed);
+    mesh.rest
+        .iter()
+        .map(|p| {
+            let bend = 0.25 * (1.4 * p[0]).sin() * (0.8 * p[1]).cos();
+            add([p[0], lift + tilt * (p[0] + 1.0) + bend.abs(), p[1]], rand_v3(&mut g, 0.01))
+        })
+        .collect()
+}
+
+fn forces(len: usize, seed: u64) -> Vec<V3> {
+    let mut g = rng(seed);
+    (0..len).map(|_| add([0.006, 0.0, 0.0], rand_v3(&mut g, 0.01))).collect()
+}
+
+fn compare(kernel: Kernel, x: &[V3], f: &[V3]) -> f64 {
+    let mut want = vec![[0.0; 3]; x.len()];
+    kernel.velocities(x, f, x, &mut want);
+    let mut got = vec![[0.0; 3]; x.len()];
+    FastVelocity::new(kernel, x.len(), 2).velocities(x, f, &mut got);
+    let scale = want.iter().map(|v| norm(*v)).fold(0.0, f64::max);
+    got.iter().zip(&want).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max) / scale
+}
+
+#[test]
+fn fast_free_space_matches_the_reference() {
+    for (n, seed) in [(13, 1), (25, 2), (9, 3)] {
+        let x = sheet(n, seed, 0.0, 0.3);
+        let kappa = 2.1842 * (n - 1) as f64 / 2.0;
+        let err = compare(Kernel::Stokeslet { kappa, eta: 1.0 }, &x, &forces(x.len(), seed));
+        assert!(err < 1e-13, "n = {n}: relative difference {err:e}");
+    }
+}
+
+#[test]
+fn fast_blakelet_matches_the_reference_near_and_far_from_the_wall() {
+    // lift: lowest nodes at 0.02 (kappa h ~ 0.5: the scalar path), 0.1 (depositing),
+    // 0.5 and 5 (far); tilted so that one edge is much nearer than the other
+    for (lift, tilt) in [(0.02, 0.2), (0.1, 0.0), (0.5, 0.5), (5.0, 0.0)] {
+        let x = sheet(13, 7, lift, tilt);
+        let kappa = 2.1842 * 6.0;
+        let err = compare(Kernel::Blakelet { kappa, eta: 1.3 }, &x, &forces(x.len(), 9));
+        assert!(err < 1e-13, "lift {lift}: relative difference {err:e}");
+    }
+}
+
+#[test]
+fn fast_results_do_not_depend_on_threads_or_list_rebuilds() {
+    for kernel in [Kernel::Stokeslet { kappa: 13.1, eta: 1.0 }, Kernel::Blakelet { kappa: 13.1, eta: 1.0 }] {
+        let mut kept = FastVelocity::new(kernel, 169, 2);
+        let mut x = sheet(13, 5, 0.3, 0.1);
+        let f = forces(x.len(), 4);
+        let mut g = rng(12);
+        for step in 0..40 {
+            for p in x.iter_mut() {
+                *p = add(*p, rand_v3(&mut g, 0.008));
+                p[0] += 0.01;
+            }
+            let mut a = vec![[0.0; 3]; x.len()];
+            kept.velocities(&x, &f, &mut a);
+            for threads in [1, 3] {
+                let mut b = vec![[0.0; 3]; x.len()];
+                FastVelocity::new(kernel, x.len(), threads).velocities(&x, &f, &mut b);
+                assert_eq!(a, b, "{} step {step}, {threads} threads", kernel.name());
+            }
+        }
+        assert!(kept.rebuilds() > 1 && kept.rebuilds() < 40, "{} rebuilds", kept.rebuilds());
+    }
+}
