@@ -19,7 +19,7 @@ fn main() {
             far_range(fl, &soa, 0, nn, 1.0, &mut out);
         }
         println!("{fl:?} far 1 thread: {:.3} ms", t.elapsed().as_secs_f64() / 200.0 * 1e3);
-        let rad = 1.25 * 6.5 / kappa;
+        let rad = 1.1 * 6.5 / kappa;
         let (mut ti, mut sj) = (vec![], vec![]);
         for i in 0..nn {
             for j in 0..nn {

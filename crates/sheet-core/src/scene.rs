@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{RhsError, SceneError};
 use crate::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
 use crate::integrate::{Method, Rhs};
-use crate::kernels::Kernel;
+use crate::kernels::{FastVelocity, Kernel};
 use crate::mesh::Mesh;
 use crate::rng::SplitMix64;
 use crate::vec3::{add, cross, norm, scale, V3};
@@ -120,6 +120,18 @@ pub enum StepRule {
     Stable,
 }
 
+/// Which implementation of the velocity sums to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum KernelImpl {
+    /// Singular far field over all pairs plus regularized near corrections (kernels::fast),
+    /// equal to the reference within 1e-13 relative.
+    #[default]
+    Fast,
+    /// The straightforward direct summation of the regularized kernels.
+    Reference,
+}
+
 /// Run control.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -132,6 +144,8 @@ pub struct RunSpec {
     pub integrator: Method,
     /// Step size: `"paper"` (default), `"stable"`, or a number.
     pub dt: StepSize,
+    /// Velocity-sum implementation: `"fast"` (default) or `"reference"`.
+    pub kernels: KernelImpl,
 }
 
 impl Default for RunSpec {
@@ -141,6 +155,7 @@ impl Default for RunSpec {
             sample_dt: 0.5,
             integrator: Method::Euler,
             dt: StepSize::Rule(StepRule::Paper),
+            kernels: KernelImpl::Fast,
         }
     }
 }
@@ -287,6 +302,8 @@ pub struct Scene {
     pub kernel: Kernel,
     /// The force terms.
     pub terms: Terms,
+    /// The fast engine, when the scene uses it.
+    fast: Option<FastVelocity>,
     /// Initial node positions.
     pub initial: Vec<V3>,
     forces: Vec<V3>,
@@ -353,7 +370,10 @@ impl Scene {
             wall_repulsion: spec.wall.as_ref().map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
         };
         let nn = mesh.nodes();
+        let fast = (spec.run.kernels == KernelImpl::Fast)
+            .then(|| FastVelocity::new(kernel, nn, rayon::current_num_threads()));
         Ok(Scene {
+            fast,
             spec,
             mesh,
             g_hat,
@@ -424,7 +444,10 @@ impl Scene {
             if let Some(node) = forces.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
                 return Err(RhsError::NonFinite { what: "force", node });
             }
-            self.kernel.velocities(x, &forces, x, out);
+            match &mut self.fast {
+                Some(engine) => engine.velocities(x, &forces, out),
+                None => self.kernel.velocities(x, &forces, x, out),
+            }
             if let Some(node) = out.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
                 return Err(RhsError::NonFinite { what: "velocity", node });
             }

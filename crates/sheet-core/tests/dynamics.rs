@@ -166,7 +166,8 @@ fn sheet_beside_a_wall_runs_and_reports_wall_observables() {
 
 #[test]
 fn bad_scenes_are_refused_naming_key_and_value() {
-    let cases: Vec<(Box<dyn Fn(&mut SceneSpec)>, &str)> = vec![
+    type Edit = Box<dyn Fn(&mut SceneSpec)>;
+    let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|s| s.sheet.e_g = 0.0), "sheet.e_g"),
         (Box::new(|s| s.sheet.e_g = f64::NAN), "sheet.e_g"),
         (Box::new(|s| s.sheet.ca = -0.01), "sheet.ca"),

@@ -68,8 +68,8 @@ fn stokeslet_self_term_is_finite_and_isotropic() {
 fn small_argument_series_match_the_closed_forms() {
     // The series (s < 1) and the closed forms (s >= 1) meet continuously, and the series
     // agree with the closed forms wherever those are still accurate.
-    for s in [0.5, 0.7, 0.9, 0.999_999] {
-        let e = (-s * s as f64).exp();
+    for s in [0.5f64, 0.7, 0.9, 0.999_999] {
+        let e = (-s * s).exp();
         let erf = libm_erf(s);
         let q_closed = (erf / s - 2.0 * e / PI.sqrt()) / (s * s);
         let qt_closed = (4.0 * e / PI.sqrt() - 3.0 * q_closed) / (s * s);

@@ -11,7 +11,7 @@ use super::Kernel;
 use crate::vec3::{add_to, dot, scale, sub, V3};
 
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
-const SKIN: f64 = 0.25;
+const SKIN: f64 = 0.1;
 
 struct Shared {
     flavour: Flavour,
@@ -62,12 +62,12 @@ impl Shared {
                 scratch.du[p] = near_scalar(self.flavour, self.kappa, self.eta, &self.soa, i, j);
             }
         }
+        // Pairs beyond the cutoff hold +0.0, and adding +0.0 to a sum that starts at +0.0
+        // is exact (such a sum is never -0.0), so they need no test here.
         for i in a..b {
             let mut acc = [0.0; 3];
-            for p in self.offsets[i] as usize..self.offsets[i + 1] as usize {
-                if scratch.kind[p - p0] != PAIR_ZERO {
-                    add_to(&mut acc, scratch.du[p - p0]);
-                }
+            for d in &scratch.du[self.offsets[i] as usize - p0..self.offsets[i + 1] as usize - p0] {
+                add_to(&mut acc, *d);
             }
             add_to(&mut out[i - a], acc);
         }

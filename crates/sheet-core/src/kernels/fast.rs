@@ -20,7 +20,10 @@ use super::{blakelet, stokeslet};
 use crate::vec3::V3;
 
 /// Targets per lane group of the far pass.
-pub const LANES: usize = 8;
+pub const LANES: usize = 16;
+/// Pairs per group of the near pass: several independent 8-wide chains, so that the long
+/// dependency chains of exp and erfcx overlap.
+pub const NEAR_LANES: usize = 32;
 /// kappa rho beyond which the regularization changes nothing in double precision.
 pub const CUTOFF: f64 = 6.5;
 
@@ -94,10 +97,10 @@ impl Soa {
 #[allow(clippy::too_many_arguments)]
 fn oseen_pair(tx: f64, ty: f64, tz: f64, sx: f64, sy: f64, sz: f64, fx: f64, fy: f64, fz: f64) -> [f64; 3] {
     let (rx, ry, rz) = (tx - sx, ty - sy, tz - sz);
-    let r2 = rx * rx + ry * ry + rz * rz;
+    let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
     let inv = if r2 > 0.0 { rsqrt(r2) } else { 0.0 };
-    let c = (rx * fx + ry * fy + rz * fz) * (inv * inv * inv);
-    [fx * inv + rx * c, fy * inv + ry * c, fz * inv + rz * c]
+    let c = rz.mul_add(fz, ry.mul_add(fy, rx * fx)) * (inv * inv * inv);
+    [fx.mul_add(inv, rx * c), fy.mul_add(inv, ry * c), fz.mul_add(inv, rz * c)]
 }
 
 /// 8 pi eta times Blake's singular velocity at t from force f at s (wall y = 0), with the
@@ -108,19 +111,23 @@ fn oseen_pair(tx: f64, ty: f64, tz: f64, sx: f64, sy: f64, sz: f64, fx: f64, fy:
 fn blake_pair(tx: f64, ty: f64, tz: f64, sx: f64, sy: f64, sz: f64, fx: f64, fy: f64, fz: f64) -> [f64; 3] {
     let d = oseen_pair(tx, ty, tz, sx, sy, sz, fx, fy, fz);
     let (rx, by, rz) = (tx - sx, ty + sy, tz - sz);
-    let big2 = rx * rx + by * by + rz * rz;
+    let big2 = rz.mul_add(rz, by.mul_add(by, rx * rx));
     let ir = if big2 > 0.0 { rsqrt(big2) } else { 0.0 };
-    let ir3 = ir * ir * ir;
-    let ir5 = ir3 * ir * ir;
+    let ir2 = ir * ir;
+    let ir3 = ir2 * ir;
     let g = 2.0 * sy;
-    let rf = rx * fx + by * fy + rz * fz;
-    let rmf = rx * fx - by * fy + rz * fz;
-    let c = -rf * ir3 + 3.0 * g * ty * ir5 * rmf + g * fy * ir3;
-    let m = g * ty * ir3;
+    let rxz = rz.mul_add(fz, rx * fx);
+    let rf = by.mul_add(fy, rxz);
+    let rmf = (-by).mul_add(fy, rxz);
+    let gir3 = g * ir3;
+    // c = -rf/R^3 + 3 g t_y rmf/R^5 + g f_y/R^3
+    let c = ir3.mul_add(g.mul_add(fy, -rf), gir3 * (3.0 * ty * rmf * ir2));
+    let a = ir + ty * gir3; // coefficient of f_x and f_z
+    let b = ir - ty * gir3; // coefficient of f_y
     [
-        d[0] - ir * fx - m * fx + c * rx,
-        d[1] - ir * fy + m * fy + c * by + g * ir3 * rmf,
-        d[2] - ir * fz - m * fz + c * rz,
+        c.mul_add(rx, (-a).mul_add(fx, d[0])),
+        c.mul_add(by, (-b).mul_add(fy, gir3.mul_add(rmf, d[1]))),
+        c.mul_add(rz, (-a).mul_add(fz, d[2])),
     ]
 }
 
@@ -149,10 +156,13 @@ pub fn far_range(flavour: Flavour, s: &Soa, a: usize, b: usize, k: f64, out: &mu
             Flavour::Free => {
                 for j in 0..n {
                     for l in 0..LANES {
-                        let v = oseen_pair(tx[l], ty[l], tz[l], sx[j], sy[j], sz[j], fx[j], fy[j], fz[j]);
-                        ux[l] += v[0];
-                        uy[l] += v[1];
-                        uz[l] += v[2];
+                        let (rx, ry, rz) = (tx[l] - sx[j], ty[l] - sy[j], tz[l] - sz[j]);
+                        let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
+                        let inv = if r2 > 0.0 { rsqrt(r2) } else { 0.0 };
+                        let c = rz.mul_add(fz[j], ry.mul_add(fy[j], rx * fx[j])) * (inv * inv * inv);
+                        ux[l] = rx.mul_add(c, fx[j].mul_add(inv, ux[l]));
+                        uy[l] = ry.mul_add(c, fy[j].mul_add(inv, uy[l]));
+                        uz[l] = rz.mul_add(c, fz[j].mul_add(inv, uz[l]));
                     }
                 }
             }
@@ -200,8 +210,9 @@ fn delta_radial(inv: f64, s: f64) -> (f64, f64, f64) {
 fn classify(kappa: f64, r2: f64) -> (f64, f64, bool, bool) {
     let inv = rsqrt(r2);
     let s = kappa * (r2 * inv);
-    let regular = r2 > 0.0 && s >= 1.0 && s < CUTOFF;
-    let small = !(r2 > 0.0 && s >= 1.0);
+    let regular = r2 > 0.0 && (1.0..CUTOFF).contains(&s);
+    // r2 == 0 (a node's own term) is handled by the caller; NaN counts as small
+    let small = !(r2 == 0.0 || s >= 1.0);
     let sc = if regular { s } else { 1.0 };
     let invc = if regular { inv } else { kappa };
     (sc, invc, regular, small)
@@ -211,11 +222,13 @@ fn classify(kappa: f64, r2: f64) -> (f64, f64, bool, bool) {
 #[derive(Clone, Copy)]
 struct NearConst {
     kappa: f64,
-    eta: f64,
+    inv_eta: f64,
     k: f64,
     k3: f64,
-    pi32: f64,
+    inv_pi32: f64,
 }
+
+const INV_4PI: f64 = 1.0 / (4.0 * PI);
 
 /// (T - S) F of the direct (free-space) part, 1 <= kappa r < 6.5; flags (regular, small).
 #[inline(always)]
@@ -223,9 +236,13 @@ fn near_free_lane(c: NearConst, r: V3, f: V3) -> (V3, bool, bool) {
     let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
     let (sc, inv, regular, small) = classify(c.kappa, r2);
     let (da, dc, _) = delta_radial(inv, sc);
+    // the node's own term: G(0) = A(0) I / (8 pi eta), A(0) = 4 kappa / sqrt(pi)
+    let own = r2 == 0.0;
+    let da = if own { 2.0 * TWO_OVER_SQRT_PI * c.kappa } else { da };
+    let dc = if own { 0.0 } else { dc };
     let rfd = (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]) * dc;
     let u = [c.k * (da * f[0] + rfd * r[0]), c.k * (da * f[1] + rfd * r[1]), c.k * (da * f[2] + rfd * r[2])];
-    (if regular { u } else { [0.0; 3] }, regular, small)
+    (if regular || own { u } else { [0.0; 3] }, regular || own, small)
 }
 
 /// (T - S) F of the image part at R = (r_x, t_y + h, r_z) for a source at height h.
@@ -239,15 +256,15 @@ fn near_image_lane(c: NearConst, big: V3, h: f64, f: V3) -> (V3, bool, bool) {
     let k3e = c.k3 * e;
     let da1 = -dc - 2.0 * TWO_OVER_SQRT_PI * k3e;
     let dc1 = 2.0 * TWO_OVER_SQRT_PI * k3e * inv2 - 3.0 * dc * inv2;
-    let dp1 = dc / (4.0 * PI) - k3e / c.pi32;
-    let dp2 = dc1 / (4.0 * PI);
-    let w = k3e / c.pi32;
+    let dp1 = dc * INV_4PI - k3e * c.inv_pi32;
+    let dp2 = dc1 * INV_4PI;
+    let w = k3e * c.inv_pi32;
     let (fx, fy, fz) = (f[0], f[1], f[2]);
     let (mfx, mfy, mfz) = (fx, -fy, fz);
     let bf = rx * fx + by * fy + rz * fz;
     let bmf = rx * mfx + by * mfy + rz * mfz;
-    let hp = h * h / c.eta;
-    let hw = h * w / c.eta;
+    let hp = h * h * c.inv_eta;
+    let hw = h * w * c.inv_eta;
     let g = -2.0 * h * c.k;
     let k = c.k;
     let u = [
@@ -281,17 +298,22 @@ pub fn near_vector(
     du: &mut [V3],
     kind: &mut [u8],
 ) {
-    let c =
-        NearConst { kappa, eta, k: 1.0 / (8.0 * PI * eta), k3: kappa * kappa * kappa, pi32: PI * PI.sqrt() };
+    let c = NearConst {
+        kappa,
+        inv_eta: 1.0 / eta,
+        k: 1.0 / (8.0 * PI * eta),
+        k3: kappa * kappa * kappa,
+        inv_pi32: 1.0 / (PI * PI.sqrt()),
+    };
     let len = ti.len();
     let mut p0 = 0;
     while p0 < len {
-        let m = LANES.min(len - p0);
-        let mut r = [[0.0; 3]; LANES];
-        let mut big = [[0.0; 3]; LANES];
-        let mut h = [0.0; LANES];
-        let mut f = [[0.0; 3]; LANES];
-        for l in 0..LANES {
+        let m = NEAR_LANES.min(len - p0);
+        let mut r = [[0.0; 3]; NEAR_LANES];
+        let mut big = [[0.0; 3]; NEAR_LANES];
+        let mut h = [0.0; NEAR_LANES];
+        let mut f = [[0.0; 3]; NEAR_LANES];
+        for l in 0..NEAR_LANES {
             let p = p0 + l.min(m - 1);
             let (i, j) = (ti[p] as usize, sj[p] as usize);
             r[l] = [s.x[i] - s.x[j], s.y[i] - s.y[j], s.z[i] - s.z[j]];
@@ -299,17 +321,17 @@ pub fn near_vector(
             h[l] = s.y[j];
             f[l] = [s.fx[j], s.fy[j], s.fz[j]];
         }
-        let mut u = [[0.0; 3]; LANES];
-        let mut act = [false; LANES];
-        let mut sml = [false; LANES];
-        for l in 0..LANES {
+        let mut u = [[0.0; 3]; NEAR_LANES];
+        let mut act = [false; NEAR_LANES];
+        let mut sml = [false; NEAR_LANES];
+        for l in 0..NEAR_LANES {
             let (v, reg, small) = near_free_lane(c, r[l], f[l]);
             u[l] = v;
             act[l] = reg;
             sml[l] = small;
         }
         if flavour == Flavour::Wall {
-            for l in 0..LANES {
+            for l in 0..NEAR_LANES {
                 let (v, reg, small) = near_image_lane(c, big[l], h[l], f[l]);
                 u[l] = [u[l][0] + v[0], u[l][1] + v[1], u[l][2] + v[2]];
                 act[l] |= reg;
@@ -326,7 +348,7 @@ pub fn near_vector(
                 PAIR_ZERO
             };
         }
-        p0 += LANES;
+        p0 += NEAR_LANES;
     }
 }
 

@@ -7,8 +7,8 @@
 const MAGIC: f64 = 6_755_399_441_055_744.0;
 const LOG2E: f64 = std::f64::consts::LOG2_E;
 /// ln 2 split so that k * LN2_HI is exact for |k| < 2^20 (fdlibm's split).
-const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 
 /// exp(y) for y in [-700, 0] (callers clamp): range reduction y = k ln2 + r with
 /// |r| <= ln2/2, a degree-13 Taylor polynomial for exp(r) (truncation < 5e-18), and 2^k
@@ -18,64 +18,69 @@ pub fn exp_neg(y: f64) -> f64 {
     let kb = y * LOG2E + MAGIC;
     let kf = kb - MAGIC;
     let k = (kb.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64);
-    let r = (y - kf * LN2_HI) - kf * LN2_LO;
-    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
-    p = p * r + 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    let r = (-kf).mul_add(LN2_LO, (-kf).mul_add(LN2_HI, y));
+    const TAYLOR: [f64; 14] = [
+        1.0,
+        1.0,
+        0.5,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let mut p = TAYLOR[13];
+    for c in TAYLOR[..13].iter().rev() {
+        p = p.mul_add(r, *c);
+    }
     let scale = f64::from_bits((k.wrapping_add(1023) as u64) << 52);
     p * scale
 }
 
-/// 1/sqrt(x) for x > 0 (garbage for x <= 0: callers mask), from the classic bit-level
-/// initial guess (relative error < 3.5e-2) and four Newton steps (error 3.5e-2 -> 1.8e-3
-/// -> 4.9e-6 -> 3.6e-11 -> rounding), with additions and multiplications only, so every
-/// instruction set gives the same bits; IEEE sqrt and division throttle a vector loop to
-/// a quarter of its multiply rate.
+/// 1/sqrt(x) for x in [1e-300, 1e300] (garbage for x <= 0: callers mask): the classic
+/// bit-level guess (relative error < 3.5e-2) and four Newton steps (-> 1.8e-3 -> 4.9e-6 ->
+/// 3.6e-11 -> rounding), the last in correction form. Written with fused multiply-adds:
+/// an FMA is correctly rounded by definition, so a machine without the instruction (which
+/// then takes libm's software fma) still gets the same bits; IEEE sqrt and division would
+/// throttle a vector loop to a quarter of its multiply rate.
 #[inline(always)]
 pub fn rsqrt(x: f64) -> f64 {
     let i = 0x5fe6_eb50_c7b5_37a9u64.wrapping_sub(x.to_bits() >> 1);
     let mut y = f64::from_bits(i);
     let hx = 0.5 * x;
-    y = y * (1.5 - hx * y * y);
-    y = y * (1.5 - hx * y * y);
-    y = y * (1.5 - hx * y * y);
-    // last step in correction form, which rounds better
-    let h = 0.5 - hx * y * y;
-    y + y * h
+    y *= (-hx * y).mul_add(y, 1.5);
+    y *= (-hx * y).mul_add(y, 1.5);
+    y *= (-hx * y).mul_add(y, 1.5);
+    let h = (-hx * y).mul_add(y, 0.5);
+    y.mul_add(h, y)
 }
 
-/// Chebyshev coefficients of erfcx(s)/t, t = 2/(2+s), on s in [1, 6.5] (t in
-/// [4/17, 2/3] mapped onto [-1, 1]); from `scripts/fit_erfcx.py 17` (mpmath, 40 digits):
-/// worst relative error of the evaluation 4.3e-16 on a 4001-point grid.
-const ERFCX_COEF: [f64; 17] = [
-    0.9815315839112004,
-    0.13792899557867813,
-    0.012296163565590374,
-    0.0004251936074261582,
-    -3.743834634574547e-05,
-    -3.5830010470923773e-06,
-    2.1620695347668107e-07,
-    2.7145178904973243e-08,
-    -2.3224803887205417e-09,
-    -1.8676392903563545e-10,
-    3.0810702573377276e-11,
-    4.627349938748872e-13,
-    -3.7552407435674603e-13,
-    1.9814199250295806e-14,
-    3.165426151115316e-15,
-    -5.166176855555798e-16,
-    4.53748759853531e-18,
+/// erfcx(s)/t as a degree-15 polynomial in x, where t = 2/(2+s) on s in [1, 6.5] is mapped
+/// onto x in [-1, 1]; from `scripts/fit_erfcx.py 15` (mpmath, 50 digits, interpolation at
+/// the Chebyshev points): worst relative error 4.3e-16 on a 4001-point grid. Constant first.
+const ERFCX_POLY: [f64; 16] = [
+    0.47843197148304084,
+    0.13663530804921184,
+    0.024895801514364876,
+    0.0017739770866328532,
+    -0.0003102689460808777,
+    -6.044946803306821e-05,
+    7.549061143428764e-06,
+    1.8459576352471087e-06,
+    -3.393959185439068e-07,
+    -4.874807048064136e-08,
+    1.8207123311247165e-08,
+    1.6183571005879985e-10,
+    -8.598541304787452e-10,
+    1.1331774234666924e-10,
+    2.5937371039113798e-11,
+    -8.57565525662926e-12,
 ];
 const T_LO: f64 = 0.23529411764705882;
 const T_HI: f64 = 0.6666666666666666;
@@ -83,17 +88,14 @@ const T_HI: f64 = 0.6666666666666666;
 /// erfcx(s) = exp(s^2) erfc(s) for s in [1, 6.5] (garbage outside: callers mask).
 #[inline(always)]
 pub fn erfcx(s: f64) -> f64 {
+    const SCALE: f64 = 1.0 / (T_HI - T_LO);
     let t = 2.0 / (2.0 + s);
-    let x = (2.0 * t - (T_LO + T_HI)) / (T_HI - T_LO);
-    let x2 = 2.0 * x;
-    let mut b1 = 0.0;
-    let mut b2 = 0.0;
-    for c in ERFCX_COEF[1..].iter().rev() {
-        let b0 = x2 * b1 - b2 + c;
-        b2 = b1;
-        b1 = b0;
+    let x = (2.0 * t - (T_LO + T_HI)) * SCALE;
+    let mut p = ERFCX_POLY[15];
+    for c in ERFCX_POLY[..15].iter().rev() {
+        p = p.mul_add(x, *c);
     }
-    t * (x * b1 - b2 + ERFCX_COEF[0] / 2.0)
+    t * p
 }
 
 #[cfg(test)]
@@ -103,7 +105,7 @@ mod tests {
     #[test]
     fn rsqrt_is_accurate_over_the_whole_range() {
         let mut worst = 0.0f64;
-        let mut x = 1e-300;
+        let mut x: f64 = 1e-300;
         while x < 1e300 {
             for m in [1.0, 1.37, 2.0, 3.99, 7.3] {
                 let v = x * m;

@@ -1,7 +1,7 @@
 //! Shared helpers of the sheet-core integration tests: a seeded generator and small
 //! vector utilities.
 
-#![allow(dead_code)]
+#![allow(dead_code, missing_docs)]
 
 use sheet_core::rng::SplitMix64;
 use sheet_core::vec3::V3;
