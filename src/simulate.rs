@@ -52,7 +52,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         Simulation::new(scene).with_context(|| format!("in scene file {}", args.scene.display()))?;
     let st = sim.stability();
     let mut warnings = Vec::new();
-    if st.dt > st.dt_limit {
+    if st.dt > st.dt_limit && !st.dt.is_nan() {
         warnings.push(format!(
             "dt = {:.3e} exceeds the estimated stability limit {:.3e} of {} for this scene; the run will likely blow up (set run.dt = \"stable\" or a smaller number)",
             st.dt,
@@ -67,7 +67,10 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let label = args.scene.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let mut bar = SimProgress::new(args.progress, t_end, &label);
     let start = Instant::now();
-    let outcome = sim.run(&mut |p| bar.update(p.t, p.t_end));
+    let outcome = sim.run(&mut |_, p| {
+        bar.update(p.t, p.t_end);
+        true
+    });
     let wall = start.elapsed().as_secs_f64();
     bar.finish();
 
@@ -88,6 +91,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             );
             Ok(ExitCode::from(3))
         }
+        Outcome::Stopped => Ok(ExitCode::from(130)),
     }
 }
 
@@ -141,6 +145,7 @@ fn write_outputs(
         "outcome": outcome,
         "steps": sim.steps(),
         "velocity_evaluations": sim.evals(),
+        "adaptive": sim.adaptive_stats(),
         "t_reached": sim.time(),
         "wall_time_s": wall,
         "threads": rayon::current_num_threads(),

@@ -146,6 +146,11 @@ pub struct RunSpec {
     pub dt: StepSize,
     /// Velocity-sum implementation: `"fast"` (default) or `"reference"`.
     pub kernels: KernelImpl,
+    /// Absolute local-error tolerance of the adaptive integrators (in units of a).
+    pub tol: f64,
+    /// Largest adaptive step; default: sample_dt.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub h_max: Option<f64>,
 }
 
 impl Default for RunSpec {
@@ -156,6 +161,8 @@ impl Default for RunSpec {
             integrator: Method::Euler,
             dt: StepSize::Rule(StepRule::Paper),
             kernels: KernelImpl::Fast,
+            tol: 1e-5,
+            h_max: None,
         }
     }
 }
@@ -233,6 +240,10 @@ impl SceneSpec {
         positive("run.sample_dt", self.run.sample_dt)?;
         if let StepSize::Fixed(dt) = self.run.dt {
             positive("run.dt", dt)?;
+        }
+        positive("run.tol", self.run.tol)?;
+        if let Some(h) = self.run.h_max {
+            positive("run.h_max", h)?;
         }
         Ok(())
     }

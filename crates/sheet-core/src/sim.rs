@@ -1,12 +1,16 @@
-//! A run of one scene: fixed-step integration from t = 0 to t_end with observables sampled
-//! every `sample_dt`; numerical trouble ends the run as an outcome with its step and reason.
+//! A run of one scene from t = 0 to t_end, with observables sampled every `sample_dt`
+//! (and at t_end): fixed steps (Euler, RK4) or adaptive ones (RKC, BS23). Numerical
+//! trouble ends the run as an outcome with its step, time and reason, never a panic.
+//! A run can be checkpointed between samples and resumed bit-identically.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{RhsError, SceneError};
-use crate::integrate::{spectral_radius, FixedStep, Rhs};
+use crate::integrate::{
+    spectral_radius, Adaptive, AdaptiveState, AdaptiveStats, FixedStep, IntegrationError, Rhs,
+};
 use crate::observe::{centre_of_mass, Sample};
-use crate::scene::{Scene, StepRule, StepSize};
+use crate::scene::{Scene, StepRule, StepSize, MODEL_VERSION};
 use crate::vec3::V3;
 
 /// How a run ended.
@@ -17,15 +21,18 @@ pub enum Outcome {
     Completed,
     /// Stopped by numerical trouble.
     Failed {
-        /// Step at which the trouble was found.
+        /// Accepted steps before the trouble.
         step: u64,
-        /// Simulated time of that step.
+        /// Simulated time reached.
         t: f64,
-        /// Machine-readable kind: `non_finite`, `wall_penetration`, `degenerate_triangle`, `blow_up`.
+        /// Machine-readable kind: `non_finite`, `wall_penetration`, `degenerate_triangle`,
+        /// `blow_up`, `step_too_small`.
         kind: &'static str,
         /// Human-readable reason.
         reason: String,
     },
+    /// Stopped on request between samples (resumable from its checkpoint).
+    Stopped,
 }
 
 /// The explicit-stability estimate made at the start of a run.
@@ -33,9 +40,9 @@ pub enum Outcome {
 pub struct Stability {
     /// Estimated spectral radius of the Jacobian at t = 0.
     pub spectral_radius: f64,
-    /// Largest stable step of the chosen method for that radius.
+    /// Largest stable fixed step of the chosen method for that radius (infinite for RKC).
     pub dt_limit: f64,
-    /// The step used.
+    /// The fixed step used (NaN for adaptive methods).
     pub dt: f64,
     /// The paper's step for this scene.
     pub dt_paper: f64,
@@ -52,16 +59,40 @@ pub struct Progress {
     pub step: u64,
 }
 
+/// Everything needed to resume a run bit-identically (scratch memory excluded).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Model version that wrote it.
+    pub model_version: u32,
+    /// Samples taken so far (the next sample index).
+    pub samples: u64,
+    /// Simulated time.
+    pub t: f64,
+    /// Accepted steps (fixed-step methods count every step).
+    pub steps: u64,
+    /// Flattened node positions.
+    pub y: Vec<f64>,
+    /// Initial centre of mass (for the drift).
+    pub com0: V3,
+    /// Adaptive integrator state, if adaptive.
+    pub adaptive: Option<AdaptiveState>,
+}
+
+enum Stepper {
+    Fixed { stepper: FixedStep, dt: f64, steps_per_sample: u64 },
+    Adaptive(Box<Adaptive>),
+}
+
 /// A scene being integrated.
 pub struct Simulation {
     scene: Scene,
-    stepper: FixedStep,
+    stepper: Stepper,
     y: Vec<f64>,
     v: Vec<V3>,
-    step: u64,
-    dt: f64,
-    total_steps: u64,
-    steps_per_sample: u64,
+    t: f64,
+    steps: u64,
+    /// Index of the next sample to take (sample k is at min(k sample_dt, t_end)).
+    next_sample: u64,
     com0: V3,
     samples: Vec<Sample>,
     stability: Stability,
@@ -88,31 +119,84 @@ impl Simulation {
             why: format!("the initial state cannot be evaluated: {e}"),
         })?;
         let dt_limit = method.real_stability_bound() / rho;
-        let want = match scene.spec.run.dt {
-            StepSize::Fixed(dt) => dt,
-            StepSize::Rule(StepRule::Paper) => dt_paper,
-            StepSize::Rule(StepRule::Stable) => dt_paper.min(0.9 * dt_limit),
-        };
         let sample_dt = scene.spec.run.sample_dt;
-        let steps_per_sample = ((sample_dt / want) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
-        let dt = sample_dt / steps_per_sample as f64;
-        let total_steps = ((scene.spec.run.t_end / dt) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+        let dim = scene.dim();
+        let (stepper, dt) = match method.fixed() {
+            Some(fixed) => {
+                let want = match scene.spec.run.dt {
+                    StepSize::Fixed(dt) => dt,
+                    StepSize::Rule(StepRule::Paper) => dt_paper,
+                    StepSize::Rule(StepRule::Stable) => dt_paper.min(0.9 * dt_limit),
+                };
+                let steps_per_sample = ((sample_dt / want) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+                let dt = sample_dt / steps_per_sample as f64;
+                (Stepper::Fixed { stepper: FixedStep::new(fixed, dim), dt, steps_per_sample }, dt)
+            }
+            None => {
+                let adaptive = method.adaptive().expect("a method is fixed or adaptive");
+                let h_max = scene.spec.run.h_max.unwrap_or(sample_dt);
+                (
+                    Stepper::Adaptive(Box::new(Adaptive::new(adaptive, scene.spec.run.tol, h_max, dim))),
+                    f64::NAN,
+                )
+            }
+        };
         let com0 = centre_of_mass(&scene.mesh.areas, &scene.initial);
         let n = scene.mesh.nodes();
-        let dim = scene.dim();
         Ok(Simulation {
             scene,
-            stepper: FixedStep::new(method, dim),
+            stepper,
             y,
             v: vec![[0.0; 3]; n],
-            step: 0,
-            dt,
-            total_steps,
-            steps_per_sample,
+            t: 0.0,
+            steps: 0,
+            next_sample: 0,
             com0,
             samples: Vec::new(),
             stability: Stability { spectral_radius: rho, dt_limit, dt, dt_paper },
         })
+    }
+
+    /// Resumes a run of `scene` from `checkpoint`.
+    pub fn resume(scene: Scene, checkpoint: &Checkpoint) -> Result<Simulation, SceneError> {
+        let bad = |why: String| SceneError { key: "checkpoint".into(), value: String::new(), why };
+        if checkpoint.model_version != MODEL_VERSION {
+            return Err(bad(format!(
+                "written by model version {}, this is {MODEL_VERSION}",
+                checkpoint.model_version
+            )));
+        }
+        if checkpoint.y.len() != scene.dim() || !checkpoint.y.iter().all(|v| v.is_finite()) {
+            return Err(bad("state does not fit the scene or is not finite".into()));
+        }
+        let mut sim = Simulation::new(scene)?;
+        match (&mut sim.stepper, &checkpoint.adaptive) {
+            (Stepper::Adaptive(a), Some(state)) => a.restore(state.clone()),
+            (Stepper::Fixed { .. }, None) => {}
+            _ => return Err(bad("integrator kind does not match the scene".into())),
+        }
+        sim.y.copy_from_slice(&checkpoint.y);
+        sim.t = checkpoint.t;
+        sim.steps = checkpoint.steps;
+        sim.next_sample = checkpoint.samples;
+        sim.com0 = checkpoint.com0;
+        Ok(sim)
+    }
+
+    /// The state to resume from (valid between samples, e.g. in the progress callback).
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            model_version: MODEL_VERSION,
+            samples: self.next_sample,
+            t: self.t,
+            steps: self.steps,
+            y: self.y.clone(),
+            com0: self.com0,
+            adaptive: match &self.stepper {
+                Stepper::Adaptive(a) => Some(a.state().clone()),
+                Stepper::Fixed { .. } => None,
+            },
+        }
     }
 
     /// The scene.
@@ -125,9 +209,14 @@ impl Simulation {
         self.y.as_chunks::<3>().0
     }
 
-    /// Samples so far.
+    /// Samples taken by this process (a resumed run starts with none).
     pub fn samples(&self) -> &[Sample] {
         &self.samples
+    }
+
+    /// Index of the next sample (samples already taken, across resumes).
+    pub fn samples_taken(&self) -> u64 {
+        self.next_sample
     }
 
     /// The stability estimate and step used.
@@ -135,54 +224,120 @@ impl Simulation {
         self.stability
     }
 
-    /// Steps taken.
+    /// Accepted steps.
     pub fn steps(&self) -> u64 {
-        self.step
+        self.steps
     }
 
-    /// Velocity evaluations of the integrator (not counting samples and the estimate).
+    /// Velocity evaluations of the integrator (the start-up estimate and samples excluded).
     pub fn evals(&self) -> u64 {
-        self.stepper.evals()
+        match &self.stepper {
+            Stepper::Fixed { stepper, .. } => stepper.evals(),
+            Stepper::Adaptive(a) => a.stats().evals,
+        }
     }
 
-    /// Current simulated time (exact multiples of sample_dt at the samples).
+    /// Counters of the adaptive integrator, if any.
+    pub fn adaptive_stats(&self) -> Option<&AdaptiveStats> {
+        match &self.stepper {
+            Stepper::Adaptive(a) => Some(a.stats()),
+            Stepper::Fixed { .. } => None,
+        }
+    }
+
+    /// Current simulated time.
     pub fn time(&self) -> f64 {
-        let k = self.step / self.steps_per_sample;
-        let m = self.step % self.steps_per_sample;
-        k as f64 * self.scene.spec.run.sample_dt + m as f64 * self.dt
+        self.t
+    }
+
+    fn sample_time(&self, k: u64) -> f64 {
+        let run = &self.scene.spec.run;
+        (k as f64 * run.sample_dt).min(run.t_end)
+    }
+
+    /// Number of samples of a complete run: t = 0, sample_dt, ..., and t_end.
+    pub fn total_samples(&self) -> u64 {
+        let run = &self.scene.spec.run;
+        ((run.t_end / run.sample_dt) * (1.0 - 1e-12)).ceil() as u64 + 1
     }
 
     fn sample(&mut self) -> Result<(), RhsError> {
-        let t = self.time();
         let x: Vec<V3> = self.positions().to_vec();
         self.scene.velocity(&x, &mut self.v)?;
-        self.samples.push(Sample::observe(&self.scene, t, &x, &self.v, self.com0));
+        self.samples.push(Sample::observe(&self.scene, self.t, &x, &self.v, self.com0));
+        self.next_sample += 1;
         Ok(())
     }
 
     fn fail(&self, e: RhsError) -> Outcome {
-        Outcome::Failed { step: self.step, t: self.time(), kind: kind(&e), reason: e.to_string() }
+        Outcome::Failed { step: self.steps, t: self.t, kind: kind(&e), reason: e.to_string() }
     }
 
-    /// Runs to t_end, calling `progress` after every sample.
-    pub fn run(&mut self, progress: &mut dyn FnMut(Progress)) -> Outcome {
-        if self.step == 0 && self.samples.is_empty() {
+    /// Advances to the next sample time `target` (sample index k).
+    fn advance(&mut self, target: f64, k: u64) -> Result<(), Outcome> {
+        let last = k + 1 == self.total_samples();
+        let t_end = self.scene.spec.run.t_end;
+        let failed = |steps: u64, t: f64, e: RhsError| Outcome::Failed {
+            step: steps,
+            t,
+            kind: kind(&e),
+            reason: e.to_string(),
+        };
+        match &mut self.stepper {
+            Stepper::Fixed { stepper, dt, steps_per_sample } => {
+                // step counts are exact: sample k is reached after k * steps_per_sample
+                // steps (the last sample, at t_end, after the steps that reach it)
+                let goal =
+                    if last { ((t_end / *dt) * (1.0 - 1e-12)).ceil() as u64 } else { k * *steps_per_sample };
+                while self.steps < goal {
+                    let t = self.steps as f64 * *dt;
+                    if let Err(e) = stepper.step(&mut self.scene, t, &mut self.y, *dt) {
+                        self.t = t;
+                        return Err(failed(self.steps, t, e));
+                    }
+                    self.steps += 1;
+                }
+                self.t = target;
+                Ok(())
+            }
+            Stepper::Adaptive(a) => {
+                let mut t = self.t;
+                let before = a.stats().steps;
+                let res = a.advance(&mut self.scene, &mut t, &mut self.y, target);
+                self.steps += a.stats().steps - before;
+                self.t = t;
+                match res {
+                    Ok(()) => Ok(()),
+                    Err(IntegrationError::Rhs(e)) => Err(failed(self.steps, t, e)),
+                    Err(e @ IntegrationError::StepTooSmall { .. }) => Err(Outcome::Failed {
+                        step: self.steps,
+                        t,
+                        kind: "step_too_small",
+                        reason: e.to_string(),
+                    }),
+                }
+            }
+        }
+    }
+
+    /// Runs to t_end, calling `progress` after every sample; `progress` returns false to
+    /// stop (between samples, so that `checkpoint` then resumes exactly).
+    pub fn run(&mut self, progress: &mut dyn FnMut(&Simulation, Progress) -> bool) -> Outcome {
+        let total = self.total_samples();
+        let t_end = self.scene.spec.run.t_end;
+        while self.next_sample < total {
+            let k = self.next_sample;
+            if k > 0 {
+                let target = self.sample_time(k);
+                if let Err(outcome) = self.advance(target, k) {
+                    return outcome;
+                }
+            }
             if let Err(e) = self.sample() {
                 return self.fail(e);
             }
-        }
-        let t_end = self.scene.spec.run.t_end;
-        while self.step < self.total_steps {
-            let t = self.time();
-            if let Err(e) = self.stepper.step(&mut self.scene, t, &mut self.y, self.dt) {
-                return self.fail(e);
-            }
-            self.step += 1;
-            if self.step.is_multiple_of(self.steps_per_sample) || self.step == self.total_steps {
-                if let Err(e) = self.sample() {
-                    return self.fail(e);
-                }
-                progress(Progress { t: self.time(), t_end, step: self.step });
+            if !progress(self, Progress { t: self.t, t_end, step: self.steps }) && self.next_sample < total {
+                return Outcome::Stopped;
             }
         }
         Outcome::Completed

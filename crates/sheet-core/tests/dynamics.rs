@@ -19,7 +19,7 @@ fn free(n: usize, e_g: f64, t_end: f64) -> SceneSpec {
 
 fn run(spec: SceneSpec) -> Simulation {
     let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
-    let out = sim.run(&mut |_| {});
+    let out = sim.run(&mut |_, _| true);
     assert_eq!(out, Outcome::Completed);
     sim
 }
@@ -97,12 +97,12 @@ fn an_unstable_step_ends_the_run_as_an_outcome() {
     let mut spec = spec;
     spec.run.dt = StepSize::Fixed(4.0 * limit);
     let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
-    match sim.run(&mut |_| {}) {
+    match sim.run(&mut |_, _| true) {
         Outcome::Failed { step, kind, reason, .. } => {
             assert!(step > 0);
             assert!(["blow_up", "degenerate_triangle", "non_finite"].contains(&kind), "{kind}: {reason}");
         }
-        Outcome::Completed => panic!("a step 4x above the stability limit completed"),
+        other => panic!("a step 4x above the stability limit ended as {other:?}"),
     }
 }
 
@@ -116,10 +116,10 @@ fn stability_estimate_brackets_the_real_euler_limit() {
     let mut bad = spec;
     bad.run.dt = StepSize::Fixed(1.5 * limit);
     let mut sim = Simulation::new(Scene::new(ok).unwrap()).unwrap();
-    assert_eq!(sim.run(&mut |_| {}), Outcome::Completed);
+    assert_eq!(sim.run(&mut |_, _| true), Outcome::Completed);
     assert!(sim.samples().last().unwrap().max_strain < 1e-2);
     let mut sim = Simulation::new(Scene::new(bad).unwrap()).unwrap();
-    assert!(matches!(sim.run(&mut |_| {}), Outcome::Failed { .. }));
+    assert!(matches!(sim.run(&mut |_, _| true), Outcome::Failed { .. }));
 }
 
 #[test]
