@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::forces::wrinkling;
+use crate::forces::{min_self_gap, wrinkling};
 use crate::scene::Scene;
 use crate::vec3::{add, cross, dot, norm, scale, sub, V3};
 
@@ -34,7 +34,13 @@ pub struct Sample {
     pub energies: Vec<(&'static str, f64)>,
     /// Largest principal in-plane strain |lambda - 1|.
     pub max_strain: f64,
+    /// Smallest distance between nodes that are not 3-ring neighbours, capped at
+    /// `SELF_GAP_RANGE` (so a value below the cap means the sheet nearly touches itself).
+    pub min_self_gap: f64,
 }
+
+/// The range within which `min_self_gap` is measured.
+pub const SELF_GAP_RANGE: f64 = 0.25;
 
 /// Area-weighted centre of mass.
 pub fn centre_of_mass(areas: &[f64], x: &[V3]) -> V3 {
@@ -76,6 +82,7 @@ impl Sample {
             phi_deg,
             energies: scene.terms.energies(x),
             max_strain: scene.terms.membrane.max_strain(x),
+            min_self_gap: min_self_gap(x, SELF_GAP_RANGE, &scene.mesh.ring3),
         }
     }
 
@@ -96,6 +103,7 @@ impl Sample {
             h.push(format!("e_{name}"));
         }
         h.push("max_strain".into());
+        h.push("min_self_gap".into());
         h
     }
 
@@ -115,6 +123,7 @@ impl Sample {
         r.push(self.phi_deg);
         r.extend(self.energies.iter().map(|e| e.1));
         r.push(self.max_strain);
+        r.push(self.min_self_gap);
         r
     }
 }

@@ -11,7 +11,7 @@ pub use bending::wrinkling;
 pub use bending::Bending;
 pub use gravity::Gravity;
 pub use membrane::Membrane;
-pub use repulsion::{SelfRepulsion, WallRepulsion};
+pub use repulsion::{min_self_gap, SelfRepulsion, WallRepulsion};
 
 use crate::error::RhsError;
 use crate::vec3::V3;

@@ -113,6 +113,18 @@ fn close_pairs(x: &[V3], radius: f64, ring3: &[Vec<usize>]) -> Vec<(u32, u32)> {
     pairs
 }
 
+/// Smallest distance between two nodes that are not within 3 rings of each other, if any
+/// pair is closer than `radius` (else `radius`): how near the sheet is to touching itself.
+pub fn min_self_gap(x: &[V3], radius: f64, ring3: &[Vec<usize>]) -> f64 {
+    close_pairs(x, radius, ring3)
+        .iter()
+        .map(|&(i, j)| {
+            let d = sub(x[j as usize], x[i as usize]);
+            dot(d, d).sqrt()
+        })
+        .fold(radius, f64::min)
+}
+
 impl ForceTerm for SelfRepulsion {
     fn name(&self) -> &'static str {
         "self_repulsion"
