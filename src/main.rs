@@ -7,6 +7,7 @@ mod probe;
 mod progress;
 mod rigid;
 mod simulate;
+mod study;
 
 use std::process::ExitCode;
 
@@ -38,6 +39,8 @@ enum Command {
     Rigid(rigid::Args),
     /// Benchmarks measured against baselines in the same run.
     Bench(bench::Args),
+    /// Studies: what accuracy costs in time.
+    Study(study::Args),
 }
 
 fn run() -> Result<ExitCode> {
@@ -51,6 +54,7 @@ fn run() -> Result<ExitCode> {
         Command::Probe(a) => probe::run(a),
         Command::Rigid(a) => rigid::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Study(a) => study::run(a),
     }
 }
 
