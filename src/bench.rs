@@ -6,6 +6,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Result;
+use sheet_core::scene::StepSize;
+use sheet_core::{Method, Outcome, Scene, Simulation};
+
+use crate::study::{euler_limit, scene, Case};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use sheet_core::rng::SplitMix64;
@@ -20,6 +24,26 @@ pub struct Args {
 
 #[derive(clap::Subcommand)]
 enum What {
+    /// Whole runs of the paper's reference wall case (E_G = 8, alpha = 0, d0 = 1.5, phi = 90):
+    /// RKC against forward Euler at the paper's dt and at its own stability limit, the
+    /// Euler runs over a short window and extrapolated.
+    Runs {
+        /// Nodes per side.
+        #[arg(long, default_value_t = 25)]
+        n: usize,
+        /// Simulated end time.
+        #[arg(long, default_value_t = 300.0)]
+        t_end: f64,
+        /// RKC tolerance.
+        #[arg(long, default_value_t = 1e-4)]
+        tol: f64,
+        /// Window of the Euler runs.
+        #[arg(long, default_value_t = 2.0)]
+        window: f64,
+        /// Tolerance of the converged RKC reference for d(t_end) (0: skip it).
+        #[arg(long, default_value_t = 1e-8)]
+        reference_tol: f64,
+    },
     /// Velocity kernels: reference vs fast, ns per pair and ms per evaluation.
     Kernels {
         /// Nodes per side of the test sheets.
@@ -58,6 +82,7 @@ fn time(seconds: f64, mut f: impl FnMut()) -> f64 {
 pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
         What::Kernels { n, seconds } => kernels(&n, seconds),
+        What::Runs { n, t_end, tol, window, reference_tol } => runs(n, t_end, tol, window, reference_tol),
     }
 }
 
@@ -92,5 +117,54 @@ fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
             );
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs one configuration; returns (wall seconds, evaluations, d at the end).
+fn timed(n: usize, t_end: f64, method: Method, dt: Option<f64>, tol: f64) -> Result<(f64, u64, f64)> {
+    let mut spec = scene(Case::Wall, n, t_end);
+    spec.run.integrator = method;
+    spec.run.tol = tol;
+    if let Some(dt) = dt {
+        spec.run.dt = StepSize::Fixed(dt);
+    }
+    let mut sim = Simulation::new(Scene::new(spec)?)?;
+    let start = Instant::now();
+    let outcome = sim.run(&mut |_, _| true);
+    let wall = start.elapsed().as_secs_f64();
+    anyhow::ensure!(outcome == Outcome::Completed, "{} run ended as {outcome:?}", method.name());
+    let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
+    Ok((wall, sim.evals(), d))
+}
+
+fn runs(n: usize, t_end: f64, tol: f64, window: f64, reference_tol: f64) -> Result<ExitCode> {
+    println!(
+        "reference wall case, n = {n}, t_end = {t_end}, {} threads on {}",
+        rayon::current_num_threads(),
+        crate::study::machine()
+    );
+    let (rkc_s, rkc_evals, d) = timed(n, t_end, Method::Rkc, None, tol)?;
+    println!("rkc tol {tol:e}: {rkc_s:.1} s, {rkc_evals} evaluations, d(t_end) = {d:.9}");
+    if reference_tol > 0.0 {
+        let (ref_s, _, d_ref) = timed(n, t_end, Method::Rkc, None, reference_tol)?;
+        println!(
+            "rkc tol {reference_tol:e} (reference): {ref_s:.1} s, d(t_end) = {d_ref:.9}; relative error of d: {:.2e}",
+            ((d - d_ref) / d_ref).abs()
+        );
+    }
+    let paper = scene(Case::Wall, n, 1.0).paper_dt();
+    let (e_s, _, _) = timed(n, window, Method::Euler, Some(paper), tol)?;
+    let e_full = e_s * t_end / window;
+    println!(
+        "euler at the paper's dt {paper:.3e}: {e_s:.1} s for t = {window}, {e_full:.0} s extrapolated: {:.1}x the rkc run",
+        e_full / rkc_s
+    );
+    let (limit, unstable) = euler_limit(Case::Wall, n)?;
+    let (l_s, _, _) = timed(n, window, Method::Euler, Some(0.95 * limit), tol)?;
+    let l_full = l_s * t_end / window;
+    println!(
+        "euler at 0.95 x its stability limit ({limit:.3e} stable, {unstable:.3e} not): {l_s:.1} s for t = {window}, {l_full:.0} s extrapolated: {:.1}x the rkc run",
+        l_full / rkc_s
+    );
     Ok(ExitCode::SUCCESS)
 }

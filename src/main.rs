@@ -3,11 +3,13 @@
 //! module and is a thin layer over the library crates.
 
 mod bench;
+mod campaign;
 mod probe;
 mod progress;
 mod rigid;
 mod simulate;
 mod study;
+mod worker;
 
 use std::process::ExitCode;
 
@@ -41,6 +43,20 @@ enum Command {
     Bench(bench::Args),
     /// Studies: what accuracy costs in time.
     Study(study::Args),
+    /// Submit a campaign file and work its jobs (default database ./settle.db).
+    Run(campaign::RunArgs),
+    /// Work whatever is queued.
+    Work(campaign::WorkArgs),
+    /// Jobs by state, running jobs, lost leases, failures by cause.
+    Status(campaign::StatusArgs),
+    /// A read-only SQL query on the database, as a table, CSV or JSON.
+    Query(campaign::QueryArgs),
+    /// Spec, hash inputs, attempts, checkpoints of a job, and why it will or will not run.
+    Explain(campaign::SelectArgs),
+    /// Queue failed or cancelled jobs (or a whole campaign) again.
+    Retry(campaign::SelectArgs),
+    /// Cancel queued or running jobs (or a whole campaign).
+    Cancel(campaign::SelectArgs),
 }
 
 fn run() -> Result<ExitCode> {
@@ -55,6 +71,13 @@ fn run() -> Result<ExitCode> {
         Command::Rigid(a) => rigid::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Study(a) => study::run(a),
+        Command::Run(a) => campaign::run(a),
+        Command::Work(a) => campaign::work(a),
+        Command::Status(a) => campaign::status(a),
+        Command::Query(a) => campaign::query(a),
+        Command::Explain(a) => campaign::explain(a),
+        Command::Retry(a) => campaign::retry(a),
+        Command::Cancel(a) => campaign::cancel(a),
     }
 }
 

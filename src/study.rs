@@ -53,8 +53,10 @@ pub fn run(args: Args) -> Result<ExitCode> {
 }
 
 #[derive(Clone, Copy, PartialEq)]
-enum Case {
+pub(crate) enum Case {
+    /// Beside a vertical wall.
     Wall,
+    /// Free space.
     Free,
 }
 
@@ -69,7 +71,7 @@ impl Case {
 
 /// The reference scenes: E_G = 8, phi = 90; beside a vertical wall at d0 = 1.5, or in free
 /// space.
-fn scene(case: Case, n: usize, t_end: f64) -> SceneSpec {
+pub(crate) fn scene(case: Case, n: usize, t_end: f64) -> SceneSpec {
     let mut s = SceneSpec::default();
     s.sheet.n = n;
     s.sheet.e_g = 8.0;
@@ -169,7 +171,7 @@ fn run_one(case: Case, n: usize, window: &'static str, t_end: f64, cfg: &Config)
 
 /// The largest forward-Euler step that stays stable over `steps` steps from t = 0, by
 /// search around the power-iteration estimate: (largest stable, smallest unstable).
-fn euler_limit(case: Case, n: usize) -> Result<(f64, f64)> {
+pub(crate) fn euler_limit(case: Case, n: usize) -> Result<(f64, f64)> {
     let probe = Simulation::new(Scene::new(scene(case, n, 1.0))?)?;
     let estimate = probe.stability().dt_limit;
     let stable = |dt: f64| -> Result<bool> {
@@ -229,7 +231,12 @@ fn accuracy(meshes: &[usize], out: &Path, wall_t_end: f64, free_t_end: f64, wind
             limits.push((case, n, paper, lo, hi));
             let mut short = vec![
                 Config { label: "euler, paper dt".into(), method: Method::Euler, dt: Some(paper), tol: 1e-5 },
-                Config { label: "euler, 0.95 x limit".into(), method: Method::Euler, dt: Some(0.95 * lo), tol: 1e-5 },
+                Config {
+                    label: "euler, 0.95 x limit".into(),
+                    method: Method::Euler,
+                    dt: Some(0.95 * lo),
+                    tol: 1e-5,
+                },
                 Config {
                     label: "rk4, 0.95 x limit".into(),
                     method: Method::Rk4,
@@ -239,9 +246,7 @@ fn accuracy(meshes: &[usize], out: &Path, wall_t_end: f64, free_t_end: f64, wind
                 Config { label: "bs23 1e-5".into(), method: Method::Bs23, dt: None, tol: 1e-5 },
             ];
             short.extend(rkc.iter().cloned());
-            for (window_name, t_end, configs) in
-                [("short", window, short), ("full", full, rkc.clone())]
-            {
+            for (window_name, t_end, configs) in [("short", window, short), ("full", full, rkc.clone())] {
                 let mut reference_run = run_one(case, n, window_name, t_end, &reference)?;
                 let mut runs: Vec<RunResult> = Vec::new();
                 for cfg in &configs {
@@ -281,8 +286,21 @@ fn accuracy(meshes: &[usize], out: &Path, wall_t_end: f64, free_t_end: f64, wind
     plot(&out.join("accuracy.svg"), &rows)?;
     let elapsed = started.elapsed().as_secs_f64();
     let args: Vec<String> = std::env::args().collect();
-    write_report(&out.join("ACCURACY.md"), &rows, &limits, threads, elapsed, &args.join(" "), window, wall_t_end)?;
-    println!("wrote {}, accuracy.csv and accuracy.svg in {:.0} s", out.join("ACCURACY.md").display(), elapsed);
+    write_report(
+        &out.join("ACCURACY.md"),
+        &rows,
+        &limits,
+        threads,
+        elapsed,
+        &args.join(" "),
+        window,
+        wall_t_end,
+    )?;
+    println!(
+        "wrote {}, accuracy.csv and accuracy.svg in {:.0} s",
+        out.join("ACCURACY.md").display(),
+        elapsed
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -355,10 +373,7 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d(
-                (xmin / 2.0..xmax * 2.0).log_scale(),
-                (ymin / 3.0..ymax * 3.0).log_scale(),
-            )
+            .build_cartesian_2d((xmin / 2.0..xmax * 2.0).log_scale(), (ymin / 3.0..ymax * 3.0).log_scale())
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         chart
             .configure_mesh()
@@ -372,7 +387,8 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
             if series.is_empty() {
                 continue;
             }
-            let color = pts.iter().find(|p| family(&p.0.label).0 == fam).map(|p| family(&p.0.label).1).unwrap();
+            let color =
+                pts.iter().find(|p| family(&p.0.label).0 == fam).map(|p| family(&p.0.label).1).unwrap();
             chart
                 .draw_series(series.iter().map(|&(x, y)| Circle::new((x, y), 5, color.filled())))
                 .map_err(|e| anyhow::anyhow!("{e}"))?
@@ -380,11 +396,8 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
                 .legend(move |(x, y)| Circle::new((x, y), 5, color.filled()));
         }
         // Pareto front: runs no other run beats in both cost and error
-        let mut front: Vec<(f64, f64)> = pts
-            .iter()
-            .filter(|p| !pts.iter().any(|q| q.1 < p.1 && q.2 < p.2))
-            .map(|p| (p.1, p.2))
-            .collect();
+        let mut front: Vec<(f64, f64)> =
+            pts.iter().filter(|p| !pts.iter().any(|q| q.1 < p.1 && q.2 < p.2)).map(|p| (p.1, p.2)).collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         chart
             .draw_series(LineSeries::new(front, BLACK.stroke_width(1)))
@@ -431,16 +444,23 @@ fn write_report(
          their cost over the full window is extrapolated linearly from it.\n"
     );
     let _ = writeln!(s, "## Forward Euler's real stability limit\n");
-    let _ = writeln!(s, "Found by running Euler for 3000 steps at trial steps around the power-iteration estimate.\n");
-    let _ = writeln!(s, "| case | n | paper dt | largest stable dt | smallest unstable dt | limit / paper dt |");
+    let _ = writeln!(
+        s,
+        "Found by running Euler for 3000 steps at trial steps around the power-iteration estimate.\n"
+    );
+    let _ =
+        writeln!(s, "| case | n | paper dt | largest stable dt | smallest unstable dt | limit / paper dt |");
     let _ = writeln!(s, "|---|---|---|---|---|---|");
     for (case, n, paper, lo, hi) in limits {
-        let _ = writeln!(s, "| {} | {n} | {paper:.3e} | {lo:.3e} | {hi:.3e} | {:.1} |", case.name(), lo / paper);
+        let _ =
+            writeln!(s, "| {} | {n} | {paper:.3e} | {lo:.3e} | {hi:.3e} | {:.1} |", case.name(), lo / paper);
     }
     // headline: the reference wall case at n = 25
     if let (Some(fast), Some(euler), Some(limit)) = (
         best_full(rows, 25, 0.005),
-        rows.iter().find(|r| r.case == Case::Wall && r.n == 25 && r.window == "short" && r.label == "euler, paper dt"),
+        rows.iter().find(|r| {
+            r.case == Case::Wall && r.n == 25 && r.window == "short" && r.label == "euler, paper dt"
+        }),
         rows.iter().find(|r| {
             r.case == Case::Wall && r.n == 25 && r.window == "short" && r.label == "euler, 0.95 x limit"
         }),
@@ -513,7 +533,11 @@ fn best_full(rows: &[RunResult], n: usize, tol: f64) -> Option<&RunResult> {
 pub fn machine() -> String {
     let model = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
     format!("{model}, {cores} cores")

@@ -1,5 +1,6 @@
 //! The binary's commands, driven through `std::process::Command`.
 
+mod campaign;
 mod probe;
 mod simulate;
 

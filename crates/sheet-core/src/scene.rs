@@ -325,6 +325,49 @@ pub struct Scene {
 impl Scene {
     /// Validates `spec` and builds the scene.
     pub fn new(spec: SceneSpec) -> Result<Scene, SceneError> {
+        let (mesh, g_hat, e_perp, initial) = Self::geometry(&spec)?;
+        let kappa = spec.sheet.kappa_lmin / mesh.l_min;
+        let eta = spec.sheet.eta;
+        let kernel = match spec.wall {
+            Some(_) => Kernel::Blakelet { kappa, eta },
+            None => Kernel::Stokeslet { kappa, eta },
+        };
+        let terms = Terms {
+            membrane: Membrane::new(&mesh, 1.0 / spec.sheet.ca),
+            bending: Bending::new(&mesh, spec.sheet.kb_ratio / spec.sheet.e_g),
+            gravity: Gravity::new(&mesh, g_hat),
+            self_repulsion: spec
+                .repulsion
+                .enabled
+                .then(|| SelfRepulsion::new(spec.repulsion.sigma, spec.repulsion.phi0, mesh.ring3.clone())),
+            wall_repulsion: spec.wall.as_ref().map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
+        };
+        let nn = mesh.nodes();
+        let fast = (spec.run.kernels == KernelImpl::Fast)
+            .then(|| FastVelocity::new(kernel, nn, rayon::current_num_threads()));
+        Ok(Scene {
+            fast,
+            spec,
+            mesh,
+            g_hat,
+            e_perp,
+            kernel,
+            terms,
+            initial,
+            forces: vec![[0.0; 3]; nn],
+            velocities: vec![[0.0; 3]; nn],
+            evals: 0,
+        })
+    }
+
+    /// Checks a spec completely (values and start geometry) without building the scene.
+    pub fn check(spec: &SceneSpec) -> Result<(), SceneError> {
+        Self::geometry(spec).map(|_| ())
+    }
+
+    /// Validated spec -> mesh, g_hat, e_perp and initial positions.
+    #[allow(clippy::type_complexity)]
+    fn geometry(spec: &SceneSpec) -> Result<(Mesh, V3, V3, Vec<V3>), SceneError> {
         spec.validate()?;
         let mesh = Mesh::square(spec.sheet.n)?;
         let alpha = spec.wall.as_ref().map_or(0.0, |w| w.alpha_deg.to_radians());
@@ -364,38 +407,7 @@ impl Scene {
                 ));
             }
         }
-        let kappa = spec.sheet.kappa_lmin / mesh.l_min;
-        let eta = spec.sheet.eta;
-        let kernel = match spec.wall {
-            Some(_) => Kernel::Blakelet { kappa, eta },
-            None => Kernel::Stokeslet { kappa, eta },
-        };
-        let terms = Terms {
-            membrane: Membrane::new(&mesh, 1.0 / spec.sheet.ca),
-            bending: Bending::new(&mesh, spec.sheet.kb_ratio / spec.sheet.e_g),
-            gravity: Gravity::new(&mesh, g_hat),
-            self_repulsion: spec
-                .repulsion
-                .enabled
-                .then(|| SelfRepulsion::new(spec.repulsion.sigma, spec.repulsion.phi0, mesh.ring3.clone())),
-            wall_repulsion: spec.wall.as_ref().map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
-        };
-        let nn = mesh.nodes();
-        let fast = (spec.run.kernels == KernelImpl::Fast)
-            .then(|| FastVelocity::new(kernel, nn, rayon::current_num_threads()));
-        Ok(Scene {
-            fast,
-            spec,
-            mesh,
-            g_hat,
-            e_perp,
-            kernel,
-            terms,
-            initial,
-            forces: vec![[0.0; 3]; nn],
-            velocities: vec![[0.0; 3]; nn],
-            evals: 0,
-        })
+        Ok((mesh, g_hat, e_perp, initial))
     }
 
     /// Names of the effects this scene simulates (force terms, then the kernel).

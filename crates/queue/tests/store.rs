@@ -1,0 +1,276 @@
+//! The store's promises with an injected clock: identity-based submission, claims with
+//! leases and fencing tokens, attempts counted at claim, graceful release, checkpoints
+//! verified by checksum, a newer schema refused, and a property test of the job state
+//! machine under random interleavings of workers and time.
+
+use proptest::prelude::*;
+use queue::{AttemptEnd, Claim, JobResult, NewJob, QueueError, SampleRow, Store};
+
+fn jobs(n: usize, tag: &str) -> Vec<NewJob> {
+    (0..n)
+        .map(|i| NewJob {
+            hash: format!("{tag}{i:04}aaaaaa"),
+            spec: format!("{{\"job\": {i}}}"),
+            params: vec![("e_g".into(), i as f64)],
+            t_end: 10.0,
+        })
+        .collect()
+}
+
+fn end() -> AttemptEnd {
+    AttemptEnd { provenance: "{}".into(), wall_s: 1.0, cpu_s: 1.0, steps: 10, rejected: 0 }
+}
+
+fn result() -> JobResult {
+    JobResult { status: "completed".into(), kind: None, reason: None, t_reached: 10.0, summary: "{}".into() }
+}
+
+async fn store(dir: &tempfile::TempDir) -> Store {
+    Store::open(&dir.path().join("q.db")).await.unwrap()
+}
+
+async fn submit(s: &Store, name: &str, js: &[NewJob], max_attempts: i64) -> queue::Submitted {
+    s.submit(name, "c.toml", "text", 60.0, 0, max_attempts, js, 0.0).await.unwrap()
+}
+
+async fn count(s: &Store, sql: &str) -> i64 {
+    let (_, rows) = s.query(sql).await.unwrap();
+    rows[0][0].as_i64().unwrap()
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
+}
+
+#[test]
+fn submitting_twice_is_a_no_op_and_new_points_add_only_themselves() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        let a = submit(&s, "c", &jobs(3, "a"), 3).await;
+        assert_eq!((a.added, a.existing), (3, 0));
+        let b = submit(&s, "c", &jobs(3, "a"), 3).await;
+        assert_eq!((b.added, b.existing), (0, 3));
+        let mut more = jobs(3, "a");
+        more.extend(jobs(2, "b"));
+        let c = submit(&s, "c", &more, 3).await;
+        assert_eq!((c.added, c.existing), (2, 3));
+        // removing points deletes nothing
+        let d = submit(&s, "c", &jobs(1, "a"), 3).await;
+        assert_eq!((d.added, d.existing), (0, 1));
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs").await, 5);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM job_params WHERE e_g = 1").await, 2);
+    });
+}
+
+#[test]
+fn leases_expire_and_stale_workers_are_fenced() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        submit(&s, "c", &jobs(1, "a"), 3).await;
+        let a = s.claim("A", "h", 1, None, 0.0, 10.0).await.unwrap().unwrap();
+        assert_eq!(a.attempt_no, 1);
+        assert!(s.claim("B", "h", 2, None, 5.0, 10.0).await.unwrap().is_none(), "live lease");
+        s.heartbeat(&a, 8.0, 10.0, 3.0).await.unwrap(); // renewed to 18
+        assert!(s.claim("B", "h", 2, None, 15.0, 10.0).await.unwrap().is_none(), "renewed lease");
+        let b = s.claim("B", "h", 2, None, 18.5, 10.0).await.unwrap().unwrap();
+        assert_eq!((b.job, b.attempt_no), (a.job, 2));
+        assert!(b.token > a.token);
+        // the stale worker can write nothing
+        assert!(matches!(s.heartbeat(&a, 19.0, 10.0, 4.0).await, Err(QueueError::LeaseLost { .. })));
+        let row = SampleRow { idx: 0, t: 0.0, data: "{}".into() };
+        assert!(matches!(
+            s.checkpoint(&a, &[row.clone()], 1.0, 1, b"x", 19.0).await,
+            Err(QueueError::LeaseLost { .. })
+        ));
+        assert!(matches!(
+            s.complete(&a, &[], &result(), &end(), 19.0).await,
+            Err(QueueError::LeaseLost { .. })
+        ));
+        s.complete(&b, &[row], &result(), &end(), 20.0).await.unwrap();
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 1);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM samples").await, 1);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'").await, 1);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts").await, 2, "attempts are kept");
+    });
+}
+
+#[test]
+fn attempts_are_counted_at_claim_and_exhausted_jobs_fail() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        submit(&s, "c", &jobs(1, "a"), 2).await;
+        let mut t = 0.0;
+        for _ in 0..2 {
+            // a worker that dies right after claiming
+            assert!(s.claim("W", "h", 1, None, t, 1.0).await.unwrap().is_some());
+            t += 2.0;
+        }
+        assert!(s.claim("W", "h", 1, None, t, 1.0).await.unwrap().is_none());
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
+        assert_eq!(s.retry("c", t).await.unwrap(), 1);
+        assert!(s.claim("W", "h", 1, None, t, 1.0).await.unwrap().is_some());
+    });
+}
+
+#[test]
+fn a_graceful_release_does_not_use_an_attempt() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        submit(&s, "c", &jobs(1, "a"), 1).await;
+        for k in 0..3 {
+            let c =
+                s.claim("W", "h", 1, None, k as f64, 10.0).await.unwrap().expect("claimable after release");
+            s.release(&c, &[], &end(), k as f64 + 0.5).await.unwrap();
+        }
+        assert_eq!(count(&s, "SELECT attempts FROM jobs").await, 0);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'").await, 3);
+    });
+}
+
+#[test]
+fn corrupted_checkpoints_are_detected_and_skipped() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        submit(&s, "c", &jobs(1, "a"), 3).await;
+        let c = s.claim("W", "h", 1, None, 0.0, 10.0).await.unwrap().unwrap();
+        s.checkpoint(&c, &[], 1.0, 1, b"first", 1.0).await.unwrap();
+        s.checkpoint(&c, &[], 2.0, 2, b"second", 2.0).await.unwrap();
+        // flip the newest checkpoint's bytes behind the store's back
+        let raw = sqlx::SqlitePool::connect(&format!("sqlite://{}", dir.path().join("q.db").display()))
+            .await
+            .unwrap();
+        sqlx::query("UPDATE checkpoints SET data = X'7365636f6e65' WHERE t = 2.0")
+            .execute(&raw)
+            .await
+            .unwrap();
+        raw.close().await;
+        let (ck, corrupt) = s.latest_checkpoint(c.job).await.unwrap();
+        assert_eq!(ck.unwrap().data, b"first");
+        assert_eq!(corrupt.len(), 1);
+        assert!(corrupt[0].to_string().contains("corrupted"));
+    });
+}
+
+#[test]
+fn a_database_from_a_newer_settle_is_refused() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("q.db");
+        let s = Store::open(&path).await.unwrap();
+        s.close().await;
+        let raw = sqlx::SqlitePool::connect(&format!("sqlite://{}", path.display())).await.unwrap();
+        sqlx::query(
+            "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time)
+             VALUES (9999, 'from the future', CURRENT_TIMESTAMP, 1, X'00', 0)",
+        )
+        .execute(&raw)
+        .await
+        .unwrap();
+        raw.close().await;
+        let err = Store::open(&path).await.err().unwrap();
+        assert!(matches!(err, QueueError::NewerSchema { found: 9999, .. }), "{err}");
+        assert!(err.to_string().contains("newer settle"));
+    });
+}
+
+#[test]
+fn read_only_queries_cannot_write() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        submit(&s, "c", &jobs(2, "a"), 3).await;
+        assert!(s.query("DELETE FROM jobs").await.is_err());
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs").await, 2);
+    });
+}
+
+#[derive(Debug, Clone)]
+enum Op {
+    Claim(usize),
+    Heartbeat(usize),
+    Checkpoint(usize),
+    Complete(usize),
+    Release(usize),
+    Advance(u8),
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        (0..3usize).prop_map(Op::Claim),
+        (0..3usize).prop_map(Op::Heartbeat),
+        (0..3usize).prop_map(Op::Checkpoint),
+        (0..3usize).prop_map(Op::Complete),
+        (0..3usize).prop_map(Op::Release),
+        (1..12u8).prop_map(Op::Advance),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// Random interleavings of three workers and the clock: no job is ever done twice or
+    /// lost, at most one worker can write to a job at a time, and draining the queue
+    /// afterwards finishes every job exactly once.
+    #[test]
+    fn the_job_state_machine_loses_nothing(ops in prop::collection::vec(op(), 1..60)) {
+        rt().block_on(async {
+            let dir = tempfile::tempdir().unwrap();
+            let s = store(&dir).await;
+            submit(&s, "c", &jobs(4, "a"), 100).await;
+            let mut now = 0.0;
+            let lease = 10.0;
+            let mut held: Vec<Option<Claim>> = vec![None, None, None];
+            let mut completed = std::collections::HashSet::new();
+            for o in &ops {
+                match o {
+                    Op::Advance(dt) => now += *dt as f64,
+                    Op::Claim(w) => {
+                        if held[*w].is_none() {
+                            held[*w] = s.claim(&format!("w{w}"), "h", 1, None, now, lease).await.unwrap();
+                        }
+                    }
+                    Op::Heartbeat(w) => if let Some(c) = &held[*w] {
+                        if s.heartbeat(c, now, lease, 1.0).await.is_err() { held[*w] = None; }
+                    },
+                    Op::Checkpoint(w) => if let Some(c) = &held[*w] {
+                        if s.checkpoint(c, &[], 1.0, 0, b"ck", now).await.is_err() { held[*w] = None; }
+                    },
+                    Op::Complete(w) => if let Some(c) = held[*w].take() {
+                        if s.complete(&c, &[], &result(), &end(), now).await.is_ok() {
+                            assert!(completed.insert(c.job), "job {} completed twice", c.job);
+                        }
+                    },
+                    Op::Release(w) => if let Some(c) = held[*w].take() {
+                        let _ = s.release(&c, &[], &end(), now).await;
+                    },
+                }
+                // invariant: of the workers that believe they hold a job, at most one holds
+                // its current token
+                for a in 0..3 {
+                    for b in a + 1..3 {
+                        if let (Some(x), Some(y)) = (&held[a], &held[b]) {
+                            if x.job == y.job {
+                                assert!(x.token != y.token);
+                            }
+                        }
+                    }
+                }
+                assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await as usize, completed.len());
+            }
+            // drain: every job finishes exactly once
+            now += 1000.0;
+            while let Some(c) = s.claim("drain", "h", 1, None, now, lease).await.unwrap() {
+                s.complete(&c, &[], &result(), &end(), now).await.unwrap();
+                assert!(completed.insert(c.job));
+            }
+            assert_eq!(completed.len(), 4);
+            assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await, 4);
+            assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 4);
+        });
+    }
+}
