@@ -25,6 +25,25 @@ integrator = "rkc"
 tol = 1e-6
 "#;
 
+/// The same grid, heavier: about 8 s on two cores, so that a worker can be killed often.
+const KILLED: &str = r#"
+name = "killed"
+# every kill costs the running job an attempt (counted at claim)
+max_attempts = 100
+[base.sheet]
+n = 13
+[base.wall]
+d0 = 1.5
+[axes]
+e_g = [1.0, 40.0]
+alpha_deg = [0.0, 60.0]
+[run]
+t_end = 100.0
+sample_dt = 0.5
+integrator = "rkc"
+tol = 1e-7
+"#;
+
 fn db_arg(dir: &Path, name: &str) -> String {
     dir.join(name).to_string_lossy().into_owned()
 }
@@ -83,7 +102,7 @@ fn spawn_worker(db: &str) -> std::process::Child {
 #[test]
 fn workers_killed_at_random_moments_lose_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "tiny.toml", TINY);
+    let file = write(dir.path(), "killed.toml", KILLED);
     // the uninterrupted run
     let clean = db_arg(dir.path(), "clean.db");
     let o = settle(&["run", &file, "--db", &clean, "--workers", "1"], None);
@@ -99,7 +118,7 @@ fn workers_killed_at_random_moments_lose_nothing() {
         seed ^= seed << 13;
         seed ^= seed >> 7;
         seed ^= seed << 17;
-        let wait = Duration::from_millis(250 + seed % 900);
+        let wait = Duration::from_millis(200 + seed % 600);
         let start = Instant::now();
         let mut finished = false;
         while start.elapsed() < wait {
@@ -122,7 +141,7 @@ fn workers_killed_at_random_moments_lose_nothing() {
     let status = query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state");
     assert_eq!(status, "state,COUNT(*)\ndone,4\n", "after {kills} kills");
     let per_job = query(&db, "SELECT COUNT(*) FROM results GROUP BY job_id HAVING COUNT(*) <> 1");
-    assert_eq!(per_job, "", "exactly one accepted result per job");
+    assert_eq!(per_job, "COUNT(*)\n", "exactly one accepted result per job");
     let resumed = query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0");
     assert_ne!(resumed, "COUNT(*)\n0\n", "no attempt resumed from a checkpoint");
     assert!(physics(&db) == physics(&clean), "killed and resumed run differs from the uninterrupted one");

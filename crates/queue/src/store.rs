@@ -895,6 +895,11 @@ impl Store {
         let rows =
             sqlx::query(sql).fetch_all(&self.reader).await.map_err(|e| QueueError::Query(e.to_string()))?;
         let mut names = Vec::new();
+        if rows.is_empty() {
+            use sqlx::Executor;
+            let d = (&self.reader).describe(sql).await.map_err(|e| QueueError::Query(e.to_string()))?;
+            names = d.columns().iter().map(|c| c.name().to_string()).collect();
+        }
         let mut out = Vec::new();
         for (k, r) in rows.iter().enumerate() {
             if k == 0 {
