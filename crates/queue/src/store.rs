@@ -929,8 +929,7 @@ impl Store {
     pub async fn explain(&self, selector: &str) -> Result<Vec<serde_json::Value>, QueueError> {
         let mut out = Vec::new();
         for id in self.select(selector).await? {
-            let q = |sql: &str| format!("{sql}");
-            let job = self.query(&q(&format!(
+            let job = self.query(&(format!(
                 "SELECT id, hash, state, attempts, max_attempts, lease_token, lease_owner, lease_expires, progress_t, t_end,
                         last_error, spec FROM jobs WHERE id = {id}"
             )))

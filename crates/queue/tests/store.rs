@@ -81,7 +81,7 @@ fn leases_expire_and_stale_workers_are_fenced() {
         assert!(matches!(s.heartbeat(&a, 19.0, 10.0, 4.0).await, Err(QueueError::LeaseLost { .. })));
         let row = SampleRow { idx: 0, t: 0.0, data: "{}".into() };
         assert!(matches!(
-            s.checkpoint(&a, &[row.clone()], 1.0, 1, b"x", 19.0).await,
+            s.checkpoint(&a, std::slice::from_ref(&row), 1.0, 1, b"x", 19.0).await,
             Err(QueueError::LeaseLost { .. })
         ));
         assert!(matches!(

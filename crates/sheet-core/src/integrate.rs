@@ -678,15 +678,14 @@ mod tests {
     #[test]
     fn failed_stages_are_rejections_with_reasons() {
         // (RKC's damped stages do not overshoot here; its failures go through the same code)
-        for method in [AdaptiveMethod::Bs23] {
-            let mut it = Adaptive::new(method, 1e-2, 100.0, 1);
-            it.state.h = 50.0; // a reckless first step
-            let (mut t, mut y) = (0.0, [1.0]);
-            it.advance(&mut Fragile, &mut t, &mut y, 3.0).unwrap();
-            assert!(it.stats().rejected_failure > 0, "{method:?}");
-            assert!(it.stats().last_failure.as_deref().unwrap().contains("wall"));
-            assert!((y[0] - (1.5 - 0.5 * (-3.0f64).exp())).abs() < 0.05, "{method:?}: {}", y[0]);
-        }
+        let method = AdaptiveMethod::Bs23;
+        let mut it = Adaptive::new(method, 1e-2, 100.0, 1);
+        it.state.h = 50.0; // a reckless first step
+        let (mut t, mut y) = (0.0, [1.0]);
+        it.advance(&mut Fragile, &mut t, &mut y, 3.0).unwrap();
+        assert!(it.stats().rejected_failure > 0, "{method:?}");
+        assert!(it.stats().last_failure.as_deref().unwrap().contains("wall"));
+        assert!((y[0] - (1.5 - 0.5 * (-3.0f64).exp())).abs() < 0.05, "{method:?}: {}", y[0]);
     }
 
     #[test]
