@@ -127,6 +127,10 @@ async fn worker_loop(w: usize, store: Store, cfg: Config, stop: Arc<AtomicBool>)
     Ok(done)
 }
 
+/// What the simulation thread hands back: outcome, simulation, unsaved samples, a store
+/// error that stopped it, and the seconds spent writing checkpoints.
+type SimRun = (Outcome, Simulation, Vec<SampleRow>, Option<String>, f64);
+
 /// Runs one claimed job; true when its result was recorded.
 async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBool>) -> Result<bool> {
     let started = Instant::now();
@@ -139,6 +143,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
             return Ok(false);
         }
     };
+    let setup_start = Instant::now();
     let (ck, corrupt) = store.latest_checkpoint(claim.job).await?;
     for c in &corrupt {
         eprintln!("warning: {c}; skipped");
@@ -156,6 +161,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
     let from = checkpoint.as_ref().map_or(0, |c| c.samples as i64);
     let resumed_from = checkpoint.as_ref().map(|c| c.t);
     store.truncate_samples(&claim, from, checkpoint.as_ref().map(|c| c.t), now()).await?;
+    let setup_db_s = setup_start.elapsed().as_secs_f64();
 
     let lost = Arc::new(AtomicBool::new(false));
     let progress_bits = Arc::new(AtomicU64::new(checkpoint.as_ref().map_or(0.0, |c| c.t).to_bits()));
@@ -182,63 +188,66 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
     let threads = cfg.threads_per_job;
     let handle = tokio::runtime::Handle::current();
     let (store2, claim2, stop2, lost2) = (store.clone(), claim.clone(), stop.clone(), lost.clone());
-    let joined = tokio::task::spawn_blocking(
-        move || -> Result<(Outcome, Simulation, Vec<SampleRow>, Option<String>)> {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-            pool.install(|| {
-                let scene = Scene::new(spec)?;
-                let mut sim = match &checkpoint {
-                    Some(c) => Simulation::resume(scene, c)?,
-                    None => Simulation::new(scene)?,
-                };
-                let mut pending: Vec<SampleRow> = Vec::new();
-                let mut last_ck = Instant::now();
-                let mut store_error: Option<String> = None;
-                let outcome = sim.run(&mut |sim, p| {
-                    if let Some(s) = sim.samples().last() {
-                        pending.push(SampleRow {
-                            idx: sim.samples_taken() as i64 - 1,
-                            t: s.t,
-                            data: sample_json(s).to_string(),
-                        });
-                    }
-                    progress_bits.store(p.t.to_bits(), Ordering::Relaxed);
-                    if stop2.load(Ordering::SeqCst) || lost2.load(Ordering::SeqCst) {
-                        return false;
-                    }
-                    if last_ck.elapsed().as_secs_f64() >= interval && p.t < p.t_end {
-                        let ck = sim.checkpoint();
-                        let data = serde_json::to_vec(&ck).expect("checkpoints serialise");
-                        match handle.block_on(store2.checkpoint(
-                            &claim2,
-                            &pending,
-                            ck.t,
-                            ck.samples as i64,
-                            &data,
-                            now(),
-                        )) {
-                            Ok(()) => pending.clear(),
-                            Err(QueueError::LeaseLost { .. }) => {
-                                lost2.store(true, Ordering::SeqCst);
-                                return false;
-                            }
-                            Err(e) => {
-                                store_error = Some(e.to_string());
-                                return false;
-                            }
+    let joined = tokio::task::spawn_blocking(move || -> Result<SimRun> {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+        pool.install(|| {
+            let scene = Scene::new(spec)?;
+            let mut sim = match &checkpoint {
+                Some(c) => Simulation::resume(scene, c)?,
+                None => Simulation::new(scene)?,
+            };
+            let mut pending: Vec<SampleRow> = Vec::new();
+            let mut last_ck = Instant::now();
+            let mut store_error: Option<String> = None;
+            let mut db_s = 0.0;
+            let outcome = sim.run(&mut |sim, p| {
+                if let Some(s) = sim.samples().last() {
+                    pending.push(SampleRow {
+                        idx: sim.samples_taken() as i64 - 1,
+                        t: s.t,
+                        data: sample_json(s).to_string(),
+                    });
+                }
+                progress_bits.store(p.t.to_bits(), Ordering::Relaxed);
+                if stop2.load(Ordering::SeqCst) || lost2.load(Ordering::SeqCst) {
+                    return false;
+                }
+                if last_ck.elapsed().as_secs_f64() >= interval && p.t < p.t_end {
+                    let db_start = Instant::now();
+                    let ck = sim.checkpoint();
+                    let data = serde_json::to_vec(&ck).expect("checkpoints serialise");
+                    let written = handle.block_on(store2.checkpoint(
+                        &claim2,
+                        &pending,
+                        ck.t,
+                        ck.samples as i64,
+                        &data,
+                        now(),
+                    ));
+                    db_s += db_start.elapsed().as_secs_f64();
+                    match written {
+                        Ok(()) => pending.clear(),
+                        Err(QueueError::LeaseLost { .. }) => {
+                            lost2.store(true, Ordering::SeqCst);
+                            return false;
                         }
-                        last_ck = Instant::now();
+                        Err(e) => {
+                            store_error = Some(e.to_string());
+                            return false;
+                        }
                     }
-                    true
-                });
-                Ok((outcome, sim, pending, store_error))
-            })
-        },
-    )
+                    last_ck = Instant::now();
+                }
+                true
+            });
+            Ok((outcome, sim, pending, store_error, db_s))
+        })
+    })
     .await
     .context("simulation thread panicked")?;
     hb.abort();
-    let (outcome, sim, pending, store_error) = joined?;
+    let (outcome, sim, pending, store_error, ck_db_s) = joined?;
+    let db_s = ck_db_s + setup_db_s;
     let stats = sim.adaptive_stats().cloned().unwrap_or_default();
     let spec_run = &sim.scene().spec.run;
     let end = AttemptEnd {
@@ -252,6 +261,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
             "dt": sim.stability().dt,
             "kernels": format!("{:?}", spec_run.kernels).to_lowercase(),
             "resumed_from_t": resumed_from,
+            "db_s": db_s,
         })
         .to_string(),
         wall_s: started.elapsed().as_secs_f64(),

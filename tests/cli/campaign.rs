@@ -193,3 +193,79 @@ fn malformed_campaign_files_name_file_line_and_key() {
         "{err}"
     );
 }
+
+#[test]
+fn sigterm_checkpoints_releases_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let clean = db_arg(dir.path(), "clean.db");
+    assert!(settle(&["run", &file, "--db", &clean, "--workers", "1"], None).status.success());
+    let db = db_arg(dir.path(), "s.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    // checkpoints only every 60 s: whatever survives the stop is the graceful checkpoint
+    let child = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["work", "--db", &db, "--workers", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    let kill = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains("released"), "{err}");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'running'"), "COUNT(*)\n0\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'"), "COUNT(*)\n1\n");
+    // a graceful stop uses no attempt
+    assert_eq!(query(&db, "SELECT SUM(attempts) FROM jobs WHERE state = 'queued'"), "SUM(attempts)\n0\n");
+    let ck = query(&db, "SELECT COUNT(*) FROM checkpoints WHERE t > 0");
+    assert_eq!(ck, "COUNT(*)\n1\n", "{err}");
+    assert!(settle(&["work", "--db", &db, "--workers", "1"], None).status.success());
+    assert!(query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0") == "COUNT(*)\n1\n");
+    assert!(physics(&db) == physics(&clean), "stopped and resumed run differs from the uninterrupted one");
+}
+
+#[test]
+fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
+    // a 400 kB tmpfs for the database (needs root, as CI and the development machines have)
+    let dir = tempfile::tempdir().unwrap();
+    let mnt = dir.path().join("small");
+    std::fs::create_dir(&mnt).unwrap();
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=400k", "tmpfs"]).arg(&mnt).status();
+    if !mounted.is_ok_and(|s| s.success()) {
+        eprintln!("SKIPPED: cannot mount a tmpfs here (not root?)");
+        return;
+    }
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(mnt.clone());
+    // one job whose time series (4001 samples, ~0.8 kB each) cannot fit
+    let file = write(
+        dir.path(),
+        "big.toml",
+        "name = \"big\"\n[base.sheet]\nn = 5\n[run]\nt_end = 40.0\nsample_dt = 0.01\nintegrator = \"rkc\"\n",
+    );
+    let db = mnt.join("s.db").to_string_lossy().into_owned();
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let o = settle(&["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.05"], None);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("full") && err.contains("s.db"), "{err}");
+    // nothing is half-written: the job is queued again (or its lease will expire) and no
+    // result exists yet
+    let state = query(&db, "SELECT state FROM jobs");
+    assert!(state == "state\nqueued\n" || state == "state\nrunning\n", "{state}");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM results"), "COUNT(*)\n0\n");
+    // with room again, the job completes from where it was
+    assert!(Command::new("mount").args(["-o", "remount,size=50m"]).arg(&mnt).status().unwrap().success());
+    let o = settle(&["work", "--db", &db, "--workers", "1", "--lease", "0.5"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(query(&db, "SELECT state FROM jobs"), "state\ndone\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n4001\n");
+}

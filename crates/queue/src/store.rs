@@ -209,6 +209,10 @@ pub struct RunningJob {
     pub lease_expires: f64,
     /// Worker holding it.
     pub owner: String,
+    /// When the current attempt started.
+    pub started_at: f64,
+    /// Simulated time it resumed from (0 for a fresh start).
+    pub resumed_from_t: f64,
 }
 
 fn network_fs(path: &Path) -> Option<String> {
@@ -847,8 +851,10 @@ impl Store {
         .map(|r| (r.get::<String, _>(0), r.get::<i64, _>(1)))
         .collect();
         let running = sqlx::query(&format!(
-            "SELECT id, progress_t, t_end, COALESCE(lease_expires, 0), COALESCE(lease_owner, '') FROM jobs
-             WHERE state = 'running' AND {filter} ORDER BY id"
+            "SELECT id, progress_t, t_end, COALESCE(lease_expires, 0.0), COALESCE(lease_owner, ''),
+                    COALESCE((SELECT started_at FROM attempts a WHERE a.job_id = jobs.id AND a.token = jobs.lease_token), 0.0),
+                    COALESCE((SELECT resumed_from_t FROM attempts a WHERE a.job_id = jobs.id AND a.token = jobs.lease_token), 0.0)
+             FROM jobs WHERE state = 'running' AND {filter} ORDER BY id"
         ))
         .bind(campaign)
         .fetch_all(&self.reader)
@@ -861,6 +867,8 @@ impl Store {
             t_end: r.get(2),
             lease_expires: r.get(3),
             owner: r.get(4),
+            started_at: r.get(5),
+            resumed_from_t: r.get(6),
         })
         .collect();
         let lost = sqlx::query_scalar(&format!(
