@@ -201,6 +201,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         let done = worker::work(store.clone(), cfg, stop.clone()).await?;
         print_status(&store, Some(&campaign.file.name)).await?;
         eprintln!("{done} jobs finished by this process");
+        print_results(&store, &campaign.file.name).await?;
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })
@@ -275,6 +276,44 @@ async fn print_status(store: &Store, campaign: Option<&str>) -> Result<()> {
     }
     for (cause, n) in &st.failures {
         println!("  {n} x {cause}");
+    }
+    Ok(())
+}
+
+/// The campaign's finished jobs as a Markdown table.
+async fn print_results(store: &Store, campaign: &str) -> Result<()> {
+    let name = campaign.replace('\'', "''");
+    let (_, rows) = store
+        .query(&format!(
+            "SELECT e_g, alpha_deg, d0, phi_deg, status, kind, t_reached, d_end, v_sed_end, b_end, drift_end FROM finished
+             WHERE campaign = '{name}' ORDER BY e_g, alpha_deg, d0, phi_deg"
+        ))
+        .await?;
+    if rows.is_empty() {
+        return Ok(());
+    }
+    let num = |v: &serde_json::Value, digits: usize| v.as_f64().map_or("-".to_string(), |x| format!("{x:.digits$}"));
+    println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        let outcome = match (r[4].as_str(), r[5].as_str()) {
+            (Some("completed"), _) => "completed".to_string(),
+            (Some(s), Some(k)) => format!("{s}: {k}"),
+            (Some(s), None) => s.to_string(),
+            _ => "-".into(),
+        };
+        println!(
+            "| {} | {} | {} | {} | {outcome} | {} | {} | {} | {} | {} |",
+            num(&r[0], 2),
+            num(&r[1], 0),
+            num(&r[2], 2),
+            num(&r[3], 0),
+            num(&r[6], 1),
+            num(&r[7], 3),
+            num(&r[8], 4),
+            num(&r[9], 4),
+            num(&r[10], 3)
+        );
     }
     Ok(())
 }
