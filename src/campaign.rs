@@ -292,7 +292,9 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
     if rows.is_empty() {
         return Ok(());
     }
-    let num = |v: &serde_json::Value, digits: usize| v.as_f64().map_or("-".to_string(), |x| format!("{x:.digits$}"));
+    let num = |v: &serde_json::Value, digits: usize| {
+        v.as_f64().map_or("-".to_string(), |x| format!("{x:.digits$}"))
+    };
     println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {

@@ -42,10 +42,11 @@ impl Shared {
         let k = 1.0 / (8.0 * std::f64::consts::PI * self.eta);
         far_range(self.flavour, &self.soa, a, b, k, out);
         let (p0, p1) = (self.offsets[a] as usize, self.offsets[b] as usize);
-        scratch.du.clear();
-        scratch.du.resize(p1 - p0, [0.0; 3]);
-        scratch.kind.clear();
-        scratch.kind.resize(p1 - p0, PAIR_ZERO);
+        // near_vector overwrites every entry it is given: grow, never clear
+        if scratch.du.len() < p1 - p0 {
+            scratch.du.resize(p1 - p0, [0.0; 3]);
+            scratch.kind.resize(p1 - p0, PAIR_ZERO);
+        }
         near_vector(
             self.flavour,
             self.kappa,
@@ -53,8 +54,8 @@ impl Shared {
             &self.soa,
             &self.rows[p0..p1],
             &self.cols[p0..p1],
-            &mut scratch.du,
-            &mut scratch.kind,
+            &mut scratch.du[..p1 - p0],
+            &mut scratch.kind[..p1 - p0],
         );
         for p in 0..p1 - p0 {
             if scratch.kind[p] == PAIR_SCALAR {

@@ -131,6 +131,41 @@ fn blake_pair(tx: f64, ty: f64, tz: f64, sx: f64, sy: f64, sz: f64, fx: f64, fy:
     ]
 }
 
+/// One lane group of targets and the sources.
+struct FarGroup<'a> {
+    tx: &'a [f64; LANES],
+    ty: &'a [f64; LANES],
+    tz: &'a [f64; LANES],
+    s: &'a Soa,
+}
+
+/// Oseen sums of sources j0..j1 into the group's accumulators; GUARD handles r = 0.
+/// (A function, not a closure: closures do not inherit the caller's target features.)
+#[inline(always)]
+fn free_sources<const GUARD: bool>(
+    g: &FarGroup,
+    j0: usize,
+    j1: usize,
+    ux: &mut [f64; LANES],
+    uy: &mut [f64; LANES],
+    uz: &mut [f64; LANES],
+) {
+    let n = g.s.len();
+    let (sx, sy, sz) = (&g.s.x[..n], &g.s.y[..n], &g.s.z[..n]);
+    let (fx, fy, fz) = (&g.s.fx[..n], &g.s.fy[..n], &g.s.fz[..n]);
+    for j in j0..j1 {
+        for l in 0..LANES {
+            let (rx, ry, rz) = (g.tx[l] - sx[j], g.ty[l] - sy[j], g.tz[l] - sz[j]);
+            let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
+            let inv = if GUARD && !(r2 > 0.0) { 0.0 } else { rsqrt(r2) };
+            let c = rz.mul_add(fz[j], ry.mul_add(fy[j], rx * fx[j])) * (inv * inv * inv);
+            ux[l] = rx.mul_add(c, fx[j].mul_add(inv, ux[l]));
+            uy[l] = ry.mul_add(c, fy[j].mul_add(inv, uy[l]));
+            uz[l] = rz.mul_add(c, fz[j].mul_add(inv, uz[l]));
+        }
+    }
+}
+
 /// The far (singular) pass for targets `a..b` of the nodes in `s`, scaled by 1/(8 pi eta);
 /// `out` has length b - a.
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
@@ -154,17 +189,13 @@ pub fn far_range(flavour: Flavour, s: &Soa, a: usize, b: usize, k: f64, out: &mu
         let mut uz = [0.0; LANES];
         match flavour {
             Flavour::Free => {
-                for j in 0..n {
-                    for l in 0..LANES {
-                        let (rx, ry, rz) = (tx[l] - sx[j], ty[l] - sy[j], tz[l] - sz[j]);
-                        let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
-                        let inv = if r2 > 0.0 { rsqrt(r2) } else { 0.0 };
-                        let c = rz.mul_add(fz[j], ry.mul_add(fy[j], rx * fx[j])) * (inv * inv * inv);
-                        ux[l] = rx.mul_add(c, fx[j].mul_add(inv, ux[l]));
-                        uy[l] = ry.mul_add(c, fy[j].mul_add(inv, uy[l]));
-                        uz[l] = rz.mul_add(c, fz[j].mul_add(inv, uz[l]));
-                    }
-                }
+                // Only sources i..i+LANES can coincide with a target of this group (padded
+                // lanes repeat target b-1 < i+LANES), so only they need the r = 0 test.
+                let (own0, own1) = (i.min(n), (i + LANES).min(n));
+                let group = FarGroup { tx: &tx, ty: &ty, tz: &tz, s };
+                free_sources::<false>(&group, 0, own0, &mut ux, &mut uy, &mut uz);
+                free_sources::<true>(&group, own0, own1, &mut ux, &mut uy, &mut uz);
+                free_sources::<false>(&group, own1, n, &mut ux, &mut uy, &mut uz);
             }
             Flavour::Wall => {
                 for j in 0..n {
