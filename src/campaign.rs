@@ -97,6 +97,10 @@ async fn open(db: &Path) -> Result<Store> {
     Ok(Store::open(db).await?)
 }
 
+async fn open_existing(db: &Path) -> Result<Store> {
+    Ok(Store::open_existing(db).await?)
+}
+
 fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
 }
@@ -322,7 +326,7 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
 
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open(&args.db).await?;
+        let store = open_existing(&args.db).await?;
         print_status(&store, args.campaign.as_deref()).await?;
         store.close().await;
         Ok(ExitCode::SUCCESS)
@@ -331,7 +335,7 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
 
 pub fn query(args: QueryArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open(&args.db).await?;
+        let store = open_existing(&args.db).await?;
         let (names, rows) = store.query(&args.sql).await?;
         let cell = |v: &serde_json::Value| match v {
             serde_json::Value::String(s) => s.clone(),
@@ -394,7 +398,7 @@ pub fn query(args: QueryArgs) -> Result<ExitCode> {
 
 pub fn explain(args: SelectArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open(&args.db).await?;
+        let store = open_existing(&args.db).await?;
         for mut e in store.explain(&args.selector).await? {
             let job = &e["job"];
             let state = job["state"].as_str().unwrap_or("");
@@ -430,7 +434,7 @@ pub fn explain(args: SelectArgs) -> Result<ExitCode> {
 
 pub fn retry(args: SelectArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open(&args.db).await?;
+        let store = open_existing(&args.db).await?;
         let n = store.retry(&args.selector, now()).await?;
         println!("{n} jobs queued again");
         Ok(ExitCode::SUCCESS)
@@ -439,7 +443,7 @@ pub fn retry(args: SelectArgs) -> Result<ExitCode> {
 
 pub fn cancel(args: SelectArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open(&args.db).await?;
+        let store = open_existing(&args.db).await?;
         let n = store.cancel(&args.selector, now()).await?;
         println!("{n} jobs cancelled");
         Ok(ExitCode::SUCCESS)

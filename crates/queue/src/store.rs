@@ -63,22 +63,26 @@ pub enum QueueError {
     #[error("query refused or failed: {0}")]
     Query(String),
     /// SQLite or I/O error (disk full, read-only file, ...).
-    #[error("database {path}: {source}")]
+    #[error("database {path}: {cause}")]
     Db {
         /// The path.
         path: String,
-        /// The cause.
-        #[source]
-        source: sqlx::Error,
+        /// The cause (in the message, not chained, so it is printed once).
+        cause: sqlx::Error,
     },
     /// Migration error.
-    #[error("database {path}: {source}")]
+    #[error("database {path}: {cause}")]
     Migrate {
         /// The path.
         path: String,
         /// The cause.
-        #[source]
-        source: sqlx::migrate::MigrateError,
+        cause: sqlx::migrate::MigrateError,
+    },
+    /// The database file does not exist (for commands that only read).
+    #[error("{path}: no such database (run a campaign first: settle run CAMPAIGN.toml --db {path})")]
+    Missing {
+        /// The path.
+        path: String,
     },
 }
 
@@ -241,7 +245,15 @@ pub fn checksum(data: &[u8]) -> String {
 
 impl Store {
     fn db(&self) -> impl Fn(sqlx::Error) -> QueueError + '_ {
-        move |source| QueueError::Db { path: self.path.clone(), source }
+        move |source| QueueError::Db { path: self.path.clone(), cause: source }
+    }
+
+    /// Opens an existing database (for commands that only read or manage jobs).
+    pub async fn open_existing(path: &Path) -> Result<Store, QueueError> {
+        if !path.exists() {
+            return Err(QueueError::Missing { path: path.display().to_string() });
+        }
+        Self::open(path).await
     }
 
     /// Opens (creating if needed) the database at `path` and applies migrations.
@@ -250,7 +262,7 @@ impl Store {
         if let Some(fs) = network_fs(path) {
             return Err(QueueError::NetworkFilesystem { path: shown, fs });
         }
-        let db = |source| QueueError::Db { path: shown.clone(), source };
+        let db = |source| QueueError::Db { path: shown.clone(), cause: source };
         let base = SqliteConnectOptions::from_str("sqlite://")
             .map_err(db)?
             .filename(path)
@@ -281,7 +293,10 @@ impl Store {
                 }
             }
         }
-        MIGRATOR.run(&writer).await.map_err(|source| QueueError::Migrate { path: shown.clone(), source })?;
+        MIGRATOR
+            .run(&writer)
+            .await
+            .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
         let reader = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(base.read_only(true))
@@ -496,7 +511,7 @@ impl Store {
         let (job, token) = (claim.job, claim.token);
         move |e| match e {
             sqlx::Error::RowNotFound => QueueError::LeaseLost { job, token },
-            source => QueueError::Db { path: self.path.clone(), source },
+            source => QueueError::Db { path: self.path.clone(), cause: source },
         }
     }
 
