@@ -136,7 +136,7 @@ fn sheet_started_two_l_min_from_the_wall() {
 #[test]
 #[ignore = "slow tier: the paper's mesh (cargo test --release -- --ignored)"]
 fn slow_paper_mesh_hard_cases() {
-    folding_onto_itself(25, 60.0);
+    folding_onto_itself(25, 150.0); // engages from t ~ 60 at n = 25
     edge_on_reorients(25, 300.0);
     deposits_on_steep_wall(25, 120.0);
     very_inextensible(25);

@@ -1,0 +1,319 @@
+//! classify: a finished run's time series in, a label with its evidence out.
+//!
+//! Wall runs get depositing, sliding, rolling, trapped or escaping; free-space runs a
+//! conformation (flat, convex taco, concave taco, bowl, complex) with their terminal
+//! settling velocity, final B and largest lateral drift. A run too short to tell, or one
+//! that ended in a numerical outcome, is undetermined with the reason: a label is never
+//! forced. The criteria are named, documented here and versioned by `CLASSIFIER_VERSION`;
+//! this crate knows nothing of files or databases.
+//!
+//! All criteria look at the final window: the last quarter of the run (at least 8 samples;
+//! a run shorter than `MIN_T_END` or with fewer samples is too short to tell).
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+/// Bumped whenever a criterion or threshold changes (labels are stored per version).
+pub const CLASSIFIER_VERSION: u32 = 1;
+/// Shortest run that can be classified (simulated time).
+pub const MIN_T_END: f64 = 20.0;
+/// Fewest samples in the final window.
+pub const MIN_WINDOW_SAMPLES: usize = 8;
+
+/// The time series of one run (equal lengths; wall-only fields empty in free space).
+#[derive(Debug, Clone, Default)]
+pub struct Series {
+    /// Times.
+    pub t: Vec<f64>,
+    /// Wall-normal distance of the centre of mass.
+    pub d: Vec<f64>,
+    /// Smallest node-to-wall distance.
+    pub min_wall_gap: Vec<f64>,
+    /// Wrinkling B.
+    pub b: Vec<f64>,
+    /// Settling velocity along gravity.
+    pub v_sed: Vec<f64>,
+    /// Lateral drift of the centre of mass.
+    pub drift: Vec<f64>,
+    /// Mean unit normal.
+    pub normal: Vec<[f64; 3]>,
+}
+
+/// What the run was.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// Wall-repulsion range, for wall runs; `None` in free space.
+    pub d_lim: Option<f64>,
+    /// The run ended on numerical trouble: its kind and reason.
+    pub numerical: Option<(String, String)>,
+}
+
+/// A label with the metrics that decided it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Label {
+    /// `depositing`, `sliding`, `rolling`, `trapped`, `escaping`, `flat`, `convex taco`,
+    /// `concave taco`, `bowl`, `complex` or `undetermined`.
+    pub label: String,
+    /// Why (the criterion that fired, or why none could).
+    pub reason: String,
+    /// The numbers behind it (e.g. `d_s`, `period`, `amplitude`, `k`, `v_terminal`).
+    pub metrics: BTreeMap<String, f64>,
+    /// `CLASSIFIER_VERSION`.
+    pub version: u32,
+}
+
+fn label(label: &str, reason: String, metrics: BTreeMap<String, f64>) -> Label {
+    Label { label: label.into(), reason, metrics, version: CLASSIFIER_VERSION }
+}
+
+/// Least-squares line: (slope, intercept).
+fn linear_fit(x: &[f64], y: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|v| (v - mx).powi(2)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    (slope, my - slope * mx)
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn std(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+/// Index where the final window starts, or why the run is too short.
+fn window(s: &Series) -> Result<usize, String> {
+    let n = s.t.len();
+    let t_end = s.t.last().copied().unwrap_or(0.0);
+    if t_end < MIN_T_END {
+        return Err(format!("too short to tell: t_end = {t_end} < {MIN_T_END}"));
+    }
+    let t0 = s.t[0] + 0.75 * (t_end - s.t[0]);
+    let start = s.t.partition_point(|&t| t < t0);
+    if n - start < MIN_WINDOW_SAMPLES {
+        return Err(format!("too few samples in the final window: {} < {MIN_WINDOW_SAMPLES}", n - start));
+    }
+    Ok(start)
+}
+
+/// Labels a wall run. Criteria, in order, on the final window:
+///
+/// - **rolling** (`ROLL`): the in-plane angle of the mean normal, atan2(n_x, n_y)
+///   unwrapped, turns by at least 1.5 pi, and d minus its linear trend crosses zero at
+///   least 4 times (two periods) with peak-to-peak amplitude above 0.05. Reports period and
+///   amplitude.
+/// - **depositing** (`DEPOSIT`): the smallest node-to-wall gap ends within 1.5 d_lim, the
+///   mean normal is within 15 degrees of the wall normal (|n_y| >= cos 15), and d changes by
+///   less than 0.02 over the window.
+/// - **escaping** (`ESCAPE`): d grows throughout the window (slope > 0 and an increase of
+///   more than 5 % of its mean); reports k from the fit d^3 = 3 k t + c (the far-field law
+///   of a force dipole beside a wall) and the fit's R^2.
+/// - **sliding** (`SLIDE`): d changes by less than 1 % of its mean, the gap stays above
+///   2 d_lim, B varies by less than 1 % (relative std), and the sheet moves along the wall
+///   (v_sed > 1e-3). Reports d_s, the mean d.
+/// - **trapped** (`TRAP`): d changes by less than 5 % of its mean but the shape keeps
+///   oscillating (B's relative std at least 1 %), and none of the above.
+pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
+    let mut m = BTreeMap::new();
+    if let Some((kind, reason)) = &info.numerical {
+        return label("undetermined", format!("numerical outcome {kind}: {reason}"), m);
+    }
+    let d_lim = info.d_lim.unwrap_or(0.1);
+    let start = match window(s) {
+        Ok(w) => w,
+        Err(why) => return label("undetermined", why, m),
+    };
+    let (t, d, gap, b) = (&s.t[start..], &s.d[start..], &s.min_wall_gap[start..], &s.b[start..]);
+    let span = t[t.len() - 1] - t[0];
+    let (slope, intercept) = linear_fit(t, d);
+    let d_mean = mean(d);
+    let change = slope * span;
+    let b_rel = std(b) / mean(b).abs().max(1e-12);
+    let ny = mean(&s.normal[start..].iter().map(|n| n[1].abs()).collect::<Vec<_>>());
+    let v = mean(&s.v_sed[start..]);
+    // orientation turning
+    let mut turned = 0.0;
+    let angle = |n: &[f64; 3]| n[0].atan2(n[1]);
+    for w in s.normal[start..].windows(2) {
+        let mut da = angle(&w[1]) - angle(&w[0]);
+        while da > std::f64::consts::PI {
+            da -= 2.0 * std::f64::consts::PI;
+        }
+        while da < -std::f64::consts::PI {
+            da += 2.0 * std::f64::consts::PI;
+        }
+        turned += da;
+    }
+    // oscillation of d about its trend
+    let resid: Vec<f64> = t.iter().zip(d).map(|(ti, di)| di - (slope * ti + intercept)).collect();
+    let crossings: Vec<f64> = t
+        .windows(2)
+        .zip(resid.windows(2))
+        .filter(|(_, r)| r[0] * r[1] < 0.0)
+        .map(|(tt, r)| tt[0] + (tt[1] - tt[0]) * r[0] / (r[0] - r[1]))
+        .collect();
+    let amplitude =
+        resid.iter().cloned().fold(f64::MIN, f64::max) - resid.iter().cloned().fold(f64::MAX, f64::min);
+    for (k, v) in [
+        ("d_mean", d_mean),
+        ("d_change", change),
+        ("gap_end", gap[gap.len() - 1]),
+        ("b_mean", mean(b)),
+        ("b_rel_std", b_rel),
+        ("normal_y", ny),
+        ("v_sed", v),
+        ("turned_rad", turned),
+        ("d_amplitude", amplitude),
+        ("d_zero_crossings", crossings.len() as f64),
+        ("window_start", t[0]),
+    ] {
+        m.insert(k.to_string(), v);
+    }
+    if turned.abs() >= 1.5 * std::f64::consts::PI && crossings.len() >= 4 && amplitude > 0.05 {
+        let period = 2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+        m.insert("period".into(), period);
+        m.insert("amplitude".into(), amplitude / 2.0);
+        return label(
+            "rolling",
+            format!("ROLL: turned {turned:.2} rad, d oscillates (period {period:.2})"),
+            m,
+        );
+    }
+    if gap[gap.len() - 1] <= 1.5 * d_lim && ny >= 15f64.to_radians().cos() && change.abs() < 0.02 {
+        return label(
+            "depositing",
+            format!("DEPOSIT: gap {:.3} within 1.5 d_lim, flat on the wall", gap[gap.len() - 1]),
+            m,
+        );
+    }
+    if slope > 0.0 && change > 0.05 * d_mean {
+        let d3: Vec<f64> = d.iter().map(|x| x.powi(3)).collect();
+        let (s3, c3) = linear_fit(t, &d3);
+        let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
+        let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
+        m.insert("k".into(), s3 / 3.0);
+        m.insert("r2".into(), 1.0 - ss_res / ss_tot.max(1e-300));
+        return label(
+            "escaping",
+            format!("ESCAPE: d grew by {change:.3} over the window, k = {:.4}", s3 / 3.0),
+            m,
+        );
+    }
+    if change.abs() < 0.01 * d_mean && gap.iter().all(|g| *g > 2.0 * d_lim) && b_rel < 0.01 && v > 1e-3 {
+        m.insert("d_s".into(), d_mean);
+        return label(
+            "sliding",
+            format!("SLIDE: steady at d_s = {d_mean:.3}, moving along the wall at {v:.4}"),
+            m,
+        );
+    }
+    if change.abs() < 0.05 * d_mean && b_rel >= 0.01 {
+        return label(
+            "trapped",
+            format!("TRAP: d nearly constant ({d_mean:.3}), shape oscillating (B rel. std {b_rel:.3})"),
+            m,
+        );
+    }
+    label("undetermined", "no criterion met in the final window (see metrics)".into(), m)
+}
+
+/// The free-space conformation of a final shape: `rest` are the rest coordinates (X, Y)
+/// of the nodes and `along` each node's displacement along gravity relative to the centre
+/// of mass. Criteria (`CONFORM`): flat if B < 0.01; else fit along = a X^2 + b Y^2 + c XY
+/// + linear terms; if the fit leaves more than 20 % of the displacement's range
+/// unexplained, complex; else with principal curvatures k1, k2 of the quadratic form
+/// (|k1| >= |k2|): a taco when |k2| < 0.5 |k1| (convex when the edges trail the centre,
+/// k1 < 0; concave when they lead), else a bowl.
+pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (String, BTreeMap<String, f64>) {
+    let mut m = BTreeMap::new();
+    m.insert("b".into(), b_final);
+    if b_final < 0.01 {
+        return ("flat".into(), m);
+    }
+    // least squares on [X^2, Y^2, XY, X, Y, 1] by normal equations
+    let rows: Vec<[f64; 6]> =
+        rest.iter().map(|p| [p[0] * p[0], p[1] * p[1], p[0] * p[1], p[0], p[1], 1.0]).collect();
+    let mut a = [[0.0; 7]; 6];
+    for (r, w) in rows.iter().zip(along) {
+        for i in 0..6 {
+            for j in 0..6 {
+                a[i][j] += r[i] * r[j];
+            }
+            a[i][6] += r[i] * w;
+        }
+    }
+    for col in 0..6 {
+        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap_or(col);
+        a.swap(col, piv);
+        if a[col][col].abs() < 1e-300 {
+            return ("complex".into(), m);
+        }
+        for r in 0..6 {
+            if r != col {
+                let f = a[r][col] / a[col][col];
+                for c in col..7 {
+                    a[r][c] -= f * a[col][c];
+                }
+            }
+        }
+    }
+    let coef: Vec<f64> = (0..6).map(|i| a[i][6] / a[i][i]).collect();
+    let resid: f64 = rows
+        .iter()
+        .zip(along)
+        .map(|(r, w)| (w - r.iter().zip(&coef).map(|(x, c)| x * c).sum::<f64>()).powi(2))
+        .sum::<f64>()
+        / rows.len() as f64;
+    let range =
+        along.iter().cloned().fold(f64::MIN, f64::max) - along.iter().cloned().fold(f64::MAX, f64::min);
+    // principal curvatures: eigenvalues of [[2a, c], [c, 2b]]
+    let (p, q, r) = (2.0 * coef[0], 2.0 * coef[1], coef[2]);
+    let mid = 0.5 * (p + q);
+    let rad = (0.25 * (p - q).powi(2) + r * r).sqrt();
+    let (e1, e2) = (mid + rad, mid - rad);
+    let (k1, k2) = if e1.abs() >= e2.abs() { (e1, e2) } else { (e2, e1) };
+    m.insert("k1".into(), k1);
+    m.insert("k2".into(), k2);
+    m.insert("fit_residual".into(), resid.sqrt() / range.max(1e-300));
+    let shape = if resid.sqrt() > 0.2 * range {
+        "complex"
+    } else if k2.abs() < 0.5 * k1.abs() {
+        if k1 < 0.0 {
+            "convex taco"
+        } else {
+            "concave taco"
+        }
+    } else {
+        "bowl"
+    };
+    (shape.into(), m)
+}
+
+/// Labels a free-space run: conformation of the final shape (see `conformation`), terminal
+/// settling velocity (mean over the final window), final B and largest lateral drift.
+pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64]) -> Label {
+    let mut m = BTreeMap::new();
+    if let Some((kind, reason)) = &info.numerical {
+        return label("undetermined", format!("numerical outcome {kind}: {reason}"), m);
+    }
+    let start = match window(s) {
+        Ok(w) => w,
+        Err(why) => return label("undetermined", why, m),
+    };
+    let b_final = s.b[s.b.len() - 1];
+    let (shape, mut cm) = conformation(rest, along, b_final);
+    m.append(&mut cm);
+    let v = &s.v_sed[start..];
+    m.insert("v_terminal".into(), mean(v));
+    m.insert("v_rel_std".into(), std(v) / mean(v).abs().max(1e-12));
+    m.insert("max_drift".into(), s.drift.iter().cloned().fold(0.0, f64::max));
+    label(&shape, format!("CONFORM: {shape}"), m)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,144 @@
+//! Synthetic time series for every label, borderline cases and runs too short to tell.
+
+use super::*;
+
+fn series(n: usize, t_end: f64, f: impl Fn(f64) -> (f64, f64, f64, [f64; 3])) -> Series {
+    let mut s = Series::default();
+    for k in 0..n {
+        let t = t_end * k as f64 / (n - 1) as f64;
+        let (d, gap, b, normal) = f(t);
+        s.t.push(t);
+        s.d.push(d);
+        s.min_wall_gap.push(gap);
+        s.b.push(b);
+        s.v_sed.push(0.1);
+        s.drift.push(0.01 * t);
+        s.normal.push(normal);
+    }
+    s
+}
+
+fn wall() -> RunInfo {
+    RunInfo { d_lim: Some(0.1), numerical: None }
+}
+
+const ALONG_WALL: [f64; 3] = [0.0, 1.0, 0.0];
+const ACROSS: [f64; 3] = [1.0, 0.0, 0.0];
+
+#[test]
+fn depositing() {
+    let s = series(200, 100.0, |t| {
+        (0.1 + 1.4 * (-t / 10.0).exp(), 0.08 + 1.4 * (-t / 10.0).exp(), 0.003, ALONG_WALL)
+    });
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "depositing", "{l:?}");
+}
+
+#[test]
+fn sliding_reports_its_distance() {
+    let s = series(200, 100.0, |t| (0.8 + 0.3 * (-t / 5.0).exp(), 0.5, 0.2, ACROSS));
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "sliding", "{l:?}");
+    assert!((l.metrics["d_s"] - 0.8).abs() < 1e-3);
+}
+
+#[test]
+fn rolling_reports_period_and_amplitude() {
+    let s = series(400, 200.0, |t| {
+        let a = 2.0 * std::f64::consts::PI * t / 20.0;
+        (1.0 + 0.2 * a.sin(), 0.5 + 0.2 * a.sin(), 0.5, [a.sin(), a.cos(), 0.0])
+    });
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "rolling", "{l:?}");
+    assert!((l.metrics["period"] - 20.0).abs() < 1.0, "{:?}", l.metrics);
+    assert!((l.metrics["amplitude"] - 0.2).abs() < 0.02, "{:?}", l.metrics);
+}
+
+#[test]
+fn escaping_fits_the_dipole_law() {
+    // d = (3 k t + d0^3)^(1/3) with k = 0.05
+    let s = series(300, 150.0, |t| {
+        let d = (3.0 * 0.05 * t + 1.5f64.powi(3)).cbrt();
+        (d, d - 0.5, 0.3, ACROSS)
+    });
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "escaping", "{l:?}");
+    assert!((l.metrics["k"] - 0.05).abs() < 1e-3, "{:?}", l.metrics);
+    assert!(l.metrics["r2"] > 0.999);
+}
+
+#[test]
+fn trapped_keeps_oscillating_in_shape() {
+    let s =
+        series(300, 150.0, |t| (0.6 + 0.002 * (t / 3.0).sin(), 0.3, 0.5 + 0.05 * (t / 2.0).sin(), ACROSS));
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "trapped", "{l:?}");
+}
+
+#[test]
+fn borderline_cases_fall_on_the_documented_side() {
+    // still settling onto the wall at the end: gap outside 1.5 d_lim -> not depositing
+    let s = series(200, 100.0, |_| (0.3, 0.16, 0.003, ALONG_WALL));
+    assert_ne!(classify_wall(&s, &wall()).label, "depositing");
+    // a slow drift of 0.5 % of d over the window is still sliding; 2 % is not
+    let slide = |rate: f64| series(200, 100.0, move |t| (1.0 + rate * t / 25.0, 0.5, 0.2, ACROSS));
+    assert_eq!(classify_wall(&slide(0.005), &wall()).label, "sliding");
+    assert_ne!(classify_wall(&slide(0.02), &wall()).label, "sliding");
+    // half a turn is not rolling
+    let s = series(400, 200.0, |t| {
+        let a = std::f64::consts::PI * t / 200.0;
+        (1.0 + 0.2 * (10.0 * a).sin(), 0.5, 0.5, [a.sin(), a.cos(), 0.0])
+    });
+    assert_ne!(classify_wall(&s, &wall()).label, "rolling");
+}
+
+#[test]
+fn short_or_failed_runs_are_undetermined_with_the_reason() {
+    let s = series(20, 10.0, |_| (1.0, 0.5, 0.2, ACROSS));
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "undetermined");
+    assert!(l.reason.contains("too short"), "{}", l.reason);
+    let s = series(20, 100.0, |_| (1.0, 0.5, 0.2, ACROSS));
+    assert!(classify_wall(&s, &wall()).reason.contains("too few samples"));
+    let failed = RunInfo { d_lim: Some(0.1), numerical: Some(("blow_up".into(), "node 3 ...".into())) };
+    let s = series(200, 100.0, |_| (1.0, 0.5, 0.2, ACROSS));
+    let l = classify_wall(&s, &failed);
+    assert_eq!(l.label, "undetermined");
+    assert!(l.reason.contains("blow_up"));
+}
+
+fn grid() -> Vec<[f64; 2]> {
+    let mut g = Vec::new();
+    for j in 0..9 {
+        for i in 0..9 {
+            g.push([-1.0 + 0.25 * i as f64, -1.0 + 0.25 * j as f64]);
+        }
+    }
+    g
+}
+
+#[test]
+fn conformations() {
+    let g = grid();
+    let shape = |f: &dyn Fn(f64, f64) -> f64| g.iter().map(|p| f(p[0], p[1])).collect::<Vec<f64>>();
+    assert_eq!(conformation(&g, &shape(&|_, _| 0.0), 0.001).0, "flat");
+    // edges trail the centre along gravity: convex taco (folded about the Y axis)
+    assert_eq!(conformation(&g, &shape(&|x, _| -0.3 * x * x), 0.5).0, "convex taco");
+    assert_eq!(conformation(&g, &shape(&|x, _| 0.3 * x * x), 0.5).0, "concave taco");
+    assert_eq!(conformation(&g, &shape(&|x, y| -0.3 * (x * x + y * y)), 0.5).0, "bowl");
+    let crumpled = shape(&|x, y| 0.2 * (7.0 * x).sin() * (5.0 * y).cos());
+    assert_eq!(conformation(&g, &crumpled, 3.0).0, "complex");
+    // a diagonal fold is a taco too
+    assert_eq!(conformation(&g, &shape(&|x, y| -0.2 * (x + y) * (x + y)), 0.5).0, "convex taco");
+}
+
+#[test]
+fn free_runs_report_velocity_b_and_drift() {
+    let s = series(200, 100.0, |_| (0.0, 0.0, 0.4, ACROSS));
+    let g = grid();
+    let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
+    let l = classify_free(&s, &RunInfo { d_lim: None, numerical: None }, &g, &along);
+    assert_eq!(l.label, "convex taco");
+    assert!((l.metrics["v_terminal"] - 0.1).abs() < 1e-12);
+    assert!((l.metrics["max_drift"] - 1.0).abs() < 1e-12);
+}
