@@ -206,6 +206,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         print_status(&store, Some(&campaign.file.name)).await?;
         eprintln!("{done} jobs finished by this process");
         print_results(&store, &campaign.file.name).await?;
+        let labelled = crate::classify_cmd::classify_jobs(&store, Some(&campaign.file.name), false).await?;
+        if labelled > 0 {
+            eprintln!("{labelled} runs labelled");
+        }
+        println!("\n{}", crate::classify_cmd::phase_tables(&store, Some(&campaign.file.name), false).await?);
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })

@@ -4,6 +4,7 @@
 
 mod bench;
 mod campaign;
+mod classify_cmd;
 mod probe;
 mod progress;
 mod rigid;
@@ -57,6 +58,10 @@ enum Command {
     Retry(campaign::SelectArgs),
     /// Cancel queued or running jobs (or a whole campaign).
     Cancel(campaign::SelectArgs),
+    /// Label finished runs from their stored time series (no simulation is rerun).
+    Classify(classify_cmd::ClassifyArgs),
+    /// Tables regenerated from the database: `settle table phase-diagram`.
+    Table(classify_cmd::TableArgs),
 }
 
 fn run() -> Result<ExitCode> {
@@ -78,6 +83,8 @@ fn run() -> Result<ExitCode> {
         Command::Explain(a) => campaign::explain(a),
         Command::Retry(a) => campaign::retry(a),
         Command::Cancel(a) => campaign::cancel(a),
+        Command::Classify(a) => classify_cmd::classify(a),
+        Command::Table(a) => classify_cmd::table(a),
     }
 }
 

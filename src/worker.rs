@@ -287,6 +287,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
             "adaptive": sim.adaptive_stats(),
             "effects": sim.scene().effects(),
             "stability": sim.stability(),
+            "final_positions": sim.positions(),
         })
         .to_string()
     };

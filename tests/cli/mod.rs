@@ -1,6 +1,7 @@
 //! The binary's commands, driven through `std::process::Command`.
 
 mod campaign;
+mod classify;
 mod probe;
 mod simulate;
 

@@ -998,6 +998,30 @@ impl Store {
         Ok(out)
     }
 
+    /// Stores labels (job, classifier version, label, metrics JSON), replacing a job's
+    /// label of the same version.
+    pub async fn put_labels(
+        &self,
+        labels: &[(i64, i64, String, String)],
+        now: f64,
+    ) -> Result<(), QueueError> {
+        let mut tx = self.begin().await?;
+        for (job, version, label, metrics) in labels {
+            sqlx::query(
+                "INSERT OR REPLACE INTO labels (job_id, classifier_version, label, metrics, created_at) VALUES (?1, ?2, ?3, ?4, ?5)",
+            )
+            .bind(job)
+            .bind(version)
+            .bind(label)
+            .bind(metrics)
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .map_err(self.db())?;
+        }
+        tx.commit().await.map_err(self.db())
+    }
+
     /// Closes the pools.
     pub async fn close(&self) {
         self.writer.close().await;

@@ -138,7 +138,7 @@ fn sheet_started_two_l_min_from_the_wall() {
 fn slow_paper_mesh_hard_cases() {
     folding_onto_itself(25, 150.0); // engages from t ~ 60 at n = 25
     edge_on_reorients(25, 300.0);
-    deposits_on_steep_wall(25, 120.0);
+    deposits_on_steep_wall(25, 200.0); // enters d_lim at t ~ 80, at rest from t ~ 130
     very_inextensible(25);
     start_near_the_wall(25);
 }
