@@ -46,6 +46,9 @@ pub struct RunArgs {
     /// Only submit; do not work.
     #[arg(long)]
     pub submit_only: bool,
+    /// Where the campaign's figures go (in a folder named after it).
+    #[arg(long, default_value = "figures")]
+    pub figures: PathBuf,
 }
 
 /// `settle status`.
@@ -211,6 +214,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             eprintln!("{labelled} runs labelled");
         }
         println!("\n{}", crate::classify_cmd::phase_tables(&store, Some(&campaign.file.name), false).await?);
+        let dir = args.figures.join(&campaign.file.name);
+        let files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
+        if !files.is_empty() {
+            println!("figures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "));
+        }
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })

@@ -5,6 +5,7 @@
 mod bench;
 mod campaign;
 mod classify_cmd;
+mod plot;
 mod probe;
 mod progress;
 mod rigid;
@@ -62,6 +63,8 @@ enum Command {
     Classify(classify_cmd::ClassifyArgs),
     /// Tables regenerated from the database: `settle table phase-diagram`.
     Table(classify_cmd::TableArgs),
+    /// SVG figures regenerated from the database (phase diagram, d(t), free-space trends).
+    Plot(plot::PlotArgs),
 }
 
 fn run() -> Result<ExitCode> {
@@ -85,6 +88,7 @@ fn run() -> Result<ExitCode> {
         Command::Cancel(a) => campaign::cancel(a),
         Command::Classify(a) => classify_cmd::classify(a),
         Command::Table(a) => classify_cmd::table(a),
+        Command::Plot(a) => plot::plot(a),
     }
 }
 

@@ -379,6 +379,7 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
             .configure_mesh()
             .x_desc("wall time [s]")
             .y_desc("relative error")
+            .y_label_formatter(&|v| format!("{v:.0e}"))
             .draw()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         for fam in ["euler, paper dt", "euler at its limit", "rk4 at its limit", "bs23", "rkc"] {
