@@ -217,7 +217,10 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         let dir = args.figures.join(&campaign.file.name);
         let files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
         if !files.is_empty() {
-            println!("figures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "));
+            println!(
+                "figures: {}",
+                files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
+            );
         }
         store.close().await;
         Ok(ExitCode::SUCCESS)

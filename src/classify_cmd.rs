@@ -174,7 +174,9 @@ pub async fn phase_tables(store: &Store, campaign: Option<&str>, csv: bool) -> R
     let num = |r: &BTreeMap<String, Value>, k: &str| r.get(k).and_then(Value::as_f64);
     let mut out = String::new();
     // wall: cells keyed by (E_G, alpha)
-    let mut cells: BTreeMap<(i64, i64), Vec<(f64, String, Option<f64>)>> = BTreeMap::new();
+    // (E_G, alpha) in millionths -> (d0, label, d_s) of each run in the cell
+    type Cell = Vec<(f64, String, Option<f64>)>;
+    let mut cells: BTreeMap<(i64, i64), Cell> = BTreeMap::new();
     let mut alphas = std::collections::BTreeSet::new();
     let mut free = Vec::new();
     for r in &labels {

@@ -108,7 +108,12 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                     .label(*name)
                     .legend(move |(x, y)| Circle::new((x, y), 6, c.filled()));
             }
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(e)?;
             root.present().map_err(e)?;
         }
         written.push(path);
@@ -118,9 +123,16 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
             let mut curves = Vec::new();
             for r in &wall {
                 let id = r["job_id"].as_i64().unwrap_or(0);
-                let pts = rows(store, &format!("SELECT t, d FROM series WHERE job_id = {id} ORDER BY idx")).await?;
-                let xy: Vec<(f64, f64)> = pts.iter().filter_map(|p| Some((num(p, "t")?, num(p, "d")?))).collect();
-                curves.push((r["label"].as_str().unwrap_or("").to_string(), num(r, "e_g"), num(r, "alpha_deg"), xy));
+                let pts =
+                    rows(store, &format!("SELECT t, d FROM series WHERE job_id = {id} ORDER BY idx")).await?;
+                let xy: Vec<(f64, f64)> =
+                    pts.iter().filter_map(|p| Some((num(p, "t")?, num(p, "d")?))).collect();
+                curves.push((
+                    r["label"].as_str().unwrap_or("").to_string(),
+                    num(r, "e_g"),
+                    num(r, "alpha_deg"),
+                    xy,
+                ));
             }
             let t_max = curves.iter().flat_map(|c| c.3.iter().map(|p| p.0)).fold(1.0, f64::max);
             let d_max = curves.iter().flat_map(|c| c.3.iter().map(|p| p.1)).fold(1.0, f64::max);
@@ -139,10 +151,21 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 chart
                     .draw_series(LineSeries::new(xy, c.stroke_width(2)))
                     .map_err(e)?
-                    .label(format!("E_G = {}, alpha = {}: {label}", eg.unwrap_or(f64::NAN), alpha.unwrap_or(f64::NAN)))
-                    .legend(move |(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], c.stroke_width(2)));
+                    .label(format!(
+                        "E_G = {}, alpha = {}: {label}",
+                        eg.unwrap_or(f64::NAN),
+                        alpha.unwrap_or(f64::NAN)
+                    ))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x - 10, y), (x + 10, y)], c.stroke_width(2))
+                    });
             }
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(e)?;
             root.present().map_err(e)?;
         }
         written.push(path);
@@ -154,7 +177,12 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 .iter()
                 .filter_map(|r| {
                     let m: Value = serde_json::from_str(r["metrics"].as_str()?).ok()?;
-                    Some((num(r, "e_g")?, m["v_terminal"].as_f64()?, m["b"].as_f64()?, r["label"].as_str()?.to_string()))
+                    Some((
+                        num(r, "e_g")?,
+                        m["v_terminal"].as_f64()?,
+                        m["b"].as_f64()?,
+                        r["label"].as_str()?.to_string(),
+                    ))
                 })
                 .collect();
             let (lo, hi) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
@@ -166,15 +194,27 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 let (ylo, yhi) = ys.iter().fold((f64::MAX, f64::MIN), |a, v| (a.0.min(*v), a.1.max(*v)));
                 let pad = 0.1 * (yhi - ylo).max(1e-3);
                 let mut chart = ChartBuilder::on(panel)
-                    .caption(if k == 0 { "terminal settling velocity" } else { "final wrinkling B" }, ("sans-serif", 20))
+                    .caption(
+                        if k == 0 { "terminal settling velocity" } else { "final wrinkling B" },
+                        ("sans-serif", 20),
+                    )
                     .margin(15)
                     .x_label_area_size(40)
                     .y_label_area_size(70)
                     .build_cartesian_2d((lo / 1.5..hi * 1.5).log_scale(), ylo - pad..yhi + pad)
                     .map_err(e)?;
-                chart.configure_mesh().x_desc("E_G").y_desc(if k == 0 { "v_sed" } else { "B" }).draw().map_err(e)?;
                 chart
-                    .draw_series(pts.iter().map(|p| Circle::new((p.0, if k == 0 { p.1 } else { p.2 }), 6, color(&p.3).filled())))
+                    .configure_mesh()
+                    .x_desc("E_G")
+                    .y_desc(if k == 0 { "v_sed" } else { "B" })
+                    .draw()
+                    .map_err(e)?;
+                chart
+                    .draw_series(
+                        pts.iter().map(|p| {
+                            Circle::new((p.0, if k == 0 { p.1 } else { p.2 }), 6, color(&p.3).filled())
+                        }),
+                    )
                     .map_err(e)?;
             }
             root.present().map_err(e)?;

@@ -225,7 +225,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
 /// The free-space conformation of a final shape: `rest` are the rest coordinates (X, Y)
 /// of the nodes and `along` each node's displacement along gravity relative to the centre
 /// of mass. Criteria (`CONFORM`): flat if B < 0.01; else fit along = a X^2 + b Y^2 + c XY
-/// + linear terms; if the fit leaves more than 20 % of the displacement's range
+/// plus linear terms; if the fit leaves more than 20 % of the displacement's range
 /// unexplained, complex; else with principal curvatures k1, k2 of the quadratic form
 /// (|k1| >= |k2|): a taco when |k2| < 0.5 |k1| (convex when the edges trail the centre,
 /// k1 < 0; concave when they lead), else a bowl.
