@@ -70,13 +70,14 @@ fn a_campaign_runs_and_answers_queries() {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "tiny.toml", TINY);
     let db = db_arg(dir.path(), "s.db");
-    let o = settle(&["run", &file, "--db", &db], None);
+    let fig = db_arg(dir.path(), "fig");
+    let o = settle(&["run", &file, "--db", &db, "--figures", &fig], None);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("4 new"), "{}", stderr(&o));
     let status = String::from_utf8(o.stdout).unwrap();
     assert!(status.contains("done 4"), "{status}");
     // submitting again is a no-op
-    let o = settle(&["run", &file, "--db", &db], None);
+    let o = settle(&["run", &file, "--db", &db, "--figures", &fig], None);
     assert!(stderr(&o).contains("0 new, 4 already"), "{}", stderr(&o));
     let csv = query(&db, "SELECT e_g, alpha_deg, status FROM finished ORDER BY e_g, alpha_deg");
     assert_eq!(csv, "e_g,alpha_deg,status\n1.0,0.0,completed\n1.0,60.0,completed\n40.0,0.0,completed\n40.0,60.0,completed\n");
@@ -105,7 +106,8 @@ fn workers_killed_at_random_moments_lose_nothing() {
     let file = write(dir.path(), "killed.toml", KILLED);
     // the uninterrupted run
     let clean = db_arg(dir.path(), "clean.db");
-    let o = settle(&["run", &file, "--db", &clean, "--workers", "1"], None);
+    let fig = db_arg(dir.path(), "fig");
+    let o = settle(&["run", &file, "--db", &clean, "--workers", "1", "--figures", &fig], None);
     assert!(o.status.success(), "{}", stderr(&o));
     // the same campaign, killed with SIGKILL again and again
     let db = db_arg(dir.path(), "killed.db");
@@ -182,7 +184,10 @@ fn four_worker_processes_share_one_database() {
 fn malformed_campaign_files_name_file_line_and_key() {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "bad.toml", "name = \"x\"\n[axes]\nalpha = [1.0]\n");
-    let o = settle(&["run", &file, "--db", &db_arg(dir.path(), "s.db")], None);
+    let o = settle(
+        &["run", &file, "--db", &db_arg(dir.path(), "s.db"), "--figures", &db_arg(dir.path(), "f")],
+        None,
+    );
     assert_eq!(o.status.code(), Some(1));
     let err = stderr(&o);
     assert!(
@@ -199,7 +204,10 @@ fn sigterm_checkpoints_releases_and_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "tiny.toml", TINY);
     let clean = db_arg(dir.path(), "clean.db");
-    assert!(settle(&["run", &file, "--db", &clean, "--workers", "1"], None).status.success());
+    let fig = db_arg(dir.path(), "fig");
+    assert!(settle(&["run", &file, "--db", &clean, "--workers", "1", "--figures", &fig], None)
+        .status
+        .success());
     let db = db_arg(dir.path(), "s.db");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
     // checkpoints only every 60 s: whatever survives the stop is the graceful checkpoint

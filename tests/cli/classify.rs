@@ -29,8 +29,11 @@ fn stiff_sheets_escape_a_vertical_wall_and_deposit_on_a_steep_one() {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "stiff.toml", STIFF);
     let db = dir.path().join("s.db").to_string_lossy().into_owned();
-    out(&["run", &file, "--db", &db]);
-    assert_eq!(out(&["classify", "--db", &db]), "2 jobs labelled (classifier version 1)\n");
+    let figures = dir.path().join("fig").to_string_lossy().into_owned();
+    let run = out(&["run", &file, "--db", &db, "--figures", &figures]);
+    // `settle run` labels the campaign and prints its table and figures
+    assert!(run.contains("| 1 | escaping | depositing |"), "{run}");
+    assert!(run.contains("phase-diagram.svg") && dir.path().join("fig/stiff/d-of-t.svg").exists(), "{run}");
     let table = out(&["table", "phase-diagram", "--db", &db]);
     assert_eq!(
         table,
