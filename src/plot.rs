@@ -57,7 +57,34 @@ fn filter(campaign: Option<&str>) -> String {
     campaign.map_or(String::new(), |c| format!("AND jp.campaign = '{}'", c.replace('\'', "''")))
 }
 
-/// Writes the figures that the database's runs allow; returns their paths.
+/// Renders an SVG file to a PNG beside it.
+fn png_of(svg: &Path) -> Result<PathBuf> {
+    use resvg::{tiny_skia, usvg};
+    let data = std::fs::read(svg).with_context(|| format!("cannot read {}", svg.display()))?;
+    let mut opt = usvg::Options::default();
+    let db = opt.fontdb_mut();
+    db.load_system_fonts();
+    // plotters writes the generic "sans-serif"; map it to a font that is there
+    let family = db
+        .faces()
+        .find(|f| f.families.iter().any(|(name, _)| name.contains("Sans")))
+        .map(|face| face.families[0].0.clone());
+    if let Some(family) = family {
+        db.set_sans_serif_family(family);
+    }
+    let tree = usvg::Tree::from_data(&data, &opt).map_err(e)?;
+    let size = tree.size().to_int_size();
+    let mut pixmap =
+        tiny_skia::Pixmap::new(size.width(), size.height()).context("cannot allocate the PNG")?;
+    pixmap.fill(tiny_skia::Color::WHITE);
+    resvg::render(&tree, tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    let png = svg.with_extension("png");
+    pixmap.save_png(&png).map_err(e)?;
+    Ok(png)
+}
+
+/// Writes the figures that the database's runs allow (SVG, and PNG beside each); returns
+/// the SVG paths.
 pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let f = filter(campaign);
@@ -220,6 +247,9 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
             root.present().map_err(e)?;
         }
         written.push(path);
+    }
+    for svg in &written {
+        png_of(svg)?;
     }
     Ok(written)
 }
