@@ -115,7 +115,12 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 .y_label_area_size(60)
                 .build_cartesian_2d(-5.0f64..95.0, (lo / 1.5..hi * 1.5).log_scale())
                 .map_err(e)?;
-            chart.configure_mesh().x_desc("wall tilt alpha [deg]").y_desc("E_G").draw().map_err(e)?;
+            chart
+                .configure_mesh()
+                .x_desc("wall tilt alpha [deg] (of each pair: left d0 = 1.5, right d0 = 3)")
+                .y_desc("E_G")
+                .draw()
+                .map_err(e)?;
             for (name, c) in LABELS.iter().take(5).chain(LABELS.iter().skip(10)) {
                 let pts: Vec<(f64, f64)> = wall
                     .iter()
@@ -128,12 +133,27 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 if pts.is_empty() {
                     continue;
                 }
+                // one symbol (and colour) per label
                 let c = *c;
-                chart
-                    .draw_series(pts.iter().map(|&p| Circle::new(p, 6, c.filled())))
-                    .map_err(e)?
-                    .label(*name)
-                    .legend(move |(x, y)| Circle::new((x, y), 6, c.filled()));
+                macro_rules! series {
+                    ($make:expr) => {
+                        chart
+                            .draw_series(pts.iter().map(|&p| $make(p)))
+                            .map_err(e)?
+                            .label(*name)
+                            .legend(move |(x, y)| $make((x, y)))
+                    };
+                }
+                match *name {
+                    "sliding" => series!(|p| TriangleMarker::new(p, 8, c.filled())),
+                    "rolling" => series!(|p| Cross::new(p, 7, c.stroke_width(2))),
+                    "trapped" => {
+                        series!(|p| EmptyElement::at(p) + Rectangle::new([(-6, -6), (6, 6)], c.filled()))
+                    }
+                    "escaping" => series!(|p| Circle::new(p, 7, c.stroke_width(2))),
+                    "undetermined" => series!(|p| Circle::new(p, 3, c.filled())),
+                    _ => series!(|p| Circle::new(p, 7, c.filled())),
+                };
             }
             chart
                 .configure_series_labels()
