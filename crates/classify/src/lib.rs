@@ -111,8 +111,9 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   mean normal is within 15 degrees of the wall normal (|n_y| >= cos 15), and d changes by
 ///   less than 0.02 over the window.
 /// - **escaping** (`ESCAPE`): d grows throughout the window (slope > 0 and an increase of
-///   more than 5 % of its mean); reports k from the fit d^3 = 3 k t + c (the far-field law
-///   of a force dipole beside a wall) and the fit's R^2.
+///   more than 5 % of its mean); reports k and d0_fit from the fit d = (3 k t + d0^3)^(1/3)
+///   (the far-field law of a force dipole beside a wall, fitted as d^3 linear in t) and the
+///   fit's R^2.
 /// - **sliding** (`SLIDE`): d changes by less than 1 % of its mean, the gap stays above
 ///   2 d_lim, B varies by less than 1 % (relative std), and the sheet moves along the wall
 ///   (v_sed > 1e-3). Reports d_s, the mean d.
@@ -197,6 +198,8 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
         let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
         m.insert("k".into(), s3 / 3.0);
+        // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
+        m.insert("d0_fit".into(), c3.cbrt());
         m.insert("r2".into(), 1.0 - ss_res / ss_tot.max(1e-300));
         return label(
             "escaping",

@@ -64,6 +64,7 @@ fn escaping_fits_the_dipole_law() {
     let l = classify_wall(&s, &wall());
     assert_eq!(l.label, "escaping", "{l:?}");
     assert!((l.metrics["k"] - 0.05).abs() < 1e-3, "{:?}", l.metrics);
+    assert!((l.metrics["d0_fit"] - 1.5).abs() < 1e-2, "{:?}", l.metrics);
     assert!(l.metrics["r2"] > 0.999);
 }
 
