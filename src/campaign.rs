@@ -104,7 +104,8 @@ async fn open_existing(db: &Path) -> Result<Store> {
     Ok(Store::open_existing(db).await?)
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
+/// The async runtime of the database commands (two threads: the work is I/O).
+pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
 }
 

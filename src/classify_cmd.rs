@@ -12,6 +12,7 @@ use queue::Store;
 use serde_json::Value;
 use sheet_core::mesh::Mesh;
 
+use crate::campaign::runtime;
 use crate::worker::{now, spec_of};
 
 /// `settle classify`.
@@ -45,15 +46,12 @@ pub struct TableArgs {
     pub format: String,
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
-}
-
 fn sql_str(s: &str) -> String {
     format!("'{}'", s.replace('\'', "''"))
 }
 
-async fn rows(store: &Store, sql: &str) -> Result<Vec<BTreeMap<String, Value>>> {
+/// A query's rows as maps from column name to value.
+pub(crate) async fn rows(store: &Store, sql: &str) -> Result<Vec<BTreeMap<String, Value>>> {
     let (names, rows) = store.query(sql).await?;
     Ok(rows.into_iter().map(|r| names.iter().cloned().zip(r).collect()).collect())
 }

@@ -12,6 +12,9 @@ use plotters::prelude::*;
 use queue::Store;
 use serde_json::Value;
 
+use crate::campaign::runtime;
+use crate::classify_cmd::rows;
+
 /// `settle plot`.
 #[derive(clap::Args)]
 pub struct PlotArgs {
@@ -46,11 +49,6 @@ fn color(label: &str) -> RGBColor {
 
 fn e(err: impl std::fmt::Display) -> anyhow::Error {
     anyhow!("plot: {err}")
-}
-
-async fn rows(store: &Store, sql: &str) -> Result<Vec<BTreeMap<String, Value>>> {
-    let (names, rows) = store.query(sql).await?;
-    Ok(rows.into_iter().map(|r| names.iter().cloned().zip(r).collect()).collect())
 }
 
 fn filter(campaign: Option<&str>) -> String {
@@ -275,8 +273,7 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
 }
 
 pub fn plot(args: PlotArgs) -> Result<ExitCode> {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    rt.block_on(async {
+    runtime()?.block_on(async {
         let store = Store::open_existing(&args.db).await?;
         let files = figures(&store, args.campaign.as_deref(), &args.out).await?;
         if files.is_empty() {
