@@ -41,9 +41,10 @@ pub fn host() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-fn cpu_seconds() -> f64 {
-    // utime + stime of the whole process, in clock ticks (100 Hz on Linux)
-    std::fs::read_to_string("/proc/self/stat")
+/// utime + stime, in seconds (clock ticks of 100 Hz), of the whole process or of the
+/// calling thread.
+fn cpu_seconds_of(which: &str) -> f64 {
+    std::fs::read_to_string(which)
         .ok()
         .and_then(|s| {
             let rest = s.rsplit_once(')')?.1.to_string();
@@ -51,6 +52,14 @@ fn cpu_seconds() -> f64 {
             Some((f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / 100.0)
         })
         .unwrap_or(0.0)
+}
+
+fn cpu_seconds() -> f64 {
+    cpu_seconds_of("/proc/self/stat")
+}
+
+fn thread_cpu_seconds() -> f64 {
+    cpu_seconds_of("/proc/thread-self/stat")
 }
 
 /// A sample as a JSON object keyed like the CSV columns.
@@ -129,7 +138,8 @@ async fn worker_loop(w: usize, store: Store, cfg: Config, stop: Arc<AtomicBool>)
 
 /// What the simulation thread hands back: outcome, simulation, unsaved samples, a store
 /// error that stopped it, and the seconds spent writing checkpoints.
-type SimRun = (Outcome, Simulation, Vec<SampleRow>, Option<String>, f64);
+/// Last: CPU seconds of the simulation thread.
+type SimRun = (Outcome, Simulation, Vec<SampleRow>, Option<String>, f64, f64);
 
 /// Runs one claimed job; true when its result was recorded.
 async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBool>) -> Result<bool> {
@@ -191,6 +201,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
     let joined = tokio::task::spawn_blocking(move || -> Result<SimRun> {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
         pool.install(|| {
+            let thread_cpu0 = thread_cpu_seconds();
             let scene = Scene::new(spec)?;
             let mut sim = match &checkpoint {
                 Some(c) => Simulation::resume(scene, c)?,
@@ -240,13 +251,13 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
                 }
                 true
             });
-            Ok((outcome, sim, pending, store_error, db_s))
+            Ok((outcome, sim, pending, store_error, db_s, thread_cpu_seconds() - thread_cpu0))
         })
     })
     .await
     .context("simulation thread panicked")?;
     hb.abort();
-    let (outcome, sim, pending, store_error, ck_db_s) = joined?;
+    let (outcome, sim, pending, store_error, ck_db_s, thread_cpu) = joined?;
     let db_s = ck_db_s + setup_db_s;
     let stats = sim.adaptive_stats().cloned().unwrap_or_default();
     let spec_run = &sim.scene().spec.run;
@@ -265,7 +276,9 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
         })
         .to_string(),
         wall_s: started.elapsed().as_secs_f64(),
-        cpu_s: cpu_seconds() - cpu0,
+        // one thread per job (the default): that thread's CPU time; more: the process's,
+        // which then includes the other jobs of this process
+        cpu_s: if threads == 1 { thread_cpu } else { cpu_seconds() - cpu0 },
         steps: sim.steps() as i64,
         rejected: (stats.rejected_error + stats.rejected_failure) as i64,
     };
