@@ -42,12 +42,26 @@ enum What {
         #[arg(long, default_value_t = 2.0)]
         window: f64,
     },
+    /// Redraw the error-against-cost plot from a study's CSV (no runs).
+    Replot {
+        /// The study's accuracy.csv.
+        csv: PathBuf,
+        /// The SVG to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
         What::Accuracy { meshes, out, wall_t_end, free_t_end, window } => {
             accuracy(&meshes, &out, wall_t_end, free_t_end, window)
+        }
+        What::Replot { csv, out } => {
+            let rows = read_csv(&csv)?;
+            plot(&out, &rows)?;
+            println!("wrote {} from {} rows of {}", out.display(), rows.len(), csv.display());
+            Ok(ExitCode::SUCCESS)
         }
     }
 }
@@ -316,14 +330,14 @@ fn write_csv(path: &Path, rows: &[RunResult]) -> Result<()> {
             r.n,
             r.window,
             r.t_end,
-            r.label,
+            csv_field(&r.label),
             r.dt.map_or(String::new(), |d| format!("{d:.4e}")),
             r.wall_s,
             r.evals,
             r.steps,
             r.rejected.0,
             r.rejected.1,
-            r.outcome,
+            csv_field(&r.outcome),
             r.observable,
             r.b,
             r.err_obs,
@@ -332,6 +346,71 @@ fn write_csv(path: &Path, rows: &[RunResult]) -> Result<()> {
         );
     }
     std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// A CSV field, quoted when it holds a comma or a quote.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Splits one CSV line, honouring quoted fields.
+fn csv_split(line: &str) -> Vec<String> {
+    let mut out = vec![String::new()];
+    let mut quoted = false;
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '"' if quoted && chars.peek() == Some(&'"') => {
+                chars.next();
+                out.last_mut().unwrap().push('"');
+            }
+            '"' => quoted = !quoted,
+            ',' if !quoted => out.push(String::new()),
+            c => out.last_mut().unwrap().push(c),
+        }
+    }
+    out
+}
+
+/// The rows of a study's CSV that the plot needs.
+fn read_csv(path: &Path) -> Result<Vec<RunResult>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header = csv_split(lines.next().context("empty CSV")?);
+    let col =
+        |name: &str| header.iter().position(|h| *h == name).with_context(|| format!("no column {name}"));
+    let (c_case, c_window, c_label, c_wall, c_err, c_n) =
+        (col("case")?, col("window")?, col("integrator")?, col("wall_s")?, col("err_observable")?, col("n")?);
+    let mut rows = Vec::new();
+    for line in lines {
+        let f = csv_split(line);
+        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+        let text = |i: usize| f.get(i).map_or("", |s| s.as_str());
+        rows.push(RunResult {
+            case: if text(c_case) == "wall" { Case::Wall } else { Case::Free },
+            n: num(c_n) as usize,
+            window: if text(c_window) == "short" { "short" } else { "full" },
+            t_end: f64::NAN,
+            label: text(c_label).to_string(),
+            dt: None,
+            wall_s: num(c_wall),
+            evals: 0,
+            steps: 0,
+            rejected: (0, 0),
+            outcome: String::new(),
+            observable: f64::NAN,
+            b: f64::NAN,
+            positions: Vec::new(),
+            err_obs: num(c_err),
+            err_pos: f64::NAN,
+            err_mesh: f64::NAN,
+        });
+    }
+    Ok(rows)
 }
 
 fn family(label: &str) -> (&'static str, RGBColor) {
