@@ -287,7 +287,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
         return Ok(false);
     }
     if let Some(e) = store_error {
-        let _ = store.release(&claim, &[], &end, now()).await;
+        let _ = store.release(&claim, &end, now()).await;
         anyhow::bail!("cannot write to the database: {e}; job {} is back in the queue", claim.job);
     }
     let summary = |status: &str| {
@@ -329,7 +329,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
                     Ok(false)
                 }
                 Err(e) => {
-                    let _ = store.release(&claim, &[], &end, now()).await;
+                    let _ = store.release(&claim, &end, now()).await;
                     Err(e).context(format!("cannot record the result of job {}", claim.job))
                 }
             }
@@ -339,7 +339,7 @@ async fn run_job(store: &Store, cfg: &Config, claim: Claim, stop: &Arc<AtomicBoo
             let ck = sim.checkpoint();
             let data = serde_json::to_vec(&ck).expect("checkpoints serialise");
             store.checkpoint(&claim, &pending, ck.t, ck.samples as i64, &data, now()).await?;
-            store.release(&claim, &[], &end, now()).await?;
+            store.release(&claim, &end, now()).await?;
             eprintln!("job {} stopped at t = {:.3} and released; it resumes from there", claim.job, ck.t);
             Ok(false)
         }

@@ -251,7 +251,14 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     std::fs::create_dir(&mnt).unwrap();
     let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=400k", "tmpfs"]).arg(&mnt).status();
     if !mounted.is_ok_and(|s| s.success()) {
-        eprintln!("SKIPPED: cannot mount a tmpfs here (not root?)");
+        // only a non-root user may skip; as root (CI, the development machines) a failed
+        // mount is a failure, so this test cannot pass without running
+        let uid = Command::new("id")
+            .arg("-u")
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+        assert_ne!(uid.as_deref().unwrap_or("0"), "0", "root could not mount a tmpfs");
+        eprintln!("SKIPPED: not root, cannot mount a tmpfs");
         return;
     }
     struct Unmount(std::path::PathBuf);

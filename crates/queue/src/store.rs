@@ -1,6 +1,6 @@
 //! The store and its operations.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -718,13 +718,7 @@ impl Store {
 
     /// Gives the job back after a graceful stop: queued again, and the attempt does not
     /// count against max_attempts.
-    pub async fn release(
-        &self,
-        claim: &Claim,
-        samples: &[SampleRow],
-        end: &AttemptEnd,
-        now: f64,
-    ) -> Result<(), QueueError> {
+    pub async fn release(&self, claim: &Claim, end: &AttemptEnd, now: f64) -> Result<(), QueueError> {
         let mut tx = self.begin().await?;
         let lost = self.lost(claim);
         Self::fence(
@@ -736,7 +730,6 @@ impl Store {
         )
         .await
         .map_err(&lost)?;
-        let _ = samples;
         Self::end_attempt(&mut tx, claim, "released", None, end, now).await.map_err(&lost)?;
         tx.commit().await.map_err(&lost)
     }
@@ -1027,9 +1020,4 @@ impl Store {
         self.writer.close().await;
         self.reader.close().await;
     }
-}
-
-/// The database path as given, for messages.
-pub fn display(path: &Path) -> PathBuf {
-    path.to_path_buf()
 }

@@ -124,7 +124,7 @@ fn a_graceful_release_does_not_use_an_attempt() {
         for k in 0..3 {
             let c =
                 s.claim("W", "h", 1, None, k as f64, 10.0).await.unwrap().expect("claimable after release");
-            s.release(&c, &[], &end(), k as f64 + 0.5).await.unwrap();
+            s.release(&c, &end(), k as f64 + 0.5).await.unwrap();
         }
         assert_eq!(count(&s, "SELECT attempts FROM jobs").await, 0);
         assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'").await, 3);
@@ -246,7 +246,7 @@ proptest! {
                         }
                     },
                     Op::Release(w) => if let Some(c) = held[*w].take() {
-                        let _ = s.release(&c, &[], &end(), now).await;
+                        let _ = s.release(&c, &end(), now).await;
                     },
                 }
                 // invariant: of the workers that believe they hold a job, at most one holds

@@ -338,7 +338,6 @@ impl Adaptive {
         y: &mut [f64],
         t_target: f64,
     ) -> Result<(), IntegrationError> {
-        let n = y.len();
         while *t < t_target {
             if !self.f0_valid {
                 rhs.eval(*t, y, &mut self.f0)?;
@@ -420,7 +419,6 @@ impl Adaptive {
             st.h = if truncated && fac >= 1.0 { proposal.max(st.h) } else { proposal };
             st.h_old = h;
             st.err_old = err;
-            let _ = n;
         }
         Ok(())
     }

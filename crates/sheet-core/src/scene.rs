@@ -270,16 +270,19 @@ pub struct Terms {
 }
 
 impl Terms {
-    /// Every included term, in a fixed order.
-    pub fn all_mut(&mut self) -> Vec<&mut dyn ForceTerm> {
-        let mut v: Vec<&mut dyn ForceTerm> = vec![&mut self.membrane, &mut self.bending, &mut self.gravity];
+    /// Adds the forces of every included term, in a fixed order (no allocation: this runs
+    /// at every velocity evaluation).
+    pub fn add_forces(&mut self, x: &[V3], out: &mut [V3]) -> Result<(), RhsError> {
+        self.membrane.add_forces(x, out)?;
+        self.bending.add_forces(x, out)?;
+        self.gravity.add_forces(x, out)?;
         if let Some(t) = &mut self.self_repulsion {
-            v.push(t);
+            t.add_forces(x, out)?;
         }
         if let Some(t) = &mut self.wall_repulsion {
-            v.push(t);
+            t.add_forces(x, out)?;
         }
-        v
+        Ok(())
     }
 
     /// Energy of each included term, by name.
@@ -445,10 +448,7 @@ impl Scene {
         for f in out.iter_mut() {
             *f = [0.0; 3];
         }
-        for term in self.terms.all_mut() {
-            term.add_forces(x, out)?;
-        }
-        Ok(())
+        self.terms.add_forces(x, out)
     }
 
     /// Node velocities at configuration `x`, with all checks.

@@ -7,7 +7,7 @@ mod common;
 use common::{rand_v3, rng, uniform};
 use sheet_core::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
 use sheet_core::mesh::Mesh;
-use sheet_core::vec3::{add, cross, norm, scale, sub, V3};
+use sheet_core::vec3::{add, cross, norm, scale, V3};
 
 /// A smoothly bent, stretched and randomly jittered sheet.
 fn deformed(mesh: &Mesh, seed: u64, jitter: f64) -> Vec<V3> {
@@ -260,5 +260,4 @@ fn degenerate_triangles_are_reported_not_hidden() {
     let mut f = vec![[0.0; 3]; x.len()];
     let err = m.add_forces(&x, &mut f).unwrap_err();
     assert!(err.to_string().contains("degenerated"), "{err}");
-    assert!(norm(sub(x[6], x[7])) == 0.0);
 }

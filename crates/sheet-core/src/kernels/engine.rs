@@ -97,6 +97,7 @@ pub struct FastVelocity {
     reference: Vec<V3>,
     radius: f64,
     rebuilds: u64,
+    flavour: Flavour,
 }
 
 impl FastVelocity {
@@ -137,6 +138,7 @@ impl FastVelocity {
             reference: Vec::new(),
             radius: (1.0 + SKIN) * CUTOFF / kappa,
             rebuilds: 0,
+            flavour,
         }
     }
 
@@ -191,13 +193,7 @@ impl FastVelocity {
 
     /// Velocities `out` of the nodes `x` under nodal forces `f`.
     pub fn velocities(&mut self, x: &[V3], f: &[V3], out: &mut [V3]) {
-        let rebuild = {
-            let flavour = match &self.exec {
-                Exec::Inline(sh) => sh.flavour,
-                Exec::Threads(pool) => pool.job().flavour,
-            };
-            self.needs_rebuild(flavour, x)
-        };
+        let rebuild = self.needs_rebuild(self.flavour, x);
         let radius = self.radius;
         let load = |sh: &mut Shared| {
             sh.soa.load(x, f);
