@@ -1,7 +1,22 @@
-//! Scratch profiling of the fast kernel passes (not part of the API).
-use sheet_core::kernels::fast::{far_range, near_vector, Flavour, Soa};
+//! Scratch profiling of the fast kernel passes, single-threaded (not part of the API):
+//! `cargo run --release -p sheet-core --example prof`. Each figure is the best of 15
+//! batches of 40 evaluations, in ms per evaluation (this machine's timings are noisy).
+use sheet_core::kernels::fast::{far_range, near_rows, near_runs_free, Flavour, Run, Soa, RUN, RUN_SLOTS};
+use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use std::time::Instant;
+
+fn best(mut f: impl FnMut()) -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..15 {
+        let t = Instant::now();
+        for _ in 0..40 {
+            f();
+        }
+        best = best.min(t.elapsed().as_secs_f64() / 40.0 * 1e3);
+    }
+    best
+}
 
 fn main() {
     let n = 25;
@@ -13,33 +28,52 @@ fn main() {
     let nn = x.len();
     let kappa = 2.1842 * 12.0;
     let mut out = vec![[0.0; 3]; nn];
-    for fl in [Flavour::Free, Flavour::Wall] {
-        let t = Instant::now();
-        for _ in 0..200 {
-            far_range(fl, &soa, 0, nn, 1.0, &mut out);
-        }
-        println!("{fl:?} far 1 thread: {:.3} ms", t.elapsed().as_secs_f64() / 200.0 * 1e3);
-        let rad = 1.1 * 6.5 / kappa;
-        let (mut ti, mut sj) = (vec![], vec![]);
-        for i in 0..nn {
-            for j in 0..nn {
-                let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
-                if (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < rad {
-                    ti.push(i as u32);
-                    sj.push(j as u32);
-                }
+    let rad = 1.1 * 6.5 / kappa;
+    let mut offsets = vec![0u32; nn + 1];
+    let mut cols = vec![];
+    for i in 0..nn {
+        for j in 0..nn {
+            let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
+            if (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < rad {
+                cols.push(j as u32);
             }
         }
-        let mut du = vec![[0.0; 3]; ti.len()];
-        let mut kind = vec![0u8; ti.len()];
-        let t = Instant::now();
-        for _ in 0..200 {
-            near_vector(fl, kappa, 1.0, &soa, &ti, &sj, &mut du, &mut kind);
+        offsets[i + 1] = cols.len() as u32;
+    }
+    for fl in [Flavour::Free, Flavour::Wall] {
+        let far = best(|| far_range(fl, &soa, 0, nn, 1.0, &mut out));
+        let near = best(|| near_rows(fl, kappa, 1.0, &soa, &offsets, &cols, 0, nn, &mut out));
+        println!("{fl:?}: far {far:.3} ms, near rows {near:.3} ms for {} pairs", cols.len());
+    }
+    let mut upper = vec![];
+    for i in 0..nn {
+        for &j in &cols[offsets[i] as usize..offsets[i + 1] as usize] {
+            if j as usize >= i {
+                upper.push((j - i as u32, i as u32));
+            }
         }
-        println!(
-            "{fl:?} near 1 thread: {:.3} ms for {} pairs",
-            t.elapsed().as_secs_f64() / 200.0 * 1e3,
-            ti.len()
-        );
+    }
+    upper.sort_unstable();
+    let mut runs = vec![];
+    let mut q = 0;
+    while q < upper.len() {
+        let (k, i0) = upper[q];
+        let mut len = 1;
+        while q + len < upper.len() && len < RUN && upper[q + len] == (k, i0 + len as u32) {
+            len += 1;
+        }
+        runs.push(Run { i0, k, len: len as u32 });
+        q += len;
+    }
+    let mut buf = vec![0.0; runs.len() * RUN_SLOTS];
+    let t = best(|| near_runs_free(kappa, 1.0, &soa, &runs, &mut buf));
+    let pairs: u32 = runs.iter().map(|r| r.len).sum();
+    println!("Free: near runs {t:.3} ms for {} runs, {pairs} pairs", runs.len());
+    for threads in [1, 2] {
+        for kernel in [Kernel::Stokeslet { kappa, eta: 1.0 }, Kernel::Blakelet { kappa, eta: 1.0 }] {
+            let mut engine = FastVelocity::new(kernel, nn, threads);
+            let whole = best(|| engine.velocities(&x, &f, &mut out));
+            println!("{kernel:?}, {threads} threads: whole evaluation {whole:.3} ms");
+        }
     }
 }

@@ -80,3 +80,33 @@ fn fast_results_do_not_depend_on_threads_or_list_rebuilds() {
         assert!(kept.rebuilds() > 1 && kept.rebuilds() < 40, "{} rebuilds", kept.rebuilds());
     }
 }
+
+#[test]
+fn fast_free_space_matches_the_reference_on_a_sheet_folded_onto_itself() {
+    // the half x > 0 folded over the other at a gap of 0.024 < 1/kappa: many pairs take
+    // the reference formulas (kappa r < 1) and the near pairs leave the mesh's diagonals
+    let n = 25;
+    let kappa = 2.1842 * (n - 1) as f64 / 2.0;
+    let mesh = Mesh::square(n).unwrap();
+    let x: Vec<V3> = mesh
+        .rest
+        .iter()
+        .map(|p| if p[0] > 1e-9 { [-p[0] + 0.013, 0.02, p[1]] } else { [p[0], 0.0, p[1]] })
+        .collect();
+    let closest = (0..x.len())
+        .flat_map(|i| (0..i).map(move |j| (i, j)))
+        .map(|(i, j)| norm(sub(x[i], x[j])))
+        .fold(f64::INFINITY, f64::min);
+    assert!(kappa * closest < 1.0, "kappa r_min = {}", kappa * closest);
+    let kernel = Kernel::Stokeslet { kappa, eta: 1.0 };
+    let f = forces(x.len(), 21);
+    let err = compare(kernel, &x, &f);
+    assert!(err < 1e-13, "relative difference {err:e}");
+    let mut a = vec![[0.0; 3]; x.len()];
+    FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut a);
+    for threads in [2, 3, 5] {
+        let mut b = vec![[0.0; 3]; x.len()];
+        FastVelocity::new(kernel, x.len(), threads).velocities(&x, &f, &mut b);
+        assert_eq!(a, b, "{threads} threads");
+    }
+}

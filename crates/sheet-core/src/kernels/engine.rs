@@ -3,9 +3,12 @@
 //! thread count (each target is computed whole by one thread, in a fixed order) and
 //! whenever the neighbour list was built (pairs beyond the cutoff contribute nothing).
 
-use std::sync::Mutex;
+use std::sync::{Mutex, RwLock};
 
-use super::fast::{far_range, near_scalar, near_vector, Flavour, Soa, CUTOFF, LANES, PAIR_SCALAR, PAIR_ZERO};
+use super::fast::{
+    far_range, near_rows, near_runs_free, near_sums, run_slot, Flavour, Run, Soa, CUTOFF, LANES, RUN,
+    RUN_SLOTS,
+};
 use super::pool::{Job, Pool};
 use super::Kernel;
 use crate::vec3::{add_to, dot, scale, sub, V3};
@@ -13,27 +16,39 @@ use crate::vec3::{add_to, dot, scale, sub, V3};
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
 const SKIN: f64 = 0.1;
 
+/// Which part of an evaluation the workers run.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Free space: the near corrections of each unordered pair, both directions at once.
+    Runs,
+    /// Far pass and the near sums of each target.
+    Targets,
+}
+
 struct Shared {
     flavour: Flavour,
     kappa: f64,
     eta: f64,
     soa: Soa,
-    /// CSR near list: pairs offsets[i]..offsets[i+1] have target i; rows/cols per pair.
+    phase: Phase,
+    /// CSR near list: entries offsets[i]..offsets[i+1] have target i, sources `cols`
+    /// ascending; symmetric (j is listed for i exactly when i is listed for j).
     offsets: Vec<u32>,
-    rows: Vec<u32>,
     cols: Vec<u32>,
+    /// Free space: the unordered pairs i <= j of the list as runs of consecutive sources,
+    /// and for each list entry where phase one leaves its correction (worker, index).
+    runs: Vec<Run>,
+    src_w: Vec<u16>,
+    src_i: Vec<u32>,
+    /// Per worker: targets of the far pass, runs of phase one and phase one's output.
     ranges: Vec<(usize, usize)>,
+    run_ranges: Vec<(usize, usize)>,
+    run_outs: Vec<RwLock<Vec<f64>>>,
     outs: Vec<Mutex<Vec<V3>>>,
 }
 
-#[derive(Default)]
-struct Scratch {
-    du: Vec<V3>,
-    kind: Vec<u8>,
-}
-
 impl Shared {
-    fn compute(&self, a: usize, b: usize, scratch: &mut Scratch, out: &mut Vec<V3>) {
+    fn compute(&self, a: usize, b: usize, out: &mut Vec<V3>) {
         out.clear();
         out.resize(b - a, [0.0; 3]);
         if a == b {
@@ -41,46 +56,37 @@ impl Shared {
         }
         let k = 1.0 / (8.0 * std::f64::consts::PI * self.eta);
         far_range(self.flavour, &self.soa, a, b, k, out);
-        let (p0, p1) = (self.offsets[a] as usize, self.offsets[b] as usize);
-        // near_vector overwrites every entry it is given: grow, never clear
-        if scratch.du.len() < p1 - p0 {
-            scratch.du.resize(p1 - p0, [0.0; 3]);
-            scratch.kind.resize(p1 - p0, PAIR_ZERO);
-        }
-        near_vector(
-            self.flavour,
-            self.kappa,
-            self.eta,
-            &self.soa,
-            &self.rows[p0..p1],
-            &self.cols[p0..p1],
-            &mut scratch.du[..p1 - p0],
-            &mut scratch.kind[..p1 - p0],
-        );
-        for p in 0..p1 - p0 {
-            if scratch.kind[p] == PAIR_SCALAR {
-                let (i, j) = (self.rows[p0 + p] as usize, self.cols[p0 + p] as usize);
-                scratch.du[p] = near_scalar(self.flavour, self.kappa, self.eta, &self.soa, i, j);
+        match self.flavour {
+            Flavour::Free => {
+                let guards: Vec<_> =
+                    self.run_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
+                let bufs: Vec<&[f64]> = guards.iter().map(|g| g.as_slice()).collect();
+                near_sums(&bufs, &self.src_w, &self.src_i, &self.offsets, a, b, out);
+            }
+            Flavour::Wall => {
+                near_rows(self.flavour, self.kappa, self.eta, &self.soa, &self.offsets, &self.cols, a, b, out)
             }
         }
-        // Pairs beyond the cutoff hold +0.0, and adding +0.0 to a sum that starts at +0.0
-        // is exact (such a sum is never -0.0), so they need no test here.
-        for i in a..b {
-            let mut acc = [0.0; 3];
-            for d in &scratch.du[self.offsets[i] as usize - p0..self.offsets[i + 1] as usize - p0] {
-                add_to(&mut acc, *d);
-            }
-            add_to(&mut out[i - a], acc);
-        }
+    }
+
+    fn runs(&self, w: usize) {
+        let (a, b) = self.run_ranges[w];
+        let mut buf = self.run_outs[w].write().unwrap_or_else(|e| e.into_inner());
+        near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[a..b], &mut buf);
     }
 }
 
 impl Job for Shared {
-    type Scratch = Scratch;
-    fn run(&self, w: usize, scratch: &mut Scratch) {
-        let (a, b) = self.ranges[w];
-        let mut out = self.outs[w].lock().unwrap_or_else(|e| e.into_inner());
-        self.compute(a, b, scratch, &mut out);
+    type Scratch = ();
+    fn run(&self, w: usize, _: &mut ()) {
+        match self.phase {
+            Phase::Runs => self.runs(w),
+            Phase::Targets => {
+                let (a, b) = self.ranges[w];
+                let mut out = self.outs[w].lock().unwrap_or_else(|e| e.into_inner());
+                self.compute(a, b, &mut out);
+            }
+        }
     }
 }
 
@@ -92,7 +98,6 @@ enum Exec {
 /// Fast velocities of a fixed set of nodes on themselves (sources = targets).
 pub struct FastVelocity {
     exec: Exec,
-    scratch: Scratch,
     inline_out: Vec<V3>,
     reference: Vec<V3>,
     radius: f64,
@@ -120,10 +125,15 @@ impl FastVelocity {
             kappa,
             eta,
             soa: Soa::default(),
+            phase: Phase::Targets,
             offsets: vec![0; nodes + 1],
-            rows: Vec::new(),
             cols: Vec::new(),
+            runs: Vec::new(),
+            src_w: Vec::new(),
+            src_i: Vec::new(),
             outs: ranges.iter().map(|_| Mutex::new(Vec::new())).collect(),
+            run_ranges: vec![(0, 0); ranges.len()],
+            run_outs: ranges.iter().map(|_| RwLock::new(Vec::new())).collect(),
             ranges,
         };
         let exec = if threads == 1 {
@@ -133,7 +143,6 @@ impl FastVelocity {
         };
         FastVelocity {
             exec,
-            scratch: Scratch::default(),
             inline_out: Vec::new(),
             reference: Vec::new(),
             radius: (1.0 + SKIN) * CUTOFF / kappa,
@@ -170,24 +179,91 @@ impl FastVelocity {
 
     fn rebuild(sh: &mut Shared, x: &[V3], radius: f64) {
         let r2max = radius * radius;
-        sh.rows.clear();
+        // decided on (min, max) so that the list is symmetric by construction
+        let near = |i: usize, j: usize| {
+            let (p, q) = (x[i.min(j)], x[i.max(j)]);
+            let d = sub(p, q);
+            dot(d, d) < r2max
+                || (sh.flavour == Flavour::Wall && {
+                    let by = p[1] + q[1];
+                    d[0] * d[0] + by * by + d[2] * d[2] < r2max
+                })
+        };
         sh.cols.clear();
         sh.offsets.clear();
         sh.offsets.push(0);
-        for (i, p) in x.iter().enumerate() {
-            for (j, q) in x.iter().enumerate() {
-                let d = sub(*p, *q);
-                let near = dot(d, d) < r2max
-                    || (sh.flavour == Flavour::Wall && {
-                        let by = p[1] + q[1];
-                        d[0] * d[0] + by * by + d[2] * d[2] < r2max
-                    });
-                if near {
-                    sh.rows.push(i as u32);
-                    sh.cols.push(j as u32);
-                }
+        for i in 0..x.len() {
+            sh.cols.extend((0..x.len()).filter(|&j| near(i, j)).map(|j| j as u32));
+            sh.offsets.push(sh.cols.len() as u32);
+        }
+        sh.runs.clear();
+        sh.src_w.clear();
+        sh.src_i.clear();
+        if sh.flavour == Flavour::Free {
+            Self::build_runs(sh);
+        }
+    }
+
+    /// Splits the upper half (j >= i) of the symmetric list into runs along the diagonals
+    /// j - i = k, shares the runs among the workers, and records where each entry's
+    /// correction will be.
+    fn build_runs(sh: &mut Shared) {
+        let n = sh.offsets.len() - 1;
+        let row = |i: usize| &sh.cols[sh.offsets[i] as usize..sh.offsets[i + 1] as usize];
+        // the upper entries as (k, i, entry), by diagonal then target
+        let mut upper: Vec<(u32, u32, u32)> = Vec::new();
+        for i in 0..n {
+            let base = sh.offsets[i] as usize;
+            for (e, &j) in row(i).iter().enumerate().filter(|(_, &j)| j as usize >= i) {
+                upper.push((j - i as u32, i as u32, (base + e) as u32));
             }
-            sh.offsets.push(sh.rows.len() as u32);
+        }
+        upper.sort_unstable();
+        // (run, lane) of each upper entry
+        let mut at = vec![(u32::MAX, 0u8); sh.cols.len()];
+        let mut q = 0;
+        while q < upper.len() {
+            let (k, i0, _) = upper[q];
+            let mut len = 1;
+            while q + len < upper.len()
+                && len < RUN
+                && upper[q + len].0 == k
+                && upper[q + len].1 == i0 + len as u32
+            {
+                len += 1;
+            }
+            for l in 0..len {
+                at[upper[q + l].2 as usize] = (sh.runs.len() as u32, l as u8);
+            }
+            sh.runs.push(Run { i0, k, len: len as u32 });
+            q += len;
+        }
+        let (runs, workers) = (sh.runs.len(), sh.run_ranges.len());
+        for (w, r) in sh.run_ranges.iter_mut().enumerate() {
+            *r = (runs * w / workers, runs * (w + 1) / workers);
+        }
+        for (w, out) in sh.run_outs.iter_mut().enumerate() {
+            let (a, b) = sh.run_ranges[w];
+            let out = out.get_mut().unwrap_or_else(|e| e.into_inner());
+            out.clear();
+            out.resize((b - a) * RUN_SLOTS, 0.0);
+        }
+        for t in 0..n {
+            for (k, &j) in row(t).iter().enumerate() {
+                let j = j as usize;
+                // an entry below the diagonal takes the other direction of its mirror (j, t)
+                let ((r, l), to_source) = if j >= t {
+                    (at[sh.offsets[t] as usize + k], false)
+                } else {
+                    let back = row(j).binary_search(&(t as u32)).expect("the near list is symmetric");
+                    (at[sh.offsets[j] as usize + back], true)
+                };
+                let r = r as usize;
+                let w =
+                    sh.run_ranges.iter().position(|&(a, b)| a <= r && r < b).expect("every run has a worker");
+                sh.src_w.push(w as u16);
+                sh.src_i.push((run_slot(r, l as usize, to_source) - sh.run_ranges[w].0 * RUN_SLOTS) as u32);
+            }
         }
     }
 
@@ -204,12 +280,20 @@ impl FastVelocity {
         match &mut self.exec {
             Exec::Inline(sh) => {
                 load(sh);
-                sh.compute(0, x.len(), &mut self.scratch, &mut self.inline_out);
+                if sh.flavour == Flavour::Free {
+                    sh.runs(0);
+                }
+                sh.compute(0, x.len(), &mut self.inline_out);
                 out.copy_from_slice(&self.inline_out);
             }
             Exec::Threads(pool) => {
                 load(&mut pool.job_mut());
-                pool.run(&mut self.scratch);
+                if self.flavour == Flavour::Free {
+                    pool.job_mut().phase = Phase::Runs;
+                    pool.run(&mut ());
+                    pool.job_mut().phase = Phase::Targets;
+                }
+                pool.run(&mut ());
                 let sh = pool.job();
                 for (w, &(a, b)) in sh.ranges.iter().enumerate() {
                     let o = sh.outs[w].lock().unwrap_or_else(|e| e.into_inner());

@@ -21,9 +21,6 @@ use crate::vec3::V3;
 
 /// Targets per lane group of the far pass.
 pub const LANES: usize = 16;
-/// Pairs per group of the near pass: several independent 8-wide chains, so that the long
-/// dependency chains of exp and erfcx overlap.
-pub const NEAR_LANES: usize = 32;
 /// kappa rho beyond which the regularization changes nothing in double precision.
 pub const CUTOFF: f64 = 6.5;
 
@@ -217,13 +214,6 @@ pub fn far_range(flavour: Flavour, s: &Soa, a: usize, b: usize, k: f64, out: &mu
     }
 }
 
-/// What a near pair contributes.
-pub const PAIR_ZERO: u8 = 0;
-/// Computed in the vector pass.
-pub const PAIR_VECTOR: u8 = 1;
-/// Needs the reference formulas (kappa rho < 1 for r or R).
-pub const PAIR_SCALAR: u8 = 2;
-
 /// Regularized-minus-singular radial functions for 1 <= s = kappa rho < 6.5, given
 /// inv = 1/rho: returns (dA, dC, E) with dA = A - 1/rho and dC = C - 1/rho^3.
 #[inline(always)]
@@ -261,19 +251,37 @@ struct NearConst {
 
 const INV_4PI: f64 = 1.0 / (4.0 * PI);
 
-/// (T - S) F of the direct (free-space) part, 1 <= kappa r < 6.5; flags (regular, small).
+/// Radial functions of the direct (free-space) correction at |r|^2 = r2: (dA, dC, keep,
+/// small), with the node's own term (r2 = 0) folded in and keep false beyond the cutoff.
 #[inline(always)]
-fn near_free_lane(c: NearConst, r: V3, f: V3) -> (V3, bool, bool) {
-    let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+fn free_radial(c: NearConst, r2: f64) -> (f64, f64, bool, bool) {
     let (sc, inv, regular, small) = classify(c.kappa, r2);
     let (da, dc, _) = delta_radial(inv, sc);
     // the node's own term: G(0) = A(0) I / (8 pi eta), A(0) = 4 kappa / sqrt(pi)
     let own = r2 == 0.0;
     let da = if own { 2.0 * TWO_OVER_SQRT_PI * c.kappa } else { da };
     let dc = if own { 0.0 } else { dc };
+    (da, dc, regular || own, small)
+}
+
+/// k (dA F + dC (r.F) r), or +0.0 where `keep` is false.
+#[inline(always)]
+fn free_apply(c: NearConst, da: f64, dc: f64, keep: bool, r: V3, f: V3) -> V3 {
     let rfd = (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]) * dc;
     let u = [c.k * (da * f[0] + rfd * r[0]), c.k * (da * f[1] + rfd * r[1]), c.k * (da * f[2] + rfd * r[2])];
-    (if regular || own { u } else { [0.0; 3] }, regular || own, small)
+    if keep {
+        u
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// (T - S) F of the direct (free-space) part, 1 <= kappa r < 6.5; flags (regular, small).
+#[inline(always)]
+fn near_free_lane(c: NearConst, r: V3, f: V3) -> (V3, bool, bool) {
+    let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    let (da, dc, keep, small) = free_radial(c, r2);
+    (free_apply(c, da, dc, keep, r, f), keep, small)
 }
 
 /// (T - S) F of the image part at R = (r_x, t_y + h, r_z) for a source at height h.
@@ -315,20 +323,31 @@ fn near_image_lane(c: NearConst, big: V3, h: f64, f: V3) -> (V3, bool, bool) {
     (if regular { u } else { [0.0; 3] }, regular, small)
 }
 
-/// Near corrections (T - S) F for the listed pairs: target `ti[p]`, source `sj[p]`. Writes
-/// the correction and its kind per pair; PAIR_SCALAR pairs are left for `near_scalar`.
+/// Pairs per chunk of the row-wise near pass.
+pub const ROW_LANES: usize = 8;
+
+/// Near corrections (T - S) F of the listed pairs of targets `a..b`, added to `out`
+/// (length b - a): row i holds the sources `cols[offsets[i]..offsets[i + 1]]`. Each row's
+/// corrections are summed one pair at a time in list order, starting from +0.0, and the
+/// sum is added to the target's far velocity; pairs beyond the cutoff give +0.0 exactly,
+/// so the result does not depend on how many of them the list holds. Pairs with
+/// kappa rho < 1 take the reference formulas (`near_scalar`).
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
 #[allow(clippy::too_many_arguments)]
-pub fn near_vector(
+pub fn near_rows(
     flavour: Flavour,
     kappa: f64,
     eta: f64,
     s: &Soa,
-    ti: &[u32],
-    sj: &[u32],
-    du: &mut [V3],
-    kind: &mut [u8],
+    offsets: &[u32],
+    cols: &[u32],
+    a: usize,
+    b: usize,
+    out: &mut [V3],
 ) {
+    const L: usize = ROW_LANES;
+    // a padding lane sits this far away: beyond the cutoff, so it contributes +0.0
+    const AWAY: f64 = 1e6;
     let c = NearConst {
         kappa,
         inv_eta: 1.0 / eta,
@@ -336,50 +355,200 @@ pub fn near_vector(
         k3: kappa * kappa * kappa,
         inv_pi32: 1.0 / (PI * PI.sqrt()),
     };
-    let len = ti.len();
-    let mut p0 = 0;
-    while p0 < len {
-        let m = NEAR_LANES.min(len - p0);
-        let mut r = [[0.0; 3]; NEAR_LANES];
-        let mut big = [[0.0; 3]; NEAR_LANES];
-        let mut h = [0.0; NEAR_LANES];
-        let mut f = [[0.0; 3]; NEAR_LANES];
-        for l in 0..NEAR_LANES {
-            let p = p0 + l.min(m - 1);
-            let (i, j) = (ti[p] as usize, sj[p] as usize);
-            r[l] = [s.x[i] - s.x[j], s.y[i] - s.y[j], s.z[i] - s.z[j]];
-            big[l] = [r[l][0], s.y[i] + s.y[j], r[l][2]];
-            h[l] = s.y[j];
-            f[l] = [s.fx[j], s.fy[j], s.fz[j]];
+    let n = s.len();
+    let (x, y, z) = (&s.x[..n], &s.y[..n], &s.z[..n]);
+    let (fxs, fys, fzs) = (&s.fx[..n], &s.fy[..n], &s.fz[..n]);
+    for i in a..b {
+        let (p0, p1) = (offsets[i] as usize, offsets[i + 1] as usize);
+        let (xi, yi, zi) = (x[i], y[i], z[i]);
+        let mut acc = [0.0; 3];
+        let mut p = p0;
+        while p < p1 {
+            let m = L.min(p1 - p);
+            let mut rx = [AWAY; L];
+            let mut ry = [0.0; L];
+            let mut rz = [0.0; L];
+            let mut hy = [0.0; L];
+            let mut fx = [0.0; L];
+            let mut fy = [0.0; L];
+            let mut fz = [0.0; L];
+            for l in 0..m {
+                let j = cols[p + l] as usize;
+                rx[l] = xi - x[j];
+                ry[l] = yi - y[j];
+                rz[l] = zi - z[j];
+                hy[l] = y[j];
+                fx[l] = fxs[j];
+                fy[l] = fys[j];
+                fz[l] = fzs[j];
+            }
+            let mut ux = [0.0; L];
+            let mut uy = [0.0; L];
+            let mut uz = [0.0; L];
+            let mut small = [false; L];
+            match flavour {
+                Flavour::Free => {
+                    for l in 0..L {
+                        let (v, _, sm) = near_free_lane(c, [rx[l], ry[l], rz[l]], [fx[l], fy[l], fz[l]]);
+                        (ux[l], uy[l], uz[l], small[l]) = (v[0], v[1], v[2], sm);
+                    }
+                }
+                Flavour::Wall => {
+                    for l in 0..L {
+                        let f = [fx[l], fy[l], fz[l]];
+                        let (v, _, sm) = near_free_lane(c, [rx[l], ry[l], rz[l]], f);
+                        let (w, _, sm2) = near_image_lane(c, [rx[l], yi + hy[l], rz[l]], hy[l], f);
+                        (ux[l], uy[l], uz[l], small[l]) = (v[0] + w[0], v[1] + w[1], v[2] + w[2], sm | sm2);
+                    }
+                }
+            }
+            for l in 0..m {
+                let v = if small[l] {
+                    near_scalar(flavour, kappa, eta, s, i, cols[p + l] as usize)
+                } else {
+                    [ux[l], uy[l], uz[l]]
+                };
+                acc[0] += v[0];
+                acc[1] += v[1];
+                acc[2] += v[2];
+            }
+            p += m;
         }
-        let mut u = [[0.0; 3]; NEAR_LANES];
-        let mut act = [false; NEAR_LANES];
-        let mut sml = [false; NEAR_LANES];
-        for l in 0..NEAR_LANES {
-            let (v, reg, small) = near_free_lane(c, r[l], f[l]);
-            u[l] = v;
-            act[l] = reg;
-            sml[l] = small;
+        let o = &mut out[i - a];
+        o[0] += acc[0];
+        o[1] += acc[1];
+        o[2] += acc[2];
+    }
+}
+
+/// Pairs per run of the symmetric near pass.
+pub const RUN: usize = 8;
+/// f64 slots per run in the output of phase one: RUN lanes x (to the target, to the
+/// source) x 3 components.
+pub const RUN_SLOTS: usize = 6 * RUN;
+
+/// A run of the symmetric free-space near pass: the pairs (i0 + l, i0 + l + k) for
+/// l < len <= RUN, so that the data of both ends load contiguously. On a sheet's mesh most
+/// near pairs lie on a few such diagonals of the pair matrix, in long stretches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Run {
+    /// First target node.
+    pub i0: u32,
+    /// Source minus target index (>= 0).
+    pub k: u32,
+    /// Number of pairs.
+    pub len: u32,
+}
+
+/// Where phase one puts lane `l` of run `r`'s correction to the lane's target
+/// (`to_source` false) or to its source (true): component d is at the index + d * RUN.
+pub fn run_slot(r: usize, l: usize, to_source: bool) -> usize {
+    r * RUN_SLOTS + if to_source { 3 * RUN } else { 0 } + l
+}
+
+/// v[j0..j0 + RUN], padded with `pad` past the end of v[..n].
+#[inline(always)]
+fn lanes(v: &[f64], j0: usize, n: usize, pad: f64) -> [f64; RUN] {
+    match v.get(j0..j0 + RUN).and_then(|w| <[f64; RUN]>::try_from(w).ok()) {
+        Some(a) => a,
+        None => {
+            let mut a = [pad; RUN];
+            for (l, x) in v[j0..n].iter().enumerate() {
+                a[l] = *x;
+            }
+            a
         }
-        if flavour == Flavour::Wall {
-            for l in 0..NEAR_LANES {
-                let (v, reg, small) = near_image_lane(c, big[l], h[l], f[l]);
-                u[l] = [u[l][0] + v[0], u[l][1] + v[1], u[l][2] + v[2]];
-                act[l] |= reg;
-                sml[l] |= small;
+    }
+}
+
+/// Phase one of the symmetric free-space near pass: for each run, the corrections to its
+/// target from each source and to each source from its target, written at `run_slot` of
+/// `out` (`RUN_SLOTS` per run; lanes past a run's length hold values nobody reads). Both
+/// directions share the radial functions, the expensive part, and each equals bit for bit
+/// what a one-sided evaluation gives (r and -r have the same square, and
+/// (-r.F)(-r) = (r.F) r exactly).
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], out: &mut [f64]) {
+    const L: usize = RUN;
+    // a padding lane sits this far away: beyond the cutoff
+    const AWAY: f64 = 1e6;
+    let nc = NearConst {
+        kappa,
+        inv_eta: 1.0 / eta,
+        k: 1.0 / (8.0 * PI * eta),
+        k3: kappa * kappa * kappa,
+        inv_pi32: 1.0 / (PI * PI.sqrt()),
+    };
+    let n = s.len();
+    for (r, run) in runs.iter().enumerate() {
+        let (i0, j0, len) = (run.i0 as usize, (run.i0 + run.k) as usize, run.len as usize);
+        // both ends' data straight from the arrays (padded where a run ends them, the
+        // padding lanes far apart)
+        let tgt = [lanes(&s.x, i0, n, 0.0), lanes(&s.y, i0, n, 0.0), lanes(&s.z, i0, n, 0.0)];
+        let fi = [lanes(&s.fx, i0, n, 0.0), lanes(&s.fy, i0, n, 0.0), lanes(&s.fz, i0, n, 0.0)];
+        let src = [
+            lanes(&s.x, j0, n, AWAY),
+            lanes(&s.y, j0, n, 0.0),
+            lanes(&s.z, j0, n, 0.0),
+            lanes(&s.fx, j0, n, 0.0),
+            lanes(&s.fy, j0, n, 0.0),
+            lanes(&s.fz, j0, n, 0.0),
+        ];
+        let o: &mut [f64; RUN_SLOTS] =
+            (&mut out[r * RUN_SLOTS..(r + 1) * RUN_SLOTS]).try_into().expect("slot block");
+        let mut small = [false; L];
+        for l in 0..L {
+            let rv = [tgt[0][l] - src[0][l], tgt[1][l] - src[1][l], tgt[2][l] - src[2][l]];
+            let r2 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2];
+            let (da, dc, keep, sm) = free_radial(nc, r2);
+            let u = free_apply(nc, da, dc, keep, rv, [src[3][l], src[4][l], src[5][l]]);
+            let v = free_apply(nc, da, dc, keep, [-rv[0], -rv[1], -rv[2]], [fi[0][l], fi[1][l], fi[2][l]]);
+            for d in 0..3 {
+                o[d * L + l] = u[d];
+                o[(3 + d) * L + l] = v[d];
+            }
+            small[l] = sm;
+        }
+        // kappa rho < 1 (rare: a sheet folded onto itself): the reference formulas
+        if small[..len].contains(&true) {
+            for l in (0..len).filter(|&l| small[l]) {
+                let (i, j) = (i0 + l, j0 + l);
+                let u = near_scalar(Flavour::Free, kappa, eta, s, i, j);
+                let v = near_scalar(Flavour::Free, kappa, eta, s, j, i);
+                for d in 0..3 {
+                    o[d * L + l] = u[d];
+                    o[(3 + d) * L + l] = v[d];
+                }
             }
         }
-        for l in 0..m {
-            du[p0 + l] = u[l];
-            kind[p0 + l] = if sml[l] {
-                PAIR_SCALAR
-            } else if act[l] {
-                PAIR_VECTOR
-            } else {
-                PAIR_ZERO
-            };
+    }
+}
+
+/// Phase two of the symmetric near pass: adds to `out` (length b - a) each target's
+/// corrections, entry e of the list taking component d from `bufs[src_w[e]]` at
+/// `src_i[e] + d * RUN`, summed one at a time in list order from +0.0 (so pairs beyond the
+/// cutoff, +0.0, change nothing).
+pub fn near_sums(
+    bufs: &[&[f64]],
+    src_w: &[u16],
+    src_i: &[u32],
+    offsets: &[u32],
+    a: usize,
+    b: usize,
+    out: &mut [V3],
+) {
+    for i in a..b {
+        let mut acc = [0.0; 3];
+        for e in offsets[i] as usize..offsets[i + 1] as usize {
+            let (buf, k) = (bufs[src_w[e] as usize], src_i[e] as usize);
+            acc[0] += buf[k];
+            acc[1] += buf[k + RUN];
+            acc[2] += buf[k + 2 * RUN];
         }
-        p0 += NEAR_LANES;
+        let o = &mut out[i - a];
+        o[0] += acc[0];
+        o[1] += acc[1];
+        o[2] += acc[2];
     }
 }
 
