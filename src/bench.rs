@@ -49,8 +49,9 @@ enum What {
         /// Nodes per side of the test sheets.
         #[arg(long, value_delimiter = ',', default_value = "13,25,49")]
         n: Vec<usize>,
-        /// Minimum seconds of timing per case.
-        #[arg(long, default_value_t = 1.0)]
+        /// Seconds of timing per kernel and size, for the reference and the fast engine
+        /// together (alternating batches; each figure is the median batch).
+        #[arg(long, default_value_t = 2.0)]
         seconds: f64,
     },
 }
@@ -68,8 +69,12 @@ fn sheet(n: usize) -> (Vec<V3>, Vec<V3>) {
     (x, f)
 }
 
-fn time(seconds: f64, mut f: impl FnMut()) -> f64 {
-    f();
+/// Rounds of the kernel timing: the reference and the fast engine alternate, one batch
+/// each per round, so that a slow spell of a shared machine hits both alike.
+const ROUNDS: usize = 9;
+
+/// Mean seconds per call of `f` over a batch lasting at least `seconds` (3 calls at least).
+fn batch(seconds: f64, f: &mut impl FnMut()) -> f64 {
     let start = Instant::now();
     let mut reps = 0u32;
     while start.elapsed().as_secs_f64() < seconds || reps < 3 {
@@ -77,6 +82,23 @@ fn time(seconds: f64, mut f: impl FnMut()) -> f64 {
         reps += 1;
     }
     start.elapsed().as_secs_f64() / reps as f64
+}
+
+/// Median seconds per call of `a` and of `b` over ROUNDS alternating batches of
+/// `seconds / ROUNDS` each, after a warm-up call of each.
+fn time_pair(seconds: f64, mut a: impl FnMut(), mut b: impl FnMut()) -> (f64, f64) {
+    a();
+    b();
+    let (mut ta, mut tb) = (Vec::with_capacity(ROUNDS), Vec::with_capacity(ROUNDS));
+    for _ in 0..ROUNDS {
+        ta.push(batch(seconds / ROUNDS as f64, &mut a));
+        tb.push(batch(seconds / ROUNDS as f64, &mut b));
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (median(ta), median(tb))
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
@@ -89,7 +111,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
 fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
     let threads = rayon::current_num_threads();
     println!(
-        "kernels on {threads} threads; baseline: straightforward scalar summation (libm erf/exp), same run"
+        "kernels on {threads} threads; baseline: straightforward scalar summation (libm erf/exp), same run; \
+         median of {ROUNDS} alternating batches each"
     );
     println!("| kernel | N | reference ms | fast ms | reference ns/pair | fast ns/pair | speed-up | max rel. diff |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -100,10 +123,13 @@ fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
         let kappa = 2.1842 * (n - 1) as f64 / 2.0;
         for kernel in [Kernel::Stokeslet { kappa, eta: 1.0 }, Kernel::Blakelet { kappa, eta: 1.0 }] {
             let mut want = vec![[0.0; 3]; nodes];
-            let t_ref = time(seconds, || kernel.velocities(&x, &f, &x, &mut want));
             let mut engine = FastVelocity::new(kernel, nodes, threads);
             let mut got = vec![[0.0; 3]; nodes];
-            let t_fast = time(seconds, || engine.velocities(&x, &f, &mut got));
+            let (t_ref, t_fast) = time_pair(
+                seconds,
+                || kernel.velocities(&x, &f, &x, &mut want),
+                || engine.velocities(&x, &f, &mut got),
+            );
             let scale = want.iter().map(|v| norm(*v)).fold(0.0, f64::max);
             let diff = got.iter().zip(&want).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max) / scale;
             println!(
