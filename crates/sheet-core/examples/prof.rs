@@ -1,7 +1,10 @@
 //! Scratch profiling of the fast kernel passes, single-threaded (not part of the API):
 //! `cargo run --release -p sheet-core --example prof`. Each figure is the best of 15
 //! batches of 40 evaluations, in ms per evaluation (this machine's timings are noisy).
-use sheet_core::kernels::fast::{far_range, near_rows, near_runs_free, Flavour, Run, Soa, RUN, RUN_SLOTS};
+use sheet_core::kernels::fast::{
+    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, Flavour, Run, Soa, BLOCK, BLOCK_SLOTS,
+    RUN, RUN_SLOTS,
+};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use std::time::Instant;
@@ -69,6 +72,36 @@ fn main() {
     let t = best(|| near_runs_free(kappa, 1.0, &soa, &runs, &mut buf));
     let pairs: u32 = runs.iter().map(|r| r.len).sum();
     println!("Free: near runs {t:.3} ms for {} runs, {pairs} pairs", runs.len());
+    let nb = soa.blocks();
+    for slabs in [1, 8] {
+        let plan = far_slabs(nb, slabs);
+        let mut fwd: Vec<Vec<f64>> = plan.iter().map(|(a, b)| vec![0.0; (b - a) * BLOCK_SLOTS]).collect();
+        let mut rev: Vec<Vec<f64>> = plan.iter().map(|_| vec![0.0; nb * BLOCK_SLOTS]).collect();
+        let t = best(|| {
+            for (p, &(a, b)) in plan.iter().enumerate() {
+                far_slab_free(&soa, a, b, &mut fwd[p], &mut rev[p]);
+            }
+        });
+        far_range(Flavour::Free, &soa, 0, nn, 1.0, &mut out);
+        let mut worst = 0.0f64;
+        for i in 0..nn {
+            let (blk, lane) = (i / BLOCK, i % BLOCK);
+            let p = plan.iter().position(|&(a, b)| a <= blk && blk < b).unwrap();
+            for d in 0..3 {
+                let mut u = fwd[p][(blk - plan[p].0) * BLOCK_SLOTS + d * BLOCK + lane];
+                for r in &rev {
+                    u += r[blk * BLOCK_SLOTS + d * BLOCK + lane];
+                }
+                worst = worst.max((u - out[i][d]).abs());
+            }
+        }
+        let scale = out.iter().flat_map(|v| v.iter()).fold(0.0f64, |m, x| m.max(x.abs()));
+        println!(
+            "Free: symmetric far {t:.3} ms with {} slabs {plan:?}, max diff {:.1e} rel",
+            plan.len(),
+            worst / scale
+        );
+    }
     for threads in [1, 2] {
         for kernel in [Kernel::Stokeslet { kappa, eta: 1.0 }, Kernel::Blakelet { kappa, eta: 1.0 }] {
             let mut engine = FastVelocity::new(kernel, nn, threads);

@@ -6,8 +6,8 @@
 use std::sync::{Mutex, RwLock};
 
 use super::fast::{
-    far_range, near_rows, near_runs_free, near_sums, run_slot, Flavour, Run, Soa, CUTOFF, LANES, RUN,
-    RUN_SLOTS,
+    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, near_sums, run_slot, Flavour, Run, Soa,
+    BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN, RUN_SLOTS,
 };
 use super::pool::{Job, Pool};
 use super::Kernel;
@@ -15,13 +15,18 @@ use crate::vec3::{add_to, dot, scale, sub, V3};
 
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
 const SKIN: f64 = 0.1;
+/// Shares of the symmetric far pass. Fixed (it sets the summation order), whatever the
+/// thread count; the workers take every `threads`-th share.
+const SLABS: usize = 8;
 
 /// Which part of an evaluation the workers run.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Phase {
-    /// Free space: the near corrections of each unordered pair, both directions at once.
-    Runs,
-    /// Far pass and the near sums of each target.
+    /// Free space: the far sums and the near corrections of each unordered pair, both
+    /// directions at once.
+    Pairs,
+    /// The sums of each target: the far pass (beside the wall) or the far shares (free
+    /// space), and the near corrections.
     Targets,
 }
 
@@ -44,7 +49,18 @@ struct Shared {
     ranges: Vec<(usize, usize)>,
     run_ranges: Vec<(usize, usize)>,
     run_outs: Vec<RwLock<Vec<f64>>>,
+    /// Free space: the shares of the symmetric far pass (block rows) and their sums.
+    slabs: Vec<(usize, usize)>,
+    slab_of_block: Vec<usize>,
+    slab_outs: Vec<RwLock<SlabOut>>,
     outs: Vec<Mutex<Vec<V3>>>,
+}
+
+/// The sums of one share of the symmetric far pass (see `far_slab_free`).
+#[derive(Default)]
+struct SlabOut {
+    fwd: Vec<f64>,
+    rev: Vec<f64>,
 }
 
 impl Shared {
@@ -55,24 +71,45 @@ impl Shared {
             return;
         }
         let k = 1.0 / (8.0 * std::f64::consts::PI * self.eta);
-        far_range(self.flavour, &self.soa, a, b, k, out);
         match self.flavour {
             Flavour::Free => {
+                let slabs: Vec<_> =
+                    self.slab_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
+                for (i, o) in (a..b).zip(out.iter_mut()) {
+                    // the share holding i's block row, then every share up to it in order
+                    let (blk, lane) = (i / BLOCK, i % BLOCK);
+                    let own = self.slab_of_block[blk];
+                    let row = (blk - self.slabs[own].0) * BLOCK_SLOTS;
+                    for (d, od) in o.iter_mut().enumerate() {
+                        let mut u = slabs[own].fwd[row + d * BLOCK + lane];
+                        for slab in &slabs[..=own] {
+                            u += slab.rev[blk * BLOCK_SLOTS + d * BLOCK + lane];
+                        }
+                        *od = k * u;
+                    }
+                }
                 let guards: Vec<_> =
                     self.run_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
                 let bufs: Vec<&[f64]> = guards.iter().map(|g| g.as_slice()).collect();
                 near_sums(&bufs, &self.src_w, &self.src_i, &self.offsets, a, b, out);
             }
             Flavour::Wall => {
+                far_range(self.flavour, &self.soa, a, b, k, out);
                 near_rows(self.flavour, self.kappa, self.eta, &self.soa, &self.offsets, &self.cols, a, b, out)
             }
         }
     }
 
-    fn runs(&self, w: usize) {
+    /// Phase one of worker `w` of `workers`: its near runs and its far shares.
+    fn pairs(&self, w: usize, workers: usize) {
         let (a, b) = self.run_ranges[w];
         let mut buf = self.run_outs[w].write().unwrap_or_else(|e| e.into_inner());
         near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[a..b], &mut buf);
+        for (slab, &(b0, b1)) in self.slabs.iter().enumerate().skip(w).step_by(workers) {
+            let mut o = self.slab_outs[slab].write().unwrap_or_else(|e| e.into_inner());
+            let o = &mut *o;
+            far_slab_free(&self.soa, b0, b1, &mut o.fwd, &mut o.rev);
+        }
     }
 }
 
@@ -80,7 +117,7 @@ impl Job for Shared {
     type Scratch = ();
     fn run(&self, w: usize, _: &mut ()) {
         match self.phase {
-            Phase::Runs => self.runs(w),
+            Phase::Pairs => self.pairs(w, self.ranges.len()),
             Phase::Targets => {
                 let (a, b) = self.ranges[w];
                 let mut out = self.outs[w].lock().unwrap_or_else(|e| e.into_inner());
@@ -120,6 +157,8 @@ impl FastVelocity {
                 ((b0 * LANES).min(nodes), (b1 * LANES).min(nodes))
             })
             .collect();
+        let far_blocks = nodes.div_ceil(BLOCK);
+        let slabs = far_slabs(far_blocks, SLABS);
         let shared = Shared {
             flavour,
             kappa,
@@ -134,6 +173,19 @@ impl FastVelocity {
             outs: ranges.iter().map(|_| Mutex::new(Vec::new())).collect(),
             run_ranges: vec![(0, 0); ranges.len()],
             run_outs: ranges.iter().map(|_| RwLock::new(Vec::new())).collect(),
+            slab_of_block: (0..far_blocks)
+                .map(|b| slabs.iter().position(|&(b0, b1)| b0 <= b && b < b1).unwrap_or(0))
+                .collect(),
+            slab_outs: slabs
+                .iter()
+                .map(|&(b0, b1)| {
+                    RwLock::new(SlabOut {
+                        fwd: vec![0.0; (b1 - b0) * BLOCK_SLOTS],
+                        rev: vec![0.0; far_blocks * BLOCK_SLOTS],
+                    })
+                })
+                .collect(),
+            slabs,
             ranges,
         };
         let exec = if threads == 1 {
@@ -281,7 +333,7 @@ impl FastVelocity {
             Exec::Inline(sh) => {
                 load(sh);
                 if sh.flavour == Flavour::Free {
-                    sh.runs(0);
+                    sh.pairs(0, 1);
                 }
                 sh.compute(0, x.len(), &mut self.inline_out);
                 out.copy_from_slice(&self.inline_out);
@@ -289,7 +341,7 @@ impl FastVelocity {
             Exec::Threads(pool) => {
                 load(&mut pool.job_mut());
                 if self.flavour == Flavour::Free {
-                    pool.job_mut().phase = Phase::Runs;
+                    pool.job_mut().phase = Phase::Pairs;
                     pool.run(&mut ());
                     pool.job_mut().phase = Phase::Targets;
                 }

@@ -36,7 +36,8 @@ pub enum Flavour {
     Wall,
 }
 
-/// Node positions and forces as structure of arrays.
+/// Node positions and forces as structure of arrays, padded to whole blocks of `BLOCK`
+/// with nodes far away (1e6 a, each in its own place) that carry no force.
 #[derive(Debug, Clone, Default)]
 pub struct Soa {
     /// x coordinates.
@@ -51,14 +52,16 @@ pub struct Soa {
     pub fy: Vec<f64>,
     /// force z components.
     pub fz: Vec<f64>,
+    n: usize,
 }
 
 impl Soa {
     /// Copies positions and forces in.
     pub fn load(&mut self, x: &[V3], f: &[V3]) {
         let n = x.len();
+        let padded = n.div_ceil(BLOCK) * BLOCK;
         for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.fx, &mut self.fy, &mut self.fz] {
-            v.resize(n, 0.0);
+            v.resize(padded, 0.0);
         }
         for i in 0..n {
             self.x[i] = x[i][0];
@@ -68,16 +71,30 @@ impl Soa {
             self.fy[i] = f[i][1];
             self.fz[i] = f[i][2];
         }
+        for i in n..padded {
+            self.x[i] = 1e6 + 1e3 * (i - n) as f64;
+            self.y[i] = 0.0;
+            self.z[i] = 0.0;
+            self.fx[i] = 0.0;
+            self.fy[i] = 0.0;
+            self.fz[i] = 0.0;
+        }
+        self.n = n;
     }
 
-    /// Number of nodes.
+    /// Number of nodes (without the padding).
     pub fn len(&self) -> usize {
-        self.x.len()
+        self.n
     }
 
     /// True when empty.
     pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
+        self.n == 0
+    }
+
+    /// Number of blocks of `BLOCK` nodes, the last one padded.
+    pub fn blocks(&self) -> usize {
+        self.x.len() / BLOCK
     }
 
     fn pos(&self, i: usize) -> V3 {
@@ -211,6 +228,165 @@ pub fn far_range(flavour: Flavour, s: &Soa, a: usize, b: usize, k: f64, out: &mu
             }
         }
         i += LANES;
+    }
+}
+
+/// Nodes per block of the symmetric far pass.
+pub const BLOCK: usize = 8;
+/// f64 per block of a far-pass output: 3 components x BLOCK lanes.
+pub const BLOCK_SLOTS: usize = 3 * BLOCK;
+
+/// The block rows of each of `slabs` shares of the symmetric far pass over `blocks`
+/// blocks, with about equal work (row ib has blocks - ib tiles, and about one tile's worth
+/// of set-up). Depends on its arguments only, so the summation order does too.
+pub fn far_slabs(blocks: usize, slabs: usize) -> Vec<(usize, usize)> {
+    let slabs = slabs.clamp(1, blocks.max(1));
+    let work = |ib: usize| (blocks - ib + 1) as f64;
+    let total: f64 = (0..blocks).map(work).sum();
+    let mut out = Vec::with_capacity(slabs);
+    let (mut start, mut done) = (0, 0.0);
+    for s in 1..=slabs {
+        let goal = total * s as f64 / slabs as f64;
+        let mut end = start;
+        while end < blocks && (s == slabs || done + 0.5 * work(end) < goal) {
+            done += work(end);
+            end += 1;
+        }
+        out.push((start, end));
+        start = end;
+    }
+    out
+}
+
+/// A cache-line aligned value: vector loads and stores of it never split a line.
+#[repr(align(64))]
+struct Aligned<T>(T);
+
+/// Lanes of one step of the symmetric far pass: two rotations of a target block side by
+/// side, for two independent dependency chains per step.
+const STEP: usize = ROTS * BLOCK;
+/// Rotations per step.
+const ROTS: usize = 2;
+
+/// One step of a tile: lane l pairs node t_l (positions and forces `t`) with node s_l
+/// (`s`); adds 8 pi eta times the Oseen velocity at s_l from t_l to `rv` and, when FWD,
+/// the one at t_l from s_l to `fw`. The two share r, 1/r and 1/r^3. GUARD: a lane with
+/// t_l = s_l adds nothing.
+#[inline(always)]
+fn tile_step<const FWD: bool, const GUARD: bool>(
+    t: &[[f64; STEP]; 6],
+    s: &[[f64; STEP]; 6],
+    fw: &mut [[f64; STEP]; 3],
+    rv: &mut [[f64; STEP]; 3],
+) {
+    for l in 0..STEP {
+        let (rx, ry, rz) = (t[0][l] - s[0][l], t[1][l] - s[1][l], t[2][l] - s[2][l]);
+        let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
+        let inv = if GUARD && !(r2 > 0.0) { 0.0 } else { rsqrt(r2) };
+        let inv3 = inv * inv * inv;
+        // at s from t: r_st = -r, and (-r)((-r).f) = r (r.f)
+        let c = rz.mul_add(t[5][l], ry.mul_add(t[4][l], rx * t[3][l])) * inv3;
+        rv[0][l] = rx.mul_add(c, t[3][l].mul_add(inv, rv[0][l]));
+        rv[1][l] = ry.mul_add(c, t[4][l].mul_add(inv, rv[1][l]));
+        rv[2][l] = rz.mul_add(c, t[5][l].mul_add(inv, rv[2][l]));
+        if FWD {
+            let c = rz.mul_add(s[5][l], ry.mul_add(s[4][l], rx * s[3][l])) * inv3;
+            fw[0][l] = rx.mul_add(c, s[3][l].mul_add(inv, fw[0][l]));
+            fw[1][l] = ry.mul_add(c, s[4][l].mul_add(inv, fw[1][l]));
+            fw[2][l] = rz.mul_add(c, s[5][l].mul_add(inv, fw[2][l]));
+        }
+    }
+}
+
+/// Block b's six arrays, twice side by side.
+#[inline(always)]
+fn block_twice(s: &Soa, b: usize) -> Aligned<[[f64; STEP]; 6]> {
+    let mut o = Aligned([[0.0; STEP]; 6]);
+    for (c, v) in [&s.x, &s.y, &s.z, &s.fx, &s.fy, &s.fz].into_iter().enumerate() {
+        let w = &v[b * BLOCK..(b + 1) * BLOCK];
+        for r in 0..ROTS {
+            o.0[c][r * BLOCK..(r + 1) * BLOCK].copy_from_slice(w);
+        }
+    }
+    o
+}
+
+/// One share of the symmetric free-space far pass (8 pi eta times the Oseen sums; the
+/// caller scales): block rows `b0..b1` against themselves and every later block, each
+/// pair evaluated once for both of its nodes. The target block's BLOCK rotations meet
+/// each source block in turn, so that every lane of a step holds a different pair and no
+/// pair is missed. Writes `fwd` (the rows' own nodes: BLOCK_SLOTS per row, the sums
+/// from later blocks) and `rev` (BLOCK_SLOTS per block of the whole sheet: the sums from
+/// this share's rows, zero before them, including the rows' sums within their own
+/// block). Every node's sums run in an order fixed by the share's rows alone.
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+pub fn far_slab_free(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
+    const V: usize = BLOCK;
+    const PAIRS: usize = BLOCK / ROTS;
+    let nb = s.blocks();
+    rev.fill(0.0);
+    let comps = [&s.x, &s.y, &s.z, &s.fx, &s.fy, &s.fz];
+    for ib in b0..b1 {
+        // rotations 2p and 2p + 1 of the target block side by side: in rotation k, lane
+        // l holds node (l + k) mod V
+        let mut rot = Aligned([[[0.0; STEP]; 6]; PAIRS]);
+        for (c, v) in comps.iter().enumerate() {
+            let mut twice = [0.0; 2 * V];
+            twice[..V].copy_from_slice(&v[ib * V..(ib + 1) * V]);
+            twice[V..].copy_from_slice(&v[ib * V..(ib + 1) * V]);
+            for k in 0..V {
+                rot.0[k / ROTS][c][(k % ROTS) * V..(k % ROTS + 1) * V].copy_from_slice(&twice[k..k + V]);
+            }
+        }
+        let mut acc = Aligned([[[0.0; STEP]; 3]; PAIRS]);
+        // within the block: each node from the others (rotations 1..V; rotation 0 pairs
+        // each node with itself and adds nothing), one-sided
+        let own = block_twice(s, ib);
+        let mut ru = Aligned([[0.0; STEP]; 3]);
+        let mut unused = Aligned([[0.0; STEP]; 3]);
+        tile_step::<false, true>(&rot.0[0], &own.0, &mut unused.0, &mut ru.0);
+        for r in &rot.0[1..] {
+            tile_step::<false, false>(r, &own.0, &mut unused.0, &mut ru.0);
+        }
+        add_block(rev, ib, &ru.0);
+        for jb in ib + 1..nb {
+            let src = block_twice(s, jb);
+            let mut ru = Aligned([[0.0; STEP]; 3]);
+            for (r, a) in rot.0.iter().zip(acc.0.iter_mut()) {
+                tile_step::<true, false>(r, &src.0, a, &mut ru.0);
+            }
+            add_block(rev, jb, &ru.0);
+        }
+        // back from the rotations: node m sits in lane (m - k) mod V of rotation k
+        let o = &mut fwd[(ib - b0) * BLOCK_SLOTS..(ib - b0 + 1) * BLOCK_SLOTS];
+        for d in 0..3 {
+            let mut u = [0.0; V];
+            for k in 0..V {
+                let lanes = &acc.0[k / ROTS][d][(k % ROTS) * V..(k % ROTS + 1) * V];
+                let mut twice = [0.0; 2 * V];
+                twice[..V].copy_from_slice(lanes);
+                twice[V..].copy_from_slice(lanes);
+                for (m, um) in u.iter_mut().enumerate() {
+                    *um += twice[V - k + m];
+                }
+            }
+            o[d * V..(d + 1) * V].copy_from_slice(&u);
+        }
+    }
+}
+
+/// rev's block b += the two halves of ru.
+#[inline(always)]
+fn add_block(rev: &mut [f64], b: usize, ru: &[[f64; STEP]; 3]) {
+    let o = &mut rev[b * BLOCK_SLOTS..(b + 1) * BLOCK_SLOTS];
+    for d in 0..3 {
+        for l in 0..BLOCK {
+            let mut u = ru[d][l];
+            for r in 1..ROTS {
+                u += ru[d][r * BLOCK + l];
+            }
+            o[d * BLOCK + l] += u;
+        }
     }
 }
 
