@@ -75,17 +75,21 @@ impl Shared {
             Flavour::Free => {
                 let slabs: Vec<_> =
                     self.slab_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
-                for (i, o) in (a..b).zip(out.iter_mut()) {
-                    // the share holding i's block row, then every share up to it in order
-                    let (blk, lane) = (i / BLOCK, i % BLOCK);
+                // per block: its share's own sums, then every share up to that one in order
+                for blk in a / BLOCK..b.div_ceil(BLOCK) {
                     let own = self.slab_of_block[blk];
                     let row = (blk - self.slabs[own].0) * BLOCK_SLOTS;
-                    for (d, od) in o.iter_mut().enumerate() {
-                        let mut u = slabs[own].fwd[row + d * BLOCK + lane];
-                        for slab in &slabs[..=own] {
-                            u += slab.rev[blk * BLOCK_SLOTS + d * BLOCK + lane];
+                    let mut u = [0.0; BLOCK_SLOTS];
+                    u.copy_from_slice(&slabs[own].fwd[row..row + BLOCK_SLOTS]);
+                    for slab in &slabs[..=own] {
+                        for (x, r) in u.iter_mut().zip(&slab.rev[blk * BLOCK_SLOTS..(blk + 1) * BLOCK_SLOTS])
+                        {
+                            *x += r;
                         }
-                        *od = k * u;
+                    }
+                    for i in (blk * BLOCK).max(a)..((blk + 1) * BLOCK).min(b) {
+                        let lane = i % BLOCK;
+                        out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
                     }
                 }
                 let guards: Vec<_> =

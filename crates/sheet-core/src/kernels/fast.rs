@@ -717,9 +717,10 @@ pub fn near_sums(
         let mut acc = [0.0; 3];
         for e in offsets[i] as usize..offsets[i + 1] as usize {
             let (buf, k) = (bufs[src_w[e] as usize], src_i[e] as usize);
-            acc[0] += buf[k];
-            acc[1] += buf[k + RUN];
-            acc[2] += buf[k + 2 * RUN];
+            let v: &[f64; 2 * RUN + 1] = buf[k..k + 2 * RUN + 1].try_into().expect("a slot");
+            acc[0] += v[0];
+            acc[1] += v[RUN];
+            acc[2] += v[2 * RUN];
         }
         let o = &mut out[i - a];
         o[0] += acc[0];
