@@ -2,8 +2,8 @@
 //! `cargo run --release -p sheet-core --example prof`. Each figure is the best of 15
 //! batches of 40 evaluations, in ms per evaluation (this machine's timings are noisy).
 use sheet_core::kernels::fast::{
-    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, Flavour, Run, Soa, BLOCK, BLOCK_SLOTS,
-    RUN, RUN_SLOTS,
+    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, near_share_len, Flavour, Run, Soa, BLOCK,
+    BLOCK_SLOTS, RUN,
 };
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
@@ -68,7 +68,7 @@ fn main() {
         runs.push(Run { i0, k, len: len as u32 });
         q += len;
     }
-    let mut buf = vec![0.0; runs.len() * RUN_SLOTS];
+    let mut buf = vec![0.0; 3 * near_share_len(nn)];
     let t = best(|| near_runs_free(kappa, 1.0, &soa, &runs, &mut buf));
     let pairs: u32 = runs.iter().map(|r| r.len).sum();
     println!("Free: near runs {t:.3} ms for {} runs, {pairs} pairs", runs.len());

@@ -6,8 +6,8 @@
 use std::sync::{Mutex, RwLock};
 
 use super::fast::{
-    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, near_sums, run_slot, Flavour, Run, Soa,
-    BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN, RUN_SLOTS,
+    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, near_share_len, Flavour, Run, Soa, BLOCK,
+    BLOCK_SLOTS, CUTOFF, LANES, RUN,
 };
 use super::pool::{Job, Pool};
 use super::Kernel;
@@ -15,8 +15,8 @@ use crate::vec3::{add_to, dot, scale, sub, V3};
 
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
 const SKIN: f64 = 0.1;
-/// Shares of the symmetric far pass. Fixed (it sets the summation order), whatever the
-/// thread count; the workers take every `threads`-th share.
+/// Shares of the symmetric far and near passes. Fixed (they set the summation order),
+/// whatever the thread count; the workers take every `threads`-th share.
 const SLABS: usize = 8;
 
 /// Which part of an evaluation the workers run.
@@ -40,15 +40,15 @@ struct Shared {
     /// ascending; symmetric (j is listed for i exactly when i is listed for j).
     offsets: Vec<u32>,
     cols: Vec<u32>,
-    /// Free space: the unordered pairs i <= j of the list as runs of consecutive sources,
-    /// and for each list entry where phase one leaves its correction (worker, index).
+    /// Free space: the unordered pairs i <= j of the list as runs along the diagonals,
+    /// the shares of the near pass (node ranges of i, fixed by the node count), each
+    /// share's runs and its sums.
     runs: Vec<Run>,
-    src_w: Vec<u16>,
-    src_i: Vec<u32>,
-    /// Per worker: targets of the far pass, runs of phase one and phase one's output.
+    near_shares: Vec<(usize, usize)>,
+    share_runs: Vec<(usize, usize)>,
+    near_outs: Vec<RwLock<Vec<f64>>>,
+    /// Per worker: the targets of phase two.
     ranges: Vec<(usize, usize)>,
-    run_ranges: Vec<(usize, usize)>,
-    run_outs: Vec<RwLock<Vec<f64>>>,
     /// Free space: the shares of the symmetric far pass (block rows) and their sums.
     slabs: Vec<(usize, usize)>,
     slab_of_block: Vec<usize>,
@@ -92,10 +92,18 @@ impl Shared {
                         out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
                     }
                 }
-                let guards: Vec<_> =
-                    self.run_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
-                let bufs: Vec<&[f64]> = guards.iter().map(|g| g.as_slice()).collect();
-                near_sums(&bufs, &self.src_w, &self.src_i, &self.offsets, a, b, out);
+                let near: Vec<_> =
+                    self.near_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
+                let m = near_share_len(self.soa.len());
+                for (i, o) in (a..b).zip(out.iter_mut()) {
+                    for (d, od) in o.iter_mut().enumerate() {
+                        let mut u = 0.0;
+                        for share in &near {
+                            u += share[d * m + i];
+                        }
+                        *od += u;
+                    }
+                }
             }
             Flavour::Wall => {
                 far_range(self.flavour, &self.soa, a, b, k, out);
@@ -104,15 +112,16 @@ impl Shared {
         }
     }
 
-    /// Phase one of worker `w` of `workers`: its near runs and its far shares.
+    /// Phase one of worker `w` of `workers`: its far and near shares.
     fn pairs(&self, w: usize, workers: usize) {
-        let (a, b) = self.run_ranges[w];
-        let mut buf = self.run_outs[w].write().unwrap_or_else(|e| e.into_inner());
-        near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[a..b], &mut buf);
         for (slab, &(b0, b1)) in self.slabs.iter().enumerate().skip(w).step_by(workers) {
             let mut o = self.slab_outs[slab].write().unwrap_or_else(|e| e.into_inner());
             let o = &mut *o;
             far_slab_free(&self.soa, b0, b1, &mut o.fwd, &mut o.rev);
+        }
+        for (share, &(r0, r1)) in self.share_runs.iter().enumerate().skip(w).step_by(workers) {
+            let mut o = self.near_outs[share].write().unwrap_or_else(|e| e.into_inner());
+            near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[r0..r1], &mut o);
         }
     }
 }
@@ -172,11 +181,10 @@ impl FastVelocity {
             offsets: vec![0; nodes + 1],
             cols: Vec::new(),
             runs: Vec::new(),
-            src_w: Vec::new(),
-            src_i: Vec::new(),
+            near_shares: (0..SLABS).map(|s| (nodes * s / SLABS, nodes * (s + 1) / SLABS)).collect(),
+            share_runs: vec![(0, 0); SLABS],
+            near_outs: (0..SLABS).map(|_| RwLock::new(vec![0.0; 3 * near_share_len(nodes)])).collect(),
             outs: ranges.iter().map(|_| Mutex::new(Vec::new())).collect(),
-            run_ranges: vec![(0, 0); ranges.len()],
-            run_outs: ranges.iter().map(|_| RwLock::new(Vec::new())).collect(),
             slab_of_block: (0..far_blocks)
                 .map(|b| slabs.iter().position(|&(b0, b1)| b0 <= b && b < b1).unwrap_or(0))
                 .collect(),
@@ -253,73 +261,40 @@ impl FastVelocity {
             sh.offsets.push(sh.cols.len() as u32);
         }
         sh.runs.clear();
-        sh.src_w.clear();
-        sh.src_i.clear();
         if sh.flavour == Flavour::Free {
             Self::build_runs(sh);
         }
     }
 
     /// Splits the upper half (j >= i) of the symmetric list into runs along the diagonals
-    /// j - i = k, shares the runs among the workers, and records where each entry's
-    /// correction will be.
+    /// j - i = k, within the near shares (so that a pair's share depends on i alone),
+    /// sorted by (share, k, i0).
     fn build_runs(sh: &mut Shared) {
         let n = sh.offsets.len() - 1;
-        let row = |i: usize| &sh.cols[sh.offsets[i] as usize..sh.offsets[i + 1] as usize];
-        // the upper entries as (k, i, entry), by diagonal then target
+        let share_of = |i: usize| sh.near_shares.iter().position(|&(a, b)| a <= i && i < b).unwrap_or(0);
+        // the upper pairs as (share, k, i), in that order
         let mut upper: Vec<(u32, u32, u32)> = Vec::new();
         for i in 0..n {
-            let base = sh.offsets[i] as usize;
-            for (e, &j) in row(i).iter().enumerate().filter(|(_, &j)| j as usize >= i) {
-                upper.push((j - i as u32, i as u32, (base + e) as u32));
-            }
+            let row = &sh.cols[sh.offsets[i] as usize..sh.offsets[i + 1] as usize];
+            let share = share_of(i) as u32;
+            upper.extend(row.iter().filter(|&&j| j as usize >= i).map(|&j| (share, j - i as u32, i as u32)));
         }
         upper.sort_unstable();
-        // (run, lane) of each upper entry
-        let mut at = vec![(u32::MAX, 0u8); sh.cols.len()];
+        sh.share_runs.iter_mut().for_each(|r| *r = (0, 0));
         let mut q = 0;
         while q < upper.len() {
-            let (k, i0, _) = upper[q];
+            let (share, k, i0) = upper[q];
             let mut len = 1;
-            while q + len < upper.len()
-                && len < RUN
-                && upper[q + len].0 == k
-                && upper[q + len].1 == i0 + len as u32
-            {
+            while q + len < upper.len() && len < RUN && upper[q + len] == (share, k, i0 + len as u32) {
                 len += 1;
             }
-            for l in 0..len {
-                at[upper[q + l].2 as usize] = (sh.runs.len() as u32, l as u8);
+            let r = &mut sh.share_runs[share as usize];
+            if r.1 == 0 {
+                r.0 = sh.runs.len();
             }
             sh.runs.push(Run { i0, k, len: len as u32 });
+            r.1 = sh.runs.len();
             q += len;
-        }
-        let (runs, workers) = (sh.runs.len(), sh.run_ranges.len());
-        for (w, r) in sh.run_ranges.iter_mut().enumerate() {
-            *r = (runs * w / workers, runs * (w + 1) / workers);
-        }
-        for (w, out) in sh.run_outs.iter_mut().enumerate() {
-            let (a, b) = sh.run_ranges[w];
-            let out = out.get_mut().unwrap_or_else(|e| e.into_inner());
-            out.clear();
-            out.resize((b - a) * RUN_SLOTS, 0.0);
-        }
-        for t in 0..n {
-            for (k, &j) in row(t).iter().enumerate() {
-                let j = j as usize;
-                // an entry below the diagonal takes the other direction of its mirror (j, t)
-                let ((r, l), to_source) = if j >= t {
-                    (at[sh.offsets[t] as usize + k], false)
-                } else {
-                    let back = row(j).binary_search(&(t as u32)).expect("the near list is symmetric");
-                    (at[sh.offsets[j] as usize + back], true)
-                };
-                let r = r as usize;
-                let w =
-                    sh.run_ranges.iter().position(|&(a, b)| a <= r && r < b).expect("every run has a worker");
-                sh.src_w.push(w as u16);
-                sh.src_i.push((run_slot(r, l as usize, to_source) - sh.run_ranges[w].0 * RUN_SLOTS) as u32);
-            }
         }
     }
 

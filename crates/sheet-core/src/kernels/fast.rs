@@ -599,9 +599,6 @@ pub fn near_rows(
 
 /// Pairs per run of the symmetric near pass.
 pub const RUN: usize = 8;
-/// f64 slots per run in the output of phase one: RUN lanes x (to the target, to the
-/// source) x 3 components.
-pub const RUN_SLOTS: usize = 6 * RUN;
 
 /// A run of the symmetric free-space near pass: the pairs (i0 + l, i0 + l + k) for
 /// l < len <= RUN, so that the data of both ends load contiguously. On a sheet's mesh most
@@ -614,12 +611,6 @@ pub struct Run {
     pub k: u32,
     /// Number of pairs.
     pub len: u32,
-}
-
-/// Where phase one puts lane `l` of run `r`'s correction to the lane's target
-/// (`to_source` false) or to its source (true): component d is at the index + d * RUN.
-pub fn run_slot(r: usize, l: usize, to_source: bool) -> usize {
-    r * RUN_SLOTS + if to_source { 3 * RUN } else { 0 } + l
 }
 
 /// v[j0..j0 + RUN], padded with `pad` past the end of v[..n].
@@ -637,14 +628,25 @@ fn lanes(v: &[f64], j0: usize, n: usize, pad: f64) -> [f64; RUN] {
     }
 }
 
-/// Phase one of the symmetric free-space near pass: for each run, the corrections to its
-/// target from each source and to each source from its target, written at `run_slot` of
-/// `out` (`RUN_SLOTS` per run; lanes past a run's length hold values nobody reads). Both
-/// directions share the radial functions, the expensive part, and each equals bit for bit
-/// what a one-sided evaluation gives (r and -r have the same square, and
+/// Length of each component of a near share's sums for n nodes (room for a run's lanes
+/// past the last node).
+pub fn near_share_len(n: usize) -> usize {
+    n + RUN
+}
+
+/// One share of the symmetric free-space near pass: for each run, in order, the
+/// corrections to each source from its target and then to each target from its source,
+/// added into `acc` (component d of node i at d * near_share_len(n) + i; zeroed here).
+/// Both directions share the radial functions, the expensive part, and each equals bit for
+/// bit what a one-sided evaluation gives (r and -r have the same square, and
 /// (-r.F)(-r) = (r.F) r exactly).
+///
+/// With the runs sorted by (k, i0), node t's sum runs over k ascending, for each k its
+/// pair (t - k, t) before (t, t + k): an order fixed by the pairs alone, so that the
+/// neighbour list's extra pairs, beyond the cutoff and +0.0, change no bit. (Lanes past
+/// a run's length add +0.0.)
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
-pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], out: &mut [f64]) {
+pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], acc: &mut [f64]) {
     const L: usize = RUN;
     // a padding lane sits this far away: beyond the cutoff
     const AWAY: f64 = 1e6;
@@ -656,8 +658,13 @@ pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], out: &mut [f6
         inv_pi32: 1.0 / (PI * PI.sqrt()),
     };
     let n = s.len();
-    for (r, run) in runs.iter().enumerate() {
-        let (i0, j0, len) = (run.i0 as usize, (run.i0 + run.k) as usize, run.len as usize);
+    let m = near_share_len(n);
+    acc.fill(0.0);
+    let (ax, rest) = acc.split_at_mut(m);
+    let (ay, az) = rest.split_at_mut(m);
+    for run in runs {
+        let (i0, k, len) = (run.i0 as usize, run.k as usize, run.len as usize);
+        let j0 = i0 + k;
         // both ends' data straight from the arrays (padded where a run ends them, the
         // padding lanes far apart)
         let tgt = [lanes(&s.x, i0, n, 0.0), lanes(&s.y, i0, n, 0.0), lanes(&s.z, i0, n, 0.0)];
@@ -670,62 +677,52 @@ pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], out: &mut [f6
             lanes(&s.fy, j0, n, 0.0),
             lanes(&s.fz, j0, n, 0.0),
         ];
-        let o: &mut [f64; RUN_SLOTS] =
-            (&mut out[r * RUN_SLOTS..(r + 1) * RUN_SLOTS]).try_into().expect("slot block");
+        let mut to_i = [[0.0; L]; 3];
+        let mut to_j = [[0.0; L]; 3];
         let mut small = [false; L];
         for l in 0..L {
             let rv = [tgt[0][l] - src[0][l], tgt[1][l] - src[1][l], tgt[2][l] - src[2][l]];
             let r2 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2];
             let (da, dc, keep, sm) = free_radial(nc, r2);
+            let keep = keep && l < len;
             let u = free_apply(nc, da, dc, keep, rv, [src[3][l], src[4][l], src[5][l]]);
             let v = free_apply(nc, da, dc, keep, [-rv[0], -rv[1], -rv[2]], [fi[0][l], fi[1][l], fi[2][l]]);
             for d in 0..3 {
-                o[d * L + l] = u[d];
-                o[(3 + d) * L + l] = v[d];
+                to_i[d][l] = u[d];
+                to_j[d][l] = v[d];
             }
-            small[l] = sm;
+            small[l] = sm && l < len;
         }
         // kappa rho < 1 (rare: a sheet folded onto itself): the reference formulas
-        if small[..len].contains(&true) {
+        if small.contains(&true) {
             for l in (0..len).filter(|&l| small[l]) {
                 let (i, j) = (i0 + l, j0 + l);
                 let u = near_scalar(Flavour::Free, kappa, eta, s, i, j);
                 let v = near_scalar(Flavour::Free, kappa, eta, s, j, i);
                 for d in 0..3 {
-                    o[d * L + l] = u[d];
-                    o[(3 + d) * L + l] = v[d];
+                    to_i[d][l] = u[d];
+                    to_j[d][l] = v[d];
                 }
             }
         }
+        // a node's own term (k = 0) has no other end
+        if k > 0 {
+            add_lanes(ax, j0, &to_j[0]);
+            add_lanes(ay, j0, &to_j[1]);
+            add_lanes(az, j0, &to_j[2]);
+        }
+        add_lanes(ax, i0, &to_i[0]);
+        add_lanes(ay, i0, &to_i[1]);
+        add_lanes(az, i0, &to_i[2]);
     }
 }
 
-/// Phase two of the symmetric near pass: adds to `out` (length b - a) each target's
-/// corrections, entry e of the list taking component d from `bufs[src_w[e]]` at
-/// `src_i[e] + d * RUN`, summed one at a time in list order from +0.0 (so pairs beyond the
-/// cutoff, +0.0, change nothing).
-pub fn near_sums(
-    bufs: &[&[f64]],
-    src_w: &[u16],
-    src_i: &[u32],
-    offsets: &[u32],
-    a: usize,
-    b: usize,
-    out: &mut [V3],
-) {
-    for i in a..b {
-        let mut acc = [0.0; 3];
-        for e in offsets[i] as usize..offsets[i + 1] as usize {
-            let (buf, k) = (bufs[src_w[e] as usize], src_i[e] as usize);
-            let v: &[f64; 2 * RUN + 1] = buf[k..k + 2 * RUN + 1].try_into().expect("a slot");
-            acc[0] += v[0];
-            acc[1] += v[RUN];
-            acc[2] += v[2 * RUN];
-        }
-        let o = &mut out[i - a];
-        o[0] += acc[0];
-        o[1] += acc[1];
-        o[2] += acc[2];
+/// a[at..at + RUN] += v.
+#[inline(always)]
+fn add_lanes(a: &mut [f64], at: usize, v: &[f64; RUN]) {
+    let a: &mut [f64; RUN] = (&mut a[at..at + RUN]).try_into().expect("room for a run");
+    for l in 0..RUN {
+        a[l] += v[l];
     }
 }
 
