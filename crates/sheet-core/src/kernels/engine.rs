@@ -3,6 +3,7 @@
 //! thread count (each target is computed whole by one thread, in a fixed order) and
 //! whenever the neighbour list was built (pairs beyond the cutoff contribute nothing).
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, RwLock};
 
 use super::fast::{
@@ -47,13 +48,14 @@ struct Shared {
     near_shares: Vec<(usize, usize)>,
     share_runs: Vec<(usize, usize)>,
     near_outs: Vec<RwLock<Vec<f64>>>,
-    /// Per worker: the targets of phase two.
-    ranges: Vec<(usize, usize)>,
+    /// The tasks of phase two: target ranges, each with its output; the next task to claim.
+    chunks: Vec<(usize, usize)>,
+    outs: Vec<Mutex<Vec<V3>>>,
+    next: AtomicUsize,
     /// Free space: the shares of the symmetric far pass (block rows) and their sums.
     slabs: Vec<(usize, usize)>,
     slab_of_block: Vec<usize>,
     slab_outs: Vec<RwLock<SlabOut>>,
-    outs: Vec<Mutex<Vec<V3>>>,
 }
 
 /// The sums of one share of the symmetric far pass (see `far_slab_free`).
@@ -112,30 +114,49 @@ impl Shared {
         }
     }
 
-    /// Phase one of worker `w` of `workers`: its far and near shares.
-    fn pairs(&self, w: usize, workers: usize) {
-        for (slab, &(b0, b1)) in self.slabs.iter().enumerate().skip(w).step_by(workers) {
-            let mut o = self.slab_outs[slab].write().unwrap_or_else(|e| e.into_inner());
+    /// Task t of phase one: far share t, or near share t - (far shares).
+    fn pair_task(&self, t: usize) {
+        if let Some(&(b0, b1)) = self.slabs.get(t) {
+            let mut o = self.slab_outs[t].write().unwrap_or_else(|e| e.into_inner());
             let o = &mut *o;
             far_slab_free(&self.soa, b0, b1, &mut o.fwd, &mut o.rev);
-        }
-        for (share, &(r0, r1)) in self.share_runs.iter().enumerate().skip(w).step_by(workers) {
-            let mut o = self.near_outs[share].write().unwrap_or_else(|e| e.into_inner());
+        } else if let Some(&(r0, r1)) = self.share_runs.get(t - self.slabs.len()) {
+            let mut o = self.near_outs[t - self.slabs.len()].write().unwrap_or_else(|e| e.into_inner());
             near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[r0..r1], &mut o);
+        }
+    }
+
+    fn tasks(&self) -> usize {
+        match self.phase {
+            Phase::Pairs => self.slabs.len() + self.share_runs.len(),
+            Phase::Targets => self.chunks.len(),
+        }
+    }
+
+    fn task(&self, t: usize) {
+        match self.phase {
+            Phase::Pairs => self.pair_task(t),
+            Phase::Targets => {
+                let (a, b) = self.chunks[t];
+                let mut out = self.outs[t].lock().unwrap_or_else(|e| e.into_inner());
+                self.compute(a, b, &mut out);
+            }
         }
     }
 }
 
 impl Job for Shared {
     type Scratch = ();
-    fn run(&self, w: usize, _: &mut ()) {
-        match self.phase {
-            Phase::Pairs => self.pairs(w, self.ranges.len()),
-            Phase::Targets => {
-                let (a, b) = self.ranges[w];
-                let mut out = self.outs[w].lock().unwrap_or_else(|e| e.into_inner());
-                self.compute(a, b, &mut out);
+    /// Every worker claims tasks until none is left: which worker computes a task never
+    /// changes its result, and a slow worker (a busy core) holds up only its current task.
+    fn run(&self, _: usize, _: &mut ()) {
+        let tasks = self.tasks();
+        loop {
+            let t = self.next.fetch_add(1, Ordering::Relaxed);
+            if t >= tasks {
+                break;
             }
+            self.task(t);
         }
     }
 }
@@ -163,11 +184,13 @@ impl FastVelocity {
             Kernel::Blakelet { kappa, eta } => (Flavour::Wall, kappa, eta),
         };
         let threads = threads.clamp(1, nodes.div_ceil(LANES).max(1));
-        let blocks = nodes.div_ceil(LANES);
-        let ranges: Vec<(usize, usize)> = (0..threads)
+        // phase two in a few tasks per thread, whole lane groups each
+        let groups = nodes.div_ceil(LANES);
+        let tasks = (4 * threads).min(groups).max(1);
+        let chunks: Vec<(usize, usize)> = (0..tasks)
             .map(|t| {
-                let (b0, b1) = (blocks * t / threads, blocks * (t + 1) / threads);
-                ((b0 * LANES).min(nodes), (b1 * LANES).min(nodes))
+                let (g0, g1) = (groups * t / tasks, groups * (t + 1) / tasks);
+                ((g0 * LANES).min(nodes), (g1 * LANES).min(nodes))
             })
             .collect();
         let far_blocks = nodes.div_ceil(BLOCK);
@@ -184,7 +207,8 @@ impl FastVelocity {
             near_shares: (0..SLABS).map(|s| (nodes * s / SLABS, nodes * (s + 1) / SLABS)).collect(),
             share_runs: vec![(0, 0); SLABS],
             near_outs: (0..SLABS).map(|_| RwLock::new(vec![0.0; 3 * near_share_len(nodes)])).collect(),
-            outs: ranges.iter().map(|_| Mutex::new(Vec::new())).collect(),
+            outs: chunks.iter().map(|_| Mutex::new(Vec::new())).collect(),
+            next: AtomicUsize::new(0),
             slab_of_block: (0..far_blocks)
                 .map(|b| slabs.iter().position(|&(b0, b1)| b0 <= b && b < b1).unwrap_or(0))
                 .collect(),
@@ -198,7 +222,7 @@ impl FastVelocity {
                 })
                 .collect(),
             slabs,
-            ranges,
+            chunks,
         };
         let exec = if threads == 1 {
             Exec::Inline(Box::new(shared))
@@ -312,22 +336,31 @@ impl FastVelocity {
             Exec::Inline(sh) => {
                 load(sh);
                 if sh.flavour == Flavour::Free {
-                    sh.pairs(0, 1);
+                    sh.phase = Phase::Pairs;
+                    (0..sh.tasks()).for_each(|t| sh.task(t));
+                    sh.phase = Phase::Targets;
                 }
                 sh.compute(0, x.len(), &mut self.inline_out);
                 out.copy_from_slice(&self.inline_out);
             }
             Exec::Threads(pool) => {
                 load(&mut pool.job_mut());
-                if self.flavour == Flavour::Free {
-                    pool.job_mut().phase = Phase::Pairs;
+                let phases: &[Phase] = if self.flavour == Flavour::Free {
+                    &[Phase::Pairs, Phase::Targets]
+                } else {
+                    &[Phase::Targets]
+                };
+                for &phase in phases {
+                    {
+                        let mut sh = pool.job_mut();
+                        sh.phase = phase;
+                        sh.next.store(0, Ordering::Relaxed);
+                    }
                     pool.run(&mut ());
-                    pool.job_mut().phase = Phase::Targets;
                 }
-                pool.run(&mut ());
                 let sh = pool.job();
-                for (w, &(a, b)) in sh.ranges.iter().enumerate() {
-                    let o = sh.outs[w].lock().unwrap_or_else(|e| e.into_inner());
+                for (c, &(a, b)) in sh.chunks.iter().enumerate() {
+                    let o = sh.outs[c].lock().unwrap_or_else(|e| e.into_inner());
                     out[a..b].copy_from_slice(&o);
                 }
             }
