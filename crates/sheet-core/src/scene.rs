@@ -18,7 +18,8 @@ use crate::rng::SplitMix64;
 use crate::vec3::{add, cross, norm, scale, V3};
 
 /// Version of the physical model; bump by hand whenever a change alters results.
-pub const MODEL_VERSION: u32 = 1;
+/// 2: the fast free-space engine's symmetric passes (results change in the last bits).
+pub const MODEL_VERSION: u32 = 2;
 
 /// The sheet's material and mesh.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -1,7 +1,10 @@
 //! The fast velocity engine of a scene: the far and near passes of `fast`, a neighbour list
-//! of near pairs, and the persistent worker threads. Results are bit-identical whatever the
-//! thread count (each target is computed whole by one thread, in a fixed order) and
-//! whenever the neighbour list was built (pairs beyond the cutoff contribute nothing).
+//! of near pairs, and the persistent worker threads. Beside the wall one phase computes
+//! each target whole. In free space phase one computes the fixed shares of the symmetric
+//! far and near passes and phase two adds each target's shares in a fixed order. Workers
+//! claim tasks from a counter; who computes a task never changes its result, so results
+//! are bit-identical whatever the thread count, and whenever the neighbour list was built
+//! (pairs beyond the cutoff contribute +0.0).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, RwLock};

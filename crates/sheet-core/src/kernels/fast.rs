@@ -3,15 +3,23 @@
 //! The velocity is split exactly as u = sum_j S(x_i, X_j) F_j + sum_near [T - S](x_i, X_j) F_j
 //! with S the singular kernel (Oseen, or Blake's image system) and T the regularized one:
 //!
-//! - the far pass sums S over all pairs, eight targets per SIMD lane group, each target's sum
-//!   in source order (so the bits do not depend on the vector width or the thread split);
+//! - the far pass sums S over all pairs. Beside the wall (`far_range`) eight or sixteen
+//!   targets share a SIMD lane group, each target's sum in source order. In free space
+//!   (`far_slab_free`) S is symmetric, so each pair is evaluated once for both of its
+//!   nodes: blocks of 8 nodes, every target block's 8 rotations against every later
+//!   block, cut into fixed shares of block rows whose sums are added in a fixed order;
 //! - the near pass adds T - S for the pairs with kappa rho < 6.5 (rho = |r| or, beside a
 //!   wall, the image distance |R|); beyond that the difference is below double rounding
 //!   (erfc(6.5) = 4e-20, 6.5 exp(-6.5^2) = 3e-18). It uses branch-free exp and erfcx
 //!   (`vmath`) for 1 <= kappa rho < 6.5 and the reference formulas minus S for the rare
-//!   pairs below 1 (the node's own term among them).
+//!   pairs below 1 (the node's own term is exact in the vector path). Beside the wall
+//!   (`near_rows`) each target's listed pairs are summed in list order; in free space
+//!   (`near_runs_free`) each unordered pair once, for both nodes, in runs of 8 along the
+//!   diagonals j - i = k of the pair matrix (both ends load contiguously), added into fixed
+//!   shares in an order set by the pairs alone.
 //!
-//! Units as in the parent module.
+//! Either way the bits depend neither on the thread count nor on which extra pairs (beyond
+//! the cutoff, +0.0) the neighbour list holds. Units as in the parent module.
 
 use multiversion::multiversion;
 

@@ -1,7 +1,8 @@
 //! Worker threads that persist across velocity evaluations. A rayon fork/join per
 //! evaluation cost 0.06-0.1 ms on this machine, comparable to the whole fast kernel, so the
 //! workers here spin briefly after each job and only then park on a condition variable.
-//! Each worker owns one fixed range of targets; the caller takes range 0 itself.
+//! Every worker, the caller among them (index 0), runs the job; the engine's job hands
+//! out its tasks from a counter.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, RwLock};
