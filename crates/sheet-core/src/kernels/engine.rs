@@ -20,7 +20,7 @@ use crate::vec3::{add_to, dot, scale, sub, V3};
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
 const SKIN: f64 = 0.1;
 /// Shares of the symmetric far and near passes. Fixed (they set the summation order),
-/// whatever the thread count; the workers take every `threads`-th share.
+/// whatever the thread count; the workers claim them one at a time.
 const SLABS: usize = 8;
 
 /// Which part of an evaluation the workers run.
@@ -50,6 +50,8 @@ struct Shared {
     runs: Vec<Run>,
     near_shares: Vec<(usize, usize)>,
     share_runs: Vec<(usize, usize)>,
+    /// The nodes each share's runs add to (outside them its sums are +0.0).
+    share_span: Vec<(usize, usize)>,
     near_outs: Vec<RwLock<Vec<f64>>>,
     /// The tasks of phase two: target ranges, each with its output; the next task to claim.
     chunks: Vec<(usize, usize)>,
@@ -100,11 +102,14 @@ impl Shared {
                 let near: Vec<_> =
                     self.near_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
                 let m = near_share_len(self.soa.len());
+                // a share adds nothing (+0.0) outside the nodes its runs touch: skipped
                 for (i, o) in (a..b).zip(out.iter_mut()) {
                     for (d, od) in o.iter_mut().enumerate() {
                         let mut u = 0.0;
-                        for share in &near {
-                            u += share[d * m + i];
+                        for (share, &(lo, hi)) in near.iter().zip(&self.share_span) {
+                            if lo <= i && i < hi {
+                                u += share[d * m + i];
+                            }
                         }
                         *od += u;
                     }
@@ -209,6 +214,7 @@ impl FastVelocity {
             runs: Vec::new(),
             near_shares: (0..SLABS).map(|s| (nodes * s / SLABS, nodes * (s + 1) / SLABS)).collect(),
             share_runs: vec![(0, 0); SLABS],
+            share_span: vec![(0, 0); SLABS],
             near_outs: (0..SLABS).map(|_| RwLock::new(vec![0.0; 3 * near_share_len(nodes)])).collect(),
             outs: chunks.iter().map(|_| Mutex::new(Vec::new())).collect(),
             next: AtomicUsize::new(0),
@@ -308,6 +314,7 @@ impl FastVelocity {
         }
         upper.sort_unstable();
         sh.share_runs.iter_mut().for_each(|r| *r = (0, 0));
+        sh.share_span.iter_mut().for_each(|r| *r = (0, 0));
         let mut q = 0;
         while q < upper.len() {
             let (share, k, i0) = upper[q];
@@ -315,12 +322,16 @@ impl FastVelocity {
             while q + len < upper.len() && len < RUN && upper[q + len] == (share, k, i0 + len as u32) {
                 len += 1;
             }
-            let r = &mut sh.share_runs[share as usize];
+            let (r, span) = (&mut sh.share_runs[share as usize], &mut sh.share_span[share as usize]);
             if r.1 == 0 {
                 r.0 = sh.runs.len();
+                *span = (i0 as usize, i0 as usize);
             }
             sh.runs.push(Run { i0, k, len: len as u32 });
             r.1 = sh.runs.len();
+            // the nodes this run adds to: i0.. and i0 + k.., len of each
+            span.0 = span.0.min(i0 as usize);
+            span.1 = span.1.max((i0 + k) as usize + len);
             q += len;
         }
     }
