@@ -433,6 +433,21 @@ struct NearConst {
     inv_pi32: f64,
 }
 
+impl NearConst {
+    fn new(kappa: f64, eta: f64) -> NearConst {
+        NearConst {
+            kappa,
+            inv_eta: 1.0 / eta,
+            k: 1.0 / (8.0 * PI * eta),
+            k3: kappa * kappa * kappa,
+            inv_pi32: 1.0 / (PI * PI.sqrt()),
+        }
+    }
+}
+
+/// Where a near pass's padding lanes sit: beyond the cutoff, so they contribute +0.0.
+const AWAY: f64 = 1e6;
+
 const INV_4PI: f64 = 1.0 / (4.0 * PI);
 
 /// Radial functions of the direct (free-space) correction at |r|^2 = r2: (dA, dC, keep,
@@ -530,15 +545,7 @@ pub fn near_rows(
     out: &mut [V3],
 ) {
     const L: usize = ROW_LANES;
-    // a padding lane sits this far away: beyond the cutoff, so it contributes +0.0
-    const AWAY: f64 = 1e6;
-    let c = NearConst {
-        kappa,
-        inv_eta: 1.0 / eta,
-        k: 1.0 / (8.0 * PI * eta),
-        k3: kappa * kappa * kappa,
-        inv_pi32: 1.0 / (PI * PI.sqrt()),
-    };
+    let c = NearConst::new(kappa, eta);
     let n = s.len();
     let (x, y, z) = (&s.x[..n], &s.y[..n], &s.z[..n]);
     let (fxs, fys, fzs) = (&s.fx[..n], &s.fy[..n], &s.fz[..n]);
@@ -656,15 +663,7 @@ pub fn near_share_len(n: usize) -> usize {
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
 pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], acc: &mut [f64]) {
     const L: usize = RUN;
-    // a padding lane sits this far away: beyond the cutoff
-    const AWAY: f64 = 1e6;
-    let nc = NearConst {
-        kappa,
-        inv_eta: 1.0 / eta,
-        k: 1.0 / (8.0 * PI * eta),
-        k3: kappa * kappa * kappa,
-        inv_pi32: 1.0 / (PI * PI.sqrt()),
-    };
+    let nc = NearConst::new(kappa, eta);
     let n = s.len();
     let m = near_share_len(n);
     acc.fill(0.0);
