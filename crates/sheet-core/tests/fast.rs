@@ -110,3 +110,43 @@ fn fast_free_space_matches_the_reference_on_a_sheet_folded_onto_itself() {
         assert_eq!(a, b, "{threads} threads");
     }
 }
+
+#[test]
+fn symmetric_far_pass_equals_the_one_sided_one() {
+    use sheet_core::kernels::fast::{far_range, far_slab_free, far_slabs, Flavour, Soa, BLOCK, BLOCK_SLOTS};
+    // 13 x 13 = 169 nodes: the last block padded; 1, 3 and 8 shares
+    let x = sheet(13, 11, 0.0, 0.4);
+    let f = forces(x.len(), 12);
+    let mut soa = Soa::default();
+    soa.load(&x, &f);
+    let mut one_sided = vec![[0.0; 3]; x.len()];
+    far_range(Flavour::Free, &soa, 0, x.len(), 1.0, &mut one_sided);
+    let scale = one_sided.iter().map(|v| norm(*v)).fold(0.0, f64::max);
+    let nb = soa.blocks();
+    for shares in [1, 3, 8] {
+        let plan = far_slabs(nb, shares);
+        assert_eq!(plan.first().map(|p| p.0), Some(0));
+        assert_eq!(plan.last().map(|p| p.1), Some(nb));
+        let mut worst = 0.0f64;
+        let outs: Vec<(Vec<f64>, Vec<f64>)> = plan
+            .iter()
+            .map(|&(b0, b1)| {
+                let (mut fwd, mut rev) = (vec![0.0; (b1 - b0) * BLOCK_SLOTS], vec![0.0; nb * BLOCK_SLOTS]);
+                far_slab_free(&soa, b0, b1, &mut fwd, &mut rev);
+                (fwd, rev)
+            })
+            .collect();
+        for (i, want) in one_sided.iter().enumerate() {
+            let (blk, lane) = (i / BLOCK, i % BLOCK);
+            let own = plan.iter().position(|&(b0, b1)| b0 <= blk && blk < b1).unwrap();
+            for d in 0..3 {
+                let mut u = outs[own].0[(blk - plan[own].0) * BLOCK_SLOTS + d * BLOCK + lane];
+                for (_, rev) in &outs {
+                    u += rev[blk * BLOCK_SLOTS + d * BLOCK + lane];
+                }
+                worst = worst.max((u - want[d]).abs() / scale);
+            }
+        }
+        assert!(worst < 1e-14, "{shares} shares: relative difference {worst:e}");
+    }
+}

@@ -278,8 +278,9 @@ const ROTS: usize = 2;
 
 /// One step of a tile: lane l pairs node t_l (positions and forces `t`) with node s_l
 /// (`s`); adds 8 pi eta times the Oseen velocity at s_l from t_l to `rv` and, when FWD,
-/// the one at t_l from s_l to `fw`. The two share r, 1/r and 1/r^3. GUARD: a lane with
-/// t_l = s_l adds nothing.
+/// the one at t_l from s_l to `fw`, each as (F + r (r.F)/r^2)/r; the two share r, 1/r
+/// and 1/r^2 (41 vector operations for 16 directed pairs). GUARD: a lane with t_l = s_l
+/// adds nothing.
 #[inline(always)]
 fn tile_step<const FWD: bool, const GUARD: bool>(
     t: &[[f64; STEP]; 6],
@@ -291,17 +292,16 @@ fn tile_step<const FWD: bool, const GUARD: bool>(
         let (rx, ry, rz) = (t[0][l] - s[0][l], t[1][l] - s[1][l], t[2][l] - s[2][l]);
         let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
         let inv = if GUARD && !(r2 > 0.0) { 0.0 } else { rsqrt(r2) };
-        let inv3 = inv * inv * inv;
-        // at s from t: r_st = -r, and (-r)((-r).f) = r (r.f)
-        let c = rz.mul_add(t[5][l], ry.mul_add(t[4][l], rx * t[3][l])) * inv3;
-        rv[0][l] = rx.mul_add(c, t[3][l].mul_add(inv, rv[0][l]));
-        rv[1][l] = ry.mul_add(c, t[4][l].mul_add(inv, rv[1][l]));
-        rv[2][l] = rz.mul_add(c, t[5][l].mul_add(inv, rv[2][l]));
+        let inv2 = inv * inv;
+        let c = rz.mul_add(t[5][l], ry.mul_add(t[4][l], rx * t[3][l])) * inv2;
+        rv[0][l] = rx.mul_add(c, t[3][l]).mul_add(inv, rv[0][l]);
+        rv[1][l] = ry.mul_add(c, t[4][l]).mul_add(inv, rv[1][l]);
+        rv[2][l] = rz.mul_add(c, t[5][l]).mul_add(inv, rv[2][l]);
         if FWD {
-            let c = rz.mul_add(s[5][l], ry.mul_add(s[4][l], rx * s[3][l])) * inv3;
-            fw[0][l] = rx.mul_add(c, s[3][l].mul_add(inv, fw[0][l]));
-            fw[1][l] = ry.mul_add(c, s[4][l].mul_add(inv, fw[1][l]));
-            fw[2][l] = rz.mul_add(c, s[5][l].mul_add(inv, fw[2][l]));
+            let c = rz.mul_add(s[5][l], ry.mul_add(s[4][l], rx * s[3][l])) * inv2;
+            fw[0][l] = rx.mul_add(c, s[3][l]).mul_add(inv, fw[0][l]);
+            fw[1][l] = ry.mul_add(c, s[4][l]).mul_add(inv, fw[1][l]);
+            fw[2][l] = rz.mul_add(c, s[5][l]).mul_add(inv, fw[2][l]);
         }
     }
 }

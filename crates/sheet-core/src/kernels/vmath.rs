@@ -44,21 +44,23 @@ pub fn exp_neg(y: f64) -> f64 {
 }
 
 /// 1/sqrt(x) for x in [1e-300, 1e300] (garbage for x <= 0: callers mask): the classic
-/// bit-level guess (relative error < 3.5e-2) and four Newton steps (-> 1.8e-3 -> 4.9e-6 ->
-/// 3.6e-11 -> rounding), the last in correction form. Written with fused multiply-adds:
-/// an FMA is correctly rounded by definition, so a machine without the instruction (which
-/// then takes libm's software fma) still gets the same bits; IEEE sqrt and division would
-/// throttle a vector loop to a quarter of its multiply rate.
+/// bit-level guess (relative error < 3.5e-2) and two fourth-order steps
+/// y <- y (1 + e/2 + 3e^2/8 + 5e^3/16), e = 1 - x y^2 (-> 6.6e-6 -> rounding; 14
+/// operations against 15 for four Newton steps), each in correction form. Written with
+/// fused multiply-adds: an FMA is correctly rounded by definition, so a machine without
+/// the instruction (which then takes libm's software fma) still gets the same bits; IEEE
+/// sqrt and division would throttle a vector loop to a quarter of its multiply rate.
 #[inline(always)]
 pub fn rsqrt(x: f64) -> f64 {
-    let i = 0x5fe6_eb50_c7b5_37a9u64.wrapping_sub(x.to_bits() >> 1);
-    let mut y = f64::from_bits(i);
-    let hx = 0.5 * x;
-    y *= (-hx * y).mul_add(y, 1.5);
-    y *= (-hx * y).mul_add(y, 1.5);
-    y *= (-hx * y).mul_add(y, 1.5);
-    let h = (-hx * y).mul_add(y, 0.5);
-    y.mul_add(h, y)
+    const C2: f64 = 3.0 / 8.0;
+    const C3: f64 = 5.0 / 16.0;
+    let mut y = f64::from_bits(0x5fe6_eb50_c7b5_37a9u64.wrapping_sub(x.to_bits() >> 1));
+    for _ in 0..2 {
+        let e = (-(x * y)).mul_add(y, 1.0);
+        let p = C3.mul_add(e, C2).mul_add(e, 0.5);
+        y = y.mul_add(e * p, y);
+    }
+    y
 }
 
 /// erfcx(s)/t as a degree-15 polynomial in x, where t = 2/(2+s) on s in [1, 6.5] is mapped
