@@ -6,10 +6,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Result;
-use sheet_core::scene::StepSize;
-use sheet_core::{Method, Outcome, Scene, Simulation};
+use sheet_core::{Method, Outcome};
 
-use crate::study::{euler_limit, scene, Case};
+use crate::study::{euler_limit, run_timed, scene, Case};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use sheet_core::rng::SplitMix64;
@@ -148,16 +147,7 @@ fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
 
 /// Runs one configuration; returns (wall seconds, evaluations, d at the end).
 fn timed(n: usize, t_end: f64, method: Method, dt: Option<f64>, tol: f64) -> Result<(f64, u64, f64)> {
-    let mut spec = scene(Case::Wall, n, t_end);
-    spec.run.integrator = method;
-    spec.run.tol = tol;
-    if let Some(dt) = dt {
-        spec.run.dt = StepSize::Fixed(dt);
-    }
-    let mut sim = Simulation::new(Scene::new(spec)?)?;
-    let start = Instant::now();
-    let outcome = sim.run(&mut |_, _| true);
-    let wall = start.elapsed().as_secs_f64();
+    let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, dt, tol)?;
     anyhow::ensure!(outcome == Outcome::Completed, "{} run ended as {outcome:?}", method.name());
     let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
     Ok((wall, sim.evals(), d))

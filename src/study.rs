@@ -134,17 +134,31 @@ fn observable(case: Case, s: &sheet_core::Sample) -> f64 {
     }
 }
 
-fn run_one(case: Case, n: usize, window: &'static str, t_end: f64, cfg: &Config) -> Result<RunResult> {
+/// Runs the reference scene of `case` on an n x n mesh to `t_end` with `method` (a fixed
+/// step `dt`, or adaptive at `tol`); returns the simulation, its outcome and the wall
+/// seconds of the run.
+pub(crate) fn run_timed(
+    case: Case,
+    n: usize,
+    t_end: f64,
+    method: Method,
+    dt: Option<f64>,
+    tol: f64,
+) -> Result<(Simulation, Outcome, f64)> {
     let mut spec = scene(case, n, t_end);
-    spec.run.integrator = cfg.method;
-    spec.run.tol = cfg.tol;
-    if let Some(dt) = cfg.dt {
+    spec.run.integrator = method;
+    spec.run.tol = tol;
+    if let Some(dt) = dt {
         spec.run.dt = StepSize::Fixed(dt);
     }
     let mut sim = Simulation::new(Scene::new(spec)?)?;
     let start = Instant::now();
     let outcome = sim.run(&mut |_, _| true);
-    let wall_s = start.elapsed().as_secs_f64();
+    Ok((sim, outcome, start.elapsed().as_secs_f64()))
+}
+
+fn run_one(case: Case, n: usize, window: &'static str, t_end: f64, cfg: &Config) -> Result<RunResult> {
+    let (sim, outcome, wall_s) = run_timed(case, n, t_end, cfg.method, cfg.dt, cfg.tol)?;
     let last = sim.samples().last().cloned();
     let stats = sim.adaptive_stats().cloned().unwrap_or_default();
     let r = RunResult {
@@ -188,14 +202,10 @@ fn run_one(case: Case, n: usize, window: &'static str, t_end: f64, cfg: &Config)
 pub(crate) fn euler_limit(case: Case, n: usize) -> Result<(f64, f64)> {
     let probe = Simulation::new(Scene::new(scene(case, n, 1.0))?)?;
     let estimate = probe.stability().dt_limit;
+    // 3000 Euler steps (tol is read only by the adaptive methods)
     let stable = |dt: f64| -> Result<bool> {
-        let mut spec = scene(case, n, 3000.0 * dt);
-        spec.run.integrator = Method::Euler;
-        spec.run.dt = StepSize::Fixed(dt);
-        let mut sim = Simulation::new(Scene::new(spec)?)?;
-        let ok = sim.run(&mut |_, _| true) == Outcome::Completed
-            && sim.samples().last().is_some_and(|s| s.max_strain < 0.05);
-        Ok(ok)
+        let (sim, outcome, _) = run_timed(case, n, 3000.0 * dt, Method::Euler, Some(dt), 1e-5)?;
+        Ok(outcome == Outcome::Completed && sim.samples().last().is_some_and(|s| s.max_strain < 0.05))
     };
     let (mut lo, mut hi) = (0.0, f64::INFINITY);
     let mut f = 1.2;

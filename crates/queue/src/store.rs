@@ -769,41 +769,40 @@ impl Store {
     /// Queues failed or cancelled jobs again (`selector`: a job id, a hash prefix, or a
     /// campaign name), with fresh attempts. Returns the number of jobs.
     pub async fn retry(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
-        let ids = self.select(selector).await?;
-        let mut tx = self.begin().await?;
-        let mut n = 0;
-        for id in ids {
-            n += sqlx::query(
-                "UPDATE jobs SET state = 'queued', max_attempts = attempts + MAX(1, max_attempts - attempts), updated_at = ?2,
-                     last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')",
-            )
-            .bind(id)
-            .bind(now)
-            .execute(&mut *tx)
-            .await
-            .map_err(self.db())?
-            .rows_affected();
-        }
-        tx.commit().await.map_err(self.db())?;
-        Ok(n)
+        self.update_selected(
+            selector,
+            "UPDATE jobs SET state = 'queued', max_attempts = attempts + MAX(1, max_attempts - attempts), updated_at = ?2,
+                 last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')",
+            now,
+        )
+        .await
     }
 
     /// Cancels queued or running jobs (a running job's worker loses its lease).
     pub async fn cancel(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
+        self.update_selected(
+            selector,
+            "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = ?2
+             WHERE id = ?1 AND state IN ('queued', 'running')",
+            now,
+        )
+        .await
+    }
+
+    /// Runs `sql` (?1 = job id, ?2 = now) for every job `selector` names, in one
+    /// transaction; returns the number of rows changed.
+    async fn update_selected(&self, selector: &str, sql: &str, now: f64) -> Result<u64, QueueError> {
         let ids = self.select(selector).await?;
         let mut tx = self.begin().await?;
         let mut n = 0;
         for id in ids {
-            n += sqlx::query(
-                "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = ?2
-                 WHERE id = ?1 AND state IN ('queued', 'running')",
-            )
-            .bind(id)
-            .bind(now)
-            .execute(&mut *tx)
-            .await
-            .map_err(self.db())?
-            .rows_affected();
+            n += sqlx::query(sql)
+                .bind(id)
+                .bind(now)
+                .execute(&mut *tx)
+                .await
+                .map_err(self.db())?
+                .rows_affected();
         }
         tx.commit().await.map_err(self.db())?;
         Ok(n)

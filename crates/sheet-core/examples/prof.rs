@@ -1,4 +1,5 @@
-//! Scratch profiling of the fast kernel passes, single-threaded (not part of the API):
+//! Scratch profiling of the fast kernel passes (single-threaded) and of the whole engine
+//! on 1 and 2 threads (not part of the API):
 //! `cargo run --release -p sheet-core --example prof`. Each figure is the best of 15
 //! batches of 40 evaluations, in ms per evaluation (this machine's timings are noisy).
 use sheet_core::kernels::fast::{

@@ -552,18 +552,21 @@ mod tests {
         (y[0] - 2.0f64.cos()).abs()
     }
 
+    /// The order observed from `steps` to `2 steps` is within `tol` of `order`.
+    fn assert_order(err: impl Fn(usize) -> f64, steps: usize, order: f64, tol: f64) {
+        let (e1, e2) = (err(steps), err(2 * steps));
+        let observed = (e1 / e2).log2();
+        assert!((observed - order).abs() < tol, "observed order {observed} ({e1:e}, {e2:e})");
+    }
+
     #[test]
     fn euler_is_first_order() {
-        let (e1, e2) = (error_at(FixedMethod::Euler, 200), error_at(FixedMethod::Euler, 400));
-        let order = (e1 / e2).log2();
-        assert!((order - 1.0).abs() < 0.05, "observed order {order}");
+        assert_order(|s| error_at(FixedMethod::Euler, s), 200, 1.0, 0.05);
     }
 
     #[test]
     fn rk4_is_fourth_order() {
-        let (e1, e2) = (error_at(FixedMethod::Rk4, 80), error_at(FixedMethod::Rk4, 160));
-        let order = (e1 / e2).log2();
-        assert!((order - 4.0).abs() < 0.1, "observed order {order} ({e1:e}, {e2:e})");
+        assert_order(|s| error_at(FixedMethod::Rk4, s), 80, 4.0, 0.1);
     }
 
     struct Linear(Vec<f64>);
@@ -613,16 +616,12 @@ mod tests {
 
     #[test]
     fn rkc_is_second_order() {
-        let (e1, e2) = (adaptive_error(AdaptiveMethod::Rkc, 40), adaptive_error(AdaptiveMethod::Rkc, 80));
-        let order = (e1 / e2).log2();
-        assert!((order - 2.0).abs() < 0.1, "observed order {order} ({e1:e}, {e2:e})");
+        assert_order(|s| adaptive_error(AdaptiveMethod::Rkc, s), 40, 2.0, 0.1);
     }
 
     #[test]
     fn bs23_is_third_order() {
-        let (e1, e2) = (adaptive_error(AdaptiveMethod::Bs23, 40), adaptive_error(AdaptiveMethod::Bs23, 80));
-        let order = (e1 / e2).log2();
-        assert!((order - 3.0).abs() < 0.1, "observed order {order} ({e1:e}, {e2:e})");
+        assert_order(|s| adaptive_error(AdaptiveMethod::Bs23, s), 40, 3.0, 0.1);
     }
 
     /// A stiff linear system y_i' = -lambda_i (y_i - cos t) - sin t, solution cos t + transients.

@@ -57,3 +57,25 @@ pub fn sub_from(a: &mut V3, b: V3) {
     a[1] -= b[1];
     a[2] -= b[2];
 }
+
+/// True when some point of `x` has moved more than `limit` from its place in `reference`
+/// (after removing the mean motion when `relative_to_mean`: a common translation changes
+/// no distance), or the two differ in length. The test is `!(|u| <= limit)`, so a NaN
+/// displacement counts as moved. For neighbour lists with a skin: pair distances cannot
+/// have changed by more than 2 limit.
+pub fn moved_beyond(x: &[V3], reference: &[V3], limit: f64, relative_to_mean: bool) -> bool {
+    if reference.len() != x.len() {
+        return true;
+    }
+    let mut mean = [0.0; 3];
+    if relative_to_mean && !x.is_empty() {
+        for (p, q) in x.iter().zip(reference) {
+            add_to(&mut mean, sub(*p, *q));
+        }
+        mean = scale(1.0 / x.len() as f64, mean);
+    }
+    x.iter().zip(reference).any(|(p, q)| {
+        let u = sub(sub(*p, *q), mean);
+        !(dot(u, u) <= limit * limit)
+    })
+}

@@ -13,7 +13,7 @@
 
 use super::ForceTerm;
 use crate::error::RhsError;
-use crate::vec3::{add_to, dot, scale, sub, sub_from, V3};
+use crate::vec3::{add_to, dot, moved_beyond, scale, sub, sub_from, V3};
 
 /// Self-repulsion between non-neighbouring nodes.
 #[derive(Debug, Clone)]
@@ -60,21 +60,7 @@ impl SelfRepulsion {
     }
 
     fn needs_rebuild(&self, x: &[V3]) -> bool {
-        if self.reference.len() != x.len() {
-            return true;
-        }
-        let n = x.len() as f64;
-        let mut mean = [0.0; 3];
-        for (p, q) in x.iter().zip(&self.reference) {
-            add_to(&mut mean, sub(*p, *q));
-        }
-        let mean = scale(1.0 / n, mean);
-        let limit = (0.5 * self.skin).powi(2);
-        x.iter().zip(&self.reference).any(|(p, q)| {
-            let u = sub(sub(*p, *q), mean);
-            // `!(<=)` so that a NaN displacement also forces a rebuild
-            !(dot(u, u) <= limit)
-        })
+        moved_beyond(x, &self.reference, 0.5 * self.skin, true)
     }
 }
 

@@ -15,7 +15,7 @@ use super::fast::{
 };
 use super::pool::{Job, Pool};
 use super::Kernel;
-use crate::vec3::{add_to, dot, scale, sub, V3};
+use crate::vec3::{dot, moved_beyond, sub, V3};
 
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
 const SKIN: f64 = 0.1;
@@ -53,7 +53,8 @@ struct Shared {
     /// The nodes each share's runs add to (outside them its sums are +0.0).
     share_span: Vec<(usize, usize)>,
     near_outs: Vec<RwLock<Vec<f64>>>,
-    /// The tasks of phase two: target ranges, each with its output; the next task to claim.
+    /// The target-side tasks (phase two in free space, the only phase beside the wall):
+    /// target ranges, each with its output; and the next task to claim.
     chunks: Vec<(usize, usize)>,
     outs: Vec<Mutex<Vec<V3>>>,
     next: AtomicUsize,
@@ -80,15 +81,20 @@ impl Shared {
         let k = 1.0 / (8.0 * std::f64::consts::PI * self.eta);
         match self.flavour {
             Flavour::Free => {
-                let slabs: Vec<_> =
-                    self.slab_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
+                // (fixed-size arrays of guards: no allocation per evaluation; a sheet of
+                // fewer than SLABS blocks has fewer far shares)
+                let slabs: [Option<_>; SLABS] = std::array::from_fn(|s| {
+                    self.slab_outs.get(s).map(|b| b.read().unwrap_or_else(|e| e.into_inner()))
+                });
                 // per block: its share's own sums, then every share up to that one in order
                 for blk in a / BLOCK..b.div_ceil(BLOCK) {
                     let own = self.slab_of_block[blk];
                     let row = (blk - self.slabs[own].0) * BLOCK_SLOTS;
                     let mut u = [0.0; BLOCK_SLOTS];
-                    u.copy_from_slice(&slabs[own].fwd[row..row + BLOCK_SLOTS]);
-                    for slab in &slabs[..=own] {
+                    u.copy_from_slice(
+                        &slabs[own].as_ref().expect("a block's own share").fwd[row..row + BLOCK_SLOTS],
+                    );
+                    for slab in slabs[..=own].iter().flatten() {
                         for (x, r) in u.iter_mut().zip(&slab.rev[blk * BLOCK_SLOTS..(blk + 1) * BLOCK_SLOTS])
                         {
                             *x += r;
@@ -99,8 +105,8 @@ impl Shared {
                         out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
                     }
                 }
-                let near: Vec<_> =
-                    self.near_outs.iter().map(|b| b.read().unwrap_or_else(|e| e.into_inner())).collect();
+                let near: [_; SLABS] =
+                    std::array::from_fn(|s| self.near_outs[s].read().unwrap_or_else(|e| e.into_inner()));
                 let m = near_share_len(self.soa.len());
                 // a share adds nothing (+0.0) outside the nodes its runs touch: skipped
                 for (i, o) in (a..b).zip(out.iter_mut()) {
@@ -253,25 +259,12 @@ impl FastVelocity {
         self.rebuilds
     }
 
-    fn needs_rebuild(&self, flavour: Flavour, x: &[V3]) -> bool {
-        if self.reference.len() != x.len() {
-            return true;
-        }
+    fn needs_rebuild(&self, x: &[V3]) -> bool {
         // pair distances (and, beside the wall, image distances) cannot have fallen below
         // the cutoff while every node moved less than half the skin (relative to the mean
         // motion in free space, where a common translation changes no distance)
-        let mut mean = [0.0; 3];
-        if flavour == Flavour::Free {
-            for (p, q) in x.iter().zip(&self.reference) {
-                add_to(&mut mean, sub(*p, *q));
-            }
-            mean = scale(1.0 / x.len() as f64, mean);
-        }
         let half_skin = 0.5 * (self.radius - self.radius / (1.0 + SKIN));
-        x.iter().zip(&self.reference).any(|(p, q)| {
-            let u = sub(sub(*p, *q), mean);
-            !(dot(u, u) <= half_skin * half_skin)
-        })
+        moved_beyond(x, &self.reference, half_skin, self.flavour == Flavour::Free)
     }
 
     fn rebuild(sh: &mut Shared, x: &[V3], radius: f64) {
@@ -338,7 +331,7 @@ impl FastVelocity {
 
     /// Velocities `out` of the nodes `x` under nodal forces `f`.
     pub fn velocities(&mut self, x: &[V3], f: &[V3], out: &mut [V3]) {
-        let rebuild = self.needs_rebuild(self.flavour, x);
+        let rebuild = self.needs_rebuild(x);
         let radius = self.radius;
         let load = |sh: &mut Shared| {
             sh.soa.load(x, f);

@@ -3,8 +3,9 @@
 //! The velocity is split exactly as u = sum_j S(x_i, X_j) F_j + sum_near [T - S](x_i, X_j) F_j
 //! with S the singular kernel (Oseen, or Blake's image system) and T the regularized one:
 //!
-//! - the far pass sums S over all pairs. Beside the wall (`far_range`) eight or sixteen
-//!   targets share a SIMD lane group, each target's sum in source order. In free space
+//! - the far pass sums S over all pairs. Beside the wall (`far_range`) sixteen targets
+//!   share a SIMD lane group, each target's sum in source order (the free-space branch
+//!   of `far_range` is the one-sided check of the symmetric pass, in the tests). In free space
 //!   (`far_slab_free`) S is symmetric, so each pair is evaluated once for both of its
 //!   nodes: blocks of 8 nodes, every target block's 8 rotations against every later
 //!   block, cut into fixed shares of block rows whose sums are added in a fixed order;
@@ -475,7 +476,8 @@ fn free_apply(c: NearConst, da: f64, dc: f64, keep: bool, r: V3, f: V3) -> V3 {
     }
 }
 
-/// (T - S) F of the direct (free-space) part, 1 <= kappa r < 6.5; flags (regular, small).
+/// (T - S) F of the direct (free-space) part, 1 <= kappa r < 6.5; flags (kept: regular or
+/// the node's own term, small).
 #[inline(always)]
 fn near_free_lane(c: NearConst, r: V3, f: V3) -> (V3, bool, bool) {
     let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
@@ -523,7 +525,7 @@ fn near_image_lane(c: NearConst, big: V3, h: f64, f: V3) -> (V3, bool, bool) {
 }
 
 /// Pairs per chunk of the row-wise near pass.
-pub const ROW_LANES: usize = 8;
+const ROW_LANES: usize = 8;
 
 /// Near corrections (T - S) F of the listed pairs of targets `a..b`, added to `out`
 /// (length b - a): row i holds the sources `cols[offsets[i]..offsets[i + 1]]`. Each row's

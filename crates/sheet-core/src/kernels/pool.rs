@@ -24,7 +24,7 @@ struct Control {
 pub trait Job: Send + Sync + 'static {
     /// Per-worker scratch, kept across jobs.
     type Scratch: Default + Send + 'static;
-    /// Runs worker `w`'s share.
+    /// Runs the job on worker `w` (0 is the caller).
     fn run(&self, w: usize, scratch: &mut Self::Scratch);
 }
 
