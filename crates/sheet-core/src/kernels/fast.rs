@@ -25,7 +25,7 @@
 use multiversion::multiversion;
 
 use super::vmath::{erfcx, exp_neg, rsqrt};
-use super::{blakelet, stokeslet};
+use super::{blakelet, stokeslet, PI, TWO_OVER_SQRT_PI};
 use crate::vec3::V3;
 
 /// Targets per lane group of the far pass.
@@ -33,8 +33,6 @@ pub const LANES: usize = 16;
 /// kappa rho beyond which the regularization changes nothing in double precision.
 pub const CUTOFF: f64 = 6.5;
 
-const PI: f64 = std::f64::consts::PI;
-const TWO_OVER_SQRT_PI: f64 = std::f64::consts::FRAC_2_SQRT_PI;
 
 /// Free space or beside the wall y = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
