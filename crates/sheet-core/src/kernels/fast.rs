@@ -33,7 +33,6 @@ pub const LANES: usize = 16;
 /// kappa rho beyond which the regularization changes nothing in double precision.
 pub const CUTOFF: f64 = 6.5;
 
-
 /// Free space or beside the wall y = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flavour {
