@@ -2,15 +2,30 @@
 //!
 //! Jobs, leases with per-attempt fencing tokens, attempts (never deleted), checkpoints,
 //! samples, results and labels, behind typed operations. The promise: at-least-once
-//! execution, exactly-once recording. Every write a worker makes after claiming checks its
-//! token and must affect exactly one job row; zero rows means the lease was lost.
+//! execution, exactly-once recording. Every write a worker makes after claiming goes
+//! through one fence (`lease.rs`): it checks the attempt's token and must affect exactly
+//! one job row; zero rows means the lease was lost.
 //!
-//! SQLite done right: WAL set once at creation, `synchronous = FULL`, a busy timeout, one
-//! writer connection per process beside a read-only pool, `BEGIN IMMEDIATE` for every
-//! multi-statement write, migrations embedded and append-only, a database from a newer
-//! binary refused, network filesystems refused. Times come from the caller (an injectable
-//! clock), never from SQL. Job specs are opaque text: this crate knows no physics.
+//! SQLite: WAL journal mode (requested on every writer connection; persistent in the file
+//! once set), `synchronous = FULL`, a 30 s busy timeout, one writer connection per process
+//! beside a read-only pool, `BEGIN IMMEDIATE` for every write transaction, migrations
+//! embedded and append-only, a database from a newer binary refused, network filesystems
+//! refused. Times come from the caller (an injectable clock), never from SQL. Job specs,
+//! samples and result summaries are opaque text: this crate knows no physics.
+//!
+//! Files: `open` (opening, migrations, pools), `submit`, `lease` (claims and the fence),
+//! `record` (what a lease holder writes), `manage` (select, retry, cancel), `read` (typed
+//! reads, status, explain, `settle query`), `types`, `error`.
 
-mod store;
+mod error;
+mod lease;
+mod manage;
+mod open;
+mod read;
+mod record;
+mod submit;
+mod types;
 
-pub use store::*;
+pub use error::QueueError;
+pub use open::{checksum, Store};
+pub use types::*;

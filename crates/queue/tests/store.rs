@@ -4,7 +4,10 @@
 //! machine under random interleavings of workers and time.
 
 use proptest::prelude::*;
-use queue::{AttemptEnd, Claim, JobResult, NewJob, QueueError, SampleRow, Store};
+use queue::{
+    AttemptEnd, Claim, Claimant, JobResult, NewCampaign, NewCheckpoint, NewJob, QueueError, ResultStatus,
+    SampleRow, Store,
+};
 
 fn jobs(n: usize, tag: &str) -> Vec<NewJob> {
     (0..n)
@@ -18,11 +21,17 @@ fn jobs(n: usize, tag: &str) -> Vec<NewJob> {
 }
 
 fn end() -> AttemptEnd {
-    AttemptEnd { provenance: "{}".into(), wall_s: 1.0, cpu_s: 1.0, steps: 10, rejected: 0 }
+    AttemptEnd { provenance: "{}".into(), wall_s: 1.0, cpu_s: 1.0, steps: 10, rejected: 0, evals: 20 }
 }
 
 fn result() -> JobResult {
-    JobResult { status: "completed".into(), kind: None, reason: None, t_reached: 10.0, summary: "{}".into() }
+    JobResult {
+        status: ResultStatus::Completed,
+        kind: None,
+        reason: None,
+        t_reached: 10.0,
+        summary: "{}".into(),
+    }
 }
 
 async fn store(dir: &tempfile::TempDir) -> Store {
@@ -30,12 +39,28 @@ async fn store(dir: &tempfile::TempDir) -> Store {
 }
 
 async fn submit(s: &Store, name: &str, js: &[NewJob], max_attempts: i64) -> queue::Submitted {
-    s.submit(name, "c.toml", "text", 60.0, 0, max_attempts, js, 0.0).await.unwrap()
+    let c = NewCampaign {
+        name,
+        file: "c.toml",
+        definition: "text",
+        checkpoint_interval_s: 60.0,
+        priority: 0,
+        max_attempts,
+    };
+    s.submit(&c, js, 0.0).await.unwrap()
 }
 
 async fn count(s: &Store, sql: &str) -> i64 {
     let (_, rows) = s.query(sql).await.unwrap();
     rows[0][0].as_i64().unwrap()
+}
+
+fn who(worker: &str, pid: u32) -> Claimant<'_> {
+    Claimant { worker, host: "h", pid }
+}
+
+fn ck(t: f64, samples_total: i64, data: &[u8]) -> NewCheckpoint<'_> {
+    NewCheckpoint { t, samples_total, data }
 }
 
 fn rt() -> tokio::runtime::Runtime {
@@ -69,25 +94,31 @@ fn leases_expire_and_stale_workers_are_fenced() {
         let dir = tempfile::tempdir().unwrap();
         let s = store(&dir).await;
         submit(&s, "c", &jobs(1, "a"), 3).await;
-        let a = s.claim("A", "h", 1, None, 0.0, 10.0).await.unwrap().unwrap();
+        let a = s.claim(&who("A", 1), None, 0.0, 10.0).await.unwrap().unwrap();
         assert_eq!(a.attempt_no, 1);
-        assert!(s.claim("B", "h", 2, None, 5.0, 10.0).await.unwrap().is_none(), "live lease");
+        assert!(s.claim(&who("B", 2), None, 5.0, 10.0).await.unwrap().is_none(), "live lease");
         s.heartbeat(&a, 8.0, 10.0, 3.0).await.unwrap(); // renewed to 18
-        assert!(s.claim("B", "h", 2, None, 15.0, 10.0).await.unwrap().is_none(), "renewed lease");
-        let b = s.claim("B", "h", 2, None, 18.5, 10.0).await.unwrap().unwrap();
+        assert!(s.claim(&who("B", 2), None, 15.0, 10.0).await.unwrap().is_none(), "renewed lease");
+        let b = s.claim(&who("B", 2), None, 18.5, 10.0).await.unwrap().unwrap();
         assert_eq!((b.job, b.attempt_no), (a.job, 2));
-        assert!(b.token > a.token);
         // the stale worker can write nothing
         assert!(matches!(s.heartbeat(&a, 19.0, 10.0, 4.0).await, Err(QueueError::LeaseLost { .. })));
         let row = SampleRow { idx: 0, t: 0.0, data: "{}".into() };
         assert!(matches!(
-            s.checkpoint(&a, std::slice::from_ref(&row), 1.0, 1, b"x", 19.0).await,
+            s.checkpoint(&a, std::slice::from_ref(&row), &ck(1.0, 1, b"x"), 19.0).await,
             Err(QueueError::LeaseLost { .. })
         ));
         assert!(matches!(
             s.complete(&a, &[], &result(), &end(), 19.0).await,
             Err(QueueError::LeaseLost { .. })
         ));
+        for lost in [
+            s.release(&a, &end(), 19.0).await,
+            s.fail(&a, "stale", &end(), 19.0).await,
+            s.truncate_samples(&a, 0, None, 19.0).await,
+        ] {
+            assert!(matches!(lost, Err(QueueError::LeaseLost { .. })), "{lost:?}");
+        }
         s.complete(&b, &[row], &result(), &end(), 20.0).await.unwrap();
         assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 1);
         assert_eq!(count(&s, "SELECT COUNT(*) FROM samples").await, 1);
@@ -105,13 +136,13 @@ fn attempts_are_counted_at_claim_and_exhausted_jobs_fail() {
         let mut t = 0.0;
         for _ in 0..2 {
             // a worker that dies right after claiming
-            assert!(s.claim("W", "h", 1, None, t, 1.0).await.unwrap().is_some());
+            assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some());
             t += 2.0;
         }
-        assert!(s.claim("W", "h", 1, None, t, 1.0).await.unwrap().is_none());
+        assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
         assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
         assert_eq!(s.retry("c", t).await.unwrap(), 1);
-        assert!(s.claim("W", "h", 1, None, t, 1.0).await.unwrap().is_some());
+        assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some());
     });
 }
 
@@ -123,7 +154,7 @@ fn a_graceful_release_does_not_use_an_attempt() {
         submit(&s, "c", &jobs(1, "a"), 1).await;
         for k in 0..3 {
             let c =
-                s.claim("W", "h", 1, None, k as f64, 10.0).await.unwrap().expect("claimable after release");
+                s.claim(&who("W", 1), None, k as f64, 10.0).await.unwrap().expect("claimable after release");
             s.release(&c, &end(), k as f64 + 0.5).await.unwrap();
         }
         assert_eq!(count(&s, "SELECT attempts FROM jobs").await, 0);
@@ -137,9 +168,9 @@ fn corrupted_checkpoints_are_detected_and_skipped() {
         let dir = tempfile::tempdir().unwrap();
         let s = store(&dir).await;
         submit(&s, "c", &jobs(1, "a"), 3).await;
-        let c = s.claim("W", "h", 1, None, 0.0, 10.0).await.unwrap().unwrap();
-        s.checkpoint(&c, &[], 1.0, 1, b"first", 1.0).await.unwrap();
-        s.checkpoint(&c, &[], 2.0, 2, b"second", 2.0).await.unwrap();
+        let c = s.claim(&who("W", 1), None, 0.0, 10.0).await.unwrap().unwrap();
+        s.checkpoint(&c, &[], &ck(1.0, 1, b"first"), 1.0).await.unwrap();
+        s.checkpoint(&c, &[], &ck(2.0, 2, b"second"), 2.0).await.unwrap();
         // flip the newest checkpoint's bytes behind the store's back
         let raw = sqlx::SqlitePool::connect(&format!("sqlite://{}", dir.path().join("q.db").display()))
             .await
@@ -214,7 +245,7 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
 
     /// Random interleavings of three workers and the clock: no job is ever done twice or
-    /// lost, at most one worker can write to a job at a time, and draining the queue
+    /// lost, of two workers that both believe they hold a job at most one can write to it, and draining the queue
     /// afterwards finishes every job exactly once.
     #[test]
     fn the_job_state_machine_loses_nothing(ops in prop::collection::vec(op(), 1..60)) {
@@ -231,14 +262,14 @@ proptest! {
                     Op::Advance(dt) => now += *dt as f64,
                     Op::Claim(w) => {
                         if held[*w].is_none() {
-                            held[*w] = s.claim(&format!("w{w}"), "h", 1, None, now, lease).await.unwrap();
+                            held[*w] = s.claim(&who(&format!("w{w}"), 1), None, now, lease).await.unwrap();
                         }
                     }
                     Op::Heartbeat(w) => if let Some(c) = &held[*w] {
                         if s.heartbeat(c, now, lease, 1.0).await.is_err() { held[*w] = None; }
                     },
                     Op::Checkpoint(w) => if let Some(c) = &held[*w] {
-                        if s.checkpoint(c, &[], 1.0, 0, b"ck", now).await.is_err() { held[*w] = None; }
+                        if s.checkpoint(c, &[], &ck(1.0, 0, b"ck"), now).await.is_err() { held[*w] = None; }
                     },
                     Op::Complete(w) => if let Some(c) = held[*w].take() {
                         if s.complete(&c, &[], &result(), &end(), now).await.is_ok() {
@@ -249,13 +280,17 @@ proptest! {
                         let _ = s.release(&c, &end(), now).await;
                     },
                 }
-                // invariant: of the workers that believe they hold a job, at most one holds
-                // its current token
+                // invariant: of the workers that believe they hold the same job, at most
+                // one can still write to it (a fenced write succeeds for one holder only)
                 for a in 0..3 {
                     for b in a + 1..3 {
-                        if let (Some(x), Some(y)) = (&held[a], &held[b]) {
+                        if let (Some(x), Some(y)) = (held[a].clone(), held[b].clone()) {
                             if x.job == y.job {
-                                assert!(x.token != y.token);
+                                let wx = s.heartbeat(&x, now, lease, 1.0).await.is_ok();
+                                let wy = s.heartbeat(&y, now, lease, 1.0).await.is_ok();
+                                assert!(!(wx && wy), "two holders of job {} both wrote", x.job);
+                                if !wx { held[a] = None; }
+                                if !wy { held[b] = None; }
                             }
                         }
                     }
@@ -264,7 +299,7 @@ proptest! {
             }
             // drain: every job finishes exactly once
             now += 1000.0;
-            while let Some(c) = s.claim("drain", "h", 1, None, now, lease).await.unwrap() {
+            while let Some(c) = s.claim(&who("drain", 1), None, now, lease).await.unwrap() {
                 s.complete(&c, &[], &result(), &end(), now).await.unwrap();
                 assert!(completed.insert(c.job));
             }

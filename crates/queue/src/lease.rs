@@ -1,0 +1,173 @@
+//! Claims, leases and the fence. A claim is one `UPDATE ... WHERE id = (SELECT ...)
+//! RETURNING` that counts the attempt and bumps the job's fencing token; every later write
+//! of the holder goes through [`Store::fenced`], which changes the job row only while the
+//! holder's token is current and the job is running, and must change exactly one row.
+
+use sqlx::{Row, Sqlite, Transaction};
+
+use crate::error::QueueError;
+use crate::open::Store;
+use crate::types::{Claim, Claimant};
+
+/// A change to a claimed job's row, made only by the holder of its current token.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum JobChange<'a> {
+    /// No change but `updated_at` (a write that only needs the fence).
+    Touch,
+    /// Progress reached: simulated time `t`.
+    Progress(f64),
+    /// Lease renewed for `lease_s` from now; progress reached at least `progress_t`.
+    Renew {
+        /// Lease length, seconds.
+        lease_s: f64,
+        /// Simulated time reached.
+        progress_t: f64,
+    },
+    /// Done at simulated time `t_reached`.
+    Done(f64),
+    /// Given back: queued, and the attempt does not count.
+    Release,
+    /// Failed with `error`: queued again while attempts remain, else failed.
+    Fail(&'a str),
+}
+
+impl Store {
+    /// Begins a write transaction and applies `change` to the claimed job's row, fenced by
+    /// the claim's token; `LeaseLost` unless exactly one row changed. The caller adds its
+    /// own statements and commits.
+    pub(crate) async fn fenced(
+        &self,
+        claim: &Claim,
+        change: JobChange<'_>,
+        now: f64,
+    ) -> Result<Transaction<'static, Sqlite>, QueueError> {
+        let mut tx = self.begin().await?;
+        let set = match change {
+            JobChange::Touch => "updated_at = ?3",
+            JobChange::Progress(_) => "updated_at = ?3, progress_t = ?4",
+            JobChange::Renew { .. } => "updated_at = ?3, lease_expires = ?3 + ?4, progress_t = MAX(progress_t, ?5)",
+            JobChange::Done(_) => "updated_at = ?3, state = 'done', lease_owner = NULL, progress_t = ?4",
+            JobChange::Release => {
+                "updated_at = ?3, state = 'queued', lease_owner = NULL, lease_expires = NULL, attempts = attempts - 1"
+            }
+            JobChange::Fail(_) => {
+                "updated_at = ?3, state = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END,
+                 lease_owner = NULL, lease_expires = NULL, last_error = ?4"
+            }
+        };
+        let sql = format!("UPDATE jobs SET {set} WHERE id = ?1 AND lease_token = ?2 AND state = 'running'");
+        let q = sqlx::query(&sql).bind(claim.job).bind(claim.token).bind(now);
+        let q = match change {
+            JobChange::Touch | JobChange::Release => q,
+            JobChange::Progress(t) | JobChange::Done(t) => q.bind(t),
+            JobChange::Renew { lease_s, progress_t } => q.bind(lease_s).bind(progress_t),
+            JobChange::Fail(error) => q.bind(error),
+        };
+        let n = q.execute(&mut *tx).await.map_err(self.db())?.rows_affected();
+        if n == 1 {
+            Ok(tx)
+        } else {
+            Err(QueueError::LeaseLost { job: claim.job, token: claim.token })
+        }
+    }
+
+    /// Claims the next job in one statement: queued jobs, and running jobs whose lease has
+    /// expired; the attempt is counted and recorded here. Jobs whose lease expired with no
+    /// attempts left are failed first. `campaign` restricts the claim to one campaign.
+    pub async fn claim(
+        &self,
+        who: &Claimant<'_>,
+        campaign: Option<&str>,
+        now: f64,
+        lease_s: f64,
+    ) -> Result<Option<Claim>, QueueError> {
+        let db = self.db();
+        let mut tx = self.begin().await?;
+        // expired leases: the attempt is lost; out of attempts: the job fails
+        sqlx::query(
+            "UPDATE attempts SET outcome = 'lost', ended_at = ?1, error = 'lease expired'
+             WHERE outcome = 'running' AND job_id IN
+               (SELECT id FROM jobs WHERE state = 'running' AND lease_expires < ?1)
+               AND token = (SELECT lease_token FROM jobs WHERE jobs.id = attempts.job_id)",
+        )
+        .bind(now)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        sqlx::query(
+            "UPDATE jobs SET state = 'failed', last_error = 'lease expired with no attempts left', updated_at = ?1,
+                 lease_owner = NULL
+             WHERE state = 'running' AND lease_expires < ?1 AND attempts >= max_attempts",
+        )
+        .bind(now)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        let row = sqlx::query(
+            "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_token = lease_token + 1,
+                 lease_owner = ?1, lease_expires = ?2 + ?3, updated_at = ?2
+             WHERE id = (
+                 SELECT j.id FROM jobs j
+                 WHERE (j.state = 'queued' OR (j.state = 'running' AND j.lease_expires < ?2))
+                   AND j.attempts < j.max_attempts
+                   AND (?4 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
+                                               WHERE m.job_id = j.id AND c.name = ?4))
+                 ORDER BY j.priority DESC, j.id LIMIT 1)
+             RETURNING id, lease_token, attempts, spec",
+        )
+        .bind(who.worker)
+        .bind(now)
+        .bind(lease_s)
+        .bind(campaign)
+        .fetch_optional(&mut *tx)
+        .await
+        .map_err(&db)?;
+        let Some(row) = row else {
+            tx.commit().await.map_err(&db)?;
+            return Ok(None);
+        };
+        let (job, token, attempt_no, spec): (i64, i64, i64, String) =
+            (row.get(0), row.get(1), row.get(2), row.get(3));
+        let attempt: i64 = sqlx::query_scalar(
+            "INSERT INTO attempts (job_id, token, worker, host, pid, started_at, heartbeat_at)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?6) RETURNING id",
+        )
+        .bind(job)
+        .bind(token)
+        .bind(who.worker)
+        .bind(who.host)
+        .bind(who.pid as i64)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await
+        .map_err(&db)?;
+        let interval: f64 = sqlx::query_scalar(
+            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0) FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
+             WHERE m.job_id = ?1",
+        )
+        .bind(job)
+        .fetch_one(&mut *tx)
+        .await
+        .map_err(&db)?;
+        tx.commit().await.map_err(&db)?;
+        Ok(Some(Claim { job, token, attempt, attempt_no, spec, checkpoint_interval_s: interval }))
+    }
+
+    /// Renews the lease and records progress.
+    pub async fn heartbeat(
+        &self,
+        claim: &Claim,
+        now: f64,
+        lease_s: f64,
+        progress_t: f64,
+    ) -> Result<(), QueueError> {
+        let mut tx = self.fenced(claim, JobChange::Renew { lease_s, progress_t }, now).await?;
+        sqlx::query("UPDATE attempts SET heartbeat_at = ?2 WHERE id = ?1")
+            .bind(claim.attempt)
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .map_err(self.db())?;
+        tx.commit().await.map_err(self.db())
+    }
+}

@@ -1,0 +1,82 @@
+//! What a user does to jobs: select them (by id, hash prefix or campaign), queue failed or
+//! cancelled ones again, cancel queued or running ones.
+
+use crate::error::QueueError;
+use crate::open::Store;
+
+impl Store {
+    /// Queues failed or cancelled jobs again (`selector`: a job id, a hash prefix, or a
+    /// campaign name), with fresh attempts. Returns the number of jobs.
+    pub async fn retry(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
+        self.update_selected(
+            selector,
+            "UPDATE jobs SET state = 'queued', max_attempts = attempts + MAX(1, max_attempts - attempts), updated_at = ?2,
+                 last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')",
+            now,
+        )
+        .await
+    }
+
+    /// Cancels queued or running jobs (a running job's worker loses its lease).
+    pub async fn cancel(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
+        self.update_selected(
+            selector,
+            "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = ?2
+             WHERE id = ?1 AND state IN ('queued', 'running')",
+            now,
+        )
+        .await
+    }
+
+    /// Runs `sql` (?1 = job id, ?2 = now) for every job `selector` names, in one
+    /// transaction; returns the number of rows changed.
+    async fn update_selected(&self, selector: &str, sql: &str, now: f64) -> Result<u64, QueueError> {
+        let ids = self.select(selector).await?;
+        let mut tx = self.begin().await?;
+        let mut n = 0;
+        for id in ids {
+            n += sqlx::query(sql)
+                .bind(id)
+                .bind(now)
+                .execute(&mut *tx)
+                .await
+                .map_err(self.db())?
+                .rows_affected();
+        }
+        tx.commit().await.map_err(self.db())?;
+        Ok(n)
+    }
+
+    /// Job ids matching a selector: an id, a hash prefix (>= 6 characters) or a campaign.
+    pub async fn select(&self, selector: &str) -> Result<Vec<i64>, QueueError> {
+        let db = self.db();
+        let mut ids: Vec<i64> = Vec::new();
+        if let Ok(id) = selector.parse::<i64>() {
+            ids = sqlx::query_scalar("SELECT id FROM jobs WHERE id = ?1")
+                .bind(id)
+                .fetch_all(&self.reader)
+                .await
+                .map_err(&db)?;
+        }
+        if ids.is_empty() && selector.len() >= 6 && selector.chars().all(|c| c.is_ascii_hexdigit()) {
+            ids = sqlx::query_scalar("SELECT id FROM jobs WHERE hash LIKE ?1 || '%'")
+                .bind(selector)
+                .fetch_all(&self.reader)
+                .await
+                .map_err(&db)?;
+        }
+        if ids.is_empty() {
+            ids = sqlx::query_scalar(
+                "SELECT m.job_id FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE c.name = ?1 ORDER BY m.seq",
+            )
+            .bind(selector)
+            .fetch_all(&self.reader)
+            .await
+            .map_err(&db)?;
+        }
+        if ids.is_empty() {
+            return Err(QueueError::NotFound { what: "job or campaign", selector: selector.into() });
+        }
+        Ok(ids)
+    }
+}

@@ -1,0 +1,129 @@
+//! Opening a database: refusing network filesystems and newer schemas, migrating, and the
+//! two pools (one writer connection, a few read-only ones).
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Duration;
+
+use sha2::{Digest, Sha256};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
+use sqlx::{Sqlite, Transaction};
+
+use crate::error::QueueError;
+
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../../migrations");
+
+/// The store: one writer connection, a small read-only pool.
+#[derive(Clone)]
+pub struct Store {
+    pub(crate) path: String,
+    pub(crate) writer: SqlitePool,
+    pub(crate) reader: SqlitePool,
+}
+
+fn network_fs(path: &Path) -> Option<String> {
+    let abs =
+        std::fs::canonicalize(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")))
+            .ok()?;
+    let mounts = std::fs::read_to_string("/proc/mounts").ok()?;
+    let mut best: Option<(usize, String)> = None;
+    for line in mounts.lines() {
+        let mut it = line.split_whitespace();
+        let (_, mnt, fs) = (it.next()?, it.next()?, it.next()?);
+        if abs.starts_with(mnt) && best.as_ref().is_none_or(|b| mnt.len() > b.0) {
+            best = Some((mnt.len(), fs.to_string()));
+        }
+    }
+    let fs = best?.1;
+    let network =
+        ["nfs", "nfs4", "cifs", "smb3", "smbfs", "lustre", "gpfs", "fuse.sshfs", "ceph", "glusterfs", "9p"];
+    network.iter().any(|n| fs == *n).then_some(fs)
+}
+
+/// Digest of checkpoint data.
+pub fn checksum(data: &[u8]) -> String {
+    Sha256::digest(data).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+impl Store {
+    pub(crate) fn db(&self) -> impl Fn(sqlx::Error) -> QueueError + '_ {
+        move |source| QueueError::Db { path: self.path.clone(), cause: source }
+    }
+
+    /// Opens an existing database (for commands that only read or manage jobs).
+    pub async fn open_existing(path: &Path) -> Result<Store, QueueError> {
+        if !path.exists() {
+            return Err(QueueError::Missing { path: path.display().to_string() });
+        }
+        Self::open(path).await
+    }
+
+    /// Opens (creating if needed) the database at `path` and applies migrations.
+    pub async fn open(path: &Path) -> Result<Store, QueueError> {
+        let shown = path.display().to_string();
+        if let Some(fs) = network_fs(path) {
+            return Err(QueueError::NetworkFilesystem { path: shown, fs });
+        }
+        let db = |source| QueueError::Db { path: shown.clone(), cause: source };
+        let base = SqliteConnectOptions::from_str("sqlite://")
+            .map_err(db)?
+            .filename(path)
+            .busy_timeout(Duration::from_secs(30))
+            .synchronous(SqliteSynchronous::Full)
+            .foreign_keys(true);
+        let exists = path.exists();
+        // journal_mode = WAL is persistent in the file; setting it on every writer
+        // connection is a no-op after the first
+        let writer_opts = base.clone().create_if_missing(true).journal_mode(SqliteJournalMode::Wal);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .acquire_timeout(Duration::from_secs(60))
+            .connect_with(writer_opts)
+            .await
+            .map_err(db)?;
+        // refuse a schema this binary does not know before touching anything
+        if exists {
+            let newest: Option<i64> =
+                sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1")
+                    .fetch_optional(&writer)
+                    .await
+                    .ok()
+                    .flatten()
+                    .flatten();
+            let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
+            if let Some(found) = newest {
+                if found > known {
+                    return Err(QueueError::NewerSchema { path: shown, found, known });
+                }
+            }
+        }
+        MIGRATOR
+            .run(&writer)
+            .await
+            .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
+        let reader = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(base.read_only(true))
+            .await
+            .map_err(db)?;
+        Ok(Store { path: shown, writer, reader })
+    }
+
+    /// The file path.
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// A write transaction that holds SQLite's write lock from its first statement.
+    pub(crate) async fn begin(&self) -> Result<Transaction<'static, Sqlite>, QueueError> {
+        self.writer.begin_with("BEGIN IMMEDIATE").await.map_err(self.db())
+    }
+
+    /// Closes the pools.
+    pub async fn close(&self) {
+        self.writer.close().await;
+        self.reader.close().await;
+    }
+}

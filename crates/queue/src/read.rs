@@ -1,0 +1,351 @@
+//! Reads: typed rows for what the commands need (results, samples, labels, attempts,
+//! failed jobs, status), `explain`'s dump of one job, labels written back, and the
+//! read-only SQL of `settle query`.
+
+use std::collections::HashMap;
+
+use sqlx::sqlite::SqliteRow;
+use sqlx::Row;
+
+use crate::error::QueueError;
+use crate::open::Store;
+use crate::types::{
+    AttemptOutcome, AttemptRow, FailedJob, JobResult, JobState, LabelRow, NewLabel, Params, ResultRow,
+    ResultStatus, RunningJob, SampleRow, Status,
+};
+
+/// `(?1 IS NULL OR <the job `col` belongs to campaign ?1>)`.
+fn in_campaign(col: &str) -> String {
+    format!(
+        "(?1 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
+                                 WHERE m.job_id = {col} AND c.name = ?1))"
+    )
+}
+
+impl Store {
+    fn parse<T: std::str::FromStr>(&self, what: &'static str, value: String) -> Result<T, QueueError> {
+        value.parse().map_err(|_| QueueError::Corrupt { path: self.path.clone(), what, value })
+    }
+
+    /// Swept parameters of the jobs of a campaign (all jobs when `None`).
+    async fn params(&self, campaign: Option<&str>) -> Result<HashMap<i64, Params>, QueueError> {
+        let sql = format!("SELECT p.job_id, p.name, p.value FROM params p WHERE {}", in_campaign("p.job_id"));
+        let mut out: HashMap<i64, Params> = HashMap::new();
+        for r in sqlx::query(&sql).bind(campaign).fetch_all(&self.reader).await.map_err(self.db())? {
+            out.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
+        }
+        Ok(out)
+    }
+
+    /// Recorded results (of a campaign), in job order; with `unlabelled_by = Some(v)`, only
+    /// those with no label of classifier version v.
+    pub async fn results(
+        &self,
+        campaign: Option<&str>,
+        unlabelled_by: Option<i64>,
+    ) -> Result<Vec<ResultRow>, QueueError> {
+        let sql = format!(
+            "SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached, r.summary
+             FROM results r JOIN jobs j ON j.id = r.job_id
+             WHERE {} AND (?2 IS NULL OR NOT EXISTS
+                 (SELECT 1 FROM labels l WHERE l.job_id = r.job_id AND l.classifier_version = ?2))
+             ORDER BY r.job_id",
+            in_campaign("r.job_id")
+        );
+        let rows = sqlx::query(&sql)
+            .bind(campaign)
+            .bind(unlabelled_by)
+            .fetch_all(&self.reader)
+            .await
+            .map_err(self.db())?;
+        let mut params = self.params(campaign).await?;
+        rows.into_iter()
+            .map(|r| {
+                let job: i64 = r.get(0);
+                Ok(ResultRow {
+                    job,
+                    spec: r.get(1),
+                    params: params.remove(&job).unwrap_or_default(),
+                    result: JobResult {
+                        status: self.parse::<ResultStatus>("result status", r.get(2))?,
+                        kind: r.get(3),
+                        reason: r.get(4),
+                        t_reached: r.get(5),
+                        summary: r.get(6),
+                    },
+                })
+            })
+            .collect()
+    }
+
+    /// The stored samples of a job, in order.
+    pub async fn samples(&self, job: i64) -> Result<Vec<SampleRow>, QueueError> {
+        Ok(sqlx::query("SELECT idx, t, data FROM samples WHERE job_id = ?1 ORDER BY idx")
+            .bind(job)
+            .fetch_all(&self.reader)
+            .await
+            .map_err(self.db())?
+            .into_iter()
+            .map(|r| SampleRow { idx: r.get(0), t: r.get(1), data: r.get(2) })
+            .collect())
+    }
+
+    /// Labels of classifier version `version` (of a campaign), in job order.
+    pub async fn labels(&self, campaign: Option<&str>, version: i64) -> Result<Vec<LabelRow>, QueueError> {
+        let sql = format!(
+            "SELECT l.job_id, l.label, l.metrics FROM labels l WHERE {} AND l.classifier_version = ?2 ORDER BY l.job_id",
+            in_campaign("l.job_id")
+        );
+        let rows = sqlx::query(&sql)
+            .bind(campaign)
+            .bind(version)
+            .fetch_all(&self.reader)
+            .await
+            .map_err(self.db())?;
+        let mut params = self.params(campaign).await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| {
+                let job: i64 = r.get(0);
+                LabelRow {
+                    job,
+                    params: params.remove(&job).unwrap_or_default(),
+                    label: r.get(1),
+                    metrics: r.get(2),
+                }
+            })
+            .collect())
+    }
+
+    /// Stores labels, replacing a job's label of the same version.
+    pub async fn put_labels(&self, labels: &[NewLabel], now: f64) -> Result<(), QueueError> {
+        let mut tx = self.begin().await?;
+        for l in labels {
+            sqlx::query(
+                "INSERT OR REPLACE INTO labels (job_id, classifier_version, label, metrics, created_at) VALUES (?1, ?2, ?3, ?4, ?5)",
+            )
+            .bind(l.job)
+            .bind(l.version)
+            .bind(&l.label)
+            .bind(&l.metrics)
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .map_err(self.db())?;
+        }
+        tx.commit().await.map_err(self.db())
+    }
+
+    fn attempt_row(&self, r: &SqliteRow) -> Result<AttemptRow, QueueError> {
+        Ok(AttemptRow {
+            id: r.get(0),
+            token: r.get(1),
+            worker: r.get(2),
+            host: r.get(3),
+            pid: r.get(4),
+            started_at: r.get(5),
+            heartbeat_at: r.get(6),
+            ended_at: r.get(7),
+            outcome: self.parse::<AttemptOutcome>("attempt outcome", r.get(8))?,
+            error: r.get(9),
+            resumed_from_t: r.get(10),
+            wall_s: r.get(11),
+            cpu_s: r.get(12),
+            steps: r.get(13),
+            rejected: r.get(14),
+            evals: r.get(15),
+            provenance: r.get(16),
+        })
+    }
+
+    /// Every attempt of a job, oldest first.
+    pub async fn attempts(&self, job: i64) -> Result<Vec<AttemptRow>, QueueError> {
+        sqlx::query(
+            "SELECT id, token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t,
+                    wall_s, cpu_s, steps, rejected, evals, provenance FROM attempts WHERE job_id = ?1 ORDER BY id",
+        )
+        .bind(job)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?
+        .iter()
+        .map(|r| self.attempt_row(r))
+        .collect()
+    }
+
+    /// Failed jobs (of a campaign) with their last error.
+    pub async fn failed_jobs(&self, campaign: Option<&str>) -> Result<Vec<FailedJob>, QueueError> {
+        let sql = format!(
+            "SELECT id, attempts, COALESCE(last_error, 'unknown') FROM jobs WHERE state = 'failed' AND {} ORDER BY id",
+            in_campaign("jobs.id")
+        );
+        let rows = sqlx::query(&sql).bind(campaign).fetch_all(&self.reader).await.map_err(self.db())?;
+        let mut params = self.params(campaign).await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| {
+                let job: i64 = r.get(0);
+                FailedJob {
+                    job,
+                    params: params.remove(&job).unwrap_or_default(),
+                    attempts: r.get(1),
+                    error: r.get(2),
+                }
+            })
+            .collect())
+    }
+
+    /// State counts, running jobs, lost leases and failures by cause.
+    pub async fn status(&self, campaign: Option<&str>) -> Result<Status, QueueError> {
+        let filter = in_campaign("jobs.id");
+        let db = self.db();
+        let states = sqlx::query(&format!(
+            "SELECT state, COUNT(*) FROM jobs WHERE {filter} GROUP BY state ORDER BY state"
+        ))
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(&db)?
+        .into_iter()
+        .map(|r| Ok((self.parse::<JobState>("job state", r.get(0))?, r.get::<i64, _>(1))))
+        .collect::<Result<Vec<_>, QueueError>>()?;
+        let running = sqlx::query(&format!(
+            "SELECT id, progress_t, t_end, COALESCE(lease_expires, 0.0), COALESCE(lease_owner, ''),
+                    COALESCE((SELECT started_at FROM attempts a WHERE a.job_id = jobs.id AND a.token = jobs.lease_token), 0.0),
+                    COALESCE((SELECT resumed_from_t FROM attempts a WHERE a.job_id = jobs.id AND a.token = jobs.lease_token), 0.0)
+             FROM jobs WHERE state = 'running' AND {filter} ORDER BY id"
+        ))
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(&db)?
+        .iter()
+        .map(|r| RunningJob {
+            job: r.get(0),
+            progress_t: r.get(1),
+            t_end: r.get(2),
+            lease_expires: r.get(3),
+            owner: r.get(4),
+            started_at: r.get(5),
+            resumed_from_t: r.get(6),
+        })
+        .collect();
+        let lost = sqlx::query_scalar(&format!(
+            "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost' AND job_id IN (SELECT id FROM jobs WHERE {filter})"
+        ))
+        .bind(campaign)
+        .fetch_one(&self.reader)
+        .await
+        .map_err(&db)?;
+        let failures = sqlx::query(&format!(
+            "SELECT cause, COUNT(*) FROM (
+                 SELECT 'numerical: ' || COALESCE(kind, '?') AS cause FROM results WHERE status = 'numerical'
+                   AND job_id IN (SELECT id FROM jobs WHERE {filter})
+                 UNION ALL
+                 SELECT 'attempt: ' || COALESCE(error, '?') FROM attempts WHERE outcome IN ('failed', 'lost')
+                   AND job_id IN (SELECT id FROM jobs WHERE {filter}))
+             GROUP BY cause ORDER BY COUNT(*) DESC"
+        ))
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(&db)?
+        .iter()
+        .map(|r| (r.get::<String, _>(0), r.get::<i64, _>(1)))
+        .collect();
+        Ok(Status { states, running, lost, failures })
+    }
+
+    /// Runs a read-only query (`settle query`); returns column names and rows of JSON values.
+    pub async fn query(&self, sql: &str) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), QueueError> {
+        self.json_rows(sql, None).await.map_err(|e| QueueError::Query(e.to_string()))
+    }
+
+    /// Rows of `sql` (with `?1` bound to `id` when given) as JSON values by column.
+    async fn json_rows(
+        &self,
+        sql: &str,
+        id: Option<i64>,
+    ) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), sqlx::Error> {
+        use sqlx::{Column, Executor, TypeInfo, ValueRef};
+        let mut q = sqlx::query(sql);
+        if let Some(id) = id {
+            q = q.bind(id);
+        }
+        let rows = q.fetch_all(&self.reader).await?;
+        let mut names = Vec::new();
+        if rows.is_empty() {
+            let d = (&self.reader).describe(sql).await?;
+            names = d.columns().iter().map(|c| c.name().to_string()).collect();
+        }
+        let mut out = Vec::new();
+        for (k, r) in rows.iter().enumerate() {
+            if k == 0 {
+                names = r.columns().iter().map(|c| c.name().to_string()).collect();
+            }
+            let mut vals = Vec::new();
+            for i in 0..r.columns().len() {
+                let raw = r.try_get_raw(i)?;
+                let v = if raw.is_null() {
+                    serde_json::Value::Null
+                } else {
+                    match raw.type_info().name() {
+                        "INTEGER" => serde_json::json!(r.get::<i64, _>(i)),
+                        "REAL" => serde_json::json!(r.get::<f64, _>(i)),
+                        "BLOB" => serde_json::json!(format!("<{} bytes>", r.get::<Vec<u8>, _>(i).len())),
+                        _ => serde_json::json!(r.get::<String, _>(i)),
+                    }
+                };
+                vals.push(v);
+            }
+            out.push(vals);
+        }
+        Ok((names, out))
+    }
+
+    /// Everything about one job, as JSON: spec, hash, params, attempts, checkpoints, result.
+    pub async fn explain(&self, selector: &str) -> Result<Vec<serde_json::Value>, QueueError> {
+        let mut out = Vec::new();
+        for id in self.select(selector).await? {
+            let table = |sql: &'static str| async move {
+                let (names, rows) = self.json_rows(sql, Some(id)).await.map_err(self.db())?;
+                Ok::<_, QueueError>(serde_json::Value::from(
+                    rows.into_iter()
+                        .map(|r| names.iter().cloned().zip(r).collect::<serde_json::Map<_, _>>().into())
+                        .collect::<Vec<serde_json::Value>>(),
+                ))
+            };
+            let job = table(
+                "SELECT id, hash, state, attempts, max_attempts, lease_token, lease_owner, lease_expires, progress_t, t_end,
+                        last_error, spec FROM jobs WHERE id = ?1",
+            )
+            .await?;
+            let params = table("SELECT name, value FROM params WHERE job_id = ?1 ORDER BY name").await?;
+            let attempts = table(
+                "SELECT id, token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t,
+                        wall_s, cpu_s, steps, rejected, evals, provenance FROM attempts WHERE job_id = ?1 ORDER BY id",
+            )
+            .await?;
+            let checkpoints = table(
+                "SELECT id, attempt_id, t, samples, created_at, checksum, length(data) AS bytes FROM checkpoints
+                 WHERE job_id = ?1 ORDER BY id",
+            )
+            .await?;
+            let result =
+                table("SELECT status, kind, reason, t_reached FROM results WHERE job_id = ?1").await?;
+            let campaigns = table(
+                "SELECT c.name, m.seq FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = ?1",
+            )
+            .await?;
+            out.push(serde_json::json!({
+                "job": job.get(0).cloned(),
+                "campaigns": campaigns,
+                "params": params,
+                "attempts": attempts,
+                "checkpoints": checkpoints,
+                "result": result.get(0).cloned(),
+            }));
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,206 @@
+//! What a lease holder writes: samples with checkpoints, the one result, and the end of
+//! its attempt. Every write is one fenced transaction (see [`Store::fenced`]), so a worker
+//! whose lease was lost can write nothing, and a result is inserted in the same
+//! transaction that marks the job done.
+
+use sqlx::{Row, Sqlite, Transaction};
+
+use crate::error::QueueError;
+use crate::lease::JobChange;
+use crate::open::{checksum, Store};
+use crate::types::{
+    AttemptEnd, AttemptOutcome, Claim, JobResult, NewCheckpoint, SampleRow, StoredCheckpoint,
+};
+
+/// Checkpoints kept per job (older ones are superseded state).
+const KEEP_CHECKPOINTS: i64 = 3;
+
+async fn put_samples(
+    tx: &mut Transaction<'static, Sqlite>,
+    job: i64,
+    samples: &[SampleRow],
+) -> Result<(), sqlx::Error> {
+    for s in samples {
+        sqlx::query("INSERT OR REPLACE INTO samples (job_id, idx, t, data) VALUES (?1, ?2, ?3, ?4)")
+            .bind(job)
+            .bind(s.idx)
+            .bind(s.t)
+            .bind(&s.data)
+            .execute(&mut **tx)
+            .await?;
+    }
+    Ok(())
+}
+
+async fn end_attempt(
+    tx: &mut Transaction<'static, Sqlite>,
+    claim: &Claim,
+    outcome: AttemptOutcome,
+    error: Option<&str>,
+    end: &AttemptEnd,
+    now: f64,
+) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "UPDATE attempts SET outcome = ?2, error = ?3, ended_at = ?4, provenance = ?5, wall_s = ?6, cpu_s = ?7,
+             steps = ?8, rejected = ?9, evals = ?10 WHERE id = ?1",
+    )
+    .bind(claim.attempt)
+    .bind(outcome.as_str())
+    .bind(error)
+    .bind(now)
+    .bind(&end.provenance)
+    .bind(end.wall_s)
+    .bind(end.cpu_s)
+    .bind(end.steps)
+    .bind(end.rejected)
+    .bind(end.evals)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+impl Store {
+    /// Stores the samples since the last checkpoint and a new checkpoint, atomically and
+    /// fenced; keeps the newest few checkpoints of the job.
+    pub async fn checkpoint(
+        &self,
+        claim: &Claim,
+        samples: &[SampleRow],
+        ck: &NewCheckpoint<'_>,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
+        let mut tx = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
+        put_samples(&mut tx, claim.job, samples).await.map_err(&db)?;
+        sqlx::query(
+            "INSERT INTO checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+        )
+        .bind(claim.job)
+        .bind(claim.attempt)
+        .bind(ck.t)
+        .bind(ck.samples_total)
+        .bind(now)
+        .bind(checksum(ck.data))
+        .bind(ck.data)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        sqlx::query(
+            "DELETE FROM checkpoints WHERE job_id = ?1 AND id NOT IN
+               (SELECT id FROM checkpoints WHERE job_id = ?1 ORDER BY id DESC LIMIT ?2)",
+        )
+        .bind(claim.job)
+        .bind(KEEP_CHECKPOINTS)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        tx.commit().await.map_err(&db)
+    }
+
+    /// The newest checkpoint of a job whose checksum verifies, with the corrupted ones met
+    /// on the way (newest first).
+    pub async fn latest_checkpoint(
+        &self,
+        job: i64,
+    ) -> Result<(Option<StoredCheckpoint>, Vec<QueueError>), QueueError> {
+        let rows = sqlx::query(
+            "SELECT id, t, samples, checksum, data FROM checkpoints WHERE job_id = ?1 ORDER BY id DESC",
+        )
+        .bind(job)
+        .fetch_all(&self.writer)
+        .await
+        .map_err(self.db())?;
+        let mut corrupt = Vec::new();
+        for r in rows {
+            let (id, t, samples, sum, data): (i64, f64, i64, String, Vec<u8>) =
+                (r.get(0), r.get(1), r.get(2), r.get(3), r.get(4));
+            if checksum(&data) == sum {
+                return Ok((Some(StoredCheckpoint { id, t, samples, data }), corrupt));
+            }
+            corrupt.push(QueueError::CorruptCheckpoint { id, job });
+        }
+        Ok((None, corrupt))
+    }
+
+    /// Discards samples at or after index `from` (a resumed attempt recomputes them) and
+    /// records where the attempt resumed from.
+    pub async fn truncate_samples(
+        &self,
+        claim: &Claim,
+        from: i64,
+        resumed_from_t: Option<f64>,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
+        let mut tx = self.fenced(claim, JobChange::Touch, now).await?;
+        sqlx::query("DELETE FROM samples WHERE job_id = ?1 AND idx >= ?2")
+            .bind(claim.job)
+            .bind(from)
+            .execute(&mut *tx)
+            .await
+            .map_err(&db)?;
+        sqlx::query("UPDATE attempts SET resumed_from_t = ?2 WHERE id = ?1")
+            .bind(claim.attempt)
+            .bind(resumed_from_t)
+            .execute(&mut *tx)
+            .await
+            .map_err(&db)?;
+        tx.commit().await.map_err(&db)
+    }
+
+    /// Completes the job: remaining samples, the one accepted result and the state change in
+    /// one fenced transaction.
+    pub async fn complete(
+        &self,
+        claim: &Claim,
+        samples: &[SampleRow],
+        result: &JobResult,
+        end: &AttemptEnd,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
+        let mut tx = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
+        put_samples(&mut tx, claim.job, samples).await.map_err(&db)?;
+        sqlx::query(
+            "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+        )
+        .bind(claim.job)
+        .bind(claim.attempt)
+        .bind(result.status.as_str())
+        .bind(&result.kind)
+        .bind(&result.reason)
+        .bind(result.t_reached)
+        .bind(&result.summary)
+        .bind(now)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        end_attempt(&mut tx, claim, AttemptOutcome::Done, None, end, now).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)
+    }
+
+    /// Gives the job back after a graceful stop: queued again, and the attempt does not
+    /// count against max_attempts.
+    pub async fn release(&self, claim: &Claim, end: &AttemptEnd, now: f64) -> Result<(), QueueError> {
+        let db = self.db();
+        let mut tx = self.fenced(claim, JobChange::Release, now).await?;
+        end_attempt(&mut tx, claim, AttemptOutcome::Released, None, end, now).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)
+    }
+
+    /// Records a failed attempt (an error of the worker, not a numerical outcome): the job
+    /// is queued again while attempts remain, else failed.
+    pub async fn fail(
+        &self,
+        claim: &Claim,
+        error: &str,
+        end: &AttemptEnd,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
+        let mut tx = self.fenced(claim, JobChange::Fail(error), now).await?;
+        end_attempt(&mut tx, claim, AttemptOutcome::Failed, Some(error), end, now).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)
+    }
+}
