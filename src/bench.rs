@@ -5,7 +5,7 @@
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use sheet_core::{Method, Outcome};
 
 use crate::study::{euler_limit, run_timed, scene, Case};
@@ -56,8 +56,8 @@ enum What {
 }
 
 /// A gently bent sheet 0.6 a from the wall (or in free space), with forces like gravity's.
-fn sheet(n: usize) -> (Vec<V3>, Vec<V3>) {
-    let mesh = Mesh::square(n).expect("n >= 3");
+fn sheet(n: usize) -> Result<(Vec<V3>, Vec<V3>)> {
+    let mesh = Mesh::square(n).with_context(|| format!("--n {n}"))?;
     let mut g = SplitMix64::new(42);
     let x = mesh
         .rest
@@ -65,7 +65,7 @@ fn sheet(n: usize) -> (Vec<V3>, Vec<V3>) {
         .map(|p| [p[0], 1.6 + 0.1 * (1.3 * p[0]).sin() + 1e-3 * g.symmetric(), p[1]])
         .collect();
     let f = mesh.areas.iter().map(|a| [*a, 1e-3 * g.symmetric(), 0.0]).collect();
-    (x, f)
+    Ok((x, f))
 }
 
 /// Rounds of the kernel timing: the reference and the fast engine alternate, one batch
@@ -108,6 +108,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
 }
 
 fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
+    anyhow::ensure!(seconds.is_finite() && seconds > 0.0, "--seconds {seconds} must be positive");
+    // every size checked before any timing starts
+    let sheets = sizes.iter().map(|&n| Ok((n, sheet(n)?))).collect::<Result<Vec<_>>>()?;
     let threads = rayon::current_num_threads();
     println!(
         "kernels on {threads} threads; baseline: straightforward scalar summation (libm erf/exp), same run; \
@@ -115,8 +118,7 @@ fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
     );
     println!("| kernel | N | reference ms | fast ms | reference ns/pair | fast ns/pair | speed-up | max rel. diff |");
     println!("|---|---|---|---|---|---|---|---|");
-    for &n in sizes {
-        let (x, f) = sheet(n);
+    for (n, (x, f)) in sheets {
         let nodes = x.len();
         let pairs = (nodes * nodes) as f64;
         let kappa = 2.1842 * (n - 1) as f64 / 2.0;

@@ -1,4 +1,5 @@
 //! Campaign commands: `run`, `work`, `status`, `query`, `explain`, `retry`, `cancel`.
+//! The worker loop is `runner`'s; this module parses, prints and picks exit codes.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -8,10 +9,14 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::ValueEnum;
-use queue::{NewJob, Store};
+use queue::{JobState, ResultStatus, Store};
+use runner::{Event, Events, StoredResult};
 use sweep::Campaign;
 
-use crate::worker::{self, now};
+use crate::db::{now, open, open_existing, runtime};
+
+/// Exit status of `run` and `work` when jobs failed (attempts used up, or a bad spec).
+pub const EXIT_JOBS_FAILED: u8 = 4;
 
 /// Database and worker options shared by `run` and `work`.
 #[derive(clap::Args, Clone)]
@@ -96,50 +101,53 @@ pub struct SelectArgs {
     pub db: PathBuf,
 }
 
-async fn open(db: &Path) -> Result<Store> {
-    Ok(Store::open(db).await?)
-}
-
-async fn open_existing(db: &Path) -> Result<Store> {
-    Ok(Store::open_existing(db).await?)
-}
-
-/// The async runtime of the database commands (two threads: the work is I/O).
-pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
-}
-
-/// Loads, validates and expands a campaign file.
-pub fn load_campaign(path: &Path) -> Result<Campaign> {
+/// Loads, validates and expands a campaign file; returns it with the file's text.
+pub fn load_campaign(path: &Path) -> Result<(Campaign, String)> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read campaign file {}", path.display()))?;
-    Ok(Campaign::parse(&path.display().to_string(), &text)?)
+    Ok((Campaign::parse(&path.display().to_string(), &text)?, text))
 }
 
-async fn submit(store: &Store, path: &Path, c: &Campaign) -> Result<queue::Submitted> {
-    let text = std::fs::read_to_string(path)?;
-    let jobs: Vec<NewJob> = c
-        .jobs
-        .iter()
-        .map(|j| NewJob {
-            hash: j.hash.clone(),
-            spec: j.canonical.clone(),
-            params: j.params.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
-            t_end: j.spec.run.t_end,
-        })
-        .collect();
-    Ok(store
-        .submit(
-            &c.file.name,
-            &path.display().to_string(),
-            &text,
-            c.checkpoint_interval_s,
-            c.file.priority,
-            c.file.max_attempts as i64,
-            &jobs,
-            now(),
-        )
-        .await?)
+/// Prints the workers' events on stderr: warnings always, job lines with `--verbose`.
+struct Printer {
+    verbose: bool,
+}
+
+impl Events for Printer {
+    fn on(&self, event: &Event) {
+        match event {
+            Event::Claimed { worker, job, attempt_no } if self.verbose => {
+                eprintln!("worker {worker}: job {job} attempt {attempt_no}")
+            }
+            Event::Finished { job, status, wall_s } if self.verbose => {
+                eprintln!("job {job} done ({status}) in {wall_s:.1} s")
+            }
+            Event::CheckpointSkipped { job, why } => eprintln!("warning: job {job}: {why}; skipped"),
+            Event::Released { job, t } => {
+                eprintln!("job {job} stopped at t = {t:.3} and released; it resumes from there")
+            }
+            Event::LeaseLost { job } => eprintln!(
+                "warning: lost the lease on job {job} (it expired and another worker claimed the job, or it was cancelled); nothing recorded"
+            ),
+            Event::HeartbeatFailed { job, error } => eprintln!("warning: heartbeat of job {job} failed: {error}"),
+            Event::Failed { job, error } => eprintln!("job {job} failed: {error}"),
+            _ => {}
+        }
+    }
+}
+
+/// Lists the failed jobs (of a campaign) on stderr; the exit status for them.
+async fn report_failures(store: &Store, campaign: Option<&str>) -> Result<ExitCode> {
+    let failed = store.failed_jobs(campaign).await?;
+    if failed.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!("{} jobs failed (`settle explain ID` shows why, `settle retry ID` queues one again):", failed.len());
+    for f in &failed {
+        let params = f.params.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ");
+        eprintln!("  job {} ({params}) after {} attempts: {}", f.job, f.attempts, f.error);
+    }
+    Ok(ExitCode::from(EXIT_JOBS_FAILED))
 }
 
 fn install_signals(stop: Arc<AtomicBool>) {
@@ -168,7 +176,7 @@ fn install_signals(stop: Arc<AtomicBool>) {
     });
 }
 
-fn config(w: &WorkArgs, campaign: Option<String>) -> Result<worker::Config> {
+fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let workers = w.workers.unwrap_or(cores).max(1);
     let threads = w.threads_per_job.unwrap_or((cores / workers).max(1)).max(1);
@@ -176,22 +184,37 @@ fn config(w: &WorkArgs, campaign: Option<String>) -> Result<worker::Config> {
     if let Some(c) = w.checkpoint_interval {
         anyhow::ensure!(c.is_finite() && c > 0.0, "--checkpoint-interval {c} must be positive");
     }
-    Ok(worker::Config {
+    Ok(runner::WorkerConfig {
         workers,
         threads_per_job: threads,
         campaign,
         lease_s: w.lease,
         checkpoint_s: w.checkpoint_interval,
-        verbose: w.verbose,
     })
 }
 
+/// Works the queue (of `campaign`) with this process's workers until nothing is left.
+async fn work_queue(store: &Store, args: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkReport> {
+    let stop = Arc::new(AtomicBool::new(false));
+    install_signals(stop.clone());
+    let ctx = runner::Context {
+        store: store.clone(),
+        config: config(args, campaign)?,
+        clock: Arc::new(runner::SystemClock),
+        events: Arc::new(Printer { verbose: args.verbose }),
+        stop,
+        code_version: env!("CARGO_PKG_VERSION"),
+    };
+    Ok(runner::work(ctx).await?)
+}
+
 pub fn run(args: RunArgs) -> Result<ExitCode> {
-    let campaign = load_campaign(&args.campaign)?;
+    let (campaign, text) = load_campaign(&args.campaign)?;
     let rt = runtime()?;
     rt.block_on(async {
         let store = open(&args.work.db).await?;
-        let sub = submit(&store, &args.campaign, &campaign).await?;
+        let file = args.campaign.display().to_string();
+        let sub = runner::submit::submit(&store, &file, &text, &campaign, now()).await?;
         eprintln!(
             "campaign {}: {} jobs ({} new, {} already in {})",
             campaign.file.name,
@@ -203,19 +226,18 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         if args.submit_only {
             return Ok(ExitCode::SUCCESS);
         }
-        let stop = Arc::new(AtomicBool::new(false));
-        install_signals(stop.clone());
-        let cfg = config(&args.work, Some(campaign.file.name.clone()))?;
-        let done = worker::work(store.clone(), cfg, stop.clone()).await?;
-        print_status(&store, Some(&campaign.file.name)).await?;
-        eprintln!("{done} jobs finished by this process");
-        print_results(&store, &campaign.file.name).await?;
-        let labelled = crate::classify_cmd::classify_jobs(&store, Some(&campaign.file.name), false).await?;
+        let name = campaign.file.name.as_str();
+        let report = work_queue(&store, &args.work, Some(name.to_string())).await?;
+        print_status(&store, Some(name)).await?;
+        eprintln!("{} jobs finished by this process", report.done);
+        print_results(&store, name).await?;
+        let labelled = runner::label::label_jobs(&store, Some(name), false, now()).await?;
         if labelled > 0 {
             eprintln!("{labelled} runs labelled");
         }
-        println!("\n{}", crate::classify_cmd::phase_tables(&store, Some(&campaign.file.name), false).await?);
-        let dir = args.figures.join(&campaign.file.name);
+        let labels = crate::tables::labels(&store, Some(name)).await?;
+        println!("\n{}", crate::tables::phase_tables(&labels, false));
+        let dir = args.figures.join(name);
         let files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
         if !files.is_empty() {
             println!(
@@ -223,8 +245,9 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
                 files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
             );
         }
+        let code = report_failures(&store, Some(name)).await?;
         store.close().await;
-        Ok(ExitCode::SUCCESS)
+        Ok(code)
     })
 }
 
@@ -232,19 +255,17 @@ pub fn work(args: WorkArgs) -> Result<ExitCode> {
     let rt = runtime()?;
     rt.block_on(async {
         let store = open(&args.db).await?;
-        let stop = Arc::new(AtomicBool::new(false));
-        install_signals(stop.clone());
-        let done = worker::work(store.clone(), config(&args, None)?, stop).await?;
-        eprintln!("{done} jobs finished by this process");
+        let report = work_queue(&store, &args, None).await?;
+        eprintln!("{} jobs finished by this process", report.done);
+        let code = report_failures(&store, None).await?;
         store.close().await;
-        Ok(ExitCode::SUCCESS)
+        Ok(code)
     })
 }
 
 async fn print_status(store: &Store, campaign: Option<&str>) -> Result<()> {
     let st = store.status(campaign).await?;
-    let total: i64 = st.states.iter().map(|s| s.1).sum();
-    let done: i64 = st.states.iter().filter(|s| s.0 == "done").map(|s| s.1).sum();
+    let (total, done) = (st.total(), st.count(JobState::Done));
     let tty = std::io::stderr().is_terminal();
     let states = st.states.iter().map(|(s, n)| format!("{s} {n}")).collect::<Vec<_>>().join(", ");
     println!("jobs: {total} ({states}); lost leases: {}", st.lost);
@@ -303,39 +324,39 @@ async fn print_status(store: &Store, campaign: Option<&str>) -> Result<()> {
 
 /// The campaign's finished jobs as a Markdown table.
 async fn print_results(store: &Store, campaign: &str) -> Result<()> {
-    let name = campaign.replace('\'', "''");
-    let (_, rows) = store
-        .query(&format!(
-            "SELECT e_g, alpha_deg, d0, phi_deg, status, kind, t_reached, d_end, v_sed_end, b_end, drift_end FROM finished
-             WHERE campaign = '{name}' ORDER BY e_g, alpha_deg, d0, phi_deg"
-        ))
-        .await?;
+    let mut rows = Vec::new();
+    for r in store.results(Some(campaign), None).await? {
+        let stored = StoredResult::from_json(&r.result.summary, r.job)?;
+        rows.push((r, stored.result.final_sample));
+    }
     if rows.is_empty() {
         return Ok(());
     }
-    let num = |v: &serde_json::Value, digits: usize| {
-        v.as_f64().map_or("-".to_string(), |x| format!("{x:.digits$}"))
-    };
+    let key = |p: &queue::Params| ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| p.get(k).copied().unwrap_or(f64::NAN));
+    rows.sort_by(|a, b| {
+        key(&a.0.params).iter().zip(key(&b.0.params).iter()).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(a.0.job.cmp(&b.0.job))
+    });
+    let num = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |x| format!("{x:.digits$}"));
     println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for r in &rows {
-        let outcome = match (r[4].as_str(), r[5].as_str()) {
-            (Some("completed"), _) => "completed".to_string(),
-            (Some(s), Some(k)) => format!("{s}: {k}"),
-            (Some(s), None) => s.to_string(),
-            _ => "-".into(),
+    for (r, last) in &rows {
+        let p = |k: &str, digits| num(r.params.get(k).copied(), digits);
+        let outcome = match (&r.result.status, &r.result.kind) {
+            (ResultStatus::Completed, _) => "completed".to_string(),
+            (s, Some(k)) => format!("{s}: {k}"),
+            (s, None) => s.to_string(),
         };
         println!(
             "| {} | {} | {} | {} | {outcome} | {} | {} | {} | {} | {} |",
-            num(&r[0], 2),
-            num(&r[1], 0),
-            num(&r[2], 2),
-            num(&r[3], 0),
-            num(&r[6], 1),
-            num(&r[7], 3),
-            num(&r[8], 4),
-            num(&r[9], 4),
-            num(&r[10], 3)
+            p("e_g", 2),
+            p("alpha_deg", 0),
+            p("d0", 2),
+            p("phi_deg", 0),
+            num(Some(r.result.t_reached), 1),
+            num(last.as_ref().and_then(|l| l.d), 3),
+            num(last.as_ref().map(|l| l.v_sed), 4),
+            num(last.as_ref().map(|l| l.b), 4),
+            num(last.as_ref().map(|l| l.drift), 3)
         );
     }
     Ok(())

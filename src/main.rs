@@ -4,14 +4,14 @@
 
 mod bench;
 mod campaign;
-mod classify_cmd;
+mod db;
 mod plot;
 mod probe;
 mod progress;
 mod rigid;
 mod simulate;
 mod study;
-mod worker;
+mod tables;
 
 use std::process::ExitCode;
 
@@ -45,9 +45,11 @@ enum Command {
     Bench(bench::Args),
     /// Studies: what accuracy costs in time.
     Study(study::Args),
-    /// Submit a campaign file and work its jobs (default database ./settle.db).
+    /// Submit a campaign file and work its jobs (default database ./settle.db). Exit status:
+    /// 0 every job done, 4 some jobs failed (listed on stderr), 1 an error.
     Run(campaign::RunArgs),
-    /// Work whatever is queued.
+    /// Work whatever is queued. Exit status: 0 nothing failed, 4 some jobs failed (listed on
+    /// stderr), 1 an error.
     Work(campaign::WorkArgs),
     /// Jobs by state, running jobs, lost leases, failures by cause.
     Status(campaign::StatusArgs),
@@ -60,9 +62,9 @@ enum Command {
     /// Cancel queued or running jobs (or a whole campaign).
     Cancel(campaign::SelectArgs),
     /// Label finished runs from their stored time series (no simulation is rerun).
-    Classify(classify_cmd::ClassifyArgs),
+    Classify(tables::ClassifyArgs),
     /// Tables regenerated from the database: `settle table phase-diagram`.
-    Table(classify_cmd::TableArgs),
+    Table(tables::TableArgs),
     /// SVG figures regenerated from the database (phase diagram, d(t), free-space trends).
     Plot(plot::PlotArgs),
 }
@@ -86,8 +88,8 @@ fn run() -> Result<ExitCode> {
         Command::Explain(a) => campaign::explain(a),
         Command::Retry(a) => campaign::retry(a),
         Command::Cancel(a) => campaign::cancel(a),
-        Command::Classify(a) => classify_cmd::classify(a),
-        Command::Table(a) => classify_cmd::table(a),
+        Command::Classify(a) => tables::classify(a),
+        Command::Table(a) => tables::table(a),
         Command::Plot(a) => plot::plot(a),
     }
 }

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use serde_json::json;
+use runner::{Cost, ResultRecord, SampleRecord, SimulateSummary};
 use sheet_core::{Outcome, Scene, SceneSpec, Simulation, MODEL_VERSION};
 
 use crate::progress::{SimProgress, When};
@@ -67,14 +67,20 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let label = args.scene.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let mut bar = SimProgress::new(args.progress, t_end, &label);
     let start = Instant::now();
+    let cpu0 = runner::provenance::thread_cpu_seconds();
     let outcome = sim.run(&mut |_, p| {
         bar.update(p.t, p.t_end);
         true
     });
-    let wall = start.elapsed().as_secs_f64();
+    let cost = Cost {
+        wall_s: start.elapsed().as_secs_f64(),
+        cpu_s: runner::provenance::thread_cpu_seconds() - cpu0,
+        ..Cost::counters(&sim)
+    };
+    let wall = cost.wall_s;
     bar.finish();
 
-    write_outputs(&args.out, &sim, &outcome, wall, &warnings)?;
+    write_outputs(&args.out, &sim, &outcome, cost, &warnings)?;
     match &outcome {
         Outcome::Completed => {
             eprintln!(
@@ -99,17 +105,18 @@ fn write_outputs(
     out: &Path,
     sim: &Simulation,
     outcome: &Outcome,
-    wall: f64,
+    cost: Cost,
     warnings: &[String],
 ) -> Result<()> {
     let scene = sim.scene();
     let mut csv = String::new();
-    if let Some(first) = sim.samples().first() {
-        csv.push_str(&first.csv_header().join(","));
+    let records: Vec<SampleRecord> = sim.samples().iter().map(SampleRecord::of).collect();
+    if let Some(first) = records.first() {
+        csv.push_str(&first.columns().iter().map(|c| c.0).collect::<Vec<_>>().join(","));
         csv.push('\n');
     }
-    for s in sim.samples() {
-        let row: Vec<String> = s.csv_row().iter().map(|v| format!("{v:e}")).collect();
+    for r in &records {
+        let row: Vec<String> = r.columns().iter().map(|(_, v)| format!("{v:e}")).collect();
         csv.push_str(&row.join(","));
         csv.push('\n');
     }
@@ -128,30 +135,24 @@ fn write_outputs(
     write_atomic(&out.join("final_positions.csv"), &pos)?;
     write_atomic(&out.join("final_mesh.obj"), &obj)?;
 
-    let summary = json!({
-        "settle_version": env!("CARGO_PKG_VERSION"),
-        "model_version": MODEL_VERSION,
-        "scene": scene.spec,
-        "effects": scene.effects(),
-        "kernel": scene.kernel.name(),
-        "kappa": scene.kappa(),
-        "l_min": scene.mesh.l_min,
-        "k_b": scene.terms.bending.k_b(),
-        "shear_modulus": 1.0 / scene.spec.sheet.ca,
-        "nodes": scene.mesh.nodes(),
-        "triangles": scene.mesh.triangles.len(),
-        "integrator": scene.spec.run.integrator.name(),
-        "stability": sim.stability(),
-        "outcome": outcome,
-        "steps": sim.steps(),
-        "velocity_evaluations": sim.evals(),
-        "adaptive": sim.adaptive_stats(),
-        "t_reached": sim.time(),
-        "wall_time_s": wall,
-        "threads": rayon::current_num_threads(),
-        "warnings": warnings,
-        "final": sim.samples().last(),
-    });
+    let summary = SimulateSummary {
+        settle_version: env!("CARGO_PKG_VERSION").into(),
+        model_version: MODEL_VERSION,
+        scene: scene.spec.clone(),
+        kernel: scene.kernel.name().into(),
+        kappa: scene.kappa(),
+        l_min: scene.mesh.l_min,
+        k_b: scene.terms.bending.k_b(),
+        shear_modulus: 1.0 / scene.spec.sheet.ca,
+        nodes: scene.mesh.nodes(),
+        triangles: scene.mesh.triangles.len(),
+        integrator: scene.spec.run.integrator.name().into(),
+        threads: rayon::current_num_threads(),
+        warnings: warnings.to_vec(),
+        result: ResultRecord::of(sim, outcome),
+        cost,
+        adaptive: sim.adaptive_stats().cloned(),
+    };
     write_atomic(&out.join("summary.json"), &serde_json::to_string_pretty(&summary)?)?;
     Ok(())
 }

@@ -54,13 +54,14 @@ fn query(db: &str, sql: &str) -> String {
     String::from_utf8(o.stdout).unwrap()
 }
 
-/// Everything physical the database holds, in a canonical order.
+/// Everything physical the database holds, in a canonical order: every sample, and every
+/// result whole (a resumed job's result must equal an uninterrupted one's byte for byte;
+/// the cost of the work is with the attempts).
 fn physics(db: &str) -> String {
     let samples = query(db, "SELECT j.hash, s.idx, s.t, s.data FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx");
     let results = query(
         db,
-        "SELECT j.hash, r.status, r.t_reached, json_extract(r.summary, '$.final'), json_extract(r.summary, '$.steps')
-         FROM results r JOIN jobs j ON j.id = r.job_id ORDER BY j.hash",
+        "SELECT j.hash, r.status, r.kind, r.reason, r.t_reached, r.summary FROM results r JOIN jobs j ON j.id = r.job_id ORDER BY j.hash",
     );
     format!("{samples}\n{results}")
 }
@@ -102,6 +103,9 @@ fn spawn_worker(db: &str) -> std::process::Child {
 
 #[test]
 fn workers_killed_at_random_moments_lose_nothing() {
+    if super::skip_slow("workers_killed_at_random_moments_lose_nothing") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "killed.toml", KILLED);
     // the uninterrupted run
@@ -151,6 +155,9 @@ fn workers_killed_at_random_moments_lose_nothing() {
 
 #[test]
 fn four_worker_processes_share_one_database() {
+    if super::skip_slow("four_worker_processes_share_one_database") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "tiny.toml", TINY);
     let db = db_arg(dir.path(), "s.db");

@@ -37,7 +37,7 @@ fn stiff_sheets_escape_a_vertical_wall_and_deposit_on_a_steep_one() {
     let table = out(&["table", "phase-diagram", "--db", &db]);
     assert_eq!(
         table,
-        "Phase diagram (labels by E_G and wall tilt alpha; \"a / b\" when d0 = 1.5 and 3 differ; d_s of sliding runs):\n\n\
+        "Phase diagram (labels by E_G and wall tilt alpha; d_s of sliding runs):\n\n\
          | E_G | alpha = 0 | alpha = 60 |\n\
          | --- | --- | --- |\n\
          | 1 | escaping | depositing |\n"

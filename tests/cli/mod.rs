@@ -21,6 +21,16 @@ pub fn settle(args: &[&str], stdin: Option<&str>) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// The slow process-level tests (SIGKILL loops, several worker processes) run by default
+/// and in CI; `SETTLE_SKIP_SLOW=1` skips them on a developer's machine, saying so.
+pub fn skip_slow(name: &str) -> bool {
+    let skip = std::env::var_os("SETTLE_SKIP_SLOW").is_some_and(|v| !v.is_empty() && v != "0");
+    if skip {
+        eprintln!("SKIPPED (SETTLE_SKIP_SLOW is set): {name}");
+    }
+    skip
+}
+
 pub fn write(dir: &Path, name: &str, text: &str) -> String {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();

@@ -11,8 +11,10 @@
 //! a run shorter than `MIN_T_END` or with fewer samples is too short to tell).
 
 use std::collections::BTreeMap;
+use std::fmt;
+use std::str::FromStr;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a criterion or threshold changes (labels are stored per version).
 pub const CLASSIFIER_VERSION: u32 = 1;
@@ -20,6 +22,108 @@ pub const CLASSIFIER_VERSION: u32 = 1;
 pub const MIN_T_END: f64 = 20.0;
 /// Fewest samples in the final window.
 pub const MIN_WINDOW_SAMPLES: usize = 8;
+
+/// A run's label: a wall phase, a free-space conformation, or undetermined.
+/// Serialised as its table spelling (`"convex taco"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Phase {
+    /// Beside a wall: flat, within the repulsion range, at rest against the wall.
+    Depositing,
+    /// Beside a wall: a steady shape at a constant distance, moving along the wall.
+    Sliding,
+    /// Beside a wall: the orientation turns and d oscillates.
+    Rolling,
+    /// Beside a wall: a nearly constant distance while the shape keeps oscillating.
+    Trapped,
+    /// Beside a wall: d grows throughout the final window.
+    Escaping,
+    /// Free space: B below 0.01.
+    Flat,
+    /// Free space: folded along one axis, edges trailing the centre.
+    ConvexTaco,
+    /// Free space: folded along one axis, edges leading the centre.
+    ConcaveTaco,
+    /// Free space: curved about both axes.
+    Bowl,
+    /// Free space: not a quadratic shape.
+    Complex,
+    /// Too short to tell, a numerical outcome, or no criterion met.
+    Undetermined,
+}
+
+impl Phase {
+    /// Every phase: the wall phases, the free-space conformations, then undetermined.
+    pub const ALL: [Phase; 11] = [
+        Phase::Depositing,
+        Phase::Sliding,
+        Phase::Rolling,
+        Phase::Trapped,
+        Phase::Escaping,
+        Phase::Flat,
+        Phase::ConvexTaco,
+        Phase::ConcaveTaco,
+        Phase::Bowl,
+        Phase::Complex,
+        Phase::Undetermined,
+    ];
+
+    /// The label as written in tables and the store.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Depositing => "depositing",
+            Phase::Sliding => "sliding",
+            Phase::Rolling => "rolling",
+            Phase::Trapped => "trapped",
+            Phase::Escaping => "escaping",
+            Phase::Flat => "flat",
+            Phase::ConvexTaco => "convex taco",
+            Phase::ConcaveTaco => "concave taco",
+            Phase::Bowl => "bowl",
+            Phase::Complex => "complex",
+            Phase::Undetermined => "undetermined",
+        }
+    }
+
+    /// Whether this is a label of wall runs (or undetermined, which both kinds can be).
+    pub fn is_wall(self) -> bool {
+        matches!(
+            self,
+            Phase::Depositing | Phase::Sliding | Phase::Rolling | Phase::Trapped | Phase::Escaping | Phase::Undetermined
+        )
+    }
+}
+
+impl fmt::Display for Phase {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Phase {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Phase, String> {
+        Phase::ALL.into_iter().find(|p| p.as_str() == s).ok_or_else(|| format!("unknown label `{s}`"))
+    }
+}
+
+impl Serialize for Phase {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
+impl<'de> Deserialize<'de> for Phase {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Phase, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+impl PartialEq<&str> for Phase {
+    fn eq(&self, other: &&str) -> bool {
+        self.as_str() == *other
+    }
+}
 
 /// The time series of one run (equal lengths; wall-only fields empty in free space).
 #[derive(Debug, Clone, Default)]
@@ -52,9 +156,8 @@ pub struct RunInfo {
 /// A label with the metrics that decided it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Label {
-    /// `depositing`, `sliding`, `rolling`, `trapped`, `escaping`, `flat`, `convex taco`,
-    /// `concave taco`, `bowl`, `complex` or `undetermined`.
-    pub label: String,
+    /// The phase.
+    pub label: Phase,
     /// Why (the criterion that fired, or why none could).
     pub reason: String,
     /// The numbers behind it (e.g. `d_s`, `period`, `amplitude`, `k`, `v_terminal`).
@@ -63,8 +166,8 @@ pub struct Label {
     pub version: u32,
 }
 
-fn label(label: &str, reason: String, metrics: BTreeMap<String, f64>) -> Label {
-    Label { label: label.into(), reason, metrics, version: CLASSIFIER_VERSION }
+fn label(label: Phase, reason: String, metrics: BTreeMap<String, f64>) -> Label {
+    Label { label, reason, metrics, version: CLASSIFIER_VERSION }
 }
 
 /// Least-squares line: (slope, intercept).
@@ -122,12 +225,12 @@ fn window(s: &Series) -> Result<usize, String> {
 pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     let mut m = BTreeMap::new();
     if let Some((kind, reason)) = &info.numerical {
-        return label("undetermined", format!("numerical outcome {kind}: {reason}"), m);
+        return label(Phase::Undetermined, format!("numerical outcome {kind}: {reason}"), m);
     }
     let d_lim = info.d_lim.unwrap_or(0.1);
     let start = match window(s) {
         Ok(w) => w,
-        Err(why) => return label("undetermined", why, m),
+        Err(why) => return label(Phase::Undetermined, why, m),
     };
     let (t, d, gap, b) = (&s.t[start..], &s.d[start..], &s.min_wall_gap[start..], &s.b[start..]);
     let span = t[t.len() - 1] - t[0];
@@ -180,14 +283,14 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         m.insert("period".into(), period);
         m.insert("amplitude".into(), amplitude / 2.0);
         return label(
-            "rolling",
+            Phase::Rolling,
             format!("ROLL: turned {turned:.2} rad, d oscillates (period {period:.2})"),
             m,
         );
     }
     if gap[gap.len() - 1] <= 1.5 * d_lim && ny >= 15f64.to_radians().cos() && change.abs() < 0.02 {
         return label(
-            "depositing",
+            Phase::Depositing,
             format!("DEPOSIT: gap {:.3} within 1.5 d_lim, flat on the wall", gap[gap.len() - 1]),
             m,
         );
@@ -202,7 +305,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         m.insert("d0_fit".into(), c3.cbrt());
         m.insert("r2".into(), 1.0 - ss_res / ss_tot.max(1e-300));
         return label(
-            "escaping",
+            Phase::Escaping,
             format!("ESCAPE: d grew by {change:.3} over the window, k = {:.4}", s3 / 3.0),
             m,
         );
@@ -210,19 +313,19 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     if change.abs() < 0.01 * d_mean && gap.iter().all(|g| *g > 2.0 * d_lim) && b_rel < 0.01 && v > 1e-3 {
         m.insert("d_s".into(), d_mean);
         return label(
-            "sliding",
+            Phase::Sliding,
             format!("SLIDE: steady at d_s = {d_mean:.3}, moving along the wall at {v:.4}"),
             m,
         );
     }
     if change.abs() < 0.05 * d_mean && b_rel >= 0.01 {
         return label(
-            "trapped",
+            Phase::Trapped,
             format!("TRAP: d nearly constant ({d_mean:.3}), shape oscillating (B rel. std {b_rel:.3})"),
             m,
         );
     }
-    label("undetermined", "no criterion met in the final window (see metrics)".into(), m)
+    label(Phase::Undetermined, "no criterion met in the final window (see metrics)".into(), m)
 }
 
 /// The free-space conformation of a final shape: `rest` are the rest coordinates (X, Y)
@@ -232,11 +335,11 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
 /// unexplained, complex; else with principal curvatures k1, k2 of the quadratic form
 /// (|k1| >= |k2|): a taco when |k2| < 0.5 |k1| (convex when the edges trail the centre,
 /// k1 < 0; concave when they lead), else a bowl.
-pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (String, BTreeMap<String, f64>) {
+pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (Phase, BTreeMap<String, f64>) {
     let mut m = BTreeMap::new();
     m.insert("b".into(), b_final);
     if b_final < 0.01 {
-        return ("flat".into(), m);
+        return (Phase::Flat, m);
     }
     // least squares on [X^2, Y^2, XY, X, Y, 1] by normal equations
     let rows: Vec<[f64; 6]> =
@@ -254,7 +357,7 @@ pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (String, 
         let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap_or(col);
         a.swap(col, piv);
         if a[col][col].abs() < 1e-300 {
-            return ("complex".into(), m);
+            return (Phase::Complex, m);
         }
         for r in 0..6 {
             if r != col {
@@ -284,17 +387,17 @@ pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (String, 
     m.insert("k2".into(), k2);
     m.insert("fit_residual".into(), resid.sqrt() / range.max(1e-300));
     let shape = if resid.sqrt() > 0.2 * range {
-        "complex"
+        Phase::Complex
     } else if k2.abs() < 0.5 * k1.abs() {
         if k1 < 0.0 {
-            "convex taco"
+            Phase::ConvexTaco
         } else {
-            "concave taco"
+            Phase::ConcaveTaco
         }
     } else {
-        "bowl"
+        Phase::Bowl
     };
-    (shape.into(), m)
+    (shape, m)
 }
 
 /// Labels a free-space run: conformation of the final shape (see `conformation`), terminal
@@ -302,11 +405,11 @@ pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (String, 
 pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64]) -> Label {
     let mut m = BTreeMap::new();
     if let Some((kind, reason)) = &info.numerical {
-        return label("undetermined", format!("numerical outcome {kind}: {reason}"), m);
+        return label(Phase::Undetermined, format!("numerical outcome {kind}: {reason}"), m);
     }
     let start = match window(s) {
         Ok(w) => w,
-        Err(why) => return label("undetermined", why, m),
+        Err(why) => return label(Phase::Undetermined, why, m),
     };
     let b_final = s.b[s.b.len() - 1];
     let (shape, mut cm) = conformation(rest, along, b_final);
@@ -315,7 +418,7 @@ pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64
     m.insert("v_terminal".into(), mean(v));
     m.insert("v_rel_std".into(), std(v) / mean(v).abs().max(1e-12));
     m.insert("max_drift".into(), s.drift.iter().cloned().fold(0.0, f64::max));
-    label(&shape, format!("CONFORM: {shape}"), m)
+    label(shape, format!("CONFORM: {shape}"), m)
 }
 
 #[cfg(test)]

@@ -11,15 +11,23 @@
 //! # Map
 //!
 //! - [`mesh`]: the rest mesh (nodes, triangles, Voronoi areas, hinges, 3-rings)
-//! - [`forces`]: energies and analytic forces of every term
-//! - [`kernels`]: regularized Stokeslet and Blakelet, direct-summation velocities
-//! - [`integrate`]: right-hand-side interface, Euler and RK4, spectral-radius estimate
-//! - [`scene`]: validated scene specs built into exactly the terms they call for
-//! - [`observe`]: observables of a configuration
-//! - [`sim`]: a run from t = 0 to t_end, with outcomes
+//! - [`forces`]: energies and analytic forces of every term (membrane, bending, gravity,
+//!   self- and wall repulsion)
+//! - [`kernels`]: the reference regularized Stokeslet and Blakelet, and the fast engine
+//!   (`fast` passes, `vmath` branch-free functions, a persistent worker pool)
+//! - [`integrate`]: the right-hand-side interface, Euler and RK4, the spectral-radius
+//!   estimate, adaptive RKC and BS23 with checkpointable state
+//! - [`scene`]: validated scene specs built into exactly the terms they call for;
+//!   `MODEL_VERSION`
+//! - [`observe`]: observables of a configuration (one [`Sample`])
+//! - [`sim`]: a run from t = 0 to t_end, with outcomes, checkpoints and resume
 //! - [`rigid`]: rigid-body resistance and settling with the same kernels
+//! - [`rng`]: the SplitMix64 stream of the initial perturbation
+//! - [`vec3`]: 3-vectors as arrays; [`error`]: scene and right-hand-side errors
 //!
-//! This crate knows nothing of files, databases, async, clocks or global random state.
+//! This crate knows nothing of files, databases, async or global random state, and no
+//! clock enters a result: the only clock read is the kernel pool's `Instant`, which
+//! decides how long an idle worker spins before it parks.
 
 pub mod error;
 pub mod forces;
@@ -40,4 +48,4 @@ pub use kernels::Kernel;
 pub use mesh::Mesh;
 pub use observe::Sample;
 pub use scene::{Scene, SceneSpec, MODEL_VERSION};
-pub use sim::{Outcome, Simulation, Stability};
+pub use sim::{FailureKind, Outcome, Simulation, Stability};

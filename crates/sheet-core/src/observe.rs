@@ -85,45 +85,4 @@ impl Sample {
             min_self_gap: min_self_gap(x, SELF_GAP_RANGE, &scene.mesh.ring3),
         }
     }
-
-    /// CSV column names for this sample's scene.
-    pub fn csv_header(&self) -> Vec<String> {
-        let mut h: Vec<String> = ["t", "com_x", "com_y", "com_z", "v_x", "v_y", "v_z", "v_sed", "drift"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        if self.d.is_some() {
-            h.push("d".into());
-            h.push("min_wall_gap".into());
-        }
-        for s in ["b", "n_x", "n_y", "n_z", "phi_deg"] {
-            h.push(s.into());
-        }
-        for (name, _) in &self.energies {
-            h.push(format!("e_{name}"));
-        }
-        h.push("max_strain".into());
-        h.push("min_self_gap".into());
-        h
-    }
-
-    /// The values in the order of `csv_header`, written with full precision.
-    pub fn csv_row(&self) -> Vec<f64> {
-        let mut r = vec![self.t];
-        r.extend(self.com);
-        r.extend(self.v_com);
-        r.push(self.v_sed);
-        r.push(self.drift);
-        if let (Some(d), Some(g)) = (self.d, self.min_wall_gap) {
-            r.push(d);
-            r.push(g);
-        }
-        r.push(self.b);
-        r.extend(self.normal);
-        r.push(self.phi_deg);
-        r.extend(self.energies.iter().map(|e| e.1));
-        r.push(self.max_strain);
-        r.push(self.min_self_gap);
-        r
-    }
 }

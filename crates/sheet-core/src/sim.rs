@@ -13,8 +13,59 @@ use crate::observe::{centre_of_mass, Sample};
 use crate::scene::{Scene, StepRule, StepSize, MODEL_VERSION};
 use crate::vec3::V3;
 
+/// What kind of numerical trouble ended a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureKind {
+    /// A position, force or velocity became NaN or infinite.
+    NonFinite,
+    /// A node reached or crossed the wall.
+    WallPenetration,
+    /// A triangle collapsed or inverted.
+    DegenerateTriangle,
+    /// A node moved implausibly fast (an unstable step).
+    BlowUp,
+    /// The adaptive step fell below its floor.
+    StepTooSmall,
+}
+
+impl FailureKind {
+    /// Every kind.
+    pub const ALL: [FailureKind; 5] = [
+        FailureKind::NonFinite,
+        FailureKind::WallPenetration,
+        FailureKind::DegenerateTriangle,
+        FailureKind::BlowUp,
+        FailureKind::StepTooSmall,
+    ];
+
+    /// The machine-readable name (as serialised).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureKind::NonFinite => "non_finite",
+            FailureKind::WallPenetration => "wall_penetration",
+            FailureKind::DegenerateTriangle => "degenerate_triangle",
+            FailureKind::BlowUp => "blow_up",
+            FailureKind::StepTooSmall => "step_too_small",
+        }
+    }
+}
+
+impl std::fmt::Display for FailureKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for FailureKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<FailureKind, String> {
+        FailureKind::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| format!("unknown failure kind `{s}`"))
+    }
+}
+
 /// How a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum Outcome {
     /// Reached t_end.
@@ -25,9 +76,8 @@ pub enum Outcome {
         step: u64,
         /// Simulated time reached.
         t: f64,
-        /// Machine-readable kind: `non_finite`, `wall_penetration`, `degenerate_triangle`,
-        /// `blow_up`, `step_too_small`.
-        kind: &'static str,
+        /// What kind of trouble.
+        kind: FailureKind,
         /// Human-readable reason.
         reason: String,
     },
@@ -98,12 +148,12 @@ pub struct Simulation {
     stability: Stability,
 }
 
-fn kind(e: &RhsError) -> &'static str {
+fn kind(e: &RhsError) -> FailureKind {
     match e {
-        RhsError::NonFinite { .. } => "non_finite",
-        RhsError::WallPenetration { .. } => "wall_penetration",
-        RhsError::DegenerateTriangle { .. } => "degenerate_triangle",
-        RhsError::BlowUp { .. } => "blow_up",
+        RhsError::NonFinite { .. } => FailureKind::NonFinite,
+        RhsError::WallPenetration { .. } => FailureKind::WallPenetration,
+        RhsError::DegenerateTriangle { .. } => FailureKind::DegenerateTriangle,
+        RhsError::BlowUp { .. } => FailureKind::BlowUp,
     }
 }
 
@@ -312,7 +362,7 @@ impl Simulation {
                     Err(e @ IntegrationError::StepTooSmall { .. }) => Err(Outcome::Failed {
                         step: self.steps,
                         t,
-                        kind: "step_too_small",
+                        kind: FailureKind::StepTooSmall,
                         reason: e.to_string(),
                     }),
                 }

@@ -390,16 +390,74 @@ t_end = 1.0
         assert_eq!(c.jobs[0].hash.len(), 64);
     }
 
+    /// Every leaf of a scene spec's JSON, by path.
+    fn leaves(v: &Value, path: String, out: &mut Vec<(String, Value)>) {
+        match v {
+            Value::Object(m) => {
+                for (k, x) in m {
+                    leaves(x, if path.is_empty() { k.clone() } else { format!("{path}.{k}") }, out);
+                }
+            }
+            other => out.push((path, other.clone())),
+        }
+    }
+
+    /// A different valid value for a leaf.
+    fn changed(path: &str, v: &Value) -> Value {
+        match v {
+            Value::Bool(b) => Value::Bool(!b),
+            Value::Number(n) if n.is_u64() => Value::from(n.as_u64().unwrap() + 1),
+            Value::Number(n) => Value::from(n.as_f64().unwrap() * 2.0 + 0.125),
+            Value::String(s) => Value::from(match (path, s.as_str()) {
+                ("run.integrator", "rkc") => "bs23",
+                ("run.integrator", _) => "rkc",
+                ("run.kernels", "fast") => "reference",
+                ("run.kernels", _) => "fast",
+                ("run.dt", "paper") => "stable",
+                ("run.dt", _) => "paper",
+                (p, s) => panic!("no alternative for {p} = {s:?}: add one here"),
+            }),
+            other => panic!("{path}: unexpected leaf {other}"),
+        }
+    }
+
     #[test]
     fn identity_changes_with_every_physical_value_and_not_with_checkpoints() {
+        let mut base = SceneSpec::default();
+        base.wall = Some(WallSpec::default());
+        base.run.h_max = Some(0.25);
+        let (_, hash) = identity(&base);
+        let mut all = Vec::new();
+        leaves(&serde_json::to_value(&base).unwrap(), String::new(), &mut all);
+        // every key of the scene vocabulary, the wall's and the optional ones included
+        assert!(all.len() >= 23, "only {} leaves: {all:?}", all.len());
+        for (path, v) in &all {
+            let mut spec = serde_json::to_value(&base).unwrap();
+            let slot = path.split('.').fold(&mut spec, |x, k| &mut x[k]);
+            *slot = changed(path, v);
+            let other: SceneSpec = serde_json::from_value(spec).unwrap_or_else(|e| panic!("{path}: {e}"));
+            assert_ne!(other, base, "{path}: the change did not reach the spec");
+            assert_ne!(identity(&other).1, hash, "the identity ignores {path}");
+        }
+        // run control that is not physics does not move it
         let c = Campaign::parse("t.toml", DEMO).unwrap();
-        let other = Campaign::parse("t.toml", &DEMO.replace("t_end = 1.0", "t_end = 1.5")).unwrap();
-        assert_ne!(c.jobs[0].hash, other.jobs[0].hash);
         let ck =
             Campaign::parse("t.toml", &DEMO.replace("t_end = 1.0", "t_end = 1.0\ncheckpoint_interval_s = 5"))
                 .unwrap();
         assert_eq!(c.jobs[0].hash, ck.jobs[0].hash);
         assert!(c.jobs[0].canonical.contains("\"model_version\""));
+    }
+
+    /// One identity pinned: it may change only together with MODEL_VERSION (bump both in
+    /// the same commit, and say so: every stored job's identity changes with it).
+    #[test]
+    fn a_pinned_identity_changes_only_with_the_model_version() {
+        let c = Campaign::parse("t.toml", DEMO).unwrap();
+        assert_eq!(
+            (MODEL_VERSION, c.jobs[0].hash.as_str()),
+            (3, "818fb8c9dc234487fbfa9cf85b6f6390ed76d2084561a9893e0d2c42e3218139"),
+            "the identity of the first DEMO job changed: if results changed, bump MODEL_VERSION and re-pin"
+        );
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //! evaluation cost 0.06-0.1 ms on this machine, comparable to the whole fast kernel, so the
 //! workers here spin briefly after each job and only then park on a condition variable.
 //! Every worker, the caller among them (index 0), runs the job; the engine's job hands
-//! out its tasks from a counter.
+//! out its tasks from a counter. A task that panics on a worker is counted done and its
+//! panic is re-raised in the caller, so a panic can never leave the caller waiting.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, RwLock};
@@ -15,6 +16,8 @@ const SPIN: Duration = Duration::from_micros(200);
 struct Control {
     generation: AtomicU64,
     done: AtomicUsize,
+    /// Set by a worker whose run of the job panicked (cleared by the next run).
+    panicked: AtomicBool,
     quit: AtomicBool,
     lock: Mutex<()>,
     wake: Condvar,
@@ -41,6 +44,7 @@ impl<J: Job> Pool<J> {
         let ctl = Arc::new(Control {
             generation: AtomicU64::new(0),
             done: AtomicUsize::new(0),
+            panicked: AtomicBool::new(false),
             quit: AtomicBool::new(false),
             lock: Mutex::new(()),
             wake: Condvar::new(),
@@ -69,15 +73,20 @@ impl<J: Job> Pool<J> {
     }
 
     /// Runs the job on every worker and on the caller (index 0), and waits for all.
+    ///
+    /// # Panics
+    ///
+    /// If the job panicked on the caller or on any worker (after every worker is done).
     pub fn run(&self, scratch: &mut J::Scratch) {
         let workers = self.handles.len();
         self.ctl.done.store(0, Ordering::SeqCst);
+        self.ctl.panicked.store(false, Ordering::SeqCst);
         self.ctl.generation.fetch_add(1, Ordering::SeqCst);
         {
             let _g = self.ctl.lock.lock().unwrap_or_else(|e| e.into_inner());
             self.ctl.wake.notify_all();
         }
-        self.job().run(0, scratch);
+        let own = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.job().run(0, scratch)));
         let start = Instant::now();
         while self.ctl.done.load(Ordering::Acquire) < workers {
             if start.elapsed() < SPIN {
@@ -86,6 +95,10 @@ impl<J: Job> Pool<J> {
                 std::thread::yield_now();
             }
         }
+        if let Err(payload) = own {
+            std::panic::resume_unwind(payload);
+        }
+        assert!(!self.ctl.panicked.load(Ordering::Acquire), "a kernel worker thread panicked (see its message above)");
     }
 }
 
@@ -115,7 +128,14 @@ fn worker<J: Job>(w: usize, ctl: &Control, job: &RwLock<J>) {
                     .unwrap_or_else(|e| e.into_inner());
             }
         }
-        job.read().unwrap_or_else(|e| e.into_inner()).run(w, &mut scratch);
+        let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            job.read().unwrap_or_else(|e| e.into_inner()).run(w, &mut scratch)
+        }));
+        if ran.is_err() {
+            // the scratch may be half-updated: start the next job from a fresh one
+            scratch = J::Scratch::default();
+            ctl.panicked.store(true, Ordering::Release);
+        }
         ctl.done.fetch_add(1, Ordering::Release);
     }
 }
@@ -130,5 +150,50 @@ impl<J: Job> Drop for Pool<J> {
         for h in self.handles.drain(..) {
             let _ = h.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Panics on worker `bad` when `armed`; otherwise counts its runs.
+    struct Flaky {
+        bad: usize,
+        armed: AtomicBool,
+        runs: AtomicUsize,
+    }
+
+    impl Job for Flaky {
+        type Scratch = ();
+        fn run(&self, w: usize, _: &mut ()) {
+            if w == self.bad && self.armed.load(Ordering::SeqCst) {
+                panic!("task failed on worker {w}");
+            }
+            self.runs.fetch_add(1, Ordering::SeqCst);
+        }
+    }
+
+    fn pool(bad: usize) -> Pool<Flaky> {
+        Pool::new(Flaky { bad, armed: AtomicBool::new(true), runs: AtomicUsize::new(0) }, 2)
+    }
+
+    #[test]
+    fn a_panicking_worker_task_reaches_the_caller_instead_of_hanging() {
+        let p = pool(2);
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| p.run(&mut ())));
+        assert!(r.is_err(), "the worker's panic must reach the caller");
+        // the pool is still usable once the cause is gone
+        p.job().armed.store(false, Ordering::SeqCst);
+        p.run(&mut ());
+        assert_eq!(p.job().runs.load(Ordering::SeqCst), 2 + 3);
+    }
+
+    #[test]
+    fn a_panic_on_the_caller_waits_for_the_workers_and_propagates() {
+        let p = pool(0);
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| p.run(&mut ())));
+        assert!(r.is_err());
+        assert_eq!(p.job().runs.load(Ordering::SeqCst), 2, "both workers ran before the panic was raised");
     }
 }

@@ -2,9 +2,9 @@
 //! relative on deformed, folded and near-wall sheets; bit-identical whatever the thread
 //! count and whenever its neighbour list was rebuilt.
 
-mod common;
 
-use common::{rand_v3, rng};
+
+use super::common::{rand_v3, rng};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use sheet_core::vec3::{add, norm, sub, V3};

@@ -2,9 +2,9 @@
 //! rigid-motion invariance of the energies; zero net force and torque of internal forces;
 //! the analytic anchors of MODEL-NOTES sections 3 and 4.
 
-mod common;
 
-use common::{rand_v3, rng, uniform};
+
+use super::common::{rand_v3, rng, uniform};
 use sheet_core::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
 use sheet_core::mesh::Mesh;
 use sheet_core::vec3::{add, cross, norm, scale, V3};

@@ -1,0 +1,131 @@
+//! One attempt's simulation, on a blocking thread in a rayon pool of its own: resume or
+//! start, run to t_end, store the samples with a checkpoint every `checkpoint_s` (of the
+//! injected clock) and stop between samples when asked or when the lease is lost.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use queue::{Claim, NewCheckpoint, QueueError, SampleRow, Store};
+use sheet_core::{Outcome, Scene, SceneSpec, Simulation};
+
+use crate::clock::SharedClock;
+use crate::error::RunnerError;
+use crate::heartbeat::Signals;
+use crate::provenance::thread_cpu_seconds;
+use crate::records::{Cost, SampleRecord};
+use crate::resume::ResumePoint;
+
+/// What the attempt is to run, and how.
+pub struct AttemptPlan {
+    /// The job's scene.
+    pub spec: SceneSpec,
+    /// Where it starts.
+    pub resume: ResumePoint,
+    /// Threads of the velocity sums.
+    pub threads: usize,
+    /// Seconds (of the clock) between checkpoints.
+    pub checkpoint_s: f64,
+}
+
+/// What the simulation thread hands back.
+pub struct AttemptRun {
+    /// How the simulation ended (`Stopped` when asked to stop or the lease was lost).
+    pub outcome: Outcome,
+    /// The simulation, as it ended.
+    pub sim: Simulation,
+    /// Samples not yet stored.
+    pub pending: Vec<SampleRow>,
+    /// A store error that stopped the run (other than a lost lease).
+    pub store_error: Option<QueueError>,
+    /// Wall seconds spent writing checkpoints.
+    pub db_s: f64,
+    /// CPU seconds of the simulation thread.
+    pub cpu_s: f64,
+    /// The simulation's counters when the attempt started (for its cost).
+    pub start: Cost,
+}
+
+impl AttemptRun {
+    /// The work this attempt did.
+    pub fn cost(&self) -> Cost {
+        Cost::counters(&self.sim).since(&self.start)
+    }
+}
+
+/// A sample as the store keeps it.
+pub fn sample_row(idx: u64, s: &sheet_core::Sample) -> SampleRow {
+    SampleRow { idx: idx as i64, t: s.t, data: SampleRecord::of(s).to_json() }
+}
+
+/// Stores `pending` and a checkpoint of `sim` (fenced); clears `pending` when written.
+pub(crate) async fn store_checkpoint(
+    store: &Store,
+    claim: &Claim,
+    sim: &Simulation,
+    pending: &mut Vec<SampleRow>,
+    now: f64,
+) -> Result<(), QueueError> {
+    let ck = sim.checkpoint();
+    let data = serde_json::to_vec(&ck).expect("checkpoints serialise");
+    store
+        .checkpoint(claim, pending, &NewCheckpoint { t: ck.t, samples_total: ck.samples as i64, data: &data }, now)
+        .await?;
+    pending.clear();
+    Ok(())
+}
+
+/// Runs the attempt on the calling (blocking) thread; `handle` runs the store's futures.
+pub fn run_attempt(
+    store: &Store,
+    claim: &Claim,
+    plan: AttemptPlan,
+    signals: &Signals,
+    stop: &Arc<AtomicBool>,
+    clock: &SharedClock,
+    handle: &tokio::runtime::Handle,
+) -> Result<AttemptRun, RunnerError> {
+    let thread_err = |why: String| RunnerError::Thread { job: claim.job, why };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(plan.threads).build().map_err(|e| thread_err(e.to_string()))?;
+    pool.install(|| {
+        let cpu0 = thread_cpu_seconds();
+        let scene = Scene::new(plan.spec)?;
+        let mut sim = match &plan.resume.checkpoint {
+            Some(c) => Simulation::resume(scene, c)?,
+            None => Simulation::new(scene)?,
+        };
+        let start = Cost::counters(&sim);
+        let mut pending: Vec<SampleRow> = Vec::new();
+        let mut last_ck = clock.now();
+        let mut store_error: Option<QueueError> = None;
+        let mut db_s = 0.0;
+        let outcome = sim.run(&mut |sim, p| {
+            if let Some(s) = sim.samples().last() {
+                pending.push(sample_row(sim.samples_taken() - 1, s));
+            }
+            signals.set_progress(p.t);
+            if stop.load(Ordering::SeqCst) || signals.is_lost() {
+                return false;
+            }
+            let now = clock.now();
+            if now - last_ck >= plan.checkpoint_s && p.t < p.t_end {
+                let t0 = Instant::now();
+                let written = handle.block_on(store_checkpoint(store, claim, sim, &mut pending, now));
+                db_s += t0.elapsed().as_secs_f64();
+                match written {
+                    Ok(()) => last_ck = now,
+                    Err(QueueError::LeaseLost { .. }) => {
+                        signals.set_lost();
+                        return false;
+                    }
+                    Err(e) => {
+                        store_error = Some(e);
+                        return false;
+                    }
+                }
+            }
+            true
+        });
+        Ok(AttemptRun { outcome, sim, pending, store_error, db_s, cpu_s: thread_cpu_seconds() - cpu0, start })
+    })
+}

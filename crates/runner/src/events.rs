@@ -1,0 +1,97 @@
+//! What a worker tells its caller as it goes. The runner never prints: the binary decides
+//! what each event looks like on a terminal or in a log.
+
+use std::sync::Arc;
+
+use queue::ResultStatus;
+
+/// Something a worker did or met.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// Worker `worker` claimed `job` for its attempt number `attempt_no`.
+    Claimed {
+        /// Worker index in this process.
+        worker: usize,
+        /// Job id.
+        job: i64,
+        /// Attempt number (1-based).
+        attempt_no: i64,
+    },
+    /// A checkpoint was skipped: corrupted, unreadable, or from another model version.
+    CheckpointSkipped {
+        /// Job id.
+        job: i64,
+        /// Why.
+        why: String,
+    },
+    /// The job's result is recorded.
+    Finished {
+        /// Job id.
+        job: i64,
+        /// Completed or numerical.
+        status: ResultStatus,
+        /// Wall seconds of this attempt.
+        wall_s: f64,
+    },
+    /// A graceful stop gave the job back at simulated time `t`.
+    Released {
+        /// Job id.
+        job: i64,
+        /// Simulated time reached (it resumes from there).
+        t: f64,
+    },
+    /// The lease was lost (expired and claimed by another worker, or the job was cancelled).
+    LeaseLost {
+        /// Job id.
+        job: i64,
+    },
+    /// A heartbeat could not be written (the lease may still be live).
+    HeartbeatFailed {
+        /// Job id.
+        job: i64,
+        /// The store's error.
+        error: String,
+    },
+    /// The attempt failed with an error of the worker (recorded; retried while attempts
+    /// remain).
+    Failed {
+        /// Job id.
+        job: i64,
+        /// The error.
+        error: String,
+    },
+    /// Nothing claimable now, but other workers hold runnable jobs: waiting `seconds`.
+    Waiting {
+        /// Worker index.
+        worker: usize,
+        /// Seconds until the next try.
+        seconds: f64,
+    },
+}
+
+/// Receives the workers' events (from several threads).
+pub trait Events: Send + Sync {
+    /// One event.
+    fn on(&self, event: &Event);
+}
+
+/// Events shared by the worker's tasks.
+pub type SharedEvents = Arc<dyn Events>;
+
+/// Ignores every event.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Silent;
+
+impl Events for Silent {
+    fn on(&self, _: &Event) {}
+}
+
+/// Collects events (for tests).
+#[derive(Debug, Default)]
+pub struct Collect(pub std::sync::Mutex<Vec<Event>>);
+
+impl Events for Collect {
+    fn on(&self, event: &Event) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(event.clone());
+    }
+}

@@ -1,0 +1,92 @@
+//! Labelling finished jobs from their stored time series (no simulation is rerun): the
+//! records are decoded, the classifier picks the label, the label and its evidence go
+//! back to the store under `CLASSIFIER_VERSION`.
+
+use classify::{classify_free, classify_wall, Label, Phase, RunInfo, Series, CLASSIFIER_VERSION};
+use queue::{NewLabel, ResultRow, ResultStatus, Store};
+use sheet_core::mesh::Mesh;
+
+use crate::error::RunnerError;
+use crate::records::{spec_of, SampleRecord, StoredResult};
+
+/// The classifier's series of a run's samples; wall-only fields filled for wall runs only.
+pub fn series_of(samples: &[SampleRecord], wall: bool, job: i64) -> Result<Series, RunnerError> {
+    let mut s = Series::default();
+    for r in samples {
+        s.t.push(r.t);
+        s.b.push(r.b);
+        s.v_sed.push(r.v_sed);
+        s.drift.push(r.drift);
+        s.normal.push(r.normal());
+        if wall {
+            let missing = |key: &str| RunnerError::Record {
+                what: format!("a sample of job {job} at t = {}", r.t),
+                cause: format!("a wall run's sample has no `{key}`"),
+            };
+            s.d.push(r.d.ok_or_else(|| missing("d"))?);
+            s.min_wall_gap.push(r.min_wall_gap.ok_or_else(|| missing("min_wall_gap"))?);
+        }
+    }
+    Ok(s)
+}
+
+/// The label of one finished job from its result and samples.
+pub fn label_of(row: &ResultRow, samples: &[SampleRecord]) -> Result<Label, RunnerError> {
+    let spec = spec_of(&row.spec)?;
+    let wall = spec.wall.is_some();
+    let series = series_of(samples, wall, row.job)?;
+    let numerical = (row.result.status == ResultStatus::Numerical).then(|| {
+        (row.result.kind.clone().unwrap_or_default(), row.result.reason.clone().unwrap_or_default())
+    });
+    let info = RunInfo { d_lim: spec.wall.as_ref().map(|w| w.d_lim), numerical };
+    if wall {
+        return Ok(classify_wall(&series, &info));
+    }
+    let stored = StoredResult::from_json(&row.result.summary, row.job)?;
+    let mesh = Mesh::square(spec.sheet.n)?;
+    let x = &stored.final_positions;
+    if x.len() != mesh.nodes() {
+        return Ok(Label {
+            label: Phase::Undetermined,
+            reason: format!("the result's final shape has {} nodes, the mesh {}", x.len(), mesh.nodes()),
+            metrics: Default::default(),
+            version: CLASSIFIER_VERSION,
+        });
+    }
+    let com = sheet_core::observe::centre_of_mass(&mesh.areas, x);
+    // free space: gravity along +x
+    let along: Vec<f64> = x.iter().map(|p| p[0] - com[0]).collect();
+    Ok(classify_free(&series, &info, &mesh.rest, &along))
+}
+
+/// The metrics JSON the store keeps with a label: the classifier's numbers and its reason.
+pub fn metrics_json(l: &Label) -> String {
+    let mut m = serde_json::to_value(&l.metrics).unwrap_or_default();
+    m["reason"] = l.reason.clone().into();
+    m.to_string()
+}
+
+/// Labels every finished job (of a campaign) that has no label of this classifier version
+/// (every one with `force`); returns how many.
+pub async fn label_jobs(store: &Store, campaign: Option<&str>, force: bool, now: f64) -> Result<usize, RunnerError> {
+    let unlabelled = (!force).then_some(CLASSIFIER_VERSION as i64);
+    let rows = store.results(campaign, unlabelled).await?;
+    let mut labels = Vec::with_capacity(rows.len());
+    for row in &rows {
+        let samples = store
+            .samples(row.job)
+            .await?
+            .iter()
+            .map(|s| SampleRecord::from_json(&s.data, row.job, s.idx))
+            .collect::<Result<Vec<_>, _>>()?;
+        let l = label_of(row, &samples)?;
+        labels.push(NewLabel {
+            job: row.job,
+            version: l.version as i64,
+            label: l.label.as_str().to_string(),
+            metrics: metrics_json(&l),
+        });
+    }
+    store.put_labels(&labels, now).await?;
+    Ok(labels.len())
+}

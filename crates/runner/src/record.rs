@@ -1,0 +1,91 @@
+//! The end of an attempt, recorded: the one result (completed or a numerical outcome),
+//! or the job given back after a graceful stop, or nothing when the lease was lost.
+
+use queue::{AttemptEnd, Claim, JobResult, QueueError, ResultStatus, Store};
+use sheet_core::Outcome;
+
+use crate::attempt::{store_checkpoint, AttemptRun};
+use crate::error::RunnerError;
+use crate::records::{ResultRecord, StoredResult};
+
+/// How a claimed job's attempt ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobEnd {
+    /// Its result is recorded.
+    Done(ResultStatus),
+    /// Given back after a graceful stop at simulated time `t` (no attempt used).
+    Released {
+        /// Simulated time reached.
+        t: f64,
+    },
+    /// The lease was lost; another worker owns the job (or it was cancelled).
+    LeaseLost,
+    /// The attempt failed with an error of the worker (recorded in the store).
+    Failed {
+        /// The error.
+        error: String,
+    },
+}
+
+/// The result the store keeps for a run that ended (completed or numerical).
+pub fn job_result(run: &AttemptRun) -> JobResult {
+    let record = ResultRecord::of(&run.sim, &run.outcome);
+    let summary = StoredResult { result: record, final_positions: run.sim.positions().to_vec() }.to_json();
+    match &run.outcome {
+        Outcome::Failed { kind, reason, t, .. } => JobResult {
+            status: ResultStatus::Numerical,
+            kind: Some(kind.to_string()),
+            reason: Some(reason.clone()),
+            t_reached: *t,
+            summary,
+        },
+        _ => JobResult { status: ResultStatus::Completed, kind: None, reason: None, t_reached: run.sim.time(), summary },
+    }
+}
+
+/// Records the end of `claim`'s attempt. `lost` says the lease was lost while it ran.
+pub async fn record(
+    store: &Store,
+    claim: &Claim,
+    mut run: AttemptRun,
+    end: &AttemptEnd,
+    lost: bool,
+    now: f64,
+) -> Result<JobEnd, RunnerError> {
+    if lost {
+        return Ok(JobEnd::LeaseLost);
+    }
+    if let Some(cause) = run.store_error.take() {
+        // best effort: if the store is writable enough, give the job back now; otherwise
+        // its lease expires and another worker resumes it
+        let _ = store.release(claim, end, now).await;
+        return Err(RunnerError::Unwritable { job: claim.job, cause });
+    }
+    match &run.outcome {
+        Outcome::Completed | Outcome::Failed { .. } => {
+            let result = job_result(&run);
+            match store.complete(claim, &run.pending, &result, end, now).await {
+                Ok(()) => Ok(JobEnd::Done(result.status)),
+                Err(QueueError::LeaseLost { .. }) => Ok(JobEnd::LeaseLost),
+                Err(cause) => {
+                    let _ = store.release(claim, end, now).await;
+                    Err(RunnerError::Unwritable { job: claim.job, cause })
+                }
+            }
+        }
+        Outcome::Stopped => {
+            // graceful stop: keep everything computed, give the job back
+            let t = run.sim.time();
+            match store_checkpoint(store, claim, &run.sim, &mut run.pending, now).await {
+                Ok(()) => {}
+                Err(QueueError::LeaseLost { .. }) => return Ok(JobEnd::LeaseLost),
+                Err(cause) => return Err(RunnerError::Unwritable { job: claim.job, cause }),
+            }
+            match store.release(claim, end, now).await {
+                Ok(()) => Ok(JobEnd::Released { t }),
+                Err(QueueError::LeaseLost { .. }) => Ok(JobEnd::LeaseLost),
+                Err(cause) => Err(RunnerError::Unwritable { job: claim.job, cause }),
+            }
+        }
+    }
+}

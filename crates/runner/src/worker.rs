@@ -1,0 +1,226 @@
+//! The worker loop: claim a job, find its resume point, run it with a heartbeat and
+//! periodic checkpoints, record how it ended; until nothing claimable is left or a stop is
+//! asked for. Killing the process at any moment loses at most the work since the last
+//! checkpoint.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use queue::{AttemptEnd, Claim, Claimant, JobState, Store};
+use sheet_core::{Scene, SceneSpec};
+
+use crate::attempt::{run_attempt, AttemptPlan};
+use crate::clock::SharedClock;
+use crate::error::RunnerError;
+use crate::events::{Event, SharedEvents};
+use crate::heartbeat::{Heartbeat, Signals};
+use crate::provenance::{host, process_cpu_seconds, Provenance};
+use crate::record::{record, JobEnd};
+use crate::records::spec_of;
+use crate::resume::ResumePoint;
+
+/// How this process's workers run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorkerConfig {
+    /// Jobs run at once.
+    pub workers: usize,
+    /// Threads of each job's velocity sums.
+    pub threads_per_job: usize,
+    /// Only this campaign's jobs.
+    pub campaign: Option<String>,
+    /// Lease length, seconds (heartbeat every third of it).
+    pub lease_s: f64,
+    /// Overrides the campaigns' checkpoint interval, seconds.
+    pub checkpoint_s: Option<f64>,
+}
+
+/// What the workers of one call of [`work`] did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WorkReport {
+    /// Results recorded.
+    pub done: usize,
+    /// Jobs given back after a graceful stop.
+    pub released: usize,
+    /// Attempts whose lease was lost.
+    pub lost: usize,
+    /// Attempts that failed (the job is queued again while attempts remain).
+    pub failed: usize,
+}
+
+impl WorkReport {
+    fn add(&mut self, end: &JobEnd) {
+        match end {
+            JobEnd::Done(_) => self.done += 1,
+            JobEnd::Released { .. } => self.released += 1,
+            JobEnd::LeaseLost => self.lost += 1,
+            JobEnd::Failed { .. } => self.failed += 1,
+        }
+    }
+
+    fn merge(&mut self, o: &WorkReport) {
+        self.done += o.done;
+        self.released += o.released;
+        self.lost += o.lost;
+        self.failed += o.failed;
+    }
+}
+
+/// What every worker of a process shares.
+#[derive(Clone)]
+pub struct Context {
+    /// The store.
+    pub store: Store,
+    /// The configuration.
+    pub config: WorkerConfig,
+    /// The clock of every time written and every checkpoint interval.
+    pub clock: SharedClock,
+    /// Where events go.
+    pub events: SharedEvents,
+    /// Set to stop: workers stop claiming, checkpoint, release and return.
+    pub stop: Arc<AtomicBool>,
+    /// The calling program's version, for provenance.
+    pub code_version: &'static str,
+}
+
+/// Runs `config.workers` workers until no claimable work is left (or `stop` is set).
+pub async fn work(ctx: Context) -> Result<WorkReport, RunnerError> {
+    let mut handles = Vec::new();
+    for w in 0..ctx.config.workers {
+        let ctx = ctx.clone();
+        handles.push(tokio::spawn(async move { worker_loop(w, &ctx).await }));
+    }
+    let mut report = WorkReport::default();
+    let mut first_err = None;
+    for h in handles {
+        match h.await {
+            Ok(Ok(r)) => report.merge(&r),
+            Ok(Err(e)) => {
+                first_err.get_or_insert(e);
+            }
+            Err(e) => {
+                first_err.get_or_insert(RunnerError::Thread { job: 0, why: format!("a worker task panicked: {e}") });
+            }
+        }
+    }
+    match first_err {
+        Some(e) => Err(e),
+        None => Ok(report),
+    }
+}
+
+async fn runnable(store: &Store, campaign: Option<&str>) -> Result<bool, RunnerError> {
+    let st = store.status(campaign).await?;
+    Ok(st.count(JobState::Queued) + st.count(JobState::Running) > 0)
+}
+
+async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError> {
+    let (host, pid) = (host(), std::process::id());
+    let name = format!("{host}:{pid}:{w}");
+    let who = Claimant { worker: &name, host: &host, pid };
+    let cfg = &ctx.config;
+    let mut report = WorkReport::default();
+    while !ctx.stop.load(Ordering::SeqCst) {
+        match ctx.store.claim(&who, cfg.campaign.as_deref(), ctx.clock.now(), cfg.lease_s).await? {
+            Some(claim) => {
+                ctx.events.on(&Event::Claimed { worker: w, job: claim.job, attempt_no: claim.attempt_no });
+                let end = run_job(ctx, claim).await?;
+                report.add(&end);
+            }
+            None => {
+                if !runnable(&ctx.store, cfg.campaign.as_deref()).await? {
+                    break;
+                }
+                // work held by others: wait for it to finish or for a lease to expire
+                let seconds = (cfg.lease_s / 4.0).clamp(0.05, 2.0);
+                ctx.events.on(&Event::Waiting { worker: w, seconds });
+                tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+            }
+        }
+    }
+    Ok(report)
+}
+
+fn checked_spec(claim: &Claim) -> Result<SceneSpec, String> {
+    let spec = spec_of(&claim.spec).map_err(|e| e.to_string())?;
+    Scene::check(&spec).map_err(|e| e.to_string())?;
+    Ok(spec)
+}
+
+/// Runs one claimed job to its end: resume point, heartbeat, simulation, record.
+pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError> {
+    let (store, cfg, clock) = (&ctx.store, &ctx.config, &ctx.clock);
+    let started = Instant::now();
+    let cpu0 = process_cpu_seconds();
+    let spec = match checked_spec(&claim) {
+        Ok(s) => s,
+        Err(e) => {
+            let error = format!("bad job spec: {e}");
+            store.fail(&claim, &error, &AttemptEnd { provenance: "{}".into(), ..AttemptEnd::default() }, clock.now()).await?;
+            ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() });
+            return Ok(JobEnd::Failed { error });
+        }
+    };
+    let resume = ResumePoint::load(store, &claim, clock.as_ref(), ctx.events.as_ref()).await?;
+    let resumed_from = resume.t();
+    let setup_db_s = resume.db_s;
+    let signals = Signals::at(resumed_from.unwrap_or(0.0));
+    let heartbeat = Heartbeat::start(
+        store.clone(),
+        claim.clone(),
+        cfg.lease_s,
+        signals.clone(),
+        clock.clone(),
+        ctx.events.clone(),
+    );
+    let threads = cfg.threads_per_job;
+    let plan = AttemptPlan {
+        spec,
+        resume,
+        threads,
+        checkpoint_s: cfg.checkpoint_s.unwrap_or(claim.checkpoint_interval_s),
+    };
+    let handle = tokio::runtime::Handle::current();
+    let (store2, claim2, signals2, stop2, clock2) =
+        (store.clone(), claim.clone(), signals.clone(), ctx.stop.clone(), clock.clone());
+    let joined = tokio::task::spawn_blocking(move || {
+        run_attempt(&store2, &claim2, plan, &signals2, &stop2, &clock2, &handle)
+    })
+    .await
+    .map_err(|e| RunnerError::Thread { job: claim.job, why: e.to_string() })?;
+    drop(heartbeat);
+    let run = joined?;
+    let cost = run.cost();
+    let spec_run = &run.sim.scene().spec.run;
+    let provenance = Provenance {
+        code_version: ctx.code_version,
+        model_version: sheet_core::MODEL_VERSION,
+        host: host(),
+        threads,
+        integrator: spec_run.integrator.name(),
+        tol: spec_run.tol,
+        dt: run.sim.stability().dt,
+        kernels: format!("{:?}", spec_run.kernels).to_lowercase(),
+        resumed_from_t: resumed_from,
+        db_s: run.db_s + setup_db_s,
+    };
+    let end = AttemptEnd {
+        provenance: serde_json::to_string(&provenance).expect("provenance serialises"),
+        wall_s: started.elapsed().as_secs_f64(),
+        // one thread per job (the default): that thread's CPU time; more: the process's,
+        // which then includes the other jobs of this process
+        cpu_s: if threads == 1 { run.cpu_s } else { process_cpu_seconds() - cpu0 },
+        steps: cost.steps as i64,
+        rejected: cost.rejected as i64,
+        evals: cost.evals as i64,
+    };
+    let wall_s = end.wall_s;
+    let job_end = record(store, &claim, run, &end, signals.is_lost(), clock.now()).await?;
+    match &job_end {
+        JobEnd::Done(status) => ctx.events.on(&Event::Finished { job: claim.job, status: *status, wall_s }),
+        JobEnd::Released { t } => ctx.events.on(&Event::Released { job: claim.job, t: *t }),
+        JobEnd::LeaseLost => ctx.events.on(&Event::LeaseLost { job: claim.job }),
+        JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
+    }
+    Ok(job_end)
+}

@@ -1,0 +1,28 @@
+//! The database side shared by the commands: the async runtime and opening the store.
+//! Leaf module: it imports no other command module.
+
+use std::path::Path;
+
+use anyhow::Result;
+use queue::Store;
+
+/// The async runtime of the database commands (two threads: the work is I/O).
+pub fn runtime() -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
+}
+
+/// Opens (creating if needed) the database of `run` and `work`.
+pub async fn open(db: &Path) -> Result<Store> {
+    Ok(Store::open(db).await?)
+}
+
+/// Opens a database that must exist (commands that only read or manage jobs).
+pub async fn open_existing(db: &Path) -> Result<Store> {
+    Ok(Store::open_existing(db).await?)
+}
+
+/// Seconds since the Unix epoch (the store's times).
+pub fn now() -> f64 {
+    use runner::Clock;
+    runner::SystemClock.now()
+}

@@ -1,0 +1,243 @@
+//! `settle classify` and `settle table phase-diagram`: labels from the stored time series
+//! (never rerunning a simulation), and the phase-diagram tables regenerated from the
+//! database. Cells, d0 groups and columns come from the data.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use classify::{Phase, CLASSIFIER_VERSION};
+use queue::{LabelRow, Store};
+
+use crate::db::{now, open_existing, runtime};
+
+/// `settle classify`.
+#[derive(clap::Args)]
+pub struct ClassifyArgs {
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+    /// Only this campaign's jobs.
+    #[arg(long)]
+    pub campaign: Option<String>,
+    /// Relabel jobs that already have a label of this classifier version.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// `settle table phase-diagram`.
+#[derive(clap::Args)]
+pub struct TableArgs {
+    /// Which table (only `phase-diagram`).
+    #[arg(value_parser = ["phase-diagram"])]
+    pub which: String,
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+    /// Only this campaign's jobs.
+    #[arg(long)]
+    pub campaign: Option<String>,
+    /// Markdown (default) or CSV.
+    #[arg(long, default_value = "md", value_parser = ["md", "csv"])]
+    pub format: String,
+}
+
+pub fn classify(args: ClassifyArgs) -> Result<ExitCode> {
+    runtime()?.block_on(async {
+        let store = open_existing(&args.db).await?;
+        let n = runner::label::label_jobs(&store, args.campaign.as_deref(), args.force, now()).await?;
+        println!("{n} jobs labelled (classifier version {CLASSIFIER_VERSION})");
+        store.close().await;
+        Ok(ExitCode::SUCCESS)
+    })
+}
+
+/// A stored label, decoded.
+#[derive(Debug, Clone)]
+pub struct Labelled {
+    /// Job id.
+    pub job: i64,
+    /// Swept parameters.
+    pub params: queue::Params,
+    /// The phase.
+    pub phase: Phase,
+    /// The metrics that decided it (and `reason`).
+    pub metrics: serde_json::Value,
+}
+
+impl Labelled {
+    /// A swept parameter.
+    pub fn param(&self, name: &str) -> Option<f64> {
+        self.params.get(name).copied()
+    }
+
+    /// A metric.
+    pub fn metric(&self, name: &str) -> Option<f64> {
+        self.metrics.get(name).and_then(serde_json::Value::as_f64)
+    }
+
+    /// Whether this is a wall run (it has a wall tilt).
+    pub fn is_wall(&self) -> bool {
+        self.param("alpha_deg").is_some()
+    }
+}
+
+/// The labels of this classifier version (of a campaign), decoded, ordered by their swept
+/// parameters.
+pub async fn labels(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelled>> {
+    let rows: Vec<LabelRow> = store.labels(campaign, CLASSIFIER_VERSION as i64).await?;
+    let mut out = rows
+        .into_iter()
+        .map(|r| {
+            let phase = r.label.parse::<Phase>().map_err(|e| anyhow::anyhow!("job {}: {e}", r.job))?;
+            let metrics = serde_json::from_str(&r.metrics)
+                .map_err(|e| anyhow::anyhow!("job {}: the label's metrics cannot be read: {e}", r.job))?;
+            Ok(Labelled { job: r.job, params: r.params, phase, metrics })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let key = |l: &Labelled| {
+        ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| l.param(k).unwrap_or(f64::NEG_INFINITY))
+    };
+    out.sort_by(|a, b| {
+        key(a).iter().zip(key(b).iter()).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(a.job.cmp(&b.job))
+    });
+    Ok(out)
+}
+
+/// A number as a table shows it: integers without a decimal point.
+pub fn fmt(v: f64) -> String {
+    if v == v.round() && v.abs() < 1e6 {
+        format!("{v:.0}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// A parameter value as a map key (exact to a millionth).
+fn key(v: f64) -> i64 {
+    (v * 1e6).round() as i64
+}
+
+/// The phase-diagram tables as text: wall runs as E_G x alpha (the d0 values of a cell
+/// side by side when their labels differ), free-space runs as a table against E_G.
+pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
+    let mut out = String::new();
+    // (E_G, alpha) -> (d0, label, d_s) of each run in the cell
+    type Cell = Vec<(Option<f64>, Phase, Option<f64>)>;
+    let mut cells: BTreeMap<(i64, i64), Cell> = BTreeMap::new();
+    let mut alphas = BTreeSet::new();
+    let mut d0s = BTreeSet::new();
+    let mut free = Vec::new();
+    for l in labels {
+        let Some(eg) = l.param("e_g") else { continue };
+        match l.param("alpha_deg") {
+            Some(alpha) => {
+                alphas.insert(key(alpha));
+                if let Some(d0) = l.param("d0") {
+                    d0s.insert(key(d0));
+                }
+                cells.entry((key(eg), key(alpha))).or_default().push((l.param("d0"), l.phase, l.metric("d_s")));
+            }
+            None => free.push((eg, l)),
+        }
+    }
+    let sep = if csv { "," } else { " | " };
+    let line = |cols: Vec<String>| if csv { cols.join(sep) } else { format!("| {} |", cols.join(sep)) };
+    if !cells.is_empty() {
+        let alphas: Vec<i64> = alphas.into_iter().collect();
+        let mut egs: Vec<i64> = cells.keys().map(|k| k.0).collect();
+        egs.dedup();
+        if !csv {
+            let d0_text = d0s.iter().map(|d| fmt(*d as f64 / 1e6)).collect::<Vec<_>>();
+            let split = if d0_text.len() > 1 {
+                format!("; \"a / b\": the labels at d0 = {} when they differ", d0_text.join(", "))
+            } else {
+                String::new()
+            };
+            out.push_str(&format!(
+                "Phase diagram (labels by E_G and wall tilt alpha{split}; d_s of sliding runs):\n\n"
+            ));
+        }
+        let mut header = vec!["E_G".to_string()];
+        header.extend(alphas.iter().map(|a| format!("alpha = {}", fmt(*a as f64 / 1e6))));
+        out.push_str(&line(header));
+        out.push('\n');
+        if !csv {
+            out.push_str(&line(vec!["---".into(); alphas.len() + 1]));
+            out.push('\n');
+        }
+        for eg in egs {
+            let mut row = vec![fmt(eg as f64 / 1e6)];
+            for a in &alphas {
+                let text = match cells.get_mut(&(eg, *a)) {
+                    None => "-".to_string(),
+                    Some(v) => {
+                        v.sort_by(|x, y| x.0.unwrap_or(f64::NAN).total_cmp(&y.0.unwrap_or(f64::NAN)));
+                        let parts: Vec<String> = v
+                            .iter()
+                            .map(|(_, l, ds)| match ds {
+                                Some(d) => format!("{l} (d_s = {d:.2})"),
+                                None => l.to_string(),
+                            })
+                            .collect();
+                        let mut uniq = parts.clone();
+                        uniq.dedup();
+                        if uniq.len() == 1 {
+                            uniq[0].clone()
+                        } else {
+                            parts.join(" / ")
+                        }
+                    }
+                };
+                row.push(text);
+            }
+            out.push_str(&line(row));
+            out.push('\n');
+        }
+    }
+    if !free.is_empty() {
+        if !csv {
+            out.push_str("\nFree space (conformation, terminal settling velocity, final B, largest lateral drift):\n\n");
+        }
+        out.push_str(&line(vec![
+            "E_G".into(),
+            "phi".into(),
+            "conformation".into(),
+            "v_sed".into(),
+            "B".into(),
+            "max drift".into(),
+        ]));
+        out.push('\n');
+        if !csv {
+            out.push_str(&line(vec!["---".into(); 6]));
+            out.push('\n');
+        }
+        for (eg, l) in free {
+            let g = |k: &str| l.metric(k).map_or("-".to_string(), |v| format!("{v:.4}"));
+            out.push_str(&line(vec![
+                fmt(eg),
+                l.param("phi_deg").map_or("-".into(), fmt),
+                l.phase.to_string(),
+                g("v_terminal"),
+                g("b"),
+                g("max_drift"),
+            ]));
+            out.push('\n');
+        }
+    }
+    if out.is_empty() {
+        out.push_str("no labelled runs (run `settle classify` after the campaign finishes)\n");
+    }
+    out
+}
+
+pub fn table(args: TableArgs) -> Result<ExitCode> {
+    runtime()?.block_on(async {
+        let store = open_existing(&args.db).await?;
+        let labels = labels(&store, args.campaign.as_deref()).await?;
+        print!("{}", phase_tables(&labels, args.format == "csv"));
+        store.close().await;
+        Ok(ExitCode::SUCCESS)
+    })
+}
