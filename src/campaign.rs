@@ -142,7 +142,10 @@ async fn report_failures(store: &Store, campaign: Option<&str>) -> Result<ExitCo
     if failed.is_empty() {
         return Ok(ExitCode::SUCCESS);
     }
-    eprintln!("{} jobs failed (`settle explain ID` shows why, `settle retry ID` queues one again):", failed.len());
+    eprintln!(
+        "{} jobs failed (`settle explain ID` shows why, `settle retry ID` queues one again):",
+        failed.len()
+    );
     for f in &failed {
         let params = f.params.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ");
         eprintln!("  job {} ({params}) after {} attempts: {}", f.job, f.attempts, f.error);
@@ -332,9 +335,16 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
     if rows.is_empty() {
         return Ok(());
     }
-    let key = |p: &queue::Params| ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| p.get(k).copied().unwrap_or(f64::NAN));
+    let key = |p: &queue::Params| {
+        ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| p.get(k).copied().unwrap_or(f64::NAN))
+    };
     rows.sort_by(|a, b| {
-        key(&a.0.params).iter().zip(key(&b.0.params).iter()).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(a.0.job.cmp(&b.0.job))
+        key(&a.0.params)
+            .iter()
+            .zip(key(&b.0.params).iter())
+            .map(|(x, y)| x.total_cmp(y))
+            .find(|o| o.is_ne())
+            .unwrap_or(a.0.job.cmp(&b.0.job))
     });
     let num = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |x| format!("{x:.digits$}"));
     println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");

@@ -135,11 +135,7 @@ type PhaseChart<'a, 'b> = ChartContext<
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::combinators::LogCoord<f64>>,
 >;
 
-fn marker<'a>(
-    chart: &mut PhaseChart<'a, 'a>,
-    phase: Phase,
-    pts: Vec<(f64, f64)>,
-) -> Result<()> {
+fn marker<'a>(chart: &mut PhaseChart<'a, 'a>, phase: Phase, pts: Vec<(f64, f64)>) -> Result<()> {
     let c = color(phase);
     macro_rules! series {
         ($make:expr) => {
@@ -168,11 +164,13 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
         return Ok(None);
     };
     let alphas: Vec<f64> = {
-        let set: BTreeSet<i64> = wall.iter().filter_map(|l| l.param("alpha_deg")).map(|a| (a * 1e6).round() as i64).collect();
+        let set: BTreeSet<i64> =
+            wall.iter().filter_map(|l| l.param("alpha_deg")).map(|a| (a * 1e6).round() as i64).collect();
         set.into_iter().map(|a| a as f64 / 1e6).collect()
     };
     let d0s: Vec<f64> = {
-        let set: BTreeSet<i64> = wall.iter().filter_map(|l| l.param("d0")).map(|d| (d * 1e6).round() as i64).collect();
+        let set: BTreeSet<i64> =
+            wall.iter().filter_map(|l| l.param("d0")).map(|d| (d * 1e6).round() as i64).collect();
         set.into_iter().map(|d| d as f64 / 1e6).collect()
     };
     // the tilts' smallest spacing sets the room for the d0 offsets
@@ -214,7 +212,12 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
                 marker(&mut chart, phase, pts)?;
             }
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
         root.present().map_err(e)?;
     }
     Ok(Some(path))
@@ -233,7 +236,10 @@ fn d_of_t(curves: &[(Phase, Vec<(f64, f64)>)], out: &Path) -> Result<Option<Path
         let root = SVGBackend::new(&path, (900, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let mut chart = ChartBuilder::on(&root)
-            .caption(format!("wall-normal distance d(t) of {} runs, coloured by label", curves.len()), ("sans-serif", 22))
+            .caption(
+                format!("wall-normal distance d(t) of {} runs, coloured by label", curves.len()),
+                ("sans-serif", 22),
+            )
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -243,15 +249,21 @@ fn d_of_t(curves: &[(Phase, Vec<(f64, f64)>)], out: &Path) -> Result<Option<Path
         let mut named = BTreeSet::new();
         for (phase, xy) in curves {
             let c = color(*phase);
-            let series = chart.draw_series(LineSeries::new(xy.iter().copied(), c.stroke_width(2))).map_err(e)?;
+            let series =
+                chart.draw_series(LineSeries::new(xy.iter().copied(), c.stroke_width(2))).map_err(e)?;
             if named.insert(*phase) {
                 let n = curves.iter().filter(|x| x.0 == *phase).count();
-                series
-                    .label(format!("{phase} ({n})"))
-                    .legend(move |(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], c.stroke_width(2)));
+                series.label(format!("{phase} ({n})")).legend(move |(x, y)| {
+                    PathElement::new(vec![(x - 10, y), (x + 10, y)], c.stroke_width(2))
+                });
             }
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
         root.present().map_err(e)?;
     }
     Ok(Some(path))
@@ -259,8 +271,10 @@ fn d_of_t(curves: &[(Phase, Vec<(f64, f64)>)], out: &Path) -> Result<Option<Path
 
 /// Terminal settling velocity and final B against E_G of the free-space runs.
 fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
-    let pts: Vec<(f64, f64, f64, Phase)> =
-        free.iter().filter_map(|l| Some((l.param("e_g")?, l.metric("v_terminal")?, l.metric("b")?, l.phase))).collect();
+    let pts: Vec<(f64, f64, f64, Phase)> = free
+        .iter()
+        .filter_map(|l| Some((l.param("e_g")?, l.metric("v_terminal")?, l.metric("b")?, l.phase)))
+        .collect();
     let Some((lo, hi)) = span(pts.iter().map(|p| p.0), true) else {
         return Ok(None);
     };
@@ -273,13 +287,21 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
             let y = |p: &(f64, f64, f64, Phase)| if k == 0 { p.1 } else { p.2 };
             let Some((ylo, yhi)) = span(pts.iter().map(y), false) else { continue };
             let mut chart = ChartBuilder::on(panel)
-                .caption(if k == 0 { "terminal settling velocity" } else { "final wrinkling B" }, ("sans-serif", 20))
+                .caption(
+                    if k == 0 { "terminal settling velocity" } else { "final wrinkling B" },
+                    ("sans-serif", 20),
+                )
                 .margin(15)
                 .x_label_area_size(40)
                 .y_label_area_size(70)
                 .build_cartesian_2d((lo..hi).log_scale(), ylo..yhi)
                 .map_err(e)?;
-            chart.configure_mesh().x_desc("E_G").y_desc(if k == 0 { "v_sed" } else { "B" }).draw().map_err(e)?;
+            chart
+                .configure_mesh()
+                .x_desc("E_G")
+                .y_desc(if k == 0 { "v_sed" } else { "B" })
+                .draw()
+                .map_err(e)?;
             for phase in Phase::ALL {
                 let mine: Vec<_> = pts.iter().filter(|p| p.3 == phase).collect();
                 if mine.is_empty() {
@@ -292,7 +314,12 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
                     .label(phase.as_str())
                     .legend(move |(x, y)| Circle::new((x, y), 5, c.filled()));
             }
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(e)?;
         }
         root.present().map_err(e)?;
     }

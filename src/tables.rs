@@ -96,11 +96,15 @@ pub async fn labels(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelle
             Ok(Labelled { job: r.job, params: r.params, phase, metrics })
         })
         .collect::<Result<Vec<_>>>()?;
-    let key = |l: &Labelled| {
-        ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| l.param(k).unwrap_or(f64::NEG_INFINITY))
-    };
+    let key =
+        |l: &Labelled| ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| l.param(k).unwrap_or(f64::NEG_INFINITY));
     out.sort_by(|a, b| {
-        key(a).iter().zip(key(b).iter()).map(|(x, y)| x.total_cmp(y)).find(|o| o.is_ne()).unwrap_or(a.job.cmp(&b.job))
+        key(a)
+            .iter()
+            .zip(key(b).iter())
+            .map(|(x, y)| x.total_cmp(y))
+            .find(|o| o.is_ne())
+            .unwrap_or(a.job.cmp(&b.job))
     });
     Ok(out)
 }
@@ -137,7 +141,11 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
                 if let Some(d0) = l.param("d0") {
                     d0s.insert(key(d0));
                 }
-                cells.entry((key(eg), key(alpha))).or_default().push((l.param("d0"), l.phase, l.metric("d_s")));
+                cells.entry((key(eg), key(alpha))).or_default().push((
+                    l.param("d0"),
+                    l.phase,
+                    l.metric("d_s"),
+                ));
             }
             None => free.push((eg, l)),
         }

@@ -88,7 +88,12 @@ impl Phase {
     pub fn is_wall(self) -> bool {
         matches!(
             self,
-            Phase::Depositing | Phase::Sliding | Phase::Rolling | Phase::Trapped | Phase::Escaping | Phase::Undetermined
+            Phase::Depositing
+                | Phase::Sliding
+                | Phase::Rolling
+                | Phase::Trapped
+                | Phase::Escaping
+                | Phase::Undetermined
         )
     }
 }

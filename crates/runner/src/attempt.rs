@@ -3,14 +3,14 @@
 //! injected clock) and stop between samples when asked or when the lease is lost.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
 use queue::{Claim, NewCheckpoint, QueueError, SampleRow, Store};
 use sheet_core::{Outcome, Scene, SceneSpec, Simulation};
 
-use crate::clock::SharedClock;
+use crate::clock::Clock;
 use crate::error::RunnerError;
+use crate::events::{Event, Events};
 use crate::heartbeat::Signals;
 use crate::provenance::thread_cpu_seconds;
 use crate::records::{Cost, SampleRecord};
@@ -69,24 +69,43 @@ pub(crate) async fn store_checkpoint(
     let ck = sim.checkpoint();
     let data = serde_json::to_vec(&ck).expect("checkpoints serialise");
     store
-        .checkpoint(claim, pending, &NewCheckpoint { t: ck.t, samples_total: ck.samples as i64, data: &data }, now)
+        .checkpoint(
+            claim,
+            pending,
+            &NewCheckpoint { t: ck.t, samples_total: ck.samples as i64, data: &data },
+            now,
+        )
         .await?;
     pending.clear();
     Ok(())
 }
 
-/// Runs the attempt on the calling (blocking) thread; `handle` runs the store's futures.
-pub fn run_attempt(
-    store: &Store,
-    claim: &Claim,
-    plan: AttemptPlan,
-    signals: &Signals,
-    stop: &Arc<AtomicBool>,
-    clock: &SharedClock,
-    handle: &tokio::runtime::Handle,
-) -> Result<AttemptRun, RunnerError> {
+/// What the simulation thread works with.
+pub struct AttemptEnv<'a> {
+    /// The store.
+    pub store: &'a Store,
+    /// The claim.
+    pub claim: &'a Claim,
+    /// The lease's flags.
+    pub signals: &'a Signals,
+    /// Set to stop between samples.
+    pub stop: &'a AtomicBool,
+    /// The clock of the checkpoint interval.
+    pub clock: &'a dyn Clock,
+    /// Where events go.
+    pub events: &'a dyn Events,
+    /// Runs the store's futures from this blocking thread.
+    pub handle: &'a tokio::runtime::Handle,
+}
+
+/// Runs the attempt on the calling (blocking) thread.
+pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun, RunnerError> {
+    let AttemptEnv { store, claim, signals, stop, clock, events, handle } = *env;
     let thread_err = |why: String| RunnerError::Thread { job: claim.job, why };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(plan.threads).build().map_err(|e| thread_err(e.to_string()))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(plan.threads)
+        .build()
+        .map_err(|e| thread_err(e.to_string()))?;
     pool.install(|| {
         let cpu0 = thread_cpu_seconds();
         let scene = Scene::new(plan.spec)?;
@@ -113,7 +132,10 @@ pub fn run_attempt(
                 let written = handle.block_on(store_checkpoint(store, claim, sim, &mut pending, now));
                 db_s += t0.elapsed().as_secs_f64();
                 match written {
-                    Ok(()) => last_ck = now,
+                    Ok(()) => {
+                        last_ck = now;
+                        events.on(&Event::Checkpointed { job: claim.job, t: p.t });
+                    }
                     Err(QueueError::LeaseLost { .. }) => {
                         signals.set_lost();
                         return false;

@@ -41,7 +41,9 @@ impl ManualClock {
 
     /// Moves the clock by `dt`.
     pub fn advance(&self, dt: f64) {
-        let _ = self.bits.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |b| Some((f64::from_bits(b) + dt).to_bits()));
+        let _ = self
+            .bits
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |b| Some((f64::from_bits(b) + dt).to_bits()));
     }
 
     /// The time without advancing it.
@@ -53,7 +55,9 @@ impl ManualClock {
 impl Clock for ManualClock {
     fn now(&self) -> f64 {
         let tick = f64::from_bits(self.tick_bits.load(Ordering::SeqCst));
-        let before = self.bits.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |b| Some((f64::from_bits(b) + tick).to_bits()));
+        let before = self
+            .bits
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |b| Some((f64::from_bits(b) + tick).to_bits()));
         f64::from_bits(before.unwrap_or(0))
     }
 }

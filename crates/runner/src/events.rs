@@ -24,6 +24,14 @@ pub enum Event {
         /// Why.
         why: String,
     },
+    /// A checkpoint (with the samples before it) is stored at simulated time `t`. Sent
+    /// from the simulation thread.
+    Checkpointed {
+        /// Job id.
+        job: i64,
+        /// Simulated time of the checkpoint.
+        t: f64,
+    },
     /// The job's result is recorded.
     Finished {
         /// Job id.

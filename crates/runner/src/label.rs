@@ -68,7 +68,12 @@ pub fn metrics_json(l: &Label) -> String {
 
 /// Labels every finished job (of a campaign) that has no label of this classifier version
 /// (every one with `force`); returns how many.
-pub async fn label_jobs(store: &Store, campaign: Option<&str>, force: bool, now: f64) -> Result<usize, RunnerError> {
+pub async fn label_jobs(
+    store: &Store,
+    campaign: Option<&str>,
+    force: bool,
+    now: f64,
+) -> Result<usize, RunnerError> {
     let unlabelled = (!force).then_some(CLASSIFIER_VERSION as i64);
     let rows = store.results(campaign, unlabelled).await?;
     let mut labels = Vec::with_capacity(rows.len());

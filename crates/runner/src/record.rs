@@ -39,7 +39,13 @@ pub fn job_result(run: &AttemptRun) -> JobResult {
             t_reached: *t,
             summary,
         },
-        _ => JobResult { status: ResultStatus::Completed, kind: None, reason: None, t_reached: run.sim.time(), summary },
+        _ => JobResult {
+            status: ResultStatus::Completed,
+            kind: None,
+            reason: None,
+            t_reached: run.sim.time(),
+            summary,
+        },
     }
 }
 

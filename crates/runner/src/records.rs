@@ -151,8 +151,10 @@ impl SampleRecord {
 
     /// Decodes a stored sample; `job` and `idx` name it in the error.
     pub fn from_json(text: &str, job: i64, idx: i64) -> Result<SampleRecord, RunnerError> {
-        serde_json::from_str(text)
-            .map_err(|e| RunnerError::Record { what: format!("sample {idx} of job {job}"), cause: e.to_string() })
+        serde_json::from_str(text).map_err(|e| RunnerError::Record {
+            what: format!("sample {idx} of job {job}"),
+            cause: e.to_string(),
+        })
     }
 }
 
@@ -226,8 +228,10 @@ pub struct StoredResult {
 impl StoredResult {
     /// Decodes a stored result summary of `job`.
     pub fn from_json(text: &str, job: i64) -> Result<StoredResult, RunnerError> {
-        serde_json::from_str(text)
-            .map_err(|e| RunnerError::Record { what: format!("the result of job {job}"), cause: e.to_string() })
+        serde_json::from_str(text).map_err(|e| RunnerError::Record {
+            what: format!("the result of job {job}"),
+            cause: e.to_string(),
+        })
     }
 
     /// The JSON the store keeps.

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use queue::{AttemptEnd, Claim, Claimant, JobState, Store};
 use sheet_core::{Scene, SceneSpec};
 
-use crate::attempt::{run_attempt, AttemptPlan};
+use crate::attempt::{run_attempt, AttemptEnv, AttemptPlan};
 use crate::clock::SharedClock;
 use crate::error::RunnerError;
 use crate::events::{Event, SharedEvents};
@@ -99,7 +99,10 @@ pub async fn work(ctx: Context) -> Result<WorkReport, RunnerError> {
                 first_err.get_or_insert(e);
             }
             Err(e) => {
-                first_err.get_or_insert(RunnerError::Thread { job: 0, why: format!("a worker task panicked: {e}") });
+                first_err.get_or_insert(RunnerError::Thread {
+                    job: 0,
+                    why: format!("a worker task panicked: {e}"),
+                });
             }
         }
     }
@@ -156,7 +159,14 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         Ok(s) => s,
         Err(e) => {
             let error = format!("bad job spec: {e}");
-            store.fail(&claim, &error, &AttemptEnd { provenance: "{}".into(), ..AttemptEnd::default() }, clock.now()).await?;
+            store
+                .fail(
+                    &claim,
+                    &error,
+                    &AttemptEnd { provenance: "{}".into(), ..AttemptEnd::default() },
+                    clock.now(),
+                )
+                .await?;
             ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() });
             return Ok(JobEnd::Failed { error });
         }
@@ -181,10 +191,19 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         checkpoint_s: cfg.checkpoint_s.unwrap_or(claim.checkpoint_interval_s),
     };
     let handle = tokio::runtime::Handle::current();
-    let (store2, claim2, signals2, stop2, clock2) =
-        (store.clone(), claim.clone(), signals.clone(), ctx.stop.clone(), clock.clone());
+    let (store2, claim2, signals2, stop2, clock2, events2) =
+        (store.clone(), claim.clone(), signals.clone(), ctx.stop.clone(), clock.clone(), ctx.events.clone());
     let joined = tokio::task::spawn_blocking(move || {
-        run_attempt(&store2, &claim2, plan, &signals2, &stop2, &clock2, &handle)
+        let env = AttemptEnv {
+            store: &store2,
+            claim: &claim2,
+            signals: &signals2,
+            stop: &stop2,
+            clock: clock2.as_ref(),
+            events: events2.as_ref(),
+            handle: &handle,
+        };
+        run_attempt(&env, plan)
     })
     .await
     .map_err(|e| RunnerError::Thread { job: claim.job, why: e.to_string() })?;

@@ -60,7 +60,10 @@ impl std::fmt::Display for FailureKind {
 impl std::str::FromStr for FailureKind {
     type Err = String;
     fn from_str(s: &str) -> Result<FailureKind, String> {
-        FailureKind::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| format!("unknown failure kind `{s}`"))
+        FailureKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| format!("unknown failure kind `{s}`"))
     }
 }
 

@@ -98,7 +98,10 @@ impl<J: Job> Pool<J> {
         if let Err(payload) = own {
             std::panic::resume_unwind(payload);
         }
-        assert!(!self.ctl.panicked.load(Ordering::Acquire), "a kernel worker thread panicked (see its message above)");
+        assert!(
+            !self.ctl.panicked.load(Ordering::Acquire),
+            "a kernel worker thread panicked (see its message above)"
+        );
     }
 }
 

@@ -100,7 +100,10 @@ fn an_unstable_step_ends_the_run_as_an_outcome() {
     match sim.run(&mut |_, _| true) {
         Outcome::Failed { step, kind, reason, .. } => {
             assert!(step > 0);
-            assert!(["blow_up", "degenerate_triangle", "non_finite"].contains(&kind.as_str()), "{kind}: {reason}");
+            assert!(
+                ["blow_up", "degenerate_triangle", "non_finite"].contains(&kind.as_str()),
+                "{kind}: {reason}"
+            );
         }
         other => panic!("a step 4x above the stability limit ended as {other:?}"),
     }

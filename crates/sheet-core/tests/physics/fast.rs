@@ -2,8 +2,6 @@
 //! relative on deformed, folded and near-wall sheets; bit-identical whatever the thread
 //! count and whenever its neighbour list was rebuilt.
 
-
-
 use super::common::{rand_v3, rng};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;

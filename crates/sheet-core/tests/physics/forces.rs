@@ -2,8 +2,6 @@
 //! rigid-motion invariance of the energies; zero net force and torque of internal forces;
 //! the analytic anchors of MODEL-NOTES sections 3 and 4.
 
-
-
 use super::common::{rand_v3, rng, uniform};
 use sheet_core::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
 use sheet_core::mesh::Mesh;

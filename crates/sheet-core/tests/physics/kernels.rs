@@ -2,8 +2,6 @@
 //! wall, divergence, far-field and singular limits, the near-wall self-mobility law,
 //! reciprocity, mirror symmetry, and the free-space limits of the regularized Stokeslet.
 
-
-
 use super::common::{rand_v3, rng, uniform};
 use sheet_core::kernels::{blakelet, q, q_tilde, stokeslet, Kernel};
 use sheet_core::vec3::{norm, sub, V3};

@@ -1,0 +1,294 @@
+//! The runner in-process, with the injected clock: checkpoints at the intervals the clock
+//! says, a graceful stop that releases and resumes bit-identically, a worker whose lease
+//! is taken over mid-run recording nothing while the new holder resumes from its
+//! checkpoint, the heartbeat renewing with the clock's time and noticing a lost lease, and
+//! the results schema agreeing with the SQL views.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use queue::{AttemptOutcome, Claimant, Store};
+use runner::heartbeat::{Heartbeat, Signals};
+use runner::record::JobEnd;
+use runner::worker::run_job;
+use runner::{Clock, Context, Event, Events, ManualClock, SampleRecord, Silent, StoredResult, WorkerConfig};
+
+/// One job, a few seconds of simulated time on a coarse mesh (well under a second of CPU).
+const CAMPAIGN: &str = r#"
+name = "unit"
+[base.sheet]
+n = 5
+e_g = 8.0
+[base.wall]
+d0 = 1.5
+[run]
+t_end = 6.0
+sample_dt = 0.5
+integrator = "rkc"
+tol = 1e-6
+"#;
+
+const LEASE: f64 = 30.0;
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+}
+
+async fn fresh(dir: &tempfile::TempDir, name: &str, clock: &dyn Clock) -> Store {
+    let store = Store::open(&dir.path().join(name)).await.unwrap();
+    let c = sweep::Campaign::parse("unit.toml", CAMPAIGN).unwrap();
+    runner::submit::submit(&store, "unit.toml", CAMPAIGN, &c, clock.now()).await.unwrap();
+    store
+}
+
+fn context(
+    store: &Store,
+    clock: Arc<ManualClock>,
+    events: Arc<dyn Events>,
+    stop: Arc<AtomicBool>,
+) -> Context {
+    Context {
+        store: store.clone(),
+        config: WorkerConfig {
+            workers: 1,
+            threads_per_job: 1,
+            campaign: None,
+            lease_s: LEASE,
+            // the clock ticks 1 s per reading and is read once per sample: a checkpoint
+            // every third sample or so
+            checkpoint_s: Some(2.5),
+        },
+        clock,
+        events,
+        stop,
+        code_version: "test",
+    }
+}
+
+/// Samples (idx, t, data) and the result summary of the store's one job.
+async fn physics(store: &Store) -> (Vec<(i64, f64, String)>, String) {
+    let results = store.results(None, None).await.unwrap();
+    assert_eq!(results.len(), 1);
+    let samples =
+        store.samples(results[0].job).await.unwrap().into_iter().map(|s| (s.idx, s.t, s.data)).collect();
+    (samples, results[0].result.summary.clone())
+}
+
+async fn uninterrupted(dir: &tempfile::TempDir) -> (Vec<(i64, f64, String)>, String) {
+    let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+    let store = fresh(dir, "clean.db", clock.as_ref()).await;
+    let report = runner::work(context(&store, clock, Arc::new(Silent), Arc::new(AtomicBool::new(false))))
+        .await
+        .unwrap();
+    assert_eq!(report.done, 1);
+    physics(&store).await
+}
+
+/// Sets `stop` at the `k`-th checkpoint; counts checkpoints.
+struct StopAt {
+    k: usize,
+    seen: AtomicUsize,
+    stop: Arc<AtomicBool>,
+    times: Mutex<Vec<f64>>,
+}
+
+impl Events for StopAt {
+    fn on(&self, e: &Event) {
+        if let Event::Checkpointed { t, .. } = e {
+            self.times.lock().unwrap().push(*t);
+            if self.seen.fetch_add(1, Ordering::SeqCst) + 1 == self.k {
+                self.stop.store(true, Ordering::SeqCst);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_graceful_stop_releases_and_the_resumed_job_is_bit_identical() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let clean = uninterrupted(&dir).await;
+        let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+        let store = fresh(&dir, "stopped.db", clock.as_ref()).await;
+        let stop = Arc::new(AtomicBool::new(false));
+        let events = Arc::new(StopAt {
+            k: 2,
+            seen: AtomicUsize::new(0),
+            stop: stop.clone(),
+            times: Mutex::new(Vec::new()),
+        });
+        let report = runner::work(context(&store, clock.clone(), events.clone(), stop)).await.unwrap();
+        assert_eq!((report.done, report.released), (0, 1), "{report:?}");
+        // checkpoints came at the clock's interval: at least 2.5 clock seconds (readings)
+        // apart, i.e. every third sample of 0.5
+        let times = events.times.lock().unwrap().clone();
+        assert_eq!(times, vec![1.0, 2.5], "checkpoint times");
+        // the release used no attempt and kept the graceful checkpoint
+        let job = store.select("unit").await.unwrap()[0];
+        let attempts = store.attempts(job).await.unwrap();
+        assert_eq!(attempts.len(), 1);
+        assert_eq!(attempts[0].outcome, AttemptOutcome::Released);
+        let (ck, _) = store.latest_checkpoint(job).await.unwrap();
+        let stopped_at = ck.unwrap().t;
+        assert!(stopped_at > 2.5 && stopped_at < 6.0, "graceful checkpoint at {stopped_at}");
+        // resume: a fresh worker finishes it from there
+        let report = runner::work(context(&store, clock, Arc::new(Silent), Arc::new(AtomicBool::new(false))))
+            .await
+            .unwrap();
+        assert_eq!(report.done, 1);
+        let attempts = store.attempts(job).await.unwrap();
+        assert_eq!(attempts[1].resumed_from_t, Some(stopped_at));
+        assert_eq!(physics(&store).await, clean, "stopped and resumed differs from uninterrupted");
+        // the cost is with the attempts: both did part of the work
+        assert!(
+            attempts.iter().all(|a| a.steps.unwrap_or(0) > 0 && a.evals.unwrap_or(0) > 0),
+            "{attempts:?}"
+        );
+    });
+}
+
+/// At the first checkpoint, moves the clock past the lease and lets worker B claim the job.
+struct TakeOver {
+    store: Store,
+    clock: Arc<ManualClock>,
+    handle: tokio::runtime::Handle,
+    claim: Mutex<Option<queue::Claim>>,
+}
+
+impl Events for TakeOver {
+    fn on(&self, e: &Event) {
+        if let Event::Checkpointed { .. } = e {
+            let mut taken = self.claim.lock().unwrap();
+            if taken.is_none() {
+                self.clock.advance(2.0 * LEASE);
+                let b = Claimant { worker: "B", host: "elsewhere", pid: 2 };
+                let now = self.clock.now();
+                *taken = self.handle.block_on(self.store.claim(&b, None, now, LEASE)).unwrap();
+                assert!(taken.is_some(), "B could not take over the expired lease");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_worker_whose_lease_is_taken_over_records_nothing_and_the_new_holder_resumes() {
+    let rt = rt();
+    rt.block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let clean = uninterrupted(&dir).await;
+        let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+        let store = fresh(&dir, "taken.db", clock.as_ref()).await;
+        let events = Arc::new(TakeOver {
+            store: store.clone(),
+            clock: clock.clone(),
+            handle: tokio::runtime::Handle::current(),
+            claim: Mutex::new(None),
+        });
+        let ctx = context(&store, clock.clone(), events.clone(), Arc::new(AtomicBool::new(false)));
+        let a = Claimant { worker: "A", host: "here", pid: 1 };
+        let claim_a = store.claim(&a, None, clock.now(), LEASE).await.unwrap().unwrap();
+        // A runs on: its next checkpoint is fenced off, so it stops and writes nothing
+        assert_eq!(run_job(&ctx, claim_a).await.unwrap(), JobEnd::LeaseLost);
+        assert!(store.results(None, None).await.unwrap().is_empty(), "A recorded a result without its lease");
+        // B resumes from A's checkpoint and completes
+        let claim_b = events.claim.lock().unwrap().take().unwrap();
+        assert_eq!(claim_b.attempt_no, 2);
+        let quiet = context(&store, clock, Arc::new(Silent), Arc::new(AtomicBool::new(false)));
+        assert!(matches!(run_job(&quiet, claim_b).await.unwrap(), JobEnd::Done(_)));
+        let attempts = store.attempts(store.select("unit").await.unwrap()[0]).await.unwrap();
+        assert_eq!(
+            attempts.iter().map(|a| a.outcome).collect::<Vec<_>>(),
+            [AttemptOutcome::Lost, AttemptOutcome::Done]
+        );
+        assert!(attempts[1].resumed_from_t.is_some_and(|t| t > 0.0), "B started over: {attempts:?}");
+        assert_eq!(physics(&store).await, clean, "taken over and resumed differs from uninterrupted");
+    });
+}
+
+#[test]
+fn the_heartbeat_renews_with_the_clock_and_notices_a_lost_lease() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let clock = Arc::new(ManualClock::new(5000.0, 0.0));
+        let store = fresh(&dir, "hb.db", clock.as_ref()).await;
+        let a = Claimant { worker: "A", host: "here", pid: 1 };
+        let claim = store.claim(&a, None, clock.now(), 0.3).await.unwrap().unwrap();
+        let signals = Signals::at(0.0);
+        signals.set_progress(1.25);
+        clock.advance(100.0);
+        let hb = Heartbeat::start(
+            store.clone(),
+            claim.clone(),
+            0.3,
+            signals.clone(),
+            clock.clone(),
+            Arc::new(Silent),
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        // renewed from the injected clock (5100 + 0.3), with the progress reached
+        let st = store.status(None).await.unwrap();
+        assert_eq!(st.running.len(), 1);
+        assert!((st.running[0].lease_expires - 5100.3).abs() < 1e-9, "{:?}", st.running[0]);
+        assert_eq!(st.running[0].progress_t, 1.25);
+        assert!(!signals.is_lost());
+        // another worker takes the job once the lease has expired: the heartbeat notices
+        clock.advance(10.0);
+        let b = Claimant { worker: "B", host: "elsewhere", pid: 2 };
+        assert!(store.claim(&b, None, clock.now(), 0.3).await.unwrap().is_some());
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        assert!(signals.is_lost(), "the heartbeat did not notice the lost lease");
+        drop(hb);
+    });
+}
+
+/// Every `json_extract(<alias>.<column>, '$.path')` in the migrations.
+fn view_paths() -> Vec<(String, String)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let sql = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        for part in sql.split("json_extract(").skip(1) {
+            let (column, rest) = part.split_once(',').unwrap();
+            let path = rest.trim_start().trim_start_matches("'$.").split('\'').next().unwrap();
+            let column = column.rsplit('.').next().unwrap().trim().to_string();
+            out.push((column, path.to_string()));
+        }
+    }
+    out
+}
+
+#[test]
+fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
+    // a wall run's records, every optional field present
+    let spec = sweep::Campaign::parse("unit.toml", CAMPAIGN).unwrap().jobs[0].spec.clone();
+    let mut sim = sheet_core::Simulation::new(sheet_core::Scene::new(spec).unwrap()).unwrap();
+    let outcome = sim.run(&mut |_, _| true);
+    let sample = serde_json::to_value(SampleRecord::of(sim.samples().last().unwrap())).unwrap();
+    let result = StoredResult {
+        result: runner::ResultRecord::of(&sim, &outcome),
+        final_positions: sim.positions().to_vec(),
+    };
+    let summary = serde_json::to_value(&result).unwrap();
+    let paths = view_paths();
+    assert!(paths.len() >= 10, "found only {paths:?}");
+    for (column, path) in &paths {
+        let doc = match column.as_str() {
+            "summary" => &summary,
+            "data" => &sample,
+            other => panic!("a view reads JSON from `{other}`: add its record to this test"),
+        };
+        let found = path.split('.').try_fold(doc, |v, k| v.get(k));
+        assert!(
+            found.is_some_and(|v| !v.is_null()),
+            "a view reads `{column}` at $.{path}, which the records do not have"
+        );
+    }
+    // and the records read back what they wrote
+    let back = StoredResult::from_json(&result.to_json(), 1).unwrap();
+    assert_eq!(back.result.final_sample, result.result.final_sample);
+    assert!(
+        SampleRecord::from_json("{\"t\": 1.0}", 1, 0).is_err(),
+        "a missing key must be an error, not a NaN"
+    );
+}
