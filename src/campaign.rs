@@ -335,9 +335,7 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
     if rows.is_empty() {
         return Ok(());
     }
-    let key = |p: &queue::Params| {
-        ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| p.get(k).copied().unwrap_or(f64::NAN))
-    };
+    let key = |p: &queue::Params| sweep::axis::ALL.map(|k| p.get(k).copied().unwrap_or(f64::NAN));
     rows.sort_by(|a, b| {
         key(&a.0.params)
             .iter()
@@ -358,10 +356,10 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
         };
         println!(
             "| {} | {} | {} | {} | {outcome} | {} | {} | {} | {} | {} |",
-            p("e_g", 2),
-            p("alpha_deg", 0),
-            p("d0", 2),
-            p("phi_deg", 0),
+            p(sweep::axis::E_G, 2),
+            p(sweep::axis::ALPHA_DEG, 0),
+            p(sweep::axis::D0, 2),
+            p(sweep::axis::PHI_DEG, 0),
             num(Some(r.result.t_reached), 1),
             num(last.as_ref().and_then(|l| l.d), 3),
             num(last.as_ref().map(|l| l.v_sed), 4),

@@ -160,17 +160,20 @@ fn marker<'a>(chart: &mut PhaseChart<'a, 'a>, phase: Phase, pts: Vec<(f64, f64)>
 /// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
 /// side, their offsets and the axis ranges taken from the data.
 fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
-    let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param("e_g")), true) else {
+    let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
         return Ok(None);
     };
     let alphas: Vec<f64> = {
-        let set: BTreeSet<i64> =
-            wall.iter().filter_map(|l| l.param("alpha_deg")).map(|a| (a * 1e6).round() as i64).collect();
+        let set: BTreeSet<i64> = wall
+            .iter()
+            .filter_map(|l| l.param(sweep::axis::ALPHA_DEG))
+            .map(|a| (a * 1e6).round() as i64)
+            .collect();
         set.into_iter().map(|a| a as f64 / 1e6).collect()
     };
     let d0s: Vec<f64> = {
         let set: BTreeSet<i64> =
-            wall.iter().filter_map(|l| l.param("d0")).map(|d| (d * 1e6).round() as i64).collect();
+            wall.iter().filter_map(|l| l.param(sweep::axis::D0)).map(|d| (d * 1e6).round() as i64).collect();
         set.into_iter().map(|d| d as f64 / 1e6).collect()
     };
     // the tilts' smallest spacing sets the room for the d0 offsets
@@ -206,7 +209,12 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
             let pts: Vec<(f64, f64)> = wall
                 .iter()
                 .filter(|l| l.phase == phase)
-                .filter_map(|l| Some((l.param("alpha_deg")? + offset(l.param("d0")), l.param("e_g")?)))
+                .filter_map(|l| {
+                    Some((
+                        l.param(sweep::axis::ALPHA_DEG)? + offset(l.param(sweep::axis::D0)),
+                        l.param(sweep::axis::E_G)?,
+                    ))
+                })
                 .collect();
             if !pts.is_empty() {
                 marker(&mut chart, phase, pts)?;
@@ -273,7 +281,14 @@ fn d_of_t(curves: &[(Phase, Vec<(f64, f64)>)], out: &Path) -> Result<Option<Path
 fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
     let pts: Vec<(f64, f64, f64, Phase)> = free
         .iter()
-        .filter_map(|l| Some((l.param("e_g")?, l.metric("v_terminal")?, l.metric("b")?, l.phase)))
+        .filter_map(|l| {
+            Some((
+                l.param(sweep::axis::E_G)?,
+                l.metric(classify::metric::V_TERMINAL)?,
+                l.metric(classify::metric::B_FINAL)?,
+                l.phase,
+            ))
+        })
         .collect();
     let Some((lo, hi)) = span(pts.iter().map(|p| p.0), true) else {
         return Ok(None);

@@ -79,7 +79,7 @@ impl Labelled {
 
     /// Whether this is a wall run (it has a wall tilt).
     pub fn is_wall(&self) -> bool {
-        self.param("alpha_deg").is_some()
+        self.param(sweep::axis::ALPHA_DEG).is_some()
     }
 }
 
@@ -96,8 +96,7 @@ pub async fn labels(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelle
             Ok(Labelled { job: r.job, params: r.params, phase, metrics })
         })
         .collect::<Result<Vec<_>>>()?;
-    let key =
-        |l: &Labelled| ["e_g", "alpha_deg", "d0", "phi_deg"].map(|k| l.param(k).unwrap_or(f64::NEG_INFINITY));
+    let key = |l: &Labelled| sweep::axis::ALL.map(|k| l.param(k).unwrap_or(f64::NEG_INFINITY));
     out.sort_by(|a, b| {
         key(a)
             .iter()
@@ -134,17 +133,17 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
     let mut d0s = BTreeSet::new();
     let mut free = Vec::new();
     for l in labels {
-        let Some(eg) = l.param("e_g") else { continue };
-        match l.param("alpha_deg") {
+        let Some(eg) = l.param(sweep::axis::E_G) else { continue };
+        match l.param(sweep::axis::ALPHA_DEG) {
             Some(alpha) => {
                 alphas.insert(key(alpha));
-                if let Some(d0) = l.param("d0") {
+                if let Some(d0) = l.param(sweep::axis::D0) {
                     d0s.insert(key(d0));
                 }
                 cells.entry((key(eg), key(alpha))).or_default().push((
-                    l.param("d0"),
+                    l.param(sweep::axis::D0),
                     l.phase,
-                    l.metric("d_s"),
+                    l.metric(classify::metric::D_S),
                 ));
             }
             None => free.push((eg, l)),
@@ -225,11 +224,11 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
             let g = |k: &str| l.metric(k).map_or("-".to_string(), |v| format!("{v:.4}"));
             out.push_str(&line(vec![
                 fmt(eg),
-                l.param("phi_deg").map_or("-".into(), fmt),
+                l.param(sweep::axis::PHI_DEG).map_or("-".into(), fmt),
                 l.phase.to_string(),
-                g("v_terminal"),
-                g("b"),
-                g("max_drift"),
+                g(classify::metric::V_TERMINAL),
+                g(classify::metric::B_FINAL),
+                g(classify::metric::MAX_DRIFT),
             ]));
             out.push('\n');
         }

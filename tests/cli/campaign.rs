@@ -299,3 +299,34 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     assert_eq!(query(&db, "SELECT state FROM jobs"), "state\ndone\n");
     assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n4001\n");
 }
+
+#[test]
+fn failed_jobs_are_listed_and_give_their_own_exit_status() {
+    let dir = tempfile::tempdir().unwrap();
+    let file =
+        write(dir.path(), "tiny.toml", &TINY.replace("name = \"tiny\"", "name = \"tiny\"\nmax_attempts = 2"));
+    let db = db_arg(dir.path(), "s.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    // one job's stored spec is damaged behind settle's back (an independent SQLite client)
+    let damaged = Command::new("python3")
+        .args(["-c", "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"UPDATE jobs SET spec = '{}' WHERE id = 2\"); c.commit()", &db])
+        .status()
+        .unwrap();
+    assert!(damaged.success());
+    let o = settle(&["work", "--db", &db, "--workers", "1"], None);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(4), "{err}");
+    assert!(
+        err.contains("1 jobs failed") && err.contains("job 2 (") && err.contains("bad job spec"),
+        "{err}"
+    );
+    assert_eq!(
+        query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"),
+        "state,COUNT(*)\ndone,3\nfailed,1\n"
+    );
+    assert_eq!(query(&db, "SELECT attempts FROM jobs WHERE id = 2"), "attempts\n2\n", "both attempts used");
+    // `run` says the same about its campaign
+    let fig = db_arg(dir.path(), "fig");
+    let o = settle(&["run", &file, "--db", &db, "--figures", &fig], None);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+}

@@ -23,6 +23,20 @@ pub const MIN_T_END: f64 = 20.0;
 /// Fewest samples in the final window.
 pub const MIN_WINDOW_SAMPLES: usize = 8;
 
+/// The names of the metrics that tables, plots and queries read from a label.
+pub mod metric {
+    /// Sliding distance (mean d over the final window).
+    pub const D_S: &str = "d_s";
+    /// Terminal settling velocity (free space).
+    pub const V_TERMINAL: &str = "v_terminal";
+    /// Final wrinkling B (free space).
+    pub const B_FINAL: &str = "b";
+    /// Largest lateral drift (free space).
+    pub const MAX_DRIFT: &str = "max_drift";
+    /// Escape rate k of d = (3 k t + d0^3)^(1/3).
+    pub const K: &str = "k";
+}
+
 /// A run's label: a wall phase, a free-space conformation, or undetermined.
 /// Serialised as its table spelling (`"convex taco"`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -305,7 +319,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         let (s3, c3) = linear_fit(t, &d3);
         let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
         let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
-        m.insert("k".into(), s3 / 3.0);
+        m.insert(metric::K.into(), s3 / 3.0);
         // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
         m.insert("d0_fit".into(), c3.cbrt());
         m.insert("r2".into(), 1.0 - ss_res / ss_tot.max(1e-300));
@@ -316,7 +330,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         );
     }
     if change.abs() < 0.01 * d_mean && gap.iter().all(|g| *g > 2.0 * d_lim) && b_rel < 0.01 && v > 1e-3 {
-        m.insert("d_s".into(), d_mean);
+        m.insert(metric::D_S.into(), d_mean);
         return label(
             Phase::Sliding,
             format!("SLIDE: steady at d_s = {d_mean:.3}, moving along the wall at {v:.4}"),
@@ -342,7 +356,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
 /// k1 < 0; concave when they lead), else a bowl.
 pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (Phase, BTreeMap<String, f64>) {
     let mut m = BTreeMap::new();
-    m.insert("b".into(), b_final);
+    m.insert(metric::B_FINAL.into(), b_final);
     if b_final < 0.01 {
         return (Phase::Flat, m);
     }
@@ -420,9 +434,9 @@ pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64
     let (shape, mut cm) = conformation(rest, along, b_final);
     m.append(&mut cm);
     let v = &s.v_sed[start..];
-    m.insert("v_terminal".into(), mean(v));
+    m.insert(metric::V_TERMINAL.into(), mean(v));
     m.insert("v_rel_std".into(), std(v) / mean(v).abs().max(1e-12));
-    m.insert("max_drift".into(), s.drift.iter().cloned().fold(0.0, f64::max));
+    m.insert(metric::MAX_DRIFT.into(), s.drift.iter().cloned().fold(0.0, f64::max));
     label(shape, format!("CONFORM: {shape}"), m)
 }
 

@@ -284,6 +284,17 @@ fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
             "a view reads `{column}` at $.{path}, which the records do not have"
         );
     }
+    // the job_params view reads the swept parameters by the names sweep gives them
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+    let mut names = std::collections::BTreeSet::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let sql = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        for part in sql.split("p.name = '").skip(1) {
+            names.insert(part.split('\'').next().unwrap().to_string());
+        }
+    }
+    let axes: std::collections::BTreeSet<String> = sweep::axis::ALL.iter().map(|s| s.to_string()).collect();
+    assert_eq!(names, axes, "the job_params view and sweep's axis names disagree");
     // and the records read back what they wrote
     let back = StoredResult::from_json(&result.to_json(), 1).unwrap();
     assert_eq!(back.result.final_sample, result.result.final_sample);

@@ -243,6 +243,21 @@ fn canonical(value: &Value) -> String {
     normalise(value).to_string()
 }
 
+/// The names of the swept parameters, as stored with each job and read by tables and
+/// plots.
+pub mod axis {
+    /// Elasto-gravitational number.
+    pub const E_G: &str = "e_g";
+    /// Wall tilt, degrees.
+    pub const ALPHA_DEG: &str = "alpha_deg";
+    /// Initial wall-normal distance.
+    pub const D0: &str = "d0";
+    /// Initial orientation, degrees.
+    pub const PHI_DEG: &str = "phi_deg";
+    /// All, in expansion order (outermost first).
+    pub const ALL: [&str; 4] = [E_G, ALPHA_DEG, D0, PHI_DEG];
+}
+
 /// The identity of a scene: canonical JSON of the hash input and its SHA-256.
 pub fn identity(spec: &SceneSpec) -> (String, String) {
     let mut map = BTreeMap::new();
@@ -303,10 +318,10 @@ impl Campaign {
             ));
         }
         let w = wall_default.clone().unwrap_or_default();
-        let e_g = axis("e_g", &file.axes.e_g, base.sheet.e_g)?;
-        let alpha = axis("alpha_deg", &file.axes.alpha_deg, w.alpha_deg)?;
-        let d0 = axis("d0", &file.axes.d0, w.d0)?;
-        let phi = axis("phi_deg", &file.axes.phi_deg, base.start.phi_deg)?;
+        let e_g = axis(axis::E_G, &file.axes.e_g, base.sheet.e_g)?;
+        let alpha = axis(axis::ALPHA_DEG, &file.axes.alpha_deg, w.alpha_deg)?;
+        let d0 = axis(axis::D0, &file.axes.d0, w.d0)?;
+        let phi = axis(axis::PHI_DEG, &file.axes.phi_deg, base.start.phi_deg)?;
         let mut jobs = Vec::new();
         for &eg in &e_g {
             for &al in &alpha {
@@ -315,13 +330,13 @@ impl Campaign {
                         let mut spec = base.clone();
                         spec.sheet.e_g = eg;
                         spec.start.phi_deg = ph;
-                        let mut params = vec![("e_g", eg)];
+                        let mut params = vec![(axis::E_G, eg)];
                         if let Some(wall) = &wall_default {
                             spec.wall = Some(WallSpec { alpha_deg: al, d0: d, ..wall.clone() });
-                            params.push(("alpha_deg", al));
-                            params.push(("d0", d));
+                            params.push((axis::ALPHA_DEG, al));
+                            params.push((axis::D0, d));
                         }
-                        params.push(("phi_deg", ph));
+                        params.push((axis::PHI_DEG, ph));
                         // building the scene checks every value, including the start geometry
                         sheet_core::Scene::check(&spec)
                             .map_err(|e| err(format!("job {} ({}): {e}", jobs.len(), describe(&params))))?;
@@ -423,8 +438,7 @@ t_end = 1.0
 
     #[test]
     fn identity_changes_with_every_physical_value_and_not_with_checkpoints() {
-        let mut base = SceneSpec::default();
-        base.wall = Some(WallSpec::default());
+        let mut base = SceneSpec { wall: Some(WallSpec::default()), ..SceneSpec::default() };
         base.run.h_max = Some(0.25);
         let (_, hash) = identity(&base);
         let mut all = Vec::new();
