@@ -234,9 +234,9 @@ impl StoredResult {
         })
     }
 
-    /// The JSON the store keeps.
+    /// The JSON the store keeps (keys sorted at every level, like the samples).
     pub fn to_json(&self) -> String {
-        serde_json::to_string(self).expect("results serialise")
+        serde_json::to_value(self).expect("results serialise").to_string()
     }
 }
 
