@@ -122,6 +122,46 @@ fn key(v: f64) -> i64 {
     (v * 1e6).round() as i64
 }
 
+/// One cell of the phase table: its runs grouped by d0 (in order); a group whose runs (seeds,
+/// or other axes) agree shows the label, one that disagrees the share of each label; the
+/// groups side by side ("a / b") when they differ. d_s is the group's mean.
+fn cell_text(runs: &[(Option<f64>, Phase, Option<f64>)]) -> String {
+    let mut groups: BTreeMap<i64, Vec<(Phase, Option<f64>)>> = BTreeMap::new();
+    for (d0, phase, ds) in runs {
+        groups.entry(d0.map_or(i64::MIN, key)).or_default().push((*phase, *ds));
+    }
+    let parts: Vec<String> = groups
+        .values()
+        .map(|g| {
+            let mut counts: BTreeMap<Phase, usize> = BTreeMap::new();
+            for (p, _) in g {
+                *counts.entry(*p).or_default() += 1;
+            }
+            let ds: Vec<f64> = g.iter().filter_map(|x| x.1).collect();
+            let d_s = (!ds.is_empty()).then(|| ds.iter().sum::<f64>() / ds.len() as f64);
+            if counts.len() == 1 {
+                let (p, n) = counts.iter().next().expect("one label");
+                let share = if *n > 1 { format!(" {n}/{n}") } else { String::new() };
+                match d_s {
+                    Some(d) => format!("{p}{share} (d_s = {d:.2})"),
+                    None => format!("{p}{share}"),
+                }
+            } else {
+                let mut by: Vec<(&Phase, &usize)> = counts.iter().collect();
+                by.sort_by(|x, y| y.1.cmp(x.1).then(x.0.cmp(y.0)));
+                by.iter().map(|(p, n)| format!("{p} {n}/{}", g.len())).collect::<Vec<_>>().join(", ")
+            }
+        })
+        .collect();
+    let mut uniq = parts.clone();
+    uniq.dedup();
+    if uniq.len() == 1 {
+        uniq.remove(0)
+    } else {
+        parts.join(" / ")
+    }
+}
+
 /// The phase-diagram tables as text: wall runs as E_G x alpha (the d0 values of a cell
 /// side by side when their labels differ), free-space runs as a table against E_G.
 pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
@@ -177,25 +217,9 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
         for eg in egs {
             let mut row = vec![fmt(eg as f64 / 1e6)];
             for a in &alphas {
-                let text = match cells.get_mut(&(eg, *a)) {
+                let text = match cells.get(&(eg, *a)) {
                     None => "-".to_string(),
-                    Some(v) => {
-                        v.sort_by(|x, y| x.0.unwrap_or(f64::NAN).total_cmp(&y.0.unwrap_or(f64::NAN)));
-                        let parts: Vec<String> = v
-                            .iter()
-                            .map(|(_, l, ds)| match ds {
-                                Some(d) => format!("{l} (d_s = {d:.2})"),
-                                None => l.to_string(),
-                            })
-                            .collect();
-                        let mut uniq = parts.clone();
-                        uniq.dedup();
-                        if uniq.len() == 1 {
-                            uniq[0].clone()
-                        } else {
-                            parts.join(" / ")
-                        }
-                    }
+                    Some(v) => cell_text(v),
                 };
                 row.push(text);
             }
@@ -247,4 +271,40 @@ pub fn table(args: TableArgs) -> Result<ExitCode> {
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(eg: f64, alpha: f64, d0: f64, seed: f64, phase: Phase, d_s: Option<f64>) -> Labelled {
+        let params = [("e_g", eg), ("alpha_deg", alpha), ("d0", d0), ("phi_deg", 90.0), ("seed", seed)]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        let metrics = match d_s {
+            Some(d) => serde_json::json!({ "d_s": d }),
+            None => serde_json::json!({}),
+        };
+        Labelled { job: 0, params, phase, metrics }
+    }
+
+    #[test]
+    fn cells_show_any_d0_values_and_the_share_of_seeds_per_label() {
+        let labels = vec![
+            run(1.0, 0.0, 2.0, 1.0, Phase::Escaping, None),
+            run(1.0, 0.0, 4.0, 1.0, Phase::Trapped, None),
+            run(1.0, 30.0, 2.0, 1.0, Phase::Sliding, Some(0.5)),
+            run(1.0, 30.0, 2.0, 2.0, Phase::Sliding, Some(0.7)),
+            run(1.0, 30.0, 4.0, 1.0, Phase::Sliding, Some(0.6)),
+            run(1.0, 30.0, 4.0, 2.0, Phase::Depositing, None),
+            run(1.0, 30.0, 4.0, 3.0, Phase::Sliding, Some(0.6)),
+        ];
+        let t = phase_tables(&labels, false);
+        assert!(t.contains("the labels at d0 = 2, 4 when they differ"), "{t}");
+        assert!(
+            t.contains("| 1 | escaping / trapped | sliding 2/2 (d_s = 0.60) / sliding 2/3, depositing 1/3 |"),
+            "{t}"
+        );
+    }
 }

@@ -43,7 +43,7 @@ pub fn label_of(row: &ResultRow, samples: &[SampleRecord]) -> Result<Label, Runn
         return Ok(classify_wall(&series, &info));
     }
     let stored = StoredResult::from_json(&row.result.summary, row.job)?;
-    let mesh = Mesh::square(spec.sheet.n)?;
+    let mesh = Mesh::of(&spec.sheet)?;
     let x = &stored.final_positions;
     if x.len() != mesh.nodes() {
         return Ok(Label {

@@ -5,6 +5,7 @@
 use std::collections::VecDeque;
 
 use crate::error::SceneError;
+use crate::scene::Diagonals;
 
 /// An interior edge shared by two triangles; both triangles keep the counter-clockwise
 /// vertex order of the rest mesh, so their normals are consistently oriented.
@@ -40,8 +41,18 @@ pub struct Mesh {
 }
 
 impl Mesh {
-    /// Builds the n x n mesh. `n` must be at least 3.
+    /// The mesh of a sheet spec (its size and diagonals).
+    pub fn of(sheet: &crate::scene::SheetSpec) -> Result<Mesh, SceneError> {
+        Self::with_diagonals(sheet.n, sheet.diagonals)
+    }
+
+    /// Builds the n x n mesh with alternating diagonals. `n` must be at least 3.
     pub fn square(n: usize) -> Result<Mesh, SceneError> {
+        Self::with_diagonals(n, Diagonals::Alternating)
+    }
+
+    /// Builds the n x n mesh with the given diagonals. `n` must be at least 3.
+    pub fn with_diagonals(n: usize, diagonals: Diagonals) -> Result<Mesh, SceneError> {
         if n < 3 {
             return Err(SceneError::invalid("sheet.n", n as f64, "must be at least 3"));
         }
@@ -60,7 +71,7 @@ impl Mesh {
         for j in 0..n - 1 {
             for i in 0..n - 1 {
                 let (p00, p10, p01, p11) = (id(i, j), id(i + 1, j), id(i, j + 1), id(i + 1, j + 1));
-                if (i + j) % 2 == 0 {
+                if diagonals == Diagonals::Uniform || (i + j) % 2 == 0 {
                     triangles.push([p00, p10, p11]);
                     triangles.push([p00, p11, p01]);
                 } else {

@@ -22,6 +22,43 @@ use crate::vec3::{add, cross, norm, scale, V3};
 /// 3: a fourth-order 1/sqrt in every fast pass (last bits again, beside the wall too).
 pub const MODEL_VERSION: u32 = 3;
 
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// The triangulation's diagonals (the paper does not say which).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Diagonals {
+    /// Alternating ("checkerboard") diagonals: mirror-symmetric about both mid-lines.
+    #[default]
+    Alternating,
+    /// Every cell split along the same diagonal (lower left to upper right).
+    Uniform,
+}
+
+/// What the initial orientation phi is measured against (the same for a vertical wall and
+/// in free space; the paper does not say which beside a tilted wall).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PhiFrom {
+    /// n = sin(phi) g_hat + cos(phi) e_perp: phi = 90 puts the sheet perpendicular to
+    /// gravity.
+    #[default]
+    Gravity,
+    /// n = sin(phi) x + cos(phi) y (x down the wall, y its normal): phi = 90 puts the sheet
+    /// perpendicular to the wall.
+    Wall,
+}
+
 /// The sheet's material and mesh.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -38,11 +75,23 @@ pub struct SheetSpec {
     pub kappa_lmin: f64,
     /// Viscosity (1 in the project's units).
     pub eta: f64,
+    /// The triangulation's diagonals (written only when not the default, so that the
+    /// identities of jobs from before this key existed do not change).
+    #[serde(skip_serializing_if = "is_default")]
+    pub diagonals: Diagonals,
 }
 
 impl Default for SheetSpec {
     fn default() -> Self {
-        SheetSpec { n: 25, e_g: 8.0, ca: 0.01, kb_ratio: 1.03, kappa_lmin: 2.1842, eta: 1.0 }
+        SheetSpec {
+            n: 25,
+            e_g: 8.0,
+            ca: 0.01,
+            kb_ratio: 1.03,
+            kappa_lmin: 2.1842,
+            eta: 1.0,
+            diagonals: Diagonals::Alternating,
+        }
     }
 }
 
@@ -58,11 +107,14 @@ pub struct WallSpec {
     pub d_lim: f64,
     /// Strength of the wall repulsion, same form and units as phi0.
     pub phi_w: f64,
+    /// Include the wall repulsion at all (written only when off).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub repulsion: bool,
 }
 
 impl Default for WallSpec {
     fn default() -> Self {
-        WallSpec { alpha_deg: 0.0, d0: 1.5, d_lim: 0.1, phi_w: 4e-6 }
+        WallSpec { alpha_deg: 0.0, d0: 1.5, d_lim: 0.1, phi_w: 4e-6, repulsion: true }
     }
 }
 
@@ -76,11 +128,15 @@ pub struct StartSpec {
     pub perturbation: f64,
     /// Seed of the perturbation.
     pub seed: u64,
+    /// What phi is measured against beside a tilted wall (written only when not the
+    /// default).
+    #[serde(skip_serializing_if = "is_default")]
+    pub phi_from: PhiFrom,
 }
 
 impl Default for StartSpec {
     fn default() -> Self {
-        StartSpec { phi_deg: 90.0, perturbation: 1e-4, seed: 1 }
+        StartSpec { phi_deg: 90.0, perturbation: 1e-4, seed: 1, phi_from: PhiFrom::Gravity }
     }
 }
 
@@ -169,6 +225,36 @@ impl Default for RunSpec {
     }
 }
 
+/// Every key of the scene vocabulary, as `table.key` (what a campaign may sweep).
+pub const SCENE_KEYS: &[&str] = &[
+    "sheet.n",
+    "sheet.e_g",
+    "sheet.ca",
+    "sheet.kb_ratio",
+    "sheet.kappa_lmin",
+    "sheet.eta",
+    "sheet.diagonals",
+    "wall.alpha_deg",
+    "wall.d0",
+    "wall.d_lim",
+    "wall.phi_w",
+    "wall.repulsion",
+    "start.phi_deg",
+    "start.perturbation",
+    "start.seed",
+    "start.phi_from",
+    "repulsion.enabled",
+    "repulsion.sigma",
+    "repulsion.phi0",
+    "run.t_end",
+    "run.sample_dt",
+    "run.integrator",
+    "run.dt",
+    "run.kernels",
+    "run.tol",
+    "run.h_max",
+];
+
 /// A whole scene as written in a scene file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -224,6 +310,13 @@ impl SceneSpec {
             positive("wall.d0", w.d0)?;
             positive("wall.d_lim", w.d_lim)?;
             non_negative("wall.phi_w", w.phi_w)?;
+        }
+        if self.wall.is_none() && self.start.phi_from == PhiFrom::Wall {
+            return Err(SceneError::invalid_str(
+                "start.phi_from",
+                "wall",
+                "needs a wall (this scene is free space)",
+            ));
         }
         if !self.start.phi_deg.is_finite() {
             return Err(SceneError::invalid("start.phi_deg", self.start.phi_deg, "must be finite"));
@@ -345,7 +438,11 @@ impl Scene {
                 .repulsion
                 .enabled
                 .then(|| SelfRepulsion::new(spec.repulsion.sigma, spec.repulsion.phi0, mesh.ring3.clone())),
-            wall_repulsion: spec.wall.as_ref().map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
+            wall_repulsion: spec
+                .wall
+                .as_ref()
+                .filter(|w| w.repulsion)
+                .map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
         };
         let nn = mesh.nodes();
         let fast = (spec.run.kernels == KernelImpl::Fast)
@@ -374,12 +471,15 @@ impl Scene {
     #[allow(clippy::type_complexity)]
     fn geometry(spec: &SceneSpec) -> Result<(Mesh, V3, V3, Vec<V3>), SceneError> {
         spec.validate()?;
-        let mesh = Mesh::square(spec.sheet.n)?;
+        let mesh = Mesh::of(&spec.sheet)?;
         let alpha = spec.wall.as_ref().map_or(0.0, |w| w.alpha_deg.to_radians());
         let g_hat = [alpha.cos(), -alpha.sin(), 0.0];
         let e_perp = [alpha.sin(), alpha.cos(), 0.0];
         let phi = spec.start.phi_deg.to_radians();
-        let normal = add(scale(phi.sin(), g_hat), scale(phi.cos(), e_perp));
+        let normal = match spec.start.phi_from {
+            PhiFrom::Gravity => add(scale(phi.sin(), g_hat), scale(phi.cos(), e_perp)),
+            PhiFrom::Wall => [phi.sin(), phi.cos(), 0.0],
+        };
         let t2 = [0.0, 0.0, 1.0];
         let t1 = cross(t2, normal);
         let centre = match &spec.wall {

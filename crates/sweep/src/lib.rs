@@ -14,7 +14,6 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
-use sheet_core::scene::WallSpec;
 use sheet_core::{Method, SceneSpec, MODEL_VERSION};
 use thiserror::Error;
 
@@ -65,18 +64,31 @@ pub enum Scale {
     Log,
 }
 
-/// The swept parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct Axes {
-    /// Elasto-gravitational number.
-    pub e_g: Option<Axis>,
-    /// Wall tilt, degrees (needs a wall).
-    pub alpha_deg: Option<Axis>,
-    /// Initial wall-normal distance (needs a wall).
-    pub d0: Option<Axis>,
-    /// Initial orientation, degrees.
-    pub phi_deg: Option<Axis>,
+/// The swept parameters: any scene key (by its name, e.g. `d_lim`, or its path, e.g.
+/// `wall.d_lim`) with a list of values or a range. Kept as written; see [`Campaign::parse`].
+pub type Axes = BTreeMap<String, toml::Value>;
+
+/// One axis, resolved: the scene key it sets and its values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweptAxis {
+    /// The key's name (its last part), as stored with each job.
+    pub name: String,
+    /// The key's path in the scene (`wall.d_lim`).
+    pub path: &'static str,
+    /// The values, as JSON (numbers, booleans or strings).
+    pub values: Vec<Value>,
+}
+
+impl SweptAxis {
+    /// The value stored with a job for `values[i]`: a number as it is, a boolean as 0 or 1,
+    /// a string as its position in the axis's list.
+    pub fn stored(&self, i: usize) -> f64 {
+        match &self.values[i] {
+            Value::Number(n) => n.as_f64().unwrap_or(f64::NAN),
+            Value::Bool(b) => f64::from(u8::from(*b)),
+            _ => i as f64,
+        }
+    }
 }
 
 /// Run control shared by every job of a campaign (overrides the base scene's `[run]`).
@@ -112,6 +124,9 @@ pub struct CampaignFile {
     /// The swept parameters.
     #[serde(default)]
     pub axes: Axes,
+    /// Runs of every grid point with perturbation seeds 1..=N (a `seed` axis).
+    #[serde(default)]
+    pub replicates: Option<u32>,
     /// Run control.
     #[serde(default)]
     pub run: RunControl,
@@ -138,8 +153,9 @@ pub struct Job {
     pub canonical: String,
     /// SHA-256 of `canonical`, hex.
     pub hash: String,
-    /// Swept parameters by name (`e_g`, `alpha_deg`, `d0`, `phi_deg`), in that order.
-    pub params: Vec<(&'static str, f64)>,
+    /// Swept parameters by name: `e_g`, `alpha_deg`, `d0` (wall scenes), `phi_deg` always,
+    /// then every other axis in the campaign's order.
+    pub params: Vec<(String, f64)>,
 }
 
 /// A parsed and validated campaign.
@@ -151,6 +167,8 @@ pub struct Campaign {
     pub path: String,
     /// Checkpoint interval in seconds (default 60).
     pub checkpoint_interval_s: f64,
+    /// The axes beyond E_G, alpha, d0 and phi, innermost last (sorted by path).
+    pub extra_axes: Vec<SweptAxis>,
     /// The jobs, in expansion order.
     pub jobs: Vec<Job>,
 }
@@ -184,6 +202,83 @@ fn did_you_mean(message: &str) -> String {
     match best {
         Some((d, name)) if d <= 3 => format!("{message}\ndid you mean `{name}`?"),
         _ => message.to_string(),
+    }
+}
+
+/// What an axis may be, for error messages.
+const AXIS_FORMS: &str = "an axis is a list of values (`[1.0, 8.0, 40.0]`, `[true, false]`, `[\"alternating\", \"uniform\"]`) or a range (`{ from = 1, to = 100, steps = 5, scale = \"log\" }`, scale `linear` or `log`)";
+
+/// The line (1-based) of `key = ...` in the `[axes]` table of a campaign file's text.
+fn axis_line(text: &str, key: &str) -> Option<usize> {
+    let mut in_axes = false;
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.starts_with('[') {
+            in_axes = l.trim_start_matches('[').trim_end_matches(']').trim() == "axes";
+        } else if in_axes {
+            if let Some((k, _)) = l.split_once('=') {
+                if k.trim().trim_matches('"') == key {
+                    return Some(i + 1);
+                }
+            }
+        }
+    }
+    None
+}
+
+/// Resolves an axis key (a name or a `table.key` path) to a scene key path.
+fn resolve(key: &str) -> Result<&'static str, String> {
+    let keys = sheet_core::scene::SCENE_KEYS;
+    if let Some(p) = keys.iter().find(|p| **p == key) {
+        return Ok(p);
+    }
+    let by_name: Vec<&&str> = keys.iter().filter(|p| p.rsplit('.').next() == Some(key)).collect();
+    if let [one] = by_name[..] {
+        return Ok(one);
+    }
+    let names = keys.iter().map(|p| format!("`{}`", p.rsplit('.').next().unwrap_or(p))).collect::<Vec<_>>();
+    Err(did_you_mean(&format!("`axes.{key}`: unknown field `{key}`, expected one of {}", names.join(", "))))
+}
+
+/// The values of an axis as JSON.
+fn axis_values(key: &str, v: &toml::Value) -> Result<Vec<Value>, String> {
+    let bad = || format!("`axes.{key}` = {v}: {AXIS_FORMS}");
+    match v {
+        toml::Value::Array(items) => {
+            if items.is_empty() {
+                return Err(format!("`axes.{key}` is empty"));
+            }
+            let json: Vec<Value> = items
+                .iter()
+                .map(|x| match x {
+                    toml::Value::Integer(i) => Ok(Value::from(*i)),
+                    toml::Value::Float(f) if f.is_finite() => Ok(Value::from(*f)),
+                    toml::Value::Float(f) => Err(format!("`axes.{key}` has a non-finite value {f}")),
+                    toml::Value::Boolean(b) => Ok(Value::from(*b)),
+                    toml::Value::String(s) => Ok(Value::from(s.clone())),
+                    _ => Err(bad()),
+                })
+                .collect::<Result<_, _>>()?;
+            let kinds: std::collections::BTreeSet<u8> = json
+                .iter()
+                .map(|x| match x {
+                    Value::Number(_) => 0,
+                    Value::Bool(_) => 1,
+                    _ => 2,
+                })
+                .collect();
+            if kinds.len() > 1 {
+                return Err(format!("`axes.{key}` mixes numbers, booleans and strings: {v}"));
+            }
+            Ok(json)
+        }
+        toml::Value::Table(_) => {
+            let range: Range = v.clone().try_into().map_err(|e: toml::de::Error| {
+                format!("`axes.{key}`: {}; {AXIS_FORMS}", did_you_mean(e.message()))
+            })?;
+            Ok(values(key, &Axis::Range(range))?.into_iter().map(Value::from).collect())
+        }
+        _ => Err(bad()),
     }
 }
 
@@ -304,48 +399,108 @@ impl Campaign {
                 "`run.checkpoint_interval_s` = {checkpoint_interval_s}: must be positive"
             )));
         }
-        let axis = |key: &str, a: &Option<Axis>, default: f64| -> Result<Vec<f64>, CampaignError> {
-            match a {
-                Some(a) => values(key, a).map_err(err),
-                None => Ok(vec![default]),
+        // the base's values first (a NaN cannot travel through JSON to the jobs)
+        base.validate().map_err(|e| err(format!("in the base scene: {e}")))?;
+        let mut axes: Vec<SweptAxis> = Vec::new();
+        for (key, v) in &file.axes {
+            let at = |m: String| match axis_line(text, key) {
+                Some(line) => err(format!("line {line}: {m}")),
+                None => err(m),
+            };
+            let path = resolve(key).map_err(at)?;
+            if axes.iter().any(|a| a.path == path) {
+                return Err(at(format!("`axes.{key}` sweeps `{path}`, which another axis already sweeps")));
             }
-        };
-        let wall_default = base.wall.clone();
-        let wants_wall = file.axes.alpha_deg.is_some() || file.axes.d0.is_some();
-        if wants_wall && wall_default.is_none() {
-            return Err(err(
-                "`axes.alpha_deg` / `axes.d0` sweep a wall, but `[base.wall]` is absent (free space)".into(),
-            ));
+            let values = axis_values(key, v).map_err(at)?;
+            let name = path.rsplit('.').next().unwrap_or(path).to_string();
+            axes.push(SweptAxis { name, path, values });
         }
-        let w = wall_default.clone().unwrap_or_default();
-        let e_g = axis(axis::E_G, &file.axes.e_g, base.sheet.e_g)?;
-        let alpha = axis(axis::ALPHA_DEG, &file.axes.alpha_deg, w.alpha_deg)?;
-        let d0 = axis(axis::D0, &file.axes.d0, w.d0)?;
-        let phi = axis(axis::PHI_DEG, &file.axes.phi_deg, base.start.phi_deg)?;
+        if let Some(n) = file.replicates {
+            if n == 0 {
+                return Err(err("`replicates` = 0: must be at least 1".into()));
+            }
+            if axes.iter().any(|a| a.path == "start.seed") {
+                return Err(err("`replicates` and `axes.seed` both set the seeds: keep one".into()));
+            }
+            axes.push(SweptAxis {
+                name: "seed".into(),
+                path: "start.seed",
+                values: (1..=n).map(Value::from).collect(),
+            });
+        }
+        if base.wall.is_none() {
+            if let Some(a) = axes.iter().find(|a| a.path.starts_with("wall.")) {
+                return Err(err(format!(
+                    "`axes.{}` sweeps the wall, but `[base.wall]` is absent (free space)",
+                    a.name
+                )));
+            }
+        }
+        // E_G, alpha, d0, phi first (E_G outermost), then the others sorted by path
+        let classic = ["sheet.e_g", "wall.alpha_deg", "wall.d0", "start.phi_deg"];
+        let rank = |a: &SweptAxis| classic.iter().position(|c| *c == a.path).unwrap_or(classic.len());
+        axes.sort_by(|a, b| rank(a).cmp(&rank(b)).then(a.path.cmp(b.path)));
+        let base_json = serde_json::to_value(&base).expect("scene specs serialise");
+        let get = |path: &str| path.split('.').try_fold(&base_json, |v, k| v.get(k)).and_then(Value::as_f64);
         let mut jobs = Vec::new();
-        for &eg in &e_g {
-            for &al in &alpha {
-                for &d in &d0 {
-                    for &ph in &phi {
-                        let mut spec = base.clone();
-                        spec.sheet.e_g = eg;
-                        spec.start.phi_deg = ph;
-                        let mut params = vec![(axis::E_G, eg)];
-                        if let Some(wall) = &wall_default {
-                            spec.wall = Some(WallSpec { alpha_deg: al, d0: d, ..wall.clone() });
-                            params.push((axis::ALPHA_DEG, al));
-                            params.push((axis::D0, d));
-                        }
-                        params.push((axis::PHI_DEG, ph));
-                        // building the scene checks every value, including the start geometry
-                        sheet_core::Scene::check(&spec)
-                            .map_err(|e| err(format!("job {} ({}): {e}", jobs.len(), describe(&params))))?;
-                        let (canonical, hash) = identity(&spec);
-                        jobs.push(Job { index: jobs.len(), spec, canonical, hash, params });
+        let total: usize = axes.iter().map(|a| a.values.len()).product();
+        if total > 1_000_000 {
+            return Err(err(format!("the axes make {total} jobs; at most 1000000")));
+        }
+        for k in 0..total {
+            // mixed-radix digits, the last axis fastest
+            let mut rest = k;
+            let mut pick = vec![0; axes.len()];
+            for (i, a) in axes.iter().enumerate().rev() {
+                pick[i] = rest % a.values.len();
+                rest /= a.values.len();
+            }
+            let mut json = base_json.clone();
+            for (a, &i) in axes.iter().zip(&pick) {
+                let (table, leaf) = a.path.split_once('.').expect("scene keys are table.key");
+                let mut value = a.values[i].clone();
+                // an integral number for an integer key (n, seed)
+                if matches!(leaf, "n" | "seed") {
+                    if let Some(f) = value.as_f64().filter(|f| f.fract() == 0.0 && *f >= 0.0) {
+                        value = Value::from(f as u64);
                     }
                 }
+                json[table][leaf] = value;
             }
+            let spec: SceneSpec = serde_json::from_value(json).map_err(|e| {
+                let what = axes
+                    .iter()
+                    .zip(&pick)
+                    .map(|(a, &i)| format!("{} = {}", a.name, a.values[i]))
+                    .collect::<Vec<_>>();
+                err(format!("job {k} ({}): {e}", what.join(", ")))
+            })?;
+            let mut params: Vec<(String, f64)> = Vec::new();
+            let value_of = |path: &str| {
+                axes.iter()
+                    .zip(&pick)
+                    .find(|(a, _)| a.path == path)
+                    .map(|(a, &i)| a.stored(i))
+                    .or_else(|| get(path))
+            };
+            params.push((axis::E_G.into(), value_of("sheet.e_g").unwrap_or(f64::NAN)));
+            if base.wall.is_some() {
+                params.push((axis::ALPHA_DEG.into(), value_of("wall.alpha_deg").unwrap_or(f64::NAN)));
+                params.push((axis::D0.into(), value_of("wall.d0").unwrap_or(f64::NAN)));
+            }
+            params.push((axis::PHI_DEG.into(), value_of("start.phi_deg").unwrap_or(f64::NAN)));
+            for (a, &i) in axes.iter().zip(&pick) {
+                if !classic.contains(&a.path) {
+                    params.push((a.name.clone(), a.stored(i)));
+                }
+            }
+            // building the scene checks every value, including the start geometry
+            sheet_core::Scene::check(&spec)
+                .map_err(|e| err(format!("job {} ({}): {e}", jobs.len(), describe(&params))))?;
+            let (canonical, hash) = identity(&spec);
+            jobs.push(Job { index: jobs.len(), spec, canonical, hash, params });
         }
+        let extra_axes = axes.into_iter().filter(|a| !classic.contains(&a.path)).collect();
         let mut seen = std::collections::HashSet::new();
         for j in &jobs {
             if !seen.insert(j.hash.clone()) {
@@ -356,18 +511,23 @@ impl Campaign {
                 )));
             }
         }
-        Ok(Campaign { file, path: path.to_string(), checkpoint_interval_s, jobs })
+        Ok(Campaign { file, path: path.to_string(), checkpoint_interval_s, extra_axes, jobs })
     }
 }
 
 /// `e_g = 8, alpha_deg = 30, ...`
-pub fn describe(params: &[(&str, f64)]) -> String {
+pub fn describe(params: &[(String, f64)]) -> String {
     params.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sheet_core::scene::WallSpec;
+
+    fn params(v: &[(&str, f64)]) -> Vec<(String, f64)> {
+        v.iter().map(|(k, x)| (k.to_string(), *x)).collect()
+    }
 
     const DEMO: &str = r#"
 name = "t"
@@ -387,10 +547,13 @@ t_end = 1.0
     fn expands_in_a_fixed_order_with_unique_stable_hashes() {
         let c = Campaign::parse("t.toml", DEMO).unwrap();
         assert_eq!(c.jobs.len(), 2 * 3 * 2);
-        assert_eq!(c.jobs[0].params, vec![("e_g", 1.0), ("alpha_deg", 0.0), ("d0", 1.5), ("phi_deg", 90.0)]);
+        assert_eq!(
+            c.jobs[0].params,
+            params(&[("e_g", 1.0), ("alpha_deg", 0.0), ("d0", 1.5), ("phi_deg", 90.0)])
+        );
         assert_eq!(
             c.jobs[11].params,
-            vec![("e_g", 8.0), ("alpha_deg", 60.0), ("d0", 3.0), ("phi_deg", 90.0)]
+            params(&[("e_g", 8.0), ("alpha_deg", 60.0), ("d0", 3.0), ("phi_deg", 90.0)])
         );
         let again = Campaign::parse("t.toml", DEMO).unwrap();
         assert_eq!(
@@ -453,6 +616,29 @@ t_end = 1.0
             assert_ne!(other, base, "{path}: the change did not reach the spec");
             assert_ne!(identity(&other).1, hash, "the identity ignores {path}");
         }
+        // the keys written only when not at their default
+        for (path, change) in [
+            (
+                "sheet.diagonals",
+                &(|s: &mut SceneSpec| s.sheet.diagonals = sheet_core::scene::Diagonals::Uniform)
+                    as &dyn Fn(&mut SceneSpec),
+            ),
+            ("wall.repulsion", &|s: &mut SceneSpec| s.wall.as_mut().unwrap().repulsion = false),
+            ("start.phi_from", &|s: &mut SceneSpec| s.start.phi_from = sheet_core::scene::PhiFrom::Wall),
+        ] {
+            let mut other = base.clone();
+            change(&mut other);
+            assert_ne!(identity(&other).1, hash, "the identity ignores {path}");
+        }
+        // every key of the vocabulary is covered above
+        let covered: std::collections::BTreeSet<String> = all
+            .iter()
+            .map(|(p, _)| p.clone())
+            .chain(["sheet.diagonals", "wall.repulsion", "start.phi_from"].map(String::from))
+            .collect();
+        let vocabulary: std::collections::BTreeSet<String> =
+            sheet_core::scene::SCENE_KEYS.iter().map(|s| s.to_string()).collect();
+        assert_eq!(covered, vocabulary);
         // run control that is not physics does not move it
         let c = Campaign::parse("t.toml", DEMO).unwrap();
         let ck =
@@ -472,6 +658,101 @@ t_end = 1.0
             (3, "818fb8c9dc234487fbfa9cf85b6f6390ed76d2084561a9893e0d2c42e3218139"),
             "the identity of the first DEMO job changed: if results changed, bump MODEL_VERSION and re-pin"
         );
+    }
+
+    #[test]
+    fn any_scene_key_is_an_axis_and_default_values_keep_their_identity() {
+        let text = DEMO.replace(
+            "d0 = [1.5, 3.0]",
+            "d0 = [1.5, 3.0]\nd_lim = [0.1, 0.3]\n\"sheet.kb_ratio\" = [1.03]\ndiagonals = [\"alternating\", \"uniform\"]\nrepulsion = [true, false]\nphi_from = [\"gravity\", \"wall\"]\nn = [5, 7.0]",
+        );
+        let c = Campaign::parse("t.toml", &text).unwrap();
+        let plain = Campaign::parse("t.toml", DEMO).unwrap();
+        assert_eq!(c.jobs.len(), plain.jobs.len() * 2 * 2 * 2 * 2 * 2);
+        let names: Vec<&str> = c.jobs[0].params.iter().map(|p| p.0.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "e_g",
+                "alpha_deg",
+                "d0",
+                "phi_deg",
+                "diagonals",
+                "kb_ratio",
+                "n",
+                "phi_from",
+                "d_lim",
+                "repulsion"
+            ]
+        );
+        // the jobs whose extra values are the defaults are the plain campaign's jobs
+        let defaults: Vec<&Job> = c
+            .jobs
+            .iter()
+            .filter(|j| {
+                j.params[4..]
+                    == params(&[
+                        ("diagonals", 0.0),
+                        ("kb_ratio", 1.03),
+                        ("n", 5.0),
+                        ("phi_from", 0.0),
+                        ("d_lim", 0.1),
+                        ("repulsion", 1.0),
+                    ])
+            })
+            .collect();
+        assert_eq!(
+            defaults.iter().map(|j| &j.hash).collect::<Vec<_>>(),
+            plain.jobs.iter().map(|j| &j.hash).collect::<Vec<_>>()
+        );
+        // each extra value is in the spec
+        let last = c.jobs.last().unwrap();
+        let w = last.spec.wall.as_ref().unwrap();
+        assert_eq!((w.d_lim, w.repulsion, last.spec.sheet.n), (0.3, false, 7));
+        assert_eq!(last.spec.sheet.diagonals, sheet_core::scene::Diagonals::Uniform);
+        assert_eq!(last.spec.start.phi_from, sheet_core::scene::PhiFrom::Wall);
+        let hashes: std::collections::HashSet<_> = c.jobs.iter().map(|j| &j.hash).collect();
+        assert_eq!(hashes.len(), c.jobs.len(), "every value of every axis is its own job");
+    }
+
+    #[test]
+    fn replicates_run_each_cell_with_several_seeds() {
+        let c =
+            Campaign::parse("t.toml", &DEMO.replace("name = \"t\"", "name = \"t\"\nreplicates = 3")).unwrap();
+        assert_eq!(c.jobs.len(), 12 * 3);
+        let seeds: Vec<f64> = c.jobs[..3].iter().map(|j| j.params.last().unwrap().1).collect();
+        assert_eq!(seeds, [1.0, 2.0, 3.0]);
+        assert_eq!(c.jobs[2].spec.start.seed, 3);
+        assert_eq!(c.extra_axes.len(), 1);
+        let e = error_of(
+            &DEMO
+                .replace("name = \"t\"", "name = \"t\"\nreplicates = 2")
+                .replace("d0 = [1.5, 3.0]", "d0 = [1.5, 3.0]\nseed = [1, 2]"),
+        );
+        assert!(e.contains("replicates") && e.contains("seed"), "{e}");
+    }
+
+    #[test]
+    fn bad_axes_say_what_an_axis_may_be() {
+        let e = error_of("name = \"x\"\n[base.wall]\n[axes]\nalpha_deg = 30\n");
+        assert!(
+            e.contains("line 4") && e.contains("axes.alpha_deg") && e.contains("a list of values"),
+            "{e}"
+        );
+        let e = error_of("name = \"x\"\n[axes]\ne_g = { from = 1, to = 10, step = 3 }\n");
+        assert!(e.contains("axes.e_g") && e.contains("did you mean `steps`"), "{e}");
+        let e = error_of(
+            "name = \"x\"\n[axes]\ne_g = { from = 1, to = 10, steps = 3, scale = \"logarithmic\" }\n",
+        );
+        assert!(e.contains("axes.e_g") && e.contains("log"), "{e}");
+        let e = error_of("name = \"x\"\n[axes]\ne_g = [1.0, \"two\"]\n");
+        assert!(e.contains("mixes"), "{e}");
+        let e = error_of("name = \"x\"\n[axes]\nd_lim = [0.1]\n");
+        assert!(e.contains("axes.d_lim") && e.contains("[base.wall]"), "{e}");
+        let e = error_of("name = \"x\"\n[axes]\nkbratio = [1.0]\n");
+        assert!(e.contains("line 3") && e.contains("did you mean `kb_ratio`"), "{e}");
+        let e = error_of("name = \"x\"\n[axes]\ne_g = [8.0]\n\"sheet.e_g\" = [9.0]\n");
+        assert!(e.contains("already"), "{e}");
     }
 
     #[test]

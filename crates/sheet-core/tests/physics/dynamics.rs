@@ -195,3 +195,55 @@ fn bad_scenes_are_refused_naming_key_and_value() {
     s.start.phi_deg = 0.0;
     assert!(Scene::new(s).is_ok());
 }
+
+/// The model choices the paper leaves open, as scene keys: what phi is measured against
+/// beside a tilted wall, the wall repulsion on or off, and the triangulation's diagonals.
+#[test]
+fn the_open_model_choices_change_what_they_say() {
+    use sheet_core::scene::{Diagonals, PhiFrom};
+    let mut spec = SceneSpec::default();
+    spec.sheet.n = 9;
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    let normal = |s: &Scene| {
+        let x = &s.initial;
+        let mesh = &s.mesh;
+        let mut n = [0.0; 3];
+        for t in &mesh.triangles {
+            let c = sheet_core::vec3::cross(
+                sheet_core::vec3::sub(x[t[1]], x[t[0]]),
+                sheet_core::vec3::sub(x[t[2]], x[t[0]]),
+            );
+            n = sheet_core::vec3::add(n, c);
+        }
+        let l = sheet_core::vec3::norm(n);
+        n.map(|v| v / l)
+    };
+    // phi = 90 against gravity: the sheet is perpendicular to gravity (normal along g_hat)
+    let s = Scene::new(spec.clone()).unwrap();
+    let n = normal(&s);
+    assert!(dot(n, s.g_hat).abs() > 0.999, "{n:?} vs g {:?}", s.g_hat);
+    // against the wall: perpendicular to the wall (normal along the wall, x)
+    spec.start.phi_from = PhiFrom::Wall;
+    let s = Scene::new(spec.clone()).unwrap();
+    let n = normal(&s);
+    assert!(n[0].abs() > 0.999 && n[1].abs() < 1e-3, "{n:?}");
+    assert!(s.effects().contains(&"wall_repulsion"));
+    spec.wall.as_mut().unwrap().repulsion = false;
+    let s = Scene::new(spec.clone()).unwrap();
+    assert!(!s.effects().contains(&"wall_repulsion"), "{:?}", s.effects());
+    assert!(s.terms.wall_repulsion.is_none());
+    // free space has no wall to measure phi against
+    let mut free = SceneSpec::default();
+    free.start.phi_from = PhiFrom::Wall;
+    assert!(Scene::check(&free).unwrap_err().to_string().contains("start.phi_from"));
+    // uniform diagonals: every cell split the same way, the same areas and hinge count
+    let a = sheet_core::Mesh::with_diagonals(9, Diagonals::Alternating).unwrap();
+    let u = sheet_core::Mesh::with_diagonals(9, Diagonals::Uniform).unwrap();
+    assert_ne!(a.triangles, u.triangles);
+    assert_eq!(a.hinges.len(), u.hinges.len());
+    assert!((u.areas.iter().sum::<f64>() - 4.0).abs() < 1e-13);
+    assert!(
+        u.triangles.chunks(2).all(|t| t[0][0] + 1 == t[0][1] && t[0][2] == t[1][1]),
+        "one diagonal direction"
+    );
+}
