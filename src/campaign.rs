@@ -196,10 +196,21 @@ fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig
     })
 }
 
-/// Works the queue (of `campaign`) with this process's workers until nothing is left.
-async fn work_queue(store: &Store, args: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkReport> {
+/// A stop flag set by the first SIGINT or SIGTERM (the second exits at once).
+pub fn stop_on_signals() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     install_signals(stop.clone());
+    stop
+}
+
+/// Works the queue (of `campaign`) with this process's workers until nothing is left or
+/// `stop` is set.
+async fn work_queue(
+    store: &Store,
+    args: &WorkArgs,
+    campaign: Option<String>,
+    stop: Arc<AtomicBool>,
+) -> Result<runner::WorkReport> {
     let ctx = runner::Context {
         store: store.clone(),
         config: config(args, campaign)?,
@@ -230,7 +241,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             return Ok(ExitCode::SUCCESS);
         }
         let name = campaign.file.name.as_str();
-        let report = work_queue(&store, &args.work, Some(name.to_string())).await?;
+        let report = work_queue(&store, &args.work, Some(name.to_string()), stop_on_signals()).await?;
         print_status(&store, Some(name)).await?;
         eprintln!("{} jobs finished by this process", report.done);
         print_results(&store, name).await?;
@@ -254,11 +265,34 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     })
 }
 
+/// Submits a campaign, works its jobs and labels them (for studies that run several
+/// campaigns); the exit status says whether jobs failed.
+pub async fn work_campaign(
+    store: &Store,
+    args: &WorkArgs,
+    file: &str,
+    text: &str,
+    campaign: &Campaign,
+    stop: Arc<AtomicBool>,
+) -> Result<ExitCode> {
+    let name = campaign.file.name.as_str();
+    let sub = runner::submit::submit(store, file, text, campaign, now()).await?;
+    eprintln!(
+        "campaign {name}: {} jobs ({} new, {} already in the database)",
+        campaign.jobs.len(),
+        sub.added,
+        sub.existing
+    );
+    work_queue(store, args, Some(name.to_string()), stop).await?;
+    runner::label::label_jobs(store, Some(name), false, now()).await?;
+    report_failures(store, Some(name)).await
+}
+
 pub fn work(args: WorkArgs) -> Result<ExitCode> {
     let rt = runtime()?;
     rt.block_on(async {
         let store = open(&args.db).await?;
-        let report = work_queue(&store, &args, None).await?;
+        let report = work_queue(&store, &args, None, stop_on_signals()).await?;
         eprintln!("{} jobs finished by this process", report.done);
         let code = report_failures(&store, None).await?;
         store.close().await;

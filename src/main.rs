@@ -9,6 +9,7 @@ mod plot;
 mod probe;
 mod progress;
 mod rigid;
+mod sensitivity;
 mod simulate;
 mod study;
 mod tables;

@@ -42,6 +42,9 @@ enum What {
         #[arg(long, default_value_t = 2.0)]
         window: f64,
     },
+    /// A campaign's grid rerun with one model choice varied at a time, through the job
+    /// store: which cells change label, how d_s, k and the boundaries move, the cost.
+    Sensitivity(crate::sensitivity::SensitivityArgs),
     /// Redraw the error-against-cost plot from a study's CSV (no runs).
     Replot {
         /// The study's accuracy.csv.
@@ -57,6 +60,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         What::Accuracy { meshes, out, wall_t_end, free_t_end, window } => {
             accuracy(&meshes, &out, wall_t_end, free_t_end, window)
         }
+        What::Sensitivity(a) => crate::sensitivity::run(a),
         What::Replot { csv, out } => {
             let rows = read_csv(&csv)?;
             plot(&out, &rows)?;

@@ -3,6 +3,7 @@
 mod campaign;
 mod classify;
 mod probe;
+mod sensitivity;
 mod simulate;
 
 use std::path::Path;

@@ -226,8 +226,9 @@ fn axis_line(text: &str, key: &str) -> Option<usize> {
     None
 }
 
-/// Resolves an axis key (a name or a `table.key` path) to a scene key path.
-fn resolve(key: &str) -> Result<&'static str, String> {
+/// Resolves an axis key (a name or a `table.key` path) to a scene key path; the error
+/// lists the keys and suggests the nearest.
+pub fn resolve(key: &str) -> Result<&'static str, String> {
     let keys = sheet_core::scene::SCENE_KEYS;
     if let Some(p) = keys.iter().find(|p| **p == key) {
         return Ok(p);
@@ -369,9 +370,10 @@ impl Campaign {
         let err = |message: String| CampaignError { file: path.to_string(), message };
         let file: CampaignFile = toml::from_str(text).map_err(|e| err(did_you_mean(&e.to_string())))?;
         if file.name.is_empty()
-            || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            || file.name.starts_with('.')
+            || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.=".contains(c))
         {
-            return Err(err(format!("`name` = {:?}: use letters, digits, `-` and `_`", file.name)));
+            return Err(err(format!("`name` = {:?}: use letters, digits, `-`, `_`, `.` and `=`", file.name)));
         }
         if file.max_attempts == 0 {
             return Err(err("`max_attempts` = 0: must be at least 1".into()));
