@@ -17,7 +17,11 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a criterion or threshold changes (labels are stored per version).
-pub const CLASSIFIER_VERSION: u32 = 1;
+/// 2: a slow escape decided from the dipole-law fit (`ESCAPE_SLOW`), and an undetermined
+/// wall run's reason lists the evidence each criterion weighed.
+pub const CLASSIFIER_VERSION: u32 = 2;
+/// Smallest R^2 of the fit d^3 = 3 k t + c for a slow escape.
+pub const ESCAPE_SLOW_R2: f64 = 0.99;
 /// Shortest run that can be classified (simulated time).
 pub const MIN_T_END: f64 = 20.0;
 /// Fewest samples in the final window.
@@ -235,7 +239,11 @@ fn window(s: &Series) -> Result<usize, String> {
 /// - **escaping** (`ESCAPE`): d grows throughout the window (slope > 0 and an increase of
 ///   more than 5 % of its mean); reports k and d0_fit from the fit d = (3 k t + d0^3)^(1/3)
 ///   (the far-field law of a force dipole beside a wall, fitted as d^3 linear in t) and the
-///   fit's R^2.
+///   fit's R^2. **Slow escape** (`ESCAPE_SLOW`): the same law predicts a rise that slows as
+///   t^(-2/3), so a sheet started far from the wall grows by less than 5 % in the last
+///   quarter of a run; it is escaping too when d rises by more than 1 % of its mean, the
+///   fit has k > 0 and R^2 >= `ESCAPE_SLOW_R2`, and the sheet stays clear of the wall (gap
+///   above 2 d_lim throughout).
 /// - **sliding** (`SLIDE`): d changes by less than 1 % of its mean, the gap stays above
 ///   2 d_lim, B varies by less than 1 % (relative std), and the sheet moves along the wall
 ///   (v_sed > 1e-3). Reports d_s, the mean d.
@@ -314,20 +322,32 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
             m,
         );
     }
-    if slope > 0.0 && change > 0.05 * d_mean {
-        let d3: Vec<f64> = d.iter().map(|x| x.powi(3)).collect();
-        let (s3, c3) = linear_fit(t, &d3);
-        let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
-        let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
+    // the dipole-law fit d^3 = 3 k t + c over the window
+    let d3: Vec<f64> = d.iter().map(|x| x.powi(3)).collect();
+    let (s3, c3) = linear_fit(t, &d3);
+    let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
+    let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
+    let r2 = 1.0 - ss_res / ss_tot.max(1e-300);
+    let clear = gap.iter().all(|g| *g > 2.0 * d_lim);
+    let fast = slope > 0.0 && change > 0.05 * d_mean;
+    let slow = slope > 0.0 && change > 0.01 * d_mean && s3 > 0.0 && r2 >= ESCAPE_SLOW_R2 && clear;
+    if fast || slow {
         m.insert(metric::K.into(), s3 / 3.0);
         // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
         m.insert("d0_fit".into(), c3.cbrt());
-        m.insert("r2".into(), 1.0 - ss_res / ss_tot.max(1e-300));
-        return label(
-            Phase::Escaping,
-            format!("ESCAPE: d grew by {change:.3} over the window, k = {:.4}", s3 / 3.0),
-            m,
-        );
+        m.insert("r2".into(), r2);
+        let (name, how) = if fast {
+            ("ESCAPE", format!("d grew by {change:.3} over the window"))
+        } else {
+            (
+                "ESCAPE_SLOW",
+                format!(
+                    "d grew by {change:.3} ({:.1} % of d), following the dipole law (R^2 = {r2:.4})",
+                    100.0 * change / d_mean
+                ),
+            )
+        };
+        return label(Phase::Escaping, format!("{name}: {how}, k = {:.4}", s3 / 3.0), m);
     }
     if change.abs() < 0.01 * d_mean && gap.iter().all(|g| *g > 2.0 * d_lim) && b_rel < 0.01 && v > 1e-3 {
         m.insert(metric::D_S.into(), d_mean);
@@ -344,7 +364,23 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
             m,
         );
     }
-    label(Phase::Undetermined, "no criterion met in the final window (see metrics)".into(), m)
+    // say what each criterion saw
+    let evidence = [
+        format!("ROLL: turned {turned:.2} rad of 1.5 pi, {} d crossings of 4, amplitude {amplitude:.3} of 0.05", crossings.len()),
+        format!(
+            "DEPOSIT: gap {:.3} vs 1.5 d_lim = {:.3}, |n_y| {ny:.3} vs cos 15 = 0.966, d change {change:.3} vs 0.02",
+            gap[gap.len() - 1],
+            1.5 * d_lim
+        ),
+        format!(
+            "ESCAPE: d change {change:.3} vs 5 % of d = {:.3}; ESCAPE_SLOW: vs 1 % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
+            0.05 * d_mean,
+            0.01 * d_mean
+        ),
+        format!("SLIDE: d change {change:.3} vs 1 % of d = {:.3}, B rel. std {b_rel:.4} vs 0.01, v_sed {v:.4} vs 0.001, clear: {clear}", 0.01 * d_mean),
+        format!("TRAP: d change {change:.3} vs 5 % of d = {:.3}, B rel. std {b_rel:.4} vs at least 0.01", 0.05 * d_mean),
+    ];
+    label(Phase::Undetermined, format!("no criterion met in the final window; {}", evidence.join("; ")), m)
 }
 
 /// The free-space conformation of a final shape: `rest` are the rest coordinates (X, Y)

@@ -143,3 +143,34 @@ fn free_runs_report_velocity_b_and_drift() {
     assert!((l.metrics["v_terminal"] - 0.1).abs() < 1e-12);
     assert!((l.metrics["max_drift"] - 1.0).abs() < 1e-12);
 }
+
+#[test]
+fn a_slow_escape_is_decided_from_the_dipole_law() {
+    // d0 = 3.6 with k = 0.01: d grows by about 3 % over the last quarter of t = 400, below
+    // the 5 % of ESCAPE, along the law d = (3 k t + d0^3)^(1/3)
+    let law = |t: f64| (3.0 * 0.01 * t + 3.6f64.powi(3)).cbrt();
+    let s = series(401, 400.0, |t| (law(t), law(t) - 0.3, 0.2, ACROSS));
+    let rise = (law(400.0) - law(300.0)) / law(350.0);
+    assert!(rise > 0.01 && rise < 0.05, "the case must be a slow one: {rise}");
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "escaping", "{l:?}");
+    assert!(l.reason.starts_with("ESCAPE_SLOW"), "{}", l.reason);
+    assert!((l.metrics["k"] - 0.01).abs() < 1e-4, "{:?}", l.metrics);
+    // the same slow rise with an oscillating d does not follow the law: not an escape
+    let wobbly = series(401, 400.0, |t| (law(t) + 0.05 * (t / 3.0).sin(), law(t) - 0.3, 0.2, ACROSS));
+    assert_ne!(classify_wall(&wobbly, &wall()).label, "escaping");
+    // a rise under 1 % stays steady (sliding)
+    let flat = series(401, 400.0, |t| (1.0 + 1e-5 * t, 0.7, 0.2, ACROSS));
+    assert_eq!(classify_wall(&flat, &wall()).label, "sliding");
+}
+
+#[test]
+fn an_undetermined_run_says_what_each_criterion_saw() {
+    // d falls slowly (not steady, not rising), far from the wall, shape steady
+    let s = series(200, 100.0, |t| (2.0 - 0.004 * t, 1.5, 0.2, ACROSS));
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "undetermined", "{l:?}");
+    for c in ["ROLL:", "DEPOSIT:", "ESCAPE:", "ESCAPE_SLOW:", "SLIDE:", "TRAP:"] {
+        assert!(l.reason.contains(c), "{c} missing from {}", l.reason);
+    }
+}
