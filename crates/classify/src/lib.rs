@@ -17,8 +17,9 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a criterion or threshold changes (labels are stored per version).
-/// 2: a slow escape decided from the dipole-law fit (`ESCAPE_SLOW`), and an undetermined
-/// wall run's reason lists the evidence each criterion weighed.
+/// 2: a slow escape decided from the dipole-law fit (`ESCAPE_SLOW`); beside a vertical wall
+/// a steady distance is trapped, never sliding (the paper's words); an undetermined wall
+/// run's reason lists the evidence each criterion weighed.
 pub const CLASSIFIER_VERSION: u32 = 2;
 /// Smallest R^2 of the fit d^3 = 3 k t + c for a slow escape.
 pub const ESCAPE_SLOW_R2: f64 = 0.99;
@@ -172,6 +173,8 @@ pub struct Series {
 pub struct RunInfo {
     /// Wall-repulsion range, for wall runs; `None` in free space.
     pub d_lim: Option<f64>,
+    /// Wall tilt from vertical, degrees, for wall runs (0: a vertical wall).
+    pub alpha_deg: Option<f64>,
     /// The run ended on numerical trouble: its kind and reason.
     pub numerical: Option<(String, String)>,
 }
@@ -244,11 +247,16 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   quarter of a run; it is escaping too when d rises by more than 1 % of its mean, the
 ///   fit has k > 0 and R^2 >= `ESCAPE_SLOW_R2`, and the sheet stays clear of the wall (gap
 ///   above 2 d_lim throughout).
-/// - **sliding** (`SLIDE`): d changes by less than 1 % of its mean, the gap stays above
-///   2 d_lim, B varies by less than 1 % (relative std), and the sheet moves along the wall
-///   (v_sed > 1e-3). Reports d_s, the mean d.
+/// - **sliding** (`SLIDE`), beside a tilted wall only (alpha > 0, where gravity presses the
+///   sheet toward the wall and a steady distance is a balance against it): d changes by
+///   less than 1 % of its mean, the gap stays above 2 d_lim, B varies by less than 1 %
+///   (relative std), and the sheet moves along the wall (v_sed > 1e-3). Reports d_s, the
+///   mean d.
 /// - **trapped** (`TRAP`): d changes by less than 5 % of its mean but the shape keeps
-///   oscillating (B's relative std at least 1 %), and none of the above.
+///   oscillating (B's relative std at least 1 %), and none of the above; beside a vertical
+///   wall (alpha = 0, no weight toward the wall) any distance that changes by less than 5 %
+///   is trapped, oscillating or not ("sediments at an almost constant wall-normal
+///   distance", the paper's trapped sheet). Reports d_trap, the mean d.
 pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     let mut m = BTreeMap::new();
     if let Some((kind, reason)) = &info.numerical {
@@ -349,7 +357,8 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         };
         return label(Phase::Escaping, format!("{name}: {how}, k = {:.4}", s3 / 3.0), m);
     }
-    if change.abs() < 0.01 * d_mean && gap.iter().all(|g| *g > 2.0 * d_lim) && b_rel < 0.01 && v > 1e-3 {
+    let vertical = info.alpha_deg.is_some_and(|a| a == 0.0);
+    if !vertical && change.abs() < 0.01 * d_mean && clear && b_rel < 0.01 && v > 1e-3 {
         m.insert(metric::D_S.into(), d_mean);
         return label(
             Phase::Sliding,
@@ -357,7 +366,8 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
             m,
         );
     }
-    if change.abs() < 0.05 * d_mean && b_rel >= 0.01 {
+    if change.abs() < 0.05 * d_mean && (b_rel >= 0.01 || vertical) {
+        m.insert("d_trap".into(), d_mean);
         return label(
             Phase::Trapped,
             format!("TRAP: d nearly constant ({d_mean:.3}), shape oscillating (B rel. std {b_rel:.3})"),
@@ -377,7 +387,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
             0.05 * d_mean,
             0.01 * d_mean
         ),
-        format!("SLIDE: d change {change:.3} vs 1 % of d = {:.3}, B rel. std {b_rel:.4} vs 0.01, v_sed {v:.4} vs 0.001, clear: {clear}", 0.01 * d_mean),
+        format!("SLIDE: tilted wall: {}, d change {change:.3} vs 1 % of d = {:.3}, B rel. std {b_rel:.4} vs 0.01, v_sed {v:.4} vs 0.001, clear: {clear}", !vertical, 0.01 * d_mean),
         format!("TRAP: d change {change:.3} vs 5 % of d = {:.3}, B rel. std {b_rel:.4} vs at least 0.01", 0.05 * d_mean),
     ];
     label(Phase::Undetermined, format!("no criterion met in the final window; {}", evidence.join("; ")), m)

@@ -19,7 +19,7 @@ fn series(n: usize, t_end: f64, f: impl Fn(f64) -> (f64, f64, f64, [f64; 3])) ->
 }
 
 fn wall() -> RunInfo {
-    RunInfo { d_lim: Some(0.1), numerical: None }
+    RunInfo { d_lim: Some(0.1), alpha_deg: Some(30.0), numerical: None }
 }
 
 const ALONG_WALL: [f64; 3] = [0.0, 1.0, 0.0];
@@ -101,7 +101,11 @@ fn short_or_failed_runs_are_undetermined_with_the_reason() {
     assert!(l.reason.contains("too short"), "{}", l.reason);
     let s = series(20, 100.0, |_| (1.0, 0.5, 0.2, ACROSS));
     assert!(classify_wall(&s, &wall()).reason.contains("too few samples"));
-    let failed = RunInfo { d_lim: Some(0.1), numerical: Some(("blow_up".into(), "node 3 ...".into())) };
+    let failed = RunInfo {
+        d_lim: Some(0.1),
+        alpha_deg: Some(30.0),
+        numerical: Some(("blow_up".into(), "node 3 ...".into())),
+    };
     let s = series(200, 100.0, |_| (1.0, 0.5, 0.2, ACROSS));
     let l = classify_wall(&s, &failed);
     assert_eq!(l.label, "undetermined");
@@ -138,7 +142,7 @@ fn free_runs_report_velocity_b_and_drift() {
     let s = series(200, 100.0, |_| (0.0, 0.0, 0.4, ACROSS));
     let g = grid();
     let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
-    let l = classify_free(&s, &RunInfo { d_lim: None, numerical: None }, &g, &along);
+    let l = classify_free(&s, &RunInfo { d_lim: None, alpha_deg: None, numerical: None }, &g, &along);
     assert_eq!(l.label, "convex taco");
     assert!((l.metrics["v_terminal"] - 0.1).abs() < 1e-12);
     assert!((l.metrics["max_drift"] - 1.0).abs() < 1e-12);
@@ -173,4 +177,14 @@ fn an_undetermined_run_says_what_each_criterion_saw() {
     for c in ["ROLL:", "DEPOSIT:", "ESCAPE:", "ESCAPE_SLOW:", "SLIDE:", "TRAP:"] {
         assert!(l.reason.contains(c), "{c} missing from {}", l.reason);
     }
+}
+
+#[test]
+fn beside_a_vertical_wall_a_steady_distance_is_trapped_not_sliding() {
+    let steady = series(200, 100.0, |t| (0.8 + 0.3 * (-t / 5.0).exp(), 0.5, 0.2, ACROSS));
+    assert_eq!(classify_wall(&steady, &wall()).label, "sliding");
+    let vertical = RunInfo { alpha_deg: Some(0.0), ..wall() };
+    let l = classify_wall(&steady, &vertical);
+    assert_eq!(l.label, "trapped", "{l:?}");
+    assert!((l.metrics["d_trap"] - 0.8).abs() < 1e-3);
 }

@@ -38,7 +38,11 @@ pub fn label_of(row: &ResultRow, samples: &[SampleRecord]) -> Result<Label, Runn
     let numerical = (row.result.status == ResultStatus::Numerical).then(|| {
         (row.result.kind.clone().unwrap_or_default(), row.result.reason.clone().unwrap_or_default())
     });
-    let info = RunInfo { d_lim: spec.wall.as_ref().map(|w| w.d_lim), numerical };
+    let info = RunInfo {
+        d_lim: spec.wall.as_ref().map(|w| w.d_lim),
+        alpha_deg: spec.wall.as_ref().map(|w| w.alpha_deg),
+        numerical,
+    };
     if wall {
         return Ok(classify_wall(&series, &info));
     }
