@@ -91,6 +91,16 @@ pub struct QueryArgs {
     pub format: Format,
 }
 
+/// `settle backup OUT.db`.
+#[derive(clap::Args)]
+pub struct BackupArgs {
+    /// The copy to write (a new file).
+    pub out: PathBuf,
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+}
+
 /// `settle explain|retry|cancel SELECTOR`.
 #[derive(clap::Args)]
 pub struct SelectArgs {
@@ -181,8 +191,10 @@ fn install_signals(stop: Arc<AtomicBool>) {
 
 fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let workers = w.workers.unwrap_or(cores).max(1);
-    let threads = w.threads_per_job.unwrap_or((cores / workers).max(1)).max(1);
+    anyhow::ensure!(w.workers != Some(0), "--workers 0: at least one worker is needed");
+    anyhow::ensure!(w.threads_per_job != Some(0), "--threads-per-job 0: each job needs at least one thread");
+    let workers = w.workers.unwrap_or(cores);
+    let threads = w.threads_per_job.unwrap_or((cores / workers).max(1));
     anyhow::ensure!(w.lease.is_finite() && w.lease >= 0.3, "--lease {} must be at least 0.3 s", w.lease);
     if let Some(c) = w.checkpoint_interval {
         anyhow::ensure!(c.is_finite() && c > 0.0, "--checkpoint-interval {c} must be positive");
@@ -238,6 +250,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             args.work.db.display()
         );
         if args.submit_only {
+            store.close().await;
             return Ok(ExitCode::SUCCESS);
         }
         let name = campaign.file.name.as_str();
@@ -291,7 +304,8 @@ pub async fn work_campaign(
 pub fn work(args: WorkArgs) -> Result<ExitCode> {
     let rt = runtime()?;
     rt.block_on(async {
-        let store = open(&args.db).await?;
+        // a typo in --db must not create an empty database and report 0 jobs
+        let store = open_existing(&args.db).await?;
         let report = work_queue(&store, &args, None, stop_on_signals()).await?;
         eprintln!("{} jobs finished by this process", report.done);
         let code = report_failures(&store, None).await?;
@@ -407,6 +421,7 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
+        crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         print_status(&store, args.campaign.as_deref()).await?;
         store.close().await;
         Ok(ExitCode::SUCCESS)
@@ -512,11 +527,22 @@ pub fn explain(args: SelectArgs) -> Result<ExitCode> {
     })
 }
 
+pub fn backup(args: BackupArgs) -> Result<ExitCode> {
+    runtime()?.block_on(async {
+        let store = open_existing(&args.db).await?;
+        store.backup(&args.out).await?;
+        store.close().await;
+        println!("{} copied to {}", args.db.display(), args.out.display());
+        Ok(ExitCode::SUCCESS)
+    })
+}
+
 pub fn retry(args: SelectArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
         let n = store.retry(&args.selector, now()).await?;
         println!("{n} jobs queued again");
+        store.close().await;
         Ok(ExitCode::SUCCESS)
     })
 }
@@ -526,6 +552,7 @@ pub fn cancel(args: SelectArgs) -> Result<ExitCode> {
         let store = open_existing(&args.db).await?;
         let n = store.cancel(&args.selector, now()).await?;
         println!("{n} jobs cancelled");
+        store.close().await;
         Ok(ExitCode::SUCCESS)
     })
 }

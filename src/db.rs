@@ -26,3 +26,20 @@ pub fn now() -> f64 {
     use runner::Clock;
     runner::SystemClock.now()
 }
+
+/// Refuses a `--campaign` the database does not hold, naming the ones it does.
+pub async fn known_campaign(store: &Store, campaign: Option<&str>) -> Result<()> {
+    let Some(name) = campaign else { return Ok(()) };
+    let all = store.campaigns().await?;
+    if all.iter().any(|c| c == name) {
+        return Ok(());
+    }
+    let near = all
+        .iter()
+        .filter(|c| c.contains(name) || name.contains(c.as_str()))
+        .map(|c| format!(" (did you mean `{c}`?)"))
+        .next()
+        .unwrap_or_default();
+    let list = if all.is_empty() { "none".to_string() } else { all.join(", ") };
+    anyhow::bail!("{}: no campaign `{name}`{near}; its campaigns: {list}", store.path())
+}

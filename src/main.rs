@@ -58,6 +58,9 @@ enum Command {
     Query(campaign::QueryArgs),
     /// Spec, hash inputs, attempts, checkpoints of a job, and why it will or will not run.
     Explain(campaign::SelectArgs),
+    /// A consistent copy of the database while it may be in use (the -wal file is part of a
+    /// live database: copy it with this, not with cp).
+    Backup(campaign::BackupArgs),
     /// Queue failed or cancelled jobs (or a whole campaign) again.
     Retry(campaign::SelectArgs),
     /// Cancel queued or running jobs (or a whole campaign).
@@ -87,6 +90,7 @@ fn run() -> Result<ExitCode> {
         Command::Status(a) => campaign::status(a),
         Command::Query(a) => campaign::query(a),
         Command::Explain(a) => campaign::explain(a),
+        Command::Backup(a) => campaign::backup(a),
         Command::Retry(a) => campaign::retry(a),
         Command::Cancel(a) => campaign::cancel(a),
         Command::Classify(a) => tables::classify(a),

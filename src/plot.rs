@@ -344,6 +344,7 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
 pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
+        crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         let files = figures(&store, args.campaign.as_deref(), &args.out).await?;
         if files.is_empty() {
             println!("no labelled runs to plot (run `settle classify` first)");
@@ -351,6 +352,7 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
         for f in files {
             println!("{}", f.display());
         }
+        store.close().await;
         Ok(ExitCode::SUCCESS)
     })
 }

@@ -46,6 +46,7 @@ pub struct TableArgs {
 pub fn classify(args: ClassifyArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
+        crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         let n = runner::label::label_jobs(&store, args.campaign.as_deref(), args.force, now()).await?;
         println!("{n} jobs labelled (classifier version {CLASSIFIER_VERSION})");
         store.close().await;
@@ -266,6 +267,7 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
 pub fn table(args: TableArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
+        crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         let labels = labels(&store, args.campaign.as_deref()).await?;
         print!("{}", phase_tables(&labels, args.format == "csv"));
         store.close().await;

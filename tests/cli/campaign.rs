@@ -330,3 +330,93 @@ fn failed_jobs_are_listed_and_give_their_own_exit_status() {
     let o = settle(&["run", &file, "--db", &db, "--figures", &fig], None);
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
 }
+
+#[test]
+fn processes_opening_a_new_database_together_create_it_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(dir.path(), "new.db");
+    let children: Vec<_> = (0..8)
+        .map(|_| {
+            Command::new(env!("CARGO_BIN_EXE_settle"))
+                .args(["run", &file, "--db", &db, "--submit-only"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for c in children {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), "COUNT(*)\n2\n");
+}
+
+#[test]
+fn a_closed_database_is_whole_without_its_wal_and_backup_copies_a_live_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(dir.path(), "s.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let wal = dir.path().join("s.db-wal");
+    assert!(!wal.exists() || std::fs::metadata(&wal).unwrap().len() == 0, "the WAL was left full");
+    // a plain copy of the closed file is a complete database
+    let copy = db_arg(dir.path(), "copy.db");
+    std::fs::copy(&db, &copy).unwrap();
+    assert_eq!(query(&copy, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
+    // settle backup, while another process holds the database open and writes to it
+    let mut worker = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let backup = db_arg(dir.path(), "backup.db");
+    let o = settle(&["backup", &backup, "--db", &db], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(query(&backup, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
+    let o = settle(&["backup", &backup, "--db", &db], None);
+    assert!(!o.status.success() && stderr(&o).contains("exists"), "{}", stderr(&o));
+    worker.kill().unwrap();
+    worker.wait().unwrap();
+}
+
+#[test]
+fn hurried_input_gets_errors_not_surprises() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(dir.path(), "s.db");
+    for bad in [["--workers", "0"], ["--threads-per-job", "0"]] {
+        let o = settle(&["run", &file, "--db", &db, bad[0], bad[1]], None);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(stderr(&o).contains(bad[0]), "{}", stderr(&o));
+    }
+    // a typo in --db creates nothing
+    let typo = dir.path().join("typo.db");
+    let o = settle(&["work", "--db", typo.to_str().unwrap()], None);
+    assert!(!o.status.success() && stderr(&o).contains("no such database"), "{}", stderr(&o));
+    assert!(!typo.exists());
+    // an unknown campaign is named, with the ones there are
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    for cmd in ["status", "table", "plot", "classify"] {
+        let mut args = vec![cmd];
+        if cmd == "table" {
+            args.push("phase-diagram");
+        }
+        args.extend(["--db", &db, "--campaign", "tinny"]);
+        let o = settle(&args, None);
+        assert!(!o.status.success(), "{cmd}");
+        assert!(
+            stderr(&o).contains("no campaign `tinny`") && stderr(&o).contains("tiny"),
+            "{cmd}: {}",
+            stderr(&o)
+        );
+    }
+    // a sample interval longer than the run
+    let long = write(dir.path(), "long.toml", &TINY.replace("sample_dt = 0.5", "sample_dt = 100.0"));
+    let o = settle(&["run", &long, "--db", &db, "--submit-only"], None);
+    assert!(!o.status.success() && stderr(&o).contains("run.sample_dt"), "{}", stderr(&o));
+}

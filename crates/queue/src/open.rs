@@ -74,6 +74,17 @@ impl Store {
             .synchronous(SqliteSynchronous::Full)
             .foreign_keys(true);
         let exists = path.exists();
+        // create and migrate under an exclusive lock on the file itself (flock, which
+        // SQLite's POSIX record locks do not interact with), so that processes opening a
+        // new database together (a job array starting) create and migrate it once
+        let guard = std::fs::OpenOptions::new()
+            .read(true)
+            .write(!exists)
+            .create(!exists)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
+        guard.lock().map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
         // journal_mode = WAL is persistent in the file; setting it on every writer
         // connection is a no-op after the first
         let writer_opts = base.clone().create_if_missing(true).journal_mode(SqliteJournalMode::Wal);
@@ -103,6 +114,7 @@ impl Store {
             .run(&writer)
             .await
             .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
+        drop(guard);
         let reader = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(base.read_only(true))
@@ -121,9 +133,28 @@ impl Store {
         self.writer.begin_with("BEGIN IMMEDIATE").await.map_err(self.db())
     }
 
-    /// Closes the pools.
+    /// Closes the pools, first moving the write-ahead log into the database file
+    /// (`wal_checkpoint(TRUNCATE)`), so that a copy of the closed file alone is complete.
+    /// (Another process still writing keeps its own -wal; the checkpoint then does what it
+    /// can, and the last writer to close completes it.)
     pub async fn close(&self) {
-        self.writer.close().await;
         self.reader.close().await;
+        let _ = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.writer).await;
+        self.writer.close().await;
+    }
+
+    /// Writes a consistent copy of the database to `out` (a new file) while it may be in
+    /// use: `VACUUM INTO`, one read transaction, so the copy is a snapshot.
+    pub async fn backup(&self, out: &Path) -> Result<(), QueueError> {
+        if out.exists() {
+            return Err(QueueError::Query(format!(
+                "{}: the backup file exists already; choose a new name",
+                out.display()
+            )));
+        }
+        let target =
+            out.to_str().ok_or_else(|| QueueError::Query(format!("{}: not a UTF-8 path", out.display())))?;
+        sqlx::query("VACUUM INTO ?1").bind(target).execute(&self.writer).await.map_err(self.db())?;
+        Ok(())
     }
 }

@@ -22,6 +22,38 @@ fn in_campaign(col: &str) -> String {
     )
 }
 
+/// Refuses anything but one read-only statement (quoted text is skipped when looking for a
+/// second statement).
+fn read_only_statement(sql: &str) -> Result<(), QueueError> {
+    let refuse = |why: &str| Err(QueueError::Query(format!("settle query is read-only: {why}")));
+    let mut outside = String::new();
+    let mut quote: Option<char> = None;
+    for c in sql.chars() {
+        match quote {
+            Some(q) if c == q => quote = None,
+            Some(_) => {}
+            None if c == '\'' || c == '"' => quote = Some(c),
+            None => outside.push(c),
+        }
+    }
+    let body = outside.trim().trim_end_matches(';');
+    if body.contains(';') {
+        return refuse("one statement at a time");
+    }
+    let first = body.split_whitespace().next().unwrap_or("").to_ascii_uppercase();
+    if !matches!(first.as_str(), "SELECT" | "WITH" | "VALUES" | "EXPLAIN") {
+        return refuse(&format!("`{first}` is not a query (use SELECT, WITH, VALUES or EXPLAIN)"));
+    }
+    let words: Vec<String> =
+        body.split(|c: char| !c.is_ascii_alphanumeric() && c != '_').map(str::to_ascii_uppercase).collect();
+    for w in ["ATTACH", "VACUUM", "PRAGMA", "INSERT", "UPDATE", "DELETE", "CREATE", "DROP", "ALTER"] {
+        if words.iter().any(|x| x == w) {
+            return refuse(&format!("`{w}` writes"));
+        }
+    }
+    Ok(())
+}
+
 impl Store {
     fn parse<T: std::str::FromStr>(&self, what: &'static str, value: String) -> Result<T, QueueError> {
         value.parse().map_err(|_| QueueError::Corrupt { path: self.path.clone(), what, value })
@@ -76,6 +108,14 @@ impl Store {
                 })
             })
             .collect()
+    }
+
+    /// The campaigns' names, in order of creation.
+    pub async fn campaigns(&self) -> Result<Vec<String>, QueueError> {
+        sqlx::query_scalar("SELECT name FROM campaigns ORDER BY id")
+            .fetch_all(&self.reader)
+            .await
+            .map_err(self.db())
     }
 
     /// The stored samples of a job, in order.
@@ -257,8 +297,19 @@ impl Store {
     }
 
     /// Runs a read-only query (`settle query`); returns column names and rows of JSON values.
+    /// One statement, beginning with SELECT, WITH, VALUES or EXPLAIN, on a read-only
+    /// connection: so neither the database nor any other file (`VACUUM INTO`, `ATTACH`) can
+    /// be written.
     pub async fn query(&self, sql: &str) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), QueueError> {
-        self.json_rows(sql, None).await.map_err(|e| QueueError::Query(e.to_string()))
+        read_only_statement(sql)?;
+        self.json_rows(sql, None).await.map_err(|e| {
+            let m = e.to_string();
+            if m.contains("readonly") {
+                QueueError::Query(format!("settle query is read-only ({m})"))
+            } else {
+                QueueError::Query(m)
+            }
+        })
     }
 
     /// Rows of `sql` (with `?1` bound to `id` when given) as JSON values by column.

@@ -217,6 +217,20 @@ fn read_only_queries_cannot_write() {
         submit(&s, "c", &jobs(2, "a"), 3).await;
         assert!(s.query("DELETE FROM jobs").await.is_err());
         assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs").await, 2);
+        // nor any other file
+        let copy = dir.path().join("copy.db");
+        for sql in [
+            format!("VACUUM INTO '{}'", copy.display()),
+            format!("ATTACH '{}' AS other", copy.display()),
+            format!("SELECT 1; VACUUM INTO '{}'", copy.display()),
+            "WITH x AS (SELECT 1) DELETE FROM jobs".to_string(),
+        ] {
+            let e = s.query(&sql).await.unwrap_err().to_string();
+            assert!(e.contains("settle query is read-only"), "{sql}: {e}");
+        }
+        assert!(!copy.exists(), "a query wrote a file");
+        // quoted text is not a statement
+        assert_eq!(s.query("SELECT 'a; VACUUM' AS t").await.unwrap().1.len(), 1);
     });
 }
 

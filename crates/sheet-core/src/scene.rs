@@ -333,6 +333,13 @@ impl SceneSpec {
         non_negative("repulsion.phi0", self.repulsion.phi0)?;
         positive("run.t_end", self.run.t_end)?;
         positive("run.sample_dt", self.run.sample_dt)?;
+        if self.run.sample_dt > self.run.t_end {
+            return Err(SceneError::invalid(
+                "run.sample_dt",
+                self.run.sample_dt,
+                &format!("is longer than run.t_end = {} (the run would keep two samples)", self.run.t_end),
+            ));
+        }
         if let StepSize::Fixed(dt) = self.run.dt {
             positive("run.dt", dt)?;
         }
