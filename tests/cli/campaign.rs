@@ -28,7 +28,8 @@ tol = 1e-6
 /// The same grid, heavier: about 8 s on two cores, so that a worker can be killed often.
 const KILLED: &str = r#"
 name = "killed"
-# every kill costs the running job an attempt (counted at claim)
+# a kill before the job's first checkpoint costs it an attempt (counted at claim); one
+# after progress does not
 max_attempts = 100
 [base.sheet]
 n = 13
@@ -351,7 +352,7 @@ fn processes_opening_a_new_database_together_create_it_once() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), "COUNT(*)\n2\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), "COUNT(*)\n3\n");
 }
 
 #[test]

@@ -83,9 +83,25 @@ impl Store {
     ) -> Result<Option<Claim>, QueueError> {
         let db = self.db();
         let mut tx = self.begin().await?;
-        // expired leases: the attempt is lost; out of attempts: the job fails
+        // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
+        // died of its host (a kill, an out-of-memory kill, a lost node), not of its job:
+        // it does not count against max_attempts. One that died without progress counts,
+        // so a job that crashes its worker is caught.
         sqlx::query(
-            "UPDATE attempts SET outcome = 'lost', ended_at = ?1, error = 'lease expired'
+            "UPDATE jobs SET attempts = attempts - 1
+             WHERE state = 'running' AND lease_expires < ?1 AND EXISTS
+               (SELECT 1 FROM checkpoints c JOIN attempts a ON a.id = c.attempt_id
+                WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')",
+        )
+        .bind(now)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        sqlx::query(
+            "UPDATE attempts SET outcome = 'lost', ended_at = ?1,
+                 error = CASE WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
+                              THEN 'lease expired after progress (not counted against max_attempts)'
+                              ELSE 'lease expired' END
              WHERE outcome = 'running' AND job_id IN
                (SELECT id FROM jobs WHERE state = 'running' AND lease_expires < ?1)
                AND token = (SELECT lease_token FROM jobs WHERE jobs.id = attempts.job_id)",

@@ -6,11 +6,12 @@ use crate::open::Store;
 
 impl Store {
     /// Queues failed or cancelled jobs again (`selector`: a job id, a hash prefix, or a
-    /// campaign name), with fresh attempts. Returns the number of jobs.
+    /// campaign name), with as many fresh attempts as they had at submission. Returns the
+    /// number of jobs.
     pub async fn retry(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
         self.update_selected(
             selector,
-            "UPDATE jobs SET state = 'queued', max_attempts = attempts + MAX(1, max_attempts - attempts), updated_at = ?2,
+            "UPDATE jobs SET state = 'queued', max_attempts = attempts + COALESCE(attempts_allowed, MAX(1, max_attempts)), updated_at = ?2,
                  last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')",
             now,
         )

@@ -37,8 +37,8 @@ impl Store {
         let mut added = 0;
         for (seq, job) in jobs.iter().enumerate() {
             let inserted = sqlx::query(
-                "INSERT INTO jobs (hash, spec, state, priority, max_attempts, t_end, created_at, updated_at)
-                 VALUES (?1, ?2, 'queued', ?3, ?4, ?5, ?6, ?6) ON CONFLICT (hash) DO NOTHING",
+                "INSERT INTO jobs (hash, spec, state, priority, max_attempts, attempts_allowed, t_end, created_at, updated_at)
+                 VALUES (?1, ?2, 'queued', ?3, ?4, ?4, ?5, ?6, ?6) ON CONFLICT (hash) DO NOTHING",
             )
             .bind(&job.hash)
             .bind(&job.spec)

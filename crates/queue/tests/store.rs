@@ -147,6 +147,39 @@ fn attempts_are_counted_at_claim_and_exhausted_jobs_fail() {
 }
 
 #[test]
+fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let s = store(&dir).await;
+        submit(&s, "c", &jobs(1, "a"), 2).await;
+        let mut t = 0.0;
+        // five workers in a row checkpoint and are then killed: none of it counts
+        for k in 0..5 {
+            let c = s.claim(&who("W", 1), None, t, 1.0).await.unwrap().expect("claimable");
+            assert_eq!(c.attempt_no, 1, "kill {k} after progress cost an attempt");
+            s.checkpoint(&c, &[], &ck(k as f64, 0, b"state"), t + 0.1).await.unwrap();
+            t += 2.0;
+        }
+        let lost = s.attempts(1).await.unwrap();
+        assert!(lost[..4].iter().all(|a| a.error.as_deref().unwrap_or("").contains("not counted")), "{lost:?}");
+        // workers that die without progress do count: the job fails after its 2 attempts
+        for _ in 0..2 {
+            assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some());
+            t += 2.0;
+        }
+        assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
+        // retry gives the job its 2 attempts again, not one
+        assert_eq!(s.retry("c", t).await.unwrap(), 1);
+        for _ in 0..2 {
+            assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some(), "retry gave fewer than 2 attempts");
+            t += 2.0;
+        }
+        assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
+    });
+}
+
+#[test]
 fn a_graceful_release_does_not_use_an_attempt() {
     rt().block_on(async {
         let dir = tempfile::tempdir().unwrap();

@@ -193,7 +193,8 @@ fn a_worker_whose_lease_is_taken_over_records_nothing_and_the_new_holder_resumes
         assert!(store.results(None, None).await.unwrap().is_empty(), "A recorded a result without its lease");
         // B resumes from A's checkpoint and completes
         let claim_b = events.claim.lock().unwrap().take().unwrap();
-        assert_eq!(claim_b.attempt_no, 2);
+        // A had stored a checkpoint: its lost lease costs the job no attempt
+        assert_eq!(claim_b.attempt_no, 1);
         let quiet = context(&store, clock, Arc::new(Silent), Arc::new(AtomicBool::new(false)));
         assert!(matches!(run_job(&quiet, claim_b).await.unwrap(), JobEnd::Done(_)));
         let attempts = store.attempts(store.select("unit").await.unwrap()[0]).await.unwrap();
