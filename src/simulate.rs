@@ -29,10 +29,47 @@ pub struct Args {
 pub fn load_scene(path: &Path) -> Result<SceneSpec> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read scene file {}", path.display()))?;
+    let table: toml::Table =
+        toml::from_str(&text).with_context(|| format!("in scene file {}", path.display()))?;
+    anyhow::ensure!(
+        !table.is_empty(),
+        "scene file {} is empty: it would run the whole default scene (n = 25, t = 300, Euler at the paper's dt: hours); \
+         write the tables you mean, e.g. [sheet] and [run] (an empty [sheet] runs the defaults on purpose)",
+        path.display()
+    );
     let spec: SceneSpec =
         toml::from_str(&text).with_context(|| format!("in scene file {}", path.display()))?;
     spec.validate().with_context(|| format!("in scene file {}", path.display()))?;
     Ok(spec)
+}
+
+/// A flag set by the first SIGINT or SIGTERM (a second one exits at once).
+fn stop_on_signal() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
+        rt.block_on(async {
+            use tokio::signal::unix::{signal, SignalKind};
+            let (Ok(mut int), Ok(mut term)) =
+                (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
+            else {
+                return;
+            };
+            for k in 0.. {
+                tokio::select! {
+                    _ = int.recv() => {}
+                    _ = term.recv() => {}
+                }
+                if k > 0 {
+                    std::process::exit(130);
+                }
+                flag.store(true, Ordering::SeqCst);
+            }
+        });
+    });
+    stop
 }
 
 fn write_atomic(path: &Path, contents: &str) -> Result<()> {
@@ -68,9 +105,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let mut bar = SimProgress::new(args.progress, t_end, &label);
     let start = Instant::now();
     let cpu0 = runner::provenance::thread_cpu_seconds();
+    // Ctrl-C (or SIGTERM) stops between samples; the outputs so far are written, with
+    // outcome "stopped"
+    let stop = stop_on_signal();
     let outcome = sim.run(&mut |_, p| {
         bar.update(p.t, p.t_end);
-        true
+        !stop.load(std::sync::atomic::Ordering::SeqCst)
     });
     let cost = Cost {
         wall_s: start.elapsed().as_secs_f64(),
@@ -97,7 +137,15 @@ pub fn run(args: Args) -> Result<ExitCode> {
             );
             Ok(ExitCode::from(3))
         }
-        Outcome::Stopped => Ok(ExitCode::from(130)),
+        Outcome::Stopped => {
+            eprintln!(
+                "stopped at t = {:.4} ({} samples); partial results in {}",
+                sim.time(),
+                sim.samples().len(),
+                args.out.display()
+            );
+            Ok(ExitCode::from(130))
+        }
     }
 }
 

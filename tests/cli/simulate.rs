@@ -47,6 +47,13 @@ fn writes_samples_summary_and_final_mesh() {
         summary["effects"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
     assert_eq!(effects, ["membrane", "bending", "gravity", "self_repulsion", "wall_repulsion", "blakelet"]);
     assert_eq!(summary["scene"]["sheet"]["kb_ratio"], 1.03);
+    // the names the job store uses: evals, and the final sample keyed like the CSV's columns
+    assert!(summary["evals"].as_u64().unwrap() > 0 && summary["steps"].as_u64().unwrap() > 0);
+    let mut keys: Vec<&str> = summary["final"].as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    let mut cols = header.clone();
+    keys.sort_unstable();
+    cols.sort_unstable();
+    assert_eq!(keys, cols);
     let obj = std::fs::read_to_string(out.join("final_mesh.obj")).unwrap();
     assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), 25);
     assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), 32);
@@ -100,6 +107,40 @@ fn bad_scene_files_are_refused_with_file_key_and_value() {
     assert!(err.contains("oven"), "{err}");
     let err = refused("[sheet\nn = 5\n");
     assert!(err.contains("line 1"), "{err}");
+    let err = refused("# nothing here\n");
+    assert!(err.contains("is empty"), "{err}");
+}
+
+#[test]
+fn ctrl_c_writes_the_samples_so_far_with_outcome_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    // long enough to be interrupted: n = 9, t = 2000 with RKC
+    let scene = write(
+        dir.path(),
+        "long.toml",
+        "[sheet]\nn = 9\n[wall]\nd0 = 1.5\n[run]\nt_end = 2000.0\nsample_dt = 1.0\nintegrator = \"rkc\"\n",
+    );
+    let out = dir.path().join("o");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["simulate", &scene, "--out", out.to_str().unwrap(), "--progress", "never"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    assert!(std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["outcome"]["status"], "stopped");
+    let t = summary["t_reached"].as_f64().unwrap();
+    assert!(t > 0.0 && t < 2000.0, "{t}");
+    let rows = std::fs::read_to_string(out.join("samples.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows as f64, t + 1.0, "every sample up to the stop");
 }
 
 #[test]

@@ -161,7 +161,10 @@ fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set() {
             t += 2.0;
         }
         let lost = s.attempts(1).await.unwrap();
-        assert!(lost[..4].iter().all(|a| a.error.as_deref().unwrap_or("").contains("not counted")), "{lost:?}");
+        assert!(
+            lost[..4].iter().all(|a| a.error.as_deref().unwrap_or("").contains("not counted")),
+            "{lost:?}"
+        );
         // workers that die without progress do count: the job fails after its 2 attempts
         for _ in 0..2 {
             assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some());
@@ -172,7 +175,10 @@ fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set() {
         // retry gives the job its 2 attempts again, not one
         assert_eq!(s.retry("c", t).await.unwrap(), 1);
         for _ in 0..2 {
-            assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some(), "retry gave fewer than 2 attempts");
+            assert!(
+                s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some(),
+                "retry gave fewer than 2 attempts"
+            );
             t += 2.0;
         }
         assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
