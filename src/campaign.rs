@@ -39,6 +39,10 @@ pub struct WorkArgs {
     /// A line per job event on stderr.
     #[arg(long)]
     pub verbose: bool,
+    /// Campaign progress on stderr: a bar with ETA on a terminal, a line per finished job
+    /// otherwise (auto), always a bar, or nothing.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub progress: crate::progress::When,
 }
 
 /// `settle run CAMPAIGN.toml`.
@@ -118,29 +122,108 @@ pub fn load_campaign(path: &Path) -> Result<(Campaign, String)> {
     Ok((Campaign::parse(&path.display().to_string(), &text)?, text))
 }
 
-/// Prints the workers' events on stderr: warnings always, job lines with `--verbose`.
+/// Prints the workers' events on stderr: warnings always; finished jobs as a campaign bar
+/// (terminal) or a line each with the count and an ETA; job lines with `--verbose`.
 struct Printer {
     verbose: bool,
+    bar: Option<indicatif::ProgressBar>,
+    lines: bool,
+    total: usize,
+    done: std::sync::atomic::AtomicUsize,
+    done_here: std::sync::atomic::AtomicUsize,
+    started: std::time::Instant,
+    last_wait: std::sync::Mutex<Option<std::time::Instant>>,
+}
+
+impl Printer {
+    fn new(args: &WorkArgs, total: usize, done: usize) -> Printer {
+        use crate::progress::When;
+        let tty = std::io::stderr().is_terminal();
+        let bar = (args.progress == When::Always || (args.progress == When::Auto && tty)).then(|| {
+            let b = indicatif::ProgressBar::with_draw_target(
+                Some(total as u64),
+                indicatif::ProgressDrawTarget::stderr_with_hz(4),
+            );
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "campaign [{bar:40}] {pos}/{len} jobs done, elapsed {elapsed}, eta {eta}",
+                )
+                .expect("a valid template")
+                .progress_chars("=> "),
+            );
+            b.set_position(done as u64);
+            b
+        });
+        Printer {
+            verbose: args.verbose,
+            lines: bar.is_none() && args.progress == When::Auto,
+            bar,
+            total,
+            done: done.into(),
+            done_here: 0.into(),
+            started: std::time::Instant::now(),
+            last_wait: std::sync::Mutex::new(None),
+        }
+    }
+
+    fn say(&self, line: String) {
+        match &self.bar {
+            Some(b) => b.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+}
+
+impl Drop for Printer {
+    fn drop(&mut self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
 }
 
 impl Events for Printer {
     fn on(&self, event: &Event) {
+        use std::sync::atomic::Ordering;
         match event {
             Event::Claimed { worker, job, attempt_no } if self.verbose => {
-                eprintln!("worker {worker}: job {job} attempt {attempt_no}")
+                self.say(format!("worker {worker}: job {job} attempt {attempt_no}"))
             }
-            Event::Finished { job, status, wall_s } if self.verbose => {
-                eprintln!("job {job} done ({status}) in {wall_s:.1} s")
+            Event::Finished { job, status, wall_s } => {
+                let done = self.done.fetch_add(1, Ordering::SeqCst) + 1;
+                let here = self.done_here.fetch_add(1, Ordering::SeqCst) + 1;
+                if let Some(b) = &self.bar {
+                    b.set_position(done as u64);
+                }
+                if self.lines || self.verbose {
+                    let left = self.total.saturating_sub(done);
+                    let eta = self.started.elapsed().as_secs_f64() / here as f64 * left as f64;
+                    let status = if *status == ResultStatus::Completed { String::new() } else { format!(" ({status})") };
+                    self.say(format!(
+                        "job {job} done{status} in {wall_s:.1} s; {done}/{} done, ETA {eta:.0} s",
+                        self.total
+                    ));
+                }
             }
-            Event::CheckpointSkipped { job, why } => eprintln!("warning: job {job}: {why}; skipped"),
+            Event::Waiting { seconds, .. } => {
+                // at most one line a minute while other workers hold the remaining jobs
+                let mut last = self.last_wait.lock().unwrap_or_else(|e| e.into_inner());
+                if last.is_none_or(|t| t.elapsed().as_secs_f64() > 60.0) {
+                    *last = Some(std::time::Instant::now());
+                    self.say(format!(
+                        "waiting for jobs held by other workers (their leases run out if they died); next try in {seconds:.1} s"
+                    ));
+                }
+            }
+            Event::CheckpointSkipped { job, why } => self.say(format!("warning: job {job}: {why}; skipped")),
             Event::Released { job, t } => {
-                eprintln!("job {job} stopped at t = {t:.3} and released; it resumes from there")
+                self.say(format!("job {job} stopped at t = {t:.3} and released; it resumes from there"))
             }
-            Event::LeaseLost { job } => eprintln!(
+            Event::LeaseLost { job } => self.say(format!(
                 "warning: lost the lease on job {job} (it expired and another worker claimed the job, or it was cancelled); nothing recorded"
-            ),
-            Event::HeartbeatFailed { job, error } => eprintln!("warning: heartbeat of job {job} failed: {error}"),
-            Event::Failed { job, error } => eprintln!("job {job} failed: {error}"),
+            )),
+            Event::HeartbeatFailed { job, error } => self.say(format!("warning: heartbeat of job {job} failed: {error}")),
+            Event::Failed { job, error } => self.say(format!("job {job} failed: {error}")),
             _ => {}
         }
     }
@@ -223,11 +306,13 @@ async fn work_queue(
     campaign: Option<String>,
     stop: Arc<AtomicBool>,
 ) -> Result<runner::WorkReport> {
+    let st = store.status(campaign.as_deref()).await?;
+    let printer = Printer::new(args, st.total() as usize, st.count(JobState::Done) as usize);
     let ctx = runner::Context {
         store: store.clone(),
         config: config(args, campaign)?,
         clock: Arc::new(runner::SystemClock),
-        events: Arc::new(Printer { verbose: args.verbose }),
+        events: Arc::new(printer),
         stop,
         code_version: env!("CARGO_PKG_VERSION"),
     };
@@ -266,7 +351,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         println!("\n{}", crate::tables::phase_tables(&labels, false));
         let dir = args.figures.join(name);
         let files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
-        if !files.is_empty() {
+        if files.is_empty() {
+            println!(
+                "figures: none (no labelled run has a value to plot: undetermined runs have no metrics)"
+            );
+        } else {
             println!(
                 "figures: {}",
                 files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")

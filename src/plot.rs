@@ -347,7 +347,7 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         let files = figures(&store, args.campaign.as_deref(), &args.out).await?;
         if files.is_empty() {
-            println!("no labelled runs to plot (run `settle classify` first)");
+            println!("no figures: no labelled run has a value to plot (run `settle classify` after the campaign; undetermined runs have no metrics)");
         }
         for f in files {
             println!("{}", f.display());

@@ -421,3 +421,36 @@ fn hurried_input_gets_errors_not_surprises() {
     let o = settle(&["run", &long, "--db", &db, "--submit-only"], None);
     assert!(!o.status.success() && stderr(&o).contains("run.sample_dt"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_campaign_with_nothing_to_plot_ends_with_a_line_saying_so() {
+    let dir = tempfile::tempdir().unwrap();
+    // free space, too short to classify: every run is undetermined and has no metrics
+    let file = write(
+        dir.path(),
+        "short.toml",
+        "name = \"short\"\n[base.sheet]\nn = 5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = 5.0\nsample_dt = 0.5\nintegrator = \"rkc\"\n",
+    );
+    let db = db_arg(dir.path(), "s.db");
+    let fig = db_arg(dir.path(), "fig");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["run", &file, "--db", &db, "--figures", &fig])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(60) {
+            child.kill().unwrap();
+            panic!("settle run hung on a campaign with nothing to plot");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8(o.stdout).unwrap();
+    assert!(out.contains("undetermined") && out.contains("figures: none"), "{out}");
+    let o = settle(&["plot", "--db", &db, "--out", &fig], None);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("no figures"));
+}
