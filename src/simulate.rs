@@ -37,8 +37,9 @@ pub fn load_scene(path: &Path) -> Result<SceneSpec> {
          write the tables you mean, e.g. [sheet] and [run] (an empty [sheet] runs the defaults on purpose)",
         path.display()
     );
-    let spec: SceneSpec =
-        toml::from_str(&text).with_context(|| format!("in scene file {}", path.display()))?;
+    let spec: SceneSpec = toml::from_str(&text)
+        .map_err(|e| anyhow::anyhow!(sweep::did_you_mean(&e.to_string())))
+        .with_context(|| format!("in scene file {}", path.display()))?;
     spec.validate().with_context(|| format!("in scene file {}", path.display()))?;
     Ok(spec)
 }

@@ -89,7 +89,10 @@ fn refused(text: &str) -> String {
 #[test]
 fn bad_scene_files_are_refused_with_file_key_and_value() {
     let err = refused("[sheet]\nn = 5\ne_gg = 8.0\n");
-    assert!(err.contains("e_gg") && err.contains("unknown field"), "{err}");
+    assert!(
+        err.contains("e_gg") && err.contains("unknown field") && err.contains("did you mean `e_g`"),
+        "{err}"
+    );
     assert!(err.contains("line 3"), "{err}");
     let err = refused("[sheet]\ne_g = -2.0\n");
     assert!(err.contains("sheet.e_g") && err.contains("-2"), "{err}");

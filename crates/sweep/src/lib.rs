@@ -187,7 +187,7 @@ fn levenshtein(a: &str, b: &str) -> usize {
 }
 
 /// Adds "did you mean" to serde's "unknown field `x`, expected one of `a`, `b`".
-fn did_you_mean(message: &str) -> String {
+pub fn did_you_mean(message: &str) -> String {
     let Some(rest) = message.split("unknown field `").nth(1) else { return message.to_string() };
     let Some((field, expected)) = rest.split_once('`') else { return message.to_string() };
     let best = expected
