@@ -24,7 +24,7 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "settle",
     version,
-    about = "Elastic sheets sedimenting in Stokes flow: simulate, probe kernels, check against rigid-body hydrodynamics"
+    about = "Elastic sheets sedimenting in Stokes flow: campaigns on a crash-safe job store (the main job: `settle run campaigns/demo.toml`), labels, phase tables and figures, sensitivity studies, single runs, kernel probes and benchmarks"
 )]
 struct Cli {
     /// Worker threads for the velocity sums (default: all cores). Results do not depend on it.
@@ -99,7 +99,26 @@ fn run() -> Result<ExitCode> {
     }
 }
 
+/// Output piped into a reader that stops early (`settle query ... | head`) ends settle
+/// quietly, as it would any Unix filter, instead of panicking on the closed pipe.
+fn quiet_on_closed_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let text = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if text.starts_with("failed printing to std") && text.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    quiet_on_closed_pipe();
     match run() {
         Ok(code) => code,
         Err(e) => {

@@ -454,3 +454,23 @@ fn a_campaign_with_nothing_to_plot_ends_with_a_line_saying_so() {
     let o = settle(&["plot", "--db", &db, "--out", &fig], None);
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("no figures"));
 }
+
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(dir.path(), "s.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    // a reader that closes its end at once, like `| head -0`
+    let mut child = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["query", "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n WHERE i < 200000) SELECT i FROM n", "--db", &db])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(o.status.code(), Some(141), "{err}");
+}
