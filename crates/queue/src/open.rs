@@ -74,17 +74,6 @@ impl Store {
             .synchronous(SqliteSynchronous::Full)
             .foreign_keys(true);
         let exists = path.exists();
-        // create and migrate under an exclusive lock on the file itself (flock, which
-        // SQLite's POSIX record locks do not interact with), so that processes opening a
-        // new database together (a job array starting) create and migrate it once
-        let guard = std::fs::OpenOptions::new()
-            .read(true)
-            .write(!exists)
-            .create(!exists)
-            .truncate(false)
-            .open(path)
-            .map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
-        guard.lock().map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
         // journal_mode = WAL is persistent in the file; setting it on every writer
         // connection is a no-op after the first
         let writer_opts = base.clone().create_if_missing(true).journal_mode(SqliteJournalMode::Wal);
@@ -94,27 +83,42 @@ impl Store {
             .connect_with(writer_opts)
             .await
             .map_err(db)?;
+        let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
+        let newest = || async {
+            sqlx::query_scalar::<_, Option<i64>>(
+                "SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1",
+            )
+            .fetch_optional(&writer)
+            .await
+            .ok()
+            .flatten()
+            .flatten()
+        };
         // refuse a schema this binary does not know before touching anything
+        let found = newest().await;
         if exists {
-            let newest: Option<i64> =
-                sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1")
-                    .fetch_optional(&writer)
-                    .await
-                    .ok()
-                    .flatten()
-                    .flatten();
-            let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
-            if let Some(found) = newest {
+            if let Some(found) = found {
                 if found > known {
                     return Err(QueueError::NewerSchema { path: shown, found, known });
                 }
             }
         }
-        MIGRATOR
-            .run(&writer)
-            .await
-            .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
-        drop(guard);
+        if found.is_none_or(|f| f < known) {
+            // create or upgrade under an exclusive lock on the file itself (flock, which
+            // SQLite's POSIX record locks do not interact with), so that processes opening
+            // a new database together (a job array starting) migrate it once; the others
+            // find it done. An up-to-date database takes no lock.
+            let guard = std::fs::OpenOptions::new()
+                .read(true)
+                .open(path)
+                .map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
+            guard.lock().map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
+            MIGRATOR
+                .run(&writer)
+                .await
+                .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
+            drop(guard);
+        }
         let reader = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(base.read_only(true))
