@@ -55,6 +55,10 @@ pub struct RunArgs {
     /// Only submit; do not work.
     #[arg(long)]
     pub submit_only: bool,
+    /// Redefine a campaign whose stored definition has jobs the file no longer has (they
+    /// leave the campaign; their results stay in the database).
+    #[arg(long)]
+    pub force: bool,
     /// Where the campaign's figures go (in a folder named after it).
     #[arg(long, default_value = "figures")]
     pub figures: PathBuf,
@@ -325,7 +329,13 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     rt.block_on(async {
         let store = open(&args.work.db).await?;
         let file = args.campaign.display().to_string();
-        let sub = runner::submit::submit(&store, &file, &text, &campaign, now()).await?;
+        let sub = runner::submit::submit(&store, &file, &text, &campaign, now(), args.force).await?;
+        if sub.dropped > 0 {
+            eprintln!(
+                "campaign {} redefined: {} jobs left it (kept in the database; queued ones cancelled)",
+                campaign.file.name, sub.dropped
+            );
+        }
         eprintln!(
             "campaign {}: {} jobs ({} new, {} already in {})",
             campaign.file.name,
@@ -376,9 +386,10 @@ pub async fn work_campaign(
     text: &str,
     campaign: &Campaign,
     stop: Arc<AtomicBool>,
+    force: bool,
 ) -> Result<ExitCode> {
     let name = campaign.file.name.as_str();
-    let sub = runner::submit::submit(store, file, text, campaign, now()).await?;
+    let sub = runner::submit::submit(store, file, text, campaign, now(), force).await?;
     eprintln!(
         "campaign {name}: {} jobs ({} new, {} already in the database)",
         campaign.jobs.len(),

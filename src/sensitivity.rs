@@ -32,6 +32,9 @@ pub struct SensitivityArgs {
     /// Where the report goes (Markdown, CSV, a folder of figures per variant).
     #[arg(long, default_value = "sensitivity")]
     pub out: PathBuf,
+    /// Redefine the campaign (and its variants) if its file changed since it was run.
+    #[arg(long)]
+    pub force: bool,
     #[command(flatten)]
     pub work: WorkArgs,
 }
@@ -209,12 +212,12 @@ pub fn run(args: SensitivityArgs) -> Result<ExitCode> {
         let store = open(&args.work.db).await?;
         let started = std::time::Instant::now();
         let stop = stop_on_signals();
-        let mut code = work_campaign(&store, &args.work, &file, &text, &base, stop.clone()).await?;
+        let mut code = work_campaign(&store, &args.work, &file, &text, &base, stop.clone(), args.force).await?;
         for (_, _, _, c, vtext) in &variants {
             if stop.load(std::sync::atomic::Ordering::SeqCst) {
                 anyhow::bail!("stopped; run the same command again to go on where it stopped");
             }
-            let more = work_campaign(&store, &args.work, &file, vtext, c, stop.clone()).await?;
+            let more = work_campaign(&store, &args.work, &file, vtext, c, stop.clone(), args.force).await?;
             if more != ExitCode::SUCCESS {
                 code = more;
             }

@@ -474,3 +474,45 @@ fn output_into_a_closed_pipe_ends_quietly() {
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(o.status.code(), Some(141), "{err}");
 }
+
+#[test]
+fn a_changed_campaign_under_the_same_name_needs_force_and_then_replaces_its_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(dir.path(), "s.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    // more grid points: only those are added
+    let more = TINY.replace("e_g = [1.0, 40.0]", "e_g = [1.0, 40.0, 8.0]");
+    write(dir.path(), "tiny.toml", &more);
+    let o = settle(&["run", &file, "--db", &db, "--submit-only"], None);
+    assert!(o.status.success() && stderr(&o).contains("2 new, 4 already"), "{}", stderr(&o));
+    // a changed run length is a redefinition: refused, saying what changed
+    let longer = more.replace("t_end = 60.0", "t_end = 80.0");
+    write(dir.path(), "tiny.toml", &longer);
+    let o = settle(&["run", &file, "--db", &db, "--submit-only"], None);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("already defined differently")
+            && err.contains("run.t_end: 60.0 -> 80.0")
+            && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(
+        query(&db, "SELECT COUNT(*) FROM job_params WHERE campaign = 'tiny'"),
+        "COUNT(*)\n6\n",
+        "nothing changed"
+    );
+    // forced: the campaign is the new definition; the old jobs stay in the database, cancelled
+    let o = settle(&["run", &file, "--db", &db, "--submit-only", "--force"], None);
+    assert!(o.status.success() && stderr(&o).contains("6 jobs left it"), "{}", stderr(&o));
+    assert_eq!(
+        query(&db, "SELECT COUNT(*) FROM job_params WHERE campaign = 'tiny' AND t_end = 80"),
+        "COUNT(*)\n6\n"
+    );
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM job_params WHERE campaign = 'tiny'"), "COUNT(*)\n6\n");
+    assert_eq!(
+        query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"),
+        "state,COUNT(*)\ncancelled,6\nqueued,6\n"
+    );
+}

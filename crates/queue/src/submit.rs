@@ -3,9 +3,20 @@
 
 use crate::error::QueueError;
 use crate::open::Store;
-use crate::types::{NewCampaign, NewJob, Submitted};
+use crate::types::{NewCampaign, NewJob, StoredCampaign, Submitted};
 
 impl Store {
+    /// The stored definition of campaign `name`, if there is one.
+    pub async fn campaign(&self, name: &str) -> Result<Option<StoredCampaign>, QueueError> {
+        let row: Option<(String, String)> =
+            sqlx::query_as("SELECT file, definition FROM campaigns WHERE name = ?1")
+                .bind(name)
+                .fetch_optional(&self.reader)
+                .await
+                .map_err(self.db())?;
+        Ok(row.map(|(file, definition)| StoredCampaign { file, definition }))
+    }
+
     /// Submits a campaign and its jobs: an existing job (same hash) is left untouched and
     /// only joined to the campaign.
     pub async fn submit(
@@ -78,7 +89,42 @@ impl Store {
             .await
             .map_err(&db)?;
         }
+        let mut dropped = 0;
+        if c.replace {
+            let hashes = serde_json::to_string(&jobs.iter().map(|j| j.hash.as_str()).collect::<Vec<_>>())
+                .expect("strings serialise");
+            let gone: Vec<i64> = sqlx::query_scalar(
+                "SELECT m.job_id FROM memberships m JOIN jobs j ON j.id = m.job_id
+                 WHERE m.campaign_id = ?1 AND j.hash NOT IN (SELECT value FROM json_each(?2))",
+            )
+            .bind(campaign)
+            .bind(&hashes)
+            .fetch_all(&mut *tx)
+            .await
+            .map_err(&db)?;
+            dropped = gone.len();
+            for id in gone {
+                sqlx::query("DELETE FROM memberships WHERE campaign_id = ?1 AND job_id = ?2")
+                    .bind(campaign)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(&db)?;
+                // a queued job that no campaign holds any more would still be run by
+                // `settle work`: cancel it (`settle retry` brings it back)
+                sqlx::query(
+                    "UPDATE jobs SET state = 'cancelled', updated_at = ?2,
+                         last_error = 'dropped from its campaign by a redefinition'
+                     WHERE id = ?1 AND state = 'queued' AND NOT EXISTS (SELECT 1 FROM memberships WHERE job_id = ?1)",
+                )
+                .bind(id)
+                .bind(now)
+                .execute(&mut *tx)
+                .await
+                .map_err(&db)?;
+            }
+        }
         tx.commit().await.map_err(&db)?;
-        Ok(Submitted { added, existing: jobs.len() - added })
+        Ok(Submitted { added, existing: jobs.len() - added, dropped })
     }
 }

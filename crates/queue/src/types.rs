@@ -114,6 +114,10 @@ pub struct NewCampaign<'a> {
     pub priority: i64,
     /// Attempts each new job may use.
     pub max_attempts: i64,
+    /// Redefine the campaign: its jobs become exactly these (the memberships of the others
+    /// are dropped; their jobs, attempts and results stay, and queued ones that no
+    /// campaign holds any more are cancelled).
+    pub replace: bool,
 }
 
 /// What a submission did.
@@ -123,6 +127,17 @@ pub struct Submitted {
     pub added: usize,
     /// Jobs already there (untouched).
     pub existing: usize,
+    /// Jobs no longer in the campaign (only with `replace`).
+    pub dropped: usize,
+}
+
+/// A campaign as stored: the file it came from and its text at the last submission.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredCampaign {
+    /// The file.
+    pub file: String,
+    /// Its text.
+    pub definition: String,
 }
 
 /// Who claims: recorded with the attempt.

@@ -46,6 +46,7 @@ async fn submit(s: &Store, name: &str, js: &[NewJob], max_attempts: i64) -> queu
         checkpoint_interval_s: 60.0,
         priority: 0,
         max_attempts,
+        replace: false,
     };
     s.submit(&c, js, 0.0).await.unwrap()
 }

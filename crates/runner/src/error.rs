@@ -27,6 +27,17 @@ pub enum RunnerError {
         /// The store's error.
         cause: queue::QueueError,
     },
+    /// A campaign of this name exists with another definition whose jobs are not all in
+    /// the new one.
+    #[error("campaign `{name}` is already defined differently ({dropped} of its jobs are not in the new definition); changed: {}. Submit it under a new name, or pass --force to redefine it (its dropped jobs stay in the database, out of the campaign)", changes.join("; "))]
+    Redefined {
+        /// The campaign.
+        name: String,
+        /// Jobs of the stored definition not in the new one.
+        dropped: usize,
+        /// What changed, one entry per key.
+        changes: Vec<String>,
+    },
     /// The simulation thread panicked or could not start.
     #[error("job {job}: the simulation thread failed: {why}")]
     Thread {

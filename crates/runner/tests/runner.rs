@@ -38,7 +38,7 @@ fn rt() -> tokio::runtime::Runtime {
 async fn fresh(dir: &tempfile::TempDir, name: &str, clock: &dyn Clock) -> Store {
     let store = Store::open(&dir.path().join(name)).await.unwrap();
     let c = sweep::Campaign::parse("unit.toml", CAMPAIGN).unwrap();
-    runner::submit::submit(&store, "unit.toml", CAMPAIGN, &c, clock.now()).await.unwrap();
+    runner::submit::submit(&store, "unit.toml", CAMPAIGN, &c, clock.now(), false).await.unwrap();
     store
 }
 
