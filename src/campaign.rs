@@ -13,7 +13,7 @@ use queue::{JobState, ResultStatus, Store};
 use runner::{Event, Events, StoredResult};
 use sweep::Campaign;
 
-use crate::db::{now, open, open_existing, runtime};
+use crate::db::{now, open, open_existing, open_read_only, runtime};
 
 /// Exit status of `run` and `work` when jobs failed (attempts used up, or a bad spec).
 pub const EXIT_JOBS_FAILED: u8 = 4;
@@ -520,7 +520,7 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
 
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open_existing(&args.db).await?;
+        let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         print_status(&store, args.campaign.as_deref()).await?;
         store.close().await;
@@ -530,7 +530,7 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
 
 pub fn query(args: QueryArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open_existing(&args.db).await?;
+        let store = open_read_only(&args.db).await?;
         let (names, rows) = store.query(&args.sql).await?;
         let cell = |v: &serde_json::Value| match v {
             serde_json::Value::String(s) => s.clone(),
@@ -593,7 +593,7 @@ pub fn query(args: QueryArgs) -> Result<ExitCode> {
 
 pub fn explain(args: SelectArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open_existing(&args.db).await?;
+        let store = open_read_only(&args.db).await?;
         for mut e in store.explain(&args.selector).await? {
             let job = &e["job"];
             let state = job["state"].as_str().unwrap_or("");

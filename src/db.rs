@@ -21,6 +21,11 @@ pub async fn open_existing(db: &Path) -> Result<Store> {
     Ok(Store::open_existing(db).await?)
 }
 
+/// Opens a database for reading only: never creates, migrates or writes it.
+pub async fn open_read_only(db: &Path) -> Result<Store> {
+    Ok(Store::open_read_only(db).await?)
+}
+
 /// Seconds since the Unix epoch (the store's times).
 pub fn now() -> f64 {
     use runner::Clock;

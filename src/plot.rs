@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use queue::Store;
 use runner::SampleRecord;
 
-use crate::db::{open_existing, runtime};
+use crate::db::{open_read_only, runtime};
 use crate::tables::{fmt, labels, Labelled};
 
 /// `settle plot`.
@@ -343,7 +343,7 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
 
 pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open_existing(&args.db).await?;
+        let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         let files = figures(&store, args.campaign.as_deref(), &args.out).await?;
         if files.is_empty() {

@@ -10,7 +10,7 @@ use anyhow::Result;
 use classify::{Phase, CLASSIFIER_VERSION};
 use queue::{LabelRow, Store};
 
-use crate::db::{now, open_existing, runtime};
+use crate::db::{now, open_existing, open_read_only, runtime};
 
 /// `settle classify`.
 #[derive(clap::Args)]
@@ -266,7 +266,7 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
 
 pub fn table(args: TableArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
-        let store = open_existing(&args.db).await?;
+        let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         let labels = labels(&store, args.campaign.as_deref()).await?;
         print!("{}", phase_tables(&labels, args.format == "csv"));

@@ -516,3 +516,57 @@ fn a_changed_campaign_under_the_same_name_needs_force_and_then_replaces_its_jobs
         "state,COUNT(*)\ncancelled,6\nqueued,6\n"
     );
 }
+
+#[test]
+fn read_only_commands_never_write_and_refuse_what_is_not_a_settle_database() {
+    let dir = tempfile::tempdir().unwrap();
+    // a 0-byte file stays 0 bytes
+    let empty = db_arg(dir.path(), "empty.db");
+    std::fs::write(&empty, b"").unwrap();
+    for args in [vec!["status", "--db", &empty], vec!["query", "SELECT 1", "--db", &empty]] {
+        let o = settle(&args, None);
+        assert!(!o.status.success() && stderr(&o).contains("not a settle database"), "{}", stderr(&o));
+    }
+    assert_eq!(std::fs::metadata(&empty).unwrap().len(), 0, "a read-only command wrote the schema");
+    // some other file
+    let text = db_arg(dir.path(), "notes.db");
+    std::fs::write(&text, b"these are my notes, not a database").unwrap();
+    let o = settle(&["status", "--db", &text], None);
+    assert!(!o.status.success() && stderr(&o).contains("not a settle database"), "{}", stderr(&o));
+    // a real database in a folder mounted read-only (needs root, as CI has)
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let data = dir.path().join("data");
+    std::fs::create_dir(&data).unwrap();
+    let db = data.join("s.db").to_string_lossy().into_owned();
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let ro = dir.path().join("ro");
+    std::fs::create_dir(&ro).unwrap();
+    let bound = Command::new("mount")
+        .args(["--bind"])
+        .arg(&data)
+        .arg(&ro)
+        .status()
+        .is_ok_and(|s| s.success())
+        && Command::new("mount").args(["-o", "remount,ro,bind"]).arg(&ro).status().is_ok_and(|s| s.success());
+    if !bound {
+        let uid = Command::new("id")
+            .arg("-u")
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+        assert_ne!(uid.as_deref().unwrap_or("0"), "0", "root could not mount a read-only bind");
+        eprintln!("SKIPPED: not root, cannot mount a read-only folder");
+        return;
+    }
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(ro.clone());
+    let rodb = ro.join("s.db").to_string_lossy().into_owned();
+    assert_eq!(query(&rodb, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
+    let o = settle(&["status", "--db", &rodb], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("queued 4"));
+}

@@ -42,6 +42,18 @@ fn network_fs(path: &Path) -> Option<String> {
     network.iter().any(|n| fs == *n).then_some(fs)
 }
 
+/// Whether a file can be created in `dir` (the permission bits say too little as root).
+fn tempfile_probe(dir: &Path) -> bool {
+    let probe = dir.join(format!(".settle-probe-{}", std::process::id()));
+    match std::fs::File::create(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            true
+        }
+        Err(_) => false,
+    }
+}
+
 /// Digest of checkpoint data.
 pub fn checksum(data: &[u8]) -> String {
     Sha256::digest(data).iter().map(|b| format!("{b:02x}")).collect()
@@ -58,6 +70,58 @@ impl Store {
             return Err(QueueError::Missing { path: path.display().to_string() });
         }
         Self::open(path).await
+    }
+
+    /// Opens an existing database for reading only (`status`, `query`, `explain`, `table`,
+    /// `plot`): never creates, migrates or writes anything, and refuses a file that is not
+    /// a settle database or has another schema version. In a folder it cannot write (where
+    /// SQLite could not create its shared-memory file) the file is opened as immutable,
+    /// which is exact for a database settle closed (its log folded in).
+    pub async fn open_read_only(path: &Path) -> Result<Store, QueueError> {
+        let shown = path.display().to_string();
+        let meta = std::fs::metadata(path).map_err(|_| QueueError::Missing { path: shown.clone() })?;
+        let not_settle = |why: &str| QueueError::Query(format!("{shown} is not a settle database ({why})"));
+        if meta.len() == 0 {
+            return Err(not_settle("an empty file"));
+        }
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let writable = tempfile_probe(dir);
+        let db = |source| QueueError::Db { path: shown.clone(), cause: source };
+        let mut opts = SqliteConnectOptions::from_str("sqlite://")
+            .map_err(db)?
+            .filename(path)
+            .busy_timeout(Duration::from_secs(30))
+            .read_only(true);
+        if !writable {
+            opts = opts.immutable(true);
+        }
+        let reader = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await.map_err(db)?;
+        let found: Option<i64> =
+            match sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1")
+                .fetch_one(&reader)
+                .await
+            {
+                Ok(v) => v,
+                Err(sqlx::Error::Database(e)) if e.message().contains("no such table") => {
+                    return Err(not_settle("no settle schema in it"));
+                }
+                Err(e) if e.to_string().contains("file is not a database") => {
+                    return Err(not_settle("not an SQLite file"));
+                }
+                Err(e) => return Err(db(e)),
+            };
+        let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
+        match found {
+            Some(f) if f > known => return Err(QueueError::NewerSchema { path: shown, found: f, known }),
+            Some(f) if f < known => {
+                return Err(QueueError::Query(format!(
+                    "{shown} has schema version {f}, this settle reads {known}; a command that writes (settle work --db {shown}, or settle run) upgrades it"
+                )))
+            }
+            None => return Err(not_settle("no migrations recorded")),
+            _ => {}
+        }
+        Ok(Store { path: shown, writer: reader.clone(), reader })
     }
 
     /// Opens (creating if needed) the database at `path` and applies migrations.
