@@ -570,3 +570,66 @@ fn read_only_commands_never_write_and_refuse_what_is_not_a_settle_database() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("queued 4"));
 }
+
+/// The process that creates a database keeps its SQLite locks: closing a second descriptor
+/// of the same file would drop them (POSIX record locks belong to the process), and another
+/// writer could then corrupt the file.
+#[test]
+fn the_process_that_creates_the_database_keeps_its_locks() {
+    if super::skip_slow("the_process_that_creates_the_database_keeps_its_locks") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(
+        dir.path(),
+        "many.toml",
+        &TINY
+            .replace("e_g = [1.0, 40.0]", "e_g = [1.0, 2.0, 4.0, 8.0, 16.0, 40.0]")
+            .replace("sample_dt = 0.5", "sample_dt = 0.1"),
+    );
+    let db = db_arg(dir.path(), "fresh.db");
+    let mut creator = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["run", &file, "--db", &db, "--workers", "1", "--checkpoint-interval", "0.05", "--figures"])
+        .arg(dir.path().join("fig"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // other writers as soon as the database exists
+    let start = Instant::now();
+    while !dir.path().join("fresh.db").exists() {
+        assert!(start.elapsed() < Duration::from_secs(30));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let others: Vec<_> = (0..3)
+        .map(|_| {
+            Command::new(env!("CARGO_BIN_EXE_settle"))
+                .args(["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.05"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let status = creator.wait().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(creator.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(status.success(), "{err}");
+    for o in others {
+        let o = o.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let check = Command::new("python3")
+        .args(["-c", "import sqlite3, sys; print(sqlite3.connect(sys.argv[1]).execute('PRAGMA integrity_check').fetchone()[0])", &db])
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&check.stdout).trim(),
+        "ok",
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,12\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM results"), "COUNT(*)\n12\n");
+}

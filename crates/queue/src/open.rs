@@ -168,15 +168,16 @@ impl Store {
             }
         }
         if found.is_none_or(|f| f < known) {
-            // create or upgrade under an exclusive lock on the file itself (flock, which
-            // SQLite's POSIX record locks do not interact with), so that processes opening
-            // a new database together (a job array starting) migrate it once; the others
-            // find it done. An up-to-date database takes no lock.
-            let guard = std::fs::OpenOptions::new()
-                .read(true)
-                .open(path)
-                .map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
-            guard.lock().map_err(|e| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) })?;
+            // create or upgrade under an exclusive lock, so that processes opening a new
+            // database together (a job array starting) migrate it once and the others find
+            // it done; an up-to-date database takes no lock. The lock is a flock on the
+            // database's folder, never on the file itself: closing a second descriptor of
+            // the database would drop this process's SQLite (POSIX) locks on it, and
+            // another writer could then corrupt it (a test reproduces that).
+            let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let io = |e: std::io::Error| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) };
+            let guard = std::fs::File::open(dir).map_err(io)?;
+            guard.lock().map_err(io)?;
             MIGRATOR
                 .run(&writer)
                 .await
