@@ -258,24 +258,10 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     let mnt = dir.path().join("small");
     std::fs::create_dir(&mnt).unwrap();
     let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=400k", "tmpfs"]).arg(&mnt).status();
-    if !mounted.is_ok_and(|s| s.success()) {
-        // only a non-root user may skip; as root (CI, the development machines) a failed
-        // mount is a failure, so this test cannot pass without running
-        let uid = Command::new("id")
-            .arg("-u")
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-        assert_ne!(uid.as_deref().unwrap_or("0"), "0", "root could not mount a tmpfs");
-        eprintln!("SKIPPED: not root, cannot mount a tmpfs");
+    if !mounted.is_ok_and(|s| s.success()) && super::skip_unmountable("mount a tmpfs") {
         return;
     }
-    struct Unmount(std::path::PathBuf);
-    impl Drop for Unmount {
-        fn drop(&mut self) {
-            let _ = Command::new("umount").arg(&self.0).status();
-        }
-    }
-    let _guard = Unmount(mnt.clone());
+    let _guard = super::Unmount(mnt.clone());
     // one job whose time series (4001 samples, ~0.8 kB each) cannot fit
     let file = write(
         dir.path(),
@@ -548,22 +534,10 @@ fn read_only_commands_never_write_and_refuse_what_is_not_a_settle_database() {
         .status()
         .is_ok_and(|s| s.success())
         && Command::new("mount").args(["-o", "remount,ro,bind"]).arg(&ro).status().is_ok_and(|s| s.success());
-    if !bound {
-        let uid = Command::new("id")
-            .arg("-u")
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-        assert_ne!(uid.as_deref().unwrap_or("0"), "0", "root could not mount a read-only bind");
-        eprintln!("SKIPPED: not root, cannot mount a read-only folder");
+    if !bound && super::skip_unmountable("mount a read-only bind") {
         return;
     }
-    struct Unmount(std::path::PathBuf);
-    impl Drop for Unmount {
-        fn drop(&mut self) {
-            let _ = Command::new("umount").arg(&self.0).status();
-        }
-    }
-    let _guard = Unmount(ro.clone());
+    let _guard = super::Unmount(ro.clone());
     let rodb = ro.join("s.db").to_string_lossy().into_owned();
     assert_eq!(query(&rodb, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
     let o = settle(&["status", "--db", &rodb], None);

@@ -32,6 +32,26 @@ pub fn skip_slow(name: &str) -> bool {
     skip
 }
 
+/// Unmounts a mount point when dropped (also when the test fails).
+pub struct Unmount(pub std::path::PathBuf);
+
+impl Drop for Unmount {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// After a mount that failed: only a non-root user may skip (it returns true, saying so);
+/// as root (CI, the development machines) it is a failure, so the test cannot pass without
+/// running.
+pub fn skip_unmountable(what: &str) -> bool {
+    let uid =
+        Command::new("id").arg("-u").output().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    assert_ne!(uid.as_deref().unwrap_or("0"), "0", "root could not {what}");
+    eprintln!("SKIPPED: not root, cannot {what}");
+    true
+}
+
 pub fn write(dir: &Path, name: &str, text: &str) -> String {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
