@@ -61,3 +61,35 @@ fn stiff_sheets_escape_a_vertical_wall_and_deposit_on_a_steep_one() {
     let attempts = out(&["query", "SELECT COUNT(*) FROM attempts", "--db", &db, "--format", "csv"]);
     assert_eq!(attempts, "COUNT(*)\n2\n");
 }
+
+/// A real slow escape: a flexible sheet started at d0 = 3 beside a vertical wall rises by
+/// less than 5 % over the last quarter of the run (classifier 1 left it undetermined) and
+/// is decided from the dipole-law fit.
+#[test]
+fn a_flexible_sheet_far_from_a_vertical_wall_is_a_slow_escape() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(
+        dir.path(),
+        "slow.toml",
+        "name = \"slow\"\n[base.sheet]\nn = 9\ne_g = 28.0\n[base.wall]\nd0 = 3.0\n[run]\nt_end = 400.0\nsample_dt = 1.0\nintegrator = \"rkc\"\ntol = 1e-5\n",
+    );
+    let db = dir.path().join("s.db").to_string_lossy().into_owned();
+    let figures = dir.path().join("fig").to_string_lossy().into_owned();
+    out(&["run", &file, "--db", &db, "--figures", &figures]);
+    let row = out(&[
+        "query",
+        "SELECT label, json_extract(metrics, '$.reason'), json_extract(metrics, '$.d_change') / json_extract(metrics, '$.d_mean'), json_extract(metrics, '$.r2'), json_extract(metrics, '$.k') FROM labels",
+        "--db",
+        &db,
+        "--format",
+        "csv",
+    ]);
+    let fields: Vec<&str> = row.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(fields[0], "escaping", "{row}");
+    assert!(fields[1].starts_with("\"ESCAPE_SLOW"), "{row}");
+    let rise: f64 = fields[fields.len() - 3].parse().unwrap();
+    let r2: f64 = fields[fields.len() - 2].parse().unwrap();
+    let k: f64 = fields[fields.len() - 1].parse().unwrap();
+    assert!(rise > 0.01 && rise < 0.05, "not a slow one: {rise}");
+    assert!(r2 > 0.999 && k > 0.0, "{row}");
+}
