@@ -93,3 +93,31 @@ fn a_flexible_sheet_far_from_a_vertical_wall_is_a_slow_escape() {
     assert!(rise > 0.01 && rise < 0.05, "not a slow one: {rise}");
     assert!(r2 > 0.999 && k > 0.0, "{row}");
 }
+
+/// A real trapped sheet: with every cell split along the same diagonal (a choice the paper
+/// leaves open) a sheet beside a wall tilted by 30 degrees keeps a nearly constant distance
+/// while its shape keeps oscillating; with alternating diagonals the same sheet slides.
+#[test]
+fn uniform_diagonals_trap_a_sheet_that_alternating_ones_let_slide() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(
+        dir.path(),
+        "trap.toml",
+        "name = \"trap\"\n[base.sheet]\nn = 13\ne_g = 8.0\n[base.wall]\nalpha_deg = 30.0\nd0 = 1.5\n[axes]\ndiagonals = [\"alternating\", \"uniform\"]\n[run]\nt_end = 400.0\nsample_dt = 1.0\nintegrator = \"rkc\"\ntol = 1e-5\n",
+    );
+    let db = dir.path().join("s.db").to_string_lossy().into_owned();
+    let figures = dir.path().join("fig").to_string_lossy().into_owned();
+    out(&["run", &file, "--db", &db, "--figures", &figures]);
+    let rows = out(&[
+        "query",
+        "SELECT p.value AS diagonals, l.label, json_extract(l.metrics, '$.b_rel_std') > 0.01 FROM labels l JOIN params p ON p.job_id = l.job_id AND p.name = 'diagonals' ORDER BY p.value",
+        "--db",
+        &db,
+        "--format",
+        "csv",
+    ]);
+    assert_eq!(
+        rows, "diagonals,label,json_extract(l.metrics, '$.b_rel_std') > 0.01\n0.0,sliding,0\n1.0,trapped,1\n",
+        "{rows}"
+    );
+}
