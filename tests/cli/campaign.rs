@@ -210,7 +210,8 @@ fn malformed_campaign_files_name_file_line_and_key() {
 #[test]
 fn sigterm_checkpoints_releases_and_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "tiny.toml", TINY);
+    // jobs of about two seconds, so that the signal finds one running
+    let file = write(dir.path(), "killed.toml", KILLED);
     let clean = db_arg(dir.path(), "clean.db");
     let fig = db_arg(dir.path(), "fig");
     assert!(settle(&["run", &file, "--db", &clean, "--workers", "1", "--figures", &fig], None)
@@ -232,7 +233,7 @@ fn sigterm_checkpoints_releases_and_resumes_bit_identically() {
         assert!(Instant::now() < deadline, "the worker never claimed a job");
         std::thread::sleep(Duration::from_millis(20));
     }
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(100));
     let kill = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
     assert!(kill.success());
     let o = child.wait_with_output().unwrap();
