@@ -13,6 +13,10 @@ use sheet_core::{Outcome, Sample, SceneSpec, Stability};
 
 use crate::error::RunnerError;
 
+fn nan() -> f64 {
+    f64::NAN
+}
+
 fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
@@ -191,7 +195,9 @@ pub struct ResultRecord {
     /// How the run ended (`status`: completed | failed | stopped; a failure has its kind,
     /// step, time and reason).
     pub outcome: Outcome,
-    /// Simulated time reached.
+    /// Simulated time reached (absent from results stored before this field existed: NaN;
+    /// the results table has it in its own column).
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
     pub t_reached: f64,
     /// The last sample.
     #[serde(rename = "final")]

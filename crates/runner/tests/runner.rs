@@ -296,6 +296,11 @@ fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
     }
     let axes: std::collections::BTreeSet<String> = sweep::axis::ALL.iter().map(|s| s.to_string()).collect();
     assert_eq!(names, axes, "the job_params view and sweep's axis names disagree");
+    // a result stored by the settle before the records module (its cost inside, no
+    // t_reached) still reads
+    let old = r#"{"adaptive":{"evals":10},"effects":["membrane"],"evals":10,"final":null,"final_positions":[[0.0,1.0,2.0]],"outcome":{"status":"completed"},"stability":{"dt":null,"dt_limit":null,"dt_paper":0.0005,"spectral_radius":12.5},"status":"completed","steps":3}"#;
+    let read = StoredResult::from_json(old, 7).unwrap();
+    assert!(read.result.t_reached.is_nan() && read.final_positions.len() == 1);
     // and the records read back what they wrote
     let back = StoredResult::from_json(&result.to_json(), 1).unwrap();
     assert_eq!(back.result.final_sample, result.result.final_sample);
