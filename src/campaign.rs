@@ -483,15 +483,7 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
     if rows.is_empty() {
         return Ok(());
     }
-    let key = |p: &queue::Params| sweep::axis::ALL.map(|k| p.get(k).copied().unwrap_or(f64::NAN));
-    rows.sort_by(|a, b| {
-        key(&a.0.params)
-            .iter()
-            .zip(key(&b.0.params).iter())
-            .map(|(x, y)| x.total_cmp(y))
-            .find(|o| o.is_ne())
-            .unwrap_or(a.0.job.cmp(&b.0.job))
-    });
+    rows.sort_by(|a, b| crate::tables::by_params(&a.0.params, &b.0.params).then(a.0.job.cmp(&b.0.job)));
     let num = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |x| format!("{x:.digits$}"));
     println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
     println!("|---|---|---|---|---|---|---|---|---|---|");

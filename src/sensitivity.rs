@@ -247,10 +247,11 @@ pub fn run(args: SensitivityArgs) -> Result<ExitCode> {
         for b in bb {
             let _ = writeln!(md, "- {b}");
         }
-        let mut total_cpu = base_cpu;
+        let mut cpu: BTreeMap<&str, f64> = BTreeMap::new();
         for (_, _, name, _, _) in &variants {
-            total_cpu += cpu_hours(&store, name).await?;
+            cpu.insert(name, cpu_hours(&store, name).await?);
         }
+        let total_cpu = base_cpu + cpu.values().sum::<f64>();
         let _ = writeln!(
             md,
             "\nAll variants and the baseline: {:.3} CPU-hours of attempts (jobs shared between variants counted once per variant).",
@@ -274,7 +275,7 @@ pub fn run(args: SensitivityArgs) -> Result<ExitCode> {
                     cmp.changed.len(),
                     pct(median(&cmp.d_s_rel)),
                     pct(median(&cmp.k_rel)),
-                    3600.0 * cpu_hours(&store, name).await?
+                    3600.0 * cpu[name.as_str()]
                 );
                 let _ = writeln!(details, "\n{} = {}:\n", c.key, shown(v));
                 if cmp.changed.is_empty() {

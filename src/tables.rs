@@ -97,16 +97,19 @@ pub async fn labels(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelle
             Ok(Labelled { job: r.job, params: r.params, phase, metrics })
         })
         .collect::<Result<Vec<_>>>()?;
-    let key = |l: &Labelled| sweep::axis::ALL.map(|k| l.param(k).unwrap_or(f64::NEG_INFINITY));
-    out.sort_by(|a, b| {
-        key(a)
-            .iter()
-            .zip(key(b).iter())
-            .map(|(x, y)| x.total_cmp(y))
-            .find(|o| o.is_ne())
-            .unwrap_or(a.job.cmp(&b.job))
-    });
+    out.sort_by(|a, b| by_params(&a.params, &b.params).then(a.job.cmp(&b.job)));
     Ok(out)
+}
+
+/// The order of tables: E_G, then alpha, d0, phi (a missing parameter first).
+pub fn by_params(a: &queue::Params, b: &queue::Params) -> std::cmp::Ordering {
+    let key = |p: &queue::Params| sweep::axis::ALL.map(|k| p.get(k).copied().unwrap_or(f64::NEG_INFINITY));
+    key(a)
+        .iter()
+        .zip(key(b).iter())
+        .map(|(x, y)| x.total_cmp(y))
+        .find(|o| o.is_ne())
+        .unwrap_or(std::cmp::Ordering::Equal)
 }
 
 /// A number as a table shows it: integers without a decimal point.
