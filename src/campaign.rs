@@ -224,8 +224,9 @@ impl Events for Printer {
                 self.say(format!("job {job} stopped at t = {t:.3} and released; it resumes from there"))
             }
             Event::LeaseLost { job } => self.say(format!(
-                "warning: lost the lease on job {job} (it expired and another worker claimed the job, or it was cancelled); nothing recorded"
+                "warning: lost the lease on job {job} (it expired and another worker claimed the job); nothing recorded"
             )),
+            Event::Cancelled { job } => self.say(format!("job {job} was cancelled; its run stopped")),
             Event::HeartbeatFailed { job, error } => self.say(format!("warning: heartbeat of job {job} failed: {error}")),
             Event::Failed { job, error } => self.say(format!("job {job} failed: {error}")),
             _ => {}

@@ -11,38 +11,53 @@ impl Store {
     pub async fn retry(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
         self.update_selected(
             selector,
-            "UPDATE jobs SET state = 'queued', max_attempts = attempts + COALESCE(attempts_allowed, MAX(1, max_attempts)), updated_at = ?2,
-                 last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')",
+            &["UPDATE jobs SET state = 'queued', max_attempts = attempts + COALESCE(attempts_allowed, MAX(1, max_attempts)), updated_at = ?2,
+                 last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')"],
             now,
         )
         .await
     }
 
-    /// Cancels queued or running jobs (a running job's worker loses its lease).
+    /// Cancels queued or running jobs: a running job's worker loses its lease, and its
+    /// attempt ends now as cancelled (the worker adds its cost when it notices).
     pub async fn cancel(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
         self.update_selected(
             selector,
-            "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = ?2
-             WHERE id = ?1 AND state IN ('queued', 'running')",
+            &[
+                "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = ?2
+                 WHERE id = ?1 AND state IN ('queued', 'running')",
+                "UPDATE attempts SET outcome = 'cancelled', ended_at = ?2, error = 'the job was cancelled'
+                 WHERE job_id = ?1 AND outcome = 'running'",
+            ],
             now,
         )
         .await
     }
 
-    /// Runs `sql` (?1 = job id, ?2 = now) for every job `selector` names, in one
-    /// transaction; returns the number of rows changed.
-    async fn update_selected(&self, selector: &str, sql: &str, now: f64) -> Result<u64, QueueError> {
+    /// Runs the statements (?1 = job id, ?2 = now) for every job `selector` names, in one
+    /// transaction; the later statements run only for a job the first one changed. Returns
+    /// the number of jobs changed.
+    async fn update_selected(&self, selector: &str, sql: &[&str], now: f64) -> Result<u64, QueueError> {
         let ids = self.select(selector).await?;
         let mut tx = self.begin().await?;
         let mut n = 0;
         for id in ids {
-            n += sqlx::query(sql)
-                .bind(id)
-                .bind(now)
-                .execute(&mut *tx)
-                .await
-                .map_err(self.db())?
-                .rows_affected();
+            for (k, sql) in sql.iter().enumerate() {
+                let changed = sqlx::query(sql)
+                    .bind(id)
+                    .bind(now)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(self.db())?
+                    .rows_affected();
+                if k == 0 {
+                    if changed == 0 {
+                        // the job was not in a state the change applies to
+                        break;
+                    }
+                    n += changed;
+                }
+            }
         }
         tx.commit().await.map_err(self.db())?;
         Ok(n)

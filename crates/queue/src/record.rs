@@ -203,4 +203,26 @@ impl Store {
         end_attempt(&mut tx, claim, AttemptOutcome::Failed, Some(error), end, now).await.map_err(&db)?;
         tx.commit().await.map_err(&db)
     }
+
+    /// After a lost lease: if the job was cancelled while this attempt ran (its attempt
+    /// already ended as cancelled), adds the attempt's cost to that row and says so;
+    /// otherwise (another worker claimed the job) changes nothing and returns false.
+    pub async fn cancelled_attempt(&self, claim: &Claim, end: &AttemptEnd) -> Result<bool, QueueError> {
+        let n = sqlx::query(
+            "UPDATE attempts SET provenance = ?2, wall_s = ?3, cpu_s = ?4, steps = ?5, rejected = ?6, evals = ?7
+             WHERE id = ?1 AND outcome = 'cancelled'",
+        )
+        .bind(claim.attempt)
+        .bind(&end.provenance)
+        .bind(end.wall_s)
+        .bind(end.cpu_s)
+        .bind(end.steps)
+        .bind(end.rejected)
+        .bind(end.evals)
+        .execute(&self.writer)
+        .await
+        .map_err(self.db())?
+        .rows_affected();
+        Ok(n == 1)
+    }
 }

@@ -83,6 +83,8 @@ string_enum!(
         Released => "released",
         /// Its lease expired and another claim took the job.
         Lost => "lost",
+        /// The job was cancelled while it ran.
+        Cancelled => "cancelled",
     }
 );
 

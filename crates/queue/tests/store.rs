@@ -249,6 +249,70 @@ fn a_database_from_a_newer_settle_is_refused() {
     });
 }
 
+/// A database of the previous schema (version 3): cancelling left the attempt 'running'
+/// forever. Opening it migrates: the CHECK constraint takes 'cancelled', the stale rows
+/// are repaired, every foreign key still holds, and a new cancel ends its attempt.
+#[test]
+fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("q.db");
+        let s = Store::open(&path).await.unwrap();
+        submit(&s, "c", &jobs(3, "m"), 3).await;
+        let a = s.claim(&who("A", 1), None, 1.0, 30.0).await.unwrap().unwrap();
+        s.checkpoint(&a, &[], &ck(1.0, 0, b"state"), 2.0).await.unwrap();
+        let b = s.claim(&who("B", 2), None, 1.0, 30.0).await.unwrap().unwrap();
+        s.close().await;
+        // back to version 3: the old constraint, and what the old cancel left behind (job a
+        // cancelled, job b fenced by a newer token with its attempt still 'running')
+        // one connection: writable_schema is a setting of the connection
+        use sqlx::Connection;
+        let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
+        for sql in [
+            "PRAGMA writable_schema = ON",
+            "UPDATE sqlite_schema SET sql = replace(sql, ', ''cancelled''))', '))') WHERE name = 'attempts'",
+            "PRAGMA writable_schema = RESET",
+            "DELETE FROM _sqlx_migrations WHERE version = 4",
+        ] {
+            sqlx::query(sql).execute(&mut raw).await.unwrap();
+        }
+        sqlx::query("UPDATE jobs SET state = 'cancelled', lease_token = lease_token + 1, updated_at = 5.0 WHERE id = ?1")
+            .bind(a.job)
+            .execute(&mut raw)
+            .await
+            .unwrap();
+        sqlx::query("UPDATE jobs SET state = 'queued', lease_token = lease_token + 1 WHERE id = ?1")
+            .bind(b.job)
+            .execute(&mut raw)
+            .await
+            .unwrap();
+        let refused = sqlx::query("UPDATE attempts SET outcome = 'cancelled' WHERE job_id = ?1")
+            .bind(a.job)
+            .execute(&mut raw)
+            .await;
+        assert!(refused.is_err(), "the version 3 schema must refuse 'cancelled'");
+        raw.close().await.unwrap();
+
+        let s = Store::open(&path).await.unwrap();
+        let outcome = |job: i64| {
+            let s = s.clone();
+            async move { s.attempts(job).await.unwrap().iter().map(|r| r.outcome.as_str()).collect::<Vec<_>>() }
+        };
+        assert_eq!(outcome(a.job).await, ["cancelled"]);
+        assert_eq!(s.attempts(a.job).await.unwrap()[0].ended_at, Some(5.0));
+        assert_eq!(outcome(b.job).await, ["lost"]);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM checkpoints").await, 1, "the checkpoint survived");
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM pragma_foreign_key_check()").await, 0);
+        let (_, ok) = s.query("SELECT integrity_check FROM pragma_integrity_check()").await.unwrap();
+        assert_eq!(ok, [[serde_json::json!("ok")]]);
+        // and the new cancel of a running job ends its attempt
+        let c = s.claim(&who("C", 3), None, 10.0, 30.0).await.unwrap().unwrap();
+        assert_eq!(s.cancel(&c.job.to_string(), 11.0).await.unwrap(), 1);
+        assert_eq!(outcome(c.job).await.last(), Some(&"cancelled"));
+        assert!(s.cancelled_attempt(&c, &end()).await.unwrap());
+    });
+}
+
 #[test]
 fn read_only_queries_cannot_write() {
     rt().block_on(async {

@@ -48,8 +48,13 @@ pub enum Event {
         /// Simulated time reached (it resumes from there).
         t: f64,
     },
-    /// The lease was lost (expired and claimed by another worker, or the job was cancelled).
+    /// The lease was lost: it expired and another worker claimed the job.
     LeaseLost {
+        /// Job id.
+        job: i64,
+    },
+    /// The job was cancelled while this worker ran it; the worker stopped it.
+    Cancelled {
         /// Job id.
         job: i64,
     },

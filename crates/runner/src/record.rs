@@ -18,8 +18,10 @@ pub enum JobEnd {
         /// Simulated time reached.
         t: f64,
     },
-    /// The lease was lost; another worker owns the job (or it was cancelled).
+    /// The lease was lost; another worker owns the job.
     LeaseLost,
+    /// The job was cancelled while this attempt ran (nothing recorded but its cost).
+    Cancelled,
     /// The attempt failed with an error of the worker (recorded in the store).
     Failed {
         /// The error.
@@ -59,7 +61,7 @@ pub async fn record(
     now: f64,
 ) -> Result<JobEnd, RunnerError> {
     if lost {
-        return Ok(JobEnd::LeaseLost);
+        return lease_lost(store, claim, end).await;
     }
     if let Some(cause) = run.store_error.take() {
         // best effort: if the store is writable enough, give the job back now; otherwise
@@ -72,7 +74,7 @@ pub async fn record(
             let result = job_result(&run);
             match store.complete(claim, &run.pending, &result, end, now).await {
                 Ok(()) => Ok(JobEnd::Done(result.status)),
-                Err(QueueError::LeaseLost { .. }) => Ok(JobEnd::LeaseLost),
+                Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
                 Err(cause) => {
                     let _ = store.release(claim, end, now).await;
                     Err(RunnerError::Unwritable { job: claim.job, cause })
@@ -84,14 +86,24 @@ pub async fn record(
             let t = run.sim.time();
             match store_checkpoint(store, claim, &run.sim, &mut run.pending, now).await {
                 Ok(()) => {}
-                Err(QueueError::LeaseLost { .. }) => return Ok(JobEnd::LeaseLost),
+                Err(QueueError::LeaseLost { .. }) => return lease_lost(store, claim, end).await,
                 Err(cause) => return Err(RunnerError::Unwritable { job: claim.job, cause }),
             }
             match store.release(claim, end, now).await {
                 Ok(()) => Ok(JobEnd::Released { t }),
-                Err(QueueError::LeaseLost { .. }) => Ok(JobEnd::LeaseLost),
+                Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
                 Err(cause) => Err(RunnerError::Unwritable { job: claim.job, cause }),
             }
         }
+    }
+}
+
+/// A lost lease: cancelled (the attempt row says so, and takes this attempt's cost) or
+/// taken by another worker.
+async fn lease_lost(store: &Store, claim: &Claim, end: &AttemptEnd) -> Result<JobEnd, RunnerError> {
+    match store.cancelled_attempt(claim, end).await {
+        Ok(true) => Ok(JobEnd::Cancelled),
+        // the cost is only bookkeeping: a store error here loses nothing of the job
+        Ok(false) | Err(_) => Ok(JobEnd::LeaseLost),
     }
 }

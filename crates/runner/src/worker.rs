@@ -46,6 +46,8 @@ pub struct WorkReport {
     pub lost: usize,
     /// Attempts that failed (the job is queued again while attempts remain).
     pub failed: usize,
+    /// Attempts whose job was cancelled while they ran.
+    pub cancelled: usize,
 }
 
 impl WorkReport {
@@ -55,6 +57,7 @@ impl WorkReport {
             JobEnd::Released { .. } => self.released += 1,
             JobEnd::LeaseLost => self.lost += 1,
             JobEnd::Failed { .. } => self.failed += 1,
+            JobEnd::Cancelled => self.cancelled += 1,
         }
     }
 
@@ -63,6 +66,7 @@ impl WorkReport {
         self.released += o.released;
         self.lost += o.lost;
         self.failed += o.failed;
+        self.cancelled += o.cancelled;
     }
 }
 
@@ -239,6 +243,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         JobEnd::Done(status) => ctx.events.on(&Event::Finished { job: claim.job, status: *status, wall_s }),
         JobEnd::Released { t } => ctx.events.on(&Event::Released { job: claim.job, t: *t }),
         JobEnd::LeaseLost => ctx.events.on(&Event::LeaseLost { job: claim.job }),
+        JobEnd::Cancelled => ctx.events.on(&Event::Cancelled { job: claim.job }),
         JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
     }
     Ok(job_end)

@@ -207,6 +207,72 @@ fn a_worker_whose_lease_is_taken_over_records_nothing_and_the_new_holder_resumes
     });
 }
 
+/// Cancels the job at its first checkpoint.
+struct CancelAtCheckpoint {
+    store: Store,
+    clock: Arc<ManualClock>,
+    handle: tokio::runtime::Handle,
+    events: Mutex<Vec<String>>,
+}
+
+impl Events for CancelAtCheckpoint {
+    fn on(&self, e: &Event) {
+        let mut seen = self.events.lock().unwrap();
+        seen.push(format!("{e:?}"));
+        if let Event::Checkpointed { .. } = e {
+            if seen.iter().filter(|s| s.starts_with("Checkpointed")).count() == 1 {
+                let n = self.handle.block_on(self.store.cancel("unit", self.clock.now())).unwrap();
+                assert_eq!(n, 1);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_job_cancelled_while_it_runs_ends_its_attempt_as_cancelled_and_a_retry_completes_it() {
+    let rt = rt();
+    rt.block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let clean = uninterrupted(&dir).await;
+        let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+        let store = fresh(&dir, "cancel.db", clock.as_ref()).await;
+        let events = Arc::new(CancelAtCheckpoint {
+            store: store.clone(),
+            clock: clock.clone(),
+            handle: tokio::runtime::Handle::current(),
+            events: Mutex::new(Vec::new()),
+        });
+        let ctx = context(&store, clock.clone(), events.clone(), Arc::new(AtomicBool::new(false)));
+        let a = Claimant { worker: "A", host: "here", pid: 1 };
+        let claim = store.claim(&a, None, clock.now(), LEASE).await.unwrap().unwrap();
+        // the next checkpoint is fenced off: the worker stops and knows why
+        assert_eq!(run_job(&ctx, claim).await.unwrap(), JobEnd::Cancelled);
+        let seen = events.events.lock().unwrap().clone();
+        assert!(seen.iter().any(|e| e.starts_with("Cancelled")), "{seen:?}");
+        assert!(
+            !seen.iter().any(|e| e.starts_with("LeaseLost")),
+            "a cancel reported as a lost lease: {seen:?}"
+        );
+        let job = store.select("unit").await.unwrap()[0];
+        let attempts = store.attempts(job).await.unwrap();
+        assert_eq!(attempts.len(), 1);
+        assert_eq!(attempts[0].outcome, AttemptOutcome::Cancelled);
+        assert!(attempts[0].ended_at.is_some(), "{attempts:?}");
+        assert!(attempts[0].wall_s.is_some(), "the cancelled attempt's cost was not kept: {attempts:?}");
+        // retried, the job resumes from its checkpoint and completes; the cancelled attempt stays cancelled
+        assert_eq!(store.retry("unit", clock.now()).await.unwrap(), 1);
+        let claim = store.claim(&a, None, clock.now(), LEASE).await.unwrap().unwrap();
+        let quiet = context(&store, clock, Arc::new(Silent), Arc::new(AtomicBool::new(false)));
+        assert!(matches!(run_job(&quiet, claim).await.unwrap(), JobEnd::Done(_)));
+        let attempts = store.attempts(job).await.unwrap();
+        assert_eq!(
+            attempts.iter().map(|a| a.outcome).collect::<Vec<_>>(),
+            [AttemptOutcome::Cancelled, AttemptOutcome::Done]
+        );
+        assert_eq!(physics(&store).await, clean, "cancelled, retried and resumed differs from uninterrupted");
+    });
+}
+
 #[test]
 fn the_heartbeat_renews_with_the_clock_and_notices_a_lost_lease() {
     rt().block_on(async {

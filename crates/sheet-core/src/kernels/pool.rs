@@ -251,7 +251,9 @@ mod tests {
     #[cfg(target_os = "linux")]
     fn thread_cpu() -> Duration {
         let s = std::fs::read_to_string("/proc/thread-self/schedstat").expect("schedstat");
-        Duration::from_nanos(s.split_whitespace().next().and_then(|v| v.parse().ok()).expect("schedstat field"))
+        Duration::from_nanos(
+            s.split_whitespace().next().and_then(|v| v.parse().ok()).expect("schedstat field"),
+        )
     }
 
     /// A caller waiting for a slow worker parks: it used to spin (yield in a loop) for the
