@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use anyhow::{anyhow, Context, Result};
 use classify::Phase;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use queue::Store;
 use runner::SampleRecord;
 
@@ -113,7 +114,7 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 .into_iter()
                 .filter_map(|r| Some((r.t, r.d?)))
                 .collect();
-            curves.push((l.phase, xy));
+            curves.push((l.phase, l.param(sweep::axis::E_G).unwrap_or(f64::NAN), xy));
         }
         if let Some(path) = d_of_t(&curves, out)? {
             written.push(path);
@@ -128,33 +129,102 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
     Ok(written)
 }
 
-/// Draws `p` with the symbol of its label (one symbol and colour per label).
-type PhaseChart<'a, 'b> = ChartContext<
-    'a,
-    SVGBackend<'b>,
-    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::combinators::LogCoord<f64>>,
->;
+/// Width of the legend panel at the right of every figure: a legend inside the plot
+/// covered data points.
+const LEGEND_W: u32 = 190;
 
-fn marker<'a>(chart: &mut PhaseChart<'a, 'a>, phase: Phase, pts: Vec<(f64, f64)>) -> Result<()> {
+/// What a legend entry shows.
+enum Glyph {
+    /// The marker of a label in the phase diagram.
+    Marker(Phase),
+    /// A filled dot of a colour.
+    Dot(RGBColor),
+    /// A line of a colour (curves).
+    Line(RGBColor),
+    /// Nothing (a spacer row).
+    None,
+}
+
+/// `c` blended towards white: `depth` 1 is `c` itself, 0 is a pale tint of it.
+fn shade(c: RGBColor, depth: f64) -> RGBColor {
+    let w = 0.7 * (1.0 - depth.clamp(0.0, 1.0));
+    let mix = |v: u8| (v as f64 + (255.0 - v as f64) * w).round() as u8;
+    RGBColor(mix(c.0), mix(c.1), mix(c.2))
+}
+
+/// Draws the symbol of a label at `at`: one symbol and colour per label, the same in the
+/// plot and in its legend.
+fn draw_marker<DB: DrawingBackend, CT: CoordTranslate>(
+    area: &DrawingArea<DB, CT>,
+    phase: Phase,
+    at: CT::From,
+) -> Result<()>
+where
+    CT::From: Clone,
+{
     let c = color(phase);
-    macro_rules! series {
-        ($make:expr) => {
-            chart
-                .draw_series(pts.iter().map(|&p| $make(p)))
-                .map_err(e)?
-                .label(phase.as_str())
-                .legend(move |(x, y)| $make((x, y)))
-        };
-    }
-    match phase {
-        Phase::Sliding => series!(|p| TriangleMarker::new(p, 8, c.filled())),
-        Phase::Rolling => series!(|p| Cross::new(p, 7, c.stroke_width(2))),
-        Phase::Trapped => series!(|p| EmptyElement::at(p) + Rectangle::new([(-6, -6), (6, 6)], c.filled())),
-        Phase::Escaping => series!(|p| Circle::new(p, 7, c.stroke_width(2))),
-        Phase::Undetermined => series!(|p| EmptyElement::at(p) + Cross::new((0, 0), 5, c.stroke_width(2))),
-        _ => series!(|p| Circle::new(p, 7, c.filled())),
+    let r = match phase {
+        Phase::Sliding => area.draw(&TriangleMarker::new(at, 8, c.filled())),
+        Phase::Rolling => area.draw(&Cross::new(at, 7, c.stroke_width(2))),
+        Phase::Trapped => area.draw(&(EmptyElement::at(at) + Rectangle::new([(-6, -6), (6, 6)], c.filled()))),
+        Phase::Escaping => area.draw(&Circle::new(at, 7, c.stroke_width(2))),
+        Phase::Undetermined => area.draw(&(EmptyElement::at(at) + Cross::new((0, 0), 5, c.stroke_width(2)))),
+        _ => area.draw(&Circle::new(at, 7, c.filled())),
     };
+    r.map_err(e)
+}
+
+/// Splits a figure into the plot and the legend panel at its right.
+fn with_legend_panel<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+) -> (DrawingArea<DB, plotters::coord::Shift>, DrawingArea<DB, plotters::coord::Shift>) {
+    let w = root.dim_in_pixel().0;
+    root.split_horizontally(w.saturating_sub(LEGEND_W))
+}
+
+/// Draws the legend (a title and one row per entry) in its panel.
+fn legend<DB: DrawingBackend>(
+    panel: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    entries: &[(String, Glyph)],
+) -> Result<()> {
+    let text = ("sans-serif", 15).into_font();
+    let top = 70;
+    panel
+        .draw(&Text::new(title.to_string(), (10, top - 28), text.clone().style(FontStyle::Bold)))
+        .map_err(e)?;
+    for (k, (label, glyph)) in entries.iter().enumerate() {
+        let y = top + 24 * k as i32;
+        match glyph {
+            Glyph::Marker(p) => draw_marker(panel, *p, (22, y))?,
+            Glyph::Dot(c) => panel.draw(&Circle::new((22, y), 6, c.filled())).map_err(e)?,
+            Glyph::Line(c) => {
+                panel.draw(&PathElement::new(vec![(10, y), (34, y)], c.stroke_width(3))).map_err(e)?
+            }
+            Glyph::None => {}
+        }
+        panel.draw(&Text::new(label.clone(), (44, y - 8), text.clone())).map_err(e)?;
+    }
     Ok(())
+}
+
+/// The distinct values of `v` in order, when they are few enough to label each one (the
+/// swept E_G values, as the paper's axes show them); `None` when there are more.
+fn few_values(v: impl IntoIterator<Item = f64>) -> Option<Vec<f64>> {
+    let set: BTreeSet<i64> =
+        v.into_iter().filter(|x| x.is_finite()).map(|x| (x * 1e6).round() as i64).collect();
+    (set.len() <= 16).then(|| set.into_iter().map(|x| x as f64 / 1e6).collect())
+}
+
+/// A tick label of a log axis: 1, 2, 5, 10, 20, ... as written, others left out (the
+/// default labels every minor tick, which crowds the axis with "10.0"-style labels).
+fn log_tick(v: &f64) -> String {
+    let m = v / 10f64.powf(v.log10().floor());
+    if [1.0, 2.0, 5.0].iter().any(|k| (m - k).abs() < 1e-6) || (m - 10.0).abs() < 1e-6 {
+        fmt(*v)
+    } else {
+        String::new()
+    }
 }
 
 /// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
@@ -185,11 +255,13 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
         (i - (d0s.len().max(1) - 1) as f64 / 2.0) * step
     };
     let (xlo, xhi) = (alphas[0] - 0.5 * gap, alphas[alphas.len() - 1] + 0.5 * gap);
+    let e_gs = few_values(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)));
     let path = out.join("phase-diagram.svg");
     {
-        let root = SVGBackend::new(&path, (800, 600)).into_drawing_area();
+        let root = SVGBackend::new(&path, (900, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
-        let mut chart = ChartBuilder::on(&root)
+        let (plot, side) = with_legend_panel(&root);
+        let mut chart = ChartBuilder::on(&plot)
             .caption("phase diagram beside a tilted wall", ("sans-serif", 22))
             .margin(15)
             .x_label_area_size(40)
@@ -204,7 +276,33 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
         } else {
             "wall tilt alpha [deg]".to_string()
         };
-        chart.configure_mesh().x_desc(desc).y_desc("E_G").draw().map_err(e)?;
+        // tick labels only at the swept tilts (drawn below), and no light mesh: on a log
+        // axis its minor lines crowd into a grey band near each decade
+        chart
+            .configure_mesh()
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(BLACK.mix(0.08))
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_label_formatter(&|v| if e_gs.is_some() { String::new() } else { log_tick(v) })
+            .x_desc(desc)
+            .y_desc("E_G")
+            .draw()
+            .map_err(e)?;
+        let guide = BLACK.mix(0.15);
+        for &a in &alphas {
+            chart.draw_series(LineSeries::new([(a, lo), (a, hi)], guide.stroke_width(1))).map_err(e)?;
+            let (x, y) = chart.backend_coord(&(a, lo));
+            let style = ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+            root.draw(&Text::new(fmt(a), (x, y + 6), style)).map_err(e)?;
+        }
+        // E_G labelled at the swept values when they are few
+        for &g in e_gs.iter().flatten() {
+            let (x, y) = chart.backend_coord(&(xlo, g));
+            let style = ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
+            root.draw(&Text::new(fmt(g), (x - 6, y), style)).map_err(e)?;
+        }
+        let mut entries = Vec::new();
         for phase in Phase::ALL.into_iter().filter(|p| p.is_wall()) {
             let pts: Vec<(f64, f64)> = wall
                 .iter()
@@ -217,33 +315,32 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
                 })
                 .collect();
             if !pts.is_empty() {
-                marker(&mut chart, phase, pts)?;
+                for p in &pts {
+                    draw_marker(chart.plotting_area(), phase, *p)?;
+                }
+                entries.push((format!("{phase} ({})", pts.len()), Glyph::Marker(phase)));
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        legend(&side, "label (runs)", &entries)?;
         root.present().map_err(e)?;
     }
     Ok(Some(path))
 }
 
 /// d(t) of every wall run, coloured by label, one legend entry per label.
-fn d_of_t(curves: &[(Phase, Vec<(f64, f64)>)], out: &Path) -> Result<Option<PathBuf>> {
+fn d_of_t(curves: &[(Phase, f64, Vec<(f64, f64)>)], out: &Path) -> Result<Option<PathBuf>> {
     let (Some((_, t_max)), Some((_, d_max))) = (
-        span(curves.iter().flat_map(|c| c.1.iter().map(|p| p.0)), false),
-        span(curves.iter().flat_map(|c| c.1.iter().map(|p| p.1)), false),
+        span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.0)), false),
+        span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.1)), false),
     ) else {
         return Ok(None);
     };
     let path = out.join("d-of-t.svg");
     {
-        let root = SVGBackend::new(&path, (900, 600)).into_drawing_area();
+        let root = SVGBackend::new(&path, (1000, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
-        let mut chart = ChartBuilder::on(&root)
+        let (plot, side) = with_legend_panel(&root);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(
                 format!("wall-normal distance d(t) of {} runs, coloured by label", curves.len()),
                 ("sans-serif", 22),
@@ -253,25 +350,44 @@ fn d_of_t(curves: &[(Phase, Vec<(f64, f64)>)], out: &Path) -> Result<Option<Path
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..t_max, 0.0..d_max)
             .map_err(e)?;
-        chart.configure_mesh().x_desc("t").y_desc("d").draw().map_err(e)?;
-        let mut named = BTreeSet::new();
-        for (phase, xy) in curves {
-            let c = color(*phase);
-            let series =
-                chart.draw_series(LineSeries::new(xy.iter().copied(), c.stroke_width(2))).map_err(e)?;
-            if named.insert(*phase) {
-                let n = curves.iter().filter(|x| x.0 == *phase).count();
-                series.label(format!("{phase} ({n})")).legend(move |(x, y)| {
-                    PathElement::new(vec![(x - 10, y), (x + 10, y)], c.stroke_width(2))
-                });
-            }
-        }
         chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
+            .configure_mesh()
+            .light_line_style(TRANSPARENT)
+            .x_label_formatter(&|v| fmt(*v))
+            .y_label_formatter(&|v| fmt(*v))
+            .x_desc("t")
+            .y_desc("d")
             .draw()
             .map_err(e)?;
+        let mut entries = Vec::new();
+        for phase in Phase::ALL {
+            let mut mine: Vec<_> = curves.iter().filter(|c| c.0 == phase).collect();
+            if mine.is_empty() {
+                continue;
+            }
+            // within a label, the shade orders the runs by E_G: pale for the smallest
+            mine.sort_by(|a, b| a.1.total_cmp(&b.1));
+            let c = color(phase);
+            for (k, (_, _, xy)) in mine.iter().enumerate() {
+                let depth = if mine.len() > 1 { k as f64 / (mine.len() - 1) as f64 } else { 1.0 };
+                chart
+                    .draw_series(LineSeries::new(xy.iter().copied(), shade(c, depth).stroke_width(2)))
+                    .map_err(e)?;
+            }
+            entries.push((format!("{phase} ({})", mine.len()), Glyph::Line(c)));
+        }
+        let (lo, hi) = curves
+            .iter()
+            .map(|c| c.1)
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
+        if lo < hi {
+            entries.push((String::new(), Glyph::None));
+            entries.push((format!("E_G {} to {}, by rank:", fmt(lo), fmt(hi)), Glyph::None));
+            entries.push(("pale: smallest E_G".to_string(), Glyph::Line(shade(BLACK, 0.0))));
+            entries.push(("dark: largest E_G".to_string(), Glyph::Line(shade(BLACK, 1.0))));
+        }
+        legend(&side, "label (runs)", &entries)?;
         root.present().map_err(e)?;
     }
     Ok(Some(path))
@@ -293,11 +409,13 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
     let Some((lo, hi)) = span(pts.iter().map(|p| p.0), true) else {
         return Ok(None);
     };
+    let e_gs = few_values(pts.iter().map(|p| p.0));
     let path = out.join("free-space.svg");
     {
-        let root = SVGBackend::new(&path, (900, 800)).into_drawing_area();
+        let root = SVGBackend::new(&path, (1000, 800)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
-        let panels = root.split_evenly((2, 1));
+        let (plot, side) = with_legend_panel(&root);
+        let panels = plot.split_evenly((2, 1));
         for (k, panel) in panels.iter().enumerate() {
             let y = |p: &(f64, f64, f64, Phase)| if k == 0 { p.1 } else { p.2 };
             let Some((ylo, yhi)) = span(pts.iter().map(y), false) else { continue };
@@ -313,29 +431,31 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
                 .map_err(e)?;
             chart
                 .configure_mesh()
+                .light_line_style(TRANSPARENT)
+                .bold_line_style(BLACK.mix(0.08))
+                .x_label_formatter(&|v| if e_gs.is_some() { String::new() } else { log_tick(v) })
                 .x_desc("E_G")
                 .y_desc(if k == 0 { "v_sed" } else { "B" })
                 .draw()
                 .map_err(e)?;
-            for phase in Phase::ALL {
-                let mine: Vec<_> = pts.iter().filter(|p| p.3 == phase).collect();
-                if mine.is_empty() {
-                    continue;
-                }
-                let c = color(phase);
-                chart
-                    .draw_series(mine.iter().map(|p| Circle::new((p.0, y(p)), 6, c.filled())))
-                    .map_err(e)?
-                    .label(phase.as_str())
-                    .legend(move |(x, y)| Circle::new((x, y), 5, c.filled()));
+            for p in &pts {
+                chart.draw_series([Circle::new((p.0, y(p)), 6, color(p.3).filled())]).map_err(e)?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(e)?;
+            for &g in e_gs.iter().flatten() {
+                let (x, y) = chart.backend_coord(&(g, ylo));
+                let style =
+                    ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+                root.draw(&Text::new(fmt(g), (x, y + 6), style)).map_err(e)?;
+            }
         }
+        let entries: Vec<(String, Glyph)> = Phase::ALL
+            .into_iter()
+            .filter_map(|phase| {
+                let n = pts.iter().filter(|p| p.3 == phase).count();
+                (n > 0).then(|| (format!("{phase} ({n})"), Glyph::Dot(color(phase))))
+            })
+            .collect();
+        legend(&side, "shape (runs)", &entries)?;
         root.present().map_err(e)?;
     }
     Ok(Some(path))
