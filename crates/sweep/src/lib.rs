@@ -127,6 +127,10 @@ pub struct CampaignFile {
     /// Runs of every grid point with perturbation seeds 1..=N (a `seed` axis).
     #[serde(default)]
     pub replicates: Option<u32>,
+    /// Single grid points beyond the axes' product (`[[points]]`, as `settle refine`
+    /// writes them): each a table with one value for every axis, by the axis's key.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub points: Vec<toml::Table>,
     /// Run control.
     #[serde(default)]
     pub run: RunControl,
@@ -449,18 +453,55 @@ impl Campaign {
         if total > 1_000_000 {
             return Err(err(format!("the axes make {total} jobs; at most 1000000")));
         }
-        for k in 0..total {
-            // mixed-radix digits, the last axis fastest
-            let mut rest = k;
-            let mut pick = vec![0; axes.len()];
-            for (i, a) in axes.iter().enumerate().rev() {
-                pick[i] = rest % a.values.len();
-                rest /= a.values.len();
+        // each job's value for every axis: the grid (mixed-radix digits, the last axis
+        // fastest), then the single points
+        let mut picks: Vec<Vec<(Value, f64)>> = (0..total)
+            .map(|k| {
+                let mut rest = k;
+                let mut pick = vec![(Value::Null, 0.0); axes.len()];
+                for (i, a) in axes.iter().enumerate().rev() {
+                    let j = rest % a.values.len();
+                    pick[i] = (a.values[j].clone(), a.stored(j));
+                    rest /= a.values.len();
+                }
+                pick
+            })
+            .collect();
+        for (pi, point) in file.points.iter().enumerate() {
+            let at = |m: String| err(format!("`points` entry {}: {m}", pi + 1));
+            let mut pick = Vec::new();
+            for a in &axes {
+                let given: Vec<(&String, &toml::Value)> =
+                    point.iter().filter(|(k, _)| resolve(k).ok() == Some(a.path)).collect();
+                let [(key, v)] = given[..] else {
+                    return Err(at(format!("give exactly one value for the axis `{}`", a.name)));
+                };
+                let value = match v {
+                    toml::Value::Integer(i) => Value::from(*i),
+                    toml::Value::Float(f) if f.is_finite() => Value::from(*f),
+                    toml::Value::Boolean(b) => Value::from(*b),
+                    toml::Value::String(s) => Value::from(s.clone()),
+                    other => return Err(at(format!("`{key}` = {other}: a point takes one number, boolean or string"))),
+                };
+                let stored = match &value {
+                    Value::Number(n) => n.as_f64().unwrap_or(f64::NAN),
+                    _ => match a.values.iter().position(|x| *x == value) {
+                        Some(j) => a.stored(j),
+                        None => return Err(at(format!("`{key}` = {v}: not one of the axis's values"))),
+                    },
+                };
+                pick.push((value, stored));
             }
+            if let Some((k, _)) = point.iter().find(|(k, _)| !axes.iter().any(|a| resolve(k).ok() == Some(a.path))) {
+                return Err(at(format!("`{k}` is not one of the campaign's axes")));
+            }
+            picks.push(pick);
+        }
+        for (k, pick) in picks.iter().enumerate() {
             let mut json = base_json.clone();
-            for (a, &i) in axes.iter().zip(&pick) {
+            for (a, (v, _)) in axes.iter().zip(pick) {
                 let (table, leaf) = a.path.split_once('.').expect("scene keys are table.key");
-                let mut value = a.values[i].clone();
+                let mut value = v.clone();
                 // an integral number for an integer key (n, seed)
                 if matches!(leaf, "n" | "seed") {
                     if let Some(f) = value.as_f64().filter(|f| f.fract() == 0.0 && *f >= 0.0) {
@@ -470,20 +511,12 @@ impl Campaign {
                 json[table][leaf] = value;
             }
             let spec: SceneSpec = serde_json::from_value(json).map_err(|e| {
-                let what = axes
-                    .iter()
-                    .zip(&pick)
-                    .map(|(a, &i)| format!("{} = {}", a.name, a.values[i]))
-                    .collect::<Vec<_>>();
+                let what = axes.iter().zip(pick).map(|(a, (v, _))| format!("{} = {v}", a.name)).collect::<Vec<_>>();
                 err(format!("job {k} ({}): {e}", what.join(", ")))
             })?;
             let mut params: Vec<(String, f64)> = Vec::new();
             let value_of = |path: &str| {
-                axes.iter()
-                    .zip(&pick)
-                    .find(|(a, _)| a.path == path)
-                    .map(|(a, &i)| a.stored(i))
-                    .or_else(|| get(path))
+                axes.iter().zip(pick).find(|(a, _)| a.path == path).map(|(_, (_, x))| *x).or_else(|| get(path))
             };
             params.push((axis::E_G.into(), value_of("sheet.e_g").unwrap_or(f64::NAN)));
             if base.wall.is_some() {
@@ -491,9 +524,9 @@ impl Campaign {
                 params.push((axis::D0.into(), value_of("wall.d0").unwrap_or(f64::NAN)));
             }
             params.push((axis::PHI_DEG.into(), value_of("start.phi_deg").unwrap_or(f64::NAN)));
-            for (a, &i) in axes.iter().zip(&pick) {
+            for (a, (_, x)) in axes.iter().zip(pick) {
                 if !classic.contains(&a.path) {
-                    params.push((a.name.clone(), a.stored(i)));
+                    params.push((a.name.clone(), *x));
                 }
             }
             // building the scene checks every value, including the start geometry
@@ -715,6 +748,28 @@ t_end = 1.0
         assert_eq!(last.spec.start.phi_from, sheet_core::scene::PhiFrom::Wall);
         let hashes: std::collections::HashSet<_> = c.jobs.iter().map(|j| &j.hash).collect();
         assert_eq!(hashes.len(), c.jobs.len(), "every value of every axis is its own job");
+    }
+
+    #[test]
+    fn single_points_add_jobs_beyond_the_grid_with_the_same_identity_rules() {
+        let with = |points: &str| Campaign::parse("t.toml", &format!("{DEMO}{points}"));
+        let c = with("[[points]]\ne_g = 2.83\nalpha_deg = 30\nd0 = 1.5\n").unwrap();
+        assert_eq!(c.jobs.len(), 12 + 1);
+        assert_eq!(
+            c.jobs[12].params,
+            params(&[("e_g", 2.83), ("alpha_deg", 30.0), ("d0", 1.5), ("phi_deg", 90.0)])
+        );
+        // the same scene reached by the grid has the same hash
+        let grid = Campaign::parse("t.toml", &DEMO.replace("e_g = [1.0, 8.0]", "e_g = [1.0, 2.83, 8.0]")).unwrap();
+        assert!(grid.jobs.iter().any(|j| j.hash == c.jobs[12].hash));
+        let e = with("[[points]]\ne_g = 2.83\nalpha_deg = 30\n").unwrap_err().to_string();
+        assert!(e.contains("`points` entry 1") && e.contains("`d0`"), "{e}");
+        let e = with("[[points]]\ne_g = 2.83\nalpha_deg = 30\nd0 = 1.5\nd_lim = 0.2\n").unwrap_err().to_string();
+        assert!(e.contains("`d_lim` is not one of the campaign's axes"), "{e}");
+        let e = with("[[points]]\ne_g = 8.0\nalpha_deg = 30\nd0 = 1.5\n").unwrap_err().to_string();
+        assert!(e.contains("repeats an earlier grid point"), "{e}");
+        let e = with("[[points]]\ne_g = -1.0\nalpha_deg = 30\nd0 = 1.5\n").unwrap_err().to_string();
+        assert!(e.contains("e_g"), "{e}");
     }
 
     #[test]
