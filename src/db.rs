@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use queue::Store;
 
 /// The async runtime of the database commands (two threads: the work is I/O).
@@ -47,4 +47,13 @@ pub async fn known_campaign(store: &Store, campaign: Option<&str>) -> Result<()>
         .unwrap_or_default();
     let list = if all.is_empty() { "none".to_string() } else { all.join(", ") };
     anyhow::bail!("{}: no campaign `{name}`{near}; its campaigns: {list}", store.path())
+}
+
+/// Writes `text` to `path` through a temporary file and a rename, so that a reader never
+/// sees a half-written file.
+pub fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
 }

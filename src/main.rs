@@ -8,6 +8,7 @@ mod db;
 mod plot;
 mod probe;
 mod progress;
+mod refine;
 mod rigid;
 mod sensitivity;
 mod simulate;
@@ -71,6 +72,9 @@ enum Command {
     Table(tables::TableArgs),
     /// SVG figures regenerated from the database (phase diagram, d(t), free-space trends).
     Plot(plot::PlotArgs),
+    /// Bisect the label boundaries of a campaign along one axis (adds points where
+    /// neighbouring labels differ, runs them, repeats); reports each boundary's interval.
+    Refine(refine::RefineArgs),
 }
 
 fn run() -> Result<ExitCode> {
@@ -96,6 +100,7 @@ fn run() -> Result<ExitCode> {
         Command::Classify(a) => tables::classify(a),
         Command::Table(a) => tables::table(a),
         Command::Plot(a) => plot::plot(a),
+        Command::Refine(a) => refine::run(a),
     }
 }
 

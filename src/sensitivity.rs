@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -16,7 +16,7 @@ use queue::Store;
 use sweep::Campaign;
 
 use crate::campaign::{load_campaign, stop_on_signals, work_campaign, WorkArgs};
-use crate::db::{open, runtime};
+use crate::db::{open, runtime, write_atomic};
 use crate::tables::{fmt, labels, Labelled};
 
 /// `settle study sensitivity`.
@@ -184,13 +184,6 @@ fn median(v: &[f64]) -> Option<f64> {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     (n > 0).then(|| if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
-}
-
-fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
 }
 
 pub fn run(args: SensitivityArgs) -> Result<ExitCode> {

@@ -10,6 +10,7 @@ use anyhow::{Context, Result};
 use runner::{Cost, ResultRecord, SampleRecord, SimulateSummary};
 use sheet_core::{Outcome, Scene, SceneSpec, Simulation, MODEL_VERSION};
 
+use crate::db::write_atomic;
 use crate::progress::{SimProgress, When};
 
 /// Arguments of `settle simulate`.
@@ -71,14 +72,6 @@ fn stop_on_signal() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
         });
     });
     stop
-}
-
-fn write_atomic(path: &Path, contents: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, contents).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
-    Ok(())
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {

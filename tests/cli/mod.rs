@@ -3,6 +3,7 @@
 mod campaign;
 mod classify;
 mod probe;
+mod refine;
 mod sensitivity;
 mod simulate;
 

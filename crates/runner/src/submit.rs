@@ -37,6 +37,7 @@ pub fn changes(old: &Campaign, new: &Campaign) -> Vec<String> {
         out.insert("max_attempts".into(), f.max_attempts.to_string());
         out.insert("priority".into(), f.priority.to_string());
         out.insert("replicates".into(), f.replicates.map_or("none".into(), |r| r.to_string()));
+        out.insert("points".into(), format!("{} single points", f.points.len()));
         out
     };
     let (a, b) = (flat(old), flat(new));

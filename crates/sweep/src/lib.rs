@@ -481,7 +481,11 @@ impl Campaign {
                     toml::Value::Float(f) if f.is_finite() => Value::from(*f),
                     toml::Value::Boolean(b) => Value::from(*b),
                     toml::Value::String(s) => Value::from(s.clone()),
-                    other => return Err(at(format!("`{key}` = {other}: a point takes one number, boolean or string"))),
+                    other => {
+                        return Err(at(format!(
+                            "`{key}` = {other}: a point takes one number, boolean or string"
+                        )))
+                    }
                 };
                 let stored = match &value {
                     Value::Number(n) => n.as_f64().unwrap_or(f64::NAN),
@@ -492,7 +496,9 @@ impl Campaign {
                 };
                 pick.push((value, stored));
             }
-            if let Some((k, _)) = point.iter().find(|(k, _)| !axes.iter().any(|a| resolve(k).ok() == Some(a.path))) {
+            if let Some((k, _)) =
+                point.iter().find(|(k, _)| !axes.iter().any(|a| resolve(k).ok() == Some(a.path)))
+            {
                 return Err(at(format!("`{k}` is not one of the campaign's axes")));
             }
             picks.push(pick);
@@ -511,12 +517,17 @@ impl Campaign {
                 json[table][leaf] = value;
             }
             let spec: SceneSpec = serde_json::from_value(json).map_err(|e| {
-                let what = axes.iter().zip(pick).map(|(a, (v, _))| format!("{} = {v}", a.name)).collect::<Vec<_>>();
+                let what =
+                    axes.iter().zip(pick).map(|(a, (v, _))| format!("{} = {v}", a.name)).collect::<Vec<_>>();
                 err(format!("job {k} ({}): {e}", what.join(", ")))
             })?;
             let mut params: Vec<(String, f64)> = Vec::new();
             let value_of = |path: &str| {
-                axes.iter().zip(pick).find(|(a, _)| a.path == path).map(|(_, (_, x))| *x).or_else(|| get(path))
+                axes.iter()
+                    .zip(pick)
+                    .find(|(a, _)| a.path == path)
+                    .map(|(_, (_, x))| *x)
+                    .or_else(|| get(path))
             };
             params.push((axis::E_G.into(), value_of("sheet.e_g").unwrap_or(f64::NAN)));
             if base.wall.is_some() {
@@ -760,11 +771,13 @@ t_end = 1.0
             params(&[("e_g", 2.83), ("alpha_deg", 30.0), ("d0", 1.5), ("phi_deg", 90.0)])
         );
         // the same scene reached by the grid has the same hash
-        let grid = Campaign::parse("t.toml", &DEMO.replace("e_g = [1.0, 8.0]", "e_g = [1.0, 2.83, 8.0]")).unwrap();
+        let grid =
+            Campaign::parse("t.toml", &DEMO.replace("e_g = [1.0, 8.0]", "e_g = [1.0, 2.83, 8.0]")).unwrap();
         assert!(grid.jobs.iter().any(|j| j.hash == c.jobs[12].hash));
         let e = with("[[points]]\ne_g = 2.83\nalpha_deg = 30\n").unwrap_err().to_string();
         assert!(e.contains("`points` entry 1") && e.contains("`d0`"), "{e}");
-        let e = with("[[points]]\ne_g = 2.83\nalpha_deg = 30\nd0 = 1.5\nd_lim = 0.2\n").unwrap_err().to_string();
+        let e =
+            with("[[points]]\ne_g = 2.83\nalpha_deg = 30\nd0 = 1.5\nd_lim = 0.2\n").unwrap_err().to_string();
         assert!(e.contains("`d_lim` is not one of the campaign's axes"), "{e}");
         let e = with("[[points]]\ne_g = 8.0\nalpha_deg = 30\nd0 = 1.5\n").unwrap_err().to_string();
         assert!(e.contains("repeats an earlier grid point"), "{e}");
