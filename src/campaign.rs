@@ -378,6 +378,64 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     })
 }
 
+/// `settle extend CAMPAIGN.toml --t-end T`.
+#[derive(clap::Args)]
+pub struct ExtendArgs {
+    /// The campaign file (already run).
+    pub campaign: PathBuf,
+    /// The later end time (a multiple of the runs' sample_dt).
+    #[arg(long)]
+    pub t_end: f64,
+    /// Extend every completed run, not only the undetermined ones.
+    #[arg(long)]
+    pub all: bool,
+    #[command(flatten)]
+    pub work: WorkArgs,
+    /// Where the campaign's figures go (in a folder named after it).
+    #[arg(long, default_value = "figures")]
+    pub figures: PathBuf,
+}
+
+/// Extends the campaign's undetermined (or all) finished runs to a later t_end from their
+/// last checkpoints, then works, labels and reports the campaign as `run` does.
+pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
+    let (campaign, _) = load_campaign(&args.campaign)?;
+    let name = campaign.file.name.clone();
+    let which = if args.all { runner::extend::Which::All } else { runner::extend::Which::Undetermined };
+    runtime()?.block_on(async {
+        let store = open_existing(&args.work.db).await?;
+        crate::db::known_campaign(&store, Some(&name)).await?;
+        // labels first, so that "undetermined" is this classifier's verdict on every run
+        runner::label::label_jobs(&store, Some(&name), false, now()).await?;
+        let done = runner::extend::extend(&store, &name, args.t_end, which, now())
+            .await
+            .with_context(|| format!("cannot extend campaign {name}"))?;
+        let what = if args.all { "completed" } else { "undetermined" };
+        if done.is_empty() {
+            eprintln!("campaign {name}: no {what} run ends before t = {}; nothing to extend", args.t_end);
+        } else {
+            let mut froms: Vec<String> = done.iter().map(|d| crate::tables::fmt(d.from)).collect();
+            froms.dedup();
+            eprintln!(
+                "campaign {name}: extending {} {what} runs (jobs {}) from t = {} to t = {}, each from its last checkpoint",
+                done.len(),
+                done.iter().map(|d| d.job.to_string()).collect::<Vec<_>>().join(", "),
+                froms.join(", "),
+                args.t_end
+            );
+        }
+        store.close().await;
+        Ok::<_, anyhow::Error>(())
+    })?;
+    run(RunArgs {
+        campaign: args.campaign,
+        work: args.work,
+        submit_only: false,
+        force: false,
+        figures: args.figures,
+    })
+}
+
 /// Submits a campaign, works its jobs and labels them (for studies that run several
 /// campaigns); the exit status says whether jobs failed.
 pub async fn work_campaign(

@@ -72,6 +72,9 @@ enum Command {
     Table(tables::TableArgs),
     /// SVG figures regenerated from the database (phase diagram, d(t), free-space trends).
     Plot(plot::PlotArgs),
+    /// Run a campaign's undetermined (or all) finished runs on to a later t_end from their
+    /// last checkpoints, then label and report it as `run` does.
+    Extend(campaign::ExtendArgs),
     /// Bisect the label boundaries of a campaign along one axis (adds points where
     /// neighbouring labels differ, runs them, repeats); reports each boundary's interval.
     Refine(refine::RefineArgs),
@@ -101,6 +104,7 @@ fn run() -> Result<ExitCode> {
         Command::Table(a) => tables::table(a),
         Command::Plot(a) => plot::plot(a),
         Command::Refine(a) => refine::run(a),
+        Command::Extend(a) => campaign::extend(a),
     }
 }
 

@@ -1,8 +1,11 @@
 //! What a user does to jobs: select them (by id, hash prefix or campaign), queue failed or
 //! cancelled ones again, cancel queued or running ones.
 
+use sqlx::Row;
+
 use crate::error::QueueError;
 use crate::open::Store;
+use crate::types::CompletedJob;
 
 impl Store {
     /// Queues failed or cancelled jobs again (`selector`: a job id, a hash prefix, or a
@@ -94,5 +97,55 @@ impl Store {
             return Err(QueueError::NotFound { what: "job or campaign", selector: selector.into() });
         }
         Ok(ids)
+    }
+
+    /// The finished jobs of a campaign that ended completed (not on a numerical outcome),
+    /// with their spec and t_end: what `extend` may run on.
+    pub async fn completed_jobs(&self, campaign: &str) -> Result<Vec<CompletedJob>, QueueError> {
+        let rows = sqlx::query(
+            "SELECT j.id, j.spec, j.t_end FROM jobs j JOIN results r ON r.job_id = j.id
+             JOIN memberships m ON m.job_id = j.id JOIN campaigns c ON c.id = m.campaign_id
+             WHERE c.name = ?1 AND j.state = 'done' AND r.status = 'completed' ORDER BY j.id",
+        )
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?;
+        Ok(rows
+            .into_iter()
+            .map(|r| CompletedJob { job: r.get(0), spec: r.get(1), t_end: r.get(2) })
+            .collect())
+    }
+
+    /// Extends a finished job to the later `t_end`, whose spec is `spec`: queued again
+    /// with a full set of attempts, its result and labels removed (its samples and
+    /// checkpoints stay; the next attempt resumes from the newest checkpoint and recomputes
+    /// the samples after it bit for bit). Its hash, the identity it was submitted with, is
+    /// kept; `extended_from` keeps the t_end it was submitted with. Returns false when the
+    /// job is not done or already reaches `t_end`.
+    pub async fn extend(&self, job: i64, spec: &str, t_end: f64, now: f64) -> Result<bool, QueueError> {
+        let db = self.db();
+        let mut tx = self.begin().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET spec = ?2, t_end = ?3, extended_from = COALESCE(extended_from, t_end), state = 'queued',
+                 max_attempts = attempts + COALESCE(attempts_allowed, MAX(1, max_attempts)), last_error = NULL,
+                 updated_at = ?4
+             WHERE id = ?1 AND state = 'done' AND t_end < ?3",
+        )
+        .bind(job)
+        .bind(spec)
+        .bind(t_end)
+        .bind(now)
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?
+        .rows_affected();
+        if n == 1 {
+            for sql in ["DELETE FROM results WHERE job_id = ?1", "DELETE FROM labels WHERE job_id = ?1"] {
+                sqlx::query(sql).bind(job).execute(&mut *tx).await.map_err(&db)?;
+            }
+        }
+        tx.commit().await.map_err(&db)?;
+        Ok(n == 1)
     }
 }

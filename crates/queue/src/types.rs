@@ -371,3 +371,14 @@ pub struct FailedJob {
     /// The last error.
     pub error: String,
 }
+
+/// A finished job that ended completed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CompletedJob {
+    /// Job id.
+    pub job: i64,
+    /// Its spec (opaque).
+    pub spec: String,
+    /// Its t_end.
+    pub t_end: f64,
+}

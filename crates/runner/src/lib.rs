@@ -17,6 +17,7 @@ pub mod attempt;
 pub mod clock;
 mod error;
 pub mod events;
+pub mod extend;
 pub mod heartbeat;
 pub mod label;
 pub mod provenance;

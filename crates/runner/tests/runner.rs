@@ -207,6 +207,57 @@ fn a_worker_whose_lease_is_taken_over_records_nothing_and_the_new_holder_resumes
     });
 }
 
+/// Extending a finished job to a later t_end resumes it from its newest checkpoint; its
+/// samples and result are bit for bit those of the spec submitted with the later t_end,
+/// and it keeps the identity it was submitted with.
+#[test]
+fn an_extended_job_equals_the_job_submitted_with_the_later_t_end() {
+    use runner::extend::{extend, Which};
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let longer = CAMPAIGN.replace("t_end = 6.0", "t_end = 9.0");
+        let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+        let straight = Store::open(&dir.path().join("straight.db")).await.unwrap();
+        let c9 = sweep::Campaign::parse("unit.toml", &longer).unwrap();
+        runner::submit::submit(&straight, "unit.toml", &longer, &c9, clock.now(), false).await.unwrap();
+        let quiet = |s: &Store, clock: &Arc<ManualClock>| {
+            context(s, clock.clone(), Arc::new(Silent), Arc::new(AtomicBool::new(false)))
+        };
+        assert_eq!(runner::work(quiet(&straight, &clock)).await.unwrap().done, 1);
+
+        let store = fresh(&dir, "extended.db", clock.as_ref()).await;
+        assert_eq!(runner::work(quiet(&store, &clock)).await.unwrap().done, 1);
+        // nothing is labelled undetermined yet: the default choice extends nothing
+        assert!(extend(&store, "unit", 9.0, Which::Undetermined, clock.now()).await.unwrap().is_empty());
+        // a t_end off the sample grid is refused before anything changes
+        let e = extend(&store, "unit", 9.25, Which::All, clock.now()).await.unwrap_err().to_string();
+        assert!(e.contains("sample_dt"), "{e}");
+        let done = extend(&store, "unit", 9.0, Which::All, clock.now()).await.unwrap();
+        assert_eq!(done.len(), 1);
+        assert_eq!(done[0].from, 6.0);
+        assert!(store.results(None, None).await.unwrap().is_empty(), "the shorter result stays");
+        assert_eq!(runner::work(quiet(&store, &clock)).await.unwrap().done, 1);
+        let attempts = store.attempts(done[0].job).await.unwrap();
+        assert!(
+            attempts.last().unwrap().resumed_from_t.is_some_and(|t| t > 0.0),
+            "started over: {attempts:?}"
+        );
+        assert_eq!(
+            physics(&store).await,
+            physics(&straight).await,
+            "extended differs from submitted at t_end = 9"
+        );
+        // the campaign file as it was finds the job: nothing new, nothing to redo
+        let c6 = sweep::Campaign::parse("unit.toml", CAMPAIGN).unwrap();
+        let sub =
+            runner::submit::submit(&store, "unit.toml", CAMPAIGN, &c6, clock.now(), false).await.unwrap();
+        assert_eq!((sub.added, sub.existing), (0, 1));
+        assert_eq!(runner::work(quiet(&store, &clock)).await.unwrap().done, 0);
+        // extending again to the same t_end changes nothing
+        assert!(extend(&store, "unit", 9.0, Which::All, clock.now()).await.unwrap().is_empty());
+    });
+}
+
 /// Cancels the job at its first checkpoint.
 struct CancelAtCheckpoint {
     store: Store,

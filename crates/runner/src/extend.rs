@@ -1,0 +1,97 @@
+//! Extending finished runs to a later t_end from their last checkpoint, instead of
+//! rerunning them: a run too short to decide (undetermined because d still trends) goes
+//! on until it is decided.
+//!
+//! Identity rule: an extended job keeps its hash, the identity of the spec it was
+//! submitted with, so resubmitting its campaign file finds it and computes nothing; its
+//! stored spec and t_end become the extended ones, and the store keeps the t_end it was
+//! submitted with (`jobs.extended_from`). Because sample times do not depend on t_end and
+//! a resumed run equals an uninterrupted one, an extended job's samples and result are bit
+//! for bit those of the same spec submitted with the later t_end (a test checks it).
+
+use classify::{Phase, CLASSIFIER_VERSION};
+use queue::Store;
+
+use crate::error::RunnerError;
+use crate::records::spec_of;
+
+/// Which finished runs to extend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// Runs labelled undetermined (by this classifier version).
+    Undetermined,
+    /// Every run that ended completed.
+    All,
+}
+
+/// A job that was extended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Extended {
+    /// Job id.
+    pub job: i64,
+    /// The t_end it had.
+    pub from: f64,
+}
+
+/// Extends the chosen finished jobs of `campaign` to `t_end` (queued again; the caller
+/// works them). Refuses, before changing anything, a t_end that is not a sample time of the
+/// runs or a job whose current t_end is not one (its last sample would not be a sample of
+/// the extended run). Jobs that already reach `t_end`, or ended on a numerical outcome, are
+/// left alone.
+pub async fn extend(
+    store: &Store,
+    campaign: &str,
+    t_end: f64,
+    which: Which,
+    now: f64,
+) -> Result<Vec<Extended>, RunnerError> {
+    let bad = |why: String| RunnerError::Record { what: format!("--t-end {t_end}"), cause: why };
+    if !(t_end.is_finite() && t_end > 0.0) {
+        return Err(bad("must be a positive number".into()));
+    }
+    let undetermined: std::collections::BTreeSet<i64> = store
+        .labels(Some(campaign), i64::from(CLASSIFIER_VERSION))
+        .await?
+        .into_iter()
+        .filter(|l| l.label == Phase::Undetermined.as_str())
+        .map(|l| l.job)
+        .collect();
+    let mut plan = Vec::new();
+    for j in store.completed_jobs(campaign).await? {
+        if j.t_end >= t_end || (which == Which::Undetermined && !undetermined.contains(&j.job)) {
+            continue;
+        }
+        let mut doc: serde_json::Value = serde_json::from_str(&j.spec).map_err(|e| RunnerError::Record {
+            what: format!("the spec of job {}", j.job),
+            cause: e.to_string(),
+        })?;
+        let mut spec = spec_of(&j.spec)?;
+        let dt = spec.run.sample_dt;
+        let on_grid = |t: f64| ((t / dt) - (t / dt).round()).abs() < 1e-9 * (t / dt).max(1.0);
+        if !on_grid(t_end) {
+            return Err(bad(format!("not a multiple of job {}'s sample_dt = {dt}", j.job)));
+        }
+        if !on_grid(j.t_end) {
+            return Err(RunnerError::Record {
+                what: format!("job {}", j.job),
+                cause: format!(
+                    "its t_end = {} is not a multiple of its sample_dt = {dt}, so its last sample is not a sample of a longer run; rerun it with the longer t_end instead",
+                    j.t_end
+                ),
+            });
+        }
+        spec.run.t_end = t_end;
+        doc["scene"] = serde_json::to_value(&spec).map_err(|e| RunnerError::Record {
+            what: format!("the spec of job {}", j.job),
+            cause: e.to_string(),
+        })?;
+        plan.push((j.job, j.t_end, doc.to_string()));
+    }
+    let mut out = Vec::new();
+    for (job, from, spec) in plan {
+        if store.extend(job, &spec, t_end, now).await? {
+            out.push(Extended { job, from });
+        }
+    }
+    Ok(out)
+}
