@@ -367,7 +367,7 @@ impl Store {
                 ))
             };
             let job = table(
-                "SELECT id, hash, state, attempts, max_attempts, lease_token, lease_owner, lease_expires, progress_t, t_end,
+                "SELECT id, hash, state, attempts, max_attempts, lease_token, lease_owner, lease_expires, progress_t, t_end, extended_from,
                         last_error, spec FROM jobs WHERE id = ?1",
             )
             .await?;
