@@ -5,6 +5,7 @@
 mod bench;
 mod campaign;
 mod db;
+mod export;
 mod plot;
 mod probe;
 mod progress;
@@ -75,6 +76,8 @@ enum Command {
     /// Run a campaign's undetermined (or all) finished runs on to a later t_end from their
     /// last checkpoints, then label and report it as `run` does.
     Extend(campaign::ExtendArgs),
+    /// Export stored results for other tools: `settle export vtk JOB` (ParaView series).
+    Export(export::ExportArgs),
     /// Bisect the label boundaries of a campaign along one axis (adds points where
     /// neighbouring labels differ, runs them, repeats); reports each boundary's interval.
     Refine(refine::RefineArgs),
@@ -104,6 +107,7 @@ fn run() -> Result<ExitCode> {
         Command::Table(a) => tables::table(a),
         Command::Plot(a) => plot::plot(a),
         Command::Refine(a) => refine::run(a),
+        Command::Export(a) => export::run(a),
         Command::Extend(a) => campaign::extend(a),
     }
 }

@@ -55,8 +55,8 @@ fn query(db: &str, sql: &str) -> String {
     String::from_utf8(o.stdout).unwrap()
 }
 
-/// Everything physical the database holds, in a canonical order: every sample, and every
-/// result whole (a resumed job's result must equal an uninterrupted one's byte for byte;
+/// Everything physical the database holds, in a canonical order: every sample, every frame
+/// (by checksum), and every result whole (a resumed job's result must equal an uninterrupted one's byte for byte;
 /// the cost of the work is with the attempts).
 fn physics(db: &str) -> String {
     let samples = query(db, "SELECT j.hash, s.idx, s.t, s.data FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx");
@@ -64,7 +64,9 @@ fn physics(db: &str) -> String {
         db,
         "SELECT j.hash, r.status, r.kind, r.reason, r.t_reached, r.summary FROM results r JOIN jobs j ON j.id = r.job_id ORDER BY j.hash",
     );
-    format!("{samples}\n{results}")
+    let frames = query(db, "SELECT j.hash, f.idx, f.t, f.checksum FROM frames f JOIN jobs j ON j.id = f.job_id ORDER BY j.hash, f.idx");
+    assert!(frames.lines().count() > 1, "no frames stored");
+    format!("{samples}\n{results}\n{frames}")
 }
 
 #[test]

@@ -2,6 +2,7 @@
 
 mod campaign;
 mod classify;
+mod export;
 mod extend;
 mod probe;
 mod refine;

@@ -39,6 +39,16 @@ pub enum QueueError {
         /// Job id.
         job: i64,
     },
+    /// A frame's checksum does not match its data, or its data is not 3 f64 per node.
+    #[error("frame {idx} of job {job} is corrupted ({why})")]
+    CorruptFrame {
+        /// Sample index of the frame.
+        idx: i64,
+        /// Job id.
+        job: i64,
+        /// What is wrong.
+        why: String,
+    },
     /// No such job or campaign.
     #[error("no {what} matches `{selector}`")]
     NotFound {

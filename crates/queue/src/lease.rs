@@ -157,16 +157,24 @@ impl Store {
         .fetch_one(&mut *tx)
         .await
         .map_err(&db)?;
-        let interval: f64 = sqlx::query_scalar(
-            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0) FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
-             WHERE m.job_id = ?1",
+        let (interval, snapshot_dt): (f64, f64) = sqlx::query_as(
+            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0)
+             FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = ?1",
         )
         .bind(job)
         .fetch_one(&mut *tx)
         .await
         .map_err(&db)?;
         tx.commit().await.map_err(&db)?;
-        Ok(Some(Claim { job, token, attempt, attempt_no, spec, checkpoint_interval_s: interval }))
+        Ok(Some(Claim {
+            job,
+            token,
+            attempt,
+            attempt_no,
+            spec,
+            checkpoint_interval_s: interval,
+            snapshot_dt,
+        }))
     }
 
     /// Renews the lease and records progress.

@@ -148,4 +148,14 @@ impl Store {
         tx.commit().await.map_err(&db)?;
         Ok(n == 1)
     }
+
+    /// A job's spec (opaque), or `NotFound`.
+    pub async fn job_spec(&self, job: i64) -> Result<String, QueueError> {
+        sqlx::query_scalar("SELECT spec FROM jobs WHERE id = ?1")
+            .bind(job)
+            .fetch_optional(&self.reader)
+            .await
+            .map_err(self.db())?
+            .ok_or(QueueError::NotFound { what: "job", selector: job.to_string() })
+    }
 }

@@ -8,10 +8,10 @@ use sqlx::sqlite::SqliteRow;
 use sqlx::Row;
 
 use crate::error::QueueError;
-use crate::open::Store;
+use crate::open::{checksum, Store};
 use crate::types::{
-    AttemptOutcome, AttemptRow, FailedJob, JobResult, JobState, LabelRow, NewLabel, Params, ResultRow,
-    ResultStatus, RunningJob, SampleRow, Status,
+    AttemptOutcome, AttemptRow, FailedJob, FrameRow, JobResult, JobState, LabelRow, NewLabel, Params,
+    ResultRow, ResultStatus, RunningJob, SampleRow, Status,
 };
 
 /// `(?1 IS NULL OR <the job `col` belongs to campaign ?1>)`.
@@ -126,8 +126,41 @@ impl Store {
             .await
             .map_err(self.db())?
             .into_iter()
-            .map(|r| SampleRow { idx: r.get(0), t: r.get(1), data: r.get(2) })
+            .map(|r| SampleRow { idx: r.get(0), t: r.get(1), data: r.get(2), frame: None })
             .collect())
+    }
+
+    /// A job's frames in time order, each checked against its checksum (a corrupted one is
+    /// an error naming it, never a wrong picture).
+    pub async fn frames(&self, job: i64) -> Result<Vec<FrameRow>, QueueError> {
+        let rows =
+            sqlx::query("SELECT idx, t, nodes, checksum, data FROM frames WHERE job_id = ?1 ORDER BY idx")
+                .bind(job)
+                .fetch_all(&self.reader)
+                .await
+                .map_err(self.db())?;
+        let mut out = Vec::with_capacity(rows.len());
+        for r in rows {
+            let (idx, t, nodes, sum, data): (i64, f64, i64, String, Vec<u8>) =
+                (r.get(0), r.get(1), r.get(2), r.get(3), r.get(4));
+            let bad = |why: &str| QueueError::CorruptFrame { idx, job, why: why.into() };
+            if checksum(&data) != sum {
+                return Err(bad("checksum mismatch"));
+            }
+            if data.len() != 24 * nodes as usize {
+                return Err(bad("its length is not 3 numbers per node"));
+            }
+            let positions = data
+                .chunks_exact(24)
+                .map(|c| {
+                    std::array::from_fn(|k| {
+                        f64::from_le_bytes(c[8 * k..8 * k + 8].try_into().expect("8 bytes"))
+                    })
+                })
+                .collect();
+            out.push(FrameRow { idx, t, positions });
+        }
+        Ok(out)
     }
 
     /// Labels of classifier version `version` (of a campaign), in job order.

@@ -28,6 +28,19 @@ async fn put_samples(
             .bind(&s.data)
             .execute(&mut **tx)
             .await?;
+        if let Some(frame) = &s.frame {
+            sqlx::query(
+                "INSERT OR REPLACE INTO frames (job_id, idx, t, nodes, checksum, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+            )
+            .bind(job)
+            .bind(s.idx)
+            .bind(s.t)
+            .bind((frame.len() / 24) as i64)
+            .bind(checksum(frame))
+            .bind(frame)
+            .execute(&mut **tx)
+            .await?;
+        }
     }
     Ok(())
 }
@@ -133,12 +146,12 @@ impl Store {
     ) -> Result<(), QueueError> {
         let db = self.db();
         let mut tx = self.fenced(claim, JobChange::Touch, now).await?;
-        sqlx::query("DELETE FROM samples WHERE job_id = ?1 AND idx >= ?2")
-            .bind(claim.job)
-            .bind(from)
-            .execute(&mut *tx)
-            .await
-            .map_err(&db)?;
+        for sql in [
+            "DELETE FROM samples WHERE job_id = ?1 AND idx >= ?2",
+            "DELETE FROM frames WHERE job_id = ?1 AND idx >= ?2",
+        ] {
+            sqlx::query(sql).bind(claim.job).bind(from).execute(&mut *tx).await.map_err(&db)?;
+        }
         sqlx::query("UPDATE attempts SET resumed_from_t = ?2 WHERE id = ?1")
             .bind(claim.attempt)
             .bind(resumed_from_t)

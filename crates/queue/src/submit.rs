@@ -28,15 +28,17 @@ impl Store {
         let mut tx = self.begin().await?;
         let db = self.db();
         sqlx::query(
-            "INSERT INTO campaigns (name, file, definition, checkpoint_interval_s, created_at, updated_at)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?5)
-             ON CONFLICT (name) DO UPDATE SET file = ?2, definition = ?3, checkpoint_interval_s = ?4, updated_at = ?5",
+            "INSERT INTO campaigns (name, file, definition, checkpoint_interval_s, created_at, updated_at, snapshot_dt)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6)
+             ON CONFLICT (name) DO UPDATE SET file = ?2, definition = ?3, checkpoint_interval_s = ?4, updated_at = ?5,
+                 snapshot_dt = ?6",
         )
         .bind(c.name)
         .bind(c.file)
         .bind(c.definition)
         .bind(c.checkpoint_interval_s)
         .bind(now)
+        .bind(c.snapshot_dt)
         .execute(&mut *tx)
         .await
         .map_err(&db)?;

@@ -112,6 +112,8 @@ pub struct NewCampaign<'a> {
     pub definition: &'a str,
     /// Seconds between checkpoints.
     pub checkpoint_interval_s: f64,
+    /// Simulated time between frames (0: none).
+    pub snapshot_dt: f64,
     /// Claim priority of its new jobs (higher first).
     pub priority: i64,
     /// Attempts each new job may use.
@@ -168,6 +170,9 @@ pub struct Claim {
     pub spec: String,
     /// Checkpoint interval of the job's campaign, seconds.
     pub checkpoint_interval_s: f64,
+    /// Simulated time between frames (the smallest positive one of the job's campaigns;
+    /// 0: none).
+    pub snapshot_dt: f64,
 }
 
 /// A stored checkpoint, verified.
@@ -203,6 +208,20 @@ pub struct SampleRow {
     pub t: f64,
     /// Observables (JSON object, opaque to the store).
     pub data: String,
+    /// The frame taken at this sample, if any: node positions as little-endian f64
+    /// (x, y, z of node 0, 1, ...). Stored in `frames`; `samples` reads leave it `None`.
+    pub frame: Option<Vec<u8>>,
+}
+
+/// A stored frame, its checksum verified.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRow {
+    /// Index of the sample it was taken at.
+    pub idx: i64,
+    /// Time.
+    pub t: f64,
+    /// Node positions.
+    pub positions: Vec<[f64; 3]>,
 }
 
 /// How an attempt ended: its provenance and the cost of the work it did.

@@ -44,6 +44,7 @@ async fn submit(s: &Store, name: &str, js: &[NewJob], max_attempts: i64) -> queu
         file: "c.toml",
         definition: "text",
         checkpoint_interval_s: 60.0,
+        snapshot_dt: 0.0,
         priority: 0,
         max_attempts,
         replace: false,
@@ -104,7 +105,7 @@ fn leases_expire_and_stale_workers_are_fenced() {
         assert_eq!((b.job, b.attempt_no), (a.job, 2));
         // the stale worker can write nothing
         assert!(matches!(s.heartbeat(&a, 19.0, 10.0, 4.0).await, Err(QueueError::LeaseLost { .. })));
-        let row = SampleRow { idx: 0, t: 0.0, data: "{}".into() };
+        let row = SampleRow { idx: 0, t: 0.0, data: "{}".into(), frame: None };
         assert!(matches!(
             s.checkpoint(&a, std::slice::from_ref(&row), &ck(1.0, 1, b"x"), 19.0).await,
             Err(QueueError::LeaseLost { .. })

@@ -26,6 +26,8 @@ pub struct AttemptPlan {
     pub threads: usize,
     /// Seconds (of the clock) between checkpoints.
     pub checkpoint_s: f64,
+    /// Simulated time between frames (0: none).
+    pub snapshot_dt: f64,
 }
 
 /// What the simulation thread hands back.
@@ -53,9 +55,25 @@ impl AttemptRun {
     }
 }
 
-/// A sample as the store keeps it.
-pub fn sample_row(idx: u64, s: &sheet_core::Sample) -> SampleRow {
-    SampleRow { idx: idx as i64, t: s.t, data: SampleRecord::of(s).to_json() }
+/// A sample as the store keeps it, with the frame taken at it, if any.
+pub fn sample_row(idx: u64, s: &sheet_core::Sample, frame: Option<&[[f64; 3]]>) -> SampleRow {
+    let frame = frame.map(|x| x.iter().flatten().flat_map(|v| v.to_le_bytes()).collect());
+    SampleRow { idx: idx as i64, t: s.t, data: SampleRecord::of(s).to_json(), frame }
+}
+
+/// Whether sample `k` (of `total`, at times min(k dt, t_end)) is a frame: the first sample
+/// at or after each multiple of `every`, and the last; none when `every` is 0. A function of
+/// the index alone, so a resumed attempt takes the same frames.
+pub fn is_frame(k: u64, total: u64, dt: f64, t_end: f64, every: f64) -> bool {
+    if !(every > 0.0) {
+        return false;
+    }
+    if k == 0 || k + 1 == total {
+        return true;
+    }
+    let t = |k: u64| (k as f64 * dt).min(t_end);
+    let slot = |t: f64| (t / every * (1.0 + 1e-12)).floor();
+    slot(t(k)) > slot(t(k - 1))
 }
 
 /// Stores `pending` and a checkpoint of `sim` (fenced); clears `pending` when written.
@@ -118,9 +136,13 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
         let mut last_ck = clock.now();
         let mut store_error: Option<QueueError> = None;
         let mut db_s = 0.0;
+        let (dt, t_end) = (sim.scene().spec.run.sample_dt, sim.scene().spec.run.t_end);
+        let total = sim.total_samples();
         let outcome = sim.run(&mut |sim, p| {
             if let Some(s) = sim.samples().last() {
-                pending.push(sample_row(sim.samples_taken() - 1, s));
+                let k = sim.samples_taken() - 1;
+                let frame = is_frame(k, total, dt, t_end, plan.snapshot_dt).then(|| sim.positions());
+                pending.push(sample_row(k, s, frame));
             }
             signals.set_progress(p.t);
             if stop.load(Ordering::SeqCst) || signals.is_lost() {

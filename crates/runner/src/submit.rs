@@ -107,6 +107,7 @@ pub async fn submit(
         file,
         definition: text,
         checkpoint_interval_s: campaign.checkpoint_interval_s,
+        snapshot_dt: campaign.snapshot_dt,
         priority: campaign.file.priority,
         max_attempts: campaign.file.max_attempts as i64,
         replace,

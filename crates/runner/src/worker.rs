@@ -193,6 +193,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         resume,
         threads,
         checkpoint_s: cfg.checkpoint_s.unwrap_or(claim.checkpoint_interval_s),
+        snapshot_dt: claim.snapshot_dt,
     };
     let handle = tokio::runtime::Handle::current();
     let (store2, claim2, signals2, stop2, clock2, events2) =

@@ -27,6 +27,7 @@ t_end = 6.0
 sample_dt = 0.5
 integrator = "rkc"
 tol = 1e-6
+snapshot_dt = 2.0
 "#;
 
 const LEASE: f64 = 30.0;
@@ -66,23 +67,31 @@ fn context(
     }
 }
 
-/// Samples (idx, t, data) and the result summary of the store's one job.
-async fn physics(store: &Store) -> (Vec<(i64, f64, String)>, String) {
+/// Samples (idx, t, data), the result summary and the frames of the store's one job.
+async fn physics(store: &Store) -> (Vec<(i64, f64, String)>, String, Vec<queue::FrameRow>) {
     let results = store.results(None, None).await.unwrap();
     assert_eq!(results.len(), 1);
-    let samples =
-        store.samples(results[0].job).await.unwrap().into_iter().map(|s| (s.idx, s.t, s.data)).collect();
-    (samples, results[0].result.summary.clone())
+    let job = results[0].job;
+    let samples = store.samples(job).await.unwrap().into_iter().map(|s| (s.idx, s.t, s.data)).collect();
+    (samples, results[0].result.summary.clone(), store.frames(job).await.unwrap())
 }
 
-async fn uninterrupted(dir: &tempfile::TempDir) -> (Vec<(i64, f64, String)>, String) {
+async fn uninterrupted(dir: &tempfile::TempDir) -> (Vec<(i64, f64, String)>, String, Vec<queue::FrameRow>) {
     let clock = Arc::new(ManualClock::new(1000.0, 1.0));
     let store = fresh(dir, "clean.db", clock.as_ref()).await;
     let report = runner::work(context(&store, clock, Arc::new(Silent), Arc::new(AtomicBool::new(false))))
         .await
         .unwrap();
     assert_eq!(report.done, 1);
-    physics(&store).await
+    let clean = physics(&store).await;
+    // frames at t = 0, 2, 4 and 6 (every snapshot_dt, and the last sample), each the
+    // positions of its sample's time
+    assert_eq!(clean.2.iter().map(|f| f.t).collect::<Vec<_>>(), [0.0, 2.0, 4.0, 6.0]);
+    assert_eq!(clean.2.iter().map(|f| f.idx).collect::<Vec<_>>(), [0, 4, 8, 12]);
+    let last: StoredResult = serde_json::from_str(&clean.1).unwrap();
+    assert_eq!(clean.2[3].positions, last.final_positions, "the last frame is the final shape");
+    assert_ne!(clean.2[0].positions, clean.2[1].positions);
+    clean
 }
 
 /// Sets `stop` at the `k`-th checkpoint; counts checkpoints.

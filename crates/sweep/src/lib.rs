@@ -107,6 +107,10 @@ pub struct RunControl {
     pub n: Option<usize>,
     /// Seconds of wall time between checkpoints (not part of a job's identity).
     pub checkpoint_interval_s: Option<f64>,
+    /// Simulated time between frames (node positions stored with the job; the first
+    /// sample at or after each multiple, and the last). Default 10; 0 turns frames off.
+    /// Not part of a job's identity.
+    pub snapshot_dt: Option<f64>,
 }
 
 /// A campaign file.
@@ -171,6 +175,8 @@ pub struct Campaign {
     pub path: String,
     /// Checkpoint interval in seconds (default 60).
     pub checkpoint_interval_s: f64,
+    /// Simulated time between frames (default 10; 0: no frames).
+    pub snapshot_dt: f64,
     /// The axes beyond E_G, alpha, d0 and phi, innermost last (sorted by path).
     pub extra_axes: Vec<SweptAxis>,
     /// The jobs, in expansion order.
@@ -405,6 +411,10 @@ impl Campaign {
                 "`run.checkpoint_interval_s` = {checkpoint_interval_s}: must be positive"
             )));
         }
+        let snapshot_dt = rc.snapshot_dt.unwrap_or(10.0);
+        if !(snapshot_dt.is_finite() && snapshot_dt >= 0.0) {
+            return Err(err(format!("`run.snapshot_dt` = {snapshot_dt}: must be 0 (no frames) or positive")));
+        }
         // the base's values first (a NaN cannot travel through JSON to the jobs)
         base.validate().map_err(|e| err(format!("in the base scene: {e}")))?;
         let mut axes: Vec<SweptAxis> = Vec::new();
@@ -557,7 +567,7 @@ impl Campaign {
                 )));
             }
         }
-        Ok(Campaign { file, path: path.to_string(), checkpoint_interval_s, extra_axes, jobs })
+        Ok(Campaign { file, path: path.to_string(), checkpoint_interval_s, snapshot_dt, extra_axes, jobs })
     }
 }
 

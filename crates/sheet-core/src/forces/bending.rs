@@ -32,6 +32,20 @@ impl Bending {
     pub fn k_b(&self) -> f64 {
         self.k_b
     }
+
+    /// The energy given to each triangle (in the mesh's triangle order): each hinge's
+    /// k_b (1 - n1 . n2) split equally between its two triangles; they sum to the energy.
+    pub fn triangle_energies(&self, x: &[V3]) -> Vec<f64> {
+        let mut out = vec![0.0; self.triangles.len()];
+        for h in &self.hinges {
+            let (n1, l1) = normal(self.triangles[h.t1], x);
+            let (n2, l2) = normal(self.triangles[h.t2], x);
+            let e = 0.5 * self.k_b * (1.0 - dot(n1, n2) / (l1 * l2));
+            out[h.t1] += e;
+            out[h.t2] += e;
+        }
+        out
+    }
 }
 
 fn normal(t: [usize; 3], x: &[V3]) -> (V3, f64) {

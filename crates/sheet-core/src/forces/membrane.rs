@@ -61,6 +61,16 @@ impl Membrane {
         Strain { f0, f1, c00, c01, c11, det: c00 * c11 - c01 * c01 }
     }
 
+    /// The energy of each triangle (in the mesh's triangle order); they sum to the energy.
+    pub fn triangle_energies(&self, x: &[V3]) -> Vec<f64> {
+        (0..self.triangles.len())
+            .map(|k| {
+                let s = self.strain(k, x);
+                self.area0[k] * 0.5 * self.shear_modulus * (s.c00 + s.c11 + 1.0 / s.det - 3.0)
+            })
+            .collect()
+    }
+
     /// Largest principal in-plane strain |lambda - 1| over all triangles.
     pub fn max_strain(&self, x: &[V3]) -> f64 {
         (0..self.triangles.len())
@@ -82,12 +92,7 @@ impl ForceTerm for Membrane {
     }
 
     fn energy(&self, x: &[V3]) -> f64 {
-        (0..self.triangles.len())
-            .map(|k| {
-                let s = self.strain(k, x);
-                self.area0[k] * 0.5 * self.shear_modulus * (s.c00 + s.c11 + 1.0 / s.det - 3.0)
-            })
-            .sum()
+        self.triangle_energies(x).iter().sum()
     }
 
     fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {

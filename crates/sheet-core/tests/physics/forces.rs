@@ -68,6 +68,27 @@ fn bending_forces_match_energy_differences() {
     }
 }
 
+/// The per-triangle energies (what a VTK export shows per cell) sum to the energy, and a
+/// triangle's share is where the deformation is: zero on the flat rest sheet.
+#[test]
+fn triangle_energies_sum_to_the_energy_and_vanish_at_rest() {
+    let mesh = Mesh::square(7).unwrap();
+    let x = deformed(&mesh, 2, 0.05);
+    let m = Membrane::new(&mesh, 100.0);
+    let b = Bending::new(&mesh, 1.03 / 8.0);
+    for (name, per, total) in [
+        ("membrane", m.triangle_energies(&x), m.energy(&x)),
+        ("bending", b.triangle_energies(&x), b.energy(&x)),
+    ] {
+        assert_eq!(per.len(), mesh.triangles.len());
+        let sum: f64 = per.iter().sum();
+        assert!((sum - total).abs() <= 1e-12 * total.abs(), "{name}: {sum} against {total}");
+        assert!(per.iter().all(|e| *e >= -1e-15), "{name}: a negative share");
+    }
+    let rest: Vec<V3> = mesh.rest.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    assert!(m.triangle_energies(&rest).iter().chain(&b.triangle_energies(&rest)).all(|e| e.abs() < 1e-12));
+}
+
 #[test]
 fn gravity_forces_match_energy_differences() {
     let mesh = Mesh::square(5).unwrap();

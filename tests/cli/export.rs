@@ -1,0 +1,92 @@
+//! `settle export vtk`: a job's frames as a ParaView series, read back by an independent
+//! reader (Python's meshio, and the frames straight from SQLite with Python's sqlite3).
+
+use super::{settle, stderr, write};
+
+const FRAMES: &str = r#"
+name = "frames"
+[base.sheet]
+n = 5
+e_g = 8.0
+[base.wall]
+d0 = 1.5
+alpha_deg = 30.0
+[run]
+t_end = 20.0
+sample_dt = 1.0
+integrator = "rkc"
+tol = 1e-4
+snapshot_dt = 5.0
+"#;
+
+const CHECK: &str = r#"
+import sys, sqlite3, xml.etree.ElementTree as ET
+import numpy as np, meshio
+db, out = sys.argv[1], sys.argv[2]
+rows = sqlite3.connect(db).execute("SELECT idx, t, nodes, data FROM frames WHERE job_id = 1 ORDER BY idx").fetchall()
+assert [r[1] for r in rows] == [0.0, 5.0, 10.0, 15.0, 20.0], [r[1] for r in rows]
+pvd = ET.parse(out + "/job-1.pvd").getroot()
+sets = [d for d in pvd.iter("DataSet") if d.get("part") == "0"]
+assert [float(d.get("timestep")) for d in sets] == [r[1] for r in rows]
+assert len([d for d in pvd.iter("DataSet") if d.get("file") == "wall.vtu"]) == len(rows)
+for (idx, t, nodes, data), d in zip(rows, sets):
+    m = meshio.read(out + "/" + d.get("file"))
+    stored = np.frombuffer(data, dtype="<f8").reshape(nodes, 3)
+    assert m.points.shape == (25, 3) and np.array_equal(m.points, stored), idx
+    tri = m.cells_dict["triangle"]
+    assert tri.shape == (32, 3) and tri.min() == 0 and tri.max() == 24
+    area = 0.5 * np.linalg.norm(np.cross(m.points[tri[:, 1]] - m.points[tri[:, 0]], m.points[tri[:, 2]] - m.points[tri[:, 0]]), axis=1)
+    assert (area > 0).all()
+    for name in ("velocity", "force", "displacement"):
+        assert m.point_data[name].shape == (25, 3) and np.isfinite(m.point_data[name]).all(), name
+    for name in ("membrane_energy_density", "bending_energy_density"):
+        e = m.cell_data[name][0].reshape(-1)
+        assert e.shape == (32,) and (e >= -1e-12).all(), name
+    # the sheet settles: its velocity points down the tilted wall (gravity along +x)
+    assert m.point_data["velocity"][:, 0].mean() > 0
+    if idx == 0:
+        assert np.abs(m.point_data["displacement"]).max() < 1e-3
+        assert np.abs(m.cell_data["bending_energy_density"][0]).max() < 1e-6, "bent at t = 0"
+wall = meshio.read(out + "/wall.vtu")
+assert wall.points.shape == (4, 3) and (wall.points[:, 1] == 0).all()
+print("ok", len(rows))
+"#;
+
+/// Python 3 with numpy and meshio, or a reason to skip (never in CI, where `.ci/run`
+/// installs them).
+fn python() -> Option<String> {
+    let ok = std::process::Command::new("python3").args(["-c", "import numpy, meshio"]).output();
+    if ok.as_ref().is_ok_and(|o| o.status.success()) {
+        return Some("python3".into());
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI must have python3 with numpy and meshio (.ci/run installs them)"
+    );
+    eprintln!("SKIPPED: python3 with numpy and meshio is not installed (pip install meshio)");
+    None
+}
+
+#[test]
+fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "frames.toml", FRAMES);
+    let db = dir.path().join("f.db").to_string_lossy().into_owned();
+    let figs = dir.path().join("figures");
+    let o = settle(&["run", &file, "--db", &db, "--figures", figs.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("vtk");
+    let o = settle(&["export", "vtk", "1", "--db", &db, "--out", out.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("(5 frames)"));
+    // bad input: no such job, a file where the folder should be
+    let e = settle(&["export", "vtk", "99", "--db", &db, "--out", out.to_str().unwrap()], None);
+    assert!(!e.status.success() && stderr(&e).contains("99"), "{}", stderr(&e));
+    let blocker = write(dir.path(), "blocker", "a file");
+    let e = settle(&["export", "vtk", "1", "--db", &db, "--out", &blocker], None);
+    assert!(!e.status.success() && stderr(&e).contains("not a folder"), "{}", stderr(&e));
+    let Some(py) = python() else { return };
+    let script = write(dir.path(), "check.py", CHECK);
+    let o = std::process::Command::new(py).args([&script, &db, out.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+}
