@@ -10,6 +10,7 @@ mod plot;
 mod probe;
 mod progress;
 mod refine;
+mod render;
 mod rigid;
 mod sensitivity;
 mod simulate;
@@ -76,6 +77,8 @@ enum Command {
     /// Run a campaign's undetermined (or all) finished runs on to a later t_end from their
     /// last checkpoints, then label and report it as `run` does.
     Extend(campaign::ExtendArgs),
+    /// Pictures of a job's sheet in 3D from its stored frames (PNG; --all for a movie's frames).
+    Render(render::RenderArgs),
     /// Export stored results for other tools: `settle export vtk JOB` (ParaView series).
     Export(export::ExportArgs),
     /// Bisect the label boundaries of a campaign along one axis (adds points where
@@ -108,6 +111,7 @@ fn run() -> Result<ExitCode> {
         Command::Plot(a) => plot::plot(a),
         Command::Refine(a) => refine::run(a),
         Command::Export(a) => export::run(a),
+        Command::Render(a) => render::run(a),
         Command::Extend(a) => campaign::extend(a),
     }
 }

@@ -66,7 +66,7 @@ fn span(v: impl IntoIterator<Item = f64>, log: bool) -> Option<(f64, f64)> {
 }
 
 /// Renders an SVG file to a PNG beside it.
-fn png_of(svg: &Path) -> Result<PathBuf> {
+pub fn png_of(svg: &Path) -> Result<PathBuf> {
     use resvg::{tiny_skia, usvg};
     let data = std::fs::read(svg).with_context(|| format!("cannot read {}", svg.display()))?;
     let mut opt = usvg::Options::default();

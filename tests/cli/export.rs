@@ -1,5 +1,6 @@
-//! `settle export vtk`: a job's frames as a ParaView series, read back by an independent
-//! reader (Python's meshio, and the frames straight from SQLite with Python's sqlite3).
+//! Frames out: `settle export vtk` (a job's frames as a ParaView series, read back by an
+//! independent reader: Python's meshio, and the frames straight from SQLite with Python's
+//! sqlite3) and `settle render` (PNG pictures of them).
 
 use super::{settle, stderr, write};
 
@@ -85,6 +86,29 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
     let blocker = write(dir.path(), "blocker", "a file");
     let e = settle(&["export", "vtk", "1", "--db", &db, "--out", &blocker], None);
     assert!(!e.status.success() && stderr(&e).contains("not a folder"), "{}", stderr(&e));
+    // pictures: every frame, one camera; the frame nearest a time; not blank
+    let pics = dir.path().join("render");
+    let o = settle(&["render", "1", "--all", "--db", &db, "--out", pics.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let files: Vec<String> = String::from_utf8_lossy(&o.stdout).lines().map(String::from).collect();
+    assert_eq!(files.len(), 5, "{files:?}");
+    for f in &files {
+        let img = resvg::tiny_skia::Pixmap::load_png(f).unwrap();
+        assert_eq!((img.width(), img.height()), (800, 600));
+        let colours: std::collections::BTreeSet<[u8; 4]> =
+            img.pixels().iter().map(|p| [p.red(), p.green(), p.blue(), p.alpha()]).collect();
+        assert!(colours.len() > 50, "{f}: {} colours, a blank picture", colours.len());
+    }
+    let o = settle(
+        &["render", "1", "--t", "7", "--colour", "bending", "--db", &db, "--out", pics.to_str().unwrap()],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).trim().ends_with("job-1-000005.png"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
     let Some(py) = python() else { return };
     let script = write(dir.path(), "check.py", CHECK);
     let o = std::process::Command::new(py).args([&script, &db, out.to_str().unwrap()]).output().unwrap();
