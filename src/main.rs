@@ -79,6 +79,8 @@ enum Command {
     Extend(campaign::ExtendArgs),
     /// Pictures of a job's sheet in 3D from its stored frames (PNG; --all for a movie's frames).
     Render(render::RenderArgs),
+    /// One image of a campaign's final shapes on its (E_G, alpha, d0) grid, each with its label.
+    Atlas(render::AtlasArgs),
     /// Export stored results for other tools: `settle export vtk JOB` (ParaView series).
     Export(export::ExportArgs),
     /// Bisect the label boundaries of a campaign along one axis (adds points where
@@ -112,6 +114,7 @@ fn run() -> Result<ExitCode> {
         Command::Refine(a) => refine::run(a),
         Command::Export(a) => export::run(a),
         Command::Render(a) => render::run(a),
+        Command::Atlas(a) => render::run_atlas(a),
         Command::Extend(a) => campaign::extend(a),
     }
 }

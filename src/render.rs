@@ -217,13 +217,14 @@ fn picture(
     caption: &str,
     colour: Colour,
     range: (f64, f64),
+    centre_y: Option<f64>,
 ) -> String {
     let (w, h) = (800.0, 600.0);
     let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
     // the camera follows the sheet along the wall; its distance from the wall stays true
     let mut centre = centre_of(x);
-    if scene.has_wall() {
-        centre[1] = 1.0;
+    if let Some(y) = centre_y {
+        centre[1] = y;
     }
     draw_sheet(&mut s, scene, x, cam, centre, (0.0, 40.0, 680.0, 540.0), colour, range);
     let _ = write!(s, "<text x=\"20\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\">{caption}</text>");
@@ -332,9 +333,13 @@ pub async fn render(
         .flat_map(|f| values(&scene, &f.positions, colour))
         .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
     let cam = camera_for(&scene, 680.0);
+    // beside a wall the camera keeps the wall in place while the sheet stays near it, and
+    // follows the sheet away from it when it escapes
+    let far = frames.iter().map(|f| centre_of(&f.positions)[1]).fold(0.0, f64::max);
+    let centre_y = (scene.has_wall() && far < 2.5).then_some(1.0);
     let mut written = Vec::new();
     for f in chosen {
-        let svg = picture(&scene, &f.positions, &cam, &caption(job, &spec, f.t), colour, range);
+        let svg = picture(&scene, &f.positions, &cam, &caption(job, &spec, f.t), colour, range, centre_y);
         let path = out.join(format!("job-{job}-{:06}.svg", f.idx));
         write_atomic(&path, &svg)?;
         let png = crate::plot::png_of(&path)?;
@@ -356,6 +361,147 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         for f in &files {
             println!("{}", f.display());
         }
+        store.close().await;
+        Ok(ExitCode::SUCCESS)
+    })
+}
+
+/// `settle atlas`.
+#[derive(clap::Args)]
+pub struct AtlasArgs {
+    /// The campaign (its name in the database).
+    pub campaign: String,
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+    /// The PNG to write (default: atlas-CAMPAIGN.png).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// One image of a campaign's final shapes on its grid: a row per E_G (largest at the top,
+/// as in the phase diagram), a column per value of the other swept parameters (alpha, d0
+/// side by side, ...), each cell the job's last frame with its label. Returns the PNG and
+/// the number of cells drawn.
+pub async fn atlas(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
+    let labels = crate::tables::labels(store, Some(campaign)).await?;
+    if labels.is_empty() {
+        bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
+    }
+    let key = |v: f64| (v * 1e6).round() as i64;
+    let mut rows: Vec<i64> = labels.iter().filter_map(|l| l.param(sweep::axis::E_G)).map(key).collect();
+    rows.sort_unstable();
+    rows.dedup();
+    rows.reverse();
+    let col_of = |l: &crate::tables::Labelled| -> Vec<(String, i64)> {
+        l.params
+            .iter()
+            .filter(|(k, _)| k.as_str() != sweep::axis::E_G)
+            .map(|(k, v)| (k.clone(), key(*v)))
+            .collect()
+    };
+    let mut cols: Vec<Vec<(String, i64)>> = labels.iter().map(col_of).collect();
+    cols.sort();
+    cols.dedup();
+    // columns that vary: their names head the columns
+    let varying: Vec<String> = cols
+        .first()
+        .map(|c| c.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>())
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|k| {
+            cols.iter()
+                .map(|c| c.iter().find(|(n, _)| n == k).map(|x| x.1))
+                .collect::<std::collections::BTreeSet<_>>()
+                .len()
+                > 1
+        })
+        .collect();
+    let (cw, ch, left, top) = (170.0, 160.0, 80.0, 70.0);
+    let (w, h) = (left + cw * cols.len() as f64 + 10.0, top + ch * rows.len() as f64 + 10.0);
+    let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
+    let _ = write!(svg, "<text x=\"10\" y=\"26\" font-family=\"sans-serif\" font-size=\"20\">{campaign}: final shapes and labels</text>");
+    for (c, col) in cols.iter().enumerate() {
+        let head: Vec<String> = col
+            .iter()
+            .filter(|(k, _)| varying.contains(k))
+            .map(|(k, v)| format!("{k} = {}", fmt(*v as f64 / 1e6)))
+            .collect();
+        let _ = write!(svg, "<text x=\"{:.1}\" y=\"56\" font-family=\"sans-serif\" font-size=\"12\" text-anchor=\"middle\">{}</text>", left + cw * (c as f64 + 0.5), head.join(", "));
+    }
+    for (r, row) in rows.iter().enumerate() {
+        let _ = write!(
+            svg,
+            "<text x=\"10\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">E_G = {}</text>",
+            top + ch * (r as f64 + 0.5),
+            fmt(*row as f64 / 1e6)
+        );
+    }
+    let mut drawn = 0;
+    for l in &labels {
+        let (Some(r), Some(c)) = (
+            l.param(sweep::axis::E_G).and_then(|g| rows.iter().position(|x| *x == key(g))),
+            cols.iter().position(|x| *x == col_of(l)),
+        ) else {
+            continue;
+        };
+        let (ox, oy) = (left + cw * c as f64, top + ch * r as f64);
+        let _ = write!(
+            svg,
+            "<rect x=\"{ox}\" y=\"{oy}\" width=\"{cw}\" height=\"{ch}\" fill=\"none\" stroke=\"#dddddd\"/>"
+        );
+        let frames = store.frames(l.job).await?;
+        if let Some(last) = frames.last() {
+            let spec = runner::records::spec_of(&store.job_spec(l.job).await?)?;
+            let scene = Scene::new(spec)?;
+            let cam = camera_for(&scene, 120.0);
+            let mut centre = centre_of(&last.positions);
+            if scene.has_wall() && centre[1] < 2.0 {
+                // near the wall: wall and sheet in view; farther, the sheet alone
+                centre[1] = 1.0;
+            }
+            let vals = values(&scene, &last.positions, Colour::Height);
+            let range =
+                vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(*v), a.1.max(*v)));
+            draw_sheet(
+                &mut svg,
+                &scene,
+                &last.positions,
+                &cam,
+                centre,
+                (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0),
+                Colour::Height,
+                range,
+            );
+            drawn += 1;
+        } else {
+            let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
+        }
+        // the centre of mass's distance from the wall in the last frame
+        let d = match frames.last() {
+            Some(f) if l.is_wall() => format!(", d = {:.2}", centre_of(&f.positions)[1]),
+            _ => String::new(),
+        };
+        let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
+    }
+    svg.push_str("</svg>");
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let path = out.with_extension("svg");
+    write_atomic(&path, &svg)?;
+    let png = crate::plot::png_of(&path)?;
+    std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+    Ok((png, drawn))
+}
+
+pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
+    runtime()?.block_on(async {
+        let store = open_read_only(&args.db).await?;
+        crate::db::known_campaign(&store, Some(&args.campaign)).await?;
+        let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("atlas-{}.png", args.campaign)));
+        let (png, n) = atlas(&store, &args.campaign, &out).await?;
+        println!("{} ({n} shapes)", png.display());
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })

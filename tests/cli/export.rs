@@ -109,6 +109,16 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
         "{}",
         String::from_utf8_lossy(&o.stdout)
     );
+    let o = settle(
+        &["atlas", "frames", "--db", &db, "--out", dir.path().join("atlas.png").to_str().unwrap()],
+        None,
+    );
+    assert!(
+        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("(1 shapes)"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(figs.join("frames/atlas.png").exists(), "settle run writes the atlas with its figures");
     let Some(py) = python() else { return };
     let script = write(dir.path(), "check.py", CHECK);
     let o = std::process::Command::new(py).args([&script, &db, out.to_str().unwrap()]).output().unwrap();
