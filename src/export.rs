@@ -22,6 +22,63 @@ pub struct ExportArgs {
     pub what: ExportWhat,
 }
 
+/// `settle replay`.
+#[derive(clap::Args)]
+pub struct ReplayArgs {
+    /// The job: its id or a hash prefix (6 characters or more).
+    pub job: String,
+    /// Simulated time between frames (frames at the first sample at or after each
+    /// multiple, and at the last).
+    #[arg(long)]
+    pub dt: f64,
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+    /// Output folder of the VTK series.
+    #[arg(long, default_value = "replay")]
+    pub out: PathBuf,
+}
+
+/// Reruns a job from t = 0 (its stored checkpoints are only the newest few) and writes
+/// frames every `dt` as a VTK series; the database is only read. Because a run is
+/// deterministic, a replayed frame equals the stored frame of the same sample bit for bit.
+pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
+    if !(args.dt.is_finite() && args.dt > 0.0) {
+        bail!("--dt {}: must be a positive number", args.dt);
+    }
+    let rt = runtime()?;
+    let (job, spec) = rt.block_on(async {
+        let store = open_read_only(&args.db).await?;
+        let ids = store.select(&args.job).await?;
+        let [job] = ids[..] else {
+            bail!("`{}` names {} jobs; give one job (its id or a longer hash prefix)", args.job, ids.len());
+        };
+        let spec = store.job_spec(job).await?;
+        store.close().await;
+        Ok((job, spec))
+    })?;
+    let spec = runner::records::spec_of(&spec)?;
+    let mut sim = sheet_core::Simulation::new(Scene::new(spec.clone())?)?;
+    let (total, dt, t_end) = (sim.total_samples(), spec.run.sample_dt, spec.run.t_end);
+    // Ctrl-C stops the replay between samples (the signal handlers live on the runtime)
+    let _rt = rt.enter();
+    let stop = crate::campaign::stop_on_signals();
+    let mut frames = Vec::new();
+    let outcome = sim.run(&mut |sim, _| {
+        let k = sim.samples_taken() - 1;
+        if runner::attempt::is_frame(k, total, dt, t_end, args.dt) {
+            frames.push(FrameRow { idx: k as i64, t: sim.time(), positions: sim.positions().to_vec() });
+        }
+        !stop.load(std::sync::atomic::Ordering::SeqCst)
+    });
+    if let sheet_core::Outcome::Stopped = outcome {
+        bail!("stopped at t = {:.3}; nothing written", sim.time());
+    }
+    let (pvd, n) = write_series(spec, &frames, job, &args.out)?;
+    println!("{} ({n} frames, replayed to t = {:.3}: {outcome:?})", pvd.display(), sim.time());
+    Ok(ExitCode::SUCCESS)
+}
+
 #[derive(clap::Subcommand)]
 pub enum ExportWhat {
     /// A job's frames as VTK files for ParaView: one .vtu per frame, wall.vtu and a .pvd
@@ -164,9 +221,19 @@ pub async fn write_vtk(store: &Store, job: i64, out: &Path) -> Result<(PathBuf, 
     let frames = store.frames(job).await?;
     if frames.is_empty() {
         bail!(
-            "job {job} has no frames (its campaign had snapshot_dt = 0, it has not run yet, or it ran before frames were stored)"
+            "job {job} has no frames (its campaign had snapshot_dt = 0, it has not run yet, or it ran before frames were stored; `settle replay {job}` recomputes them)"
         );
     }
+    write_series(spec, &frames, job, out)
+}
+
+/// Writes `frames` of `job` (whose scene is `spec`) as a series into `out`.
+pub fn write_series(
+    spec: sheet_core::SceneSpec,
+    frames: &[FrameRow],
+    job: i64,
+    out: &Path,
+) -> Result<(PathBuf, usize)> {
     if out.exists() && !out.is_dir() {
         bail!("{} exists and is not a folder", out.display());
     }
@@ -178,9 +245,9 @@ pub async fn write_vtk(store: &Store, job: i64, out: &Path) -> Result<(PathBuf, 
     );
     let has_wall = scene.has_wall();
     if has_wall {
-        write_atomic(&out.join("wall.vtu"), &wall_vtu(&frames))?;
+        write_atomic(&out.join("wall.vtu"), &wall_vtu(frames))?;
     }
-    for fr in &frames {
+    for fr in frames {
         if fr.positions.len() != nodes {
             bail!("frame {} of job {job} has {} nodes, its scene {nodes}", fr.idx, fr.positions.len());
         }

@@ -81,6 +81,9 @@ enum Command {
     Render(render::RenderArgs),
     /// One image of a campaign's final shapes on its (E_G, alpha, d0) grid, each with its label.
     Atlas(render::AtlasArgs),
+    /// Rerun a job and write frames every --dt as a VTK series (equal bit for bit to the
+    /// stored frames at the same samples).
+    Replay(export::ReplayArgs),
     /// Export stored results for other tools: `settle export vtk JOB` (ParaView series).
     Export(export::ExportArgs),
     /// Bisect the label boundaries of a campaign along one axis (adds points where
@@ -113,6 +116,7 @@ fn run() -> Result<ExitCode> {
         Command::Plot(a) => plot::plot(a),
         Command::Refine(a) => refine::run(a),
         Command::Export(a) => export::run(a),
+        Command::Replay(a) => export::replay(a),
         Command::Render(a) => render::run(a),
         Command::Atlas(a) => render::run_atlas(a),
         Command::Extend(a) => campaign::extend(a),

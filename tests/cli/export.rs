@@ -86,6 +86,35 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
     let blocker = write(dir.path(), "blocker", "a file");
     let e = settle(&["export", "vtk", "1", "--db", &db, "--out", &blocker], None);
     assert!(!e.status.success() && stderr(&e).contains("not a folder"), "{}", stderr(&e));
+    // replayed at the stored spacing: the same files byte for byte; at another spacing,
+    // the frames asked for
+    let replay = dir.path().join("replay");
+    let o = settle(&["replay", "1", "--dt", "5", "--db", &db, "--out", replay.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let names = |d: &std::path::Path| {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&replay), names(&out));
+    for n in names(&out) {
+        assert!(
+            std::fs::read(out.join(&n)).unwrap() == std::fs::read(replay.join(&n)).unwrap(),
+            "{n} differs when replayed"
+        );
+    }
+    let o = settle(
+        &["replay", "1", "--dt", "2", "--db", &db, "--out", dir.path().join("every2").to_str().unwrap()],
+        None,
+    );
+    assert!(
+        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("(11 frames"),
+        "{}",
+        stderr(&o)
+    );
     // pictures: every frame, one camera; the frame nearest a time; not blank
     let pics = dir.path().join("render");
     let o = settle(&["render", "1", "--all", "--db", &db, "--out", pics.to_str().unwrap()], None);
