@@ -84,6 +84,21 @@ pub enum ExportWhat {
     /// A job's frames as VTK files for ParaView: one .vtu per frame, wall.vtu and a .pvd
     /// collection with the simulated times.
     Vtk(VtkArgs),
+    /// A campaign's finished runs, time series, labels and attempts as Parquet files, the
+    /// swept parameters as typed columns.
+    Parquet(ParquetArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ParquetArgs {
+    /// The campaign.
+    pub campaign: String,
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+    /// Output folder (finished.parquet, series.parquet, labels.parquet, attempts.parquet).
+    #[arg(long, default_value = "parquet")]
+    pub out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -266,6 +281,7 @@ pub fn write_series(
 
 pub fn run(args: ExportArgs) -> Result<ExitCode> {
     match args.what {
+        ExportWhat::Parquet(a) => crate::parquet_out::run(&a.campaign, &a.db, &a.out),
         ExportWhat::Vtk(a) => runtime()?.block_on(async {
             let store = open_read_only(&a.db).await?;
             let ids = store.select(&a.job).await?;

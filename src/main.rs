@@ -6,6 +6,7 @@ mod bench;
 mod campaign;
 mod db;
 mod export;
+mod parquet_out;
 mod plot;
 mod probe;
 mod progress;

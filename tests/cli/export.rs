@@ -22,8 +22,20 @@ snapshot_dt = 5.0
 
 const CHECK: &str = r#"
 import sys, sqlite3, xml.etree.ElementTree as ET
-import numpy as np, meshio
-db, out = sys.argv[1], sys.argv[2]
+import numpy as np, meshio, pyarrow.parquet as pq
+db, out, parquet = sys.argv[1], sys.argv[2], sys.argv[3]
+con = sqlite3.connect(db)
+fin = pq.read_table(parquet + "/finished.parquet").to_pylist()
+view = con.execute("SELECT job_id, e_g, alpha_deg, d0, d_end, t_reached FROM finished WHERE campaign = 'frames'").fetchall()
+assert [(r["job_id"], r["e_g"], r["alpha_deg"], r["d0"], r["d_end"], r["t_reached"]) for r in fin] == view, (fin, view)
+series = pq.read_table(parquet + "/series.parquet")
+assert series.num_rows == con.execute("SELECT COUNT(*) FROM samples").fetchone()[0] == 21
+assert series.schema.field("d").type == "double" and series.schema.field("job_id").type == "int64"
+assert series.column("t").to_pylist() == [float(k) for k in range(21)]
+labels = pq.read_table(parquet + "/labels.parquet").to_pylist()
+assert [l["label"] for l in labels] == [r[0] for r in con.execute("SELECT label FROM labels ORDER BY job_id")]
+att = pq.read_table(parquet + "/attempts.parquet").to_pylist()
+assert len(att) == 1 and att[0]["outcome"] == "done" and att[0]["evals"] > 0
 rows = sqlite3.connect(db).execute("SELECT idx, t, nodes, data FROM frames WHERE job_id = 1 ORDER BY idx").fetchall()
 assert [r[1] for r in rows] == [0.0, 5.0, 10.0, 15.0, 20.0], [r[1] for r in rows]
 pvd = ET.parse(out + "/job-1.pvd").getroot()
@@ -56,15 +68,17 @@ print("ok", len(rows))
 /// Python 3 with numpy and meshio, or a reason to skip (never in CI, where `.ci/run`
 /// installs them).
 fn python() -> Option<String> {
-    let ok = std::process::Command::new("python3").args(["-c", "import numpy, meshio"]).output();
+    let ok = std::process::Command::new("python3").args(["-c", "import numpy, meshio, pyarrow"]).output();
     if ok.as_ref().is_ok_and(|o| o.status.success()) {
         return Some("python3".into());
     }
     assert!(
         std::env::var_os("CI").is_none(),
-        "CI must have python3 with numpy and meshio (.ci/run installs them)"
+        "CI must have python3 with numpy, meshio and pyarrow (.ci/run installs them)"
     );
-    eprintln!("SKIPPED: python3 with numpy and meshio is not installed (pip install meshio)");
+    eprintln!(
+        "SKIPPED: python3 with numpy, meshio and pyarrow is not installed (pip install meshio pyarrow)"
+    );
     None
 }
 
@@ -148,8 +162,18 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
         stderr(&o)
     );
     assert!(figs.join("frames/atlas.png").exists(), "settle run writes the atlas with its figures");
+    let pq = dir.path().join("parquet");
+    let o = settle(&["export", "parquet", "frames", "--db", &db, "--out", pq.to_str().unwrap()], None);
+    assert!(
+        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("series.parquet (21 rows)"),
+        "{}",
+        stderr(&o)
+    );
     let Some(py) = python() else { return };
     let script = write(dir.path(), "check.py", CHECK);
-    let o = std::process::Command::new(py).args([&script, &db, out.to_str().unwrap()]).output().unwrap();
+    let o = std::process::Command::new(py)
+        .args([&script, &db, out.to_str().unwrap(), pq.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
 }

@@ -1,0 +1,235 @@
+//! `settle export parquet CAMPAIGN --out DIR`: the campaign's `finished`, `series`,
+//! `labels` and `attempts` as Parquet files, the swept parameters as typed columns (one
+//! DOUBLE column per parameter, a string axis by its position in the axis's list, as the
+//! store keeps it). Written with the `parquet` crate's column writer (no Arrow), each file
+//! through a temporary name and a rename.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use parquet::data_type::{ByteArray, ByteArrayType, DoubleType, Int64Type};
+use parquet::file::properties::WriterProperties;
+use parquet::file::writer::SerializedFileWriter;
+use parquet::schema::parser::parse_message_type;
+use queue::Store;
+use runner::{SampleRecord, StoredResult};
+
+use crate::db::{open_read_only, runtime};
+
+/// One typed column; `None` is a null.
+enum Values {
+    F64(Vec<Option<f64>>),
+    I64(Vec<Option<i64>>),
+    Str(Vec<Option<String>>),
+}
+
+struct Table {
+    columns: Vec<(String, Values)>,
+}
+
+impl Table {
+    fn new() -> Table {
+        Table { columns: Vec::new() }
+    }
+    fn f64(&mut self, name: &str, v: Vec<Option<f64>>) {
+        self.columns.push((name.into(), Values::F64(v)));
+    }
+    fn i64(&mut self, name: &str, v: Vec<Option<i64>>) {
+        self.columns.push((name.into(), Values::I64(v)));
+    }
+    fn str(&mut self, name: &str, v: Vec<Option<String>>) {
+        self.columns.push((name.into(), Values::Str(v)));
+    }
+
+    /// Writes the table as one row group.
+    fn write(&self, name: &str, path: &Path) -> Result<()> {
+        let fields: Vec<String> = self
+            .columns
+            .iter()
+            .map(|(n, v)| match v {
+                Values::F64(_) => format!("OPTIONAL DOUBLE {n};"),
+                Values::I64(_) => format!("OPTIONAL INT64 {n};"),
+                Values::Str(_) => format!("OPTIONAL BYTE_ARRAY {n} (UTF8);"),
+            })
+            .collect();
+        let schema = Arc::new(parse_message_type(&format!("message {name} {{ {} }}", fields.join(" ")))?);
+        let tmp = path.with_extension("parquet.tmp");
+        let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let mut w = SerializedFileWriter::new(file, schema, Arc::new(WriterProperties::builder().build()))?;
+        let mut rg = w.next_row_group()?;
+        let mut k = 0;
+        while let Some(mut col) = rg.next_column()? {
+            let (_, values) = &self.columns[k];
+            fn split<T: Clone>(v: &[Option<T>]) -> (Vec<T>, Vec<i16>) {
+                (v.iter().flatten().cloned().collect(), v.iter().map(|x| i16::from(x.is_some())).collect())
+            }
+            match values {
+                Values::F64(v) => {
+                    let (vals, defs) = split(v);
+                    col.typed::<DoubleType>().write_batch(&vals, Some(&defs), None)?;
+                }
+                Values::I64(v) => {
+                    let (vals, defs) = split(v);
+                    col.typed::<Int64Type>().write_batch(&vals, Some(&defs), None)?;
+                }
+                Values::Str(v) => {
+                    let (vals, defs) = split(v);
+                    let vals: Vec<ByteArray> =
+                        vals.into_iter().map(|s| ByteArray::from(s.into_bytes())).collect();
+                    col.typed::<ByteArrayType>().write_batch(&vals, Some(&defs), None)?;
+                }
+            }
+            col.close()?;
+            k += 1;
+        }
+        rg.close()?;
+        w.close()?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+    }
+}
+
+/// The swept parameters of `rows` as one DOUBLE column each.
+fn params(t: &mut Table, rows: &[&queue::Params]) {
+    let names: BTreeSet<&String> = rows.iter().flat_map(|p| p.keys()).collect();
+    for n in names {
+        t.f64(n, rows.iter().map(|p| p.get(n).copied()).collect());
+    }
+}
+
+/// Writes the four files of `campaign` into `out`; returns their paths and row counts.
+pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(PathBuf, usize)>> {
+    if out.exists() && !out.is_dir() {
+        bail!("{} exists and is not a folder", out.display());
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut written = Vec::new();
+    // finished: one row per result
+    let results = store.results(Some(campaign), None).await?;
+    let mut finished = Table::new();
+    let decoded: Vec<StoredResult> = results
+        .iter()
+        .map(|r| StoredResult::from_json(&r.result.summary, r.job))
+        .collect::<Result<_, _>>()?;
+    finished.i64("job_id", results.iter().map(|r| Some(r.job)).collect());
+    params(&mut finished, &results.iter().map(|r| &r.params).collect::<Vec<_>>());
+    finished.str("status", results.iter().map(|r| Some(r.result.status.as_str().to_string())).collect());
+    finished.str("kind", results.iter().map(|r| r.result.kind.clone()).collect());
+    finished.str("reason", results.iter().map(|r| r.result.reason.clone()).collect());
+    finished.f64("t_reached", results.iter().map(|r| Some(r.result.t_reached)).collect());
+    let last = |name: &str| -> Vec<Option<f64>> {
+        decoded
+            .iter()
+            .map(|d| {
+                d.result
+                    .final_sample
+                    .as_ref()
+                    .and_then(|s| s.columns().into_iter().find(|c| c.0 == name).map(|c| c.1))
+            })
+            .collect()
+    };
+    for (col, name) in [("d_end", "d"), ("v_sed_end", "v_sed"), ("b_end", "b"), ("drift_end", "drift")] {
+        finished.f64(col, last(name));
+    }
+    let path = out.join("finished.parquet");
+    finished.write("finished", &path)?;
+    written.push((path, results.len()));
+    // series: every sample of every finished job, every observable
+    let mut rows: Vec<(i64, i64, Vec<(&'static str, f64)>)> = Vec::new();
+    for r in &results {
+        for s in store.samples(r.job).await? {
+            rows.push((r.job, s.idx, SampleRecord::from_json(&s.data, r.job, s.idx)?.columns()));
+        }
+    }
+    let names: Vec<&'static str> = {
+        let mut seen = Vec::new();
+        for (_, _, c) in &rows {
+            for (n, _) in c {
+                if !seen.contains(n) {
+                    seen.push(*n);
+                }
+            }
+        }
+        seen
+    };
+    let mut series = Table::new();
+    series.i64("job_id", rows.iter().map(|r| Some(r.0)).collect());
+    series.i64("idx", rows.iter().map(|r| Some(r.1)).collect());
+    for n in &names {
+        series.f64(n, rows.iter().map(|r| r.2.iter().find(|c| c.0 == *n).map(|c| c.1)).collect());
+    }
+    let path = out.join("series.parquet");
+    series.write("series", &path)?;
+    written.push((path, rows.len()));
+    // labels, with the metrics tables read most, and all of them as JSON
+    let labels = store.labels(Some(campaign), i64::from(classify::CLASSIFIER_VERSION)).await?;
+    let mut lt = Table::new();
+    lt.i64("job_id", labels.iter().map(|l| Some(l.job)).collect());
+    params(&mut lt, &labels.iter().map(|l| &l.params).collect::<Vec<_>>());
+    lt.str("label", labels.iter().map(|l| Some(l.label.clone())).collect());
+    lt.i64(
+        "classifier_version",
+        labels.iter().map(|_| Some(i64::from(classify::CLASSIFIER_VERSION))).collect(),
+    );
+    let metric = |name: &str| -> Vec<Option<f64>> {
+        labels
+            .iter()
+            .map(|l| {
+                serde_json::from_str::<serde_json::Value>(&l.metrics)
+                    .ok()
+                    .and_then(|m| m.get(name).and_then(|v| v.as_f64()))
+            })
+            .collect()
+    };
+    for m in
+        [classify::metric::D_S, classify::metric::K, classify::metric::V_TERMINAL, classify::metric::B_FINAL]
+    {
+        lt.f64(m, metric(m));
+    }
+    lt.str("metrics", labels.iter().map(|l| Some(l.metrics.clone())).collect());
+    let path = out.join("labels.parquet");
+    lt.write("labels", &path)?;
+    written.push((path, labels.len()));
+    // attempts of every job of the campaign
+    let mut attempts = Vec::new();
+    for job in store.select(campaign).await? {
+        for a in store.attempts(job).await? {
+            attempts.push((job, a));
+        }
+    }
+    let mut at = Table::new();
+    at.i64("job_id", attempts.iter().map(|a| Some(a.0)).collect());
+    at.i64("attempt_id", attempts.iter().map(|a| Some(a.1.id)).collect());
+    at.str("worker", attempts.iter().map(|a| Some(a.1.worker.clone())).collect());
+    at.str("host", attempts.iter().map(|a| Some(a.1.host.clone())).collect());
+    at.i64("pid", attempts.iter().map(|a| Some(a.1.pid)).collect());
+    at.f64("started_at", attempts.iter().map(|a| Some(a.1.started_at)).collect());
+    at.f64("ended_at", attempts.iter().map(|a| a.1.ended_at).collect());
+    at.str("outcome", attempts.iter().map(|a| Some(a.1.outcome.as_str().to_string())).collect());
+    at.str("error", attempts.iter().map(|a| a.1.error.clone()).collect());
+    at.f64("resumed_from_t", attempts.iter().map(|a| a.1.resumed_from_t).collect());
+    at.f64("wall_s", attempts.iter().map(|a| a.1.wall_s).collect());
+    at.f64("cpu_s", attempts.iter().map(|a| a.1.cpu_s).collect());
+    at.i64("steps", attempts.iter().map(|a| a.1.steps).collect());
+    at.i64("rejected", attempts.iter().map(|a| a.1.rejected).collect());
+    at.i64("evals", attempts.iter().map(|a| a.1.evals).collect());
+    let path = out.join("attempts.parquet");
+    at.write("attempts", &path)?;
+    written.push((path, attempts.len()));
+    Ok(written)
+}
+
+pub fn run(campaign: &str, db: &Path, out: &Path) -> Result<ExitCode> {
+    runtime()?.block_on(async {
+        let store = open_read_only(db).await?;
+        crate::db::known_campaign(&store, Some(campaign)).await?;
+        for (p, n) in export(&store, campaign, out).await? {
+            println!("{} ({n} rows)", p.display());
+        }
+        store.close().await;
+        Ok(ExitCode::SUCCESS)
+    })
+}
