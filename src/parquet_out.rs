@@ -138,7 +138,9 @@ pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(Pa
     finished.write("finished", &path)?;
     written.push((path, results.len()));
     // series: every sample of every finished job, every observable
-    let mut rows: Vec<(i64, i64, Vec<(&'static str, f64)>)> = Vec::new();
+    // (job, sample index, its observables)
+    type Row = (i64, i64, Vec<(&'static str, f64)>);
+    let mut rows: Vec<Row> = Vec::new();
     for r in &results {
         for s in store.samples(r.job).await? {
             rows.push((r.job, s.idx, SampleRecord::from_json(&s.data, r.job, s.idx)?.columns()));

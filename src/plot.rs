@@ -328,7 +328,10 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
 }
 
 /// d(t) of every wall run, coloured by label, one legend entry per label.
-fn d_of_t(curves: &[(Phase, f64, Vec<(f64, f64)>)], out: &Path) -> Result<Option<PathBuf>> {
+/// One d(t) curve: its label, its E_G and its (t, d) points.
+type Curve = (Phase, f64, Vec<(f64, f64)>);
+
+fn d_of_t(curves: &[Curve], out: &Path) -> Result<Option<PathBuf>> {
     let (Some((_, t_max)), Some((_, d_max))) = (
         span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.0)), false),
         span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.1)), false),
