@@ -264,8 +264,9 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         s.checkpoint(&a, &[], &ck(1.0, 0, b"state"), 2.0).await.unwrap();
         let b = s.claim(&who("B", 2), None, 1.0, 30.0).await.unwrap().unwrap();
         s.close().await;
-        // back to version 3: the old constraint, and what the old cancel left behind (job a
-        // cancelled, job b fenced by a newer token with its attempt still 'running')
+        // back to version 3: migrations 4 and later undone (a later migration adds its
+        // undo here), and what the old cancel left behind (job a cancelled, job b fenced
+        // by a newer token with its attempt still 'running')
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
@@ -273,7 +274,10 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
             "PRAGMA writable_schema = ON",
             "UPDATE sqlite_schema SET sql = replace(sql, ', ''cancelled''))', '))') WHERE name = 'attempts'",
             "PRAGMA writable_schema = RESET",
-            "DELETE FROM _sqlx_migrations WHERE version = 4",
+            "ALTER TABLE jobs DROP COLUMN extended_from",
+            "DROP TABLE frames",
+            "ALTER TABLE campaigns DROP COLUMN snapshot_dt",
+            "DELETE FROM _sqlx_migrations WHERE version >= 4",
         ] {
             sqlx::query(sql).execute(&mut raw).await.unwrap();
         }
