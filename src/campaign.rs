@@ -361,9 +361,10 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         let labels = crate::tables::labels(&store, Some(name)).await?;
         println!("\n{}", crate::tables::phase_tables(&labels, false));
         let dir = args.figures.join(name);
-        let mut files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
+        let files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
         if !labels.is_empty() {
-            files.push(crate::render::atlas(&store, name, &dir.join("atlas.png")).await?.0);
+            let (atlas, shapes) = crate::render::atlas(&store, name, &dir.join("atlas.png")).await?;
+            println!("atlas: {} ({shapes} shapes)", atlas.display());
         }
         if files.is_empty() {
             println!(

@@ -341,7 +341,8 @@ fn processes_opening_a_new_database_together_create_it_once() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), "COUNT(*)\n3\n");
+    let migrations = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/migrations")).unwrap().count();
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), format!("COUNT(*)\n{migrations}\n"));
 }
 
 #[test]
@@ -440,6 +441,8 @@ fn a_campaign_with_nothing_to_plot_ends_with_a_line_saying_so() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8(o.stdout).unwrap();
     assert!(out.contains("undetermined") && out.contains("figures: none"), "{out}");
+    // the shapes are there to see even when nothing can be plotted
+    assert!(out.contains("atlas: ") && out.contains("(2 shapes)"), "{out}");
     let o = settle(&["plot", "--db", &db, "--out", &fig], None);
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("no figures"));
 }

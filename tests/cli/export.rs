@@ -161,7 +161,7 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
         "{}",
         stderr(&o)
     );
-    assert!(figs.join("frames/atlas.png").exists(), "settle run writes the atlas with its figures");
+    assert!(figs.join("frames/atlas.png").exists(), "settle run writes the atlas beside its figures");
     let pq = dir.path().join("parquet");
     let o = settle(&["export", "parquet", "frames", "--db", &db, "--out", pq.to_str().unwrap()], None);
     assert!(
