@@ -45,6 +45,15 @@ async fn put_samples(
     Ok(())
 }
 
+/// Binds an attempt's provenance and cost, in the order the statements list them:
+/// provenance, wall_s, cpu_s, steps, rejected, evals.
+fn with_cost<'q>(
+    q: sqlx::query::Query<'q, Sqlite, sqlx::sqlite::SqliteArguments<'q>>,
+    end: &'q AttemptEnd,
+) -> sqlx::query::Query<'q, Sqlite, sqlx::sqlite::SqliteArguments<'q>> {
+    q.bind(&end.provenance).bind(end.wall_s).bind(end.cpu_s).bind(end.steps).bind(end.rejected).bind(end.evals)
+}
+
 async fn end_attempt(
     tx: &mut Transaction<'static, Sqlite>,
     claim: &Claim,
@@ -53,20 +62,15 @@ async fn end_attempt(
     end: &AttemptEnd,
     now: f64,
 ) -> Result<(), sqlx::Error> {
-    sqlx::query(
+    let q = sqlx::query(
         "UPDATE attempts SET outcome = ?2, error = ?3, ended_at = ?4, provenance = ?5, wall_s = ?6, cpu_s = ?7,
              steps = ?8, rejected = ?9, evals = ?10 WHERE id = ?1",
     )
     .bind(claim.attempt)
     .bind(outcome.as_str())
     .bind(error)
-    .bind(now)
-    .bind(&end.provenance)
-    .bind(end.wall_s)
-    .bind(end.cpu_s)
-    .bind(end.steps)
-    .bind(end.rejected)
-    .bind(end.evals)
+    .bind(now);
+    with_cost(q, end)
     .execute(&mut **tx)
     .await?;
     Ok(())
@@ -221,17 +225,12 @@ impl Store {
     /// already ended as cancelled), adds the attempt's cost to that row and says so;
     /// otherwise (another worker claimed the job) changes nothing and returns false.
     pub async fn cancelled_attempt(&self, claim: &Claim, end: &AttemptEnd) -> Result<bool, QueueError> {
-        let n = sqlx::query(
+        let q = sqlx::query(
             "UPDATE attempts SET provenance = ?2, wall_s = ?3, cpu_s = ?4, steps = ?5, rejected = ?6, evals = ?7
              WHERE id = ?1 AND outcome = 'cancelled'",
         )
-        .bind(claim.attempt)
-        .bind(&end.provenance)
-        .bind(end.wall_s)
-        .bind(end.cpu_s)
-        .bind(end.steps)
-        .bind(end.rejected)
-        .bind(end.evals)
+        .bind(claim.attempt);
+        let n = with_cost(q, end)
         .execute(&self.writer)
         .await
         .map_err(self.db())?
