@@ -51,7 +51,12 @@ fn with_cost<'q>(
     q: sqlx::query::Query<'q, Sqlite, sqlx::sqlite::SqliteArguments<'q>>,
     end: &'q AttemptEnd,
 ) -> sqlx::query::Query<'q, Sqlite, sqlx::sqlite::SqliteArguments<'q>> {
-    q.bind(&end.provenance).bind(end.wall_s).bind(end.cpu_s).bind(end.steps).bind(end.rejected).bind(end.evals)
+    q.bind(&end.provenance)
+        .bind(end.wall_s)
+        .bind(end.cpu_s)
+        .bind(end.steps)
+        .bind(end.rejected)
+        .bind(end.evals)
 }
 
 async fn end_attempt(
@@ -70,9 +75,7 @@ async fn end_attempt(
     .bind(outcome.as_str())
     .bind(error)
     .bind(now);
-    with_cost(q, end)
-    .execute(&mut **tx)
-    .await?;
+    with_cost(q, end).execute(&mut **tx).await?;
     Ok(())
 }
 
@@ -230,11 +233,7 @@ impl Store {
              WHERE id = ?1 AND outcome = 'cancelled'",
         )
         .bind(claim.attempt);
-        let n = with_cost(q, end)
-        .execute(&self.writer)
-        .await
-        .map_err(self.db())?
-        .rows_affected();
+        let n = with_cost(q, end).execute(&self.writer).await.map_err(self.db())?.rows_affected();
         Ok(n == 1)
     }
 }
