@@ -99,7 +99,7 @@ fn run() -> Result<ExitCode> {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global()?;
     }
     match cli.command {
-        Command::Simulate(a) => simulate::run(a),
+        Command::Simulate(a) => simulate::run(a, cli.threads.is_some()),
         Command::Probe(a) => probe::run(a),
         Command::Rigid(a) => rigid::run(a),
         Command::Bench(a) => bench::run(a),

@@ -74,8 +74,22 @@ fn stop_on_signal() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
     stop
 }
 
-pub fn run(args: Args) -> Result<ExitCode> {
+/// Below this many nodes a scene runs on one thread unless `--threads` says otherwise: a
+/// second thread gained 5-10 % on an idle machine and lost 12-18 % on a loaded one at n = 13
+/// (docs/BENCH.md), so the default must not be the one that can lose.
+const SMALL_MESH_NODES: usize = 256;
+
+/// `settle simulate`; `threads_given`: whether `--threads` chose the thread count.
+pub fn run(args: Args, threads_given: bool) -> Result<ExitCode> {
     let spec = load_scene(&args.scene)?;
+    if !threads_given && spec.sheet.n * spec.sheet.n < SMALL_MESH_NODES {
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        return one.install(|| run_scene(args, spec));
+    }
+    run_scene(args, spec)
+}
+
+fn run_scene(args: Args, spec: SceneSpec) -> Result<ExitCode> {
     let scene = Scene::new(spec).with_context(|| format!("in scene file {}", args.scene.display()))?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
