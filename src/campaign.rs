@@ -227,6 +227,9 @@ impl Events for Printer {
                 "warning: lost the lease on job {job} (it expired and another worker claimed the job); nothing recorded"
             )),
             Event::Cancelled { job } => self.say(format!("job {job} was cancelled; its run stopped")),
+            Event::HolderGone { job, pid } => self.say(format!(
+                "job {job}: its worker (pid {pid} on this host) is gone; taking it back without waiting for its lease"
+            )),
             Event::HeartbeatFailed { job, error } => self.say(format!("warning: heartbeat of job {job} failed: {error}")),
             Event::Failed { job, error } => self.say(format!("job {job} failed: {error}")),
             _ => {}

@@ -156,6 +156,38 @@ fn workers_killed_at_random_moments_lose_nothing() {
     assert!(physics(&db) == physics(&clean), "killed and resumed run differs from the uninterrupted one");
 }
 
+/// After kill -9 of a worker, a worker started on the same host takes its job back at once
+/// (its pid is gone), not after the 30 s lease.
+#[test]
+fn a_killed_worker_s_job_is_taken_back_on_its_host_without_waiting_for_the_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "killed.toml", KILLED);
+    let db = db_arg(dir.path(), "k.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let mut first = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.15"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while query(&db, "SELECT COUNT(*) FROM checkpoints") == "COUNT(*)\n0\n" {
+        assert!(start.elapsed() < Duration::from_secs(30), "no checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    first.kill().unwrap(); // SIGKILL: its lease (30 s) stays on the job
+    first.wait().unwrap();
+    let start = Instant::now();
+    let o = settle(&["work", "--db", &db, "--workers", "2"], None);
+    let took = start.elapsed();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is gone; taking it back without waiting for its lease"), "{}", stderr(&o));
+    assert!(took < Duration::from_secs(25), "the second worker took {took:?}: it waited for the lease");
+    assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,4\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'"), "COUNT(*)\n1\n");
+    assert_ne!(query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0"), "COUNT(*)\n0\n");
+}
+
 #[test]
 fn four_worker_processes_share_one_database() {
     if super::skip_slow("four_worker_processes_share_one_database") {

@@ -194,4 +194,37 @@ impl Store {
             .map_err(self.db())?;
         tx.commit().await.map_err(self.db())
     }
+
+    /// The live attempts (current token, job running) of workers on `host`: (job, token,
+    /// pid, started_at), for a worker on the same host to check whether their processes
+    /// still exist.
+    pub async fn running_on_host(&self, host: &str) -> Result<Vec<(i64, i64, i64, f64)>, QueueError> {
+        sqlx::query_as(
+            "SELECT a.job_id, a.token, a.pid, a.started_at FROM attempts a JOIN jobs j ON j.id = a.job_id
+             WHERE a.host = ?1 AND a.outcome = 'running' AND j.state = 'running' AND j.lease_token = a.token",
+        )
+        .bind(host)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())
+    }
+
+    /// Ends the lease of `job` now, if its token is still `token`: for a worker on the
+    /// lease holder's host that found the holder's process gone. The next claim takes the
+    /// job as it takes any expired lease (the attempt lost; not counted if it made
+    /// progress). Returns whether the lease was ended.
+    pub async fn expire_lease(&self, job: i64, token: i64, now: f64) -> Result<bool, QueueError> {
+        let n = sqlx::query(
+            "UPDATE jobs SET lease_expires = ?3 - 0.001 WHERE id = ?1 AND lease_token = ?2 AND state = 'running'
+                 AND lease_expires >= ?3",
+        )
+        .bind(job)
+        .bind(token)
+        .bind(now)
+        .execute(&self.writer)
+        .await
+        .map_err(self.db())?
+        .rows_affected();
+        Ok(n == 1)
+    }
 }

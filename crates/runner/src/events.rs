@@ -53,6 +53,14 @@ pub enum Event {
         /// Job id.
         job: i64,
     },
+    /// The lease holder of a job, a process on this host, is gone: its lease was ended so
+    /// that the job can be claimed at once.
+    HolderGone {
+        /// Job id.
+        job: i64,
+        /// The holder's pid.
+        pid: i64,
+    },
     /// The job was cancelled while this worker ran it; the worker stopped it.
     Cancelled {
         /// Job id.

@@ -21,6 +21,7 @@ pub mod extend;
 pub mod heartbeat;
 pub mod label;
 pub mod provenance;
+pub mod reclaim;
 pub mod record;
 pub mod records;
 pub mod resume;

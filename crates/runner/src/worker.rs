@@ -138,6 +138,13 @@ async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError>
                 if !runnable(&ctx.store, cfg.campaign.as_deref()).await? {
                     break;
                 }
+                // a holder on this host that no longer exists gives its jobs back at once
+                if crate::reclaim::reclaim_local(&ctx.store, &host, pid, ctx.clock.now(), ctx.events.as_ref())
+                    .await?
+                    > 0
+                {
+                    continue;
+                }
                 // work held by others: wait for it to finish or for a lease to expire
                 let seconds = (cfg.lease_s / 4.0).clamp(0.05, 2.0);
                 ctx.events.on(&Event::Waiting { worker: w, seconds });
