@@ -421,8 +421,10 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
         if done.is_empty() {
             eprintln!("campaign {name}: no {what} run ends before t = {}; nothing to extend", args.t_end);
         } else {
-            let mut froms: Vec<String> = done.iter().map(|d| crate::tables::fmt(d.from)).collect();
+            let mut froms: Vec<f64> = done.iter().map(|d| d.from).collect();
+            froms.sort_by(f64::total_cmp);
             froms.dedup();
+            let froms: Vec<String> = froms.into_iter().map(crate::tables::fmt).collect();
             eprintln!(
                 "campaign {name}: extending {} {what} runs (jobs {}) from t = {} to t = {}, each from its last checkpoint",
                 done.len(),

@@ -57,3 +57,32 @@ pub fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
     std::fs::rename(&tmp, path)
         .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
 }
+
+/// The one job `selector` names (an id or a hash prefix), or an error saying how many it
+/// names.
+pub async fn one_job(store: &Store, selector: &str) -> Result<i64> {
+    let ids = store.select(selector).await?;
+    let [job] = ids[..] else {
+        anyhow::bail!("`{selector}` names {} jobs; give one job (its id or a longer hash prefix)", ids.len());
+    };
+    Ok(job)
+}
+
+/// Creates the output folder `out`, refusing a path that is a file.
+pub fn out_dir(out: &Path) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!("{} exists and is not a folder", out.display());
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))
+}
+
+/// The centre of mass of equal-mass nodes.
+pub fn centre_of(x: &[[f64; 3]]) -> [f64; 3] {
+    let mut c = [0.0; 3];
+    for p in x {
+        for d in 0..3 {
+            c[d] += p[d] / x.len() as f64;
+        }
+    }
+    c
+}

@@ -13,7 +13,7 @@ use anyhow::{bail, Context, Result};
 use queue::{FrameRow, Store};
 use sheet_core::Scene;
 
-use crate::db::{open_read_only, runtime, write_atomic};
+use crate::db::{centre_of, one_job, open_read_only, out_dir, runtime, write_atomic};
 
 /// `settle export`.
 #[derive(clap::Args)]
@@ -49,13 +49,10 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
     let rt = runtime()?;
     let (job, spec) = rt.block_on(async {
         let store = open_read_only(&args.db).await?;
-        let ids = store.select(&args.job).await?;
-        let [job] = ids[..] else {
-            bail!("`{}` names {} jobs; give one job (its id or a longer hash prefix)", args.job, ids.len());
-        };
+        let job = one_job(&store, &args.job).await?;
         let spec = store.job_spec(job).await?;
         store.close().await;
-        Ok((job, spec))
+        Ok::<_, anyhow::Error>((job, spec))
     })?;
     let spec = runner::records::spec_of(&spec)?;
     let mut sim = sheet_core::Simulation::new(Scene::new(spec.clone())?)?;
@@ -141,26 +138,11 @@ pub fn sheet_vtu(scene: &mut Scene, x: &[[f64; 3]]) -> Result<String> {
     scene.forces(x, &mut f).context("the forces at this frame")?;
     // displacement from the rest shape: the frame against the initial placement, both
     // taken about their centres of mass
-    let com = |p: &[[f64; 3]]| {
-        let mut c = [0.0; 3];
-        for q in p {
-            for d in 0..3 {
-                c[d] += q[d] / p.len() as f64;
-            }
-        }
-        c
-    };
-    let (c, c0) = (com(x), com(&scene.initial));
+    let (c, c0) = (centre_of(x), centre_of(&scene.initial));
     let disp =
         x.iter().zip(&scene.initial).flat_map(|(p, q)| (0..3).map(move |d| (p[d] - c[d]) - (q[d] - c0[d])));
     let tri = &scene.mesh.triangles;
-    let rest_area: Vec<f64> = tri
-        .iter()
-        .map(|t| {
-            let (a, b, cc) = (scene.mesh.rest[t[0]], scene.mesh.rest[t[1]], scene.mesh.rest[t[2]]);
-            0.5 * ((b[0] - a[0]) * (cc[1] - a[1]) - (cc[0] - a[0]) * (b[1] - a[1])).abs()
-        })
-        .collect();
+    let rest_area = scene.terms.membrane.rest_areas();
     let membrane = scene.terms.membrane.triangle_energies(x);
     let bending = scene.terms.bending.triangle_energies(x);
     let mut s = String::new();
@@ -173,8 +155,8 @@ pub fn sheet_vtu(scene: &mut Scene, x: &[[f64; 3]]) -> Result<String> {
     array(&mut s, "force", 3, f.iter().flatten().copied());
     array(&mut s, "displacement", 3, disp);
     s.push_str("      </PointData>\n      <CellData Scalars=\"bending_energy_density\">\n");
-    array(&mut s, "membrane_energy_density", 1, membrane.iter().zip(&rest_area).map(|(e, a)| e / a));
-    array(&mut s, "bending_energy_density", 1, bending.iter().zip(&rest_area).map(|(e, a)| e / a));
+    array(&mut s, "membrane_energy_density", 1, membrane.iter().zip(rest_area).map(|(e, a)| e / a));
+    array(&mut s, "bending_energy_density", 1, bending.iter().zip(rest_area).map(|(e, a)| e / a));
     s.push_str("      </CellData>\n      <Points>\n");
     array(&mut s, "positions", 3, x.iter().flatten().copied());
     s.push_str("      </Points>\n");
@@ -249,10 +231,7 @@ pub fn write_series(
     job: i64,
     out: &Path,
 ) -> Result<(PathBuf, usize)> {
-    if out.exists() && !out.is_dir() {
-        bail!("{} exists and is not a folder", out.display());
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    out_dir(out)?;
     let mut scene = Scene::new(spec)?;
     let nodes = scene.initial.len();
     let mut pvd = String::from(
@@ -284,10 +263,7 @@ pub fn run(args: ExportArgs) -> Result<ExitCode> {
         ExportWhat::Parquet(a) => crate::parquet_out::run(&a.campaign, &a.db, &a.out),
         ExportWhat::Vtk(a) => runtime()?.block_on(async {
             let store = open_read_only(&a.db).await?;
-            let ids = store.select(&a.job).await?;
-            let [job] = ids[..] else {
-                bail!("`{}` names {} jobs; give one job (its id or a longer hash prefix)", a.job, ids.len());
-            };
+            let job = one_job(&store, &a.job).await?;
             let (pvd, n) = write_vtk(&store, job, &a.out).await?;
             println!("{} ({n} frames)", pvd.display());
             store.close().await;

@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use queue::{FrameRow, Store};
 use sheet_core::{Scene, SceneSpec};
 
-use crate::db::{open_read_only, runtime, write_atomic};
+use crate::db::{centre_of, one_job, open_read_only, out_dir, runtime, write_atomic};
 use crate::tables::fmt;
 
 /// What colours the triangles.
@@ -117,13 +117,7 @@ fn values(scene: &Scene, x: &[[f64; 3]], colour: Colour) -> Vec<f64> {
         }
         Colour::Bending => {
             let e = scene.terms.bending.triangle_energies(x);
-            tri.iter()
-                .zip(e)
-                .map(|(t, e)| {
-                    let (a, b, c) = (scene.mesh.rest[t[0]], scene.mesh.rest[t[1]], scene.mesh.rest[t[2]]);
-                    e / (0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])).abs())
-                })
-                .collect()
+            e.iter().zip(scene.terms.membrane.rest_areas()).map(|(e, a)| e / a).collect()
         }
     }
 }
@@ -197,16 +191,6 @@ pub fn draw_sheet(
         );
     }
     svg.push_str("</g></g>");
-}
-
-fn centre_of(x: &[[f64; 3]]) -> [f64; 3] {
-    let mut c = [0.0; 3];
-    for p in x {
-        for d in 0..3 {
-            c[d] += p[d] / x.len() as f64;
-        }
-    }
-    c
 }
 
 /// One picture of `x`: the sheet, its colour bar, the gravity arrow and the caption.
@@ -315,10 +299,7 @@ pub async fn render(
     if frames.is_empty() {
         bail!("job {job} has no frames (its campaign had snapshot_dt = 0, or it has not run yet)");
     }
-    if out.exists() && !out.is_dir() {
-        bail!("{} exists and is not a folder", out.display());
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    out_dir(out)?;
     let scene = Scene::new(spec.clone())?;
     let chosen: Vec<&FrameRow> = match which {
         None => frames.iter().collect(),
@@ -352,10 +333,7 @@ pub async fn render(
 pub fn run(args: RenderArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(&args.db).await?;
-        let ids = store.select(&args.job).await?;
-        let [job] = ids[..] else {
-            bail!("`{}` names {} jobs; give one job (its id or a longer hash prefix)", args.job, ids.len());
-        };
+        let job = one_job(&store, &args.job).await?;
         let which = if args.all { None } else { Some(args.t) };
         let files = render(&store, job, which, args.colour, &args.out).await?;
         for f in &files {

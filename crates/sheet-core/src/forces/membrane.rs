@@ -61,6 +61,11 @@ impl Membrane {
         Strain { f0, f1, c00, c01, c11, det: c00 * c11 - c01 * c01 }
     }
 
+    /// The rest area of each triangle (in the mesh's triangle order).
+    pub fn rest_areas(&self) -> &[f64] {
+        &self.area0
+    }
+
     /// The energy of each triangle (in the mesh's triangle order); they sum to the energy.
     pub fn triangle_energies(&self, x: &[V3]) -> Vec<f64> {
         (0..self.triangles.len())
