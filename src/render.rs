@@ -248,7 +248,7 @@ fn picture(
     };
     let _ = write!(
         s,
-        "<text x=\"{bx}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"14\">{what}</text><text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">{}</text><text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">{}</text>",
+        "<text x=\"790\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"14\" text-anchor=\"end\">{what}</text><text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">{}</text><text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">{}</text>",
         by - 12.0,
         bx + 30.0,
         by + 10.0,
