@@ -15,8 +15,8 @@ use crate::events::{Event, Events};
 /// Clock ticks per second of /proc's start times (USER_HZ, 100 on Linux).
 const TICKS_PER_S: f64 = 100.0;
 
-/// The start time of process `pid` in seconds since the Unix epoch, from /proc; `None`
-/// when no such process exists. `Some(None)`-like "cannot tell" cases return `Err(())`.
+/// The start time of process `pid` in seconds since the Unix epoch, from /proc: `Ok(None)`
+/// when no such process exists, `Err(())` when /proc cannot tell.
 fn started(pid: i64) -> Result<Option<f64>, ()> {
     let stat = match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
         Ok(s) => s,
