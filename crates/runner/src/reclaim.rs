@@ -42,6 +42,15 @@ pub fn gone(pid: i64, attempt_started: f64) -> bool {
     if !std::path::Path::new("/proc/self/stat").exists() || pid <= 0 {
         return false;
     }
+    // the tick rate is assumed (USER_HZ = 100): were it higher, start times would come
+    // out too late and a live holder could look younger than its attempt. This process's
+    // own start time would then lie in the future; then nothing counts as gone.
+    let now =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    match started(i64::from(std::process::id())) {
+        Ok(Some(own)) if own <= now + 1.0 => {}
+        _ => return false,
+    }
     match started(pid) {
         Ok(None) => true,
         Ok(Some(t)) => t > attempt_started + 2.0,
