@@ -379,6 +379,9 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
                 files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
             );
         }
+        let html = dir.join("report.html");
+        let what = crate::report::write(&store, name, &html, 5).await?;
+        println!("report: {} ({what})", html.display());
         let code = report_failures(&store, Some(name)).await?;
         store.close().await;
         Ok(code)

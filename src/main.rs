@@ -12,6 +12,7 @@ mod probe;
 mod progress;
 mod refine;
 mod render;
+mod report;
 mod rigid;
 mod sensitivity;
 mod simulate;
@@ -82,6 +83,10 @@ enum Command {
     Render(render::RenderArgs),
     /// One image of a campaign's final shapes on its (E_G, alpha, d0) grid, each with its label.
     Atlas(render::AtlasArgs),
+    /// One self-contained HTML report of a campaign (offline, any browser): progress and
+    /// cost, the phase table linked to every run, figures, atlas, each run's series, label,
+    /// shapes over time, attempts and provenance.
+    Report(report::ReportArgs),
     /// Rerun a job and write frames every --dt as a VTK series (equal bit for bit to the
     /// stored frames at the same samples).
     Replay(export::ReplayArgs),
@@ -120,6 +125,7 @@ fn run() -> Result<ExitCode> {
         Command::Replay(a) => export::replay(a),
         Command::Render(a) => render::run(a),
         Command::Atlas(a) => render::run_atlas(a),
+        Command::Report(a) => report::run(a),
         Command::Extend(a) => campaign::extend(a),
     }
 }

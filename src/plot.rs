@@ -65,29 +65,45 @@ fn span(v: impl IntoIterator<Item = f64>, log: bool) -> Option<(f64, f64)> {
     })
 }
 
-/// Renders an SVG file to a PNG beside it.
-pub fn png_of(svg: &Path) -> Result<PathBuf> {
+/// The SVG renderer's options, with the system's fonts loaded once.
+fn svg_options() -> &'static resvg::usvg::Options<'static> {
+    static OPTIONS: std::sync::OnceLock<resvg::usvg::Options<'static>> = std::sync::OnceLock::new();
+    OPTIONS.get_or_init(|| {
+        let mut opt = resvg::usvg::Options::default();
+        let db = opt.fontdb_mut();
+        db.load_system_fonts();
+        // plotters writes the generic "sans-serif"; map it to a font that is there
+        let family = db
+            .faces()
+            .find(|f| f.families.iter().any(|(name, _)| name.contains("Sans")))
+            .map(|face| face.families[0].0.clone());
+        if let Some(family) = family {
+            db.set_sans_serif_family(family);
+        }
+        opt
+    })
+}
+
+/// Renders SVG text to PNG bytes (on white).
+pub fn png_bytes(svg: &[u8]) -> Result<Vec<u8>> {
     use resvg::{tiny_skia, usvg};
-    let data = std::fs::read(svg).with_context(|| format!("cannot read {}", svg.display()))?;
-    let mut opt = usvg::Options::default();
-    let db = opt.fontdb_mut();
-    db.load_system_fonts();
-    // plotters writes the generic "sans-serif"; map it to a font that is there
-    let family = db
-        .faces()
-        .find(|f| f.families.iter().any(|(name, _)| name.contains("Sans")))
-        .map(|face| face.families[0].0.clone());
-    if let Some(family) = family {
-        db.set_sans_serif_family(family);
-    }
-    let tree = usvg::Tree::from_data(&data, &opt).map_err(e)?;
+    let tree = usvg::Tree::from_data(svg, svg_options()).map_err(e)?;
     let size = tree.size().to_int_size();
     let mut pixmap =
         tiny_skia::Pixmap::new(size.width(), size.height()).context("cannot allocate the PNG")?;
     pixmap.fill(tiny_skia::Color::WHITE);
     resvg::render(&tree, tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    pixmap.encode_png().map_err(e)
+}
+
+/// Renders an SVG file to a PNG beside it (through a temporary name).
+pub fn png_of(svg: &Path) -> Result<PathBuf> {
+    let data = std::fs::read(svg).with_context(|| format!("cannot read {}", svg.display()))?;
     let png = svg.with_extension("png");
-    pixmap.save_png(&png).map_err(e)?;
+    let tmp = svg.with_extension("png.tmp");
+    std::fs::write(&tmp, png_bytes(&data)?).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &png)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), png.display()))?;
     Ok(png)
 }
 

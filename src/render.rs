@@ -344,6 +344,38 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     })
 }
 
+/// A small picture of the sheet at `x` in the box (`ox`, `oy`, `w`, `h`), coloured by
+/// height: the atlas's cells and the report's shapes over time. Near a wall the wall and
+/// the sheet are both in view; farther away, the sheet alone.
+pub fn thumbnail(svg: &mut String, scene: &Scene, x: &[[f64; 3]], area: (f64, f64, f64, f64)) {
+    let cam = camera_for(scene, 120.0 * area.2 / 166.0);
+    let mut centre = centre_of(x);
+    if scene.has_wall() && centre[1] < 2.0 {
+        centre[1] = 1.0;
+    }
+    let vals = values(scene, x, Colour::Height);
+    let (lo, hi) = vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(*v), a.1.max(*v)));
+    // a flat sheet is one colour, not its rounding noise stretched over the whole ramp
+    let half = (0.5 * (hi - lo)).max(0.01);
+    let mid = 0.5 * (hi + lo);
+    draw_sheet(svg, scene, x, &cam, centre, area, Colour::Height, (mid - half, mid + half));
+}
+
+/// The final node positions of a campaign's recorded results, by job.
+pub async fn final_positions(
+    store: &Store,
+    campaign: &str,
+) -> Result<std::collections::HashMap<i64, Vec<[f64; 3]>>> {
+    let mut finals = std::collections::HashMap::new();
+    for r in store.results(Some(campaign), None).await? {
+        finals.insert(
+            r.job,
+            runner::records::StoredResult::from_json(&r.result.summary, r.job)?.final_positions,
+        );
+    }
+    Ok(finals)
+}
+
 /// `settle atlas`.
 #[derive(clap::Args)]
 pub struct AtlasArgs {
@@ -362,10 +394,24 @@ pub struct AtlasArgs {
 /// side by side, ...), each cell the job's last frame with its label. Returns the PNG and
 /// the number of cells drawn.
 pub async fn atlas(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
+    let (svg, drawn) = atlas_svg(store, campaign).await?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let path = out.with_extension("svg");
+    write_atomic(&path, &svg)?;
+    let png = crate::plot::png_of(&path)?;
+    std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+    Ok((png, drawn))
+}
+
+/// The atlas as SVG text, and the number of cells drawn.
+pub async fn atlas_svg(store: &Store, campaign: &str) -> Result<(String, usize)> {
     let labels = crate::tables::labels(store, Some(campaign)).await?;
     if labels.is_empty() {
         bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
     }
+    let mut finals = final_positions(store, campaign).await?;
     let key = |v: f64| (v * 1e6).round() as i64;
     let mut rows: Vec<i64> = labels.iter().filter_map(|l| l.param(sweep::axis::E_G)).map(key).collect();
     rows.sort_unstable();
@@ -428,49 +474,28 @@ pub async fn atlas(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf
             svg,
             "<rect x=\"{ox}\" y=\"{oy}\" width=\"{cw}\" height=\"{ch}\" fill=\"none\" stroke=\"#dddddd\"/>"
         );
-        let frames = store.frames(l.job).await?;
-        if let Some(last) = frames.last() {
+        // the last frame, or (for runs recorded without frames) the final positions
+        let last = match store.frames(l.job).await?.pop() {
+            Some(f) => Some(f.positions),
+            None => finals.remove(&l.job),
+        };
+        if let Some(last) = &last {
             let spec = runner::records::spec_of(&store.job_spec(l.job).await?)?;
             let scene = Scene::new(spec)?;
-            let cam = camera_for(&scene, 120.0);
-            let mut centre = centre_of(&last.positions);
-            if scene.has_wall() && centre[1] < 2.0 {
-                // near the wall: wall and sheet in view; farther, the sheet alone
-                centre[1] = 1.0;
-            }
-            let vals = values(&scene, &last.positions, Colour::Height);
-            let range =
-                vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(*v), a.1.max(*v)));
-            draw_sheet(
-                &mut svg,
-                &scene,
-                &last.positions,
-                &cam,
-                centre,
-                (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0),
-                Colour::Height,
-                range,
-            );
+            thumbnail(&mut svg, &scene, last, (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0));
             drawn += 1;
         } else {
             let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
         }
         // the centre of mass's distance from the wall in the last frame
-        let d = match frames.last() {
-            Some(f) if l.is_wall() => format!(", d = {:.2}", centre_of(&f.positions)[1]),
+        let d = match &last {
+            Some(x) if l.is_wall() => format!(", d = {:.2}", centre_of(x)[1]),
             _ => String::new(),
         };
         let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
     }
     svg.push_str("</svg>");
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let path = out.with_extension("svg");
-    write_atomic(&path, &svg)?;
-    let png = crate::plot::png_of(&path)?;
-    std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
-    Ok((png, drawn))
+    Ok((svg, drawn))
 }
 
 pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {

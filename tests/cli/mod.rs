@@ -6,6 +6,7 @@ mod export;
 mod extend;
 mod probe;
 mod refine;
+mod report;
 mod sensitivity;
 mod simulate;
 

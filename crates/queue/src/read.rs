@@ -10,8 +10,8 @@ use sqlx::Row;
 use crate::error::QueueError;
 use crate::open::{checksum, Store};
 use crate::types::{
-    AttemptOutcome, AttemptRow, FailedJob, FrameRow, JobResult, JobState, LabelRow, NewLabel, Params,
-    ResultRow, ResultStatus, RunningJob, SampleRow, Status,
+    AttemptOutcome, AttemptRow, FailedJob, FrameRow, JobBrief, JobResult, JobState, LabelRow, NewLabel,
+    Params, ResultRow, ResultStatus, RunningJob, SampleRow, Status,
 };
 
 /// `(?1 IS NULL OR <the job `col` belongs to campaign ?1>)`.
@@ -105,6 +105,35 @@ impl Store {
                         t_reached: r.get(5),
                         summary: r.get(6),
                     },
+                })
+            })
+            .collect()
+    }
+
+    /// Every job of a campaign in its order (seq), with state, progress and swept
+    /// parameters: what a report lists, finished or not.
+    pub async fn campaign_jobs(&self, campaign: &str) -> Result<Vec<JobBrief>, QueueError> {
+        let rows = sqlx::query(
+            "SELECT j.id, j.hash, j.state, j.progress_t, j.t_end, j.attempts
+             FROM memberships m JOIN campaigns c ON c.id = m.campaign_id JOIN jobs j ON j.id = m.job_id
+             WHERE c.name = ?1 ORDER BY m.seq",
+        )
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?;
+        let mut params = self.params(Some(campaign)).await?;
+        rows.into_iter()
+            .map(|r| {
+                let id: i64 = r.get(0);
+                Ok(JobBrief {
+                    id,
+                    hash: r.get(1),
+                    state: self.parse::<JobState>("job state", r.get(2))?,
+                    progress_t: r.get(3),
+                    t_end: r.get(4),
+                    attempts: r.get(5),
+                    params: params.remove(&id).unwrap_or_default(),
                 })
             })
             .collect()

@@ -401,3 +401,22 @@ pub struct CompletedJob {
     /// Its t_end.
     pub t_end: f64,
 }
+
+/// A job of a campaign in brief: what a report lists for it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobBrief {
+    /// Job id.
+    pub id: i64,
+    /// Its identity.
+    pub hash: String,
+    /// Its state.
+    pub state: JobState,
+    /// Simulated time reached.
+    pub progress_t: f64,
+    /// End time.
+    pub t_end: f64,
+    /// Attempts used.
+    pub attempts: i64,
+    /// Swept parameters.
+    pub params: Params,
+}

@@ -1,0 +1,472 @@
+//! `settle report`: one self-contained HTML file of a campaign, for any browser and offline
+//! (no script, no CDN, no server; figures inline as SVG, pictures as PNG data): progress and
+//! cost, the phase table whose cells link to the runs, the campaign's figures and atlas,
+//! and a section per job with its series, label and evidence, shapes over time, attempts
+//! and provenance. A campaign still running gives a report marked partial.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use base64::Engine as _;
+use classify::Phase;
+use plotters::prelude::*;
+use queue::{AttemptRow, JobBrief, JobState, Store};
+use runner::SampleRecord;
+use sheet_core::Scene;
+
+use crate::db::{open_read_only, runtime, write_atomic};
+use crate::tables::{fmt, Labelled};
+
+/// `settle report`.
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    /// The campaign (its name in the database).
+    pub campaign: String,
+    /// The job database.
+    #[arg(long, default_value = "settle.db")]
+    pub db: PathBuf,
+    /// The HTML file to write (default: report-CAMPAIGN.html).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Shapes over time shown per job (frames evenly spread, the last always among them).
+    #[arg(long, default_value_t = 5)]
+    pub shapes: usize,
+}
+
+pub fn run(args: ReportArgs) -> Result<ExitCode> {
+    runtime()?.block_on(async {
+        let store = open_read_only(&args.db).await?;
+        crate::db::known_campaign(&store, Some(&args.campaign)).await?;
+        let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("report-{}.html", args.campaign)));
+        let summary = write(&store, &args.campaign, &out, args.shapes).await?;
+        store.close().await;
+        println!("{} ({summary})", out.display());
+        Ok(ExitCode::SUCCESS)
+    })
+}
+
+/// Escapes text for HTML.
+fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            _ => o.push(c),
+        }
+    }
+    o
+}
+
+/// A PNG as an `<img>` of inline data.
+fn img(png: &[u8], alt: &str, class: &str) -> String {
+    format!(
+        "<img class=\"{class}\" alt=\"{}\" src=\"data:image/png;base64,{}\">",
+        esc(alt),
+        base64::engine::general_purpose::STANDARD.encode(png)
+    )
+}
+
+/// The label's colour, as the figures draw it.
+fn colour(p: Phase) -> &'static str {
+    match p {
+        Phase::Depositing | Phase::ConcaveTaco => "#c81e1e",
+        Phase::Sliding | Phase::ConvexTaco => "#1e5ac8",
+        Phase::Rolling | Phase::Complex => "#9650c8",
+        Phase::Trapped | Phase::Bowl => "#f08c14",
+        Phase::Escaping => "#1e963c",
+        Phase::Flat => "#787878",
+        Phase::Undetermined => "#000000",
+    }
+}
+
+/// The swept parameters as `k = v, ...`.
+fn params_text(p: &queue::Params) -> String {
+    p.iter().map(|(k, v)| format!("{k} = {}", fmt(*v))).collect::<Vec<_>>().join(", ")
+}
+
+fn finished(s: JobState) -> bool {
+    matches!(s, JobState::Done | JobState::Failed | JobState::Cancelled)
+}
+
+/// Writes the report of `campaign` to `out` (through a temporary name); returns a line that
+/// says what it holds.
+pub async fn write(store: &Store, campaign: &str, out: &Path, shapes: usize) -> Result<String> {
+    if out.is_dir() {
+        anyhow::bail!(
+            "{} is a folder: give --out a file name, such as {}/report.html",
+            out.display(),
+            out.display()
+        );
+    }
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let jobs = store.campaign_jobs(campaign).await?;
+    let labels = crate::tables::labels(store, Some(campaign)).await?;
+    let by_job: BTreeMap<i64, &Labelled> = labels.iter().map(|l| (l.job, l)).collect();
+    let stored = store.campaign(campaign).await?;
+    let mut attempts: BTreeMap<i64, Vec<AttemptRow>> = BTreeMap::new();
+    for j in &jobs {
+        attempts.insert(j.id, store.attempts(j.id).await?);
+    }
+    let mut finals = crate::render::final_positions(store, campaign).await?;
+    let done = jobs.iter().filter(|j| finished(j.state)).count();
+    let partial = done < jobs.len();
+
+    let mut h = String::new();
+    h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">");
+    let _ = write!(h, "<title>settle report: {}</title>", esc(campaign));
+    h.push_str(STYLE);
+    h.push_str("</head><body>");
+    let _ = write!(h, "<h1>Campaign <code>{}</code></h1>", esc(campaign));
+    if let Some(c) = &stored {
+        let _ = write!(h, "<p>From <code>{}</code>; settle {}.</p>", esc(&c.file), env!("CARGO_PKG_VERSION"));
+    }
+    if partial {
+        let _ = write!(
+            h,
+            "<p class=\"partial\" id=\"partial\">Partial: {done} of {} jobs finished. This report shows what is done so far; run it again when the campaign ends.</p>",
+            jobs.len()
+        );
+    }
+    progress(&mut h, &jobs, &attempts);
+    h.push_str("<h2 id=\"phase-table\">Phase table</h2>");
+    phase_table(&mut h, &jobs, &by_job);
+    figures(&mut h, store, campaign, !labels.is_empty()).await?;
+    h.push_str("<h2 id=\"runs\">Runs</h2>");
+    for j in &jobs {
+        let last = finals.remove(&j.id);
+        job_section(&mut h, store, j, by_job.get(&j.id).copied(), &attempts[&j.id], shapes, last).await?;
+    }
+    h.push_str("</body></html>\n");
+    write_atomic(out, &h)?;
+    Ok(format!(
+        "{} jobs, {done} finished, {} labelled{}",
+        jobs.len(),
+        labels.len(),
+        if partial { "; partial" } else { "" }
+    ))
+}
+
+const STYLE: &str = "<style>
+body { font-family: sans-serif; margin: 1.5em 2.5em; color: #222; max-width: 1400px; }
+h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: 0.6em 0; }
+td, th { border: 1px solid #ccc; padding: 3px 8px; text-align: left; font-size: 0.92em; }
+th { background: #f2f2f2; }
+table.phase td { text-align: center; }
+a.label { text-decoration: none; font-weight: bold; }
+.partial { background: #fff3b0; border: 2px solid #e0b000; padding: 8px; font-weight: bold; }
+section.job { border: 1px solid #ddd; padding: 0.4em 1em 1em; margin: 1em 0; }
+section.job:target { background: #fff3b0; border: 3px solid #e0b000; }
+.shapes { display: flex; flex-wrap: wrap; gap: 6px; }
+.shapes figure { margin: 0; text-align: center; font-size: 0.85em; }
+pre { background: #f6f6f6; padding: 6px; overflow-x: auto; font-size: 0.85em; }
+.reason { font-size: 0.9em; }
+</style>";
+
+/// States, CPU used, and an estimate of what remains.
+fn progress(h: &mut String, jobs: &[JobBrief], attempts: &BTreeMap<i64, Vec<AttemptRow>>) {
+    h.push_str("<h2 id=\"progress\">Progress</h2><table><tr><th>state</th><th>jobs</th></tr>");
+    for s in [JobState::Done, JobState::Running, JobState::Queued, JobState::Failed, JobState::Cancelled] {
+        let n = jobs.iter().filter(|j| j.state == s).count();
+        if n > 0 {
+            let _ = write!(h, "<tr><td>{s}</td><td>{n}</td></tr>");
+        }
+    }
+    h.push_str("</table>");
+    let cpu = |j: &JobBrief| attempts[&j.id].iter().filter_map(|a| a.cpu_s).sum::<f64>();
+    let used: f64 = jobs.iter().map(cpu).sum();
+    let n_att: usize = attempts.values().map(Vec::len).sum();
+    let done: Vec<&JobBrief> = jobs.iter().filter(|j| j.state == JobState::Done).collect();
+    let _ = write!(h, "<p>CPU used: {:.3} CPU-hours in {n_att} attempts.", used / 3600.0);
+    if !done.is_empty() {
+        let per_t = done.iter().map(|j| cpu(j)).sum::<f64>() / done.iter().map(|j| j.t_end).sum::<f64>();
+        let left: f64 = jobs
+            .iter()
+            .filter(|j| matches!(j.state, JobState::Queued | JobState::Running))
+            .map(|j| (j.t_end - j.progress_t).max(0.0) * per_t)
+            .sum();
+        if left == 0.0 {
+            h.push_str(" Nothing remains.</p>");
+            return;
+        }
+        let _ = write!(
+            h,
+            " Remaining: about {:.3} CPU-hours (the finished jobs' {:.3} CPU-s per unit of simulated time, times the simulated time left), {:.2} hours on two cores.",
+            left / 3600.0,
+            per_t,
+            left / 7200.0
+        );
+    }
+    h.push_str("</p>");
+}
+
+/// The phase table: a row per E_G (largest first), a column per value of the other swept
+/// parameters; each cell links to its runs' sections.
+fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labelled>) {
+    let key = |v: f64| (v * 1e6).round() as i64;
+    let e_g = |j: &JobBrief| j.params.get(sweep::axis::E_G).copied();
+    let col_of = |j: &JobBrief| -> Vec<(String, i64)> {
+        j.params
+            .iter()
+            .filter(|(k, _)| k.as_str() != sweep::axis::E_G)
+            .map(|(k, v)| (k.clone(), key(*v)))
+            .collect()
+    };
+    let mut rows: Vec<i64> = jobs.iter().filter_map(e_g).map(key).collect();
+    rows.sort_unstable();
+    rows.dedup();
+    rows.reverse();
+    let mut cols: Vec<Vec<(String, i64)>> = jobs.iter().map(col_of).collect();
+    cols.sort();
+    cols.dedup();
+    // the columns' heads name the parameters that vary between them; the rest is said once
+    let varies = |k: &str| {
+        cols.iter()
+            .map(|c| c.iter().find(|(n, _)| n == k).map(|x| x.1))
+            .collect::<std::collections::BTreeSet<_>>()
+            .len()
+            > 1
+    };
+    let fixed: Vec<String> = cols
+        .first()
+        .map(|c| {
+            c.iter()
+                .filter(|(k, _)| !varies(k))
+                .map(|(k, v)| format!("{k} = {}", fmt(*v as f64 / 1e6)))
+                .collect()
+        })
+        .unwrap_or_default();
+    if !fixed.is_empty() {
+        let _ = write!(h, "<p>In every run: {}.</p>", esc(&fixed.join(", ")));
+    }
+    h.push_str("<table class=\"phase\"><tr><th>E_G</th>");
+    for c in &cols {
+        let head: Vec<String> = c
+            .iter()
+            .filter(|(k, _)| varies(k))
+            .map(|(k, v)| format!("{k} = {}", fmt(*v as f64 / 1e6)))
+            .collect();
+        let _ = write!(h, "<th>{}</th>", esc(&head.join(", ")));
+    }
+    h.push_str("</tr>");
+    let rows: Vec<Option<i64>> =
+        if rows.is_empty() { vec![None] } else { rows.into_iter().map(Some).collect() };
+    for r in &rows {
+        let _ = write!(h, "<tr><th>{}</th>", r.map(|v| fmt(v as f64 / 1e6)).unwrap_or_else(|| "-".into()));
+        for c in &cols {
+            h.push_str("<td>");
+            let cell: Vec<&JobBrief> =
+                jobs.iter().filter(|j| e_g(j).map(key) == *r && col_of(j) == *c).collect();
+            let links: Vec<String> = cell
+                .iter()
+                .map(|j| match labels.get(&j.id) {
+                    Some(l) => format!(
+                        "<a class=\"label\" href=\"#job-{}\" style=\"color:{}\" title=\"job {}\">{}</a>",
+                        j.id,
+                        colour(l.phase),
+                        j.id,
+                        l.phase
+                    ),
+                    None => format!("<a href=\"#job-{}\" title=\"job {}\">({})</a>", j.id, j.id, j.state),
+                })
+                .collect();
+            h.push_str(&links.join(" "));
+            h.push_str("</td>");
+        }
+        h.push_str("</tr>");
+    }
+    h.push_str("</table>");
+}
+
+/// The campaign's figures (`settle plot`'s, inline) and its atlas.
+async fn figures(h: &mut String, store: &Store, campaign: &str, any_label: bool) -> Result<()> {
+    h.push_str("<h2 id=\"figures\">Figures</h2>");
+    if !any_label {
+        h.push_str("<p>None yet: no run is labelled.</p>");
+        return Ok(());
+    }
+    let tmp = tempfile::tempdir().context("cannot make a temporary folder for the figures")?;
+    for svg in crate::plot::figures(store, Some(campaign), tmp.path()).await? {
+        let text = std::fs::read_to_string(&svg).with_context(|| format!("cannot read {}", svg.display()))?;
+        let body = text.find("<svg").map(|i| &text[i..]).unwrap_or(&text);
+        let _ = write!(h, "<figure>{body}</figure>");
+    }
+    let (atlas, drawn) = crate::render::atlas_svg(store, campaign).await?;
+    let _ = write!(
+        h,
+        "<h3 id=\"atlas\">Atlas ({drawn} final shapes)</h3>{}",
+        img(&crate::plot::png_bytes(atlas.as_bytes())?, "atlas of final shapes", "atlas")
+    );
+    Ok(())
+}
+
+/// A small line chart of one series.
+fn chart(title: &str, xy: &[(f64, f64)]) -> Result<String> {
+    let e = |err: &dyn std::fmt::Display| anyhow::anyhow!("report chart {title}: {err}");
+    let pts: Vec<(f64, f64)> = xy.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    let mut s = String::new();
+    if pts.len() < 2 {
+        return Ok(s);
+    }
+    let (x0, x1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+    let (y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, p| (a.0.min(p.1), a.1.max(p.1)));
+    let pad = 0.08 * (y1 - y0).max(1e-6 * y1.abs().max(1e-9));
+    {
+        let root = SVGBackend::with_string(&mut s, (330, 220)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 15))
+            .margin(6)
+            .margin_right(18)
+            .x_label_area_size(28)
+            .y_label_area_size(52)
+            .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
+            .map_err(|x| e(&x))?;
+        c.configure_mesh()
+            .disable_mesh()
+            .x_desc("t")
+            .label_style(("sans-serif", 11))
+            .draw()
+            .map_err(|x| e(&x))?;
+        c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2))).map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    Ok(s)
+}
+
+async fn job_section(
+    h: &mut String,
+    store: &Store,
+    j: &JobBrief,
+    label: Option<&Labelled>,
+    attempts: &[AttemptRow],
+    shapes: usize,
+    final_positions: Option<Vec<[f64; 3]>>,
+) -> Result<()> {
+    let _ = write!(
+        h,
+        "<section class=\"job\" id=\"job-{}\"><h3>Job {}: {}</h3><p>hash <code>{}</code>; {}, t = {} of {}, {} attempt(s) used. <a href=\"#phase-table\">back to the table</a></p>",
+        j.id,
+        j.id,
+        esc(&params_text(&j.params)),
+        esc(&j.hash[..j.hash.len().min(16)]),
+        j.state,
+        fmt(j.progress_t),
+        fmt(j.t_end),
+        j.attempts
+    );
+    if let Some(l) = label {
+        let reason = l.metrics.get("reason").and_then(|r| r.as_str()).unwrap_or("");
+        let _ = write!(
+            h,
+            "<p>Label: <b style=\"color:{}\">{}</b> (classifier version {}). <span class=\"reason\">Why: {}</span></p>",
+            colour(l.phase),
+            l.phase,
+            classify::CLASSIFIER_VERSION,
+            esc(reason)
+        );
+        if let Some(m) = l.metrics.as_object() {
+            h.push_str("<table><tr><th>metric</th><th>value</th></tr>");
+            for (k, v) in m.iter().filter(|(k, _)| k.as_str() != "reason") {
+                let v = v.as_f64().map(|x| format!("{x:.6}")).unwrap_or_else(|| v.to_string());
+                let _ = write!(h, "<tr><td>{}</td><td>{}</td></tr>", esc(k), esc(&v));
+            }
+            h.push_str("</table>");
+        }
+    } else {
+        h.push_str("<p>No label yet.</p>");
+    }
+    let samples = store.samples(j.id).await?;
+    let recs = samples
+        .iter()
+        .map(|s| SampleRecord::from_json(&s.data, j.id, s.idx))
+        .collect::<Result<Vec<_>, _>>()?;
+    if !recs.is_empty() {
+        h.push_str("<div class=\"shapes\">");
+        let d: Vec<(f64, f64)> = recs.iter().filter_map(|r| Some((r.t, r.d?))).collect();
+        if !d.is_empty() {
+            h.push_str(&chart("d(t), distance from the wall", &d)?);
+        }
+        h.push_str(&chart("v_sed(t)", &recs.iter().map(|r| (r.t, r.v_sed)).collect::<Vec<_>>())?);
+        h.push_str(&chart("B(t), wrinkling", &recs.iter().map(|r| (r.t, r.b)).collect::<Vec<_>>())?);
+        h.push_str("</div>");
+    }
+    // the frames to show: evenly spread, the last among them; a run recorded without
+    // frames shows its final shape
+    let mut frames: Vec<(f64, Vec<[f64; 3]>)> =
+        store.frames(j.id).await?.into_iter().map(|f| (f.t, f.positions)).collect();
+    let mut note = "";
+    if frames.is_empty() {
+        if let Some(x) = final_positions {
+            frames.push((j.progress_t, x));
+            note = " (final; no frames stored)";
+        }
+    }
+    if frames.is_empty() {
+        h.push_str("<p>No frames (snapshot_dt = 0, or the job has not run yet).</p>");
+    } else if shapes > 0 {
+        let spec = runner::records::spec_of(&store.job_spec(j.id).await?)?;
+        let scene = Scene::new(spec)?;
+        let (n, m) = (frames.len(), shapes.min(frames.len()));
+        let pick: Vec<usize> =
+            if m == 1 { vec![n - 1] } else { (0..m).map(|k| k * (n - 1) / (m - 1)).collect() };
+        h.push_str("<div class=\"shapes\">");
+        for k in pick {
+            let (t, x) = &frames[k];
+            let (w, ht) = (170.0, 140.0);
+            let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{ht}\" viewBox=\"0 0 {w} {ht}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
+            crate::render::thumbnail(&mut svg, &scene, x, (2.0, 2.0, w - 4.0, ht - 4.0));
+            svg.push_str("</svg>");
+            let png = crate::plot::png_bytes(svg.as_bytes())?;
+            let _ = write!(
+                h,
+                "<figure>{}<figcaption>t = {}{note}</figcaption></figure>",
+                img(&png, &format!("job {} at t = {}", j.id, t), "shape"),
+                fmt(*t)
+            );
+        }
+        h.push_str("</div>");
+    }
+    h.push_str("<table><tr><th>attempt</th><th>host</th><th>pid</th><th>outcome</th><th>resumed from t</th><th>wall s</th><th>CPU s</th><th>steps</th><th>rejected</th><th>evaluations</th><th>error</th></tr>");
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_default();
+    let opti = |v: Option<i64>| v.map(|x| x.to_string()).unwrap_or_default();
+    for a in attempts {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            a.id,
+            esc(&a.host),
+            a.pid,
+            a.outcome,
+            a.resumed_from_t.map(fmt).unwrap_or_default(),
+            opt(a.wall_s),
+            opt(a.cpu_s),
+            opti(a.steps),
+            opti(a.rejected),
+            opti(a.evals),
+            esc(a.error.as_deref().unwrap_or(""))
+        );
+    }
+    h.push_str("</table>");
+    if let Some(p) = attempts.iter().rev().find_map(|a| a.provenance.as_deref()) {
+        let pretty = serde_json::from_str::<serde_json::Value>(p)
+            .ok()
+            .and_then(|v| serde_json::to_string_pretty(&v).ok())
+            .unwrap_or_else(|| p.to_string());
+        let _ = write!(
+            h,
+            "<details><summary>provenance of the last attempt</summary><pre>{}</pre></details>",
+            esc(&pretty)
+        );
+    }
+    h.push_str("</section>");
+    Ok(())
+}
