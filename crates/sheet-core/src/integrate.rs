@@ -9,6 +9,28 @@ pub trait Rhs {
     fn dim(&self) -> usize;
     /// Writes f(t, y) into `dydt`.
     fn eval(&mut self, t: f64, y: &[f64], dydt: &mut [f64]) -> Result<(), RhsError>;
+
+    /// Writes an approximation of the Jacobian df/dy at (t, y) into `jac` (column-major,
+    /// dim x dim), for the linearly implicit integrator, which keeps its order with any
+    /// approximation and needs only the stiff part to be right. The default: forward
+    /// differences, one evaluation per column (for small systems and tests).
+    fn jacobian(&mut self, t: f64, y: &[f64], jac: &mut [f64]) -> Result<(), RhsError> {
+        let n = y.len();
+        let mut f0 = vec![0.0; n];
+        self.eval(t, y, &mut f0)?;
+        let mut yp = y.to_vec();
+        let mut f1 = vec![0.0; n];
+        for j in 0..n {
+            let d = f64::EPSILON.sqrt() * y[j].abs().max(1.0);
+            yp[j] = y[j] + d;
+            self.eval(t, &yp, &mut f1)?;
+            yp[j] = y[j];
+            for i in 0..n {
+                jac[j * n + i] = (f1[i] - f0[i]) / d;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The time integrator of a run.
@@ -23,6 +45,9 @@ pub enum Method {
     Rkc,
     /// Adaptive Bogacki-Shampine 3(2), non-stiff.
     Bs23,
+    /// Adaptive linearly implicit Rosenbrock-W ROS34PW2 (order 3, L-stable): steps over
+    /// the stiff elastic modes, limited by accuracy, not stability.
+    Rosw,
 }
 
 /// The fixed-step methods.
@@ -42,6 +67,7 @@ impl Method {
             Method::Rk4 => "rk4",
             Method::Rkc => "rkc",
             Method::Bs23 => "bs23",
+            Method::Rosw => "rosw",
         }
     }
 
@@ -50,7 +76,7 @@ impl Method {
         match self {
             Method::Euler => Some(FixedMethod::Euler),
             Method::Rk4 => Some(FixedMethod::Rk4),
-            Method::Rkc | Method::Bs23 => None,
+            Method::Rkc | Method::Bs23 | Method::Rosw => None,
         }
     }
 
@@ -59,7 +85,7 @@ impl Method {
         match self {
             Method::Rkc => Some(AdaptiveMethod::Rkc),
             Method::Bs23 => Some(AdaptiveMethod::Bs23),
-            Method::Euler | Method::Rk4 => None,
+            Method::Euler | Method::Rk4 | Method::Rosw => None,
         }
     }
 
@@ -71,7 +97,7 @@ impl Method {
             Method::Euler => 2.0,
             Method::Rk4 => 2.785_293_563_405_282,
             Method::Bs23 => 2.512_745_326_618_14,
-            Method::Rkc => f64::INFINITY,
+            Method::Rkc | Method::Rosw => f64::INFINITY,
         }
     }
 }

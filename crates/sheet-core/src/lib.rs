@@ -17,6 +17,10 @@
 //!   (`fast` passes, `vmath` branch-free functions, a persistent worker pool)
 //! - [`integrate`]: the right-hand-side interface, Euler and RK4, the spectral-radius
 //!   estimate, adaptive RKC and BS23 with checkpointable state
+//! - [`jacobian`]: the approximate Jacobian J = M H of a scene (dense mobility, coloured
+//!   finite differences of the local forces) for
+//! - [`rosw`]: the linearly implicit Rosenbrock-W integrator (ROS34PW2) with a kept
+//!   approximate Jacobian, dense output and checkpointable state
 //! - [`scene`]: validated scene specs built into exactly the terms they call for;
 //!   `MODEL_VERSION`
 //! - [`observe`]: observables of a configuration (one [`Sample`])
@@ -32,11 +36,13 @@
 pub mod error;
 pub mod forces;
 pub mod integrate;
+pub mod jacobian;
 pub mod kernels;
 pub mod mesh;
 pub mod observe;
 pub mod rigid;
 pub mod rng;
+pub mod rosw;
 pub mod scene;
 pub mod sim;
 pub mod vec3;

@@ -425,6 +425,8 @@ pub struct Scene {
     forces: Vec<V3>,
     velocities: Vec<V3>,
     evals: u64,
+    /// The colouring of the approximate Jacobian (made when first needed).
+    plan: Option<crate::jacobian::Plan>,
 }
 
 impl Scene {
@@ -466,6 +468,7 @@ impl Scene {
             forces: vec![[0.0; 3]; nn],
             velocities: vec![[0.0; 3]; nn],
             evals: 0,
+            plan: None,
         })
     }
 
@@ -612,5 +615,12 @@ impl Rhs for Scene {
         }
         self.velocities = v;
         res
+    }
+
+    /// J = M H: the mobility times the derivative of the local forces (crate::jacobian).
+    fn jacobian(&mut self, _t: f64, y: &[f64], jac: &mut [f64]) -> Result<(), RhsError> {
+        let (x, _) = y.as_chunks::<3>();
+        let plan = self.plan.get_or_insert_with(|| crate::jacobian::Plan::new(&self.mesh));
+        crate::jacobian::jacobian(plan, &self.kernel, &mut self.terms, x, jac)
     }
 }

@@ -6,10 +6,12 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{RhsError, SceneError};
+use crate::integrate::Method;
 use crate::integrate::{
     spectral_radius, Adaptive, AdaptiveState, AdaptiveStats, FixedStep, IntegrationError, Rhs,
 };
 use crate::observe::{centre_of_mass, Sample};
+use crate::rosw::{Rosw, RoswState};
 use crate::scene::{Scene, StepRule, StepSize, MODEL_VERSION};
 use crate::vec3::V3;
 
@@ -129,11 +131,15 @@ pub struct Checkpoint {
     pub com0: V3,
     /// Adaptive integrator state, if adaptive.
     pub adaptive: Option<AdaptiveState>,
+    /// The linearly implicit integrator's state, if it is the one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rosw: Option<RoswState>,
 }
 
 enum Stepper {
     Fixed { stepper: FixedStep, dt: f64, steps_per_sample: u64 },
     Adaptive(Box<Adaptive>),
+    Rosw(Box<Rosw>),
 }
 
 /// A scene being integrated.
@@ -185,6 +191,12 @@ impl Simulation {
                 let dt = sample_dt / steps_per_sample as f64;
                 (Stepper::Fixed { stepper: FixedStep::new(fixed, dim), dt, steps_per_sample }, dt)
             }
+            None if method == Method::Rosw => {
+                // steps are not tied to the samples (dense output): by default only the
+                // error controller limits them
+                let h_max = scene.spec.run.h_max.unwrap_or(scene.spec.run.t_end);
+                (Stepper::Rosw(Box::new(Rosw::new(scene.spec.run.tol, h_max, dim))), f64::NAN)
+            }
             None => {
                 let adaptive = method.adaptive().expect("a method is fixed or adaptive");
                 let h_max = scene.spec.run.h_max.unwrap_or(sample_dt);
@@ -223,9 +235,15 @@ impl Simulation {
             return Err(bad("state does not fit the scene or is not finite".into()));
         }
         let mut sim = Simulation::new(scene)?;
-        match (&mut sim.stepper, &checkpoint.adaptive) {
-            (Stepper::Adaptive(a), Some(state)) => a.restore(state.clone()),
-            (Stepper::Fixed { .. }, None) => {}
+        match (&mut sim.stepper, &checkpoint.adaptive, &checkpoint.rosw) {
+            (Stepper::Adaptive(a), Some(state), None) => a.restore(state.clone()),
+            (Stepper::Rosw(r), None, Some(state)) => {
+                if state.y.len() != checkpoint.y.len() || !state.y.iter().all(|v| v.is_finite()) {
+                    return Err(bad("the integrator's state does not fit the scene or is not finite".into()));
+                }
+                r.restore(state.clone())
+            }
+            (Stepper::Fixed { .. }, None, None) => {}
             _ => return Err(bad("integrator kind does not match the scene".into())),
         }
         sim.y.copy_from_slice(&checkpoint.y);
@@ -247,7 +265,11 @@ impl Simulation {
             com0: self.com0,
             adaptive: match &self.stepper {
                 Stepper::Adaptive(a) => Some(a.state().clone()),
-                Stepper::Fixed { .. } => None,
+                Stepper::Fixed { .. } | Stepper::Rosw(_) => None,
+            },
+            rosw: match &self.stepper {
+                Stepper::Rosw(r) => Some(r.state().clone()),
+                _ => None,
             },
         }
     }
@@ -287,6 +309,16 @@ impl Simulation {
         match &self.stepper {
             Stepper::Fixed { stepper, .. } => stepper.evals(),
             Stepper::Adaptive(a) => a.stats().evals,
+            Stepper::Rosw(r) => r.stats().evals,
+        }
+    }
+
+    /// The linearly implicit integrator's state (W computations, factorisations), if it
+    /// is the one.
+    pub fn rosw_state(&self) -> Option<&RoswState> {
+        match &self.stepper {
+            Stepper::Rosw(r) => Some(r.state()),
+            _ => None,
         }
     }
 
@@ -294,6 +326,7 @@ impl Simulation {
     pub fn adaptive_stats(&self) -> Option<&AdaptiveStats> {
         match &self.stepper {
             Stepper::Adaptive(a) => Some(a.stats()),
+            Stepper::Rosw(r) => Some(r.stats()),
             Stepper::Fixed { .. } => None,
         }
     }
@@ -316,7 +349,19 @@ impl Simulation {
 
     fn sample(&mut self) -> Result<(), RhsError> {
         let x: Vec<V3> = self.positions().to_vec();
-        self.scene.velocity(&x, &mut self.v)?;
+        match &self.stepper {
+            // inside a step of the linearly implicit integrator: the interpolant's
+            // derivative, not f at the interpolated state, whose small error in the stiff
+            // modes would show in the velocity many times over
+            Stepper::Rosw(r) if self.t != r.state().t && r.state().t > r.state().t_prev => {
+                let mut v = vec![0.0; self.y.len()];
+                r.derivative(self.t, &mut v);
+                for (a, b) in self.v.iter_mut().zip(v.as_chunks::<3>().0) {
+                    *a = *b;
+                }
+            }
+            _ => self.scene.velocity(&x, &mut self.v)?,
+        }
         self.samples.push(Sample::observe(&self.scene, self.t, &x, &self.v, self.com0));
         self.next_sample += 1;
         Ok(())
@@ -352,6 +397,24 @@ impl Simulation {
                 }
                 self.t = target;
                 Ok(())
+            }
+            Stepper::Rosw(r) => {
+                let before = r.stats().steps;
+                let res = r.advance(&mut self.scene, self.t, &mut self.y, target, t_end);
+                self.steps += r.stats().steps - before;
+                match res {
+                    Ok(()) => {
+                        self.t = target;
+                        Ok(())
+                    }
+                    Err(IntegrationError::Rhs(e)) => Err(failed(self.steps, r.state().t, e)),
+                    Err(e @ IntegrationError::StepTooSmall { .. }) => Err(Outcome::Failed {
+                        step: self.steps,
+                        t: r.state().t,
+                        kind: FailureKind::StepTooSmall,
+                        reason: e.to_string(),
+                    }),
+                }
             }
             Stepper::Adaptive(a) => {
                 let mut t = self.t;

@@ -140,6 +140,75 @@ fn results_do_not_depend_on_the_thread_count() {
 }
 
 #[test]
+fn the_linearly_implicit_integrator_agrees_with_rkc_and_keeps_its_bits() {
+    // a wall run of n = 9 to t = 20: ROS34PW2 at tol 1e-4 against RKC at 1e-7
+    let mut spec = free(9, 8.0, 20.0);
+    spec.sheet.n = 9;
+    spec.run.sample_dt = 0.5;
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    let mut reference = spec.clone();
+    reference.run.integrator = Method::Rkc;
+    reference.run.tol = 1e-7;
+    let rkc = run(reference);
+    spec.run.integrator = Method::Rosw;
+    spec.run.tol = 1e-4;
+    let rosw = run(spec.clone());
+    let (a, b) = (rkc.samples(), rosw.samples());
+    assert_eq!(a.len(), b.len());
+    for (p, q) in a.iter().zip(b) {
+        assert_eq!(p.t, q.t);
+        let (dp, dq) = (p.d.unwrap(), q.d.unwrap());
+        assert!((dp - dq).abs() < 2e-3 * dp, "d at t = {}: {dp} (rkc) vs {dq} (rosw)", p.t);
+        assert!(
+            (p.v_sed - q.v_sed).abs() < 2e-3 * p.v_sed,
+            "v_sed at t = {}: {} vs {}",
+            p.t,
+            p.v_sed,
+            q.v_sed
+        );
+        assert!((p.b - q.b).abs() < 1e-2 * p.b + 1e-3, "B at t = {}: {} vs {}", p.t, p.b, q.b);
+    }
+    // steps over the stiff modes: long steps, not tied to the samples (cost is the
+    // benchmark's business, docs/BENCH.md)
+    let st = rosw.rosw_state().unwrap();
+    assert!(
+        st.stats.steps < 40 && st.stats.max_step > 1.0,
+        "{} steps, largest {}",
+        st.stats.steps,
+        st.stats.max_step
+    );
+    // the same bits for any thread count
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let again = pool.install(|| run(spec.clone()));
+        assert!(
+            again.samples() == rosw.samples() && again.positions() == rosw.positions(),
+            "{threads} threads"
+        );
+    }
+    // stopped mid-run and resumed from the checkpoint (through JSON, as the store keeps
+    // it): the same samples bit for bit
+    for stop_after in [3, 17, 30] {
+        let mut first = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap();
+        let mut seen = 0;
+        let out = first.run(&mut |_, _| {
+            seen += 1;
+            seen < stop_after
+        });
+        assert_eq!(out, Outcome::Stopped);
+        let saved = serde_json::to_string(&first.checkpoint()).unwrap();
+        let mut resumed =
+            Simulation::resume(Scene::new(spec.clone()).unwrap(), &serde_json::from_str(&saved).unwrap())
+                .unwrap();
+        assert_eq!(resumed.run(&mut |_, _| true), Outcome::Completed);
+        let mut all = first.samples().to_vec();
+        all.extend_from_slice(resumed.samples());
+        assert!(all == rosw.samples(), "resumed after {stop_after} samples");
+        assert_eq!(resumed.positions(), rosw.positions());
+    }
+}
+
+#[test]
 fn scenes_build_only_what_they_call_for() {
     let free_scene = Scene::new(free(5, 8.0, 1.0)).unwrap();
     assert_eq!(free_scene.effects(), ["membrane", "bending", "gravity", "self_repulsion", "stokeslet"]);

@@ -6,13 +6,18 @@
 use sheet_core::scene::WallSpec;
 use sheet_core::{Method, Outcome, Sample, Scene, SceneSpec, Simulation};
 
+thread_local! {
+    /// The integrator the hard cases run with (RKC, or the linearly implicit ROS34PW2).
+    static METHOD: std::cell::Cell<Method> = const { std::cell::Cell::new(Method::Rkc) };
+}
+
 fn spec(n: usize, e_g: f64, t_end: f64, sample_dt: f64) -> SceneSpec {
     let mut s = SceneSpec::default();
     s.sheet.n = n;
     s.sheet.e_g = e_g;
     s.run.t_end = t_end;
     s.run.sample_dt = sample_dt;
-    s.run.integrator = Method::Rkc;
+    s.run.integrator = METHOD.get();
     s.run.tol = 1e-5;
     s
 }
@@ -134,12 +139,29 @@ fn sheet_started_two_l_min_from_the_wall() {
     start_near_the_wall(9);
 }
 
+/// Every hard case again with the linearly implicit integrator.
+#[test]
+fn hard_cases_with_the_linearly_implicit_integrator() {
+    METHOD.set(Method::Rosw);
+    very_flexible_sheet_folds_onto_itself();
+    edge_on_sheet_reorients_broadside();
+    stiff_sheet_deposits_on_a_steep_wall();
+    capillary_number_a_tenth_of_the_paper();
+    sheet_started_two_l_min_from_the_wall();
+}
+
 #[test]
 #[ignore = "slow tier: the paper's mesh (cargo test --release -- --ignored)"]
 fn slow_paper_mesh_hard_cases() {
     folding_onto_itself(25, 150.0); // engages from t ~ 60 at n = 25
     edge_on_reorients(25, 300.0);
     deposits_on_steep_wall(25, 200.0); // enters d_lim at t ~ 80, at rest from t ~ 130
+    very_inextensible(25);
+    start_near_the_wall(25);
+    METHOD.set(Method::Rosw);
+    folding_onto_itself(25, 150.0);
+    edge_on_reorients(25, 300.0);
+    deposits_on_steep_wall(25, 200.0);
     very_inextensible(25);
     start_near_the_wall(25);
 }

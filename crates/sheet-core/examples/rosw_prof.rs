@@ -1,0 +1,78 @@
+//! Where the linearly implicit integrator's time goes at n = 25 beside the wall:
+//! `cargo run --release -p sheet-core --example rosw_prof [n] [t_end] [tol]`.
+
+use std::time::Instant;
+
+use sheet_core::integrate::{Method, Rhs};
+use sheet_core::{Scene, SceneSpec, Simulation};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).map_or(25, |s| s.parse().unwrap());
+    let t_end: f64 = args.get(2).map_or(30.0, |s| s.parse().unwrap());
+    let tol: f64 = args.get(3).map_or(1e-4, |s| s.parse().unwrap());
+    let method = match args.get(4).map(String::as_str) {
+        Some("rkc") => Method::Rkc,
+        _ => Method::Rosw,
+    };
+    let mut spec = SceneSpec::default();
+    spec.sheet.n = n;
+    spec.sheet.e_g = 8.0;
+    spec.wall = Some(Default::default());
+    spec.start.phi_deg = 90.0;
+    spec.run.t_end = t_end;
+    spec.run.sample_dt = 0.5;
+    spec.run.integrator = method;
+    spec.run.tol = tol;
+    let mut scene = Scene::new(spec.clone()).unwrap();
+    let y: Vec<f64> = scene.initial.as_flattened().to_vec();
+    let dim = y.len();
+    let mut jac = vec![0.0; dim * dim];
+    let t = Instant::now();
+    scene.jacobian(0.0, &y, &mut jac).unwrap();
+    println!("jacobian: {:.1} ms (first, with the colouring)", t.elapsed().as_secs_f64() * 1e3);
+    let t = Instant::now();
+    scene.jacobian(0.0, &y, &mut jac).unwrap();
+    println!("jacobian: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    let mut f = vec![0.0; dim];
+    let t = Instant::now();
+    for _ in 0..20 {
+        scene.eval(0.0, &y, &mut f).unwrap();
+    }
+    println!("evaluation: {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / 20.0);
+    let t = Instant::now();
+    let a =
+        faer::Mat::<f64>::from_fn(dim, dim, |i, j| if i == j { 1.0 } else { 0.0 } - 0.1 * jac[j * dim + i]);
+    faer::set_global_parallelism(faer::Par::Seq);
+    let _lu = a.partial_piv_lu();
+    println!("factorisation: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    let t = Instant::now();
+    let out = sim.run(&mut |_, _| true);
+    if method == Method::Rkc {
+        let st = sim.adaptive_stats().unwrap();
+        println!(
+            "rkc to t = {t_end}: {:?} in {:.2} s, {} steps, {} evaluations, d = {:.9}",
+            out,
+            t.elapsed().as_secs_f64(),
+            st.steps,
+            st.evals,
+            sim.samples().last().unwrap().d.unwrap()
+        );
+        return;
+    }
+    let st = sim.rosw_state().unwrap();
+    println!(
+        "run to t = {t_end}: {:?} in {:.2} s, {} steps, {} rejected, {} evaluations ({} in GMRES, {} iterations), {} W, {} factorisations, d = {:.9}",
+        out,
+        t.elapsed().as_secs_f64(),
+        st.stats.steps,
+        st.stats.rejected_error + st.stats.rejected_failure,
+        st.stats.evals,
+        st.krylov_evals,
+        st.krylov_iterations,
+        st.jacobians,
+        st.factorisations,
+        sim.samples().last().unwrap().d.unwrap()
+    );
+}

@@ -1,0 +1,692 @@
+//! A linearly implicit integrator for the stiff elastic modes: the Rosenbrock method
+//! ROS34PW2 (Rang & Angermann, BIT 45 (2005) 761; 4 stages, order 3 with an embedded
+//! order-2 solution, L-stable, stiffly accurate; a W-method, so it keeps its order with an
+//! approximate Jacobian too). Steps are limited by accuracy, not by the stiff modes'
+//! stability.
+//!
+//! Each stage solves (I - h gamma J) x = r with J at the step's start, applied without
+//! forming it: J v by a forward difference of f (one evaluation). The solver is GMRES,
+//! right-preconditioned by an LU factorisation of I - h_p gamma W, where W = M H is the
+//! dense approximate Jacobian of [`crate::jacobian`] at an earlier state and h_p an
+//! earlier step. The factorisation is kept while GMRES converges in a few iterations and
+//! made anew when it slows down or the step moves far from h_p (it is single precision
+//! and sequential: close enough for a preconditioner, and the same bits for any thread
+//! count).
+//!
+//! Steps are not tied to the sample times: the integrator keeps its own (t, y) at or
+//! ahead of the sample asked for, and answers a sample time inside its last step by cubic
+//! Hermite interpolation from the step's two ends and their derivatives (O(h^4), below the
+//! method's own error); the velocity there is the interpolant's derivative. Its whole
+//! carried state, including the state W was computed at and the step its factorisation is
+//! for, is [`RoswState`]: a restored integrator rebuilds W and its factors from it with
+//! the same bits and goes on exactly as an uninterrupted one.
+
+use faer::linalg::solvers::Solve;
+use serde::{Deserialize, Serialize};
+
+use crate::error::RhsError;
+use crate::integrate::{AdaptiveStats, IntegrationError, Rhs};
+
+/// ROS34PW2 in the transformed form of Hairer & Wanner (IV.7.25), computed from the
+/// method's tableau (A, Gamma, b, b^) by [`Tableau::new`].
+#[derive(Debug, Clone)]
+struct Tableau {
+    gamma: f64,
+    /// Stage arguments: Y_i = y + sum_j a[i][j] U_j.
+    a: [[f64; 4]; 4],
+    /// Stage right-hand sides: f(Y_i) + sum_j c[i][j] / h U_j.
+    c: [[f64; 4]; 4],
+    /// y_new = y + sum m_i U_i.
+    m: [f64; 4],
+    /// The error estimate: sum e_i U_i (the order-3 minus the order-2 solution).
+    e: [f64; 4],
+}
+
+impl Tableau {
+    fn new() -> Tableau {
+        let g = 4.358_665_215_084_59e-1;
+        let alpha = [
+            [0.0; 4],
+            [8.717_330_430_169_18e-1, 0.0, 0.0, 0.0],
+            [8.445_706_001_536_942e-1, -1.129_906_423_648_418_5e-1, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ];
+        let gam = [
+            [g, 0.0, 0.0, 0.0],
+            [-8.717_330_430_169_18e-1, g, 0.0, 0.0],
+            [-9.033_805_701_304_408e-1, 5.418_067_238_809_533e-2, g, 0.0],
+            [2.421_238_070_609_534_6e-1, -1.223_250_583_904_514_7, 5.452_602_553_351_021e-1, g],
+        ];
+        let b = [2.421_238_070_609_534_6e-1, -1.223_250_583_904_514_7, 1.545_260_255_335_102, g];
+        let bh = [3.781_090_314_581_937e-1, -9.604_229_221_242_318e-2, 0.5, 2.179_332_607_542_295e-1];
+        // the inverse of the lower-triangular Gamma, by forward substitution
+        let mut inv = [[0.0; 4]; 4];
+        for col in 0..4 {
+            for i in col..4 {
+                let mut s = if i == col { 1.0 } else { 0.0 };
+                for k in col..i {
+                    s -= gam[i][k] * inv[k][col];
+                }
+                inv[i][col] = s / gam[i][i];
+            }
+        }
+        let mut a = [[0.0; 4]; 4];
+        let mut c = [[0.0; 4]; 4];
+        for i in 0..4 {
+            for j in 0..i {
+                a[i][j] = (0..4).map(|k| alpha[i][k] * inv[k][j]).sum();
+                c[i][j] = -inv[i][j];
+            }
+        }
+        let m: [f64; 4] = std::array::from_fn(|j| (0..4).map(|k| b[k] * inv[k][j]).sum());
+        let mh: [f64; 4] = std::array::from_fn(|j| (0..4).map(|k| bh[k] * inv[k][j]).sum());
+        Tableau { gamma: g, a, c, m, e: std::array::from_fn(|j| m[j] - mh[j]) }
+    }
+}
+
+/// The most GMRES iterations of one stage solve.
+const KRYLOV_MAX: usize = 40;
+/// GMRES stops at this residual relative to the right-hand side.
+const KRYLOV_TOL: f64 = 1e-5;
+/// A stage solve that needed more iterations than this makes a new preconditioner.
+const KRYLOV_SLOW: usize = 10;
+
+/// The state a ROS34PW2 integration carries (serialisable for checkpoints).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoswState {
+    /// The integrator's own time: the end of its last accepted step.
+    pub t: f64,
+    /// The state at `t`.
+    pub y: Vec<f64>,
+    /// f(t, y).
+    pub f: Vec<f64>,
+    /// The start of the last accepted step (equal to `t` before the first).
+    pub t_prev: f64,
+    /// The state there.
+    pub y_prev: Vec<f64>,
+    /// f there.
+    pub f_prev: Vec<f64>,
+    /// The step to try next.
+    pub h: f64,
+    /// The last accepted step and its error (for the controller).
+    pub h_old: f64,
+    /// Error of the last accepted step.
+    pub err_old: f64,
+    /// The state W was computed at (empty: none yet).
+    pub w_y: Vec<f64>,
+    /// Its time.
+    pub w_t: f64,
+    /// The step the factorisation of I - h gamma W is for (0: none).
+    pub h_factored: f64,
+    /// Accepted steps since W was computed.
+    pub w_age: u32,
+    /// Whether the last step's GMRES was slow (more than KRYLOV_SLOW iterations in a
+    /// stage) or failed: the next step makes a new preconditioner.
+    pub slow: bool,
+    /// Counters.
+    pub stats: AdaptiveStats,
+    /// W computations.
+    pub jacobians: u64,
+    /// LU factorisations.
+    pub factorisations: u64,
+    /// GMRES iterations.
+    pub krylov_iterations: u64,
+    /// Evaluations made for Jacobian-vector products (part of `stats.evals`).
+    pub krylov_evals: u64,
+}
+
+/// ROS34PW2 with error control (an absolute tolerance on the RMS of the local error, as
+/// for the explicit methods) and dense output.
+pub struct Rosw {
+    tol: f64,
+    h_max: f64,
+    tab: Tableau,
+    state: RoswState,
+    /// W, column-major n x n.
+    w: Vec<f64>,
+    /// Whether `w` holds W at `state.w_y` (false after a restore until rebuilt).
+    w_valid: bool,
+    /// The preconditioner's factors, in single precision: it only needs to be close, and
+    /// its solves, which read the whole matrix, take half the memory traffic.
+    lu: Option<faer::linalg::solvers::PartialPivLu<f32>>,
+    u: [Vec<f64>; 4],
+    stage: Vec<f64>,
+    fs: Vec<f64>,
+    ynew: Vec<f64>,
+    fnew: Vec<f64>,
+    rhs_col: faer::Mat<f32>,
+    /// The most GMRES iterations of a stage in this step (usize::MAX: one failed).
+    last_iterations: usize,
+}
+
+impl Rosw {
+    /// A fresh integrator for states of length `dim` starting at (t0, y0).
+    pub fn new(tol: f64, h_max: f64, dim: usize) -> Rosw {
+        let v = || vec![0.0; dim];
+        Rosw {
+            tol,
+            h_max,
+            tab: Tableau::new(),
+            state: RoswState::default(),
+            w: Vec::new(),
+            w_valid: false,
+            lu: None,
+            u: [v(), v(), v(), v()],
+            stage: v(),
+            fs: v(),
+            ynew: v(),
+            fnew: v(),
+            rhs_col: faer::Mat::zeros(dim, 1),
+            last_iterations: 0,
+        }
+    }
+
+    /// The carried state (for checkpoints).
+    pub fn state(&self) -> &RoswState {
+        &self.state
+    }
+
+    /// Restores a carried state: W and its factorisation are rebuilt from it when next
+    /// needed, with the same bits.
+    pub fn restore(&mut self, state: RoswState) {
+        self.state = state;
+        self.w_valid = false;
+        self.lu = None;
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &AdaptiveStats {
+        &self.state.stats
+    }
+
+    fn start(&mut self, rhs: &mut dyn Rhs, t: f64, y: &[f64]) -> Result<(), RhsError> {
+        let n = y.len();
+        let st = &mut self.state;
+        st.t = t;
+        st.t_prev = t;
+        st.y = y.to_vec();
+        st.y_prev = y.to_vec();
+        st.f = vec![0.0; n];
+        rhs.eval(t, y, &mut st.f)?;
+        st.stats.evals += 1;
+        st.f_prev = st.f.clone();
+        let fnorm = (st.f.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
+        st.h = if fnorm > 0.0 { (10.0 * self.tol / fnorm).min(self.h_max) } else { self.h_max };
+        Ok(())
+    }
+
+    /// W at the state it was computed at (once per W; again after a restore).
+    fn ensure_w(&mut self, rhs: &mut dyn Rhs) -> Result<(), RhsError> {
+        if self.w_valid {
+            return Ok(());
+        }
+        let n = self.state.y.len();
+        self.w.resize(n * n, 0.0);
+        let (t, y) = (self.state.w_t, self.state.w_y.clone());
+        rhs.jacobian(t, &y, &mut self.w)?;
+        self.w_valid = true;
+        self.lu = None;
+        Ok(())
+    }
+
+    /// Computes a new W at the current state.
+    fn new_w(&mut self, rhs: &mut dyn Rhs) -> Result<(), RhsError> {
+        self.state.w_y = self.state.y.clone();
+        self.state.w_t = self.state.t;
+        self.state.w_age = 0;
+        self.state.h_factored = 0.0;
+        self.state.jacobians += 1;
+        self.w_valid = false;
+        self.ensure_w(rhs)
+    }
+
+    /// The factorisation of I - h gamma W for step `h`.
+    fn factor(&mut self, h: f64) {
+        let n = self.state.y.len();
+        let hg = h * self.tab.gamma;
+        let w = &self.w;
+        let a = faer::Mat::<f32>::from_fn(n, n, |i, j| {
+            (if i == j { 1.0 } else { 0.0 } - hg * w[j * n + i]) as f32
+        });
+        // sequential: a parallel factorisation's bits depend on the thread count
+        faer::set_global_parallelism(faer::Par::Seq);
+        self.lu = Some(a.partial_piv_lu());
+        self.state.h_factored = h;
+        self.state.factorisations += 1;
+    }
+
+    /// Applies the preconditioner, the factorisation of I - h_p gamma W_p, in place.
+    fn precondition(&mut self, v: &mut [f64]) {
+        let lu = self.lu.as_ref().expect("factored before solving");
+        for (i, x) in v.iter().enumerate() {
+            self.rhs_col[(i, 0)] = *x as f32;
+        }
+        lu.solve_in_place(self.rhs_col.as_mut());
+        for (i, x) in v.iter_mut().enumerate() {
+            *x = f64::from(self.rhs_col[(i, 0)]);
+        }
+    }
+
+    /// (I - hg J) v, with J v by a forward difference of f at the step's start.
+    fn apply(
+        &mut self,
+        rhs: &mut dyn Rhs,
+        t: f64,
+        hg: f64,
+        v: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), RhsError> {
+        let n = v.len();
+        let vn = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if vn == 0.0 {
+            out.fill(0.0);
+            return Ok(());
+        }
+        let yn = self.state.y.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let eps = f64::EPSILON.sqrt() * (1.0 + yn) / vn;
+        for k in 0..n {
+            self.stage[k] = self.state.y[k] + eps * v[k];
+        }
+        rhs.eval(t, &self.stage, &mut self.fnew)?;
+        self.state.stats.evals += 1;
+        self.state.krylov_evals += 1;
+        for k in 0..n {
+            out[k] = v[k] - hg * (self.fnew[k] - self.state.f[k]) / eps;
+        }
+        Ok(())
+    }
+
+    /// Solves (I - hg J) x = hg r by GMRES, right-preconditioned with the kept
+    /// factorisation, J at the step's start (so the method is a Rosenbrock method in
+    /// exact arithmetic, whatever the preconditioner's age). Returns the iterations, or
+    /// None when GMRES did not converge.
+    fn solve(
+        &mut self,
+        rhs: &mut dyn Rhs,
+        t: f64,
+        hg: f64,
+        r: &mut [f64],
+    ) -> Result<Option<usize>, RhsError> {
+        let n = r.len();
+        let b: Vec<f64> = r.iter().map(|v| hg * v).collect();
+        let bn = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if bn == 0.0 {
+            r.fill(0.0);
+            return Ok(Some(0));
+        }
+        let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
+        // basis of the Krylov space of A P^-1, started at b (x0 = 0)
+        let mut basis: Vec<Vec<f64>> = vec![b.iter().map(|v| v / bn).collect()];
+        let mut hess: Vec<Vec<f64>> = Vec::new();
+        let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+        let mut g = vec![bn];
+        let mut z = vec![0.0; n];
+        let mut w = vec![0.0; n];
+        let mut done = None;
+        for k in 0..KRYLOV_MAX {
+            z.copy_from_slice(&basis[k]);
+            self.precondition(&mut z);
+            self.apply(rhs, t, hg, &z, &mut w)?;
+            let mut col = vec![0.0; k + 2];
+            for (i, q) in basis.iter().enumerate() {
+                col[i] = dot(&w, q);
+                for (wk, qk) in w.iter_mut().zip(q) {
+                    *wk -= col[i] * qk;
+                }
+            }
+            let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+            col[k + 1] = wn;
+            for i in 0..k {
+                let (a, c) = (col[i], col[i + 1]);
+                col[i] = cs[i] * a + sn[i] * c;
+                col[i + 1] = -sn[i] * a + cs[i] * c;
+            }
+            let rr = (col[k] * col[k] + col[k + 1] * col[k + 1]).sqrt();
+            let (c, s) = if rr == 0.0 { (1.0, 0.0) } else { (col[k] / rr, col[k + 1] / rr) };
+            cs.push(c);
+            sn.push(s);
+            col[k] = rr;
+            col[k + 1] = 0.0;
+            g.push(-s * g[k]);
+            g[k] *= c;
+            hess.push(col);
+            if g[k + 1].abs() <= KRYLOV_TOL * bn || wn == 0.0 {
+                done = Some(k + 1);
+                break;
+            }
+            basis.push(w.iter().map(|v| v / wn).collect());
+        }
+        let m = hess.len();
+        // y = H^-1 g (upper triangular), x = P^-1 (V y)
+        let mut yk = vec![0.0; m];
+        for i in (0..m).rev() {
+            let mut s = g[i];
+            for j in i + 1..m {
+                s -= hess[j][i] * yk[j];
+            }
+            yk[i] = s / hess[i][i];
+        }
+        r.fill(0.0);
+        for (q, c) in basis.iter().zip(&yk) {
+            for (x, v) in r.iter_mut().zip(q) {
+                *x += c * v;
+            }
+        }
+        self.precondition(r);
+        self.state.krylov_iterations += m as u64;
+        Ok(done)
+    }
+
+    /// One step of size h from the carried (t, y): the new state in `ynew`, f there in
+    /// `fnew`; returns the scaled error.
+    fn step(&mut self, rhs: &mut dyn Rhs, h: f64) -> Result<f64, RhsError> {
+        let n = self.state.y.len();
+        let hg = h * self.tab.gamma;
+        let t = self.state.t;
+        let c = [0.0, 8.717_330_430_169_18e-1, 7.315_799_577_888_524e-1, 1.0];
+        for i in 0..4 {
+            // stage argument and its right-hand side
+            if i == 0 {
+                self.fs.copy_from_slice(&self.state.f);
+            } else {
+                for k in 0..n {
+                    let mut s = self.state.y[k];
+                    for j in 0..i {
+                        s += self.tab.a[i][j] * self.u[j][k];
+                    }
+                    self.stage[k] = s;
+                }
+                rhs.eval(t + c[i] * h, &self.stage, &mut self.fs)?;
+                self.state.stats.evals += 1;
+            }
+            let mut r = std::mem::take(&mut self.u[i]);
+            for k in 0..n {
+                let mut s = self.fs[k];
+                for j in 0..i {
+                    s += self.tab.c[i][j] / h * self.u[j][k];
+                }
+                r[k] = s;
+            }
+            let iterations = self.solve(rhs, t, hg, &mut r)?;
+            self.u[i] = r;
+            match iterations {
+                Some(k) => self.last_iterations = self.last_iterations.max(k),
+                None => {
+                    self.last_iterations = usize::MAX;
+                    return Ok(f64::INFINITY);
+                }
+            }
+        }
+        for k in 0..n {
+            let mut s = self.state.y[k];
+            for j in 0..4 {
+                s += self.tab.m[j] * self.u[j][k];
+            }
+            self.ynew[k] = s;
+        }
+        rhs.eval(t + h, &self.ynew, &mut self.fnew)?;
+        self.state.stats.evals += 1;
+        let sum: f64 = (0..n)
+            .map(|k| {
+                let e: f64 = (0..4).map(|j| self.tab.e[j] * self.u[j][k]).sum();
+                (e / self.tol).powi(2)
+            })
+            .sum();
+        Ok((sum / n as f64).sqrt())
+    }
+
+    /// Advances to `t_target` (never stepping past `t_stop`) and writes the state there
+    /// into `y`: (t, y) on the first call is the start.
+    pub fn advance(
+        &mut self,
+        rhs: &mut dyn Rhs,
+        t: f64,
+        y: &mut [f64],
+        t_target: f64,
+        t_stop: f64,
+    ) -> Result<(), IntegrationError> {
+        if self.state.y.is_empty() {
+            self.start(rhs, t, y)?;
+        }
+        while self.state.t < t_target {
+            let now = self.state.t;
+            let remaining = t_stop - now;
+            let mut h = self.state.h.min(self.h_max);
+            let last = h >= remaining * (1.0 - 1e-9);
+            if last {
+                h = remaining;
+            }
+            // the preconditioner: W and its factorisation, made anew when GMRES slowed
+            // down, or when the step moved far from the one it was factorised for
+            let hf = self.state.h_factored;
+            let stale = self.state.w_y.is_empty()
+                || self.state.slow
+                || hf <= 0.0
+                || !(0.5 * hf..=2.0 * hf).contains(&h);
+            if stale {
+                self.new_w(rhs)?;
+            }
+            self.ensure_w(rhs)?;
+            if self.lu.is_none() {
+                // after new_w at this step; after a restore at the kept step, same bits
+                let hf = if self.state.h_factored > 0.0 { self.state.h_factored } else { h };
+                self.factor(hf);
+            }
+            self.last_iterations = 0;
+            let result = self.step(rhs, h);
+            self.state.slow = self.last_iterations > KRYLOV_SLOW;
+            let err = match result {
+                Ok(err) => err,
+                Err(e) => {
+                    self.state.stats.rejected_failure += 1;
+                    self.state.stats.last_failure = Some(e.to_string());
+                    self.reject(h / 4.0, &e.to_string())?;
+                    continue;
+                }
+            };
+            if err.is_infinite() && self.last_iterations == usize::MAX {
+                // GMRES did not converge: with a fresh preconditioner the same step again,
+                // with a fresh one already, a shorter step
+                self.state.stats.rejected_failure += 1;
+                let why = format!("GMRES did not converge in {KRYLOV_MAX} iterations");
+                self.state.stats.last_failure = Some(why.clone());
+                if self.state.w_age == 0 && self.state.h_factored == h {
+                    self.reject(h / 2.0, &why)?;
+                }
+                continue;
+            }
+            if !(err <= 1.0) {
+                self.state.stats.rejected_error += 1;
+                let fac = if err.is_finite() { (0.8 / err.powf(1.0 / 3.0)).max(0.1) } else { 0.1 };
+                self.reject(h * fac, &format!("error estimate {err:e} above tolerance"))?;
+                continue;
+            }
+            // accept
+            let st = &mut self.state;
+            std::mem::swap(&mut st.y_prev, &mut st.y);
+            std::mem::swap(&mut st.f_prev, &mut st.f);
+            st.y.copy_from_slice(&self.ynew);
+            st.f.copy_from_slice(&self.fnew);
+            st.t_prev = now;
+            st.t = if last { t_stop } else { now + h };
+            st.stats.steps += 1;
+            st.stats.max_step = st.stats.max_step.max(h);
+            st.w_age += 1;
+            let root = |x: f64| x.powf(1.0 / 3.0);
+            let mut fac = if err > 0.0 { 0.8 / root(err) } else { 4.0 };
+            if st.h_old > 0.0 && err > 0.0 && st.err_old > 0.0 {
+                fac = fac.min(0.8 * (h / st.h_old) * root(st.err_old) / root(err * err));
+            }
+            st.h = h * fac.clamp(0.2, 4.0);
+            st.h_old = h;
+            st.err_old = err;
+        }
+        self.interpolate(t_target, y);
+        Ok(())
+    }
+
+    /// After a rejected step: the smaller step `h`.
+    fn reject(&mut self, h: f64, why: &str) -> Result<(), IntegrationError> {
+        let t = self.state.t;
+        if h < 1e-13 * (1.0 + t.abs()) {
+            return Err(IntegrationError::StepTooSmall { h, t, why: why.to_string() });
+        }
+        self.state.h = h;
+        Ok(())
+    }
+
+    /// The derivative of the interpolant at `t` (dy/dt at a sample inside a step: made of
+    /// the step's two ends and their derivatives alone, so it carries no stiff error of
+    /// the interpolated state).
+    pub fn derivative(&self, t: f64, out: &mut [f64]) {
+        let st = &self.state;
+        if t == st.t || st.t == st.t_prev {
+            out.copy_from_slice(&st.f);
+            return;
+        }
+        let h = st.t - st.t_prev;
+        let s = (t - st.t_prev) / h;
+        let (d00, d10, d01, d11) = (
+            6.0 * s * s - 6.0 * s,
+            3.0 * s * s - 4.0 * s + 1.0,
+            6.0 * s - 6.0 * s * s,
+            3.0 * s * s - 2.0 * s,
+        );
+        for k in 0..out.len() {
+            out[k] = (d00 * st.y_prev[k] + d01 * st.y[k]) / h + d10 * st.f_prev[k] + d11 * st.f[k];
+        }
+    }
+
+    /// The state at `t` in [t_prev, t] of the last step, by cubic Hermite interpolation
+    /// (exact at both ends).
+    fn interpolate(&self, t: f64, y: &mut [f64]) {
+        let st = &self.state;
+        if t == st.t || st.t == st.t_prev {
+            y.copy_from_slice(&st.y);
+            return;
+        }
+        let h = st.t - st.t_prev;
+        let s = (t - st.t_prev) / h;
+        let (h00, h10, h01, h11) = (
+            (1.0 + 2.0 * s) * (1.0 - s) * (1.0 - s),
+            s * (1.0 - s) * (1.0 - s),
+            s * s * (3.0 - 2.0 * s),
+            s * s * (s - 1.0),
+        );
+        for k in 0..y.len() {
+            y[k] = h00 * st.y_prev[k] + h10 * h * st.f_prev[k] + h01 * st.y[k] + h11 * h * st.f[k];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// y' = lambda (y - cos t) - sin t (solution cos t) with the Jacobian scaled by
+    /// `w_scale`: W only preconditions the exact solves, so the order does not depend on it.
+    struct Prothero {
+        lambda: f64,
+        w_scale: f64,
+    }
+    impl Rhs for Prothero {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn eval(&mut self, t: f64, y: &[f64], d: &mut [f64]) -> Result<(), RhsError> {
+            d[0] = self.lambda * (y[0] - t.cos()) - t.sin();
+            Ok(())
+        }
+        fn jacobian(&mut self, _t: f64, _y: &[f64], jac: &mut [f64]) -> Result<(), RhsError> {
+            jac[0] = self.w_scale * self.lambda;
+            Ok(())
+        }
+    }
+
+    /// The error at t = 2 with `steps` equal steps (a huge tolerance and h_max = h).
+    fn error(steps: usize, lambda: f64, w_scale: f64) -> f64 {
+        let h = 2.0 / steps as f64;
+        let mut r = Rosw::new(1e10, h, 1);
+        r.state.h = h;
+        let mut y = [1.0];
+        r.advance(&mut Prothero { lambda, w_scale }, 0.0, &mut y, 2.0, 2.0).unwrap();
+        assert_eq!(r.stats().steps as usize, steps);
+        (y[0] - 2.0f64.cos()).abs()
+    }
+
+    #[test]
+    fn ros34pw2_is_third_order_whatever_the_preconditioner() {
+        for w_scale in [1.0, 0.5, 0.0, 2.0] {
+            let (e1, e2) = (error(40, -1.0, w_scale), error(80, -1.0, w_scale));
+            let order = (e1 / e2).log2();
+            assert!((order - 3.0).abs() < 0.15, "W = {w_scale} J: observed order {order} ({e1:e}, {e2:e})");
+        }
+    }
+
+    #[test]
+    fn a_stiff_problem_takes_steps_far_beyond_the_explicit_limit() {
+        // lambda = -1e6: explicit Euler needs h < 2e-6; L-stable steps of 0.05 are fine
+        let e = error(40, -1e6, 1.0);
+        assert!(e < 1e-6, "{e:e}");
+    }
+
+    #[test]
+    fn dense_output_is_exact_at_the_step_ends_and_third_order_between() {
+        // samples every 0.1 inside steps of 0.5: the interpolant's error shrinks like h^4
+        let sampled = |h: f64| {
+            let mut r = Rosw::new(1e10, h, 1);
+            r.state.h = h;
+            let mut y = [1.0];
+            let mut worst: f64 = 0.0;
+            let mut rhs = Prothero { lambda: -1.0, w_scale: 1.0 };
+            for k in 1..=20 {
+                let t = k as f64 * 0.1;
+                r.advance(&mut rhs, 0.0, &mut y, t, 2.0).unwrap();
+                worst = worst.max((y[0] - t.cos()).abs());
+            }
+            worst
+        };
+        let (e1, e2) = (sampled(0.4), sampled(0.2));
+        assert!(e1 / e2 > 6.0, "{e1:e} {e2:e}");
+    }
+
+    /// A stiff linear system with a spread of eigenvalues.
+    struct Spectrum(Vec<f64>);
+    impl Rhs for Spectrum {
+        fn dim(&self) -> usize {
+            self.0.len()
+        }
+        fn eval(&mut self, t: f64, y: &[f64], d: &mut [f64]) -> Result<(), RhsError> {
+            for i in 0..y.len() {
+                d[i] = -self.0[i] * (y[i] - t.cos()) - t.sin() + 0.1 * y[(i + 1) % y.len()].powi(2);
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn restored_state_continues_bit_identically() {
+        let lambdas: Vec<f64> = (0..30).map(|i| 10f64.powf(5.0 * i as f64 / 29.0)).collect();
+        let run = |stop_at: Option<usize>| {
+            let mut r = Rosw::new(1e-6, 10.0, 30);
+            let mut rhs = Spectrum(lambdas.clone());
+            let mut y = vec![2.0; 30];
+            let mut out = Vec::new();
+            for k in 1..=12 {
+                if stop_at == Some(k) {
+                    let saved = serde_json::to_string(r.state()).unwrap();
+                    r = Rosw::new(1e-6, 10.0, 30);
+                    r.restore(serde_json::from_str(&saved).unwrap());
+                }
+                r.advance(&mut rhs, 0.0, &mut y, k as f64 * 0.25, 3.0).unwrap();
+                out.push(y.clone());
+            }
+            (out, r.state().stats.steps, r.state().jacobians)
+        };
+        let whole = run(None);
+        assert!(whole.1 > 10 && whole.2 > 1, "{} steps, {} Jacobians", whole.1, whole.2);
+        for k in [2, 5, 9] {
+            assert_eq!(run(Some(k)), whole, "restored before sample {k}");
+        }
+    }
+}
