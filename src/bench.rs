@@ -43,6 +43,26 @@ enum What {
         #[arg(long, default_value_t = 1e-8)]
         reference_tol: f64,
     },
+    /// Whole runs of the reference wall case with RKC and the linearly implicit ROS34PW2
+    /// at several tolerances, each against a converged reference of d(t_end); the best
+    /// setting of each that keeps d within --accuracy, and their ratio.
+    Integrators {
+        /// Nodes per side (one table per mesh).
+        #[arg(long, value_delimiter = ',', default_value = "25")]
+        n: Vec<usize>,
+        /// Simulated end time.
+        #[arg(long, default_value_t = 300.0)]
+        t_end: f64,
+        /// Tolerances tried for each integrator.
+        #[arg(long, value_delimiter = ',', default_value = "1e-3,1e-4,1e-5")]
+        tols: Vec<f64>,
+        /// Tolerance of the RKC reference.
+        #[arg(long, default_value_t = 1e-8)]
+        reference_tol: f64,
+        /// The accuracy a setting must keep: |d - d_ref| / d_ref.
+        #[arg(long, default_value_t = 5e-3)]
+        accuracy: f64,
+    },
     /// Velocity kernels: reference vs fast, ns per pair and ms per evaluation.
     Kernels {
         /// Nodes per side of the test sheets.
@@ -104,6 +124,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
         What::Kernels { n, seconds } => kernels(&n, seconds),
         What::Runs { n, t_end, tol, window, reference_tol } => runs(n, t_end, tol, window, reference_tol),
+        What::Integrators { n, t_end, tols, reference_tol, accuracy } => {
+            integrators(&n, t_end, &tols, reference_tol, accuracy)
+        }
     }
 }
 
@@ -141,6 +164,59 @@ fn kernels(sizes: &[usize], seconds: f64) -> Result<ExitCode> {
                 t_ref * 1e9 / pairs,
                 t_fast * 1e9 / pairs,
                 t_ref / t_fast
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `settle bench integrators`.
+fn integrators(
+    ns: &[usize],
+    t_end: f64,
+    tols: &[f64],
+    reference_tol: f64,
+    accuracy: f64,
+) -> Result<ExitCode> {
+    println!(
+        "reference wall case (E_G = 8, alpha = 0, d0 = 1.5, phi = 90), t_end = {t_end}, {} threads on {}",
+        rayon::current_num_threads(),
+        crate::study::machine()
+    );
+    for &n in ns {
+        let (ref_s, _, d_ref) = timed(n, t_end, Method::Rkc, None, reference_tol)?;
+        println!("\nn = {n}: reference rkc tol {reference_tol:e}: {ref_s:.1} s, d(t_end) = {d_ref:.9}\n");
+        println!("| integrator | tol | wall s | evaluations | steps | d(t_end) | rel. error of d |");
+        println!("|---|---|---|---|---|---|---|");
+        let mut best: Vec<(Method, f64, f64)> = Vec::new();
+        for method in [Method::Rkc, Method::Rosw] {
+            for &tol in tols {
+                let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, None, tol)?;
+                let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
+                let err = ((d - d_ref) / d_ref).abs();
+                let steps = sim.adaptive_stats().map_or(0, |s| s.steps);
+                let note =
+                    if outcome == Outcome::Completed { String::new() } else { format!(" ({outcome:?})") };
+                println!(
+                    "| {} | {tol:e} | {wall:.2} | {} | {steps} | {d:.9} | {err:.2e}{note} |",
+                    method.name(),
+                    sim.evals()
+                );
+                if outcome == Outcome::Completed && err <= accuracy {
+                    best.push((method, tol, wall));
+                }
+            }
+        }
+        let fastest =
+            |m: Method| best.iter().filter(|b| b.0 == m).min_by(|a, b| a.2.total_cmp(&b.2)).copied();
+        if let (Some(r), Some(w)) = (fastest(Method::Rkc), fastest(Method::Rosw)) {
+            println!(
+                "\nn = {n}, within {accuracy:e} of the reference: rkc at its best (tol {:e}) {:.2} s, rosw at its best (tol {:e}) {:.2} s: {:.1}x",
+                r.1,
+                r.2,
+                w.1,
+                w.2,
+                r.2 / w.2
             );
         }
     }

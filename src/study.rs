@@ -152,6 +152,10 @@ pub(crate) fn run_timed(
     let mut spec = scene(case, n, t_end);
     spec.run.integrator = method;
     spec.run.tol = tol;
+    if method == Method::Rosw {
+        // its steps are not tied to the samples; only its error controller limits them
+        spec.run.h_max = None;
+    }
     if let Some(dt) = dt {
         spec.run.dt = StepSize::Fixed(dt);
     }
@@ -243,9 +247,16 @@ fn accuracy(meshes: &[usize], out: &Path, wall_t_end: f64, free_t_end: f64, wind
     let mut rows: Vec<RunResult> = Vec::new();
     let mut limits = Vec::new();
     let reference = Config { label: "rkc 1e-9 (reference)".into(), method: Method::Rkc, dt: None, tol: 1e-9 };
+    // the adaptive stiff integrators, side by side on every mesh and window
     let rkc: Vec<Config> = [1e-3, 1e-4, 1e-5, 1e-6]
         .iter()
         .map(|&tol| Config { label: format!("rkc {tol:e}"), method: Method::Rkc, dt: None, tol })
+        .chain([1e-3, 1e-4, 1e-5].iter().map(|&tol| Config {
+            label: format!("rosw {tol:e}"),
+            method: Method::Rosw,
+            dt: None,
+            tol,
+        }))
         .collect();
     for case in [Case::Wall, Case::Free] {
         let full = match case {
