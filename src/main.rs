@@ -15,6 +15,7 @@ mod render;
 mod report;
 mod rigid;
 mod sensitivity;
+mod shards;
 mod simulate;
 mod study;
 mod tables;
@@ -87,6 +88,12 @@ enum Command {
     /// cost, the phase table linked to every run, figures, atlas, each run's series, label,
     /// shapes over time, attempts and provenance.
     Report(report::ReportArgs),
+    /// Split a campaign's queued jobs into self-contained SQLite files, each to be worked
+    /// anywhere with `settle work --db SHARD` (no server needed).
+    ExportShards(shards::ExportShardsArgs),
+    /// Bring worked shards' results back into the database, matched by job identity (all
+    /// or nothing per shard; a second merge of the same shard changes nothing).
+    Merge(shards::MergeArgs),
     /// Rerun a job and write frames every --dt as a VTK series (equal bit for bit to the
     /// stored frames at the same samples).
     Replay(export::ReplayArgs),
@@ -126,6 +133,8 @@ fn run() -> Result<ExitCode> {
         Command::Render(a) => render::run(a),
         Command::Atlas(a) => render::run_atlas(a),
         Command::Report(a) => report::run(a),
+        Command::ExportShards(a) => shards::export(a),
+        Command::Merge(a) => shards::merge(a),
         Command::Extend(a) => campaign::extend(a),
     }
 }

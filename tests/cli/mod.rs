@@ -8,6 +8,7 @@ mod probe;
 mod refine;
 mod report;
 mod sensitivity;
+mod shards;
 mod simulate;
 
 use std::path::Path;

@@ -15,7 +15,8 @@
 //!
 //! Files: `open` (opening, migrations, pools), `submit`, `lease` (claims and the fence),
 //! `record` (what a lease holder writes), `manage` (select, retry, cancel), `read` (typed
-//! reads, status, explain, `settle query`), `types`, `error`.
+//! reads, status, explain, `settle query`), `shard` (shards out, merge back), `types`,
+//! `error`.
 
 mod error;
 mod lease;
@@ -23,9 +24,11 @@ mod manage;
 mod open;
 mod read;
 mod record;
+mod shard;
 mod submit;
 mod types;
 
 pub use error::QueueError;
 pub use open::{checksum, Store};
+pub use shard::Merged;
 pub use types::*;

@@ -1,0 +1,269 @@
+//! Campaigns without a server: shards and merge. A shard is a self-contained SQLite file
+//! (a consistent copy of the database, `VACUUM INTO`, less every job not given to it)
+//! holding a disjoint part of a campaign's queued jobs, to be worked anywhere
+//! (`settle work --db shard-03.db`). Merging brings a shard's finished jobs back, matched
+//! by identity (hash): their attempts, checkpoints, samples, frames, results and labels,
+//! in one transaction. A shard whose jobs the database does not hold (another database,
+//! or another model version, whose identities differ), a job finished here with other
+//! bits, a damaged or truncated file: refused with the reason, the database untouched.
+//! Merging a shard twice changes nothing.
+
+use std::path::{Path, PathBuf};
+
+use sqlx::Row;
+
+use crate::error::QueueError;
+use crate::open::Store;
+
+/// What a merge did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Merged {
+    /// Jobs whose results came in.
+    pub merged: u64,
+    /// Finished jobs of the shard whose identical result was here already.
+    pub already: u64,
+    /// Jobs of the shard not finished there (left as they are here).
+    pub unfinished: u64,
+}
+
+/// A shard's refusal.
+fn refuse(shard: &Path, why: impl std::fmt::Display) -> QueueError {
+    QueueError::Query(format!("shard {}: {why}; nothing was merged", shard.display()))
+}
+
+impl Store {
+    /// Writes `shards` files `DIR/NAME-shard-KK.db`, each with every K-th queued job of
+    /// `campaign` (in the campaign's order) and nothing of the other jobs. Returns each
+    /// file and its number of jobs. Refuses files that exist already.
+    pub async fn export_shards(
+        &self,
+        campaign: &str,
+        dir: &Path,
+        shards: usize,
+    ) -> Result<Vec<(PathBuf, u64)>, QueueError> {
+        if shards == 0 {
+            return Err(QueueError::Query("--shards must be at least 1".into()));
+        }
+        let queued: Vec<i64> = sqlx::query_scalar(
+            "SELECT j.id FROM memberships m JOIN campaigns c ON c.id = m.campaign_id JOIN jobs j ON j.id = m.job_id
+             WHERE c.name = ?1 AND j.state = 'queued' ORDER BY m.seq",
+        )
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?;
+        if queued.is_empty() {
+            return Err(QueueError::Query(format!(
+                "campaign {campaign} has no queued jobs to put in shards"
+            )));
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| QueueError::Query(format!("cannot create {}: {e}", dir.display())))?;
+        let paths: Vec<PathBuf> =
+            (0..shards).map(|k| dir.join(format!("{campaign}-shard-{k:02}.db"))).collect();
+        if let Some(p) = paths.iter().find(|p| p.exists()) {
+            return Err(QueueError::Query(format!("{} exists already; choose another folder", p.display())));
+        }
+        let mut out = Vec::new();
+        for (k, path) in paths.iter().enumerate() {
+            let mine: Vec<i64> = queued.iter().skip(k).step_by(shards).copied().collect();
+            let tmp = path.with_extension("db.tmp");
+            let _ = std::fs::remove_file(&tmp);
+            self.backup(&tmp).await?;
+            let shard = Store::open(&tmp).await?;
+            let mut tx = shard.begin().await?;
+            let db = shard.db();
+            sqlx::query("CREATE TEMP TABLE keep (id INTEGER PRIMARY KEY)")
+                .execute(&mut *tx)
+                .await
+                .map_err(&db)?;
+            for id in &mine {
+                sqlx::query("INSERT INTO keep (id) VALUES (?1)")
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(&db)?;
+            }
+            for table in
+                ["labels", "results", "frames", "samples", "checkpoints", "attempts", "params", "memberships"]
+            {
+                sqlx::query(&format!("DELETE FROM {table} WHERE job_id NOT IN (SELECT id FROM keep)"))
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(&db)?;
+            }
+            sqlx::query("DELETE FROM jobs WHERE id NOT IN (SELECT id FROM keep)")
+                .execute(&mut *tx)
+                .await
+                .map_err(&db)?;
+            sqlx::query("DELETE FROM campaigns WHERE id NOT IN (SELECT campaign_id FROM memberships)")
+                .execute(&mut *tx)
+                .await
+                .map_err(&db)?;
+            sqlx::query("DROP TABLE keep").execute(&mut *tx).await.map_err(&db)?;
+            tx.commit().await.map_err(&db)?;
+            sqlx::query("VACUUM").execute(&shard.writer).await.map_err(&db)?;
+            shard.close().await;
+            std::fs::rename(&tmp, path)
+                .map_err(|e| QueueError::Query(format!("cannot rename {}: {e}", tmp.display())))?;
+            out.push((path.clone(), mine.len() as u64));
+        }
+        Ok(out)
+    }
+
+    /// Merges the finished jobs of the shard at `shard` into this database (see the module
+    /// doc). All or nothing.
+    pub async fn merge(&self, shard: &Path, now: f64) -> Result<Merged, QueueError> {
+        // the shard as a settle database of this schema version, whole
+        let s = Store::open_read_only(shard).await.map_err(|e| refuse(shard, e))?;
+        let check: String = sqlx::query_scalar("PRAGMA quick_check")
+            .fetch_one(&s.reader)
+            .await
+            .map_err(|e| refuse(shard, e))?;
+        s.close().await;
+        if check != "ok" {
+            return Err(refuse(shard, format!("the file is damaged ({check})")));
+        }
+        let name = shard.to_str().ok_or_else(|| refuse(shard, "not a UTF-8 path"))?;
+        let db = self.db();
+        let mut conn = self.writer.acquire().await.map_err(&db)?;
+        sqlx::query("ATTACH DATABASE ?1 AS shard").bind(name).execute(&mut *conn).await.map_err(&db)?;
+        let result = merge_attached(&mut conn, shard, now).await;
+        match &result {
+            Ok(_) => {}
+            Err(_) => {
+                let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
+            }
+        }
+        let _ = sqlx::query("DROP TABLE IF EXISTS temp.m").execute(&mut *conn).await;
+        let _ = sqlx::query("DROP TABLE IF EXISTS temp.am").execute(&mut *conn).await;
+        sqlx::query("DETACH DATABASE shard").execute(&mut *conn).await.map_err(&db)?;
+        result.map_err(|e| match e {
+            MergeError::Refused(why) => refuse(shard, why),
+            MergeError::Db(e) => QueueError::Db { path: self.path.clone(), cause: e },
+        })
+    }
+}
+
+enum MergeError {
+    Refused(String),
+    Db(sqlx::Error),
+}
+
+impl From<sqlx::Error> for MergeError {
+    fn from(e: sqlx::Error) -> Self {
+        MergeError::Db(e)
+    }
+}
+
+async fn merge_attached(
+    conn: &mut sqlx::SqliteConnection,
+    _shard: &Path,
+    now: f64,
+) -> Result<Merged, MergeError> {
+    sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+    let missing: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM shard.jobs s WHERE NOT EXISTS (SELECT 1 FROM main.jobs t WHERE t.hash = s.hash)",
+    )
+    .fetch_one(&mut *conn)
+    .await?;
+    if missing > 0 {
+        return Err(MergeError::Refused(format!(
+            "{missing} of its jobs are not in this database (a shard of another database, or of another model version: the identities differ)"
+        )));
+    }
+    sqlx::query(
+        "CREATE TEMP TABLE m AS SELECT s.id AS sid, t.id AS tid, s.state, s.attempts, s.progress_t, s.last_error
+         FROM shard.jobs s JOIN main.jobs t ON t.hash = s.hash WHERE s.state IN ('done', 'failed')",
+    )
+    .execute(&mut *conn)
+    .await?;
+    let unfinished: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM shard.jobs WHERE state NOT IN ('done', 'failed')")
+            .fetch_one(&mut *conn)
+            .await?;
+    // a result here that differs from the shard's: refused, naming the job
+    let conflict = sqlx::query(
+        "SELECT m.tid FROM m JOIN main.results tr ON tr.job_id = m.tid JOIN shard.results sr ON sr.job_id = m.sid
+         WHERE tr.status IS NOT sr.status OR tr.kind IS NOT sr.kind OR tr.t_reached IS NOT sr.t_reached
+            OR tr.summary IS NOT sr.summary LIMIT 1",
+    )
+    .fetch_optional(&mut *conn)
+    .await?;
+    if let Some(r) = conflict {
+        let job: i64 = r.get(0);
+        return Err(MergeError::Refused(format!(
+            "job {job} finished here and in the shard with different results"
+        )));
+    }
+    // finished here already, with the same result (or failed here and failed there)
+    let already = sqlx::query(
+        "DELETE FROM m WHERE EXISTS (SELECT 1 FROM main.results r WHERE r.job_id = m.tid)
+            OR (m.state = 'failed' AND EXISTS (SELECT 1 FROM main.jobs j WHERE j.id = m.tid AND j.state = 'failed'))",
+    )
+    .execute(&mut *conn)
+    .await?
+    .rows_affected();
+    let cols = "token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t, provenance, wall_s, cpu_s, steps, rejected, evals";
+    let a_cols = cols.split(", ").map(|c| format!("a.{c}")).collect::<Vec<_>>().join(", ");
+    sqlx::query(&format!(
+        "INSERT INTO main.attempts (job_id, {cols}) SELECT m.tid, {a_cols} FROM shard.attempts a JOIN m ON m.sid = a.job_id
+         WHERE NOT EXISTS (SELECT 1 FROM main.attempts b WHERE b.job_id = m.tid AND b.token = a.token AND b.started_at = a.started_at)
+         ORDER BY a.id"
+    ))
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "CREATE TEMP TABLE am AS SELECT a.id AS said, b.id AS taid FROM shard.attempts a JOIN m ON m.sid = a.job_id
+         JOIN main.attempts b ON b.job_id = m.tid AND b.token = a.token AND b.started_at = a.started_at",
+    )
+    .execute(&mut *conn)
+    .await?;
+    for table in ["checkpoints", "samples", "frames"] {
+        sqlx::query(&format!("DELETE FROM main.{table} WHERE job_id IN (SELECT tid FROM m)"))
+            .execute(&mut *conn)
+            .await?;
+    }
+    sqlx::query(
+        "INSERT INTO main.checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data)
+         SELECT m.tid, am.taid, c.t, c.samples, c.created_at, c.checksum, c.data
+         FROM shard.checkpoints c JOIN m ON m.sid = c.job_id JOIN am ON am.said = c.attempt_id ORDER BY c.id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT INTO main.samples (job_id, idx, t, data) SELECT m.tid, x.idx, x.t, x.data FROM shard.samples x JOIN m ON m.sid = x.job_id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT INTO main.frames (job_id, idx, t, nodes, checksum, data)
+         SELECT m.tid, x.idx, x.t, x.nodes, x.checksum, x.data FROM shard.frames x JOIN m ON m.sid = x.job_id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT INTO main.results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at)
+         SELECT m.tid, am.taid, r.status, r.kind, r.reason, r.t_reached, r.summary, r.created_at
+         FROM shard.results r JOIN m ON m.sid = r.job_id JOIN am ON am.said = r.attempt_id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT OR REPLACE INTO main.labels (job_id, classifier_version, label, metrics, created_at)
+         SELECT m.tid, l.classifier_version, l.label, l.metrics, l.created_at FROM shard.labels l JOIN m ON m.sid = l.job_id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    let merged = sqlx::query(
+        "UPDATE main.jobs SET state = m.state, attempts = m.attempts, progress_t = m.progress_t, last_error = m.last_error,
+                lease_owner = NULL, lease_expires = NULL, updated_at = ?1
+         FROM m WHERE main.jobs.id = m.tid",
+    )
+    .bind(now)
+    .execute(&mut *conn)
+    .await?
+    .rows_affected();
+    sqlx::query("COMMIT").execute(&mut *conn).await?;
+    Ok(Merged { merged, already, unfinished: unfinished as u64 })
+}

@@ -1,0 +1,133 @@
+//! No server at all: `settle export-shards` splits a campaign's queued jobs into
+//! self-contained SQLite files, each worked on its own, and `settle merge` brings them
+//! back: the same results, samples and frames as one uninterrupted database, bit for bit;
+//! a second merge changes nothing; a tampered, foreign or truncated shard is refused with
+//! the database untouched.
+
+use super::{settle, stderr, write};
+
+const SIX: &str = r#"
+name = "shards"
+[base.sheet]
+n = 5
+[base.wall]
+d0 = 1.5
+[axes]
+e_g = [1.0, 8.0, 28.0]
+alpha_deg = [0.0, 60.0]
+[run]
+t_end = 10.0
+sample_dt = 1.0
+integrator = "rkc"
+tol = 1e-4
+snapshot_dt = 5.0
+"#;
+
+fn query(db: &str, sql: &str) -> String {
+    let o = settle(&["query", "--db", db, "--format", "csv", sql], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Everything a merge must carry, keyed by identity (ids differ between databases).
+fn dump(db: &str) -> String {
+    [
+        "SELECT j.hash, j.state, r.status, r.t_reached, r.summary FROM jobs j LEFT JOIN results r ON r.job_id = j.id ORDER BY j.hash",
+        "SELECT j.hash, s.idx, s.t, s.data FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx",
+        "SELECT j.hash, f.idx, f.checksum, hex(f.data) FROM frames f JOIN jobs j ON j.id = f.job_id ORDER BY j.hash, f.idx",
+    ]
+    .map(|q| query(db, q))
+    .join("\n")
+}
+
+fn python(script: &str, args: &[&str]) -> std::process::Output {
+    std::process::Command::new("python3").arg("-c").arg(script).args(args).output().unwrap()
+}
+
+#[test]
+fn shards_worked_apart_merge_into_the_results_of_one_database() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "six.toml", SIX);
+    let p = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    // the reference: the campaign in one database
+    let whole = p("whole.db");
+    let o = settle(&["run", &file, "--db", &whole, "--figures", &p("fig")], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // the same campaign submitted, split into three shards, each worked on its own
+    let main = p("main.db");
+    assert!(settle(&["run", &file, "--db", &main, "--submit-only"], None).status.success());
+    let shards = p("shards");
+    let o = settle(&["export-shards", "shards", "--db", &main, "--into", &shards, "--shards", "3"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(out.matches("(2 jobs)").count(), 3, "{out}");
+    let shard = |k: usize| format!("{shards}/shards-shard-{k:02}.db");
+    // disjoint, and together every job
+    let mut hashes: Vec<String> = (0..3)
+        .flat_map(|k| {
+            query(&shard(k), "SELECT hash FROM jobs").lines().skip(1).map(String::from).collect::<Vec<_>>()
+        })
+        .collect();
+    hashes.sort();
+    let all: Vec<String> =
+        query(&main, "SELECT hash FROM jobs ORDER BY hash").lines().skip(1).map(String::from).collect();
+    assert_eq!(hashes, all);
+    let again = settle(&["export-shards", "shards", "--db", &main, "--into", &shards, "--shards", "3"], None);
+    assert!(!again.status.success() && stderr(&again).contains("exists already"), "{}", stderr(&again));
+    for k in 0..3 {
+        let o = settle(&["work", "--db", &shard(k)], None);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    // bad shards first: each refused, the database untouched
+    let before = dump(&main);
+    let tampered = p("tampered.db");
+    std::fs::copy(shard(1), &tampered).unwrap();
+    let o = python(
+        "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"UPDATE results SET summary = replace(summary, '\\\"t_reached\\\":10.0', '\\\"t_reached\\\":10.5')\"); c.commit()",
+        &[&tampered],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // the tampered shard's jobs are finished here too (merged from the good copy below),
+    // so its results conflict
+    let foreign = p("foreign.db");
+    std::fs::copy(shard(2), &foreign).unwrap();
+    let o = python(
+        "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute(\"UPDATE jobs SET hash = 'ff' || substr(hash, 3)\"); c.commit()",
+        &[&foreign],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = settle(&["merge", &main, &foreign], None);
+    assert!(!e.status.success() && stderr(&e).contains("are not in this database"), "{}", stderr(&e));
+    let truncated = p("truncated.db");
+    let bytes = std::fs::read(shard(0)).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let e = settle(&["merge", &main, &truncated], None);
+    assert!(!e.status.success() && stderr(&e).contains("nothing was merged"), "{}", stderr(&e));
+    assert_eq!(dump(&main), before, "a refused shard changed the database");
+    // the three good shards
+    let o = settle(&["merge", &main, &shard(0), &shard(1), &shard(2)], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(out.matches("2 jobs merged, 0 already here, 0 not finished").count(), 3, "{out}");
+    // the same bits as the database that ran everything itself, one attempt per job
+    assert_eq!(dump(&main), dump(&whole));
+    assert_eq!(query(&main, "SELECT COUNT(*) FROM attempts"), "COUNT(*)\n6\n");
+    assert!(settle(&["classify", "--db", &main], None).status.success());
+    assert_eq!(query(&main, "SELECT COUNT(*) FROM labels"), query(&whole, "SELECT COUNT(*) FROM labels"));
+    // twice: nothing changes
+    let merged = dump(&main);
+    let o = settle(&["merge", &main, &shard(1)], None);
+    assert!(
+        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("0 jobs merged, 2 already here")
+    );
+    assert_eq!(dump(&main), merged);
+    assert_eq!(query(&main, "SELECT COUNT(*) FROM attempts"), "COUNT(*)\n6\n");
+    // a conflicting result: refused, naming the job
+    let e = settle(&["merge", &main, &tampered], None);
+    assert!(!e.status.success() && stderr(&e).contains("with different results"), "{}", stderr(&e));
+    assert_eq!(dump(&main), merged);
+    // and the merged database answers like any other
+    let o = settle(&["table", "phase-diagram", "--db", &main, "--campaign", "shards"], None);
+    let w = settle(&["table", "phase-diagram", "--db", &whole, "--campaign", "shards"], None);
+    assert!(o.status.success() && o.stdout == w.stdout, "{}", stderr(&o));
+}
