@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::ValueEnum;
@@ -43,6 +44,11 @@ pub struct WorkArgs {
     /// otherwise (auto), always a bar, or nothing.
     #[arg(long, value_enum, default_value = "auto")]
     pub progress: crate::progress::When,
+    /// Leave by this time (seconds since the Unix epoch), as before a batch system's
+    /// walltime: one checkpoint interval before it the workers stop claiming, checkpoint,
+    /// give their jobs back without using an attempt, and the process exits 0.
+    #[arg(long, env = "SETTLE_DEADLINE")]
+    pub deadline: Option<f64>,
 }
 
 /// `settle run CAMPAIGN.toml`.
@@ -257,8 +263,11 @@ async fn report_failures(store: &Store, campaign: Option<&str>) -> Result<ExitCo
 fn install_signals(stop: Arc<AtomicBool>) {
     tokio::spawn(async move {
         use tokio::signal::unix::{signal, SignalKind};
-        let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
-        else {
+        let (Ok(mut int), Ok(mut term), Ok(mut usr1)) = (
+            signal(SignalKind::interrupt()),
+            signal(SignalKind::terminate()),
+            signal(SignalKind::user_defined1()),
+        ) else {
             return;
         };
         let mut count = 0;
@@ -266,6 +275,9 @@ fn install_signals(stop: Arc<AtomicBool>) {
             tokio::select! {
                 _ = int.recv() => {}
                 _ = term.recv() => {}
+                // a batch system's warning before the walltime (SLURM's --signal=USR1@M):
+                // leave as on SIGTERM
+                _ = usr1.recv() => {}
             }
             count += 1;
             if count == 1 {
@@ -296,6 +308,7 @@ fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig
         campaign,
         lease_s: w.lease,
         checkpoint_s: w.checkpoint_interval,
+        batch_job: batch_job(),
     })
 }
 
@@ -304,6 +317,36 @@ pub fn stop_on_signals() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     install_signals(stop.clone());
     stop
+}
+
+/// Sets `stop` one checkpoint interval (`margin` seconds) before `deadline`: from then on
+/// no job could reach its next checkpoint, so the workers stop claiming, checkpoint and
+/// give their jobs back. A deadline already that close stops at once.
+fn leave_by(deadline: f64, margin: f64, stop: Arc<AtomicBool>) -> Result<()> {
+    anyhow::ensure!(deadline.is_finite(), "--deadline {deadline} is not a time");
+    let wait = deadline - margin - now();
+    if wait <= 0.0 {
+        eprintln!("the deadline is less than one checkpoint interval ({margin} s) away: claiming nothing");
+        stop.store(true, Ordering::SeqCst);
+        return Ok(());
+    }
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs_f64(wait)).await;
+        if !stop.swap(true, Ordering::SeqCst) {
+            eprintln!("{margin} s to the deadline: stopping claiming, checkpointing and releasing");
+        }
+    });
+    Ok(())
+}
+
+/// The batch system's id of this process: SLURM's array job and task, or its job.
+fn batch_job() -> Option<String> {
+    let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+    match (var("SLURM_ARRAY_JOB_ID"), var("SLURM_ARRAY_TASK_ID"), var("SLURM_JOB_ID")) {
+        (Some(a), Some(t), _) => Some(format!("slurm {a}_{t}")),
+        (_, _, Some(j)) => Some(format!("slurm {j}")),
+        _ => None,
+    }
 }
 
 /// Works the queue (of `campaign`) with this process's workers until nothing is left or
@@ -353,7 +396,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             return Ok(ExitCode::SUCCESS);
         }
         let name = campaign.file.name.as_str();
-        let report = work_queue(&store, &args.work, Some(name.to_string()), stop_on_signals()).await?;
+        let stop = stop_on_signals();
+        if let Some(deadline) = args.work.deadline {
+            leave_by(deadline, args.work.checkpoint_interval.unwrap_or(60.0), stop.clone())?;
+        }
+        let report = work_queue(&store, &args.work, Some(name.to_string()), stop).await?;
         print_status(&store, Some(name)).await?;
         eprintln!("{} jobs finished by this process", report.done);
         print_results(&store, name).await?;
@@ -477,7 +524,11 @@ pub fn work(args: WorkArgs) -> Result<ExitCode> {
     rt.block_on(async {
         // a typo in --db must not create an empty database and report 0 jobs
         let store = open_existing(&args.db).await?;
-        let report = work_queue(&store, &args, None, stop_on_signals()).await?;
+        let stop = stop_on_signals();
+        if let Some(deadline) = args.deadline {
+            leave_by(deadline, args.checkpoint_interval.unwrap_or(60.0), stop.clone())?;
+        }
+        let report = work_queue(&store, &args, None, stop).await?;
         eprintln!("{} jobs finished by this process", report.done);
         let code = report_failures(&store, None).await?;
         store.close().await;

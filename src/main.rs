@@ -17,6 +17,7 @@ mod rigid;
 mod sensitivity;
 mod shards;
 mod simulate;
+mod slurm;
 mod study;
 mod tables;
 
@@ -94,6 +95,9 @@ enum Command {
     /// Bring worked shards' results back into the database, matched by job identity (all
     /// or nothing per shard; a second merge of the same shard changes nothing).
     Merge(shards::MergeArgs),
+    /// Write (and with --submit, submit) one sbatch script of array tasks, each a worker
+    /// on its shard that leaves before the walltime and can resubmit itself.
+    Slurm(slurm::SlurmArgs),
     /// Rerun a job and write frames every --dt as a VTK series (equal bit for bit to the
     /// stored frames at the same samples).
     Replay(export::ReplayArgs),
@@ -135,6 +139,7 @@ fn run() -> Result<ExitCode> {
         Command::Report(a) => report::run(a),
         Command::ExportShards(a) => shards::export(a),
         Command::Merge(a) => shards::merge(a),
+        Command::Slurm(a) => slurm::run(a),
         Command::Extend(a) => campaign::extend(a),
     }
 }

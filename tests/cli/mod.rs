@@ -10,6 +10,7 @@ mod report;
 mod sensitivity;
 mod shards;
 mod simulate;
+mod slurm;
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};

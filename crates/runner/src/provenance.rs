@@ -54,4 +54,7 @@ pub struct Provenance {
     pub resumed_from_t: Option<f64>,
     /// Seconds spent in the store (checkpoints and set-up).
     pub db_s: f64,
+    /// The batch system's id of the process (SLURM job and array task), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub batch_job: Option<String>,
 }

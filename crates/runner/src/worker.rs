@@ -33,6 +33,9 @@ pub struct WorkerConfig {
     pub lease_s: f64,
     /// Overrides the campaigns' checkpoint interval, seconds.
     pub checkpoint_s: Option<f64>,
+    /// The batch system's id of this process (a SLURM job and array task), recorded in
+    /// the worker name at claim and in the attempts' provenance.
+    pub batch_job: Option<String>,
 }
 
 /// What the workers of one call of [`work`] did.
@@ -123,7 +126,10 @@ async fn runnable(store: &Store, campaign: Option<&str>) -> Result<bool, RunnerE
 
 async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError> {
     let (host, pid) = (host(), std::process::id());
-    let name = format!("{host}:{pid}:{w}");
+    let name = match &ctx.config.batch_job {
+        Some(b) => format!("{host}:{pid}:{w} ({b})"),
+        None => format!("{host}:{pid}:{w}"),
+    };
     let who = Claimant { worker: &name, host: &host, pid };
     let cfg = &ctx.config;
     let mut report = WorkReport::default();
@@ -234,6 +240,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         kernels: format!("{:?}", spec_run.kernels).to_lowercase(),
         resumed_from_t: resumed_from,
         db_s: run.db_s + setup_db_s,
+        batch_job: cfg.batch_job.clone(),
     };
     let end = AttemptEnd {
         provenance: serde_json::to_string(&provenance).expect("provenance serialises"),

@@ -59,6 +59,7 @@ fn context(
             // the clock ticks 1 s per reading and is read once per sample: a checkpoint
             // every third sample or so
             checkpoint_s: Some(2.5),
+            batch_job: None,
         },
         clock,
         events,

@@ -1,0 +1,199 @@
+//! `settle slurm`: one sbatch script of K array tasks, each a pull worker (never one SLURM
+//! job per grid point). Each task works its own shard (`settle export-shards`): an SQLite
+//! file cannot be shared by tasks on several nodes, and settle has no PostgreSQL store
+//! yet. The script asks SLURM for USR1 a while before the walltime and forwards it to the
+//! worker, which stops claiming, checkpoints, gives its jobs back without using an attempt
+//! and exits 0; the worker also leaves by the walltime on its own (`--deadline`), should
+//! the signal be lost. With `--resubmit` a task whose shard still has work submits itself
+//! again, after itself (`--dependency=afterany`).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+
+use crate::db::write_atomic;
+
+/// `settle slurm`.
+#[derive(clap::Args)]
+pub struct SlurmArgs {
+    /// The campaign file (already submitted and exported to shards).
+    pub campaign: PathBuf,
+    /// The shards folder written by `settle export-shards`: array task k works shard k.
+    #[arg(long)]
+    pub shards: Option<PathBuf>,
+    /// The job database. Only to say why it cannot be used directly: an SQLite file is
+    /// not shared across nodes (use --shards).
+    #[arg(long)]
+    pub db: Option<PathBuf>,
+    /// Array tasks (default: one per shard).
+    #[arg(long)]
+    pub array: Option<usize>,
+    /// Walltime of each task: [D-]HH:MM:SS or MM:SS.
+    #[arg(long)]
+    pub time: String,
+    /// SLURM partition.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// SLURM account.
+    #[arg(long)]
+    pub account: Option<String>,
+    /// Cores of each task (that many jobs at once, one thread each).
+    #[arg(long, default_value_t = 1)]
+    pub cpus_per_task: usize,
+    /// Seconds between checkpoints; the warning signal comes this plus 60 s before the
+    /// walltime.
+    #[arg(long, default_value_t = 60.0)]
+    pub checkpoint_interval: f64,
+    /// A task whose shard still has work when it leaves submits itself again.
+    #[arg(long)]
+    pub resubmit: bool,
+    /// Submit the script (sbatch) and print the job id.
+    #[arg(long)]
+    pub submit: bool,
+    /// Where the script and the tasks' logs go.
+    #[arg(long, default_value = "slurm")]
+    pub out: PathBuf,
+}
+
+/// Seconds of a SLURM time: [D-]HH:MM:SS, HH:MM:SS, MM:SS or minutes.
+pub fn walltime_s(t: &str) -> Result<u64> {
+    let bad = || anyhow::anyhow!("--time {t}: not a SLURM time ([D-]HH:MM:SS, MM:SS or minutes)");
+    let (days, rest) = match t.split_once('-') {
+        Some((d, r)) => (d.parse::<u64>().map_err(|_| bad())?, r),
+        None => (0, t),
+    };
+    let parts: Vec<u64> =
+        rest.split(':').map(|p| p.parse::<u64>().map_err(|_| bad())).collect::<Result<_>>()?;
+    let s = match parts[..] {
+        [m] if days == 0 => m * 60,
+        [m, s] if days == 0 => m * 60 + s,
+        [h, m, s] => h * 3600 + m * 60 + s,
+        [h] => h * 3600,
+        [h, m] => h * 3600 + m * 60,
+        _ => return Err(bad()),
+    };
+    let total = days * 86_400 + s;
+    if total == 0 {
+        return Err(bad());
+    }
+    Ok(total)
+}
+
+fn abs(p: &Path) -> Result<PathBuf> {
+    std::fs::canonicalize(p).with_context(|| format!("{} does not exist", p.display()))
+}
+
+/// Quotes a string for bash.
+fn sh(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "'\\''"))
+}
+
+pub fn run(args: SlurmArgs) -> Result<ExitCode> {
+    let (campaign, _) = crate::campaign::load_campaign(&args.campaign)?;
+    let name = campaign.file.name.clone();
+    let Some(shards) = &args.shards else {
+        let db = args.db.as_deref().unwrap_or(Path::new("settle.db"));
+        bail!(
+            "{}: an SQLite database cannot be shared by array tasks on several nodes, and settle has no PostgreSQL store yet; split the campaign with `settle export-shards {name} --db {} --into shards --shards K`, then give --shards shards (task k works shard k; `settle merge` brings the results back)",
+            db.display(),
+            db.display()
+        );
+    };
+    let shards = abs(shards)?;
+    let found: Vec<PathBuf> =
+        (0..).map(|k| shards.join(format!("{name}-shard-{k:02}.db"))).take_while(|p| p.exists()).collect();
+    if found.is_empty() {
+        bail!(
+            "{}: no shards of campaign {name} (settle export-shards {name} --into {})",
+            shards.display(),
+            shards.display()
+        );
+    }
+    let k = args.array.unwrap_or(found.len());
+    if k == 0 || k > found.len() {
+        bail!(
+            "--array {k}: {} holds {} shards of {name} (one task per shard)",
+            shards.display(),
+            found.len()
+        );
+    }
+    anyhow::ensure!(args.cpus_per_task >= 1, "--cpus-per-task must be at least 1");
+    anyhow::ensure!(
+        args.checkpoint_interval.is_finite() && args.checkpoint_interval > 0.0,
+        "--checkpoint-interval {} must be positive",
+        args.checkpoint_interval
+    );
+    let wall = walltime_s(&args.time)?;
+    // the warning: a checkpoint interval and a minute before the end, at most half the time
+    let lead = ((args.checkpoint_interval + 60.0).ceil() as u64).min(wall / 2).max(1);
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let out = abs(&args.out)?;
+    let script = out.join(format!("{name}.sbatch"));
+    let exe = std::env::current_exe().context("cannot find the settle binary")?;
+    let mut s = String::new();
+    s.push_str("#!/bin/bash\n");
+    s.push_str(&format!(
+        "# written by settle slurm: campaign {name}, {k} array tasks, task k works shard k of {}\n",
+        shards.display()
+    ));
+    s.push_str(&format!("#SBATCH --job-name=settle-{name}\n#SBATCH --array=0-{}\n", k - 1));
+    s.push_str(&format!("#SBATCH --time={}\n#SBATCH --cpus-per-task={}\n", args.time, args.cpus_per_task));
+    s.push_str(&format!("#SBATCH --signal=B:USR1@{lead}\n"));
+    s.push_str(&format!("#SBATCH --output={}/{name}-%A_%a.log\n", out.display()));
+    if let Some(p) = &args.partition {
+        s.push_str(&format!("#SBATCH --partition={p}\n"));
+    }
+    if let Some(a) = &args.account {
+        s.push_str(&format!("#SBATCH --account={a}\n"));
+    }
+    s.push_str(&format!(
+        r#"set -u
+SETTLE={exe}
+SCRIPT={script}
+SHARD=$(printf '%s/{name}-shard-%02d.db' {shards} "$SLURM_ARRAY_TASK_ID")
+# leave by the walltime even if the warning is lost: the worker stops claiming one
+# checkpoint interval before it
+export SETTLE_DEADLINE=$(( $(date +%s) + {wall} ))
+"$SETTLE" work --db "$SHARD" --workers {c} --threads-per-job 1 --checkpoint-interval {ci} --progress never &
+pid=$!
+# SLURM signals this shell (--signal=B:...); the worker leaves on USR1 as on SIGTERM
+trap 'kill -USR1 "$pid" 2>/dev/null' USR1 TERM
+while :; do
+    wait "$pid"
+    code=$?
+    kill -0 "$pid" 2>/dev/null || break
+done
+if [ {resubmit} = 1 ] && [ "$code" = 0 ]; then
+    left=$("$SETTLE" query --db "$SHARD" --format csv "SELECT COUNT(*) FROM jobs WHERE state IN ('queued', 'running')" | tail -n 1)
+    if [ "$left" != 0 ]; then
+        echo "$left jobs left in $SHARD: submitting task $SLURM_ARRAY_TASK_ID again"
+        sbatch --array="$SLURM_ARRAY_TASK_ID" --dependency=afterany:"$SLURM_JOB_ID" "$SCRIPT"
+    fi
+fi
+exit "$code"
+"#,
+        exe = sh(&exe.to_string_lossy()),
+        script = sh(&script.to_string_lossy()),
+        shards = sh(&shards.to_string_lossy()),
+        c = args.cpus_per_task,
+        ci = args.checkpoint_interval,
+        resubmit = u8::from(args.resubmit),
+    ));
+    write_atomic(&script, &s)?;
+    println!("{}", script.display());
+    if args.submit {
+        let o = std::process::Command::new("sbatch")
+            .arg("--parsable")
+            .arg(&script)
+            .output()
+            .context("cannot run sbatch (is SLURM installed here?)")?;
+        if !o.status.success() {
+            bail!("sbatch {} failed: {}", script.display(), String::from_utf8_lossy(&o.stderr).trim());
+        }
+        println!("submitted: job {}", String::from_utf8_lossy(&o.stdout).trim());
+    } else {
+        println!("submit with: sbatch {}", script.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
