@@ -162,3 +162,176 @@ fn a_worker_leaves_by_its_deadline() {
     assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'"), "1");
     assert_eq!(query(&db, "SELECT SUM(attempts) FROM jobs"), "0");
 }
+
+/// A one-node SLURM cluster (munged, slurmctld, slurmd) started by scripts/slurm-up.sh in
+/// a temporary folder and stopped when dropped, also when the test fails.
+struct Cluster {
+    state: std::path::PathBuf,
+    conf: String,
+}
+
+impl Cluster {
+    /// Starts it, or says why not: without SLURM installed a developer's machine skips
+    /// (saying so); CI, where `.ci/run` installs it, must have it.
+    fn start(state: std::path::PathBuf) -> Option<Cluster> {
+        if !std::path::Path::new("/usr/sbin/slurmctld").exists() {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI must have slurm-wlm and munge (.ci/run installs them)"
+            );
+            eprintln!("SKIPPED: SLURM is not installed (apt-get install slurm-wlm munge)");
+            return None;
+        }
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/slurm-up.sh");
+        let o = Command::new("bash").arg(script).arg(&state).output().unwrap();
+        assert!(o.status.success(), "the cluster did not start: {}", stderr(&o));
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        let conf = out
+            .lines()
+            .find_map(|l| l.strip_prefix("export SLURM_CONF="))
+            .unwrap_or_else(|| panic!("no SLURM_CONF in {out}"))
+            .trim_matches('\'')
+            .to_string();
+        Some(Cluster { state, conf })
+    }
+
+    fn cmd(&self, program: &str) -> Command {
+        let mut c = Command::new(program);
+        c.env("SLURM_CONF", &self.conf);
+        c
+    }
+
+    /// Waits (bounded) until none of `jobs` is queued or running.
+    fn wait_gone(&self, jobs: &[&str], seconds: u64) {
+        let deadline = Instant::now() + Duration::from_secs(seconds);
+        loop {
+            let o = self.cmd("squeue").args(["-h", "-o", "%A %T"]).output().unwrap();
+            let listed = String::from_utf8_lossy(&o.stdout).into_owned();
+            if !jobs.iter().any(|j| listed.lines().any(|l| l.starts_with(&format!("{j} ")))) {
+                return;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "SLURM jobs {jobs:?} still there after {seconds} s:\n{listed}"
+            );
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/slurm-down.sh");
+        let _ = Command::new("bash").arg(script).arg(&self.state).status();
+    }
+}
+
+const SHORT: &str = r#"
+name = "real"
+[base.sheet]
+n = 5
+[base.wall]
+d0 = 1.5
+[axes]
+e_g = [1.0, 8.0]
+[run]
+t_end = 10.0
+sample_dt = 1.0
+integrator = "rkc"
+tol = 1e-4
+"#;
+
+const ENDLESS: &str = r#"
+name = "endless"
+max_attempts = 100
+[base.sheet]
+n = 13
+[base.wall]
+d0 = 1.5
+[run]
+t_end = 100000.0
+sample_dt = 1.0
+integrator = "rkc"
+tol = 1e-7
+"#;
+
+#[test]
+fn on_a_real_slurm_cluster_the_array_runs_and_leaves_before_the_walltime() {
+    if super::skip_slow("a real one-node SLURM cluster") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let Some(cluster) = Cluster::start(dir.path().join("cluster")) else { return };
+    let p = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    let submit = |file: &str, db: &str, shards: &str, n: &str, extra: &[&str]| {
+        assert!(settle(&["run", file, "--db", db, "--submit-only"], None).status.success());
+        assert!(settle(
+            &["export-shards", &file_name(file), "--db", db, "--into", shards, "--shards", n],
+            None
+        )
+        .status
+        .success());
+        let mut args = vec!["slurm", file, "--shards", shards, "--out", shards, "--submit"];
+        args.extend_from_slice(extra);
+        let o = Command::new(env!("CARGO_BIN_EXE_settle"))
+            .args(&args)
+            .env("SLURM_CONF", &cluster.conf)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        out.lines().find_map(|l| l.strip_prefix("submitted: job ")).expect("a job id").trim().to_string()
+    };
+    // two short jobs, one array task each, to the end
+    let file = write(dir.path(), "real.toml", SHORT);
+    let (db, shards) = (p("real.db"), p("real-shards"));
+    let job = submit(&file, &db, &shards, "2", &["--time", "00:05:00"]);
+    cluster.wait_gone(&[&job], 120);
+    for k in 0..2 {
+        let shard = format!("{shards}/real-shard-{k:02}.db");
+        assert_eq!(query(&shard, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), "1", "task {k}");
+        assert!(query(&shard, "SELECT worker FROM attempts").ends_with(&format!("(slurm {job}_{k})")));
+        assert!(std::path::Path::new(&format!("{shards}/real-{job}_{k}.log")).exists());
+    }
+    let o = settle(
+        &["merge", &db, &format!("{shards}/real-shard-00.db"), &format!("{shards}/real-shard-01.db")],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), "2");
+    // a job longer than its one-minute walltime: SLURM's USR1 comes (M = 30 s before the
+    // end; the worker's own deadline would stop it 10 s before), the worker checkpoints and
+    // releases, the task resubmits itself
+    let file = write(dir.path(), "endless.toml", ENDLESS);
+    let (db, shards) = (p("endless.db"), p("endless-shards"));
+    let job = submit(&file, &db, &shards, "1", &["--time", "1", "--checkpoint-interval", "10", "--resubmit"]);
+    let shard = format!("{shards}/endless-shard-00.db");
+    let deadline = Instant::now() + Duration::from_secs(150);
+    while query(&shard, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'") == "0" {
+        assert!(Instant::now() < deadline, "no release before the walltime");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    cluster.wait_gone(&[&job], 60);
+    let log = std::fs::read_to_string(format!("{shards}/endless-{job}_0.log")).unwrap();
+    // SLURM's signal, not the worker's own deadline (10 s before the end), made it leave
+    assert!(
+        log.contains("stopping: finishing the current step") && !log.contains("to the deadline"),
+        "{log}"
+    );
+    assert!(log.contains("released") && log.contains("submitting task 0 again"), "{log}");
+    assert_eq!(query(&shard, "SELECT SUM(attempts) FROM jobs"), "0");
+    assert!(query(&shard, "SELECT COUNT(*) FROM checkpoints") != "0");
+    // the resubmitted task is queued or running: cancel it
+    let o = cluster.cmd("squeue").args(["-h", "-o", "%A"]).output().unwrap();
+    let next = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    assert!(!next.is_empty() && next != job, "no resubmitted job: {next:?}");
+    cluster.cmd("scancel").arg(&next).status().unwrap();
+}
+
+fn file_name(campaign_file: &str) -> String {
+    let text = std::fs::read_to_string(campaign_file).unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix("name = \""))
+        .map(|n| n.trim_end_matches('"').to_string())
+        .unwrap()
+}
