@@ -24,13 +24,18 @@ use crate::scene::Terms;
 use crate::vec3::V3;
 use crate::Kernel;
 
-/// The colouring of a mesh for the finite differences of H.
+/// The colouring of a mesh for the finite differences of H, and the scratch of the
+/// assembly (kept: a 3n x 3n matrix is not worth allocating and zeroing each time).
 #[derive(Debug, Clone)]
 pub struct Plan {
     /// support[i]: the nodes whose local force depends on node i (i included), ascending.
     support: Vec<Vec<usize>>,
     /// Groups of nodes with pairwise disjoint supports.
     colours: Vec<Vec<usize>>,
+    /// M, column-major.
+    m: Vec<f64>,
+    /// The kernel's blocks (i, j >= i), row after row.
+    upper: Vec<[[f64; 3]; 3]>,
 }
 
 impl Plan {
@@ -78,7 +83,7 @@ impl Plan {
             colours[c].push(i);
             colour[i] = c;
         }
-        Plan { support, colours }
+        Plan { support, colours, m: Vec::new(), upper: Vec::new() }
     }
 
     /// Number of colours (force evaluations per direction).
@@ -135,9 +140,18 @@ fn step(v: f64) -> f64 {
     (v + h) - v
 }
 
+/// out += a * x (the compiler keeps the same operations on every vector width: one
+/// multiply and one add per element, never fused).
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "aarch64+neon"))]
+fn axpy(a: f64, x: &[f64], out: &mut [f64]) {
+    for (o, v) in out.iter_mut().zip(x) {
+        *o += a * v;
+    }
+}
+
 /// Writes J = M H (column-major, 3n x 3n) into `jac`.
 pub fn jacobian(
-    plan: &Plan,
+    plan: &mut Plan,
     kernel: &Kernel,
     terms: &mut Terms,
     x: &[V3],
@@ -149,12 +163,26 @@ pub fn jacobian(
     let cols = local_hessian(plan, terms, x)?;
     // M's blocks, column-major dim x dim: block (i, j) is the velocity at x_i per unit
     // force at x_j; the upper triangle by the kernel, the lower by reciprocity
-    let upper: Vec<Vec<[[f64; 3]; 3]>> =
-        (0..n).into_par_iter().map(|i| (i..n).map(|j| kernel.tensor(x[i], x[j])).collect()).collect();
-    let mut m = vec![0.0; dim * dim];
+    plan.upper.resize(n * (n + 1) / 2, [[0.0; 3]; 3]);
+    let mut rows: Vec<(usize, &mut [[[f64; 3]; 3]])> = Vec::with_capacity(n);
+    let mut rest = plan.upper.as_mut_slice();
     for i in 0..n {
-        for (o, b) in upper[i].iter().enumerate() {
-            let j = i + o;
+        let (row, tail) = rest.split_at_mut(n - i);
+        rows.push((i, row));
+        rest = tail;
+    }
+    rows.into_par_iter().for_each(|(i, row)| {
+        for (o, b) in row.iter_mut().enumerate() {
+            *b = kernel.tensor(x[i], x[i + o]);
+        }
+    });
+    plan.m.resize(dim * dim, 0.0);
+    let m = &mut plan.m;
+    let mut k = 0;
+    for i in 0..n {
+        for j in i..n {
+            let b = &plan.upper[k];
+            k += 1;
             for r in 0..3 {
                 for c in 0..3 {
                     m[(3 * j + c) * dim + 3 * i + r] = b[r][c];
@@ -163,18 +191,15 @@ pub fn jacobian(
             }
         }
     }
+    let m = &plan.m;
     // J's column (i, d) = sum over the support's nodes k of M's columns of k times H
     jac.par_chunks_mut(dim).enumerate().for_each(|(col, out)| {
         out.fill(0.0);
         let i = col / 3;
         for (&k, h) in plan.support[i].iter().zip(&cols[col]) {
             for (c, &hk) in h.iter().enumerate() {
-                if hk == 0.0 {
-                    continue;
-                }
-                let mc = &m[(3 * k + c) * dim..(3 * k + c + 1) * dim];
-                for (o, v) in out.iter_mut().zip(mc) {
-                    *o += hk * v;
+                if hk != 0.0 {
+                    axpy(hk, &m[(3 * k + c) * dim..(3 * k + c + 1) * dim], out);
                 }
             }
         }

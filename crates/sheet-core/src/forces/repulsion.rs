@@ -4,7 +4,8 @@
 //! within 3 rings of each other on the rest mesh. Pairs come from a neighbour list built
 //! with a spatial grid (O(N)) and reused until some node has moved, relative to the mean
 //! displacement, by more than half the list's skin; a sheet far from touching itself has an
-//! empty list and the term costs one O(N) displacement check. Forces are summed over the
+//! empty list and the term costs one O(N) displacement check. A list rebuilt again within
+//! 8 evaluations doubles its skin (up to 8 sigma). Forces are summed over the
 //! interacting pairs in lexicographic order, so the result does not depend on when the list
 //! was built (a resumed run gives the same bits).
 //!
@@ -27,6 +28,10 @@ pub struct SelfRepulsion {
     /// Positions at the last build (empty: never built).
     reference: Vec<V3>,
     rebuilds: u64,
+    /// Evaluations so far, and at the last build: a list rebuilt again within a few
+    /// evaluations (the stages of a long implicit step lie far apart) gets a wider skin.
+    evals: u64,
+    built_at: u64,
 }
 
 impl SelfRepulsion {
@@ -41,6 +46,8 @@ impl SelfRepulsion {
             pairs: Vec::new(),
             reference: Vec::new(),
             rebuilds: 0,
+            evals: 0,
+            built_at: 0,
         }
     }
 
@@ -131,11 +138,18 @@ impl ForceTerm for SelfRepulsion {
             if let Some(node) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
                 return Err(RhsError::NonFinite { what: "position", node });
             }
+            if self.rebuilds > 0 && self.evals - self.built_at < 8 {
+                // the list's range changes which pairs are candidates, never which interact
+                // (those within sigma, summed in order), so no result's bits
+                self.skin = (2.0 * self.skin).min(8.0 * self.sigma);
+            }
             self.pairs = close_pairs(x, self.sigma + self.skin, &self.ring3);
             self.reference.clear();
             self.reference.extend_from_slice(x);
             self.rebuilds += 1;
+            self.built_at = self.evals;
         }
+        self.evals += 1;
         let s2 = self.sigma * self.sigma;
         for &(i, j) in &self.pairs {
             let (i, j) = (i as usize, j as usize);
