@@ -107,17 +107,16 @@ pub fn png_of(svg: &Path) -> Result<PathBuf> {
     Ok(png)
 }
 
-/// Writes the figures that the database's runs allow (SVG, and PNG beside each); returns
-/// the SVG paths.
-pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+/// A figure: its file stem and its SVG text.
+pub type Figure = (&'static str, String);
+
+/// The figures that the database's runs allow, as SVG text (nothing written).
+pub async fn figure_svgs(store: &Store, campaign: Option<&str>) -> Result<Vec<Figure>> {
     let labels = labels(store, campaign).await?;
     let wall: Vec<&Labelled> = labels.iter().filter(|l| l.is_wall()).collect();
     let free: Vec<&Labelled> = labels.iter().filter(|l| !l.is_wall()).collect();
-    let mut written = Vec::new();
-    if let Some(path) = phase_diagram(&wall, out)? {
-        written.push(path);
-    }
+    let mut made = Vec::new();
+    made.extend(phase_diagram(&wall)?);
     if !wall.is_empty() {
         let mut curves = Vec::new();
         for l in &wall {
@@ -132,15 +131,22 @@ pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Resul
                 .collect();
             curves.push((l.phase, l.param(sweep::axis::E_G).unwrap_or(f64::NAN), xy));
         }
-        if let Some(path) = d_of_t(&curves, out)? {
-            written.push(path);
-        }
+        made.extend(d_of_t(&curves)?);
     }
-    if let Some(path) = free_space(&free, out)? {
+    made.extend(free_space(&free)?);
+    Ok(made)
+}
+
+/// Writes the figures that the database's runs allow (SVG, and PNG beside each); returns
+/// the SVG paths.
+pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut written = Vec::new();
+    for (stem, svg) in figure_svgs(store, campaign).await? {
+        let path = out.join(format!("{stem}.svg"));
+        crate::db::write_atomic(&path, &svg)?;
+        png_of(&path)?;
         written.push(path);
-    }
-    for svg in &written {
-        png_of(svg)?;
     }
     Ok(written)
 }
@@ -245,7 +251,7 @@ fn log_tick(v: &f64) -> String {
 
 /// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
 /// side, their offsets and the axis ranges taken from the data.
-fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
+fn phase_diagram(wall: &[&Labelled]) -> Result<Option<Figure>> {
     let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
         return Ok(None);
     };
@@ -272,9 +278,9 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
     };
     let (xlo, xhi) = (alphas[0] - 0.5 * gap, alphas[alphas.len() - 1] + 0.5 * gap);
     let e_gs = few_values(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)));
-    let path = out.join("phase-diagram.svg");
+    let mut svg = String::new();
     {
-        let root = SVGBackend::new(&path, (900, 600)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (900, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let (plot, side) = with_legend_panel(&root);
         let mut chart = ChartBuilder::on(&plot)
@@ -340,23 +346,23 @@ fn phase_diagram(wall: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
         legend(&side, "label (runs)", &entries)?;
         root.present().map_err(e)?;
     }
-    Ok(Some(path))
+    Ok(Some(("phase-diagram", svg)))
 }
 
 /// d(t) of every wall run, coloured by label, one legend entry per label.
 /// One d(t) curve: its label, its E_G and its (t, d) points.
 type Curve = (Phase, f64, Vec<(f64, f64)>);
 
-fn d_of_t(curves: &[Curve], out: &Path) -> Result<Option<PathBuf>> {
+fn d_of_t(curves: &[Curve]) -> Result<Option<Figure>> {
     let (Some((_, t_max)), Some((_, d_max))) = (
         span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.0)), false),
         span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.1)), false),
     ) else {
         return Ok(None);
     };
-    let path = out.join("d-of-t.svg");
+    let mut svg = String::new();
     {
-        let root = SVGBackend::new(&path, (1000, 600)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1000, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let (plot, side) = with_legend_panel(&root);
         let mut chart = ChartBuilder::on(&plot)
@@ -409,11 +415,11 @@ fn d_of_t(curves: &[Curve], out: &Path) -> Result<Option<PathBuf>> {
         legend(&side, "label (runs)", &entries)?;
         root.present().map_err(e)?;
     }
-    Ok(Some(path))
+    Ok(Some(("d-of-t", svg)))
 }
 
 /// Terminal settling velocity and final B against E_G of the free-space runs.
-fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
+fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
     let pts: Vec<(f64, f64, f64, Phase)> = free
         .iter()
         .filter_map(|l| {
@@ -429,9 +435,9 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
         return Ok(None);
     };
     let e_gs = few_values(pts.iter().map(|p| p.0));
-    let path = out.join("free-space.svg");
+    let mut svg = String::new();
     {
-        let root = SVGBackend::new(&path, (1000, 800)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1000, 800)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let (plot, side) = with_legend_panel(&root);
         let panels = plot.split_evenly((2, 1));
@@ -477,7 +483,7 @@ fn free_space(free: &[&Labelled], out: &Path) -> Result<Option<PathBuf>> {
         legend(&side, "shape (runs)", &entries)?;
         root.present().map_err(e)?;
     }
-    Ok(Some(path))
+    Ok(Some(("free-space", svg)))
 }
 
 pub fn plot(args: PlotArgs) -> Result<ExitCode> {

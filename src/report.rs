@@ -293,10 +293,8 @@ async fn figures(h: &mut String, store: &Store, campaign: &str, any_label: bool)
         h.push_str("<p>None yet: no run is labelled.</p>");
         return Ok(());
     }
-    let tmp = tempfile::tempdir().context("cannot make a temporary folder for the figures")?;
-    for svg in crate::plot::figures(store, Some(campaign), tmp.path()).await? {
-        let text = std::fs::read_to_string(&svg).with_context(|| format!("cannot read {}", svg.display()))?;
-        let body = text.find("<svg").map(|i| &text[i..]).unwrap_or(&text);
+    for (_, svg) in crate::plot::figure_svgs(store, Some(campaign)).await? {
+        let body = svg.find("<svg").map(|i| &svg[i..]).unwrap_or(&svg);
         let _ = write!(h, "<figure>{body}</figure>");
     }
     let (atlas, drawn) = crate::render::atlas_svg(store, campaign).await?;
