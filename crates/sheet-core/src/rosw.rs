@@ -40,6 +40,8 @@ struct Tableau {
     m: [f64; 4],
     /// The error estimate: sum e_i U_i (the order-3 minus the order-2 solution).
     e: [f64; 4],
+    /// Stage times: c_i = sum_j alpha_ij.
+    times: [f64; 4],
 }
 
 impl Tableau {
@@ -80,7 +82,8 @@ impl Tableau {
         }
         let m: [f64; 4] = std::array::from_fn(|j| (0..4).map(|k| b[k] * inv[k][j]).sum());
         let mh: [f64; 4] = std::array::from_fn(|j| (0..4).map(|k| bh[k] * inv[k][j]).sum());
-        Tableau { gamma: g, a, c, m, e: std::array::from_fn(|j| m[j] - mh[j]) }
+        let times = std::array::from_fn(|i| alpha[i].iter().sum());
+        Tableau { gamma: g, a, c, m, e: std::array::from_fn(|j| m[j] - mh[j]), times }
     }
 }
 
@@ -157,10 +160,16 @@ pub struct Rosw {
     rhs_col: faer::Mat<f32>,
     /// The most GMRES iterations of a stage in this step (usize::MAX: one failed).
     last_iterations: usize,
+    /// |y| at the step's start, for the difference step of J v.
+    y_norm: f64,
+    /// GMRES scratch: the Krylov basis (kept between solves) and two vectors.
+    basis: Vec<Vec<f64>>,
+    z: Vec<f64>,
+    w_v: Vec<f64>,
 }
 
 impl Rosw {
-    /// A fresh integrator for states of length `dim` starting at (t0, y0).
+    /// A fresh integrator for states of length `dim` (the start is the first `advance`'s).
     pub fn new(tol: f64, h_max: f64, dim: usize) -> Rosw {
         let v = || vec![0.0; dim];
         Rosw {
@@ -178,6 +187,10 @@ impl Rosw {
             fnew: v(),
             rhs_col: faer::Mat::zeros(dim, 1),
             last_iterations: 0,
+            y_norm: 0.0,
+            basis: Vec::new(),
+            z: v(),
+            w_v: v(),
         }
     }
 
@@ -286,8 +299,7 @@ impl Rosw {
             out.fill(0.0);
             return Ok(());
         }
-        let yn = self.state.y.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let eps = f64::EPSILON.sqrt() * (1.0 + yn) / vn;
+        let eps = f64::EPSILON.sqrt() * (1.0 + self.y_norm) / vn;
         for k in 0..n {
             self.stage[k] = self.state.y[k] + eps * v[k];
         }
@@ -312,27 +324,35 @@ impl Rosw {
         r: &mut [f64],
     ) -> Result<Option<usize>, RhsError> {
         let n = r.len();
-        let b: Vec<f64> = r.iter().map(|v| hg * v).collect();
-        let bn = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let bn = r.iter().map(|x| (hg * x) * (hg * x)).sum::<f64>().sqrt();
         if bn == 0.0 {
             r.fill(0.0);
             return Ok(Some(0));
         }
         let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
-        // basis of the Krylov space of A P^-1, started at b (x0 = 0)
-        let mut basis: Vec<Vec<f64>> = vec![b.iter().map(|v| v / bn).collect()];
+        // basis of the Krylov space of A P^-1, started at b = hg r (x0 = 0)
+        let mut basis = std::mem::take(&mut self.basis);
+        let (mut z, mut w) = (std::mem::take(&mut self.z), std::mem::take(&mut self.w_v));
+        if basis.is_empty() {
+            basis.push(vec![0.0; n]);
+        }
+        for (q, v) in basis[0].iter_mut().zip(r.iter()) {
+            *q = hg * v / bn;
+        }
         let mut hess: Vec<Vec<f64>> = Vec::new();
         let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
         let mut g = vec![bn];
-        let mut z = vec![0.0; n];
-        let mut w = vec![0.0; n];
         let mut done = None;
+        let mut result = Ok(());
         for k in 0..KRYLOV_MAX {
             z.copy_from_slice(&basis[k]);
             self.precondition(&mut z);
-            self.apply(rhs, t, hg, &z, &mut w)?;
+            if let Err(e) = self.apply(rhs, t, hg, &z, &mut w) {
+                result = Err(e);
+                break;
+            }
             let mut col = vec![0.0; k + 2];
-            for (i, q) in basis.iter().enumerate() {
+            for (i, q) in basis[..=k].iter().enumerate() {
                 col[i] = dot(&w, q);
                 for (wk, qk) in w.iter_mut().zip(q) {
                     *wk -= col[i] * qk;
@@ -358,7 +378,18 @@ impl Rosw {
                 done = Some(k + 1);
                 break;
             }
-            basis.push(w.iter().map(|v| v / wn).collect());
+            if basis.len() == k + 1 {
+                basis.push(vec![0.0; n]);
+            }
+            for (q, v) in basis[k + 1].iter_mut().zip(&w) {
+                *q = v / wn;
+            }
+        }
+        self.z = z;
+        self.w_v = w;
+        if let Err(e) = result {
+            self.basis = basis;
+            return Err(e);
         }
         let m = hess.len();
         // y = H^-1 g (upper triangular), x = P^-1 (V y)
@@ -376,6 +407,7 @@ impl Rosw {
                 *x += c * v;
             }
         }
+        self.basis = basis;
         self.precondition(r);
         self.state.krylov_iterations += m as u64;
         Ok(done)
@@ -387,7 +419,8 @@ impl Rosw {
         let n = self.state.y.len();
         let hg = h * self.tab.gamma;
         let t = self.state.t;
-        let c = [0.0, 8.717_330_430_169_18e-1, 7.315_799_577_888_524e-1, 1.0];
+        let c = self.tab.times;
+        self.y_norm = self.state.y.iter().map(|x| x * x).sum::<f64>().sqrt();
         for i in 0..4 {
             // stage argument and its right-hand side
             if i == 0 {

@@ -354,11 +354,7 @@ impl Simulation {
             // derivative, not f at the interpolated state, whose small error in the stiff
             // modes would show in the velocity many times over
             Stepper::Rosw(r) if self.t != r.state().t && r.state().t > r.state().t_prev => {
-                let mut v = vec![0.0; self.y.len()];
-                r.derivative(self.t, &mut v);
-                for (a, b) in self.v.iter_mut().zip(v.as_chunks::<3>().0) {
-                    *a = *b;
-                }
+                r.derivative(self.t, self.v.as_flattened_mut());
             }
             _ => self.scene.velocity(&x, &mut self.v)?,
         }
