@@ -72,6 +72,13 @@ fn shards_worked_apart_merge_into_the_results_of_one_database() {
     let all: Vec<String> =
         query(&main, "SELECT hash FROM jobs ORDER BY hash").lines().skip(1).map(String::from).collect();
     assert_eq!(hashes, all);
+    let too_many =
+        settle(&["export-shards", "shards", "--db", &main, "--into", &p("more"), "--shards", "7"], None);
+    assert!(
+        !too_many.status.success() && stderr(&too_many).contains("only 6 queued jobs"),
+        "{}",
+        stderr(&too_many)
+    );
     let again = settle(&["export-shards", "shards", "--db", &main, "--into", &shards, "--shards", "3"], None);
     assert!(!again.status.success() && stderr(&again).contains("exists already"), "{}", stderr(&again));
     for k in 0..3 {

@@ -57,6 +57,12 @@ impl Store {
                 "campaign {campaign} has no queued jobs to put in shards"
             )));
         }
+        if shards > queued.len() {
+            return Err(QueueError::Query(format!(
+                "--shards {shards}: campaign {campaign} has only {} queued jobs (a shard would be empty)",
+                queued.len()
+            )));
+        }
         std::fs::create_dir_all(dir)
             .map_err(|e| QueueError::Query(format!("cannot create {}: {e}", dir.display())))?;
         let paths: Vec<PathBuf> =
@@ -128,12 +134,9 @@ impl Store {
         let db = self.db();
         let mut conn = self.writer.acquire().await.map_err(&db)?;
         sqlx::query("ATTACH DATABASE ?1 AS shard").bind(name).execute(&mut *conn).await.map_err(&db)?;
-        let result = merge_attached(&mut conn, shard, now).await;
-        match &result {
-            Ok(_) => {}
-            Err(_) => {
-                let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
-            }
+        let result = merge_attached(&mut conn, now).await;
+        if result.is_err() {
+            let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
         }
         let _ = sqlx::query("DROP TABLE IF EXISTS temp.m").execute(&mut *conn).await;
         let _ = sqlx::query("DROP TABLE IF EXISTS temp.am").execute(&mut *conn).await;
@@ -156,11 +159,7 @@ impl From<sqlx::Error> for MergeError {
     }
 }
 
-async fn merge_attached(
-    conn: &mut sqlx::SqliteConnection,
-    _shard: &Path,
-    now: f64,
-) -> Result<Merged, MergeError> {
+async fn merge_attached(conn: &mut sqlx::SqliteConnection, now: f64) -> Result<Merged, MergeError> {
     sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
     let missing: i64 = sqlx::query_scalar(
         "SELECT COUNT(*) FROM shard.jobs s WHERE NOT EXISTS (SELECT 1 FROM main.jobs t WHERE t.hash = s.hash)",
