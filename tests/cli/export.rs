@@ -65,23 +65,6 @@ assert wall.points.shape == (4, 3) and (wall.points[:, 1] == 0).all()
 print("ok", len(rows))
 "#;
 
-/// Python 3 with numpy and meshio, or a reason to skip (never in CI, where `.ci/run`
-/// installs them).
-fn python() -> Option<String> {
-    let ok = std::process::Command::new("python3").args(["-c", "import numpy, meshio, pyarrow"]).output();
-    if ok.as_ref().is_ok_and(|o| o.status.success()) {
-        return Some("python3".into());
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI must have python3 with numpy, meshio and pyarrow (.ci/run installs them)"
-    );
-    eprintln!(
-        "SKIPPED: python3 with numpy, meshio and pyarrow is not installed (pip install meshio pyarrow)"
-    );
-    None
-}
-
 #[test]
 fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
     let dir = tempfile::tempdir().unwrap();
@@ -169,7 +152,13 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
         "{}",
         stderr(&o)
     );
-    let Some(py) = python() else { return };
+    if !super::required(
+        super::python_imports("numpy, meshio, pyarrow"),
+        "python3 with numpy, meshio and pyarrow",
+    ) {
+        return;
+    }
+    let py = "python3";
     let script = write(dir.path(), "check.py", CHECK);
     let o = std::process::Command::new(py)
         .args([&script, &db, out.to_str().unwrap(), pq.to_str().unwrap()])

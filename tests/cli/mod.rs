@@ -67,3 +67,21 @@ pub fn write(dir: &Path, name: &str, text: &str) -> String {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// Whether `python3` imports `modules` (comma-separated, as in an import statement).
+pub fn python_imports(modules: &str) -> bool {
+    Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// A tool a test needs: present (true), or missing, which fails in CI (where `.ci/run`
+/// installs it) and skips on a developer's machine, saying so (false).
+pub fn required(present: bool, what: &str) -> bool {
+    if !present {
+        assert!(std::env::var_os("CI").is_none(), "CI must have {what} (.ci/run installs it)");
+        eprintln!("SKIPPED: this test needs {what}, which is not installed");
+    }
+    present
+}

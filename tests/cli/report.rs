@@ -70,22 +70,6 @@ finally:
     drv.quit()
 "##;
 
-/// Python with selenium and Pillow, and chromium-driver, or a reason to skip (never in CI,
-/// where `.ci/run` installs them).
-fn browser() -> bool {
-    let py = std::process::Command::new("python3").args(["-c", "import selenium, PIL"]).output();
-    let ok = py.is_ok_and(|o| o.status.success()) && std::path::Path::new("/usr/bin/chromedriver").exists();
-    if ok {
-        return true;
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI must have chromium, chromium-driver and python3 with selenium and pillow (.ci/run installs them)"
-    );
-    eprintln!("SKIPPED: the browser test needs chromium-driver and python3 with selenium and pillow");
-    false
-}
-
 #[test]
 fn the_report_opens_in_a_browser_and_its_table_links_to_each_run() {
     let dir = tempfile::tempdir().unwrap();
@@ -129,7 +113,9 @@ fn the_report_opens_in_a_browser_and_its_table_links_to_each_run() {
     let e = settle(&["report", "nope", "--db", &db], None);
     assert!(!e.status.success() && stderr(&e).contains("no campaign `nope`"), "{}", stderr(&e));
     assert_eq!(std::fs::read_to_string(&html).unwrap(), text);
-    if !browser() {
+    let browser =
+        super::python_imports("selenium, PIL") && std::path::Path::new("/usr/bin/chromedriver").exists();
+    if !super::required(browser, "chromium, chromium-driver and python3 with selenium and pillow") {
         return;
     }
     let script = write(dir.path(), "browser.py", BROWSER);

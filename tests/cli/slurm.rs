@@ -138,7 +138,8 @@ fn array_tasks_work_their_shards_leave_on_usr1_and_resubmit_themselves() {
 #[test]
 fn a_worker_leaves_by_its_deadline() {
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "arr.toml", LONG);
+    // one job that never ends within the test: whatever runs at the deadline is it
+    let file = write(dir.path(), "endless.toml", ENDLESS);
     let db = dir.path().join("d.db").to_string_lossy().into_owned();
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
     let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
@@ -174,12 +175,10 @@ impl Cluster {
     /// Starts it, or says why not: without SLURM installed a developer's machine skips
     /// (saying so); CI, where `.ci/run` installs it, must have it.
     fn start(state: std::path::PathBuf) -> Option<Cluster> {
-        if !std::path::Path::new("/usr/sbin/slurmctld").exists() {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "CI must have slurm-wlm and munge (.ci/run installs them)"
-            );
-            eprintln!("SKIPPED: SLURM is not installed (apt-get install slurm-wlm munge)");
+        if !super::required(
+            std::path::Path::new("/usr/sbin/slurmctld").exists(),
+            "SLURM (slurm-wlm and munge)",
+        ) {
             return None;
         }
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/slurm-up.sh");

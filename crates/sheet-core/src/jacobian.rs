@@ -7,8 +7,8 @@
 //!
 //! H comes from forward differences of the local forces, several columns at once: nodes
 //! whose supports (the nodes their position moves the force of) are disjoint share a
-//! colour and are moved together, so a 25 x 25 sheet needs about 3 x 50 force evaluations
-//! instead of 3 x 625. M is assembled from the kernel's blocks once per unordered pair
+//! colour and are moved together, so a 25 x 25 sheet needs 3 x 18 force evaluations instead
+//! of 3 x 625 (18 colours, tested). M is assembled from the kernel's blocks once per unordered pair
 //! (reciprocity: the block of (j, i) is the transpose of that of (i, j), for the Stokeslet
 //! and the Blakelet alike). Every entry is computed in an order fixed by the mesh alone,
 //! so the bits do not depend on the thread count.

@@ -316,3 +316,44 @@ fn the_open_model_choices_change_what_they_say() {
         "one diagonal direction"
     );
 }
+
+#[test]
+fn the_approximate_jacobian_is_the_velocity_s_derivative_less_the_mobility_s_change() {
+    use sheet_core::integrate::Rhs;
+    // a bent sheet beside the wall (an RKC run to t = 2), self-repulsion off: J = M H
+    // leaves out only dM/dx F, small beside the stiff M H
+    let mut spec = free(7, 8.0, 2.0);
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.2, ..WallSpec::default() });
+    spec.repulsion.enabled = false;
+    spec.run.integrator = Method::Rkc;
+    spec.run.tol = 1e-6;
+    let sim = run(spec.clone());
+    let y: Vec<f64> = sim.positions().as_flattened().to_vec();
+    let mut scene = Scene::new(spec).unwrap();
+    let n = y.len();
+    let mut j = vec![0.0; n * n];
+    scene.jacobian(0.0, &y, &mut j).unwrap();
+    // central differences of the whole velocity, column by column
+    let (mut fp, mut fm) = (vec![0.0; n], vec![0.0; n]);
+    let mut fd = vec![0.0; n * n];
+    for c in 0..n {
+        let h = 1e-6;
+        let mut yp = y.clone();
+        yp[c] += h;
+        scene.eval(0.0, &yp, &mut fp).unwrap();
+        yp[c] = y[c] - h;
+        scene.eval(0.0, &yp, &mut fm).unwrap();
+        for r in 0..n {
+            fd[c * n + r] = (fp[r] - fm[r]) / (2.0 * h);
+        }
+    }
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let diff: Vec<f64> = j.iter().zip(&fd).map(|(a, b)| a - b).collect();
+    let rel = norm(&diff) / norm(&fd);
+    assert!(rel < 1e-3, "|J - J_fd| / |J_fd| = {rel:e}");
+    // the colouring: a 25 x 25 sheet's local forces need 3 x (colours) evaluations
+    let mesh = sheet_core::Mesh::square(25).unwrap();
+    let colours = sheet_core::jacobian::Plan::new(&mesh).colours();
+    assert_eq!(colours, 18, "colours of the greedy colouring at n = 25");
+    eprintln!("relative difference {rel:e}; {colours} colours at n = 25");
+}
