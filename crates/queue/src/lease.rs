@@ -3,10 +3,10 @@
 //! of the holder goes through [`Store::fenced`], which changes the job row only while the
 //! holder's token is current and the job is running, and must change exactly one row.
 
-use sqlx::{Row, Sqlite, Transaction};
+use sqlx::{Any, Row, Transaction};
 
 use crate::error::QueueError;
-use crate::open::Store;
+use crate::open::{Backend, Store};
 use crate::types::{Claim, Claimant};
 
 /// A change to a claimed job's row, made only by the holder of its current token.
@@ -33,29 +33,31 @@ pub(crate) enum JobChange<'a> {
 
 impl Store {
     /// Begins a write transaction and applies `change` to the claimed job's row, fenced by
-    /// the claim's token; `LeaseLost` unless exactly one row changed. The caller adds its
-    /// own statements and commits.
+    /// the claim's token; `LeaseLost` unless exactly one row changed. Returns the
+    /// transaction and the store's "now" (the caller's, or the server's on PostgreSQL);
+    /// the caller adds its own statements and commits.
     pub(crate) async fn fenced(
         &self,
         claim: &Claim,
         change: JobChange<'_>,
         now: f64,
-    ) -> Result<Transaction<'static, Sqlite>, QueueError> {
+    ) -> Result<(Transaction<'static, Any>, f64), QueueError> {
         let mut tx = self.begin().await?;
+        let now = self.now_in(&mut tx, now).await?;
         let set = match change {
-            JobChange::Touch => "updated_at = ?3",
-            JobChange::Progress(_) => "updated_at = ?3, progress_t = ?4",
-            JobChange::Renew { .. } => "updated_at = ?3, lease_expires = ?3 + ?4, progress_t = MAX(progress_t, ?5)",
-            JobChange::Done(_) => "updated_at = ?3, state = 'done', lease_owner = NULL, progress_t = ?4",
+            JobChange::Touch => "updated_at = $3",
+            JobChange::Progress(_) => "updated_at = $3, progress_t = $4",
+            JobChange::Renew { .. } => "updated_at = $3, lease_expires = $3 + $4, progress_t = CASE WHEN progress_t > $5 THEN progress_t ELSE $5 END",
+            JobChange::Done(_) => "updated_at = $3, state = 'done', lease_owner = NULL, progress_t = $4",
             JobChange::Release => {
-                "updated_at = ?3, state = 'queued', lease_owner = NULL, lease_expires = NULL, attempts = attempts - 1"
+                "updated_at = $3, state = 'queued', lease_owner = NULL, lease_expires = NULL, attempts = attempts - 1"
             }
             JobChange::Fail(_) => {
-                "updated_at = ?3, state = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END,
-                 lease_owner = NULL, lease_expires = NULL, last_error = ?4"
+                "updated_at = $3, state = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END,
+                 lease_owner = NULL, lease_expires = NULL, last_error = $4"
             }
         };
-        let sql = format!("UPDATE jobs SET {set} WHERE id = ?1 AND lease_token = ?2 AND state = 'running'");
+        let sql = format!("UPDATE jobs SET {set} WHERE id = $1 AND lease_token = $2 AND state = 'running'");
         let q = sqlx::query(&sql).bind(claim.job).bind(claim.token).bind(now);
         let q = match change {
             JobChange::Touch | JobChange::Release => q,
@@ -65,7 +67,7 @@ impl Store {
         };
         let n = q.execute(&mut *tx).await.map_err(self.db())?.rows_affected();
         if n == 1 {
-            Ok(tx)
+            Ok((tx, now))
         } else {
             Err(QueueError::LeaseLost { job: claim.job, token: claim.token })
         }
@@ -81,60 +83,103 @@ impl Store {
         now: f64,
         lease_s: f64,
     ) -> Result<Option<Claim>, QueueError> {
+        // PostgreSQL may end a claim that met another transaction's locks in a deadlock
+        // (a live worker writing to a job whose lease just expired); it rolled back and
+        // changed nothing, so it is tried again
+        let mut tries = 0;
+        loop {
+            match self.claim_once(who, campaign, now, lease_s).await {
+                Err(QueueError::Db { cause: sqlx::Error::Database(d), .. })
+                    if tries < 5 && d.code().is_some_and(|c| c == "40P01" || c == "40001") =>
+                {
+                    tries += 1;
+                }
+                other => return other,
+            }
+        }
+    }
+
+    async fn claim_once(
+        &self,
+        who: &Claimant<'_>,
+        campaign: Option<&str>,
+        now: f64,
+        lease_s: f64,
+    ) -> Result<Option<Claim>, QueueError> {
         let db = self.db();
         let mut tx = self.begin().await?;
-        // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
-        // died of its host (a kill, an out-of-memory kill, a lost node), not of its job:
-        // it does not count against max_attempts. One that died without progress counts,
-        // so a job that crashes its worker is caught.
-        sqlx::query(
-            "UPDATE jobs SET attempts = attempts - 1
-             WHERE state = 'running' AND lease_expires < ?1 AND EXISTS
-               (SELECT 1 FROM checkpoints c JOIN attempts a ON a.id = c.attempt_id
-                WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')",
-        )
-        .bind(now)
-        .execute(&mut *tx)
-        .await
-        .map_err(&db)?;
-        sqlx::query(
-            "UPDATE attempts SET outcome = 'lost', ended_at = ?1,
-                 error = CASE WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
-                              THEN 'lease expired after progress (not counted against max_attempts)'
-                              ELSE 'lease expired' END
-             WHERE outcome = 'running' AND job_id IN
-               (SELECT id FROM jobs WHERE state = 'running' AND lease_expires < ?1)
-               AND token = (SELECT lease_token FROM jobs WHERE jobs.id = attempts.job_id)",
-        )
-        .bind(now)
-        .execute(&mut *tx)
-        .await
-        .map_err(&db)?;
-        sqlx::query(
-            "UPDATE jobs SET state = 'failed', last_error = 'lease expired with no attempts left', updated_at = ?1,
-                 lease_owner = NULL
-             WHERE state = 'running' AND lease_expires < ?1 AND attempts >= max_attempts",
-        )
-        .bind(now)
-        .execute(&mut *tx)
-        .await
-        .map_err(&db)?;
-        let row = sqlx::query(
+        let now = self.now_in(&mut tx, now).await?;
+        // The bookkeeping of expired leases runs in one transaction at a time: on SQLite
+        // every write transaction is alone; on PostgreSQL the claimer that gets the
+        // advisory lock does it, and the others meanwhile claim only queued jobs (so an
+        // expired job is never taken before its lost attempt is recorded), skipping the
+        // rows other claims hold (`FOR UPDATE SKIP LOCKED`).
+        let housekeeping = match self.backend {
+            Backend::Sqlite => true,
+            Backend::Postgres => sqlx::query_scalar::<_, bool>("SELECT pg_try_advisory_xact_lock(7353001)")
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(&db)?,
+        };
+        if housekeeping {
+            // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
+            // died of its host (a kill, an out-of-memory kill, a lost node), not of its job:
+            // it does not count against max_attempts. One that died without progress counts,
+            // so a job that crashes its worker is caught.
+            sqlx::query(
+                "UPDATE jobs SET attempts = attempts - 1
+                 WHERE state = 'running' AND lease_expires < $1 AND EXISTS
+                   (SELECT 1 FROM checkpoints c JOIN attempts a ON a.id = c.attempt_id
+                    WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')",
+            )
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .map_err(&db)?;
+            sqlx::query(
+                "UPDATE attempts SET outcome = 'lost', ended_at = $1,
+                     error = CASE WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
+                                  THEN 'lease expired after progress (not counted against max_attempts)'
+                                  ELSE 'lease expired' END
+                 WHERE outcome = 'running' AND job_id IN
+                   (SELECT id FROM jobs WHERE state = 'running' AND lease_expires < $1)
+                   AND token = (SELECT lease_token FROM jobs WHERE jobs.id = attempts.job_id)",
+            )
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .map_err(&db)?;
+            sqlx::query(
+                "UPDATE jobs SET state = 'failed', last_error = 'lease expired with no attempts left', updated_at = $1,
+                     lease_owner = NULL
+                 WHERE state = 'running' AND lease_expires < $1 AND attempts >= max_attempts",
+            )
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .map_err(&db)?;
+        }
+        let skip_locked = match self.backend {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE SKIP LOCKED",
+        };
+        let row = sqlx::query(&format!(
             "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_token = lease_token + 1,
-                 lease_owner = ?1, lease_expires = ?2 + ?3, updated_at = ?2
+                 lease_owner = $1, lease_expires = $2 + $3, updated_at = $2
              WHERE id = (
                  SELECT j.id FROM jobs j
-                 WHERE (j.state = 'queued' OR (j.state = 'running' AND j.lease_expires < ?2))
+                 WHERE (j.state = 'queued' OR ($5 AND j.state = 'running' AND j.lease_expires < $2))
                    AND j.attempts < j.max_attempts
-                   AND (?4 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
-                                               WHERE m.job_id = j.id AND c.name = ?4))
-                 ORDER BY j.priority DESC, j.id LIMIT 1)
-             RETURNING id, lease_token, attempts, spec",
-        )
+                   AND ($4 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
+                                               WHERE m.job_id = j.id AND c.name = $4))
+                 ORDER BY j.priority DESC, j.id LIMIT 1{skip_locked})
+             RETURNING id, lease_token, attempts, spec"
+        ))
         .bind(who.worker)
         .bind(now)
         .bind(lease_s)
         .bind(campaign)
+        .bind(housekeeping)
         .fetch_optional(&mut *tx)
         .await
         .map_err(&db)?;
@@ -146,7 +191,7 @@ impl Store {
             (row.get(0), row.get(1), row.get(2), row.get(3));
         let attempt: i64 = sqlx::query_scalar(
             "INSERT INTO attempts (job_id, token, worker, host, pid, started_at, heartbeat_at)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?6) RETURNING id",
+             VALUES ($1, $2, $3, $4, $5, $6, $6) RETURNING id",
         )
         .bind(job)
         .bind(token)
@@ -159,7 +204,7 @@ impl Store {
         .map_err(&db)?;
         let (interval, snapshot_dt): (f64, f64) = sqlx::query_as(
             "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0)
-             FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = ?1",
+             FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = $1",
         )
         .bind(job)
         .fetch_one(&mut *tx)
@@ -185,8 +230,8 @@ impl Store {
         lease_s: f64,
         progress_t: f64,
     ) -> Result<(), QueueError> {
-        let mut tx = self.fenced(claim, JobChange::Renew { lease_s, progress_t }, now).await?;
-        sqlx::query("UPDATE attempts SET heartbeat_at = ?2 WHERE id = ?1")
+        let (mut tx, now) = self.fenced(claim, JobChange::Renew { lease_s, progress_t }, now).await?;
+        sqlx::query("UPDATE attempts SET heartbeat_at = $2 WHERE id = $1")
             .bind(claim.attempt)
             .bind(now)
             .execute(&mut *tx)
@@ -201,7 +246,7 @@ impl Store {
     pub async fn running_on_host(&self, host: &str) -> Result<Vec<(i64, i64, i64, f64)>, QueueError> {
         sqlx::query_as(
             "SELECT a.job_id, a.token, a.pid, a.started_at FROM attempts a JOIN jobs j ON j.id = a.job_id
-             WHERE a.host = ?1 AND a.outcome = 'running' AND j.state = 'running' AND j.lease_token = a.token",
+             WHERE a.host = $1 AND a.outcome = 'running' AND j.state = 'running' AND j.lease_token = a.token",
         )
         .bind(host)
         .fetch_all(&self.reader)
@@ -214,9 +259,10 @@ impl Store {
     /// job as it takes any expired lease (the attempt lost; not counted if it made
     /// progress). Returns whether the lease was ended.
     pub async fn expire_lease(&self, job: i64, token: i64, now: f64) -> Result<bool, QueueError> {
+        let now = self.clock(now).await?;
         let n = sqlx::query(
-            "UPDATE jobs SET lease_expires = ?3 - 0.001 WHERE id = ?1 AND lease_token = ?2 AND state = 'running'
-                 AND lease_expires >= ?3",
+            "UPDATE jobs SET lease_expires = $3 - 0.001 WHERE id = $1 AND lease_token = $2 AND state = 'running'
+                 AND lease_expires >= $3",
         )
         .bind(job)
         .bind(token)

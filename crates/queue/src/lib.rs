@@ -29,6 +29,6 @@ mod submit;
 mod types;
 
 pub use error::QueueError;
-pub use open::{checksum, Store};
+pub use open::{checksum, create_database, is_postgres, shown_url, Backend, Store};
 pub use shard::Merged;
 pub use types::*;

@@ -14,8 +14,8 @@ impl Store {
     pub async fn retry(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
         self.update_selected(
             selector,
-            &["UPDATE jobs SET state = 'queued', max_attempts = attempts + COALESCE(attempts_allowed, MAX(1, max_attempts)), updated_at = ?2,
-                 last_error = NULL WHERE id = ?1 AND state IN ('failed', 'cancelled')"],
+            &["UPDATE jobs SET state = 'queued', max_attempts = attempts + COALESCE(attempts_allowed, CASE WHEN max_attempts > 1 THEN max_attempts ELSE 1 END), updated_at = $2,
+                 last_error = NULL WHERE id = $1 AND state IN ('failed', 'cancelled')"],
             now,
         )
         .await
@@ -27,22 +27,23 @@ impl Store {
         self.update_selected(
             selector,
             &[
-                "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = ?2
-                 WHERE id = ?1 AND state IN ('queued', 'running')",
-                "UPDATE attempts SET outcome = 'cancelled', ended_at = ?2, error = 'the job was cancelled'
-                 WHERE job_id = ?1 AND outcome = 'running'",
+                "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_token = lease_token + 1, updated_at = $2
+                 WHERE id = $1 AND state IN ('queued', 'running')",
+                "UPDATE attempts SET outcome = 'cancelled', ended_at = $2, error = 'the job was cancelled'
+                 WHERE job_id = $1 AND outcome = 'running'",
             ],
             now,
         )
         .await
     }
 
-    /// Runs the statements (?1 = job id, ?2 = now) for every job `selector` names, in one
+    /// Runs the statements ($1 = job id, $2 = now) for every job `selector` names, in one
     /// transaction; the later statements run only for a job the first one changed. Returns
     /// the number of jobs changed.
     async fn update_selected(&self, selector: &str, sql: &[&str], now: f64) -> Result<u64, QueueError> {
         let ids = self.select(selector).await?;
         let mut tx = self.begin().await?;
+        let now = self.now_in(&mut tx, now).await?;
         let mut n = 0;
         for id in ids {
             for (k, sql) in sql.iter().enumerate() {
@@ -71,14 +72,14 @@ impl Store {
         let db = self.db();
         let mut ids: Vec<i64> = Vec::new();
         if let Ok(id) = selector.parse::<i64>() {
-            ids = sqlx::query_scalar("SELECT id FROM jobs WHERE id = ?1")
+            ids = sqlx::query_scalar("SELECT id FROM jobs WHERE id = $1")
                 .bind(id)
                 .fetch_all(&self.reader)
                 .await
                 .map_err(&db)?;
         }
         if ids.is_empty() && selector.len() >= 6 && selector.chars().all(|c| c.is_ascii_hexdigit()) {
-            ids = sqlx::query_scalar("SELECT id FROM jobs WHERE hash LIKE ?1 || '%'")
+            ids = sqlx::query_scalar("SELECT id FROM jobs WHERE hash LIKE $1 || '%'")
                 .bind(selector)
                 .fetch_all(&self.reader)
                 .await
@@ -86,7 +87,7 @@ impl Store {
         }
         if ids.is_empty() {
             ids = sqlx::query_scalar(
-                "SELECT m.job_id FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE c.name = ?1 ORDER BY m.seq",
+                "SELECT m.job_id FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE c.name = $1 ORDER BY m.seq",
             )
             .bind(selector)
             .fetch_all(&self.reader)
@@ -105,7 +106,7 @@ impl Store {
         let rows = sqlx::query(
             "SELECT j.id, j.spec, j.t_end FROM jobs j JOIN results r ON r.job_id = j.id
              JOIN memberships m ON m.job_id = j.id JOIN campaigns c ON c.id = m.campaign_id
-             WHERE c.name = ?1 AND j.state = 'done' AND r.status = 'completed' ORDER BY j.id",
+             WHERE c.name = $1 AND j.state = 'done' AND r.status = 'completed' ORDER BY j.id",
         )
         .bind(campaign)
         .fetch_all(&self.reader)
@@ -126,11 +127,12 @@ impl Store {
     pub async fn extend(&self, job: i64, spec: &str, t_end: f64, now: f64) -> Result<bool, QueueError> {
         let db = self.db();
         let mut tx = self.begin().await?;
+        let now = self.now_in(&mut tx, now).await?;
         let n = sqlx::query(
-            "UPDATE jobs SET spec = ?2, t_end = ?3, extended_from = COALESCE(extended_from, t_end), state = 'queued',
-                 max_attempts = attempts + COALESCE(attempts_allowed, MAX(1, max_attempts)), last_error = NULL,
-                 updated_at = ?4
-             WHERE id = ?1 AND state = 'done' AND t_end < ?3",
+            "UPDATE jobs SET spec = $2, t_end = $3, extended_from = COALESCE(extended_from, t_end), state = 'queued',
+                 max_attempts = attempts + COALESCE(attempts_allowed, CASE WHEN max_attempts > 1 THEN max_attempts ELSE 1 END), last_error = NULL,
+                 updated_at = $4
+             WHERE id = $1 AND state = 'done' AND t_end < $3",
         )
         .bind(job)
         .bind(spec)
@@ -141,7 +143,7 @@ impl Store {
         .map_err(&db)?
         .rows_affected();
         if n == 1 {
-            for sql in ["DELETE FROM results WHERE job_id = ?1", "DELETE FROM labels WHERE job_id = ?1"] {
+            for sql in ["DELETE FROM results WHERE job_id = $1", "DELETE FROM labels WHERE job_id = $1"] {
                 sqlx::query(sql).bind(job).execute(&mut *tx).await.map_err(&db)?;
             }
         }
@@ -151,7 +153,7 @@ impl Store {
 
     /// A job's spec (opaque), or `NotFound`.
     pub async fn job_spec(&self, job: i64) -> Result<String, QueueError> {
-        sqlx::query_scalar("SELECT spec FROM jobs WHERE id = ?1")
+        sqlx::query_scalar("SELECT spec FROM jobs WHERE id = $1")
             .bind(job)
             .fetch_optional(&self.reader)
             .await

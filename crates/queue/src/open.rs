@@ -1,26 +1,140 @@
-//! Opening a database: refusing network filesystems and newer schemas, migrating, and the
-//! two pools (one writer connection, a few read-only ones).
+//! Opening a store: a SQLite file (network filesystems and newer schemas refused,
+//! migrations under a folder lock, one writer connection beside a read-only pool) or a
+//! PostgreSQL server (`postgres://` URL: its own migrations under sqlx's advisory lock, a
+//! newer schema refused, a pool of connections, lease times from the server's clock).
+//! Both are reached through sqlx's `Any` driver, so every statement is written once; the
+//! few places the dialects differ ask [`Store::backend`].
 
 use std::path::Path;
-use std::str::FromStr;
 use std::time::Duration;
 
 use sha2::{Digest, Sha256};
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
-};
-use sqlx::{Sqlite, Transaction};
+use sqlx::any::AnyPoolOptions;
+use sqlx::AnyPool;
+use sqlx::{Any, Transaction};
 
 use crate::error::QueueError;
 
 static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../../migrations");
+static PG_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../../migrations/postgres");
 
-/// The store: one writer connection, a small read-only pool.
+/// Which database engine holds the store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// A SQLite file on a local disk.
+    Sqlite,
+    /// A PostgreSQL server.
+    Postgres,
+}
+
+/// The store: on SQLite one writer connection and a small read-only pool; on PostgreSQL
+/// one pool for both.
 #[derive(Clone)]
 pub struct Store {
     pub(crate) path: String,
-    pub(crate) writer: SqlitePool,
-    pub(crate) reader: SqlitePool,
+    pub(crate) writer: AnyPool,
+    pub(crate) reader: AnyPool,
+    pub(crate) backend: Backend,
+    /// PostgreSQL only: take "now" from the server (`now()`) rather than the caller.
+    pub(crate) server_clock: bool,
+}
+
+/// Whether `target` names a PostgreSQL server rather than a SQLite file.
+pub fn is_postgres(target: &Path) -> bool {
+    target.to_str().is_some_and(|s| s.starts_with("postgres://") || s.starts_with("postgresql://"))
+}
+
+/// A PostgreSQL URL as it may be shown: the password replaced by `***`.
+pub fn shown_url(url: &str) -> String {
+    // postgres://user:password@host/db?...
+    let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
+    let (auth, tail) = match rest.find('@') {
+        Some(at) if !rest[..at].contains('/') => (&rest[..at], &rest[at..]),
+        _ => return url.to_string(),
+    };
+    match auth.split_once(':') {
+        Some((user, _)) => format!("{scheme}://{user}:***{tail}"),
+        None => url.to_string(),
+    }
+}
+
+fn sqlite_url(path: &Path, mode: &str, immutable: bool) -> Result<String, QueueError> {
+    let text =
+        path.to_str().ok_or_else(|| QueueError::Query(format!("{}: not a UTF-8 path", path.display())))?;
+    let mut enc = String::new();
+    for b in text.bytes() {
+        match b {
+            b'%' | b'?' | b'#' | b' ' | b'"' | b'<' | b'>' | b'`' | b'{' | b'}' | 0..=0x1f | 0x7f.. => {
+                enc.push_str(&format!("%{b:02X}"))
+            }
+            _ => enc.push(b as char),
+        }
+    }
+    let imm = if immutable { "&immutable=true" } else { "" };
+    Ok(format!("sqlite://{enc}?mode={mode}{imm}"))
+}
+
+/// A SQLite pool: `busy_timeout` 30 s, `synchronous = FULL`, foreign keys on; the writer
+/// also asks for the WAL journal (persistent in the file once set).
+async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx::Error> {
+    AnyPoolOptions::new()
+        .max_connections(max)
+        .acquire_timeout(Duration::from_secs(60))
+        .after_connect(move |conn, _| {
+            Box::pin(async move {
+                use sqlx::Executor;
+                conn.execute("PRAGMA busy_timeout = 30000").await?;
+                conn.execute("PRAGMA foreign_keys = ON").await?;
+                if writer {
+                    conn.execute("PRAGMA journal_mode = WAL").await?;
+                    conn.execute("PRAGMA synchronous = FULL").await?;
+                }
+                Ok(())
+            })
+        })
+        .connect(url)
+        .await
+}
+
+/// A PostgreSQL pool; connecting is retried with back-off for up to `SETTLE_PG_CONNECT_S`
+/// seconds (default 60) while the server cannot be reached (starting, restarting), never
+/// on a refusal that waiting cannot mend (a wrong password, no such database).
+async fn pg_pool(url: &str, shown: &str) -> Result<AnyPool, QueueError> {
+    let budget =
+        std::env::var("SETTLE_PG_CONNECT_S").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(60.0);
+    let start = std::time::Instant::now();
+    let mut wait = 0.1;
+    loop {
+        let made = AnyPoolOptions::new()
+            .max_connections(8)
+            .min_connections(0)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect(url)
+            .await;
+        match made {
+            Ok(pool) => return Ok(pool),
+            Err(e) if transient(&e) && start.elapsed().as_secs_f64() + wait < budget => {
+                tokio::time::sleep(Duration::from_secs_f64(wait)).await;
+                wait = (wait * 2.0).min(5.0);
+            }
+            Err(e) => return Err(QueueError::Db { path: shown.to_string(), cause: e }),
+        }
+    }
+}
+
+/// Whether a database error may go away by waiting: the server unreachable, restarting or
+/// shutting down, too many connections, or a pool that timed out waiting for one.
+pub(crate) fn transient(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(_) | sqlx::Error::PoolTimedOut | sqlx::Error::PoolClosed => true,
+        sqlx::Error::Database(d) => {
+            // 57P01 admin_shutdown, 57P02 crash_shutdown, 57P03 cannot_connect_now,
+            // 53300 too_many_connections, 08xxx connection exceptions
+            d.code()
+                .is_some_and(|c| c.starts_with("08") || matches!(&*c, "57P01" | "57P02" | "57P03" | "53300"))
+        }
+        _ => false,
+    }
 }
 
 fn network_fs(path: &Path) -> Option<String> {
@@ -64,89 +178,143 @@ impl Store {
         move |source| QueueError::Db { path: self.path.clone(), cause: source }
     }
 
+    /// Which engine holds the store.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// PostgreSQL: use the times the caller passes instead of the server's clock (tests
+    /// with an injected clock). No effect on SQLite, whose times always come from the
+    /// caller.
+    pub fn with_caller_clock(mut self) -> Store {
+        self.server_clock = false;
+        self
+    }
+
+    /// The "now" of a write: the caller's, or on PostgreSQL the server's (`now()`, the
+    /// transaction's start), so that hosts whose clocks differ agree on leases.
+    pub(crate) async fn now_in(
+        &self,
+        tx: &mut Transaction<'static, Any>,
+        now: f64,
+    ) -> Result<f64, QueueError> {
+        if !self.server_clock {
+            return Ok(now);
+        }
+        sqlx::query_scalar("SELECT CAST(EXTRACT(EPOCH FROM now()) AS DOUBLE PRECISION)")
+            .fetch_one(&mut **tx)
+            .await
+            .map_err(self.db())
+    }
+
+    /// The store's clock now: the server's on PostgreSQL, else `local`.
+    pub async fn clock(&self, local: f64) -> Result<f64, QueueError> {
+        if !self.server_clock {
+            return Ok(local);
+        }
+        sqlx::query_scalar("SELECT CAST(EXTRACT(EPOCH FROM clock_timestamp()) AS DOUBLE PRECISION)")
+            .fetch_one(&self.writer)
+            .await
+            .map_err(self.db())
+    }
+
     /// Opens an existing database (for commands that only read or manage jobs).
     pub async fn open_existing(path: &Path) -> Result<Store, QueueError> {
-        if !path.exists() {
+        if !is_postgres(path) && !path.exists() {
             return Err(QueueError::Missing { path: path.display().to_string() });
         }
         Self::open(path).await
     }
 
-    /// Opens an existing database for reading only (`status`, `query`, `explain`, `table`,
-    /// `plot`): never creates, migrates or writes anything, and refuses a file that is not
-    /// a settle database or has another schema version. In a folder it cannot write (where
-    /// SQLite could not create its shared-memory file) the file is opened as immutable,
-    /// which is exact for a database settle closed (its log folded in).
+    async fn schema_version(pool: &AnyPool, shown: &str) -> Result<Option<i64>, QueueError> {
+        let not_settle = |why: &str| QueueError::Query(format!("{shown} is not a settle database ({why})"));
+        match sqlx::query_scalar::<_, Option<i64>>("SELECT MAX(version) FROM _sqlx_migrations WHERE success")
+            .fetch_one(pool)
+            .await
+        {
+            Ok(v) => Ok(v),
+            Err(sqlx::Error::Database(e))
+                if e.message().contains("no such table") || e.message().contains("does not exist") =>
+            {
+                Err(not_settle("no settle schema in it"))
+            }
+            Err(e) if e.to_string().contains("file is not a database") => {
+                Err(not_settle("not an SQLite file"))
+            }
+            Err(e) => Err(QueueError::Db { path: shown.to_string(), cause: e }),
+        }
+    }
+
+    /// Opens a database for reading only (`status`, `query`, `explain`, `table`,
+    /// `plot`): never creates, migrates or writes anything, and refuses a database that is
+    /// not a settle database or has another schema version. On SQLite, in a folder it
+    /// cannot write (where SQLite could not create its shared-memory file) the file is
+    /// opened as immutable, which is exact for a database settle closed (its log folded
+    /// in). On PostgreSQL every read runs as the server's connections do; `settle query`
+    /// runs in a read-only transaction.
     pub async fn open_read_only(path: &Path) -> Result<Store, QueueError> {
+        sqlx::any::install_default_drivers();
+        if is_postgres(path) {
+            let url = path.to_str().expect("a URL is UTF-8");
+            let shown = shown_url(url);
+            let pool = pg_pool(url, &shown).await?;
+            let found = Self::schema_version(&pool, &shown).await?;
+            let known = PG_MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
+            Self::check_version(&shown, found, known)?;
+            return Ok(Store {
+                path: shown,
+                writer: pool.clone(),
+                reader: pool,
+                backend: Backend::Postgres,
+                server_clock: true,
+            });
+        }
         let shown = path.display().to_string();
         let meta = std::fs::metadata(path).map_err(|_| QueueError::Missing { path: shown.clone() })?;
-        let not_settle = |why: &str| QueueError::Query(format!("{shown} is not a settle database ({why})"));
         if meta.len() == 0 {
-            return Err(not_settle("an empty file"));
+            return Err(QueueError::Query(format!("{shown} is not a settle database (an empty file)")));
         }
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let writable = tempfile_probe(dir);
         let db = |source| QueueError::Db { path: shown.clone(), cause: source };
-        let mut opts = SqliteConnectOptions::from_str("sqlite://")
-            .map_err(db)?
-            .filename(path)
-            .busy_timeout(Duration::from_secs(30))
-            .read_only(true);
-        if !writable {
-            opts = opts.immutable(true);
-        }
-        let reader = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await.map_err(db)?;
-        let found: Option<i64> =
-            match sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1")
-                .fetch_one(&reader)
-                .await
-            {
-                Ok(v) => v,
-                Err(sqlx::Error::Database(e)) if e.message().contains("no such table") => {
-                    return Err(not_settle("no settle schema in it"));
-                }
-                Err(e) if e.to_string().contains("file is not a database") => {
-                    return Err(not_settle("not an SQLite file"));
-                }
-                Err(e) => return Err(db(e)),
-            };
+        let reader = sqlite_pool(&sqlite_url(path, "ro", !writable)?, 4, false).await.map_err(db)?;
+        let found = Self::schema_version(&reader, &shown).await?;
         let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
-        match found {
-            Some(f) if f > known => return Err(QueueError::NewerSchema { path: shown, found: f, known }),
-            Some(f) if f < known => {
-                return Err(QueueError::Query(format!(
-                    "{shown} has schema version {f}, this settle reads {known}; a command that writes (settle work --db {shown}, or settle run) upgrades it"
-                )))
-            }
-            None => return Err(not_settle("no migrations recorded")),
-            _ => {}
-        }
-        Ok(Store { path: shown, writer: reader.clone(), reader })
+        Self::check_version(&shown, found, known)?;
+        Ok(Store {
+            path: shown,
+            writer: reader.clone(),
+            reader,
+            backend: Backend::Sqlite,
+            server_clock: false,
+        })
     }
 
-    /// Opens (creating if needed) the database at `path` and applies migrations.
+    fn check_version(shown: &str, found: Option<i64>, known: i64) -> Result<(), QueueError> {
+        match found {
+            Some(f) if f > known => Err(QueueError::NewerSchema { path: shown.to_string(), found: f, known }),
+            Some(f) if f < known => Err(QueueError::Query(format!(
+                "{shown} has schema version {f}, this settle reads {known}; a command that writes (settle work --db {shown}, or settle run) upgrades it"
+            ))),
+            None => Err(QueueError::Query(format!("{shown} is not a settle database (no migrations recorded)"))),
+            _ => Ok(()),
+        }
+    }
+
+    /// Opens (creating if needed) the store at `path` (a SQLite file, or a `postgres://`
+    /// URL naming a database that exists) and applies migrations.
     pub async fn open(path: &Path) -> Result<Store, QueueError> {
+        sqlx::any::install_default_drivers();
+        if is_postgres(path) {
+            return Self::open_postgres(path.to_str().expect("a URL is UTF-8")).await;
+        }
         let shown = path.display().to_string();
         if let Some(fs) = network_fs(path) {
             return Err(QueueError::NetworkFilesystem { path: shown, fs });
         }
         let db = |source| QueueError::Db { path: shown.clone(), cause: source };
-        let base = SqliteConnectOptions::from_str("sqlite://")
-            .map_err(db)?
-            .filename(path)
-            .busy_timeout(Duration::from_secs(30))
-            .synchronous(SqliteSynchronous::Full)
-            .foreign_keys(true);
         let exists = path.exists();
-        // journal_mode = WAL is persistent in the file; setting it on every writer
-        // connection is a no-op after the first
-        let writer_opts = base.clone().create_if_missing(true).journal_mode(SqliteJournalMode::Wal);
-        let writer = SqlitePoolOptions::new()
-            .max_connections(1)
-            .acquire_timeout(Duration::from_secs(60))
-            .connect_with(writer_opts)
-            .await
-            .map_err(db)?;
+        let writer = sqlite_pool(&sqlite_url(path, "rwc", false)?, 1, true).await.map_err(db)?;
         let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
         let newest = || async {
             sqlx::query_scalar::<_, Option<i64>>(
@@ -184,22 +352,55 @@ impl Store {
                 .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
             drop(guard);
         }
-        let reader = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(base.read_only(true))
-            .await
-            .map_err(db)?;
-        Ok(Store { path: shown, writer, reader })
+        let reader = sqlite_pool(&sqlite_url(path, "ro", false)?, 4, false).await.map_err(db)?;
+        Ok(Store { path: shown, writer, reader, backend: Backend::Sqlite, server_clock: false })
     }
 
-    /// The file path.
+    async fn open_postgres(url: &str) -> Result<Store, QueueError> {
+        let shown = shown_url(url);
+        let pool = pg_pool(url, &shown).await?;
+        let known = PG_MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
+        // refuse a schema this binary does not know before touching anything
+        let found = match Self::schema_version(&pool, &shown).await {
+            Ok(v) => v,
+            Err(QueueError::Query(_)) => None, // an empty database: migrations create it
+            Err(e) => return Err(e),
+        };
+        if let Some(f) = found {
+            if f > known {
+                return Err(QueueError::NewerSchema { path: shown, found: f, known });
+            }
+        }
+        if found.is_none_or(|f| f < known) {
+            // sqlx's migrator takes a PostgreSQL advisory lock: workers starting together
+            // migrate once
+            PG_MIGRATOR
+                .run(&pool)
+                .await
+                .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
+        }
+        Ok(Store {
+            path: shown,
+            writer: pool.clone(),
+            reader: pool,
+            backend: Backend::Postgres,
+            server_clock: true,
+        })
+    }
+
+    /// The file path, or the server's URL without its password.
     pub fn path(&self) -> &str {
         &self.path
     }
 
-    /// A write transaction that holds SQLite's write lock from its first statement.
-    pub(crate) async fn begin(&self) -> Result<Transaction<'static, Sqlite>, QueueError> {
-        self.writer.begin_with("BEGIN IMMEDIATE").await.map_err(self.db())
+    /// A write transaction: on SQLite one that holds the write lock from its first
+    /// statement (`BEGIN IMMEDIATE`); on PostgreSQL an ordinary one (READ COMMITTED, the
+    /// fence's row locks and `FOR UPDATE SKIP LOCKED` doing the rest).
+    pub(crate) async fn begin(&self) -> Result<Transaction<'static, Any>, QueueError> {
+        match self.backend {
+            Backend::Sqlite => self.writer.begin_with("BEGIN IMMEDIATE").await.map_err(self.db()),
+            Backend::Postgres => self.writer.begin().await.map_err(self.db()),
+        }
     }
 
     /// Closes the pools, first moving the write-ahead log into the database file
@@ -207,6 +408,10 @@ impl Store {
     /// (Another process still writing keeps its own -wal; the checkpoint then does what it
     /// can, and the last writer to close completes it.)
     pub async fn close(&self) {
+        if self.backend == Backend::Postgres {
+            self.writer.close().await;
+            return;
+        }
         self.reader.close().await;
         let _ = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.writer).await;
         self.writer.close().await;
@@ -215,6 +420,12 @@ impl Store {
     /// Writes a consistent copy of the database to `out` (a new file) while it may be in
     /// use: `VACUUM INTO`, one read transaction, so the copy is a snapshot.
     pub async fn backup(&self, out: &Path) -> Result<(), QueueError> {
+        if self.backend == Backend::Postgres {
+            return Err(QueueError::Query(format!(
+                "{}: a PostgreSQL store is copied with the server's tools (pg_dump), not by settle",
+                self.path
+            )));
+        }
         if out.exists() {
             return Err(QueueError::Query(format!(
                 "{}: the backup file exists already; choose a new name",
@@ -223,7 +434,35 @@ impl Store {
         }
         let target =
             out.to_str().ok_or_else(|| QueueError::Query(format!("{}: not a UTF-8 path", out.display())))?;
-        sqlx::query("VACUUM INTO ?1").bind(target).execute(&self.writer).await.map_err(self.db())?;
+        sqlx::query("VACUUM INTO $1").bind(target).execute(&self.writer).await.map_err(self.db())?;
         Ok(())
     }
+}
+
+/// Creates the database `name` on the PostgreSQL server of `admin_url` (a URL of any
+/// database there the user may connect to) and returns the URL of the new one; an existing
+/// database of that name is an error. `name` must be a plain identifier (letters, digits,
+/// underscores). For set-up scripts and tests; settle itself never creates databases.
+pub async fn create_database(admin_url: &str, name: &str) -> Result<String, QueueError> {
+    use sqlx::{Connection, Executor};
+    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return Err(QueueError::Query(format!("`{name}` is not a plain database name")));
+    }
+    let shown = shown_url(admin_url);
+    let db = |cause| QueueError::Db { path: shown.clone(), cause };
+    let mut conn = sqlx::PgConnection::connect(admin_url).await.map_err(db)?;
+    conn.execute(format!("CREATE DATABASE {name}").as_str()).await.map_err(db)?;
+    let _ = conn.close().await;
+    let (base, query) = match admin_url.split_once('?') {
+        Some((b, q)) => (b, Some(q)),
+        None => (admin_url, None),
+    };
+    let (scheme, rest) = base.split_once("://").unwrap_or(("postgres", base));
+    let host = rest.split_once('/').map_or(rest, |(h, _)| h);
+    let mut url = format!("{scheme}://{host}/{name}");
+    if let Some(q) = query {
+        url.push('?');
+        url.push_str(q);
+    }
+    Ok(url)
 }

@@ -4,21 +4,21 @@
 
 use std::collections::HashMap;
 
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::Row;
 
 use crate::error::QueueError;
-use crate::open::{checksum, Store};
+use crate::open::{checksum, Backend, Store};
 use crate::types::{
     AttemptOutcome, AttemptRow, FailedJob, FrameRow, JobBrief, JobResult, JobState, LabelRow, NewLabel,
     Params, ResultRow, ResultStatus, RunningJob, SampleRow, Status,
 };
 
-/// `(?1 IS NULL OR <the job `col` belongs to campaign ?1>)`.
+/// `($1 IS NULL OR <the job `col` belongs to campaign $1>)`.
 fn in_campaign(col: &str) -> String {
     format!(
-        "(?1 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
-                                 WHERE m.job_id = {col} AND c.name = ?1))"
+        "($1 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
+                                 WHERE m.job_id = {col} AND c.name = $1))"
     )
 }
 
@@ -79,8 +79,8 @@ impl Store {
         let sql = format!(
             "SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached, r.summary
              FROM results r JOIN jobs j ON j.id = r.job_id
-             WHERE {} AND (?2 IS NULL OR NOT EXISTS
-                 (SELECT 1 FROM labels l WHERE l.job_id = r.job_id AND l.classifier_version = ?2))
+             WHERE {} AND ($2 IS NULL OR NOT EXISTS
+                 (SELECT 1 FROM labels l WHERE l.job_id = r.job_id AND l.classifier_version = $2))
              ORDER BY r.job_id",
             in_campaign("r.job_id")
         );
@@ -116,7 +116,7 @@ impl Store {
         let rows = sqlx::query(
             "SELECT j.id, j.hash, j.state, j.progress_t, j.t_end, j.attempts
              FROM memberships m JOIN campaigns c ON c.id = m.campaign_id JOIN jobs j ON j.id = m.job_id
-             WHERE c.name = ?1 ORDER BY m.seq",
+             WHERE c.name = $1 ORDER BY m.seq",
         )
         .bind(campaign)
         .fetch_all(&self.reader)
@@ -149,7 +149,7 @@ impl Store {
 
     /// The stored samples of a job, in order.
     pub async fn samples(&self, job: i64) -> Result<Vec<SampleRow>, QueueError> {
-        Ok(sqlx::query("SELECT idx, t, data FROM samples WHERE job_id = ?1 ORDER BY idx")
+        Ok(sqlx::query("SELECT idx, t, data FROM samples WHERE job_id = $1 ORDER BY idx")
             .bind(job)
             .fetch_all(&self.reader)
             .await
@@ -163,7 +163,7 @@ impl Store {
     /// an error naming it, never a wrong picture).
     pub async fn frames(&self, job: i64) -> Result<Vec<FrameRow>, QueueError> {
         let rows =
-            sqlx::query("SELECT idx, t, nodes, checksum, data FROM frames WHERE job_id = ?1 ORDER BY idx")
+            sqlx::query("SELECT idx, t, nodes, checksum, data FROM frames WHERE job_id = $1 ORDER BY idx")
                 .bind(job)
                 .fetch_all(&self.reader)
                 .await
@@ -195,7 +195,7 @@ impl Store {
     /// Labels of classifier version `version` (of a campaign), in job order.
     pub async fn labels(&self, campaign: Option<&str>, version: i64) -> Result<Vec<LabelRow>, QueueError> {
         let sql = format!(
-            "SELECT l.job_id, l.label, l.metrics FROM labels l WHERE {} AND l.classifier_version = ?2 ORDER BY l.job_id",
+            "SELECT l.job_id, l.label, l.metrics FROM labels l WHERE {} AND l.classifier_version = $2 ORDER BY l.job_id",
             in_campaign("l.job_id")
         );
         let rows = sqlx::query(&sql)
@@ -222,9 +222,12 @@ impl Store {
     /// Stores labels, replacing a job's label of the same version.
     pub async fn put_labels(&self, labels: &[NewLabel], now: f64) -> Result<(), QueueError> {
         let mut tx = self.begin().await?;
+        let now = self.now_in(&mut tx, now).await?;
         for l in labels {
             sqlx::query(
-                "INSERT OR REPLACE INTO labels (job_id, classifier_version, label, metrics, created_at) VALUES (?1, ?2, ?3, ?4, ?5)",
+                "INSERT INTO labels (job_id, classifier_version, label, metrics, created_at) VALUES ($1, $2, $3, $4, $5)
+                 ON CONFLICT (job_id, classifier_version) DO UPDATE SET label = excluded.label,
+                     metrics = excluded.metrics, created_at = excluded.created_at",
             )
             .bind(l.job)
             .bind(l.version)
@@ -238,7 +241,7 @@ impl Store {
         tx.commit().await.map_err(self.db())
     }
 
-    fn attempt_row(&self, r: &SqliteRow) -> Result<AttemptRow, QueueError> {
+    fn attempt_row(&self, r: &AnyRow) -> Result<AttemptRow, QueueError> {
         Ok(AttemptRow {
             id: r.get(0),
             token: r.get(1),
@@ -264,7 +267,7 @@ impl Store {
     pub async fn attempts(&self, job: i64) -> Result<Vec<AttemptRow>, QueueError> {
         sqlx::query(
             "SELECT id, token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t,
-                    wall_s, cpu_s, steps, rejected, evals, provenance FROM attempts WHERE job_id = ?1 ORDER BY id",
+                    wall_s, cpu_s, steps, rejected, evals, provenance FROM attempts WHERE job_id = $1 ORDER BY id",
         )
         .bind(job)
         .fetch_all(&self.reader)
@@ -345,7 +348,7 @@ impl Store {
                    AND job_id IN (SELECT id FROM jobs WHERE {filter})
                  UNION ALL
                  SELECT 'attempt: ' || COALESCE(error, '?') FROM attempts WHERE outcome IN ('failed', 'lost')
-                   AND job_id IN (SELECT id FROM jobs WHERE {filter}))
+                   AND job_id IN (SELECT id FROM jobs WHERE {filter})) AS f
              GROUP BY cause ORDER BY COUNT(*) DESC"
         ))
         .bind(campaign)
@@ -366,7 +369,7 @@ impl Store {
         read_only_statement(sql)?;
         self.json_rows(sql, None).await.map_err(|e| {
             let m = e.to_string();
-            if m.contains("readonly") {
+            if m.contains("readonly") || m.contains("read-only transaction") {
                 QueueError::Query(format!("settle query is read-only ({m})"))
             } else {
                 QueueError::Query(m)
@@ -374,23 +377,30 @@ impl Store {
         })
     }
 
-    /// Rows of `sql` (with `?1` bound to `id` when given) as JSON values by column.
+    /// Rows of `sql` (with `$1` bound to `id` when given) as JSON values by column, in one
+    /// transaction that cannot write (`BEGIN TRANSACTION READ ONLY` on PostgreSQL; on SQLite
+    /// the connection itself is read-only).
     async fn json_rows(
         &self,
         sql: &str,
         id: Option<i64>,
     ) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), sqlx::Error> {
         use sqlx::{Column, Executor, TypeInfo, ValueRef};
+        let mut tx = match self.backend {
+            Backend::Sqlite => self.reader.begin().await?,
+            Backend::Postgres => self.reader.begin_with("BEGIN TRANSACTION READ ONLY").await?,
+        };
         let mut q = sqlx::query(sql);
         if let Some(id) = id {
             q = q.bind(id);
         }
-        let rows = q.fetch_all(&self.reader).await?;
+        let rows = q.fetch_all(&mut *tx).await?;
         let mut names = Vec::new();
         if rows.is_empty() {
-            let d = (&self.reader).describe(sql).await?;
+            let d = (&mut *tx).describe(sql).await?;
             names = d.columns().iter().map(|c| c.name().to_string()).collect();
         }
+        tx.rollback().await?;
         let mut out = Vec::new();
         for (k, r) in rows.iter().enumerate() {
             if k == 0 {
@@ -403,8 +413,9 @@ impl Store {
                     serde_json::Value::Null
                 } else {
                     match raw.type_info().name() {
-                        "INTEGER" => serde_json::json!(r.get::<i64, _>(i)),
-                        "REAL" => serde_json::json!(r.get::<f64, _>(i)),
+                        "BIGINT" | "INTEGER" | "SMALLINT" => serde_json::json!(r.get::<i64, _>(i)),
+                        "DOUBLE" | "REAL" => serde_json::json!(r.get::<f64, _>(i)),
+                        "BOOLEAN" => serde_json::json!(r.get::<bool, _>(i)),
                         "BLOB" => serde_json::json!(format!("<{} bytes>", r.get::<Vec<u8>, _>(i).len())),
                         _ => serde_json::json!(r.get::<String, _>(i)),
                     }
@@ -430,24 +441,24 @@ impl Store {
             };
             let job = table(
                 "SELECT id, hash, state, attempts, max_attempts, lease_token, lease_owner, lease_expires, progress_t, t_end, extended_from,
-                        last_error, spec FROM jobs WHERE id = ?1",
+                        last_error, spec FROM jobs WHERE id = $1",
             )
             .await?;
-            let params = table("SELECT name, value FROM params WHERE job_id = ?1 ORDER BY name").await?;
+            let params = table("SELECT name, value FROM params WHERE job_id = $1 ORDER BY name").await?;
             let attempts = table(
                 "SELECT id, token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t,
-                        wall_s, cpu_s, steps, rejected, evals, provenance FROM attempts WHERE job_id = ?1 ORDER BY id",
+                        wall_s, cpu_s, steps, rejected, evals, provenance FROM attempts WHERE job_id = $1 ORDER BY id",
             )
             .await?;
             let checkpoints = table(
                 "SELECT id, attempt_id, t, samples, created_at, checksum, length(data) AS bytes FROM checkpoints
-                 WHERE job_id = ?1 ORDER BY id",
+                 WHERE job_id = $1 ORDER BY id",
             )
             .await?;
             let result =
-                table("SELECT status, kind, reason, t_reached FROM results WHERE job_id = ?1").await?;
+                table("SELECT status, kind, reason, t_reached FROM results WHERE job_id = $1").await?;
             let campaigns = table(
-                "SELECT c.name, m.seq FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = ?1",
+                "SELECT c.name, m.seq FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = $1",
             )
             .await?;
             out.push(serde_json::json!({

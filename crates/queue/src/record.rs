@@ -3,7 +3,7 @@
 //! whose lease was lost can write nothing, and a result is inserted in the same
 //! transaction that marks the job done.
 
-use sqlx::{Row, Sqlite, Transaction};
+use sqlx::{Any, Row, Transaction};
 
 use crate::error::QueueError;
 use crate::lease::JobChange;
@@ -16,21 +16,26 @@ use crate::types::{
 const KEEP_CHECKPOINTS: i64 = 3;
 
 async fn put_samples(
-    tx: &mut Transaction<'static, Sqlite>,
+    tx: &mut Transaction<'static, Any>,
     job: i64,
     samples: &[SampleRow],
 ) -> Result<(), sqlx::Error> {
     for s in samples {
-        sqlx::query("INSERT OR REPLACE INTO samples (job_id, idx, t, data) VALUES (?1, ?2, ?3, ?4)")
-            .bind(job)
-            .bind(s.idx)
-            .bind(s.t)
-            .bind(&s.data)
-            .execute(&mut **tx)
-            .await?;
+        sqlx::query(
+            "INSERT INTO samples (job_id, idx, t, data) VALUES ($1, $2, $3, $4)
+             ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, data = excluded.data",
+        )
+        .bind(job)
+        .bind(s.idx)
+        .bind(s.t)
+        .bind(&s.data)
+        .execute(&mut **tx)
+        .await?;
         if let Some(frame) = &s.frame {
             sqlx::query(
-                "INSERT OR REPLACE INTO frames (job_id, idx, t, nodes, checksum, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                "INSERT INTO frames (job_id, idx, t, nodes, checksum, data) VALUES ($1, $2, $3, $4, $5, $6)
+                 ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, nodes = excluded.nodes,
+                     checksum = excluded.checksum, data = excluded.data",
             )
             .bind(job)
             .bind(s.idx)
@@ -48,9 +53,9 @@ async fn put_samples(
 /// Binds an attempt's provenance and cost, in the order the statements list them:
 /// provenance, wall_s, cpu_s, steps, rejected, evals.
 fn with_cost<'q>(
-    q: sqlx::query::Query<'q, Sqlite, sqlx::sqlite::SqliteArguments<'q>>,
+    q: sqlx::query::Query<'q, Any, sqlx::any::AnyArguments<'q>>,
     end: &'q AttemptEnd,
-) -> sqlx::query::Query<'q, Sqlite, sqlx::sqlite::SqliteArguments<'q>> {
+) -> sqlx::query::Query<'q, Any, sqlx::any::AnyArguments<'q>> {
     q.bind(&end.provenance)
         .bind(end.wall_s)
         .bind(end.cpu_s)
@@ -60,7 +65,7 @@ fn with_cost<'q>(
 }
 
 async fn end_attempt(
-    tx: &mut Transaction<'static, Sqlite>,
+    tx: &mut Transaction<'static, Any>,
     claim: &Claim,
     outcome: AttemptOutcome,
     error: Option<&str>,
@@ -68,8 +73,8 @@ async fn end_attempt(
     now: f64,
 ) -> Result<(), sqlx::Error> {
     let q = sqlx::query(
-        "UPDATE attempts SET outcome = ?2, error = ?3, ended_at = ?4, provenance = ?5, wall_s = ?6, cpu_s = ?7,
-             steps = ?8, rejected = ?9, evals = ?10 WHERE id = ?1",
+        "UPDATE attempts SET outcome = $2, error = $3, ended_at = $4, provenance = $5, wall_s = $6, cpu_s = $7,
+             steps = $8, rejected = $9, evals = $10 WHERE id = $1",
     )
     .bind(claim.attempt)
     .bind(outcome.as_str())
@@ -90,10 +95,10 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
-        let mut tx = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
+        let (mut tx, now) = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
         put_samples(&mut tx, claim.job, samples).await.map_err(&db)?;
         sqlx::query(
-            "INSERT INTO checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            "INSERT INTO checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data) VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
         .bind(claim.job)
         .bind(claim.attempt)
@@ -106,8 +111,8 @@ impl Store {
         .await
         .map_err(&db)?;
         sqlx::query(
-            "DELETE FROM checkpoints WHERE job_id = ?1 AND id NOT IN
-               (SELECT id FROM checkpoints WHERE job_id = ?1 ORDER BY id DESC LIMIT ?2)",
+            "DELETE FROM checkpoints WHERE job_id = $1 AND id NOT IN
+               (SELECT id FROM checkpoints WHERE job_id = $1 ORDER BY id DESC LIMIT $2)",
         )
         .bind(claim.job)
         .bind(KEEP_CHECKPOINTS)
@@ -124,7 +129,7 @@ impl Store {
         job: i64,
     ) -> Result<(Option<StoredCheckpoint>, Vec<QueueError>), QueueError> {
         let rows = sqlx::query(
-            "SELECT id, t, samples, checksum, data FROM checkpoints WHERE job_id = ?1 ORDER BY id DESC",
+            "SELECT id, t, samples, checksum, data FROM checkpoints WHERE job_id = $1 ORDER BY id DESC",
         )
         .bind(job)
         .fetch_all(&self.writer)
@@ -152,14 +157,14 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
-        let mut tx = self.fenced(claim, JobChange::Touch, now).await?;
+        let (mut tx, _) = self.fenced(claim, JobChange::Touch, now).await?;
         for sql in [
-            "DELETE FROM samples WHERE job_id = ?1 AND idx >= ?2",
-            "DELETE FROM frames WHERE job_id = ?1 AND idx >= ?2",
+            "DELETE FROM samples WHERE job_id = $1 AND idx >= $2",
+            "DELETE FROM frames WHERE job_id = $1 AND idx >= $2",
         ] {
             sqlx::query(sql).bind(claim.job).bind(from).execute(&mut *tx).await.map_err(&db)?;
         }
-        sqlx::query("UPDATE attempts SET resumed_from_t = ?2 WHERE id = ?1")
+        sqlx::query("UPDATE attempts SET resumed_from_t = $2 WHERE id = $1")
             .bind(claim.attempt)
             .bind(resumed_from_t)
             .execute(&mut *tx)
@@ -179,11 +184,11 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
-        let mut tx = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
+        let (mut tx, now) = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
         put_samples(&mut tx, claim.job, samples).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(claim.job)
         .bind(claim.attempt)
@@ -204,7 +209,7 @@ impl Store {
     /// count against max_attempts.
     pub async fn release(&self, claim: &Claim, end: &AttemptEnd, now: f64) -> Result<(), QueueError> {
         let db = self.db();
-        let mut tx = self.fenced(claim, JobChange::Release, now).await?;
+        let (mut tx, now) = self.fenced(claim, JobChange::Release, now).await?;
         end_attempt(&mut tx, claim, AttemptOutcome::Released, None, end, now).await.map_err(&db)?;
         tx.commit().await.map_err(&db)
     }
@@ -219,7 +224,7 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
-        let mut tx = self.fenced(claim, JobChange::Fail(error), now).await?;
+        let (mut tx, now) = self.fenced(claim, JobChange::Fail(error), now).await?;
         end_attempt(&mut tx, claim, AttemptOutcome::Failed, Some(error), end, now).await.map_err(&db)?;
         tx.commit().await.map_err(&db)
     }
@@ -229,8 +234,8 @@ impl Store {
     /// otherwise (another worker claimed the job) changes nothing and returns false.
     pub async fn cancelled_attempt(&self, claim: &Claim, end: &AttemptEnd) -> Result<bool, QueueError> {
         let q = sqlx::query(
-            "UPDATE attempts SET provenance = ?2, wall_s = ?3, cpu_s = ?4, steps = ?5, rejected = ?6, evals = ?7
-             WHERE id = ?1 AND outcome = 'cancelled'",
+            "UPDATE attempts SET provenance = $2, wall_s = $3, cpu_s = $4, steps = $5, rejected = $6, evals = $7
+             WHERE id = $1 AND outcome = 'cancelled'",
         )
         .bind(claim.attempt);
         let n = with_cost(q, end).execute(&self.writer).await.map_err(self.db())?.rows_affected();

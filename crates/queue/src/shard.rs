@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use sqlx::Row;
 
 use crate::error::QueueError;
-use crate::open::Store;
+use crate::open::{Backend, Store};
 
 /// What a merge did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -32,6 +32,18 @@ fn refuse(shard: &Path, why: impl std::fmt::Display) -> QueueError {
 }
 
 impl Store {
+    /// Shards are for campaigns without a server: refused on PostgreSQL, where every
+    /// worker reaches the store itself.
+    fn sqlite_only(&self, what: &str) -> Result<(), QueueError> {
+        match self.backend {
+            Backend::Sqlite => Ok(()),
+            Backend::Postgres => Err(QueueError::Query(format!(
+                "{}: {what} works on SQLite files; a campaign on PostgreSQL needs no shards (run `settle work --db URL` on every host)",
+                self.path
+            ))),
+        }
+    }
+
     /// Writes `shards` files `DIR/NAME-shard-KK.db`, each with every K-th queued job of
     /// `campaign` (in the campaign's order) and nothing of the other jobs. Returns each
     /// file and its number of jobs. Refuses files that exist already.
@@ -41,12 +53,13 @@ impl Store {
         dir: &Path,
         shards: usize,
     ) -> Result<Vec<(PathBuf, u64)>, QueueError> {
+        self.sqlite_only("export-shards")?;
         if shards == 0 {
             return Err(QueueError::Query("--shards must be at least 1".into()));
         }
         let queued: Vec<i64> = sqlx::query_scalar(
             "SELECT j.id FROM memberships m JOIN campaigns c ON c.id = m.campaign_id JOIN jobs j ON j.id = m.job_id
-             WHERE c.name = ?1 AND j.state = 'queued' ORDER BY m.seq",
+             WHERE c.name = $1 AND j.state = 'queued' ORDER BY m.seq",
         )
         .bind(campaign)
         .fetch_all(&self.reader)
@@ -84,7 +97,7 @@ impl Store {
                 .await
                 .map_err(&db)?;
             for id in &mine {
-                sqlx::query("INSERT INTO keep (id) VALUES (?1)")
+                sqlx::query("INSERT INTO keep (id) VALUES ($1)")
                     .bind(id)
                     .execute(&mut *tx)
                     .await
@@ -120,6 +133,7 @@ impl Store {
     /// Merges the finished jobs of the shard at `shard` into this database (see the module
     /// doc). All or nothing.
     pub async fn merge(&self, shard: &Path, now: f64) -> Result<Merged, QueueError> {
+        self.sqlite_only("merge")?;
         // the shard as a settle database of this schema version, whole
         let s = Store::open_read_only(shard).await.map_err(|e| refuse(shard, e))?;
         let check: String = sqlx::query_scalar("PRAGMA quick_check")
@@ -133,7 +147,7 @@ impl Store {
         let name = shard.to_str().ok_or_else(|| refuse(shard, "not a UTF-8 path"))?;
         let db = self.db();
         let mut conn = self.writer.acquire().await.map_err(&db)?;
-        sqlx::query("ATTACH DATABASE ?1 AS shard").bind(name).execute(&mut *conn).await.map_err(&db)?;
+        sqlx::query("ATTACH DATABASE $1 AS shard").bind(name).execute(&mut *conn).await.map_err(&db)?;
         let result = merge_attached(&mut conn, now).await;
         if result.is_err() {
             let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
@@ -159,7 +173,7 @@ impl From<sqlx::Error> for MergeError {
     }
 }
 
-async fn merge_attached(conn: &mut sqlx::SqliteConnection, now: f64) -> Result<Merged, MergeError> {
+async fn merge_attached(conn: &mut sqlx::AnyConnection, now: f64) -> Result<Merged, MergeError> {
     sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
     let missing: i64 = sqlx::query_scalar(
         "SELECT COUNT(*) FROM shard.jobs s WHERE NOT EXISTS (SELECT 1 FROM main.jobs t WHERE t.hash = s.hash)",
@@ -256,7 +270,7 @@ async fn merge_attached(conn: &mut sqlx::SqliteConnection, now: f64) -> Result<M
     .await?;
     let merged = sqlx::query(
         "UPDATE main.jobs SET state = m.state, attempts = m.attempts, progress_t = m.progress_t, last_error = m.last_error,
-                lease_owner = NULL, lease_expires = NULL, updated_at = ?1
+                lease_owner = NULL, lease_expires = NULL, updated_at = $1
          FROM m WHERE main.jobs.id = m.tid",
     )
     .bind(now)

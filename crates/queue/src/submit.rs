@@ -9,7 +9,7 @@ impl Store {
     /// The stored definition of campaign `name`, if there is one.
     pub async fn campaign(&self, name: &str) -> Result<Option<StoredCampaign>, QueueError> {
         let row: Option<(String, String)> =
-            sqlx::query_as("SELECT file, definition FROM campaigns WHERE name = ?1")
+            sqlx::query_as("SELECT file, definition FROM campaigns WHERE name = $1")
                 .bind(name)
                 .fetch_optional(&self.reader)
                 .await
@@ -27,11 +27,12 @@ impl Store {
     ) -> Result<Submitted, QueueError> {
         let mut tx = self.begin().await?;
         let db = self.db();
+        let now = self.now_in(&mut tx, now).await?;
         sqlx::query(
             "INSERT INTO campaigns (name, file, definition, checkpoint_interval_s, created_at, updated_at, snapshot_dt)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?5, ?6)
-             ON CONFLICT (name) DO UPDATE SET file = ?2, definition = ?3, checkpoint_interval_s = ?4, updated_at = ?5,
-                 snapshot_dt = ?6",
+             VALUES ($1, $2, $3, $4, $5, $5, $6)
+             ON CONFLICT (name) DO UPDATE SET file = $2, definition = $3, checkpoint_interval_s = $4, updated_at = $5,
+                 snapshot_dt = $6",
         )
         .bind(c.name)
         .bind(c.file)
@@ -42,7 +43,7 @@ impl Store {
         .execute(&mut *tx)
         .await
         .map_err(&db)?;
-        let campaign: i64 = sqlx::query_scalar("SELECT id FROM campaigns WHERE name = ?1")
+        let campaign: i64 = sqlx::query_scalar("SELECT id FROM campaigns WHERE name = $1")
             .bind(c.name)
             .fetch_one(&mut *tx)
             .await
@@ -51,7 +52,7 @@ impl Store {
         for (seq, job) in jobs.iter().enumerate() {
             let inserted = sqlx::query(
                 "INSERT INTO jobs (hash, spec, state, priority, max_attempts, attempts_allowed, t_end, created_at, updated_at)
-                 VALUES (?1, ?2, 'queued', ?3, ?4, ?4, ?5, ?6, ?6) ON CONFLICT (hash) DO NOTHING",
+                 VALUES ($1, $2, 'queued', $3, $4, $4, $5, $6, $6) ON CONFLICT (hash) DO NOTHING",
             )
             .bind(&job.hash)
             .bind(&job.spec)
@@ -63,7 +64,7 @@ impl Store {
             .await
             .map_err(&db)?
             .rows_affected();
-            let id: i64 = sqlx::query_scalar("SELECT id FROM jobs WHERE hash = ?1")
+            let id: i64 = sqlx::query_scalar("SELECT id FROM jobs WHERE hash = $1")
                 .bind(&job.hash)
                 .fetch_one(&mut *tx)
                 .await
@@ -71,7 +72,7 @@ impl Store {
             if inserted == 1 {
                 added += 1;
                 for (k, v) in &job.params {
-                    sqlx::query("INSERT INTO params (job_id, name, value) VALUES (?1, ?2, ?3)")
+                    sqlx::query("INSERT INTO params (job_id, name, value) VALUES ($1, $2, $3)")
                         .bind(id)
                         .bind(k)
                         .bind(v)
@@ -81,8 +82,8 @@ impl Store {
                 }
             }
             sqlx::query(
-                "INSERT INTO memberships (campaign_id, job_id, seq) VALUES (?1, ?2, ?3)
-                 ON CONFLICT (campaign_id, job_id) DO UPDATE SET seq = ?3",
+                "INSERT INTO memberships (campaign_id, job_id, seq) VALUES ($1, $2, $3)
+                 ON CONFLICT (campaign_id, job_id) DO UPDATE SET seq = $3",
             )
             .bind(campaign)
             .bind(id)
@@ -93,20 +94,19 @@ impl Store {
         }
         let mut dropped = 0;
         if c.replace {
-            let hashes = serde_json::to_string(&jobs.iter().map(|j| j.hash.as_str()).collect::<Vec<_>>())
-                .expect("strings serialise");
-            let gone: Vec<i64> = sqlx::query_scalar(
-                "SELECT m.job_id FROM memberships m JOIN jobs j ON j.id = m.job_id
-                 WHERE m.campaign_id = ?1 AND j.hash NOT IN (SELECT value FROM json_each(?2))",
+            let keep: std::collections::HashSet<&str> = jobs.iter().map(|j| j.hash.as_str()).collect();
+            let members: Vec<(i64, String)> = sqlx::query_as(
+                "SELECT m.job_id, j.hash FROM memberships m JOIN jobs j ON j.id = m.job_id WHERE m.campaign_id = $1",
             )
             .bind(campaign)
-            .bind(&hashes)
             .fetch_all(&mut *tx)
             .await
             .map_err(&db)?;
+            let gone: Vec<i64> =
+                members.into_iter().filter(|(_, h)| !keep.contains(h.as_str())).map(|(id, _)| id).collect();
             dropped = gone.len();
             for id in gone {
-                sqlx::query("DELETE FROM memberships WHERE campaign_id = ?1 AND job_id = ?2")
+                sqlx::query("DELETE FROM memberships WHERE campaign_id = $1 AND job_id = $2")
                     .bind(campaign)
                     .bind(id)
                     .execute(&mut *tx)
@@ -115,9 +115,9 @@ impl Store {
                 // a queued job that no campaign holds any more would still be run by
                 // `settle work`: cancel it (`settle retry` brings it back)
                 sqlx::query(
-                    "UPDATE jobs SET state = 'cancelled', updated_at = ?2,
+                    "UPDATE jobs SET state = 'cancelled', updated_at = $2,
                          last_error = 'dropped from its campaign by a redefinition'
-                     WHERE id = ?1 AND state = 'queued' AND NOT EXISTS (SELECT 1 FROM memberships WHERE job_id = ?1)",
+                     WHERE id = $1 AND state = 'queued' AND NOT EXISTS (SELECT 1 FROM memberships WHERE job_id = $1)",
                 )
                 .bind(id)
                 .bind(now)

@@ -3,10 +3,14 @@
 //! verified by checksum, a newer schema refused, and a property test of the job state
 //! machine under random interleavings of workers and time.
 
+mod pg;
+
+use std::path::PathBuf;
+
 use proptest::prelude::*;
 use queue::{
-    AttemptEnd, Claim, Claimant, JobResult, NewCampaign, NewCheckpoint, NewJob, QueueError, ResultStatus,
-    SampleRow, Store,
+    AttemptEnd, Backend, Claim, Claimant, JobResult, NewCampaign, NewCheckpoint, NewJob, QueueError,
+    ResultStatus, SampleRow, Store,
 };
 
 fn jobs(n: usize, tag: &str) -> Vec<NewJob> {
@@ -34,8 +38,61 @@ fn result() -> JobResult {
     }
 }
 
-async fn store(dir: &tempfile::TempDir) -> Store {
-    Store::open(&dir.path().join("q.db")).await.unwrap()
+/// A fresh store on one backend, with what a test needs to reach it behind its back.
+struct Fixture {
+    s: Store,
+    /// The SQLite file's path, or the PostgreSQL database's URL.
+    target: PathBuf,
+    backend: Backend,
+    _dir: tempfile::TempDir,
+}
+
+impl Fixture {
+    /// A new SQLite file, or a new database on the PostgreSQL server `SETTLE_TEST_PG`
+    /// names (None, saying so, where there is none and CI does not require one).
+    async fn new(backend: Backend) -> Option<Fixture> {
+        let dir = tempfile::tempdir().unwrap();
+        let target = match backend {
+            Backend::Sqlite => dir.path().join("q.db"),
+            Backend::Postgres => PathBuf::from(pg::fresh_database().await?),
+        };
+        let s = Store::open(&target).await.unwrap().with_caller_clock();
+        Some(Fixture { s, target, backend, _dir: dir })
+    }
+
+    /// A raw connection pool to the same database.
+    async fn raw(&self) -> sqlx::AnyPool {
+        sqlx::any::install_default_drivers();
+        let url = match self.backend {
+            Backend::Sqlite => format!("sqlite://{}", self.target.display()),
+            Backend::Postgres => self.target.display().to_string(),
+        };
+        sqlx::AnyPool::connect(&url).await.unwrap()
+    }
+}
+
+/// Each test of the store runs against both backends, unchanged: `both! { fn name(f) { .. } }`
+/// makes `name::sqlite` and `name::postgres`.
+macro_rules! both {
+    ($(#[$m:meta])* fn $name:ident($f:ident) $body:block) => {
+        $(#[$m])*
+        mod $name {
+            use super::*;
+            async fn case($f: Fixture) $body
+            #[test]
+            fn sqlite() {
+                rt().block_on(async { case(Fixture::new(Backend::Sqlite).await.unwrap()).await })
+            }
+            #[test]
+            fn postgres() {
+                rt().block_on(async {
+                    if let Some(f) = Fixture::new(Backend::Postgres).await {
+                        case(f).await
+                    }
+                })
+            }
+        }
+    };
 }
 
 async fn submit(s: &Store, name: &str, js: &[NewJob], max_attempts: i64) -> queue::Submitted {
@@ -69,11 +126,9 @@ fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
 }
 
-#[test]
-fn submitting_twice_is_a_no_op_and_new_points_add_only_themselves() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
+both! {
+    fn submitting_twice_is_a_no_op_and_new_points_add_only_themselves(f) {
+        let s = &f.s;
         let a = submit(&s, "c", &jobs(3, "a"), 3).await;
         assert_eq!((a.added, a.existing), (3, 0));
         let b = submit(&s, "c", &jobs(3, "a"), 3).await;
@@ -87,14 +142,12 @@ fn submitting_twice_is_a_no_op_and_new_points_add_only_themselves() {
         assert_eq!((d.added, d.existing), (0, 1));
         assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs").await, 5);
         assert_eq!(count(&s, "SELECT COUNT(*) FROM job_params WHERE e_g = 1").await, 2);
-    });
+    }
 }
 
-#[test]
-fn leases_expire_and_stale_workers_are_fenced() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
+both! {
+    fn leases_expire_and_stale_workers_are_fenced(f) {
+        let s = &f.s;
         submit(&s, "c", &jobs(1, "a"), 3).await;
         let a = s.claim(&who("A", 1), None, 0.0, 10.0).await.unwrap().unwrap();
         assert_eq!(a.attempt_no, 1);
@@ -126,14 +179,12 @@ fn leases_expire_and_stale_workers_are_fenced() {
         assert_eq!(count(&s, "SELECT COUNT(*) FROM samples").await, 1);
         assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'").await, 1);
         assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts").await, 2, "attempts are kept");
-    });
+    }
 }
 
-#[test]
-fn attempts_are_counted_at_claim_and_exhausted_jobs_fail() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
+both! {
+    fn attempts_are_counted_at_claim_and_exhausted_jobs_fail(f) {
+        let s = &f.s;
         submit(&s, "c", &jobs(1, "a"), 2).await;
         let mut t = 0.0;
         for _ in 0..2 {
@@ -145,14 +196,12 @@ fn attempts_are_counted_at_claim_and_exhausted_jobs_fail() {
         assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
         assert_eq!(s.retry("c", t).await.unwrap(), 1);
         assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some());
-    });
+    }
 }
 
-#[test]
-fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
+both! {
+    fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set(f) {
+        let s = &f.s;
         submit(&s, "c", &jobs(1, "a"), 2).await;
         let mut t = 0.0;
         // five workers in a row checkpoint and are then killed: none of it counts
@@ -184,14 +233,12 @@ fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set() {
             t += 2.0;
         }
         assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
-    });
+    }
 }
 
-#[test]
-fn a_graceful_release_does_not_use_an_attempt() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
+both! {
+    fn a_graceful_release_does_not_use_an_attempt(f) {
+        let s = &f.s;
         submit(&s, "c", &jobs(1, "a"), 1).await;
         for k in 0..3 {
             let c =
@@ -200,23 +247,20 @@ fn a_graceful_release_does_not_use_an_attempt() {
         }
         assert_eq!(count(&s, "SELECT attempts FROM jobs").await, 0);
         assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'").await, 3);
-    });
+    }
 }
 
-#[test]
-fn corrupted_checkpoints_are_detected_and_skipped() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
+both! {
+    fn corrupted_checkpoints_are_detected_and_skipped(f) {
+        let s = &f.s;
         submit(&s, "c", &jobs(1, "a"), 3).await;
         let c = s.claim(&who("W", 1), None, 0.0, 10.0).await.unwrap().unwrap();
         s.checkpoint(&c, &[], &ck(1.0, 1, b"first"), 1.0).await.unwrap();
         s.checkpoint(&c, &[], &ck(2.0, 2, b"second"), 2.0).await.unwrap();
         // flip the newest checkpoint's bytes behind the store's back
-        let raw = sqlx::SqlitePool::connect(&format!("sqlite://{}", dir.path().join("q.db").display()))
-            .await
-            .unwrap();
-        sqlx::query("UPDATE checkpoints SET data = X'7365636f6e65' WHERE t = 2.0")
+        let raw = f.raw().await;
+        sqlx::query("UPDATE checkpoints SET data = $1 WHERE t = 2.0")
+            .bind(b"seconE".to_vec())
             .execute(&raw)
             .await
             .unwrap();
@@ -225,29 +269,29 @@ fn corrupted_checkpoints_are_detected_and_skipped() {
         assert_eq!(ck.unwrap().data, b"first");
         assert_eq!(corrupt.len(), 1);
         assert!(corrupt[0].to_string().contains("corrupted"));
-    });
+    }
 }
 
-#[test]
-fn a_database_from_a_newer_settle_is_refused() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("q.db");
-        let s = Store::open(&path).await.unwrap();
-        s.close().await;
-        let raw = sqlx::SqlitePool::connect(&format!("sqlite://{}", path.display())).await.unwrap();
+both! {
+    fn a_database_from_a_newer_settle_is_refused(f) {
+        f.s.close().await;
+        let raw = f.raw().await;
         sqlx::query(
             "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time)
-             VALUES (9999, 'from the future', CURRENT_TIMESTAMP, 1, X'00', 0)",
+             VALUES (9999, 'from the future', CURRENT_TIMESTAMP, $1, $2, 0)",
         )
+        .bind(true)
+        .bind(vec![0u8])
         .execute(&raw)
         .await
         .unwrap();
         raw.close().await;
-        let err = Store::open(&path).await.err().unwrap();
+        let err = Store::open(&f.target).await.err().unwrap();
         assert!(matches!(err, QueueError::NewerSchema { found: 9999, .. }), "{err}");
         assert!(err.to_string().contains("newer settle"));
-    });
+        let err = Store::open_read_only(&f.target).await.err().unwrap();
+        assert!(matches!(err, QueueError::NewerSchema { found: 9999, .. }), "{err}");
+    }
 }
 
 /// A database of the previous schema (version 3): cancelling left the attempt 'running'
@@ -318,29 +362,35 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
     });
 }
 
-#[test]
-fn read_only_queries_cannot_write() {
-    rt().block_on(async {
-        let dir = tempfile::tempdir().unwrap();
-        let s = store(&dir).await;
-        submit(&s, "c", &jobs(2, "a"), 3).await;
+both! {
+    fn read_only_queries_cannot_write(f) {
+        let s = &f.s;
+        submit(s, "c", &jobs(2, "a"), 3).await;
         assert!(s.query("DELETE FROM jobs").await.is_err());
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs").await, 2);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs").await, 2);
         // nor any other file
-        let copy = dir.path().join("copy.db");
-        for sql in [
+        let copy = f._dir.path().join("copy.db");
+        let mut refused = vec![
             format!("VACUUM INTO '{}'", copy.display()),
             format!("ATTACH '{}' AS other", copy.display()),
             format!("SELECT 1; VACUUM INTO '{}'", copy.display()),
             "WITH x AS (SELECT 1) DELETE FROM jobs".to_string(),
-        ] {
+        ];
+        if f.backend == Backend::Postgres {
+            // a statement that writes although it begins with SELECT: the server's
+            // read-only transaction refuses it
+            refused.push("SELECT * INTO stolen FROM jobs".to_string());
+            refused.push("SELECT nextval('jobs_id_seq')".to_string());
+        }
+        for sql in refused {
             let e = s.query(&sql).await.unwrap_err().to_string();
             assert!(e.contains("settle query is read-only"), "{sql}: {e}");
         }
         assert!(!copy.exists(), "a query wrote a file");
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs").await, 2);
         // quoted text is not a statement
         assert_eq!(s.query("SELECT 'a; VACUUM' AS t").await.unwrap().1.len(), 1);
-    });
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -372,63 +422,89 @@ proptest! {
     /// afterwards finishes every job exactly once.
     #[test]
     fn the_job_state_machine_loses_nothing(ops in prop::collection::vec(op(), 1..60)) {
-        rt().block_on(async {
-            let dir = tempfile::tempdir().unwrap();
-            let s = store(&dir).await;
-            submit(&s, "c", &jobs(4, "a"), 100).await;
-            let mut now = 0.0;
-            let lease = 10.0;
-            let mut held: Vec<Option<Claim>> = vec![None, None, None];
-            let mut completed = std::collections::HashSet::new();
-            for o in &ops {
-                match o {
-                    Op::Advance(dt) => now += *dt as f64,
-                    Op::Claim(w) => {
-                        if held[*w].is_none() {
-                            held[*w] = s.claim(&who(&format!("w{w}"), 1), None, now, lease).await.unwrap();
+        state_machine(Backend::Sqlite, &ops);
+    }
+
+    /// The same on PostgreSQL.
+    #[test]
+    fn the_job_state_machine_loses_nothing_on_postgres(ops in prop::collection::vec(op(), 1..60)) {
+        state_machine(Backend::Postgres, &ops);
+    }
+}
+
+fn state_machine(backend: Backend, ops: &[Op]) {
+    rt().block_on(async {
+        let Some(f) = Fixture::new(backend).await else { return };
+        let s = &f.s;
+        submit(&s, "c", &jobs(4, "a"), 100).await;
+        let mut now = 0.0;
+        let lease = 10.0;
+        let mut held: Vec<Option<Claim>> = vec![None, None, None];
+        let mut completed = std::collections::HashSet::new();
+        for o in ops {
+            match o {
+                Op::Advance(dt) => now += *dt as f64,
+                Op::Claim(w) => {
+                    if held[*w].is_none() {
+                        held[*w] = s.claim(&who(&format!("w{w}"), 1), None, now, lease).await.unwrap();
+                    }
+                }
+                Op::Heartbeat(w) => {
+                    if let Some(c) = &held[*w] {
+                        if s.heartbeat(c, now, lease, 1.0).await.is_err() {
+                            held[*w] = None;
                         }
                     }
-                    Op::Heartbeat(w) => if let Some(c) = &held[*w] {
-                        if s.heartbeat(c, now, lease, 1.0).await.is_err() { held[*w] = None; }
-                    },
-                    Op::Checkpoint(w) => if let Some(c) = &held[*w] {
-                        if s.checkpoint(c, &[], &ck(1.0, 0, b"ck"), now).await.is_err() { held[*w] = None; }
-                    },
-                    Op::Complete(w) => if let Some(c) = held[*w].take() {
+                }
+                Op::Checkpoint(w) => {
+                    if let Some(c) = &held[*w] {
+                        if s.checkpoint(c, &[], &ck(1.0, 0, b"ck"), now).await.is_err() {
+                            held[*w] = None;
+                        }
+                    }
+                }
+                Op::Complete(w) => {
+                    if let Some(c) = held[*w].take() {
                         if s.complete(&c, &[], &result(), &end(), now).await.is_ok() {
                             assert!(completed.insert(c.job), "job {} completed twice", c.job);
                         }
-                    },
-                    Op::Release(w) => if let Some(c) = held[*w].take() {
-                        let _ = s.release(&c, &end(), now).await;
-                    },
+                    }
                 }
-                // invariant: of the workers that believe they hold the same job, at most
-                // one can still write to it (a fenced write succeeds for one holder only)
-                for a in 0..3 {
-                    for b in a + 1..3 {
-                        if let (Some(x), Some(y)) = (held[a].clone(), held[b].clone()) {
-                            if x.job == y.job {
-                                let wx = s.heartbeat(&x, now, lease, 1.0).await.is_ok();
-                                let wy = s.heartbeat(&y, now, lease, 1.0).await.is_ok();
-                                assert!(!(wx && wy), "two holders of job {} both wrote", x.job);
-                                if !wx { held[a] = None; }
-                                if !wy { held[b] = None; }
+                Op::Release(w) => {
+                    if let Some(c) = held[*w].take() {
+                        let _ = s.release(&c, &end(), now).await;
+                    }
+                }
+            }
+            // invariant: of the workers that believe they hold the same job, at most
+            // one can still write to it (a fenced write succeeds for one holder only)
+            for a in 0..3 {
+                for b in a + 1..3 {
+                    if let (Some(x), Some(y)) = (held[a].clone(), held[b].clone()) {
+                        if x.job == y.job {
+                            let wx = s.heartbeat(&x, now, lease, 1.0).await.is_ok();
+                            let wy = s.heartbeat(&y, now, lease, 1.0).await.is_ok();
+                            assert!(!(wx && wy), "two holders of job {} both wrote", x.job);
+                            if !wx {
+                                held[a] = None;
+                            }
+                            if !wy {
+                                held[b] = None;
                             }
                         }
                     }
                 }
-                assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await as usize, completed.len());
             }
-            // drain: every job finishes exactly once
-            now += 1000.0;
-            while let Some(c) = s.claim(&who("drain", 1), None, now, lease).await.unwrap() {
-                s.complete(&c, &[], &result(), &end(), now).await.unwrap();
-                assert!(completed.insert(c.job));
-            }
-            assert_eq!(completed.len(), 4);
-            assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await, 4);
-            assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 4);
-        });
-    }
+            assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await as usize, completed.len());
+        }
+        // drain: every job finishes exactly once
+        now += 1000.0;
+        while let Some(c) = s.claim(&who("drain", 1), None, now, lease).await.unwrap() {
+            s.complete(&c, &[], &result(), &end(), now).await.unwrap();
+            assert!(completed.insert(c.job));
+        }
+        assert_eq!(completed.len(), 4);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await, 4);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 4);
+    });
 }
