@@ -22,8 +22,8 @@ pub const EXIT_JOBS_FAILED: u8 = 4;
 /// Database and worker options shared by `run` and `work`.
 #[derive(clap::Args, Clone)]
 pub struct WorkArgs {
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Jobs run in parallel by this process (default: one per core, one thread each).
     #[arg(long)]
@@ -73,8 +73,8 @@ pub struct RunArgs {
 /// `settle status`.
 #[derive(clap::Args)]
 pub struct StatusArgs {
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Only this campaign.
     #[arg(long)]
@@ -97,8 +97,8 @@ pub enum Format {
 pub struct QueryArgs {
     /// A read-only SQL statement.
     pub sql: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Output format.
     #[arg(long, value_enum, default_value = "table")]
@@ -110,8 +110,8 @@ pub struct QueryArgs {
 pub struct BackupArgs {
     /// The copy to write (a new file).
     pub out: PathBuf,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
 }
 
@@ -120,8 +120,8 @@ pub struct BackupArgs {
 pub struct SelectArgs {
     /// A job id, a hash prefix (6+ hex digits) or a campaign name.
     pub selector: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
 }
 
@@ -389,7 +389,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             campaign.jobs.len(),
             sub.added,
             sub.existing,
-            args.work.db.display()
+            store.path()
         );
         if args.submit_only {
             store.close().await;
@@ -519,18 +519,30 @@ pub async fn work_campaign(
     report_failures(store, Some(name)).await
 }
 
-pub fn work(args: WorkArgs) -> Result<ExitCode> {
+/// `settle work`: the worker options, and which campaign's jobs to take.
+#[derive(clap::Args)]
+pub struct WorkCmd {
+    #[command(flatten)]
+    pub work: WorkArgs,
+    /// Only this campaign's jobs (default: whatever is queued).
+    #[arg(long)]
+    pub campaign: Option<String>,
+}
+
+pub fn work(cmd: WorkCmd) -> Result<ExitCode> {
+    let args = cmd.work;
     let rt = runtime()?;
     rt.block_on(async {
         // a typo in --db must not create an empty database and report 0 jobs
         let store = open_existing(&args.db).await?;
+        crate::db::known_campaign(&store, cmd.campaign.as_deref()).await?;
         let stop = stop_on_signals();
         if let Some(deadline) = args.deadline {
             leave_by(deadline, args.checkpoint_interval.unwrap_or(60.0), stop.clone())?;
         }
-        let report = work_queue(&store, &args, None, stop).await?;
+        let report = work_queue(&store, &args, cmd.campaign.clone(), stop).await?;
         eprintln!("{} jobs finished by this process", report.done);
-        let code = report_failures(&store, None).await?;
+        let code = report_failures(&store, cmd.campaign.as_deref()).await?;
         store.close().await;
         Ok(code)
     })
@@ -542,7 +554,8 @@ async fn print_status(store: &Store, campaign: Option<&str>) -> Result<()> {
     let tty = std::io::stderr().is_terminal();
     let states = st.states.iter().map(|(s, n)| format!("{s} {n}")).collect::<Vec<_>>().join(", ");
     println!("jobs: {total} ({states}); lost leases: {}", st.lost);
-    let t = now();
+    // the attempts' times are the store's clock (the server's, on PostgreSQL)
+    let t = store.clock(now()).await?;
     let bars = indicatif::MultiProgress::with_draw_target(if tty {
         indicatif::ProgressDrawTarget::stderr()
     } else {

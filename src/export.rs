@@ -31,8 +31,8 @@ pub struct ReplayArgs {
     /// multiple, and at the last).
     #[arg(long)]
     pub dt: f64,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Output folder of the VTK series.
     #[arg(long, default_value = "replay")]
@@ -90,8 +90,8 @@ pub enum ExportWhat {
 pub struct ParquetArgs {
     /// The campaign.
     pub campaign: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Output folder (finished.parquet, series.parquet, labels.parquet, attempts.parquet).
     #[arg(long, default_value = "parquet")]
@@ -102,8 +102,8 @@ pub struct ParquetArgs {
 pub struct VtkArgs {
     /// The job: its id or a hash prefix (6 characters or more).
     pub job: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Output folder (created; files of an earlier export of the same job are replaced).
     #[arg(long, default_value = "vtk")]

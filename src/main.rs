@@ -58,7 +58,7 @@ enum Command {
     Run(campaign::RunArgs),
     /// Work whatever is queued. Exit status: 0 nothing failed, 4 some jobs failed (listed on
     /// stderr), 1 an error.
-    Work(campaign::WorkArgs),
+    Work(campaign::WorkCmd),
     /// Jobs by state, running jobs, lost leases, failures by cause.
     Status(campaign::StatusArgs),
     /// A read-only SQL query on the database, as a table, CSV or JSON.

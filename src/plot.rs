@@ -19,8 +19,8 @@ use crate::tables::{fmt, labels, Labelled};
 /// `settle plot`.
 #[derive(clap::Args)]
 pub struct PlotArgs {
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Only this campaign's jobs.
     #[arg(long)]

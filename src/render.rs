@@ -41,8 +41,8 @@ pub struct RenderArgs {
     /// What colours the triangles.
     #[arg(long, value_enum, default_value = "height")]
     pub colour: Colour,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Output folder.
     #[arg(long, default_value = "render")]
@@ -381,8 +381,8 @@ pub async fn final_positions(
 pub struct AtlasArgs {
     /// The campaign (its name in the database).
     pub campaign: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// The PNG to write (default: atlas-CAMPAIGN.png).
     #[arg(long)]

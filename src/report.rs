@@ -25,8 +25,8 @@ use crate::tables::{fmt, Labelled};
 pub struct ReportArgs {
     /// The campaign (its name in the database).
     pub campaign: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// The HTML file to write (default: report-CAMPAIGN.html).
     #[arg(long)]

@@ -1,7 +1,10 @@
 //! `settle slurm`: one sbatch script of K array tasks, each a pull worker (never one SLURM
-//! job per grid point). Each task works its own shard (`settle export-shards`): an SQLite
-//! file cannot be shared by tasks on several nodes, and settle has no PostgreSQL store
-//! yet. The script asks SLURM for USR1 a while before the walltime and forwards it to the
+//! job per grid point). With `--db postgres://...` every task works the campaign's queue on
+//! the server (the campaign is submitted first, idempotently); with `--shards DIR` task k
+//! works shard k (`settle export-shards`), for sites without a server: an SQLite file
+//! cannot be shared by tasks on several nodes. A password in the URL is never written into
+//! the script: the tasks read it from ~/.pgpass or PGPASSWORD (sbatch passes the submitting
+//! environment; `--submit` sets PGPASSWORD from the URL for the job it submits). The script asks SLURM for USR1 a while before the walltime and forwards it to the
 //! worker, which stops claiming, checkpoints, gives its jobs back without using an attempt
 //! and exits 0; the worker also leaves by the walltime on its own (`--deadline`), should
 //! the signal be lost. With `--resubmit` a task whose shard still has work submits itself
@@ -17,16 +20,17 @@ use crate::db::write_atomic;
 /// `settle slurm`.
 #[derive(clap::Args)]
 pub struct SlurmArgs {
-    /// The campaign file (already submitted and exported to shards).
+    /// The campaign file (with --shards: already exported to shards; with a PostgreSQL
+    /// --db: submitted here).
     pub campaign: PathBuf,
     /// The shards folder written by `settle export-shards`: array task k works shard k.
     #[arg(long)]
     pub shards: Option<PathBuf>,
-    /// The job database. Only to say why it cannot be used directly: an SQLite file is
-    /// not shared across nodes (use --shards).
-    #[arg(long)]
+    /// The job store the tasks share: a `postgres://` URL (env SETTLE_DB). An SQLite file
+    /// cannot be shared across nodes: give --shards instead.
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true)]
     pub db: Option<PathBuf>,
-    /// Array tasks (default: one per shard).
+    /// Array tasks (default: one per shard; required with a PostgreSQL store).
     #[arg(long)]
     pub array: Option<usize>,
     /// Walltime of each task: [D-]HH:MM:SS or MM:SS.
@@ -89,35 +93,92 @@ fn sh(s: &str) -> String {
     format!("'{}'", s.replace('\'', "'\\''"))
 }
 
+/// What the array's tasks work: one PostgreSQL store, or one shard each.
+enum Target {
+    Postgres { url: String, password: Option<String> },
+    Shards(PathBuf),
+}
+
+/// A URL without its password, and the password.
+fn split_password(url: &str) -> (String, Option<String>) {
+    let shown = queue::shown_url(url);
+    if shown == url {
+        return (url.to_string(), None);
+    }
+    let (scheme, rest) = url.split_once("://").expect("a URL with a password has a scheme");
+    let at = rest.find('@').expect("a URL with a password has credentials");
+    let (user, pass) = rest[..at].split_once(':').expect("a password follows a colon");
+    (format!("{scheme}://{user}{}", &rest[at..]), Some(pass.to_string()))
+}
+
 pub fn run(args: SlurmArgs) -> Result<ExitCode> {
-    let (campaign, _) = crate::campaign::load_campaign(&args.campaign)?;
+    let (campaign, text) = crate::campaign::load_campaign(&args.campaign)?;
     let name = campaign.file.name.clone();
-    let Some(shards) = &args.shards else {
-        let db = args.db.as_deref().unwrap_or(Path::new("settle.db"));
-        bail!(
-            "{}: an SQLite database cannot be shared by array tasks on several nodes, and settle has no PostgreSQL store yet; split the campaign with `settle export-shards {name} --db {} --into shards --shards K`, then give --shards shards (task k works shard k; `settle merge` brings the results back)",
-            db.display(),
-            db.display()
-        );
+    let (target, k) = match (&args.shards, &args.db) {
+        (Some(_), Some(db)) if queue::is_postgres(db) => {
+            bail!("give either --db postgres://... (tasks share the server) or --shards DIR (a shard each), not both")
+        }
+        (None, Some(db)) if queue::is_postgres(db) => {
+            let url = db.to_str().expect("a URL is UTF-8").to_string();
+            let Some(k) = args.array else {
+                bail!(
+                    "--array K: how many tasks should work {} (each runs --cpus-per-task jobs at once)",
+                    queue::shown_url(&url)
+                )
+            };
+            // the tasks only work: submit the campaign now (idempotent), so a wrong URL
+            // or password is found here and not by K tasks in the queue
+            crate::db::runtime()?.block_on(async {
+                let store = crate::db::open(db).await?;
+                let file = args.campaign.display().to_string();
+                let sub =
+                    runner::submit::submit(&store, &file, &text, &campaign, crate::db::now(), false).await?;
+                eprintln!(
+                    "campaign {name}: {} jobs ({} new, {} already in {})",
+                    campaign.jobs.len(),
+                    sub.added,
+                    sub.existing,
+                    store.path()
+                );
+                store.close().await;
+                anyhow::Ok(())
+            })?;
+            let (url, password) = split_password(&url);
+            (Target::Postgres { url, password }, k)
+        }
+        (None, db) => {
+            let db = db.as_deref().unwrap_or(Path::new("settle.db"));
+            bail!(
+                "{}: an SQLite database cannot be shared by array tasks on several nodes; give --db postgres://... (a PostgreSQL server all nodes reach), or split the campaign with `settle export-shards {name} --db {} --into shards --shards K` and give --shards shards (task k works shard k; `settle merge` brings the results back)",
+                db.display(),
+                db.display()
+            );
+        }
+        (Some(shards), _) => {
+            let shards = abs(shards)?;
+            let found: Vec<PathBuf> = (0..)
+                .map(|k| shards.join(format!("{name}-shard-{k:02}.db")))
+                .take_while(|p| p.exists())
+                .collect();
+            if found.is_empty() {
+                bail!(
+                    "{}: no shards of campaign {name} (settle export-shards {name} --into {})",
+                    shards.display(),
+                    shards.display()
+                );
+            }
+            let k = args.array.unwrap_or(found.len());
+            if k == 0 || k > found.len() {
+                bail!(
+                    "--array {k}: {} holds {} shards of {name} (one task per shard)",
+                    shards.display(),
+                    found.len()
+                );
+            }
+            (Target::Shards(shards), k)
+        }
     };
-    let shards = abs(shards)?;
-    let found: Vec<PathBuf> =
-        (0..).map(|k| shards.join(format!("{name}-shard-{k:02}.db"))).take_while(|p| p.exists()).collect();
-    if found.is_empty() {
-        bail!(
-            "{}: no shards of campaign {name} (settle export-shards {name} --into {})",
-            shards.display(),
-            shards.display()
-        );
-    }
-    let k = args.array.unwrap_or(found.len());
-    if k == 0 || k > found.len() {
-        bail!(
-            "--array {k}: {} holds {} shards of {name} (one task per shard)",
-            shards.display(),
-            found.len()
-        );
-    }
+    anyhow::ensure!(k >= 1, "--array must be at least 1");
     anyhow::ensure!(args.cpus_per_task >= 1, "--cpus-per-task must be at least 1");
     anyhow::ensure!(
         args.checkpoint_interval.is_finite() && args.checkpoint_interval > 0.0,
@@ -133,10 +194,22 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
     let exe = std::env::current_exe().context("cannot find the settle binary")?;
     let mut s = String::new();
     s.push_str("#!/bin/bash\n");
-    s.push_str(&format!(
-        "# written by settle slurm: campaign {name}, {k} array tasks, task k works shard k of {}\n",
-        shards.display()
-    ));
+    let (what, db_line, campaign_arg) = match &target {
+        Target::Postgres { url, .. } => (
+            format!("every task works the queue on {url}"),
+            format!("DB={}", sh(url)),
+            format!(" --campaign {}", sh(&name)),
+        ),
+        Target::Shards(shards) => (
+            format!("task k works shard k of {}", shards.display()),
+            format!(
+                "DB=$(printf '%s/{name}-shard-%02d.db' {} \"$SLURM_ARRAY_TASK_ID\")",
+                sh(&shards.to_string_lossy())
+            ),
+            String::new(),
+        ),
+    };
+    s.push_str(&format!("# written by settle slurm: campaign {name}, {k} array tasks; {what}\n"));
     s.push_str(&format!("#SBATCH --job-name=settle-{name}\n#SBATCH --array=0-{}\n", k - 1));
     s.push_str(&format!("#SBATCH --time={}\n#SBATCH --cpus-per-task={}\n", args.time, args.cpus_per_task));
     s.push_str(&format!("#SBATCH --signal=B:USR1@{lead}\n"));
@@ -151,11 +224,11 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
         r#"set -u
 SETTLE={exe}
 SCRIPT={script}
-SHARD=$(printf '%s/{name}-shard-%02d.db' {shards} "$SLURM_ARRAY_TASK_ID")
+{db_line}
 # leave by the walltime even if the warning is lost: the worker stops claiming one
 # checkpoint interval before it
 export SETTLE_DEADLINE=$(( $(date +%s) + {wall} ))
-"$SETTLE" work --db "$SHARD" --workers {c} --threads-per-job 1 --checkpoint-interval {ci} --progress never &
+"$SETTLE" work --db "$DB"{campaign_arg} --workers {c} --threads-per-job 1 --checkpoint-interval {ci} --progress never &
 pid=$!
 # SLURM signals this shell (--signal=B:...); the worker leaves on USR1 as on SIGTERM
 trap 'kill -USR1 "$pid" 2>/dev/null' USR1 TERM
@@ -165,9 +238,9 @@ while :; do
     kill -0 "$pid" 2>/dev/null || break
 done
 if [ {resubmit} = 1 ] && [ "$code" = 0 ]; then
-    left=$("$SETTLE" query --db "$SHARD" --format csv "SELECT COUNT(*) FROM jobs WHERE state IN ('queued', 'running')" | tail -n 1)
+    left=$("$SETTLE" query --db "$DB" --format csv "{left_sql}" | tail -n 1)
     if [ "$left" != 0 ]; then
-        echo "$left jobs left in $SHARD: submitting task $SLURM_ARRAY_TASK_ID again"
+        echo "$left jobs left in $DB: submitting task $SLURM_ARRAY_TASK_ID again"
         sbatch --array="$SLURM_ARRAY_TASK_ID" --dependency=afterany:"$SLURM_JOB_ID" "$SCRIPT"
     fi
 fi
@@ -175,25 +248,37 @@ exit "$code"
 "#,
         exe = sh(&exe.to_string_lossy()),
         script = sh(&script.to_string_lossy()),
-        shards = sh(&shards.to_string_lossy()),
         c = args.cpus_per_task,
+        left_sql = match &target {
+            Target::Postgres { .. } => format!(
+                "SELECT COUNT(*) FROM job_params WHERE campaign = '{}' AND state IN ('queued', 'running')",
+                name.replace('\'', "''")
+            ),
+            Target::Shards(_) => "SELECT COUNT(*) FROM jobs WHERE state IN ('queued', 'running')".to_string(),
+        },
         ci = args.checkpoint_interval,
         resubmit = u8::from(args.resubmit),
     ));
     write_atomic(&script, &s)?;
     println!("{}", script.display());
     if args.submit {
-        let o = std::process::Command::new("sbatch")
-            .arg("--parsable")
-            .arg(&script)
-            .output()
-            .context("cannot run sbatch (is SLURM installed here?)")?;
+        let mut cmd = std::process::Command::new("sbatch");
+        cmd.arg("--parsable").arg(&script);
+        if let Target::Postgres { password: Some(p), .. } = &target {
+            if std::env::var_os("PGPASSWORD").is_none() {
+                cmd.env("PGPASSWORD", p);
+            }
+        }
+        let o = cmd.output().context("cannot run sbatch (is SLURM installed here?)")?;
         if !o.status.success() {
             bail!("sbatch {} failed: {}", script.display(), String::from_utf8_lossy(&o.stderr).trim());
         }
         println!("submitted: job {}", String::from_utf8_lossy(&o.stdout).trim());
     } else {
         println!("submit with: sbatch {}", script.display());
+        if let Target::Postgres { password: Some(_), .. } = &target {
+            println!("the password is not in the script: export PGPASSWORD (or use ~/.pgpass) before sbatch");
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

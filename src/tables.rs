@@ -15,8 +15,8 @@ use crate::db::{now, open_existing, open_read_only, runtime};
 /// `settle classify`.
 #[derive(clap::Args)]
 pub struct ClassifyArgs {
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Only this campaign's jobs.
     #[arg(long)]
@@ -32,8 +32,8 @@ pub struct TableArgs {
     /// Which table (only `phase-diagram`).
     #[arg(value_parser = ["phase-diagram"])]
     pub which: String,
-    /// The job database.
-    #[arg(long, default_value = "settle.db")]
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
     pub db: PathBuf,
     /// Only this campaign's jobs.
     #[arg(long)]

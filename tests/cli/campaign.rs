@@ -373,7 +373,10 @@ fn processes_opening_a_new_database_together_create_it_once() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n4\n");
-    let migrations = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/migrations")).unwrap().count();
+    let migrations = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/migrations"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().is_file())
+        .count();
     assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), format!("COUNT(*)\n{migrations}\n"));
 }
 

@@ -70,13 +70,24 @@ pub enum QueueError {
         /// The value found.
         value: String,
     },
-    /// SQLite or I/O error (disk full, read-only file, ...).
+    /// A database error (SQLite: disk full, read-only file, ...; PostgreSQL: refused,
+    /// wrong password, no such database, ...).
     #[error("database {path}: {cause}")]
     Db {
         /// The path.
         path: String,
         /// The cause (in the message, not chained, so it is printed once).
         cause: sqlx::Error,
+    },
+    /// The database server could not be reached for the whole retry budget.
+    #[error("database {path}: the server could not be reached for {seconds:.0} s ({cause}); giving up (SETTLE_PG_RETRY_S sets how long to wait)")]
+    Unreachable {
+        /// The server's URL, without its password.
+        path: String,
+        /// How long it was tried.
+        seconds: f64,
+        /// The last error.
+        cause: String,
     },
     /// Migration error.
     #[error("database {path}: {cause}")]

@@ -76,7 +76,7 @@ impl Store {
     /// Claims the next job in one statement: queued jobs, and running jobs whose lease has
     /// expired; the attempt is counted and recorded here. Jobs whose lease expired with no
     /// attempts left are failed first. `campaign` restricts the claim to one campaign.
-    pub async fn claim(
+    pub(crate) async fn claim_retrying_deadlocks(
         &self,
         who: &Claimant<'_>,
         campaign: Option<&str>,
@@ -223,7 +223,7 @@ impl Store {
     }
 
     /// Renews the lease and records progress.
-    pub async fn heartbeat(
+    pub(crate) async fn heartbeat_once(
         &self,
         claim: &Claim,
         now: f64,
@@ -243,7 +243,10 @@ impl Store {
     /// The live attempts (current token, job running) of workers on `host`: (job, token,
     /// pid, started_at), for a worker on the same host to check whether their processes
     /// still exist.
-    pub async fn running_on_host(&self, host: &str) -> Result<Vec<(i64, i64, i64, f64)>, QueueError> {
+    pub(crate) async fn running_on_host_once(
+        &self,
+        host: &str,
+    ) -> Result<Vec<(i64, i64, i64, f64)>, QueueError> {
         sqlx::query_as(
             "SELECT a.job_id, a.token, a.pid, a.started_at FROM attempts a JOIN jobs j ON j.id = a.job_id
              WHERE a.host = $1 AND a.outcome = 'running' AND j.state = 'running' AND j.lease_token = a.token",
@@ -258,7 +261,7 @@ impl Store {
     /// lease holder's host that found the holder's process gone. The next claim takes the
     /// job as it takes any expired lease (the attempt lost; not counted if it made
     /// progress). Returns whether the lease was ended.
-    pub async fn expire_lease(&self, job: i64, token: i64, now: f64) -> Result<bool, QueueError> {
+    pub(crate) async fn expire_lease_once(&self, job: i64, token: i64, now: f64) -> Result<bool, QueueError> {
         let now = self.clock(now).await?;
         let n = sqlx::query(
             "UPDATE jobs SET lease_expires = $3 - 0.001 WHERE id = $1 AND lease_token = $2 AND state = 'running'

@@ -1,4 +1,5 @@
-//! queue: the SQLite job store of settle campaigns.
+//! queue: the job store of settle campaigns, on SQLite (one file, one host) or
+//! PostgreSQL (one server, many hosts), with one semantics.
 //!
 //! Jobs, leases with per-attempt fencing tokens, attempts (never deleted), checkpoints,
 //! samples, results and labels, behind typed operations. The promise: at-least-once
@@ -10,10 +11,19 @@
 //! once set), `synchronous = FULL`, a 30 s busy timeout, one writer connection per process
 //! beside a read-only pool, `BEGIN IMMEDIATE` for every write transaction, migrations
 //! embedded and append-only, a database from a newer binary refused, network filesystems
-//! refused. Times come from the caller (an injectable clock), never from SQL. Job specs,
-//! samples and result summaries are opaque text: this crate knows no physics.
+//! refused. Times come from the caller (an injectable clock), never from SQL.
 //!
-//! Files: `open` (opening, migrations, pools), `submit`, `lease` (claims and the fence),
+//! PostgreSQL (`postgres://` URL): migrations of its own (migrations/postgres/, same
+//! rules), READ COMMITTED transactions, the claim one `UPDATE ... WHERE id = (SELECT ...
+//! FOR UPDATE SKIP LOCKED)`, the bookkeeping of expired leases by one claimer at a time (a
+//! try-advisory lock), times from the server's clock (`now()`) unless a test asks for the
+//! caller's, `settle query` in a READ ONLY transaction, and operations tried again while
+//! the server cannot be reached (`retry`). Statements are written once for both, through
+//! sqlx's `Any` driver. Job specs, samples and result summaries are opaque text: this
+//! crate knows no physics.
+//!
+//! Files: `open` (opening, migrations, pools, the clock), `retry` (the public operations a
+//! worker uses, tried again on PostgreSQL), `submit`, `lease` (claims and the fence),
 //! `record` (what a lease holder writes), `manage` (select, retry, cancel), `read` (typed
 //! reads, status, explain, `settle query`), `shard` (shards out, merge back), `types`,
 //! `error`.
@@ -24,6 +34,7 @@ mod manage;
 mod open;
 mod read;
 mod record;
+mod retry;
 mod shard;
 mod submit;
 mod types;

@@ -220,7 +220,7 @@ impl Store {
     }
 
     /// Stores labels, replacing a job's label of the same version.
-    pub async fn put_labels(&self, labels: &[NewLabel], now: f64) -> Result<(), QueueError> {
+    pub(crate) async fn put_labels_once(&self, labels: &[NewLabel], now: f64) -> Result<(), QueueError> {
         let mut tx = self.begin().await?;
         let now = self.now_in(&mut tx, now).await?;
         for l in labels {
@@ -301,7 +301,7 @@ impl Store {
     }
 
     /// State counts, running jobs, lost leases and failures by cause.
-    pub async fn status(&self, campaign: Option<&str>) -> Result<Status, QueueError> {
+    pub(crate) async fn status_once(&self, campaign: Option<&str>) -> Result<Status, QueueError> {
         let filter = in_campaign("jobs.id");
         let db = self.db();
         let states = sqlx::query(&format!(

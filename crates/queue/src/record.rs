@@ -87,7 +87,7 @@ async fn end_attempt(
 impl Store {
     /// Stores the samples since the last checkpoint and a new checkpoint, atomically and
     /// fenced; keeps the newest few checkpoints of the job.
-    pub async fn checkpoint(
+    pub(crate) async fn checkpoint_once(
         &self,
         claim: &Claim,
         samples: &[SampleRow],
@@ -124,7 +124,7 @@ impl Store {
 
     /// The newest checkpoint of a job whose checksum verifies, with the corrupted ones met
     /// on the way (newest first).
-    pub async fn latest_checkpoint(
+    pub(crate) async fn latest_checkpoint_once(
         &self,
         job: i64,
     ) -> Result<(Option<StoredCheckpoint>, Vec<QueueError>), QueueError> {
@@ -149,7 +149,7 @@ impl Store {
 
     /// Discards samples at or after index `from` (a resumed attempt recomputes them) and
     /// records where the attempt resumed from.
-    pub async fn truncate_samples(
+    pub(crate) async fn truncate_samples_once(
         &self,
         claim: &Claim,
         from: i64,
@@ -175,7 +175,7 @@ impl Store {
 
     /// Completes the job: remaining samples, the one accepted result and the state change in
     /// one fenced transaction.
-    pub async fn complete(
+    pub(crate) async fn complete_once(
         &self,
         claim: &Claim,
         samples: &[SampleRow],
@@ -207,7 +207,12 @@ impl Store {
 
     /// Gives the job back after a graceful stop: queued again, and the attempt does not
     /// count against max_attempts.
-    pub async fn release(&self, claim: &Claim, end: &AttemptEnd, now: f64) -> Result<(), QueueError> {
+    pub(crate) async fn release_once(
+        &self,
+        claim: &Claim,
+        end: &AttemptEnd,
+        now: f64,
+    ) -> Result<(), QueueError> {
         let db = self.db();
         let (mut tx, now) = self.fenced(claim, JobChange::Release, now).await?;
         end_attempt(&mut tx, claim, AttemptOutcome::Released, None, end, now).await.map_err(&db)?;
@@ -216,7 +221,7 @@ impl Store {
 
     /// Records a failed attempt (an error of the worker, not a numerical outcome): the job
     /// is queued again while attempts remain, else failed.
-    pub async fn fail(
+    pub(crate) async fn fail_once(
         &self,
         claim: &Claim,
         error: &str,
@@ -232,7 +237,11 @@ impl Store {
     /// After a lost lease: if the job was cancelled while this attempt ran (its attempt
     /// already ended as cancelled), adds the attempt's cost to that row and says so;
     /// otherwise (another worker claimed the job) changes nothing and returns false.
-    pub async fn cancelled_attempt(&self, claim: &Claim, end: &AttemptEnd) -> Result<bool, QueueError> {
+    pub(crate) async fn cancelled_attempt_once(
+        &self,
+        claim: &Claim,
+        end: &AttemptEnd,
+    ) -> Result<bool, QueueError> {
         let q = sqlx::query(
             "UPDATE attempts SET provenance = $2, wall_s = $3, cpu_s = $4, steps = $5, rejected = $6, evals = $7
              WHERE id = $1 AND outcome = 'cancelled'",

@@ -19,7 +19,7 @@ impl Store {
 
     /// Submits a campaign and its jobs: an existing job (same hash) is left untouched and
     /// only joined to the campaign.
-    pub async fn submit(
+    pub(crate) async fn submit_once(
         &self,
         c: &NewCampaign<'_>,
         jobs: &[NewJob],

@@ -67,8 +67,15 @@ pub async fn reclaim_local(
     events: &dyn Events,
 ) -> Result<usize, RunnerError> {
     let mut n = 0;
-    for (job, token, pid, started_at) in store.running_on_host(host).await? {
-        if pid == i64::from(me) || !gone(pid, started_at) {
+    let running = store.running_on_host(host).await?;
+    if running.is_empty() {
+        return Ok(0);
+    }
+    // attempts' start times are the store's clock (the server's, on PostgreSQL); /proc's
+    // are this host's: compare them on this host's clock
+    let skew = store.clock(now).await? - now;
+    for (job, token, pid, started_at) in running {
+        if pid == i64::from(me) || !gone(pid, started_at - skew) {
             continue;
         }
         if store.expire_lease(job, token, now).await? {

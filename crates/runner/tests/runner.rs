@@ -370,17 +370,44 @@ fn the_heartbeat_renews_with_the_clock_and_notices_a_lost_lease() {
     });
 }
 
-/// Every `json_extract(<alias>.<column>, '$.path')` in the migrations.
-fn view_paths() -> Vec<(String, String)> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+/// The migrations' SQL: SQLite's (migrations/) and PostgreSQL's (migrations/postgres/).
+fn migration_sql() -> Vec<String> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
     let mut out = Vec::new();
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let sql = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+    for dir in [root.clone(), root.join("postgres")] {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_file() {
+                out.push(std::fs::read_to_string(path).unwrap());
+            }
+        }
+    }
+    assert!(out.len() >= 7, "found {} migrations", out.len());
+    out
+}
+
+/// Every JSON path the views read: SQLite's `json_extract(<alias>.<column>, '$.a.b')` and
+/// PostgreSQL's `<alias>.<column>::jsonb #>> '{a,b}'` and `->> 'a'`.
+fn view_paths() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let column_of = |c: &str| c.rsplit('.').next().unwrap().trim().to_string();
+    for sql in migration_sql() {
         for part in sql.split("json_extract(").skip(1) {
             let (column, rest) = part.split_once(',').unwrap();
             let path = rest.trim_start().trim_start_matches("'$.").split('\'').next().unwrap();
-            let column = column.rsplit('.').next().unwrap().trim().to_string();
-            out.push((column, path.to_string()));
+            out.push((column_of(column), path.to_string()));
+        }
+        for (k, part) in sql.split("::jsonb ").enumerate().skip(1) {
+            let before = sql.split("::jsonb ").nth(k - 1).unwrap();
+            let column = column_of(before.rsplit(|c: char| c.is_whitespace() || c == '(').next().unwrap());
+            let path = if let Some(p) = part.strip_prefix("#>> '{") {
+                p.split('}').next().unwrap().replace(',', ".")
+            } else if let Some(p) = part.strip_prefix("->> '") {
+                p.split('\'').next().unwrap().to_string()
+            } else {
+                panic!("a PostgreSQL view reads JSON in a way this test does not know: {part:.40}")
+            };
+            out.push((column, path));
         }
     }
     out
@@ -399,7 +426,7 @@ fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
     };
     let summary = serde_json::to_value(&result).unwrap();
     let paths = view_paths();
-    assert!(paths.len() >= 10, "found only {paths:?}");
+    assert!(paths.len() >= 20, "found only {paths:?}");
     for (column, path) in &paths {
         let doc = match column.as_str() {
             "summary" => &summary,
@@ -413,10 +440,8 @@ fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
         );
     }
     // the job_params view reads the swept parameters by the names sweep gives them
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
     let mut names = std::collections::BTreeSet::new();
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let sql = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+    for sql in migration_sql() {
         for part in sql.split("p.name = '").skip(1) {
             names.insert(part.split('\'').next().unwrap().to_string());
         }
