@@ -8,7 +8,8 @@
 # The server listens on a Unix socket in DIR and on a free loopback port. Local (socket)
 # connections are trusted; TCP connections need the password (user `settle`, password
 # `settle-test`), so a wrong password is refused as on a real server. As root, the server
-# runs as the `postgres` user (PostgreSQL refuses to run as root). Writes DIR/url.
+# runs as the `postgres` user (PostgreSQL refuses to run as root). Writes DIR/url. Run
+# again on a DIR whose server was stopped, it starts that server again on the same port.
 set -euo pipefail
 dir=${1:?usage: scripts/pg-up.sh DIR}
 mkdir -p "$dir"
@@ -24,6 +25,14 @@ if [ "$(id -u)" = 0 ]; then
     chown postgres "$dir"
     as=(runuser -u postgres --)
 fi
+if [ -f "$dir/port" ] && [ -d "$dir/data" ]; then
+    port=$(cat "$dir/port")
+    "${as[@]}" "$(cat "$dir/bindir")/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
+        -o "-k $dir -p $port -c listen_addresses=127.0.0.1 -c max_connections=300" start >/dev/null \
+        || { cat "$dir/server.log" >&2; exit 1; }
+    cat "$dir/url"
+    exit 0
+fi
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 printf 'settle-test\n' >"$dir/pw"
 [ "$(id -u)" = 0 ] && chown postgres "$dir/pw"
@@ -34,4 +43,5 @@ printf 'settle-test\n' >"$dir/pw"
     -o "-k $dir -p $port -c listen_addresses=127.0.0.1 -c max_connections=300 -c fsync=on" start >/dev/null \
     || { cat "$dir/server.log" >&2; exit 1; }
 echo "$bindir" >"$dir/bindir"
+echo "$port" >"$dir/port"
 echo "postgres://settle:settle-test@127.0.0.1:$port/postgres" | tee "$dir/url"

@@ -26,7 +26,7 @@ tol = 1e-6
 "#;
 
 /// The same grid, heavier: about 8 s on two cores, so that a worker can be killed often.
-const KILLED: &str = r#"
+pub(super) const KILLED: &str = r#"
 name = "killed"
 # a kill before the job's first checkpoint costs it an attempt (counted at claim); one
 # after progress does not
@@ -49,7 +49,7 @@ fn db_arg(dir: &Path, name: &str) -> String {
     dir.join(name).to_string_lossy().into_owned()
 }
 
-fn query(db: &str, sql: &str) -> String {
+pub(super) fn query(db: &str, sql: &str) -> String {
     let o = settle(&["query", sql, "--db", db, "--format", "csv"], None);
     assert!(o.status.success(), "{}", stderr(&o));
     String::from_utf8(o.stdout).unwrap()
@@ -58,7 +58,7 @@ fn query(db: &str, sql: &str) -> String {
 /// Everything physical the database holds, in a canonical order: every sample, every frame
 /// (by checksum), and every result whole (a resumed job's result must equal an uninterrupted one's byte for byte;
 /// the cost of the work is with the attempts).
-fn physics(db: &str) -> String {
+pub(super) fn physics(db: &str) -> String {
     let samples = query(db, "SELECT j.hash, s.idx, s.t, s.data FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx");
     let results = query(
         db,
@@ -109,15 +109,38 @@ fn workers_killed_at_random_moments_lose_nothing() {
     if super::skip_slow("workers_killed_at_random_moments_lose_nothing") {
         return;
     }
+    killed_at_random_moments("sqlite", 10);
+}
+
+#[test]
+fn workers_killed_at_random_moments_lose_nothing_on_postgres() {
+    if super::skip_slow("workers_killed_at_random_moments_lose_nothing_on_postgres") {
+        return;
+    }
+    killed_at_random_moments("postgres", 10);
+}
+
+/// Kills a worker with SIGKILL at random moments, again and again, until the campaign is
+/// done; then every job is done once and every sample, frame and result equals an
+/// uninterrupted run's, bit for bit (and, on PostgreSQL, the uninterrupted SQLite run's).
+fn killed_at_random_moments(backend: &str, min_kills: usize) {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "killed.toml", KILLED);
+    let Some(db) = super::store_arg(backend, dir.path(), "killed.db") else { return };
     // the uninterrupted run
     let clean = db_arg(dir.path(), "clean.db");
     let fig = db_arg(dir.path(), "fig");
     let o = settle(&["run", &file, "--db", &clean, "--workers", "1", "--figures", &fig], None);
     assert!(o.status.success(), "{}", stderr(&o));
+    let clean_pg = if backend == "postgres" {
+        let c = super::store_arg(backend, dir.path(), "clean").unwrap();
+        let o = settle(&["run", &file, "--db", &c, "--workers", "1", "--figures", &fig], None);
+        assert!(o.status.success(), "{}", stderr(&o));
+        Some(c)
+    } else {
+        None
+    };
     // the same campaign, killed with SIGKILL again and again
-    let db = db_arg(dir.path(), "killed.db");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
     let mut kills = 0;
     let mut seed = 0x9e37_79b9_7f4a_7c15u64;
@@ -146,14 +169,25 @@ fn workers_killed_at_random_moments_lose_nothing() {
         kills += 1;
         assert!(Instant::now() < deadline, "did not finish after {kills} kills");
     }
-    assert!(kills >= 10, "only {kills} kills before the campaign finished");
-    let status = query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state");
-    assert_eq!(status, "state,COUNT(*)\ndone,4\n", "after {kills} kills");
-    let per_job = query(&db, "SELECT COUNT(*) FROM results GROUP BY job_id HAVING COUNT(*) <> 1");
-    assert_eq!(per_job, "COUNT(*)\n", "exactly one accepted result per job");
-    let resumed = query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0");
-    assert_ne!(resumed, "COUNT(*)\n0\n", "no attempt resumed from a checkpoint");
-    assert!(physics(&db) == physics(&clean), "killed and resumed run differs from the uninterrupted one");
+    assert!(kills >= min_kills, "only {kills} kills before the campaign finished");
+    let status = query(&db, "SELECT state, COUNT(*) AS n FROM jobs GROUP BY state");
+    assert_eq!(status, "state,n\ndone,4\n", "after {kills} kills");
+    let per_job = query(&db, "SELECT COUNT(*) AS n FROM results GROUP BY job_id HAVING COUNT(*) <> 1");
+    assert_eq!(per_job, "n\n", "exactly one accepted result per job");
+    let resumed = query(&db, "SELECT COUNT(*) AS n FROM attempts WHERE resumed_from_t > 0");
+    assert_ne!(resumed, "n\n0\n", "no attempt resumed from a checkpoint");
+    let killed = physics(&db);
+    if let Some(c) = &clean_pg {
+        assert!(
+            killed == physics(c),
+            "killed and resumed run differs from the uninterrupted one ({backend})"
+        );
+    }
+    assert!(
+        killed == physics(&clean),
+        "killed and resumed run ({backend}) differs from the uninterrupted one"
+    );
+    eprintln!("{backend}: {kills} kills, the same bits");
 }
 
 /// After kill -9 of a worker, a worker started on the same host takes its job back at once
@@ -193,9 +227,21 @@ fn four_worker_processes_share_one_database() {
     if super::skip_slow("four_worker_processes_share_one_database") {
         return;
     }
+    worker_processes_share_one_store("sqlite");
+}
+
+#[test]
+fn four_worker_processes_share_one_postgres_store() {
+    if super::skip_slow("four_worker_processes_share_one_postgres_store") {
+        return;
+    }
+    worker_processes_share_one_store("postgres");
+}
+
+fn worker_processes_share_one_store(backend: &str) {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "tiny.toml", TINY);
-    let db = db_arg(dir.path(), "s.db");
+    let Some(db) = super::store_arg(backend, dir.path(), "s.db") else { return };
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
     let children: Vec<_> = (0..4)
         .map(|_| {
@@ -211,14 +257,14 @@ fn four_worker_processes_share_one_database() {
         let o = c.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr).into_owned();
         assert!(o.status.success(), "{err}");
-        assert!(!err.contains("locked"), "{err}");
+        assert!(!err.contains("locked") && !err.contains("deadlock"), "{err}");
     }
-    assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,4\n");
+    assert_eq!(query(&db, "SELECT state, COUNT(*) AS n FROM jobs GROUP BY state"), "state,n\ndone,4\n");
     // no job was ever held by two workers: one attempt each, none lost
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts"), "COUNT(*)\n4\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) AS n FROM attempts"), "n\n4\n");
     assert_eq!(
-        query(&db, "SELECT COUNT(DISTINCT worker) > 1 FROM attempts"),
-        "COUNT(DISTINCT worker) > 1\n1\n"
+        query(&db, "SELECT CASE WHEN COUNT(DISTINCT worker) > 1 THEN 1 ELSE 0 END AS several FROM attempts"),
+        "several\n1\n"
     );
 }
 

@@ -4,6 +4,7 @@ mod campaign;
 mod classify;
 mod export;
 mod extend;
+mod postgres;
 mod probe;
 mod refine;
 mod report;
@@ -84,4 +85,30 @@ pub fn required(present: bool, what: &str) -> bool {
         eprintln!("SKIPPED: this test needs {what}, which is not installed");
     }
     present
+}
+
+/// The store a process-level test uses, on `backend` ("sqlite" or "postgres"): a file
+/// `name` in `dir`, or a new database on the test PostgreSQL server (`SETTLE_TEST_PG`,
+/// which .ci/run starts; `scripts/pg-up.sh DIR` prints one). None, saying so, where there
+/// is no server and CI does not require one.
+pub fn store_arg(backend: &str, dir: &Path, name: &str) -> Option<String> {
+    match backend {
+        "sqlite" => Some(dir.join(name).to_string_lossy().into_owned()),
+        "postgres" => {
+            let admin = std::env::var("SETTLE_TEST_PG").ok().filter(|u| !u.is_empty());
+            if !required(admin.is_some(), "a PostgreSQL server (SETTLE_TEST_PG)") {
+                return None;
+            }
+            static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+            let db = format!(
+                "settle_cli_{}_{}_{}",
+                std::process::id(),
+                name.replace(|c: char| !c.is_ascii_alphanumeric(), "_"),
+                NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+            );
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+            Some(rt.block_on(queue::create_database(&admin.unwrap(), &db)).expect("create a test database"))
+        }
+        other => panic!("no backend {other}"),
+    }
 }

@@ -97,22 +97,28 @@ async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx:
 }
 
 /// A PostgreSQL pool; connecting is retried with back-off for up to `SETTLE_PG_CONNECT_S`
-/// seconds (default 60) while the server cannot be reached (starting, restarting), never
+/// seconds (default 30) while the server cannot be reached (starting, restarting), never
 /// on a refusal that waiting cannot mend (a wrong password, no such database).
 async fn pg_pool(url: &str, shown: &str) -> Result<AnyPool, QueueError> {
     let budget =
-        std::env::var("SETTLE_PG_CONNECT_S").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(60.0);
+        std::env::var("SETTLE_PG_CONNECT_S").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(30.0);
     let start = std::time::Instant::now();
     let mut wait = 0.1;
     loop {
-        let made = AnyPoolOptions::new()
-            .max_connections(8)
-            .min_connections(0)
-            .acquire_timeout(Duration::from_secs(30))
-            .connect(url)
-            .await;
-        match made {
-            Ok(pool) => return Ok(pool),
+        // one plain connection first: its error says why (refused, unknown host, wrong
+        // password), where a pool's would only say it timed out
+        use sqlx::Connection;
+        match sqlx::AnyConnection::connect(url).await {
+            Ok(c) => {
+                let _ = c.close().await;
+                let pool = AnyPoolOptions::new()
+                    .max_connections(8)
+                    .min_connections(0)
+                    .acquire_timeout(Duration::from_secs(10))
+                    .connect_lazy(url)
+                    .map_err(|e| QueueError::Db { path: shown.to_string(), cause: e })?;
+                return Ok(pool);
+            }
             Err(e) if transient(&e) && start.elapsed().as_secs_f64() + wait < budget => {
                 tokio::time::sleep(Duration::from_secs_f64(wait)).await;
                 wait = (wait * 2.0).min(5.0);

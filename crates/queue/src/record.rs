@@ -164,9 +164,13 @@ impl Store {
         ] {
             sqlx::query(sql).bind(claim.job).bind(from).execute(&mut *tx).await.map_err(&db)?;
         }
-        sqlx::query("UPDATE attempts SET resumed_from_t = $2 WHERE id = $1")
+        // a NULL real is bound as a flag and a number: sqlx's Any driver sends a NULL f64
+        // to PostgreSQL as a float4, and the statement, cached with that type, then
+        // refuses the f64 of the next attempt that resumes
+        sqlx::query("UPDATE attempts SET resumed_from_t = CASE WHEN $3 THEN $2 ELSE NULL END WHERE id = $1")
             .bind(claim.attempt)
-            .bind(resumed_from_t)
+            .bind(resumed_from_t.unwrap_or(0.0))
+            .bind(resumed_from_t.is_some())
             .execute(&mut *tx)
             .await
             .map_err(&db)?;

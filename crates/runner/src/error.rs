@@ -19,11 +19,14 @@ pub enum RunnerError {
     /// A scene cannot be built.
     #[error(transparent)]
     Scene(#[from] sheet_core::SceneError),
-    /// The database cannot be written; the job went back to the queue.
-    #[error("cannot write to the database: {cause}; job {job} is back in the queue")]
+    /// The database cannot be written; the job went back to the queue, or keeps its lease
+    /// until it expires.
+    #[error("cannot write to the database: {cause}; job {job} {}", if *released { "is back in the queue" } else { "keeps its lease until it expires; then a worker resumes it from its last checkpoint" })]
     Unwritable {
         /// The job.
         job: i64,
+        /// Whether the job could be given back.
+        released: bool,
         /// The store's error.
         cause: queue::QueueError,
     },

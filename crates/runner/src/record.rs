@@ -51,6 +51,13 @@ pub fn job_result(run: &AttemptRun) -> JobResult {
     }
 }
 
+/// Best effort after a failed write: gives the job back now if the store takes the
+/// release (not when its server could not be reached at all: that would only wait again);
+/// otherwise its lease expires and another worker resumes it.
+async fn give_back(store: &Store, claim: &Claim, end: &AttemptEnd, now: f64, cause: &QueueError) -> bool {
+    !matches!(cause, QueueError::Unreachable { .. }) && store.release(claim, end, now).await.is_ok()
+}
+
 /// Records the end of `claim`'s attempt. `lost` says the lease was lost while it ran.
 pub async fn record(
     store: &Store,
@@ -66,8 +73,8 @@ pub async fn record(
     if let Some(cause) = run.store_error.take() {
         // best effort: if the store is writable enough, give the job back now; otherwise
         // its lease expires and another worker resumes it
-        let _ = store.release(claim, end, now).await;
-        return Err(RunnerError::Unwritable { job: claim.job, cause });
+        let released = give_back(store, claim, end, now, &cause).await;
+        return Err(RunnerError::Unwritable { job: claim.job, released, cause });
     }
     match &run.outcome {
         Outcome::Completed | Outcome::Failed { .. } => {
@@ -76,8 +83,8 @@ pub async fn record(
                 Ok(()) => Ok(JobEnd::Done(result.status)),
                 Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
                 Err(cause) => {
-                    let _ = store.release(claim, end, now).await;
-                    Err(RunnerError::Unwritable { job: claim.job, cause })
+                    let released = give_back(store, claim, end, now, &cause).await;
+                    Err(RunnerError::Unwritable { job: claim.job, released, cause })
                 }
             }
         }
@@ -87,12 +94,12 @@ pub async fn record(
             match store_checkpoint(store, claim, &run.sim, &mut run.pending, now).await {
                 Ok(()) => {}
                 Err(QueueError::LeaseLost { .. }) => return lease_lost(store, claim, end).await,
-                Err(cause) => return Err(RunnerError::Unwritable { job: claim.job, cause }),
+                Err(cause) => return Err(RunnerError::Unwritable { job: claim.job, released: false, cause }),
             }
             match store.release(claim, end, now).await {
                 Ok(()) => Ok(JobEnd::Released { t }),
                 Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
-                Err(cause) => Err(RunnerError::Unwritable { job: claim.job, cause }),
+                Err(cause) => Err(RunnerError::Unwritable { job: claim.job, released: false, cause }),
             }
         }
     }
