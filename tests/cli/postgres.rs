@@ -142,7 +142,7 @@ fn a_postgres_server_that_goes_away_loses_nothing_and_bad_urls_are_named() {
     let missing = admin.replace("/postgres", "/no_such_database");
     let o = settle(&["status", "--db", &missing], None);
     assert!(!o.status.success() && stderr(&o).contains("does not exist"), "{}", stderr(&o));
-    let nobody = format!("postgres://settle@127.0.0.1:1/postgres");
+    let nobody = "postgres://settle@127.0.0.1:1/postgres".to_string();
     let start = Instant::now();
     let o = Command::new(env!("CARGO_BIN_EXE_settle"))
         .args(["status", "--db", &nobody])

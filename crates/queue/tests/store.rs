@@ -129,26 +129,26 @@ fn rt() -> tokio::runtime::Runtime {
 both! {
     fn submitting_twice_is_a_no_op_and_new_points_add_only_themselves(f) {
         let s = &f.s;
-        let a = submit(&s, "c", &jobs(3, "a"), 3).await;
+        let a = submit(s, "c", &jobs(3, "a"), 3).await;
         assert_eq!((a.added, a.existing), (3, 0));
-        let b = submit(&s, "c", &jobs(3, "a"), 3).await;
+        let b = submit(s, "c", &jobs(3, "a"), 3).await;
         assert_eq!((b.added, b.existing), (0, 3));
         let mut more = jobs(3, "a");
         more.extend(jobs(2, "b"));
-        let c = submit(&s, "c", &more, 3).await;
+        let c = submit(s, "c", &more, 3).await;
         assert_eq!((c.added, c.existing), (2, 3));
         // removing points deletes nothing
-        let d = submit(&s, "c", &jobs(1, "a"), 3).await;
+        let d = submit(s, "c", &jobs(1, "a"), 3).await;
         assert_eq!((d.added, d.existing), (0, 1));
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs").await, 5);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM job_params WHERE e_g = 1").await, 2);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs").await, 5);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM job_params WHERE e_g = 1").await, 2);
     }
 }
 
 both! {
     fn leases_expire_and_stale_workers_are_fenced(f) {
         let s = &f.s;
-        submit(&s, "c", &jobs(1, "a"), 3).await;
+        submit(s, "c", &jobs(1, "a"), 3).await;
         let a = s.claim(&who("A", 1), None, 0.0, 10.0).await.unwrap().unwrap();
         assert_eq!(a.attempt_no, 1);
         assert!(s.claim(&who("B", 2), None, 5.0, 10.0).await.unwrap().is_none(), "live lease");
@@ -175,17 +175,17 @@ both! {
             assert!(matches!(lost, Err(QueueError::LeaseLost { .. })), "{lost:?}");
         }
         s.complete(&b, &[row], &result(), &end(), 20.0).await.unwrap();
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 1);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM samples").await, 1);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'").await, 1);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts").await, 2, "attempts are kept");
+        assert_eq!(count(s, "SELECT COUNT(*) FROM results").await, 1);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM samples").await, 1);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'").await, 1);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM attempts").await, 2, "attempts are kept");
     }
 }
 
 both! {
     fn attempts_are_counted_at_claim_and_exhausted_jobs_fail(f) {
         let s = &f.s;
-        submit(&s, "c", &jobs(1, "a"), 2).await;
+        submit(s, "c", &jobs(1, "a"), 2).await;
         let mut t = 0.0;
         for _ in 0..2 {
             // a worker that dies right after claiming
@@ -193,7 +193,7 @@ both! {
             t += 2.0;
         }
         assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
         assert_eq!(s.retry("c", t).await.unwrap(), 1);
         assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_some());
     }
@@ -202,7 +202,7 @@ both! {
 both! {
     fn a_crash_after_progress_costs_no_attempt_and_retry_gives_a_full_set(f) {
         let s = &f.s;
-        submit(&s, "c", &jobs(1, "a"), 2).await;
+        submit(s, "c", &jobs(1, "a"), 2).await;
         let mut t = 0.0;
         // five workers in a row checkpoint and are then killed: none of it counts
         for k in 0..5 {
@@ -222,7 +222,7 @@ both! {
             t += 2.0;
         }
         assert!(s.claim(&who("W", 1), None, t, 1.0).await.unwrap().is_none());
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
         // retry gives the job its 2 attempts again, not one
         assert_eq!(s.retry("c", t).await.unwrap(), 1);
         for _ in 0..2 {
@@ -239,21 +239,21 @@ both! {
 both! {
     fn a_graceful_release_does_not_use_an_attempt(f) {
         let s = &f.s;
-        submit(&s, "c", &jobs(1, "a"), 1).await;
+        submit(s, "c", &jobs(1, "a"), 1).await;
         for k in 0..3 {
             let c =
                 s.claim(&who("W", 1), None, k as f64, 10.0).await.unwrap().expect("claimable after release");
             s.release(&c, &end(), k as f64 + 0.5).await.unwrap();
         }
-        assert_eq!(count(&s, "SELECT attempts FROM jobs").await, 0);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'").await, 3);
+        assert_eq!(count(s, "SELECT attempts FROM jobs").await, 0);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'").await, 3);
     }
 }
 
 both! {
     fn corrupted_checkpoints_are_detected_and_skipped(f) {
         let s = &f.s;
-        submit(&s, "c", &jobs(1, "a"), 3).await;
+        submit(s, "c", &jobs(1, "a"), 3).await;
         let c = s.claim(&who("W", 1), None, 0.0, 10.0).await.unwrap().unwrap();
         s.checkpoint(&c, &[], &ck(1.0, 1, b"first"), 1.0).await.unwrap();
         s.checkpoint(&c, &[], &ck(2.0, 2, b"second"), 2.0).await.unwrap();
@@ -436,7 +436,7 @@ fn state_machine(backend: Backend, ops: &[Op]) {
     rt().block_on(async {
         let Some(f) = Fixture::new(backend).await else { return };
         let s = &f.s;
-        submit(&s, "c", &jobs(4, "a"), 100).await;
+        submit(s, "c", &jobs(4, "a"), 100).await;
         let mut now = 0.0;
         let lease = 10.0;
         let mut held: Vec<Option<Claim>> = vec![None, None, None];
@@ -495,7 +495,7 @@ fn state_machine(backend: Backend, ops: &[Op]) {
                     }
                 }
             }
-            assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await as usize, completed.len());
+            assert_eq!(count(s, "SELECT COUNT(*) FROM results").await as usize, completed.len());
         }
         // drain: every job finishes exactly once
         now += 1000.0;
@@ -504,7 +504,7 @@ fn state_machine(backend: Backend, ops: &[Op]) {
             assert!(completed.insert(c.job));
         }
         assert_eq!(completed.len(), 4);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await, 4);
-        assert_eq!(count(&s, "SELECT COUNT(*) FROM results").await, 4);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await, 4);
+        assert_eq!(count(s, "SELECT COUNT(*) FROM results").await, 4);
     });
 }
