@@ -63,6 +63,10 @@ enum What {
         #[arg(long, default_value_t = 5e-3)]
         accuracy: f64,
     },
+    /// The job store (SQLite or PostgreSQL): claim latency among many queued jobs, worker
+    /// processes on short jobs (nothing lost or doubled, claim-to-start time), and the
+    /// store's share of real jobs' wall time.
+    Store(crate::bench_store::StoreArgs),
     /// Velocity kernels: reference vs fast, ns per pair and ms per evaluation.
     Kernels {
         /// Nodes per side of the test sheets.
@@ -123,6 +127,7 @@ fn time_pair(seconds: f64, mut a: impl FnMut(), mut b: impl FnMut()) -> (f64, f6
 pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
         What::Kernels { n, seconds } => kernels(&n, seconds),
+        What::Store(a) => crate::bench_store::run(a),
         What::Runs { n, t_end, tol, window, reference_tol } => runs(n, t_end, tol, window, reference_tol),
         What::Integrators { n, t_end, tols, reference_tol, accuracy } => {
             integrators(&n, t_end, &tols, reference_tol, accuracy)

@@ -3,6 +3,7 @@
 //! module and is a thin layer over the library crates.
 
 mod bench;
+mod bench_store;
 mod campaign;
 mod db;
 mod export;

@@ -108,18 +108,34 @@ impl Store {
     ) -> Result<Option<Claim>, QueueError> {
         let db = self.db();
         let mut tx = self.begin().await?;
-        let now = self.now_in(&mut tx, now).await?;
         // The bookkeeping of expired leases runs in one transaction at a time: on SQLite
         // every write transaction is alone; on PostgreSQL the claimer that gets the
         // advisory lock does it, and the others meanwhile claim only queued jobs (so an
         // expired job is never taken before its lost attempt is recorded), skipping the
-        // rows other claims hold (`FOR UPDATE SKIP LOCKED`).
-        let housekeeping = match self.backend {
-            Backend::Sqlite => true,
-            Backend::Postgres => sqlx::query_scalar::<_, bool>("SELECT pg_try_advisory_xact_lock(7353001)")
-                .fetch_one(&mut *tx)
-                .await
-                .map_err(&db)?,
+        // rows other claims hold (`FOR UPDATE SKIP LOCKED`). On PostgreSQL one round trip
+        // gets the lock, the server's clock and whether any lease has expired at all (if
+        // none has, the bookkeeping is skipped, and so are expired jobs by this claim).
+        let (now, housekeeping) = match self.backend {
+            Backend::Sqlite => (now, true),
+            Backend::Postgres => {
+                let clock = if self.server_clock {
+                    "CAST(EXTRACT(EPOCH FROM now()) AS DOUBLE PRECISION)"
+                } else {
+                    "CAST($1 AS DOUBLE PRECISION)"
+                };
+                let sql = format!(
+                    "WITH t AS (SELECT {clock} AS now)
+                     SELECT pg_try_advisory_xact_lock(7353001), t.now,
+                            EXISTS (SELECT 1 FROM jobs WHERE state = 'running' AND lease_expires < t.now)
+                     FROM t"
+                );
+                let mut q = sqlx::query_as::<_, (bool, f64, bool)>(&sql);
+                if !self.server_clock {
+                    q = q.bind(now);
+                }
+                let (locked, now, expired) = q.fetch_one(&mut *tx).await.map_err(&db)?;
+                (now, locked && expired)
+            }
         };
         if housekeeping {
             // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
@@ -168,7 +184,8 @@ impl Store {
                  lease_owner = $1, lease_expires = $2 + $3, updated_at = $2
              WHERE id = (
                  SELECT j.id FROM jobs j
-                 WHERE (j.state = 'queued' OR ($5 AND j.state = 'running' AND j.lease_expires < $2))
+                 WHERE j.state IN ('queued', 'running')
+                   AND (j.state = 'queued' OR ($5 AND j.state = 'running' AND j.lease_expires < $2))
                    AND j.attempts < j.max_attempts
                    AND ($4 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
                                                WHERE m.job_id = j.id AND c.name = $4))
@@ -219,6 +236,7 @@ impl Store {
             spec,
             checkpoint_interval_s: interval,
             snapshot_dt,
+            claim_s: 0.0,
         }))
     }
 

@@ -111,9 +111,12 @@ async fn pg_pool(url: &str, shown: &str) -> Result<AnyPool, QueueError> {
         match sqlx::AnyConnection::connect(url).await {
             Ok(c) => {
                 let _ = c.close().await;
+                // no ping before each use: a connection the server dropped fails its next
+                // statement, which is tried again (`retry`) on a fresh one
                 let pool = AnyPoolOptions::new()
                     .max_connections(8)
                     .min_connections(0)
+                    .test_before_acquire(false)
                     .acquire_timeout(Duration::from_secs(10))
                     .connect_lazy(url)
                     .map_err(|e| QueueError::Db { path: shown.to_string(), cause: e })?;

@@ -89,6 +89,7 @@ impl Store {
             spec: r.get(3),
             checkpoint_interval_s: interval,
             snapshot_dt,
+            claim_s: 0.0,
         }))
     }
 
@@ -114,16 +115,19 @@ impl Store {
         now: f64,
         lease_s: f64,
     ) -> Result<Option<Claim>, QueueError> {
-        self.retrying(|k| async move {
-            if k > 0 {
-                // an earlier try may have claimed (committed, answer lost): take that one
-                if let Some(held) = self.held_by(who.worker).await? {
-                    return Ok(Some(held));
+        let asked = Instant::now();
+        let claim = self
+            .retrying(|k| async move {
+                if k > 0 {
+                    // an earlier try may have claimed (committed, answer lost): take that one
+                    if let Some(held) = self.held_by(who.worker).await? {
+                        return Ok(Some(held));
+                    }
                 }
-            }
-            self.claim_retrying_deadlocks(who, campaign, now, lease_s).await
-        })
-        .await
+                self.claim_retrying_deadlocks(who, campaign, now, lease_s).await
+            })
+            .await?;
+        Ok(claim.map(|c| Claim { claim_s: asked.elapsed().as_secs_f64(), ..c }))
     }
 
     /// Renews the lease and records progress.

@@ -173,6 +173,9 @@ pub struct Claim {
     /// Simulated time between frames (the smallest positive one of the job's campaigns;
     /// 0: none).
     pub snapshot_dt: f64,
+    /// Seconds the claim took, from asking to the answer (tries again included): the
+    /// store's part of the time between one job and the next.
+    pub claim_s: f64,
 }
 
 /// A stored checkpoint, verified.

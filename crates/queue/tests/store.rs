@@ -321,6 +321,7 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
             "ALTER TABLE jobs DROP COLUMN extended_from",
             "DROP TABLE frames",
             "ALTER TABLE campaigns DROP COLUMN snapshot_dt",
+            "DROP INDEX jobs_claimable",
             "DELETE FROM _sqlx_migrations WHERE version >= 4",
         ] {
             sqlx::query(sql).execute(&mut raw).await.unwrap();
@@ -506,5 +507,30 @@ fn state_machine(backend: Backend, ops: &[Op]) {
         assert_eq!(completed.len(), 4);
         assert_eq!(count(s, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await, 4);
         assert_eq!(count(s, "SELECT COUNT(*) FROM results").await, 4);
+    });
+}
+
+/// On PostgreSQL the lease times come from the server's clock, whatever the worker's
+/// clock says: a worker whose clock is an hour behind (or at the epoch) still gets a lease
+/// that ends `lease_s` after the server's now, and cannot see a live lease as expired.
+#[test]
+fn postgres_lease_times_come_from_the_server_clock() {
+    rt().block_on(async {
+        let Some(f) = Fixture::new(Backend::Postgres).await else { return };
+        let s = Store::open(&f.target).await.unwrap(); // the server's clock (the default)
+        submit(&s, "c", &jobs(2, "a"), 3).await;
+        let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+        let a = s.claim(&who("A", 1), None, 0.0, 30.0).await.unwrap().unwrap();
+        let st = s.status(None).await.unwrap();
+        let expires = st.running[0].lease_expires;
+        assert!(
+            (expires - (wall + 30.0)).abs() < 60.0,
+            "lease ends at {expires}, the server's now is about {wall}"
+        );
+        // a worker whose clock is far ahead does not take the live lease
+        assert!(s.claim(&who("B", 2), None, wall + 1e6, 30.0).await.unwrap().map(|c| c.job) != Some(a.job));
+        let started = s.attempts(a.job).await.unwrap()[0].started_at;
+        assert!((started - wall).abs() < 60.0, "attempt started at {started}");
+        assert!((s.clock(0.0).await.unwrap() - wall).abs() < 60.0);
     });
 }

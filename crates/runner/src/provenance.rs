@@ -54,6 +54,11 @@ pub struct Provenance {
     pub resumed_from_t: Option<f64>,
     /// Seconds spent in the store (checkpoints and set-up).
     pub db_s: f64,
+    /// Seconds the claim of this attempt took (in the store).
+    pub claim_s: f64,
+    /// Seconds from asking for a job to its simulation starting: the claim, the resume
+    /// point (newest checkpoint, samples truncated) and the set-up.
+    pub start_s: f64,
     /// The batch system's id of the process (SLURM job and array task), if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub batch_job: Option<String>,

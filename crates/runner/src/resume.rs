@@ -36,6 +36,10 @@ impl ResumePoint {
     ) -> Result<ResumePoint, RunnerError> {
         let start = Instant::now();
         let (stored, corrupt) = store.latest_checkpoint(claim.job).await?;
+        // a job with no checkpoint at all has no samples or frames either (they are stored
+        // only with a checkpoint, or with the result): nothing to truncate, and the
+        // attempt's resumed_from_t stays NULL, so its start needs no write
+        let untouched = stored.is_none() && corrupt.is_empty();
         for c in &corrupt {
             events.on(&Event::CheckpointSkipped { job: claim.job, why: c.to_string() });
         }
@@ -60,7 +64,9 @@ impl ResumePoint {
             }
         });
         let from = checkpoint.as_ref().map_or(0, |c| c.samples as i64);
-        store.truncate_samples(claim, from, checkpoint.as_ref().map(|c| c.t), clock.now()).await?;
+        if !untouched {
+            store.truncate_samples(claim, from, checkpoint.as_ref().map(|c| c.t), clock.now()).await?;
+        }
         Ok(ResumePoint { checkpoint, db_s: start.elapsed().as_secs_f64() })
     }
 }

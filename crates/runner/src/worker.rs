@@ -208,6 +208,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         checkpoint_s: cfg.checkpoint_s.unwrap_or(claim.checkpoint_interval_s),
         snapshot_dt: claim.snapshot_dt,
     };
+    let start_s = claim.claim_s + started.elapsed().as_secs_f64();
     let handle = tokio::runtime::Handle::current();
     let (store2, claim2, signals2, stop2, clock2, events2) =
         (store.clone(), claim.clone(), signals.clone(), ctx.stop.clone(), clock.clone(), ctx.events.clone());
@@ -240,6 +241,8 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         kernels: format!("{:?}", spec_run.kernels).to_lowercase(),
         resumed_from_t: resumed_from,
         db_s: run.db_s + setup_db_s,
+        claim_s: claim.claim_s,
+        start_s,
         batch_job: cfg.batch_job.clone(),
     };
     let end = AttemptEnd {

@@ -1,0 +1,5 @@
+-- The claim's scan: the jobs that may be claimed, in claim order, finished and cancelled
+-- jobs left out, so that a claim costs the same with 100 or 100,000 jobs in the store.
+-- (The claim's WHERE repeats this index's condition word for word, which is what lets
+-- SQLite use a partial index.)
+CREATE INDEX jobs_claimable ON jobs (priority DESC, id) WHERE state IN ('queued', 'running');
