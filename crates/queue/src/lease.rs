@@ -179,24 +179,31 @@ impl Store {
             Backend::Sqlite => "",
             Backend::Postgres => " FOR UPDATE SKIP LOCKED",
         };
-        let row = sqlx::query(&format!(
+        let in_campaign = if campaign.is_some() {
+            "\n                   AND EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
+                               WHERE m.job_id = j.id AND c.name = $5)"
+        } else {
+            ""
+        };
+        let sql = format!(
             "UPDATE jobs SET state = 'running', attempts = attempts + 1, lease_token = lease_token + 1,
                  lease_owner = $1, lease_expires = $2 + $3, updated_at = $2
              WHERE id = (
                  SELECT j.id FROM jobs j
                  WHERE j.state IN ('queued', 'running')
-                   AND (j.state = 'queued' OR ($5 AND j.state = 'running' AND j.lease_expires < $2))
-                   AND j.attempts < j.max_attempts
-                   AND ($4 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
-                                               WHERE m.job_id = j.id AND c.name = $4))
+                   AND (j.state = 'queued' OR ($4 AND j.state = 'running' AND j.lease_expires < $2))
+                   AND j.attempts < j.max_attempts{in_campaign}
                  ORDER BY j.priority DESC, j.id LIMIT 1{skip_locked})
              RETURNING id, lease_token, attempts, spec"
-        ))
-        .bind(who.worker)
-        .bind(now)
-        .bind(lease_s)
-        .bind(campaign)
-        .bind(housekeeping)
+        );
+        let row = sqlx::query(&sql).bind(who.worker).bind(now).bind(lease_s).bind(housekeeping);
+        // the campaign's clause only when there is one: inside an OR (`$n IS NULL OR
+        // EXISTS ...`) PostgreSQL turns the EXISTS into a hash of every member of the
+        // campaign, built at each claim
+        let row = match campaign {
+            Some(c) => row.bind(c),
+            None => row,
+        }
         .fetch_optional(&mut *tx)
         .await
         .map_err(&db)?;

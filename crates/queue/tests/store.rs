@@ -322,6 +322,7 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
             "DROP TABLE frames",
             "ALTER TABLE campaigns DROP COLUMN snapshot_dt",
             "DROP INDEX jobs_claimable",
+            "DROP INDEX memberships_by_job",
             "DELETE FROM _sqlx_migrations WHERE version >= 4",
         ] {
             sqlx::query(sql).execute(&mut raw).await.unwrap();
@@ -533,4 +534,20 @@ fn postgres_lease_times_come_from_the_server_clock() {
         assert!((started - wall).abs() < 60.0, "attempt started at {started}");
         assert!((s.clock(0.0).await.unwrap() - wall).abs() < 60.0);
     });
+}
+
+both! {
+    fn a_claim_for_one_campaign_takes_only_its_jobs(f) {
+        let s = &f.s;
+        submit(s, "a", &jobs(3, "a"), 3).await;
+        submit(s, "b", &jobs(2, "b"), 3).await;
+        let mut got = Vec::new();
+        while let Some(c) = s.claim(&who("W", 1), Some("b"), 0.0, 10.0).await.unwrap() {
+            got.push(c.job);
+            s.complete(&c, &[], &result(), &end(), 0.5).await.unwrap();
+        }
+        assert_eq!(got, [4, 5], "claimed outside campaign b");
+        assert!(s.claim(&who("W", 1), Some("no such"), 0.0, 10.0).await.unwrap().is_none());
+        assert_eq!(s.claim(&who("W", 1), None, 1.0, 10.0).await.unwrap().unwrap().job, 1);
+    }
 }
