@@ -109,7 +109,7 @@ fn workers_killed_at_random_moments_lose_nothing() {
     if super::skip_slow("workers_killed_at_random_moments_lose_nothing") {
         return;
     }
-    killed_at_random_moments("sqlite", 10);
+    killed_at_random_moments("sqlite", KILLED, 10);
 }
 
 #[test]
@@ -117,15 +117,24 @@ fn workers_killed_at_random_moments_lose_nothing_on_postgres() {
     if super::skip_slow("workers_killed_at_random_moments_lose_nothing_on_postgres") {
         return;
     }
-    killed_at_random_moments("postgres", 10);
+    killed_at_random_moments("postgres", KILLED, 10);
+}
+
+/// The benchmark of issue 10 (docs/BENCH.md): at least 25 kills on PostgreSQL, a campaign
+/// about three times longer. Opt-in (`cargo test --release -- --ignored killed_25`):
+/// about three minutes.
+#[test]
+#[ignore]
+fn workers_killed_25_times_on_postgres_lose_nothing() {
+    killed_at_random_moments("postgres", &KILLED.replace("t_end = 100.0", "t_end = 300.0"), 25);
 }
 
 /// Kills a worker with SIGKILL at random moments, again and again, until the campaign is
 /// done; then every job is done once and every sample, frame and result equals an
 /// uninterrupted run's, bit for bit (and, on PostgreSQL, the uninterrupted SQLite run's).
-fn killed_at_random_moments(backend: &str, min_kills: usize) {
+fn killed_at_random_moments(backend: &str, campaign: &str, min_kills: usize) {
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "killed.toml", KILLED);
+    let file = write(dir.path(), "killed.toml", campaign);
     let Some(db) = super::store_arg(backend, dir.path(), "killed.db") else { return };
     // the uninterrupted run
     let clean = db_arg(dir.path(), "clean.db");
@@ -144,7 +153,7 @@ fn killed_at_random_moments(backend: &str, min_kills: usize) {
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
     let mut kills = 0;
     let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-    let deadline = Instant::now() + Duration::from_secs(240);
+    let deadline = Instant::now() + Duration::from_secs(240 * min_kills.div_ceil(10) as u64);
     loop {
         let mut child = spawn_worker(&db);
         seed ^= seed << 13;
