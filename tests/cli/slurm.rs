@@ -135,6 +135,75 @@ fn array_tasks_work_their_shards_leave_on_usr1_and_resubmit_themselves() {
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), "2");
 }
 
+/// The same with a PostgreSQL store: every task works the one queue on the server; the
+/// campaign is submitted by `settle slurm`; the password never enters the script (the
+/// tasks take it from PGPASSWORD, as sbatch passes the submitter's environment).
+#[test]
+fn array_tasks_share_a_postgres_store_leave_on_usr1_and_resubmit() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    let file = write(dir.path(), "arr.toml", LONG);
+    let Some(db) = super::store_arg("postgres", dir.path(), "arr") else { return };
+    let e = settle(&["slurm", &file, "--db", &db, "--time", "00:10:00"], None);
+    assert!(!e.status.success() && stderr(&e).contains("--array K"), "{}", stderr(&e));
+    let out = p("slurm");
+    let o = settle(
+        &["slurm", &file, "--db", &db, "--array", "2", "--time", "00:10:00", "--resubmit", "--out", &out],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 new"), "the campaign was not submitted: {}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("export PGPASSWORD"), "{stdout}");
+    let script = format!("{out}/arr.sbatch");
+    let text = std::fs::read_to_string(&script).unwrap();
+    assert!(!text.contains("settle-test"), "the password is in the script:\n{text}");
+    assert!(text.contains("#SBATCH --array=0-1") && text.contains("--campaign 'arr'"), "{text}");
+    assert!(text.contains("DB='postgres://settle@127.0.0.1:"), "{text}");
+    let bin = p("bin");
+    std::fs::create_dir(&bin).unwrap();
+    let calls = p("sbatch-calls");
+    write(dir.path(), "bin/sbatch", &format!("#!/bin/sh\necho \"$@\" >> {calls}\n"));
+    Command::new("chmod").args(["+x", &format!("{bin}/sbatch")]).status().unwrap();
+    let path = format!("{bin}:{}", std::env::var("PATH").unwrap());
+    let task = |k: &str| {
+        Command::new("bash")
+            .arg(&script)
+            .env("PATH", &path)
+            .env("PGPASSWORD", "settle-test")
+            .env("SLURM_JOB_ID", "77")
+            .env("SLURM_ARRAY_JOB_ID", "76")
+            .env("SLURM_ARRAY_TASK_ID", k)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    // task 0 gets SLURM's warning once its worker runs a job
+    let child = task("0");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while query(&db, "SELECT COUNT(*) FROM attempts") == "0" {
+        assert!(Instant::now() < deadline, "the task's worker never claimed a job");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(Command::new("kill").args(["-USR1", &child.id().to_string()]).status().unwrap().success());
+    let o = child.wait_with_output().unwrap();
+    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    assert_eq!(o.status.code(), Some(0), "{log}");
+    assert!(log.contains("released"), "{log}");
+    assert_eq!(query(&db, "SELECT SUM(attempts) FROM jobs"), "0", "a release used an attempt");
+    let recorded = std::fs::read_to_string(&calls).unwrap();
+    assert_eq!(recorded.trim(), format!("--array=0 --dependency=afterany:77 {script}"));
+    // task 1 works the shared queue to the end, the released job resumed from its checkpoint
+    let o = task("1").wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), "2");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0"), "1");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE worker LIKE '%(slurm 76_1)'"), "2");
+    assert_eq!(std::fs::read_to_string(&calls).unwrap(), recorded, "task 1 resubmitted with nothing left");
+}
+
 #[test]
 fn a_worker_leaves_by_its_deadline() {
     let dir = tempfile::tempdir().unwrap();

@@ -37,6 +37,9 @@ pub struct Store {
     pub(crate) backend: Backend,
     /// PostgreSQL only: take "now" from the server (`now()`) rather than the caller.
     pub(crate) server_clock: bool,
+    /// PostgreSQL only: the URL as given (password included), for `settle query`'s own
+    /// connection.
+    pub(crate) url: Option<String>,
 }
 
 /// Whether `target` names a PostgreSQL server rather than a SQLite file.
@@ -276,6 +279,7 @@ impl Store {
                 reader: pool,
                 backend: Backend::Postgres,
                 server_clock: true,
+                url: Some(url.to_string()),
             });
         }
         let shown = path.display().to_string();
@@ -296,6 +300,7 @@ impl Store {
             reader,
             backend: Backend::Sqlite,
             server_clock: false,
+            url: None,
         })
     }
 
@@ -362,7 +367,7 @@ impl Store {
             drop(guard);
         }
         let reader = sqlite_pool(&sqlite_url(path, "ro", false)?, 4, false).await.map_err(db)?;
-        Ok(Store { path: shown, writer, reader, backend: Backend::Sqlite, server_clock: false })
+        Ok(Store { path: shown, writer, reader, backend: Backend::Sqlite, server_clock: false, url: None })
     }
 
     async fn open_postgres(url: &str) -> Result<Store, QueueError> {
@@ -394,6 +399,7 @@ impl Store {
             reader: pool,
             backend: Backend::Postgres,
             server_clock: true,
+            url: Some(url.to_string()),
         })
     }
 

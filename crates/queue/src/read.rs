@@ -54,6 +54,55 @@ fn read_only_statement(sql: &str) -> Result<(), QueueError> {
     Ok(())
 }
 
+/// `settle query` on PostgreSQL: its own connection, a READ ONLY transaction, and the
+/// simple query protocol, whose rows come as text: so every type the server has reads
+/// (sqlx's `Any` driver refuses NUMERIC, which `SUM` and `AVG` of integers return, dates,
+/// JSON, ...). Integers, reals and NUMERIC become JSON numbers (a whole NUMERIC an
+/// integer), booleans JSON booleans,
+/// BYTEA `<n bytes>`, everything else its text.
+async fn pg_text_rows(
+    url: &str,
+    sql: &str,
+) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), sqlx::Error> {
+    use sqlx::{Column, Connection, Executor, TypeInfo, ValueRef};
+    let mut conn = sqlx::PgConnection::connect(url).await?;
+    conn.execute("BEGIN TRANSACTION READ ONLY").await?;
+    let rows = sqlx::raw_sql(sql).fetch_all(&mut conn).await;
+    let names: Vec<String> = match &rows {
+        Ok(r) if !r.is_empty() => r[0].columns().iter().map(|c| c.name().to_string()).collect(),
+        Ok(_) => (&mut conn).describe(sql).await?.columns().iter().map(|c| c.name().to_string()).collect(),
+        Err(_) => Vec::new(),
+    };
+    let _ = conn.execute("ROLLBACK").await;
+    let _ = conn.close().await;
+    let mut out = Vec::new();
+    for r in rows? {
+        let mut vals = Vec::new();
+        for i in 0..r.columns().len() {
+            let raw = r.try_get_raw(i)?;
+            if raw.is_null() {
+                vals.push(serde_json::Value::Null);
+                continue;
+            }
+            let ty = raw.type_info().name().to_string();
+            let text: String = r.try_get_unchecked(i)?;
+            let number = |t: &str| t.parse::<f64>().ok().map(serde_json::Value::from);
+            vals.push(match ty.as_str() {
+                // a NUMERIC that is a whole number (SUM of integers) is an integer, as on SQLite
+                "INT2" | "INT4" | "INT8" | "NUMERIC" if text.parse::<i64>().is_ok() => {
+                    serde_json::Value::from(text.parse::<i64>().expect("checked"))
+                }
+                "FLOAT4" | "FLOAT8" | "NUMERIC" => number(&text).unwrap_or(serde_json::Value::String(text)),
+                "BOOL" => serde_json::Value::Bool(text == "t"),
+                "BYTEA" => serde_json::json!(format!("<{} bytes>", text.len().saturating_sub(2) / 2)),
+                _ => serde_json::Value::String(text),
+            });
+        }
+        out.push(vals);
+    }
+    Ok((names, out))
+}
+
 impl Store {
     fn parse<T: std::str::FromStr>(&self, what: &'static str, value: String) -> Result<T, QueueError> {
         value.parse().map_err(|_| QueueError::Corrupt { path: self.path.clone(), what, value })
@@ -367,7 +416,11 @@ impl Store {
     /// be written.
     pub async fn query(&self, sql: &str) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), QueueError> {
         read_only_statement(sql)?;
-        self.json_rows(sql, None).await.map_err(|e| {
+        let rows = match (&self.backend, &self.url) {
+            (Backend::Postgres, Some(url)) => pg_text_rows(url, sql).await,
+            _ => self.json_rows(sql, None).await,
+        };
+        rows.map_err(|e| {
             let m = e.to_string();
             if m.contains("readonly") || m.contains("read-only transaction") {
                 QueueError::Query(format!("settle query is read-only ({m})"))

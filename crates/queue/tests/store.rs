@@ -551,3 +551,27 @@ both! {
         assert_eq!(s.claim(&who("W", 1), None, 1.0, 10.0).await.unwrap().unwrap().job, 1);
     }
 }
+
+both! {
+    fn queries_answer_sums_averages_and_any_type(f) {
+        let s = &f.s;
+        submit(s, "c", &jobs(3, "a"), 3).await;
+        let (names, rows) = s
+            .query("SELECT SUM(max_attempts) AS total, AVG(max_attempts) AS mean, COUNT(*) AS n, MIN(hash) AS first FROM jobs")
+            .await
+            .unwrap();
+        assert_eq!(names, ["total", "mean", "n", "first"]);
+        assert_eq!(rows[0][0], serde_json::json!(9));
+        assert_eq!(rows[0][1].as_f64(), Some(3.0));
+        assert_eq!(rows[0][2], serde_json::json!(3));
+        assert_eq!(rows[0][3], serde_json::json!("a0000aaaaaa"));
+        let (names, rows) = s.query("SELECT id FROM jobs WHERE id < 0").await.unwrap();
+        assert_eq!((names.len(), rows.len()), (1, 0), "an empty answer keeps its column names");
+        if f.backend == Backend::Postgres {
+            // types the Any driver cannot read, through the text protocol
+            let (_, rows) = s.query("SELECT now() AS t, '{\"a\": 1}'::jsonb AS j, 1.5::numeric AS x").await.unwrap();
+            assert!(rows[0][0].as_str().is_some_and(|t| t.starts_with("20")), "{rows:?}");
+            assert_eq!(rows[0][2].as_f64(), Some(1.5));
+        }
+    }
+}
