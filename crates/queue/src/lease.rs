@@ -226,8 +226,9 @@ impl Store {
         .fetch_one(&mut *tx)
         .await
         .map_err(&db)?;
-        let (interval, snapshot_dt): (f64, f64) = sqlx::query_as(
-            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0)
+        let (interval, snapshot_dt, checkpointed): (f64, f64, i64) = sqlx::query_as(
+            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0),
+                    CASE WHEN EXISTS (SELECT 1 FROM checkpoints k WHERE k.job_id = $1) THEN 1 ELSE 0 END
              FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = $1",
         )
         .bind(job)
@@ -243,6 +244,7 @@ impl Store {
             spec,
             checkpoint_interval_s: interval,
             snapshot_dt,
+            checkpointed: checkpointed != 0,
             claim_s: 0.0,
         }))
     }

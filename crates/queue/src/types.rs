@@ -173,6 +173,9 @@ pub struct Claim {
     /// Simulated time between frames (the smallest positive one of the job's campaigns;
     /// 0: none).
     pub snapshot_dt: f64,
+    /// Whether the job had any checkpoint when claimed (if not, there is nothing to resume
+    /// from and no sample to truncate).
+    pub checkpointed: bool,
     /// Seconds the claim took, from asking to the answer (tries again included): the
     /// store's part of the time between one job and the next.
     pub claim_s: f64,

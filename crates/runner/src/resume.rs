@@ -35,7 +35,10 @@ impl ResumePoint {
         events: &dyn Events,
     ) -> Result<ResumePoint, RunnerError> {
         let start = Instant::now();
-        let (stored, corrupt) = store.latest_checkpoint(claim.job).await?;
+        // a job that had no checkpoint when claimed has none now (only its lease holder
+        // writes them): no read
+        let (stored, corrupt) =
+            if claim.checkpointed { store.latest_checkpoint(claim.job).await? } else { (None, Vec::new()) };
         // a job with no checkpoint at all has no samples or frames either (they are stored
         // only with a checkpoint, or with the result): nothing to truncate, and the
         // attempt's resumed_from_t stays NULL, so its start needs no write

@@ -10,8 +10,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, RwLock};
 
 use super::fast::{
-    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, near_share_len, Flavour, Run, Soa, BLOCK,
-    BLOCK_SLOTS, CUTOFF, LANES, RUN,
+    far_slab_free, far_slab_wall, far_slabs, near_rows, near_runs_free, near_share_len, Flavour, Run, Soa,
+    BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN,
 };
 use super::pool::{Job, Pool};
 use super::Kernel;
@@ -79,32 +79,29 @@ impl Shared {
             return;
         }
         let k = 1.0 / (8.0 * std::f64::consts::PI * self.eta);
+        // the far pass, both flavours: (fixed-size arrays of guards: no allocation per
+        // evaluation; a sheet of fewer than SLABS blocks has fewer far shares)
+        let slabs: [Option<_>; SLABS] = std::array::from_fn(|s| {
+            self.slab_outs.get(s).map(|b| b.read().unwrap_or_else(|e| e.into_inner()))
+        });
+        // per block: its share's own sums, then every share up to that one in order
+        for blk in a / BLOCK..b.div_ceil(BLOCK) {
+            let own = self.slab_of_block[blk];
+            let row = (blk - self.slabs[own].0) * BLOCK_SLOTS;
+            let mut u = [0.0; BLOCK_SLOTS];
+            u.copy_from_slice(&slabs[own].as_ref().expect("a block's own share").fwd[row..row + BLOCK_SLOTS]);
+            for slab in slabs[..=own].iter().flatten() {
+                for (x, r) in u.iter_mut().zip(&slab.rev[blk * BLOCK_SLOTS..(blk + 1) * BLOCK_SLOTS]) {
+                    *x += r;
+                }
+            }
+            for i in (blk * BLOCK).max(a)..((blk + 1) * BLOCK).min(b) {
+                let lane = i % BLOCK;
+                out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
+            }
+        }
         match self.flavour {
             Flavour::Free => {
-                // (fixed-size arrays of guards: no allocation per evaluation; a sheet of
-                // fewer than SLABS blocks has fewer far shares)
-                let slabs: [Option<_>; SLABS] = std::array::from_fn(|s| {
-                    self.slab_outs.get(s).map(|b| b.read().unwrap_or_else(|e| e.into_inner()))
-                });
-                // per block: its share's own sums, then every share up to that one in order
-                for blk in a / BLOCK..b.div_ceil(BLOCK) {
-                    let own = self.slab_of_block[blk];
-                    let row = (blk - self.slabs[own].0) * BLOCK_SLOTS;
-                    let mut u = [0.0; BLOCK_SLOTS];
-                    u.copy_from_slice(
-                        &slabs[own].as_ref().expect("a block's own share").fwd[row..row + BLOCK_SLOTS],
-                    );
-                    for slab in slabs[..=own].iter().flatten() {
-                        for (x, r) in u.iter_mut().zip(&slab.rev[blk * BLOCK_SLOTS..(blk + 1) * BLOCK_SLOTS])
-                        {
-                            *x += r;
-                        }
-                    }
-                    for i in (blk * BLOCK).max(a)..((blk + 1) * BLOCK).min(b) {
-                        let lane = i % BLOCK;
-                        out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
-                    }
-                }
                 let near: [_; SLABS] =
                     std::array::from_fn(|s| self.near_outs[s].read().unwrap_or_else(|e| e.into_inner()));
                 let m = near_share_len(self.soa.len());
@@ -122,7 +119,6 @@ impl Shared {
                 }
             }
             Flavour::Wall => {
-                far_range(self.flavour, &self.soa, a, b, k, out);
                 near_rows(self.flavour, self.kappa, self.eta, &self.soa, &self.offsets, &self.cols, a, b, out)
             }
         }
@@ -133,7 +129,10 @@ impl Shared {
         if let Some(&(b0, b1)) = self.slabs.get(t) {
             let mut o = self.slab_outs[t].write().unwrap_or_else(|e| e.into_inner());
             let o = &mut *o;
-            far_slab_free(&self.soa, b0, b1, &mut o.fwd, &mut o.rev);
+            match self.flavour {
+                Flavour::Free => far_slab_free(&self.soa, b0, b1, &mut o.fwd, &mut o.rev),
+                Flavour::Wall => far_slab_wall(&self.soa, b0, b1, &mut o.fwd, &mut o.rev),
+            }
         } else if let Some(&(r0, r1)) = self.share_runs.get(t - self.slabs.len()) {
             let mut o = self.near_outs[t - self.slabs.len()].write().unwrap_or_else(|e| e.into_inner());
             near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[r0..r1], &mut o);
@@ -142,7 +141,11 @@ impl Shared {
 
     fn tasks(&self) -> usize {
         match self.phase {
-            Phase::Pairs => self.slabs.len() + self.share_runs.len(),
+            // beside the wall the near pass runs per target, in phase two
+            Phase::Pairs => match self.flavour {
+                Flavour::Free => self.slabs.len() + self.share_runs.len(),
+                Flavour::Wall => self.slabs.len(),
+            },
             Phase::Targets => self.chunks.len(),
         }
     }
@@ -342,22 +345,15 @@ impl FastVelocity {
         match &mut self.exec {
             Exec::Inline(sh) => {
                 load(sh);
-                if sh.flavour == Flavour::Free {
-                    sh.phase = Phase::Pairs;
-                    (0..sh.tasks()).for_each(|t| sh.task(t));
-                    sh.phase = Phase::Targets;
-                }
+                sh.phase = Phase::Pairs;
+                (0..sh.tasks()).for_each(|t| sh.task(t));
+                sh.phase = Phase::Targets;
                 sh.compute(0, x.len(), &mut self.inline_out);
                 out.copy_from_slice(&self.inline_out);
             }
             Exec::Threads(pool) => {
                 load(&mut pool.job_mut());
-                let phases: &[Phase] = if self.flavour == Flavour::Free {
-                    &[Phase::Pairs, Phase::Targets]
-                } else {
-                    &[Phase::Targets]
-                };
-                for &phase in phases {
+                for phase in [Phase::Pairs, Phase::Targets] {
                     {
                         let mut sh = pool.job_mut();
                         sh.phase = phase;

@@ -3,12 +3,13 @@
 //! The velocity is split exactly as u = sum_j S(x_i, X_j) F_j + sum_near [T - S](x_i, X_j) F_j
 //! with S the singular kernel (Oseen, or Blake's image system) and T the regularized one:
 //!
-//! - the far pass sums S over all pairs. Beside the wall (`far_range`) sixteen targets
-//!   share a SIMD lane group, each target's sum in source order (the free-space branch
-//!   of `far_range` is the one-sided check of the symmetric pass, in the tests). In free space
-//!   (`far_slab_free`) S is symmetric, so each pair is evaluated once for both of its
-//!   nodes: blocks of 8 nodes, every target block's 8 rotations against every later
-//!   block, cut into fixed shares of block rows whose sums are added in a fixed order;
+//! - the far pass sums S over all pairs, each pair evaluated once for both of its nodes:
+//!   in free space (`far_slab_free`) S is symmetric, and beside the wall (`far_slab_wall`)
+//!   Blake's S is reciprocal, S(t, s)^T = S(s, t), so the two directions share the pair's
+//!   distance and image distance. Blocks of 8 nodes, every target block's 8 rotations
+//!   against every later block, cut into fixed shares of block rows whose sums are added
+//!   in a fixed order. (`far_range`, sixteen targets per SIMD lane group each summing its
+//!   sources in order, is the one-sided check of both, in the tests);
 //! - the near pass adds T - S for the pairs with kappa rho < 6.5 (rho = |r| or, beside a
 //!   wall, the image distance |R|); beyond that the difference is below double rounding
 //!   (erfc(6.5) = 4e-20, 6.5 exp(-6.5^2) = 3e-18). It uses branch-free exp and erfcx
@@ -304,6 +305,87 @@ fn tile_step<const FWD: bool, const GUARD: bool>(
     }
 }
 
+/// Blake's image part (everything but the direct Oseen term) of 8 pi eta times the
+/// singular velocity at a target of height `h` from force f at a source of height g / 2,
+/// R = (rx, by, rz) the target minus the source's image, ir = 1/|R|: as in `blake_pair`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn blake_image(
+    rx: f64,
+    by: f64,
+    rz: f64,
+    g: f64,
+    h: f64,
+    f: [f64; 3],
+    ir: f64,
+    ir2: f64,
+    ir3: f64,
+) -> [f64; 3] {
+    let rxz = rz.mul_add(f[2], rx * f[0]);
+    let rf = by.mul_add(f[1], rxz);
+    let rmf = (-by).mul_add(f[1], rxz);
+    let gir3 = g * ir3;
+    let c = ir3.mul_add(g.mul_add(f[1], -rf), gir3 * (3.0 * h * rmf * ir2));
+    let a = ir + h * gir3;
+    let b = ir - h * gir3;
+    [c.mul_add(rx, -a * f[0]), c.mul_add(by, (-b).mul_add(f[1], gir3 * rmf)), c.mul_add(rz, -a * f[2])]
+}
+
+/// `tile_step` beside the wall y = 0: Blake's singular velocity, the pair's two
+/// directions sharing 1/r and 1/|R| (its image distance is the same both ways: the image
+/// of s seen from t mirrors the image of t seen from s). Rotation 0 of a block pairs each
+/// node with itself: GUARD drops the direct term and keeps the image's.
+#[inline(always)]
+fn tile_step_wall<const FWD: bool, const GUARD: bool>(
+    t: &[[f64; STEP]; 6],
+    s: &[[f64; STEP]; 6],
+    fw: &mut [[f64; STEP]; 3],
+    rv: &mut [[f64; STEP]; 3],
+) {
+    for l in 0..STEP {
+        let (rx, ry, rz) = (t[0][l] - s[0][l], t[1][l] - s[1][l], t[2][l] - s[2][l]);
+        let r2 = rz.mul_add(rz, ry.mul_add(ry, rx * rx));
+        let inv = if GUARD && !(r2 > 0.0) { 0.0 } else { rsqrt(r2) };
+        let inv2 = inv * inv;
+        let (ty, sy) = (t[1][l], s[1][l]);
+        let by = ty + sy;
+        let big2 = rz.mul_add(rz, by.mul_add(by, rx * rx));
+        let ir = if big2 > 0.0 { rsqrt(big2) } else { 0.0 };
+        let (ir2, ir3) = (ir * ir, ir * ir * ir);
+        // at s from t's force: R = s - t* = (-rx, by, -rz), the source's height ty
+        let ft = [t[3][l], t[4][l], t[5][l]];
+        let c = rz.mul_add(ft[2], ry.mul_add(ft[1], rx * ft[0])) * inv2;
+        let im = blake_image(-rx, by, -rz, 2.0 * ty, sy, ft, ir, ir2, ir3);
+        rv[0][l] += rx.mul_add(c, ft[0]).mul_add(inv, im[0]);
+        rv[1][l] += ry.mul_add(c, ft[1]).mul_add(inv, im[1]);
+        rv[2][l] += rz.mul_add(c, ft[2]).mul_add(inv, im[2]);
+        if FWD {
+            // at t from s's force: R = t - s* = (rx, by, rz), the source's height sy
+            let fs = [s[3][l], s[4][l], s[5][l]];
+            let c = rz.mul_add(fs[2], ry.mul_add(fs[1], rx * fs[0])) * inv2;
+            let im = blake_image(rx, by, rz, 2.0 * sy, ty, fs, ir, ir2, ir3);
+            fw[0][l] += rx.mul_add(c, fs[0]).mul_add(inv, im[0]);
+            fw[1][l] += ry.mul_add(c, fs[1]).mul_add(inv, im[1]);
+            fw[2][l] += rz.mul_add(c, fs[2]).mul_add(inv, im[2]);
+        }
+    }
+}
+
+/// One step of a tile in free space or beside the wall.
+#[inline(always)]
+fn step<const WALL: bool, const FWD: bool, const GUARD: bool>(
+    t: &[[f64; STEP]; 6],
+    s: &[[f64; STEP]; 6],
+    fw: &mut [[f64; STEP]; 3],
+    rv: &mut [[f64; STEP]; 3],
+) {
+    if WALL {
+        tile_step_wall::<FWD, GUARD>(t, s, fw, rv)
+    } else {
+        tile_step::<FWD, GUARD>(t, s, fw, rv)
+    }
+}
+
 /// Block b's six arrays, twice side by side.
 #[inline(always)]
 fn block_twice(s: &Soa, b: usize) -> Aligned<[[f64; STEP]; 6]> {
@@ -327,6 +409,20 @@ fn block_twice(s: &Soa, b: usize) -> Aligned<[[f64; STEP]; 6]> {
 /// block). Every node's sums run in an order fixed by the share's rows alone.
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
 pub fn far_slab_free(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
+    far_slab::<false>(s, b0, b1, fwd, rev)
+}
+
+/// `far_slab_free` beside the wall y = 0 (8 pi eta times Blake's singular sums): the
+/// Blakelet's reciprocity, S(t, s)^T = S(s, t), gives each pair's two directions from one
+/// evaluation of its distances, as Oseen's symmetry does in free space.
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+pub fn far_slab_wall(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
+    far_slab::<true>(s, b0, b1, fwd, rev)
+}
+
+/// The body of the symmetric far pass (inlined into each target-feature version).
+#[inline(always)]
+fn far_slab<const WALL: bool>(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
     const V: usize = BLOCK;
     const PAIRS: usize = BLOCK / ROTS;
     let nb = s.blocks();
@@ -346,20 +442,21 @@ pub fn far_slab_free(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [
         }
         let mut acc = Aligned([[[0.0; STEP]; 3]; PAIRS]);
         // within the block: each node from the others (rotations 1..V; rotation 0 pairs
-        // each node with itself and adds nothing), one-sided
+        // each node with itself and adds nothing in free space, its own image's velocity
+        // beside the wall), one-sided
         let own = block_twice(s, ib);
         let mut ru = Aligned([[0.0; STEP]; 3]);
         let mut unused = Aligned([[0.0; STEP]; 3]);
-        tile_step::<false, true>(&rot.0[0], &own.0, &mut unused.0, &mut ru.0);
+        step::<WALL, false, true>(&rot.0[0], &own.0, &mut unused.0, &mut ru.0);
         for r in &rot.0[1..] {
-            tile_step::<false, false>(r, &own.0, &mut unused.0, &mut ru.0);
+            step::<WALL, false, false>(r, &own.0, &mut unused.0, &mut ru.0);
         }
         add_block(rev, ib, &ru.0);
         for jb in ib + 1..nb {
             let src = block_twice(s, jb);
             let mut ru = Aligned([[0.0; STEP]; 3]);
             for (r, a) in rot.0.iter().zip(acc.0.iter_mut()) {
-                tile_step::<true, false>(r, &src.0, a, &mut ru.0);
+                step::<WALL, true, false>(r, &src.0, a, &mut ru.0);
             }
             add_block(rev, jb, &ru.0);
         }

@@ -111,14 +111,24 @@ fn fast_free_space_matches_the_reference_on_a_sheet_folded_onto_itself() {
 
 #[test]
 fn symmetric_far_pass_equals_the_one_sided_one() {
-    use sheet_core::kernels::fast::{far_range, far_slab_free, far_slabs, Flavour, Soa, BLOCK, BLOCK_SLOTS};
+    use sheet_core::kernels::fast::{far_slab_free, far_slab_wall, Flavour};
     // 13 x 13 = 169 nodes: the last block padded; 1, 3 and 8 shares
-    let x = sheet(13, 11, 0.0, 0.4);
+    symmetric_far_pass_case(Flavour::Free, far_slab_free, sheet(13, 11, 0.0, 0.4));
+    // beside the wall, the sheet 0.6 a above it, bent (the image terms of every pair and
+    // each node's own image)
+    let near_wall: Vec<_> = sheet(13, 11, 0.0, 0.4).iter().map(|p| [p[0], p[1].abs() + 0.6, p[2]]).collect();
+    symmetric_far_pass_case(Flavour::Wall, far_slab_wall, near_wall);
+}
+
+type Slab = fn(&sheet_core::kernels::fast::Soa, usize, usize, &mut [f64], &mut [f64]);
+
+fn symmetric_far_pass_case(flavour: sheet_core::kernels::fast::Flavour, slab: Slab, x: Vec<[f64; 3]>) {
+    use sheet_core::kernels::fast::{far_range, far_slabs, Soa, BLOCK, BLOCK_SLOTS};
     let f = forces(x.len(), 12);
     let mut soa = Soa::default();
     soa.load(&x, &f);
     let mut one_sided = vec![[0.0; 3]; x.len()];
-    far_range(Flavour::Free, &soa, 0, x.len(), 1.0, &mut one_sided);
+    far_range(flavour, &soa, 0, x.len(), 1.0, &mut one_sided);
     let scale = one_sided.iter().map(|v| norm(*v)).fold(0.0, f64::max);
     let nb = soa.blocks();
     for shares in [1, 3, 8] {
@@ -130,7 +140,7 @@ fn symmetric_far_pass_equals_the_one_sided_one() {
             .iter()
             .map(|&(b0, b1)| {
                 let (mut fwd, mut rev) = (vec![0.0; (b1 - b0) * BLOCK_SLOTS], vec![0.0; nb * BLOCK_SLOTS]);
-                far_slab_free(&soa, b0, b1, &mut fwd, &mut rev);
+                slab(&soa, b0, b1, &mut fwd, &mut rev);
                 (fwd, rev)
             })
             .collect();
@@ -145,6 +155,6 @@ fn symmetric_far_pass_equals_the_one_sided_one() {
                 worst = worst.max((u - want[d]).abs() / scale);
             }
         }
-        assert!(worst < 1e-14, "{shares} shares: relative difference {worst:e}");
+        assert!(worst < 1e-14, "{flavour:?}, {shares} shares: relative difference {worst:e}");
     }
 }
