@@ -20,7 +20,8 @@ use crate::vec3::{add, cross, norm, scale, V3};
 /// Version of the physical model; bump by hand whenever a change alters results.
 /// 2: the fast free-space engine's symmetric passes (results change in the last bits).
 /// 3: a fourth-order 1/sqrt in every fast pass (last bits again, beside the wall too).
-pub const MODEL_VERSION: u32 = 3;
+/// 4: the Blakelet's far pass once per pair (its sums in another order: last bits).
+pub const MODEL_VERSION: u32 = 4;
 
 fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()

@@ -711,7 +711,7 @@ t_end = 1.0
         let c = Campaign::parse("t.toml", DEMO).unwrap();
         assert_eq!(
             (MODEL_VERSION, c.jobs[0].hash.as_str()),
-            (3, "818fb8c9dc234487fbfa9cf85b6f6390ed76d2084561a9893e0d2c42e3218139"),
+            (4, "3b51415856a73996f9888d3f586752499924c8bee3f023e0870c269adff08563"),
             "the identity of the first DEMO job changed: if results changed, bump MODEL_VERSION and re-pin"
         );
     }
