@@ -24,6 +24,48 @@ integrator = "rkc"
 tol = 1e-7
 "#;
 
+/// A stand-in `sbatch` in DIR/bin that appends its arguments to DIR/sbatch-calls: the PATH
+/// that finds it first, and the calls file.
+fn stand_in_sbatch(dir: &std::path::Path) -> (String, String) {
+    let bin = dir.join("bin");
+    std::fs::create_dir(&bin).unwrap();
+    let calls = dir.join("sbatch-calls").to_string_lossy().into_owned();
+    write(dir, "bin/sbatch", &format!("#!/bin/sh\necho \"$@\" >> {calls}\n"));
+    Command::new("chmod").arg("+x").arg(bin.join("sbatch")).status().unwrap();
+    (format!("{}:{}", bin.display(), std::env::var("PATH").unwrap()), calls)
+}
+
+/// Runs `script` as SLURM runs array task k of array job 76 (job 77), with `env` added.
+fn slurm_task(script: &str, path: &str, k: &str, env: &[(&str, &str)]) -> std::process::Child {
+    Command::new("bash")
+        .arg(script)
+        .env("PATH", path)
+        .envs(env.iter().copied())
+        .env("SLURM_JOB_ID", "77")
+        .env("SLURM_ARRAY_JOB_ID", "76")
+        .env("SLURM_ARRAY_TASK_ID", k)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Sends SLURM's warning (USR1 to the batch shell) once the task's worker has claimed a
+/// job in `db`; the task must then exit 0, having released its job.
+fn warned_once_working(child: std::process::Child, db: &str) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while query(db, "SELECT COUNT(*) FROM attempts") == "0" {
+        assert!(Instant::now() < deadline, "the task's worker never claimed a job");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(Command::new("kill").args(["-USR1", &child.id().to_string()]).status().unwrap().success());
+    let o = child.wait_with_output().unwrap();
+    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    assert_eq!(o.status.code(), Some(0), "{log}");
+    assert!(log.contains("released"), "{log}");
+}
+
 fn query(db: &str, sql: &str) -> String {
     let o = settle(&["query", "--db", db, "--format", "csv", sql], None);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -80,38 +122,11 @@ fn array_tasks_work_their_shards_leave_on_usr1_and_resubmit_themselves() {
     }
     assert!(String::from_utf8_lossy(&o.stdout).contains(&format!("submit with: sbatch {script}")));
     // a stand-in sbatch that records how it was called
-    let bin = p("bin");
-    std::fs::create_dir(&bin).unwrap();
-    let calls = p("sbatch-calls");
-    write(dir.path(), "bin/sbatch", &format!("#!/bin/sh\necho \"$@\" >> {calls}\n"));
-    Command::new("chmod").args(["+x", &format!("{bin}/sbatch")]).status().unwrap();
-    let path = format!("{bin}:{}", std::env::var("PATH").unwrap());
-    let task = |k: &str| {
-        Command::new("bash")
-            .arg(&script)
-            .env("PATH", &path)
-            .env("SLURM_JOB_ID", "77")
-            .env("SLURM_ARRAY_JOB_ID", "76")
-            .env("SLURM_ARRAY_TASK_ID", k)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
+    let (path, calls) = stand_in_sbatch(dir.path());
+    let task = |k: &str| slurm_task(&script, &path, k, &[]);
     // task 0: SLURM's warning (USR1 to the batch shell) once its worker runs a job
     let shard0 = format!("{shards}/arr-shard-00.db");
-    let child = task("0");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while query(&shard0, "SELECT COUNT(*) FROM attempts") == "0" {
-        assert!(Instant::now() < deadline, "the task's worker never claimed a job");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(200));
-    assert!(Command::new("kill").args(["-USR1", &child.id().to_string()]).status().unwrap().success());
-    let o = child.wait_with_output().unwrap();
-    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
-    assert_eq!(o.status.code(), Some(0), "{log}");
-    assert!(log.contains("released"), "{log}");
+    warned_once_working(task("0"), &shard0);
     // given back without using an attempt, checkpointed, the task's SLURM id recorded
     assert_eq!(query(&shard0, "SELECT outcome FROM attempts"), "released");
     assert_eq!(query(&shard0, "SELECT SUM(attempts) FROM jobs"), "0");
@@ -160,38 +175,10 @@ fn array_tasks_share_a_postgres_store_leave_on_usr1_and_resubmit() {
     assert!(!text.contains("settle-test"), "the password is in the script:\n{text}");
     assert!(text.contains("#SBATCH --array=0-1") && text.contains("--campaign 'arr'"), "{text}");
     assert!(text.contains("DB='postgres://settle@127.0.0.1:"), "{text}");
-    let bin = p("bin");
-    std::fs::create_dir(&bin).unwrap();
-    let calls = p("sbatch-calls");
-    write(dir.path(), "bin/sbatch", &format!("#!/bin/sh\necho \"$@\" >> {calls}\n"));
-    Command::new("chmod").args(["+x", &format!("{bin}/sbatch")]).status().unwrap();
-    let path = format!("{bin}:{}", std::env::var("PATH").unwrap());
-    let task = |k: &str| {
-        Command::new("bash")
-            .arg(&script)
-            .env("PATH", &path)
-            .env("PGPASSWORD", "settle-test")
-            .env("SLURM_JOB_ID", "77")
-            .env("SLURM_ARRAY_JOB_ID", "76")
-            .env("SLURM_ARRAY_TASK_ID", k)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
+    let (path, calls) = stand_in_sbatch(dir.path());
+    let task = |k: &str| slurm_task(&script, &path, k, &[("PGPASSWORD", "settle-test")]);
     // task 0 gets SLURM's warning once its worker runs a job
-    let child = task("0");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while query(&db, "SELECT COUNT(*) FROM attempts") == "0" {
-        assert!(Instant::now() < deadline, "the task's worker never claimed a job");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(200));
-    assert!(Command::new("kill").args(["-USR1", &child.id().to_string()]).status().unwrap().success());
-    let o = child.wait_with_output().unwrap();
-    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
-    assert_eq!(o.status.code(), Some(0), "{log}");
-    assert!(log.contains("released"), "{log}");
+    warned_once_working(task("0"), &db);
     assert_eq!(query(&db, "SELECT SUM(attempts) FROM jobs"), "0", "a release used an attempt");
     let recorded = std::fs::read_to_string(&calls).unwrap();
     assert_eq!(recorded.trim(), format!("--array=0 --dependency=afterany:77 {script}"));
@@ -367,6 +354,35 @@ fn on_a_real_slurm_cluster_the_array_runs_and_leaves_before_the_walltime() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), "2");
+    // the same two jobs on a PostgreSQL store, two tasks sharing its queue; the password
+    // reaches them only through PGPASSWORD, which `--submit` sets from the URL
+    if let Some(pg) = super::store_arg("postgres", dir.path(), "real") {
+        let out = p("real-pg");
+        let o = Command::new(env!("CARGO_BIN_EXE_settle"))
+            .args([
+                "slurm", &file, "--db", &pg, "--array", "2", "--time", "00:05:00", "--out", &out, "--submit",
+            ])
+            .env("SLURM_CONF", &cluster.conf)
+            .env_remove("PGPASSWORD")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        let job = stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("submitted: job "))
+            .expect("a job id")
+            .trim()
+            .to_string();
+        cluster.wait_gone(&[&job], 120);
+        assert_eq!(query(&pg, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), "2");
+        assert_eq!(
+            query(&pg, &format!("SELECT COUNT(*) FROM attempts WHERE worker LIKE '%(slurm {job}_%'")),
+            "2"
+        );
+        let script = std::fs::read_to_string(format!("{out}/real.sbatch")).unwrap();
+        assert!(!script.contains("settle-test"), "the password is in the script");
+    }
     // a job longer than its one-minute walltime: SLURM's USR1 comes (M = 30 s before the
     // end; the worker's own deadline would stop it 10 s before), the worker checkpoints and
     // releases, the task resubmits itself

@@ -73,33 +73,8 @@ impl Store {
         }
     }
 
-    /// Claims the next job in one statement: queued jobs, and running jobs whose lease has
-    /// expired; the attempt is counted and recorded here. Jobs whose lease expired with no
-    /// attempts left are failed first. `campaign` restricts the claim to one campaign.
-    pub(crate) async fn claim_retrying_deadlocks(
-        &self,
-        who: &Claimant<'_>,
-        campaign: Option<&str>,
-        now: f64,
-        lease_s: f64,
-    ) -> Result<Option<Claim>, QueueError> {
-        // PostgreSQL may end a claim that met another transaction's locks in a deadlock
-        // (a live worker writing to a job whose lease just expired); it rolled back and
-        // changed nothing, so it is tried again
-        let mut tries = 0;
-        loop {
-            match self.claim_once(who, campaign, now, lease_s).await {
-                Err(QueueError::Db { cause: sqlx::Error::Database(d), .. })
-                    if tries < 5 && d.code().is_some_and(|c| c == "40P01" || c == "40001") =>
-                {
-                    tries += 1;
-                }
-                other => return other,
-            }
-        }
-    }
-
-    async fn claim_once(
+    /// One try of `claim` (documented with the public operation, in `retry`).
+    pub(crate) async fn claim_once(
         &self,
         who: &Claimant<'_>,
         campaign: Option<&str>,
@@ -249,7 +224,7 @@ impl Store {
         }))
     }
 
-    /// Renews the lease and records progress.
+    /// One try of `heartbeat` (documented with the public operation, in `retry`).
     pub(crate) async fn heartbeat_once(
         &self,
         claim: &Claim,
@@ -267,9 +242,7 @@ impl Store {
         tx.commit().await.map_err(self.db())
     }
 
-    /// The live attempts (current token, job running) of workers on `host`: (job, token,
-    /// pid, started_at), for a worker on the same host to check whether their processes
-    /// still exist.
+    /// One try of `running_on_host` (documented with the public operation, in `retry`).
     pub(crate) async fn running_on_host_once(
         &self,
         host: &str,
@@ -284,10 +257,7 @@ impl Store {
         .map_err(self.db())
     }
 
-    /// Ends the lease of `job` now, if its token is still `token`: for a worker on the
-    /// lease holder's host that found the holder's process gone. The next claim takes the
-    /// job as it takes any expired lease (the attempt lost; not counted if it made
-    /// progress). Returns whether the lease was ended.
+    /// One try of `expire_lease` (documented with the public operation, in `retry`).
     pub(crate) async fn expire_lease_once(&self, job: i64, token: i64, now: f64) -> Result<bool, QueueError> {
         let now = self.clock(now).await?;
         let n = sqlx::query(

@@ -273,14 +273,7 @@ impl Store {
             let found = Self::schema_version(&pool, &shown).await?;
             let known = PG_MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
             Self::check_version(&shown, found, known)?;
-            return Ok(Store {
-                path: shown,
-                writer: pool.clone(),
-                reader: pool,
-                backend: Backend::Postgres,
-                server_clock: true,
-                url: Some(url.to_string()),
-            });
+            return Ok(Store::postgres(shown, pool, url));
         }
         let shown = path.display().to_string();
         let meta = std::fs::metadata(path).map_err(|_| QueueError::Missing { path: shown.clone() })?;
@@ -370,6 +363,18 @@ impl Store {
         Ok(Store { path: shown, writer, reader, backend: Backend::Sqlite, server_clock: false, url: None })
     }
 
+    /// A PostgreSQL store on `pool`: one pool for reads and writes, the server's clock.
+    fn postgres(shown: String, pool: AnyPool, url: &str) -> Store {
+        Store {
+            path: shown,
+            writer: pool.clone(),
+            reader: pool,
+            backend: Backend::Postgres,
+            server_clock: true,
+            url: Some(url.to_string()),
+        }
+    }
+
     async fn open_postgres(url: &str) -> Result<Store, QueueError> {
         let shown = shown_url(url);
         let pool = pg_pool(url, &shown).await?;
@@ -393,14 +398,7 @@ impl Store {
                 .await
                 .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
         }
-        Ok(Store {
-            path: shown,
-            writer: pool.clone(),
-            reader: pool,
-            backend: Backend::Postgres,
-            server_clock: true,
-            url: Some(url.to_string()),
-        })
+        Ok(Store::postgres(shown, pool, url))
     }
 
     /// The file path, or the server's URL without its password.

@@ -268,7 +268,7 @@ impl Store {
             .collect())
     }
 
-    /// Stores labels, replacing a job's label of the same version.
+    /// One try of `put_labels` (documented with the public operation, in `retry`).
     pub(crate) async fn put_labels_once(&self, labels: &[NewLabel], now: f64) -> Result<(), QueueError> {
         let mut tx = self.begin().await?;
         let now = self.now_in(&mut tx, now).await?;
@@ -349,7 +349,7 @@ impl Store {
             .collect())
     }
 
-    /// State counts, running jobs, lost leases and failures by cause.
+    /// One try of `status` (documented with the public operation, in `retry`).
     pub(crate) async fn status_once(&self, campaign: Option<&str>) -> Result<Status, QueueError> {
         let filter = in_campaign("jobs.id");
         let db = self.db();

@@ -85,8 +85,7 @@ async fn end_attempt(
 }
 
 impl Store {
-    /// Stores the samples since the last checkpoint and a new checkpoint, atomically and
-    /// fenced; keeps the newest few checkpoints of the job.
+    /// One try of `checkpoint` (documented with the public operation, in `retry`).
     pub(crate) async fn checkpoint_once(
         &self,
         claim: &Claim,
@@ -122,8 +121,7 @@ impl Store {
         tx.commit().await.map_err(&db)
     }
 
-    /// The newest checkpoint of a job whose checksum verifies, with the corrupted ones met
-    /// on the way (newest first).
+    /// One try of `latest_checkpoint` (documented with the public operation, in `retry`).
     pub(crate) async fn latest_checkpoint_once(
         &self,
         job: i64,
@@ -147,8 +145,7 @@ impl Store {
         Ok((None, corrupt))
     }
 
-    /// Discards samples at or after index `from` (a resumed attempt recomputes them) and
-    /// records where the attempt resumed from.
+    /// One try of `truncate_samples` (documented with the public operation, in `retry`).
     pub(crate) async fn truncate_samples_once(
         &self,
         claim: &Claim,
@@ -177,8 +174,7 @@ impl Store {
         tx.commit().await.map_err(&db)
     }
 
-    /// Completes the job: remaining samples, the one accepted result and the state change in
-    /// one fenced transaction.
+    /// One try of `complete` (documented with the public operation, in `retry`).
     pub(crate) async fn complete_once(
         &self,
         claim: &Claim,
@@ -209,8 +205,7 @@ impl Store {
         tx.commit().await.map_err(&db)
     }
 
-    /// Gives the job back after a graceful stop: queued again, and the attempt does not
-    /// count against max_attempts.
+    /// One try of `release` (documented with the public operation, in `retry`).
     pub(crate) async fn release_once(
         &self,
         claim: &Claim,
@@ -223,8 +218,7 @@ impl Store {
         tx.commit().await.map_err(&db)
     }
 
-    /// Records a failed attempt (an error of the worker, not a numerical outcome): the job
-    /// is queued again while attempts remain, else failed.
+    /// One try of `fail` (documented with the public operation, in `retry`).
     pub(crate) async fn fail_once(
         &self,
         claim: &Claim,
@@ -238,9 +232,7 @@ impl Store {
         tx.commit().await.map_err(&db)
     }
 
-    /// After a lost lease: if the job was cancelled while this attempt ran (its attempt
-    /// already ended as cancelled), adds the attempt's cost to that row and says so;
-    /// otherwise (another worker claimed the job) changes nothing and returns false.
+    /// One try of `cancelled_attempt` (documented with the public operation, in `retry`).
     pub(crate) async fn cancelled_attempt_once(
         &self,
         claim: &Claim,

@@ -1,4 +1,4 @@
-//! Riding out a database server that goes away. On PostgreSQL, an operation that fails
+//! Riding out a database server that goes away, and deadlocks. On PostgreSQL, an operation that fails
 //! because the server cannot be reached (stopped, restarting, a broken connection, no
 //! free connection) is tried again with back-off (0.2 s doubling to 5 s) for up to
 //! `SETTLE_PG_RETRY_S` seconds (default 300); then the error is returned, naming the
@@ -40,9 +40,18 @@ impl Store {
         let start = Instant::now();
         let budget = retry_budget();
         let mut wait = 0.2;
-        let mut k = 0;
+        let (mut k, mut deadlocks) = (0, 0);
         loop {
             match op(k).await {
+                // PostgreSQL may end a transaction that met another's locks in a deadlock (a
+                // claim's bookkeeping against a live worker writing to a job whose lease just
+                // expired); it rolled back and changed nothing: tried again at once
+                Err(QueueError::Db { cause: sqlx::Error::Database(d), .. })
+                    if deadlocks < 5 && d.code().is_some_and(|c| c == "40P01" || c == "40001") =>
+                {
+                    deadlocks += 1;
+                    k += 1;
+                }
                 Err(QueueError::Db { path, cause }) if transient(&cause) => {
                     if start.elapsed() + Duration::from_secs_f64(wait) > budget {
                         return Err(QueueError::Unreachable {
@@ -126,7 +135,7 @@ impl Store {
                         return Ok(Some(held));
                     }
                 }
-                self.claim_retrying_deadlocks(who, campaign, now, lease_s).await
+                self.claim_once(who, campaign, now, lease_s).await
             })
             .await?;
         Ok(claim.map(|c| Claim { claim_s: asked.elapsed().as_secs_f64(), ..c }))

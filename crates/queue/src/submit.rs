@@ -17,8 +17,7 @@ impl Store {
         Ok(row.map(|(file, definition)| StoredCampaign { file, definition }))
     }
 
-    /// Submits a campaign and its jobs: an existing job (same hash) is left untouched and
-    /// only joined to the campaign.
+    /// One try of `submit` (documented with the public operation, in `retry`).
     pub(crate) async fn submit_once(
         &self,
         c: &NewCampaign<'_>,
