@@ -99,18 +99,6 @@ enum Target {
     Shards(PathBuf),
 }
 
-/// A URL without its password, and the password.
-fn split_password(url: &str) -> (String, Option<String>) {
-    let shown = queue::shown_url(url);
-    if shown == url {
-        return (url.to_string(), None);
-    }
-    let (scheme, rest) = url.split_once("://").expect("a URL with a password has a scheme");
-    let at = rest.find('@').expect("a URL with a password has credentials");
-    let (user, pass) = rest[..at].split_once(':').expect("a password follows a colon");
-    (format!("{scheme}://{user}{}", &rest[at..]), Some(pass.to_string()))
-}
-
 pub fn run(args: SlurmArgs) -> Result<ExitCode> {
     let (campaign, text) = crate::campaign::load_campaign(&args.campaign)?;
     let name = campaign.file.name.clone();
@@ -143,7 +131,7 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
                 store.close().await;
                 anyhow::Ok(())
             })?;
-            let (url, password) = split_password(&url);
+            let (url, password) = queue::split_password(&url);
             (Target::Postgres { url, password }, k)
         }
         (None, db) => {

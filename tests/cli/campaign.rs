@@ -6,7 +6,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use super::{settle, stderr, write};
+use super::{query, settle, stderr, write};
 
 /// Four jobs of one to two seconds each on a coarse mesh.
 const TINY: &str = r#"
@@ -47,12 +47,6 @@ tol = 1e-7
 
 fn db_arg(dir: &Path, name: &str) -> String {
     dir.join(name).to_string_lossy().into_owned()
-}
-
-pub(super) fn query(db: &str, sql: &str) -> String {
-    let o = settle(&["query", sql, "--db", db, "--format", "csv"], None);
-    assert!(o.status.success(), "{}", stderr(&o));
-    String::from_utf8(o.stdout).unwrap()
 }
 
 /// Everything physical the database holds, in a canonical order: every sample, every frame

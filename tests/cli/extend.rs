@@ -1,5 +1,6 @@
 //! `settle extend`: undetermined runs go on from their last checkpoints to a later t_end.
 
+use super::value as count;
 use super::{settle, stderr, write};
 
 const SHORT: &str = r#"
@@ -18,12 +19,6 @@ integrator = "rkc"
 tol = 1e-4
 checkpoint_interval_s = 0.05
 "#;
-
-fn count(db: &str, sql: &str) -> String {
-    let o = settle(&["query", "--db", db, "--format", "csv", sql], None);
-    assert!(o.status.success(), "{}", stderr(&o));
-    String::from_utf8_lossy(&o.stdout).lines().nth(1).unwrap_or_default().to_string()
-}
 
 #[test]
 fn undetermined_runs_are_extended_from_their_checkpoints_and_keep_their_identity() {

@@ -16,6 +16,18 @@ mod slurm;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
+/// `settle query SQL --db DB --format csv`: the whole CSV, header first.
+pub fn query(db: &str, sql: &str) -> String {
+    let o = settle(&["query", sql, "--db", db, "--format", "csv"], None);
+    assert!(o.status.success(), "{sql}: {}", stderr(&o));
+    String::from_utf8(o.stdout).unwrap()
+}
+
+/// The first row of `query` (a count, a sum, one value), without the header.
+pub fn value(db: &str, sql: &str) -> String {
+    query(db, sql).lines().nth(1).unwrap_or_default().to_string()
+}
+
 pub fn settle(args: &[&str], stdin: Option<&str>) -> Output {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_settle"));
     cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped());

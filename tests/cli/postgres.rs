@@ -10,8 +10,8 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use super::campaign::{physics, query, KILLED};
-use super::{required, settle, stderr, write};
+use super::campaign::{physics, KILLED};
+use super::{query, required, settle, stderr, write};
 
 fn script(name: &str, dir: &Path) -> String {
     let s = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts").join(name);

@@ -4,7 +4,7 @@
 //! a second merge changes nothing; a tampered, foreign or truncated shard is refused with
 //! the database untouched.
 
-use super::{settle, stderr, write};
+use super::{query, settle, stderr, write};
 
 const SIX: &str = r#"
 name = "shards"
@@ -22,12 +22,6 @@ integrator = "rkc"
 tol = 1e-4
 snapshot_dt = 5.0
 "#;
-
-fn query(db: &str, sql: &str) -> String {
-    let o = settle(&["query", "--db", db, "--format", "csv", sql], None);
-    assert!(o.status.success(), "{}", stderr(&o));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 /// Everything a merge must carry, keyed by identity (ids differ between databases).
 fn dump(db: &str) -> String {

@@ -6,6 +6,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use super::value as query;
 use super::{settle, stderr, write};
 
 const LONG: &str = r#"
@@ -64,12 +65,6 @@ fn warned_once_working(child: std::process::Child, db: &str) {
     let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
     assert_eq!(o.status.code(), Some(0), "{log}");
     assert!(log.contains("released"), "{log}");
-}
-
-fn query(db: &str, sql: &str) -> String {
-    let o = settle(&["query", "--db", db, "--format", "csv", sql], None);
-    assert!(o.status.success(), "{}", stderr(&o));
-    String::from_utf8_lossy(&o.stdout).lines().nth(1).unwrap_or("").to_string()
 }
 
 #[test]

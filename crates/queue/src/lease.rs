@@ -9,6 +9,24 @@ use crate::error::QueueError;
 use crate::open::{Backend, Store};
 use crate::types::{Claim, Claimant};
 
+/// What a claim hands its worker besides the job: the checkpoint interval and snapshot_dt
+/// of its campaigns (the smallest; 60 s and none by default), and whether it has any
+/// checkpoint to resume from.
+pub(crate) async fn job_settings(
+    conn: &mut sqlx::AnyConnection,
+    job: i64,
+) -> Result<(f64, f64, bool), sqlx::Error> {
+    let (interval, snapshot_dt, checkpointed): (f64, f64, i64) = sqlx::query_as(
+        "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0),
+                CASE WHEN EXISTS (SELECT 1 FROM checkpoints k WHERE k.job_id = $1) THEN 1 ELSE 0 END
+         FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = $1",
+    )
+    .bind(job)
+    .fetch_one(conn)
+    .await?;
+    Ok((interval, snapshot_dt, checkpointed != 0))
+}
+
 /// A change to a claimed job's row, made only by the holder of its current token.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum JobChange<'a> {
@@ -201,15 +219,7 @@ impl Store {
         .fetch_one(&mut *tx)
         .await
         .map_err(&db)?;
-        let (interval, snapshot_dt, checkpointed): (f64, f64, i64) = sqlx::query_as(
-            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0),
-                    CASE WHEN EXISTS (SELECT 1 FROM checkpoints k WHERE k.job_id = $1) THEN 1 ELSE 0 END
-             FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = $1",
-        )
-        .bind(job)
-        .fetch_one(&mut *tx)
-        .await
-        .map_err(&db)?;
+        let (interval, snapshot_dt, checkpointed) = job_settings(&mut tx, job).await.map_err(&db)?;
         tx.commit().await.map_err(&db)?;
         Ok(Some(Claim {
             job,
@@ -219,7 +229,7 @@ impl Store {
             spec,
             checkpoint_interval_s: interval,
             snapshot_dt,
-            checkpointed: checkpointed != 0,
+            checkpointed,
             claim_s: 0.0,
         }))
     }

@@ -40,6 +40,6 @@ mod submit;
 mod types;
 
 pub use error::QueueError;
-pub use open::{checksum, create_database, is_postgres, shown_url, Backend, Store};
+pub use open::{checksum, create_database, is_postgres, shown_url, split_password, Backend, Store};
 pub use shard::Merged;
 pub use types::*;

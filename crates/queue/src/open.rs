@@ -49,15 +49,26 @@ pub fn is_postgres(target: &Path) -> bool {
 
 /// A PostgreSQL URL as it may be shown: the password replaced by `***`.
 pub fn shown_url(url: &str) -> String {
-    // postgres://user:password@host/db?...
-    let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
-    let (auth, tail) = match rest.find('@') {
-        Some(at) if !rest[..at].contains('/') => (&rest[..at], &rest[at..]),
-        _ => return url.to_string(),
-    };
-    match auth.split_once(':') {
-        Some((user, _)) => format!("{scheme}://{user}:***{tail}"),
-        None => url.to_string(),
+    match url::Url::parse(url) {
+        Ok(mut u) if u.password().is_some() => {
+            let _ = u.set_password(Some("***"));
+            u.to_string()
+        }
+        _ => url.to_string(),
+    }
+}
+
+/// A PostgreSQL URL without its password, and the password (percent-decoded), if it had one.
+pub fn split_password(url: &str) -> (String, Option<String>) {
+    match url::Url::parse(url) {
+        Ok(mut u) if u.password().is_some() => {
+            let pass = u
+                .password()
+                .map(|p| percent_encoding::percent_decode_str(p).decode_utf8_lossy().into_owned());
+            let _ = u.set_password(None);
+            (u.to_string(), pass)
+        }
+        _ => (url.to_string(), None),
     }
 }
 
@@ -466,16 +477,29 @@ pub async fn create_database(admin_url: &str, name: &str) -> Result<String, Queu
     let mut conn = sqlx::PgConnection::connect(admin_url).await.map_err(db)?;
     conn.execute(format!("CREATE DATABASE {name}").as_str()).await.map_err(db)?;
     let _ = conn.close().await;
-    let (base, query) = match admin_url.split_once('?') {
-        Some((b, q)) => (b, Some(q)),
-        None => (admin_url, None),
-    };
-    let (scheme, rest) = base.split_once("://").unwrap_or(("postgres", base));
-    let host = rest.split_once('/').map_or(rest, |(h, _)| h);
-    let mut url = format!("{scheme}://{host}/{name}");
-    if let Some(q) = query {
-        url.push('?');
-        url.push_str(q);
+    let mut url = url::Url::parse(admin_url).map_err(|e| QueueError::Query(format!("{shown}: {e}")))?;
+    url.set_path(name);
+    Ok(url.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn urls_are_shown_without_their_password_and_split_from_it() {
+        let u = "postgres://settle:p%40ss+w@db.example:5433/campaigns?sslmode=require";
+        assert_eq!(shown_url(u), "postgres://settle:***@db.example:5433/campaigns?sslmode=require");
+        assert_eq!(
+            split_password(u),
+            (
+                "postgres://settle@db.example:5433/campaigns?sslmode=require".to_string(),
+                Some("p@ss+w".to_string())
+            )
+        );
+        for plain in ["postgres://settle@h/db", "postgres:///db?host=/tmp/sock", "not a url"] {
+            assert_eq!(shown_url(plain), plain);
+            assert_eq!(split_password(plain), (plain.to_string(), None));
+        }
     }
-    Ok(url)
 }

@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use sqlx::Row;
 
 use crate::error::QueueError;
+use crate::lease::job_settings;
 use crate::open::{transient, Backend, Store};
 use crate::types::{
     AttemptEnd, Claim, Claimant, JobResult, NewCampaign, NewCheckpoint, NewJob, NewLabel, SampleRow, Status,
@@ -82,15 +83,8 @@ impl Store {
         .map_err(self.db())?;
         let Some(r) = row else { return Ok(None) };
         let job: i64 = r.get(0);
-        let (interval, snapshot_dt, checkpointed): (f64, f64, i64) = sqlx::query_as(
-            "SELECT COALESCE(MIN(c.checkpoint_interval_s), 60.0), COALESCE(MIN(NULLIF(c.snapshot_dt, 0)), 0.0),
-                    CASE WHEN EXISTS (SELECT 1 FROM checkpoints k WHERE k.job_id = $1) THEN 1 ELSE 0 END
-             FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE m.job_id = $1",
-        )
-        .bind(job)
-        .fetch_one(&self.writer)
-        .await
-        .map_err(self.db())?;
+        let mut conn = self.writer.acquire().await.map_err(self.db())?;
+        let (interval, snapshot_dt, checkpointed) = job_settings(&mut conn, job).await.map_err(self.db())?;
         Ok(Some(Claim {
             job,
             token: r.get(1),
@@ -99,7 +93,7 @@ impl Store {
             spec: r.get(3),
             checkpoint_interval_s: interval,
             snapshot_dt,
-            checkpointed: checkpointed != 0,
+            checkpointed,
             claim_s: 0.0,
         }))
     }
