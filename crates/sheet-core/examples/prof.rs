@@ -3,7 +3,7 @@
 //! `cargo run --release -p sheet-core --example prof`. Each figure is the best of 15
 //! batches of 40 evaluations, in ms per evaluation (this machine's timings are noisy).
 use sheet_core::kernels::fast::{
-    far_range, far_slab_free, far_slabs, near_rows, near_runs_free, near_share_len, Flavour, Run, Soa, BLOCK,
+    far_range, far_slab_free, far_slab_wall, far_slabs, near_image_rows, near_runs_free, near_share_len, Flavour, Run, Soa, BLOCK,
     BLOCK_SLOTS, RUN,
 };
 use sheet_core::kernels::{FastVelocity, Kernel};
@@ -46,8 +46,12 @@ fn main() {
     }
     for fl in [Flavour::Free, Flavour::Wall] {
         let far = best(|| far_range(fl, &soa, 0, nn, 1.0, &mut out));
-        let near = best(|| near_rows(fl, kappa, 1.0, &soa, &offsets, &cols, 0, nn, &mut out));
-        println!("{fl:?}: far {far:.3} ms, near rows {near:.3} ms for {} pairs", cols.len());
+        println!("{fl:?}: one-sided far {far:.3} ms");
+    }
+    {
+        // the image corrections of every near pair (as if the sheet lay on the wall)
+        let near = best(|| near_image_rows(kappa, 1.0, &soa, &offsets, &cols, 0, nn, &mut out));
+        println!("Wall: image rows {near:.3} ms for {} pairs", cols.len());
     }
     let mut upper = vec![];
     for i in 0..nn {
@@ -74,16 +78,19 @@ fn main() {
     let pairs: u32 = runs.iter().map(|r| r.len).sum();
     println!("Free: near runs {t:.3} ms for {} runs, {pairs} pairs", runs.len());
     let nb = soa.blocks();
-    for slabs in [1, 8] {
+    for (fl, slabs) in [(Flavour::Free, 1), (Flavour::Free, 8), (Flavour::Wall, 1), (Flavour::Wall, 8)] {
         let plan = far_slabs(nb, slabs);
         let mut fwd: Vec<Vec<f64>> = plan.iter().map(|(a, b)| vec![0.0; (b - a) * BLOCK_SLOTS]).collect();
         let mut rev: Vec<Vec<f64>> = plan.iter().map(|_| vec![0.0; nb * BLOCK_SLOTS]).collect();
         let t = best(|| {
             for (p, &(a, b)) in plan.iter().enumerate() {
-                far_slab_free(&soa, a, b, &mut fwd[p], &mut rev[p]);
+                match fl {
+                    Flavour::Free => far_slab_free(&soa, a, b, &mut fwd[p], &mut rev[p]),
+                    Flavour::Wall => far_slab_wall(&soa, a, b, &mut fwd[p], &mut rev[p]),
+                }
             }
         });
-        far_range(Flavour::Free, &soa, 0, nn, 1.0, &mut out);
+        far_range(fl, &soa, 0, nn, 1.0, &mut out);
         let mut worst = 0.0f64;
         for i in 0..nn {
             let (blk, lane) = (i / BLOCK, i % BLOCK);
@@ -98,7 +105,7 @@ fn main() {
         }
         let scale = out.iter().flat_map(|v| v.iter()).fold(0.0f64, |m, x| m.max(x.abs()));
         println!(
-            "Free: symmetric far {t:.3} ms with {} slabs {plan:?}, max diff {:.1e} rel",
+            "{fl:?}: symmetric far {t:.3} ms with {} slabs, max diff {:.1e} rel",
             plan.len(),
             worst / scale
         );

@@ -1,5 +1,7 @@
 //! Where the linearly implicit integrator's time goes at n = 25 beside the wall:
-//! `cargo run --release -p sheet-core --example rosw_prof [n] [t_end] [tol]`.
+//! `cargo run --release -p sheet-core --example rosw_prof [n] [t_end] [tol] [rkc|rosw] [free]`
+//! (one sample at the end, as in `settle bench integrators`; `free`: the same sheet in free
+//! space).
 
 use std::time::Instant;
 
@@ -18,10 +20,12 @@ fn main() {
     let mut spec = SceneSpec::default();
     spec.sheet.n = n;
     spec.sheet.e_g = 8.0;
-    spec.wall = Some(Default::default());
+    if args.get(5).map(String::as_str) != Some("free") {
+        spec.wall = Some(Default::default());
+    }
     spec.start.phi_deg = 90.0;
     spec.run.t_end = t_end;
-    spec.run.sample_dt = 0.5;
+    spec.run.sample_dt = t_end;
     spec.run.integrator = method;
     spec.run.tol = tol;
     let mut scene = Scene::new(spec.clone()).unwrap();

@@ -493,15 +493,15 @@ impl Rosw {
             if last {
                 h = remaining;
             }
-            // the preconditioner: W and its factorisation, made anew when GMRES slowed
-            // down, or when the step moved far from the one it was factorised for
+            // the preconditioner: W made anew when GMRES slowed down (the sheet moved
+            // on), its factorisation alone when the step moved far from the one it was
+            // factorised for
             let hf = self.state.h_factored;
-            let stale = self.state.w_y.is_empty()
-                || self.state.slow
-                || hf <= 0.0
-                || !(0.5 * hf..=2.0 * hf).contains(&h);
-            if stale {
+            if self.state.w_y.is_empty() || self.state.slow {
                 self.new_w(rhs)?;
+            } else if hf <= 0.0 || !(0.5 * hf..=2.0 * hf).contains(&h) {
+                self.state.h_factored = 0.0;
+                self.lu = None;
             }
             self.ensure_w(rhs)?;
             if self.lu.is_none() {

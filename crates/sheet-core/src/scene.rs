@@ -21,7 +21,10 @@ use crate::vec3::{add, cross, norm, scale, V3};
 /// 2: the fast free-space engine's symmetric passes (results change in the last bits).
 /// 3: a fourth-order 1/sqrt in every fast pass (last bits again, beside the wall too).
 /// 4: the Blakelet's far pass once per pair (its sums in another order: last bits).
-pub const MODEL_VERSION: u32 = 4;
+/// 5: beside the wall, the near pass of the direct terms once per pair and the image
+/// corrections only for the pairs whose image lies near; the far image terms share g h
+/// between the two directions (last bits).
+pub const MODEL_VERSION: u32 = 5;
 
 fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()

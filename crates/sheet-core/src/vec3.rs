@@ -59,20 +59,26 @@ pub fn sub_from(a: &mut V3, b: V3) {
 }
 
 /// True when some point of `x` has moved more than `limit` from its place in `reference`
-/// (after removing the mean motion when `relative_to_mean`: a common translation changes
-/// no distance), or the two differ in length. The test is `!(|u| <= limit)`, so a NaN
+/// (after removing the mean motion along the axes `mean_axes`: a common translation
+/// changes no distance, and beside the wall y = 0 one along x or z changes no image
+/// distance either), or the two differ in length. The test is `!(|u| <= limit)`, so a NaN
 /// displacement counts as moved. For neighbour lists with a skin: pair distances cannot
 /// have changed by more than 2 limit.
-pub fn moved_beyond(x: &[V3], reference: &[V3], limit: f64, relative_to_mean: bool) -> bool {
+pub fn moved_beyond(x: &[V3], reference: &[V3], limit: f64, mean_axes: [bool; 3]) -> bool {
     if reference.len() != x.len() {
         return true;
     }
     let mut mean = [0.0; 3];
-    if relative_to_mean && !x.is_empty() {
+    if mean_axes.contains(&true) && !x.is_empty() {
         for (p, q) in x.iter().zip(reference) {
             add_to(&mut mean, sub(*p, *q));
         }
         mean = scale(1.0 / x.len() as f64, mean);
+        for (m, keep) in mean.iter_mut().zip(mean_axes) {
+            if !keep {
+                *m = 0.0;
+            }
+        }
     }
     x.iter().zip(reference).any(|(p, q)| {
         let u = sub(sub(*p, *q), mean);

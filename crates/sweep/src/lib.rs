@@ -711,7 +711,7 @@ t_end = 1.0
         let c = Campaign::parse("t.toml", DEMO).unwrap();
         assert_eq!(
             (MODEL_VERSION, c.jobs[0].hash.as_str()),
-            (4, "3b51415856a73996f9888d3f586752499924c8bee3f023e0870c269adff08563"),
+            (5, "f278e546d70641db28b902408639462bbe4d3cc360ea4826e724c8c8bab55548"),
             "the identity of the first DEMO job changed: if results changed, bump MODEL_VERSION and re-pin"
         );
     }

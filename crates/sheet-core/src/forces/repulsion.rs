@@ -67,7 +67,7 @@ impl SelfRepulsion {
     }
 
     fn needs_rebuild(&self, x: &[V3]) -> bool {
-        moved_beyond(x, &self.reference, 0.5 * self.skin, true)
+        moved_beyond(x, &self.reference, 0.5 * self.skin, [true; 3])
     }
 }
 

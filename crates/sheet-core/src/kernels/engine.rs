@@ -1,16 +1,17 @@
-//! The fast velocity engine of a scene: the far and near passes of `fast`, a neighbour list
-//! of near pairs, and the persistent worker threads. Beside the wall one phase computes
-//! each target whole. In free space phase one computes the fixed shares of the symmetric
-//! far and near passes and phase two adds each target's shares in a fixed order. Workers
-//! claim tasks from a counter; who computes a task never changes its result, so results
-//! are bit-identical whatever the thread count, and whenever the neighbour list was built
+//! The fast velocity engine of a scene: the far and near passes of `fast`, neighbour lists
+//! of near pairs (and, beside the wall, of pairs whose image lies near), and the persistent
+//! worker threads. Phase one computes the fixed shares of the symmetric far pass and of the
+//! symmetric near pass of the direct terms; phase two adds each target's shares in a fixed
+//! order and, beside the wall, the image corrections of its near images. Workers claim
+//! tasks from a counter; who computes a task never changes its result, so results are
+//! bit-identical whatever the thread count, and whenever the neighbour lists were built
 //! (pairs beyond the cutoff contribute +0.0).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, RwLock};
 
 use super::fast::{
-    far_slab_free, far_slab_wall, far_slabs, near_rows, near_runs_free, near_share_len, Flavour, Run, Soa,
+    far_slab_free, far_slab_wall, far_slabs, near_image_rows, near_runs_free, near_share_len, Flavour, Run, Soa,
     BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN,
 };
 use super::pool::{Job, Pool};
@@ -26,11 +27,11 @@ const SLABS: usize = 8;
 /// Which part of an evaluation the workers run.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Phase {
-    /// Free space: the far sums and the near corrections of each unordered pair, both
+    /// The far sums and the direct near corrections of each unordered pair, both
     /// directions at once.
     Pairs,
-    /// The sums of each target: the far pass (beside the wall) or the far shares (free
-    /// space), and the near corrections.
+    /// The sums of each target: its far and near shares in order, and beside the wall the
+    /// image corrections of its near images.
     Targets,
 }
 
@@ -44,7 +45,11 @@ struct Shared {
     /// ascending; symmetric (j is listed for i exactly when i is listed for j).
     offsets: Vec<u32>,
     cols: Vec<u32>,
-    /// Free space: the unordered pairs i <= j of the list as runs along the diagonals,
+    /// Beside the wall, the same for the pairs whose image distance is near (usually
+    /// none: only a sheet within half the cutoff distance of the wall has any).
+    img_offsets: Vec<u32>,
+    img_cols: Vec<u32>,
+    /// The unordered pairs i <= j of the near list as runs along the diagonals,
     /// the shares of the near pass (node ranges of i, fixed by the node count), each
     /// share's runs and its sums.
     runs: Vec<Run>,
@@ -100,27 +105,22 @@ impl Shared {
                 out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
             }
         }
-        match self.flavour {
-            Flavour::Free => {
-                let near: [_; SLABS] =
-                    std::array::from_fn(|s| self.near_outs[s].read().unwrap_or_else(|e| e.into_inner()));
-                let m = near_share_len(self.soa.len());
-                // a share adds nothing (+0.0) outside the nodes its runs touch: skipped
-                for (i, o) in (a..b).zip(out.iter_mut()) {
-                    for (d, od) in o.iter_mut().enumerate() {
-                        let mut u = 0.0;
-                        for (share, &(lo, hi)) in near.iter().zip(&self.share_span) {
-                            if lo <= i && i < hi {
-                                u += share[d * m + i];
-                            }
-                        }
-                        *od += u;
+        let near: [_; SLABS] = std::array::from_fn(|s| self.near_outs[s].read().unwrap_or_else(|e| e.into_inner()));
+        let m = near_share_len(self.soa.len());
+        // a share adds nothing (+0.0) outside the nodes its runs touch: skipped
+        for (i, o) in (a..b).zip(out.iter_mut()) {
+            for (d, od) in o.iter_mut().enumerate() {
+                let mut u = 0.0;
+                for (share, &(lo, hi)) in near.iter().zip(&self.share_span) {
+                    if lo <= i && i < hi {
+                        u += share[d * m + i];
                     }
                 }
+                *od += u;
             }
-            Flavour::Wall => {
-                near_rows(self.flavour, self.kappa, self.eta, &self.soa, &self.offsets, &self.cols, a, b, out)
-            }
+        }
+        if self.flavour == Flavour::Wall {
+            near_image_rows(self.kappa, self.eta, &self.soa, &self.img_offsets, &self.img_cols, a, b, out)
         }
     }
 
@@ -141,11 +141,7 @@ impl Shared {
 
     fn tasks(&self) -> usize {
         match self.phase {
-            // beside the wall the near pass runs per target, in phase two
-            Phase::Pairs => match self.flavour {
-                Flavour::Free => self.slabs.len() + self.share_runs.len(),
-                Flavour::Wall => self.slabs.len(),
-            },
+            Phase::Pairs => self.slabs.len() + self.share_runs.len(),
             Phase::Targets => self.chunks.len(),
         }
     }
@@ -220,6 +216,8 @@ impl FastVelocity {
             phase: Phase::Targets,
             offsets: vec![0; nodes + 1],
             cols: Vec::new(),
+            img_offsets: vec![0; nodes + 1],
+            img_cols: Vec::new(),
             runs: Vec::new(),
             near_shares: (0..SLABS).map(|s| (nodes * s / SLABS, nodes * (s + 1) / SLABS)).collect(),
             share_runs: vec![(0, 0); SLABS],
@@ -264,35 +262,48 @@ impl FastVelocity {
 
     fn needs_rebuild(&self, x: &[V3]) -> bool {
         // pair distances (and, beside the wall, image distances) cannot have fallen below
-        // the cutoff while every node moved less than half the skin (relative to the mean
-        // motion in free space, where a common translation changes no distance)
+        // the cutoff while every node moved less than half the skin relative to the mean
+        // motion: in free space all of it (a common translation changes no distance),
+        // beside the wall y = 0 its part along the wall (a sheet sedimenting along the
+        // wall keeps its list; image distances depend on y_i + y_j)
         let half_skin = 0.5 * (self.radius - self.radius / (1.0 + SKIN));
-        moved_beyond(x, &self.reference, half_skin, self.flavour == Flavour::Free)
+        let along = self.flavour == Flavour::Free;
+        moved_beyond(x, &self.reference, half_skin, [true, along, true])
     }
 
     fn rebuild(sh: &mut Shared, x: &[V3], radius: f64) {
         let r2max = radius * radius;
-        // decided on (min, max) so that the list is symmetric by construction
+        // decided on (min, max) so that the lists are symmetric by construction
         let near = |i: usize, j: usize| {
-            let (p, q) = (x[i.min(j)], x[i.max(j)]);
-            let d = sub(p, q);
+            let d = sub(x[i.min(j)], x[i.max(j)]);
             dot(d, d) < r2max
-                || (sh.flavour == Flavour::Wall && {
-                    let by = p[1] + q[1];
-                    d[0] * d[0] + by * by + d[2] * d[2] < r2max
-                })
         };
+        let image_near = |i: usize, j: usize| {
+            let (p, q) = (x[i.min(j)], x[i.max(j)]);
+            let (dx, by, dz) = (p[0] - q[0], p[1] + q[1], p[2] - q[2]);
+            dx * dx + by * by + dz * dz < r2max
+        };
+        let wall = sh.flavour == Flavour::Wall;
+        // beside the wall a pair's image distance is at least y_i + y_j: the rows of nodes
+        // with y_i + min y beyond the cutoff stay empty (on a sheet away from the wall all)
+        let y_min = x.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+        let low = |i: usize| wall && x[i][1] + y_min < radius;
         sh.cols.clear();
         sh.offsets.clear();
         sh.offsets.push(0);
+        sh.img_cols.clear();
+        sh.img_offsets.clear();
+        sh.img_offsets.push(0);
         for i in 0..x.len() {
             sh.cols.extend((0..x.len()).filter(|&j| near(i, j)).map(|j| j as u32));
             sh.offsets.push(sh.cols.len() as u32);
+            if low(i) {
+                sh.img_cols.extend((0..x.len()).filter(|&j| image_near(i, j)).map(|j| j as u32));
+            }
+            sh.img_offsets.push(sh.img_cols.len() as u32);
         }
         sh.runs.clear();
-        if sh.flavour == Flavour::Free {
-            Self::build_runs(sh);
-        }
+        Self::build_runs(sh);
     }
 
     /// Splits the upper half (j >= i) of the symmetric list into runs along the diagonals

@@ -306,28 +306,18 @@ fn tile_step<const FWD: bool, const GUARD: bool>(
 }
 
 /// Blake's image part (everything but the direct Oseen term) of 8 pi eta times the
-/// singular velocity at a target of height `h` from force f at a source of height g / 2,
-/// R = (rx, by, rz) the target minus the source's image, ir = 1/|R|: as in `blake_pair`.
+/// singular velocity at a target of height h from force f at a source of height g / 2,
+/// R = (rx, by, rz) the target minus the source's image, as in `blake_pair`. The terms
+/// the pair's two directions share (g h is the same both ways) come precomputed: ir3 =
+/// 1/|R|^3, a = 1/|R| + g h/|R|^3, b = 1/|R| - g h/|R|^3, q = 3 g h/|R|^5.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn blake_image(
-    rx: f64,
-    by: f64,
-    rz: f64,
-    g: f64,
-    h: f64,
-    f: [f64; 3],
-    ir: f64,
-    ir2: f64,
-    ir3: f64,
-) -> [f64; 3] {
+fn blake_image(rx: f64, by: f64, rz: f64, g: f64, f: [f64; 3], ir3: f64, a: f64, b: f64, q: f64) -> [f64; 3] {
     let rxz = rz.mul_add(f[2], rx * f[0]);
     let rf = by.mul_add(f[1], rxz);
     let rmf = (-by).mul_add(f[1], rxz);
     let gir3 = g * ir3;
-    let c = ir3.mul_add(g.mul_add(f[1], -rf), gir3 * (3.0 * h * rmf * ir2));
-    let a = ir + h * gir3;
-    let b = ir - h * gir3;
+    let c = ir3.mul_add(g.mul_add(f[1], -rf), q * rmf);
     [c.mul_add(rx, -a * f[0]), c.mul_add(by, (-b).mul_add(f[1], gir3 * rmf)), c.mul_add(rz, -a * f[2])]
 }
 
@@ -351,11 +341,14 @@ fn tile_step_wall<const FWD: bool, const GUARD: bool>(
         let by = ty + sy;
         let big2 = rz.mul_add(rz, by.mul_add(by, rx * rx));
         let ir = if big2 > 0.0 { rsqrt(big2) } else { 0.0 };
-        let (ir2, ir3) = (ir * ir, ir * ir * ir);
+        let ir2 = ir * ir;
+        let ir3 = ir2 * ir;
+        let ghir3 = (2.0 * ty * sy) * ir3;
+        let (a, b, q) = (ir + ghir3, ir - ghir3, 3.0 * ghir3 * ir2);
         // at s from t's force: R = s - t* = (-rx, by, -rz), the source's height ty
         let ft = [t[3][l], t[4][l], t[5][l]];
         let c = rz.mul_add(ft[2], ry.mul_add(ft[1], rx * ft[0])) * inv2;
-        let im = blake_image(-rx, by, -rz, 2.0 * ty, sy, ft, ir, ir2, ir3);
+        let im = blake_image(-rx, by, -rz, 2.0 * ty, ft, ir3, a, b, q);
         rv[0][l] += rx.mul_add(c, ft[0]).mul_add(inv, im[0]);
         rv[1][l] += ry.mul_add(c, ft[1]).mul_add(inv, im[1]);
         rv[2][l] += rz.mul_add(c, ft[2]).mul_add(inv, im[2]);
@@ -363,7 +356,7 @@ fn tile_step_wall<const FWD: bool, const GUARD: bool>(
             // at t from s's force: R = t - s* = (rx, by, rz), the source's height sy
             let fs = [s[3][l], s[4][l], s[5][l]];
             let c = rz.mul_add(fs[2], ry.mul_add(fs[1], rx * fs[0])) * inv2;
-            let im = blake_image(rx, by, rz, 2.0 * sy, ty, fs, ir, ir2, ir3);
+            let im = blake_image(rx, by, rz, 2.0 * sy, fs, ir3, a, b, q);
             fw[0][l] += rx.mul_add(c, fs[0]).mul_add(inv, im[0]);
             fw[1][l] += ry.mul_add(c, fs[1]).mul_add(inv, im[1]);
             fw[2][l] += rz.mul_add(c, fs[2]).mul_add(inv, im[2]);
@@ -570,15 +563,6 @@ fn free_apply(c: NearConst, da: f64, dc: f64, keep: bool, r: V3, f: V3) -> V3 {
     }
 }
 
-/// (T - S) F of the direct (free-space) part, 1 <= kappa r < 6.5; flags (kept: regular or
-/// the node's own term, small).
-#[inline(always)]
-fn near_free_lane(c: NearConst, r: V3, f: V3) -> (V3, bool, bool) {
-    let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
-    let (da, dc, keep, small) = free_radial(c, r2);
-    (free_apply(c, da, dc, keep, r, f), keep, small)
-}
-
 /// (T - S) F of the image part at R = (r_x, t_y + h, r_z) for a source at height h.
 #[inline(always)]
 fn near_image_lane(c: NearConst, big: V3, h: f64, f: V3) -> (V3, bool, bool) {
@@ -618,19 +602,20 @@ fn near_image_lane(c: NearConst, big: V3, h: f64, f: V3) -> (V3, bool, bool) {
     (if regular { u } else { [0.0; 3] }, regular, small)
 }
 
-/// Pairs per chunk of the row-wise near pass.
+/// Pairs per chunk of the row-wise image pass.
 const ROW_LANES: usize = 8;
 
-/// Near corrections (T - S) F of the listed pairs of targets `a..b`, added to `out`
-/// (length b - a): row i holds the sources `cols[offsets[i]..offsets[i + 1]]`. Each row's
-/// corrections are summed one pair at a time in list order, starting from +0.0, and the
-/// sum is added to the target's far velocity; pairs beyond the cutoff give +0.0 exactly,
-/// so the result does not depend on how many of them the list holds. Pairs with
-/// kappa rho < 1 take the reference formulas (`near_scalar`).
+/// Beside the wall, the image part of the near corrections, (T - S) F of the image terms,
+/// of the listed pairs of targets `a..b`, added to `out` (length b - a): row i holds the
+/// sources `cols[offsets[i]..offsets[i + 1]]` whose image lies near node i (the direct
+/// part of every near pair is `near_runs_free`'s). Each row's corrections are summed one
+/// pair at a time in list order, starting from +0.0, and the sum is added to the target's
+/// velocity; pairs whose image lies beyond the cutoff give +0.0 exactly, so the result
+/// does not depend on how many of them the list holds. Pairs with kappa |R| < 1 take the
+/// reference formulas (`near_scalar_image`).
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
 #[allow(clippy::too_many_arguments)]
-pub fn near_rows(
-    flavour: Flavour,
+pub fn near_image_rows(
     kappa: f64,
     eta: f64,
     s: &Soa,
@@ -647,13 +632,15 @@ pub fn near_rows(
     let (fxs, fys, fzs) = (&s.fx[..n], &s.fy[..n], &s.fz[..n]);
     for i in a..b {
         let (p0, p1) = (offsets[i] as usize, offsets[i + 1] as usize);
+        if p0 == p1 {
+            continue;
+        }
         let (xi, yi, zi) = (x[i], y[i], z[i]);
         let mut acc = [0.0; 3];
         let mut p = p0;
         while p < p1 {
             let m = L.min(p1 - p);
             let mut rx = [AWAY; L];
-            let mut ry = [0.0; L];
             let mut rz = [0.0; L];
             let mut hy = [0.0; L];
             let mut fx = [0.0; L];
@@ -662,39 +649,20 @@ pub fn near_rows(
             for l in 0..m {
                 let j = cols[p + l] as usize;
                 rx[l] = xi - x[j];
-                ry[l] = yi - y[j];
                 rz[l] = zi - z[j];
                 hy[l] = y[j];
                 fx[l] = fxs[j];
                 fy[l] = fys[j];
                 fz[l] = fzs[j];
             }
-            let mut ux = [0.0; L];
-            let mut uy = [0.0; L];
-            let mut uz = [0.0; L];
+            let mut u = [[0.0; 3]; L];
             let mut small = [false; L];
-            match flavour {
-                Flavour::Free => {
-                    for l in 0..L {
-                        let (v, _, sm) = near_free_lane(c, [rx[l], ry[l], rz[l]], [fx[l], fy[l], fz[l]]);
-                        (ux[l], uy[l], uz[l], small[l]) = (v[0], v[1], v[2], sm);
-                    }
-                }
-                Flavour::Wall => {
-                    for l in 0..L {
-                        let f = [fx[l], fy[l], fz[l]];
-                        let (v, _, sm) = near_free_lane(c, [rx[l], ry[l], rz[l]], f);
-                        let (w, _, sm2) = near_image_lane(c, [rx[l], yi + hy[l], rz[l]], hy[l], f);
-                        (ux[l], uy[l], uz[l], small[l]) = (v[0] + w[0], v[1] + w[1], v[2] + w[2], sm | sm2);
-                    }
-                }
+            for l in 0..L {
+                let (w, _, sm) = near_image_lane(c, [rx[l], yi + hy[l], rz[l]], hy[l], [fx[l], fy[l], fz[l]]);
+                (u[l], small[l]) = (w, sm);
             }
             for l in 0..m {
-                let v = if small[l] {
-                    near_scalar(flavour, kappa, eta, s, i, cols[p + l] as usize)
-                } else {
-                    [ux[l], uy[l], uz[l]]
-                };
+                let v = if small[l] { near_scalar_image(kappa, eta, s, i, cols[p + l] as usize) } else { u[l] };
                 acc[0] += v[0];
                 acc[1] += v[1];
                 acc[2] += v[2];
@@ -745,8 +713,10 @@ pub fn near_share_len(n: usize) -> usize {
     n + RUN
 }
 
-/// One share of the symmetric free-space near pass: for each run, in order, the
-/// corrections to each source from its target and then to each target from its source,
+/// One share of the symmetric near pass of the direct (free-space) terms, the whole near
+/// pass in free space and its direct part beside the wall (`near_image_rows` adds the
+/// images'): for each run, in order, the corrections to each source from its target and
+/// then to each target from its source,
 /// added into `acc` (component d of node i at d * near_share_len(n) + i; zeroed here).
 /// Both directions share the radial functions, the expensive part, and each equals bit for
 /// bit what a one-sided evaluation gives (r and -r have the same square, and
@@ -827,6 +797,14 @@ fn add_lanes(a: &mut [f64], at: usize, v: &[f64; RUN]) {
     for l in 0..RUN {
         a[l] += v[l];
     }
+}
+
+/// The image part of one pair's correction beside the wall, from the reference formulas:
+/// the whole correction less its direct (free-space) part.
+pub fn near_scalar_image(kappa: f64, eta: f64, s: &Soa, i: usize, j: usize) -> V3 {
+    let whole = near_scalar(Flavour::Wall, kappa, eta, s, i, j);
+    let direct = near_scalar(Flavour::Free, kappa, eta, s, i, j);
+    [whole[0] - direct[0], whole[1] - direct[1], whole[2] - direct[2]]
 }
 
 /// The correction of one pair from the reference formulas: T F - S F.

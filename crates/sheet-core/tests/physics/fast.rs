@@ -80,6 +80,32 @@ fn fast_results_do_not_depend_on_threads_or_list_rebuilds() {
 }
 
 #[test]
+fn beside_the_wall_the_list_is_kept_while_the_sheet_moves_along_the_wall() {
+    // a translation along x or z changes no pair or image distance: the list is kept (one
+    // build) and the velocities equal a fresh engine's bit for bit; a move of 0.1 away
+    // from the wall (more than half the skin, 0.05 x 6.5 / kappa = 0.025) rebuilds it
+    let kernel = Kernel::Blakelet { kappa: 13.1, eta: 1.0 };
+    let x0 = sheet(13, 5, 0.3, 0.1);
+    let f = forces(x0.len(), 4);
+    let mut kept = FastVelocity::new(kernel, x0.len(), 2);
+    let mut u = vec![[0.0; 3]; x0.len()];
+    for step in 0..12 {
+        let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.3 * step as f64, 0.0, -0.2 * step as f64])).collect();
+        kept.velocities(&x, &f, &mut u);
+        let mut fresh = vec![[0.0; 3]; x.len()];
+        FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
+        assert_eq!(u, fresh, "step {step}");
+    }
+    assert_eq!(kept.rebuilds(), 1);
+    let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.0, 0.1, 0.0])).collect();
+    kept.velocities(&x, &f, &mut u);
+    assert_eq!(kept.rebuilds(), 2);
+    let mut fresh = vec![[0.0; 3]; x.len()];
+    FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
+    assert_eq!(u, fresh);
+}
+
+#[test]
 fn fast_free_space_matches_the_reference_on_a_sheet_folded_onto_itself() {
     // the half x > 0 folded over the other at a gap of 0.024 < 1/kappa: many pairs take
     // the reference formulas (kappa r < 1) and the near pairs leave the mesh's diagonals
