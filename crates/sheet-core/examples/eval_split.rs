@@ -51,6 +51,11 @@ fn main() {
         let mut engine = FastVelocity::new(scene.kernel, nn, threads);
         let mut u = vec![[0.0; 3]; nn];
         let t_kernel = best(|| engine.velocities(&x, &f, &mut u));
+        let mut want = vec![[0.0; 3]; nn];
+        scene.kernel.velocities(&x, &f, &x, &mut want);
+        let scale = want.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        let diff = u.iter().flatten().zip(want.iter().flatten()).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        eprintln!("fast against reference: max difference {:.1e} of the largest velocity", diff / scale);
         let mut g = vec![[0.0; 3]; nn];
         let t_forces = best(|| scene.forces(&x, &mut g).unwrap());
         let y: Vec<f64> = x.as_flattened().to_vec();

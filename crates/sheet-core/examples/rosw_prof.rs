@@ -56,12 +56,13 @@ fn main() {
     if method == Method::Rkc {
         let st = sim.adaptive_stats().unwrap();
         println!(
-            "rkc to t = {t_end}: {:?} in {:.2} s, {} steps, {} evaluations, d = {:.9}",
+            "rkc to t = {t_end}: {:?} in {:.2} s, {} steps, {} evaluations, {} list rebuilds, d = {:.9}",
             out,
             t.elapsed().as_secs_f64(),
             st.steps,
             st.evals,
-            sim.samples().last().unwrap().d.unwrap()
+            sim.scene().list_rebuilds(),
+            sim.samples().last().unwrap().d.unwrap_or(f64::NAN)
         );
         return;
     }
@@ -77,6 +78,6 @@ fn main() {
         st.krylov_iterations,
         st.jacobians,
         st.factorisations,
-        sim.samples().last().unwrap().d.unwrap()
+        sim.samples().last().unwrap().d.unwrap_or(f64::NAN)
     );
 }

@@ -542,6 +542,11 @@ impl Scene {
         v
     }
 
+    /// How often the fast engine's neighbour lists were rebuilt (0 without the engine).
+    pub fn list_rebuilds(&self) -> u64 {
+        self.fast.as_ref().map_or(0, FastVelocity::rebuilds)
+    }
+
     /// Whether the scene has a wall.
     pub fn has_wall(&self) -> bool {
         self.spec.wall.is_some()

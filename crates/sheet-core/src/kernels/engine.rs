@@ -186,6 +186,8 @@ pub struct FastVelocity {
     reference: Vec<V3>,
     radius: f64,
     rebuilds: u64,
+    /// Whether the image list had any pair at the last rebuild.
+    images_listed: bool,
     flavour: Flavour,
 }
 
@@ -251,6 +253,7 @@ impl FastVelocity {
             reference: Vec::new(),
             radius: (1.0 + SKIN) * CUTOFF / kappa,
             rebuilds: 0,
+            images_listed: false,
             flavour,
         }
     }
@@ -261,14 +264,23 @@ impl FastVelocity {
     }
 
     fn needs_rebuild(&self, x: &[V3]) -> bool {
-        // pair distances (and, beside the wall, image distances) cannot have fallen below
-        // the cutoff while every node moved less than half the skin relative to the mean
-        // motion: in free space all of it (a common translation changes no distance),
-        // beside the wall y = 0 its part along the wall (a sheet sedimenting along the
-        // wall keeps its list; image distances depend on y_i + y_j)
+        // pair distances cannot have fallen below the cutoff while every node moved less
+        // than half the skin relative to the mean motion (a common translation changes no
+        // distance)
         let half_skin = 0.5 * (self.radius - self.radius / (1.0 + SKIN));
-        let along = self.flavour == Flavour::Free;
-        moved_beyond(x, &self.reference, half_skin, [true, along, true])
+        if moved_beyond(x, &self.reference, half_skin, [true; 3]) {
+            return true;
+        }
+        if self.flavour == Flavour::Free {
+            return false;
+        }
+        // beside the wall y = 0, image distances |R| >= y_i + y_j: an empty image list
+        // stays right while every node is at least half the cutoff distance from the
+        // wall; otherwise they cannot have fallen below the cutoff while every node moved
+        // less than half the skin relative to the mean motion along the wall (x and z)
+        let cutoff = self.radius / (1.0 + SKIN);
+        let far_from_wall = !self.images_listed && x.iter().all(|p| p[1] >= 0.5 * cutoff);
+        !far_from_wall && moved_beyond(x, &self.reference, half_skin, [true, false, true])
     }
 
     fn rebuild(sh: &mut Shared, x: &[V3], radius: f64) {
@@ -383,6 +395,10 @@ impl FastVelocity {
             self.reference.clear();
             self.reference.extend_from_slice(x);
             self.rebuilds += 1;
+            self.images_listed = match &self.exec {
+                Exec::Inline(sh) => !sh.img_cols.is_empty(),
+                Exec::Threads(pool) => !pool.job().img_cols.is_empty(),
+            };
         }
     }
 }

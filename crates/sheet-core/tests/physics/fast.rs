@@ -82,8 +82,9 @@ fn fast_results_do_not_depend_on_threads_or_list_rebuilds() {
 #[test]
 fn beside_the_wall_the_list_is_kept_while_the_sheet_moves_along_the_wall() {
     // a translation along x or z changes no pair or image distance: the list is kept (one
-    // build) and the velocities equal a fresh engine's bit for bit; a move of 0.1 away
-    // from the wall (more than half the skin, 0.05 x 6.5 / kappa = 0.025) rebuilds it
+    // build) and the velocities equal a fresh engine's bit for bit; a move of 0.2 towards
+    // the wall (more than half the skin, 0.05 x 6.5 / kappa = 0.025), which takes the
+    // lowest nodes within half the cutoff distance (0.25) of it, rebuilds it
     let kernel = Kernel::Blakelet { kappa: 13.1, eta: 1.0 };
     let x0 = sheet(13, 5, 0.3, 0.1);
     let f = forces(x0.len(), 4);
@@ -97,12 +98,37 @@ fn beside_the_wall_the_list_is_kept_while_the_sheet_moves_along_the_wall() {
         assert_eq!(u, fresh, "step {step}");
     }
     assert_eq!(kept.rebuilds(), 1);
-    let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.0, 0.1, 0.0])).collect();
+    let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.0, -0.2, 0.0])).collect();
+    assert!(x.iter().all(|p| p[1] > 0.15) && x.iter().any(|p| p[1] < 0.25));
     kept.velocities(&x, &f, &mut u);
     assert_eq!(kept.rebuilds(), 2);
     let mut fresh = vec![[0.0; 3]; x.len()];
     FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
     assert_eq!(u, fresh);
+}
+
+#[test]
+fn away_from_the_wall_the_list_is_kept_while_the_sheet_moves_towards_it() {
+    // lowest node 1.0 from the wall, more than half the cutoff distance (6.5 / kappa /
+    // 2 = 0.25): no image is near, so a move towards the wall changes no listed pair until
+    // the sheet comes within that distance; then the image pairs are listed and taken
+    let kernel = Kernel::Blakelet { kappa: 13.1, eta: 1.0 };
+    let x0 = sheet(13, 5, 1.0, 0.0);
+    let f = forces(x0.len(), 4);
+    let mut kept = FastVelocity::new(kernel, x0.len(), 2);
+    let mut u = vec![[0.0; 3]; x0.len()];
+    let low = x0.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+    for (step, dy) in [0.0, -0.2, -0.4, -0.6, -0.7, -0.95].into_iter().enumerate() {
+        let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.0, dy, 0.0])).collect();
+        kept.velocities(&x, &f, &mut u);
+        let mut fresh = vec![[0.0; 3]; x.len()];
+        FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
+        assert_eq!(u, fresh, "step {step}, lowest node at {}", low + dy);
+        let err = compare(kernel, &x, &f);
+        assert!(err < 1e-13, "step {step}: relative difference {err:e}");
+        let want = if low + dy >= 0.25 { 1 } else { 2 };
+        assert_eq!(kept.rebuilds(), want, "step {step}, lowest node at {}", low + dy);
+    }
 }
 
 #[test]
