@@ -54,7 +54,8 @@ fn main() {
         let mut want = vec![[0.0; 3]; nn];
         scene.kernel.velocities(&x, &f, &x, &mut want);
         let scale = want.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-        let diff = u.iter().flatten().zip(want.iter().flatten()).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let diff =
+            u.iter().flatten().zip(want.iter().flatten()).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
         eprintln!("fast against reference: max difference {:.1e} of the largest velocity", diff / scale);
         let mut g = vec![[0.0; 3]; nn];
         let t_forces = best(|| scene.forces(&x, &mut g).unwrap());

@@ -3,8 +3,8 @@
 //! `cargo run --release -p sheet-core --example prof`. Each figure is the best of 15
 //! batches of 40 evaluations, in ms per evaluation (this machine's timings are noisy).
 use sheet_core::kernels::fast::{
-    far_range, far_slab_free, far_slab_wall, far_slabs, near_image_rows, near_runs_free, near_share_len, Flavour, Run, Soa, BLOCK,
-    BLOCK_SLOTS, RUN,
+    far_range, far_slab_free, far_slab_wall, far_slabs, near_image_rows, near_runs_free, near_share_len,
+    Flavour, Run, Soa, BLOCK, BLOCK_SLOTS, RUN,
 };
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;

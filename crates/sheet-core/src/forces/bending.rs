@@ -13,8 +13,10 @@ pub struct Bending {
     k_b: f64,
     triangles: Vec<[usize; 3]>,
     hinges: Vec<Hinge>,
-    /// Scratch: unnormalised normals and their lengths, per triangle.
+    /// Scratch: unit normals and the lengths of the unnormalised ones, per triangle.
     normals: Vec<(V3, f64)>,
+    /// Scratch: per triangle, the sum over its hinges of dE/dn (the unnormalised normal).
+    grads: Vec<V3>,
 }
 
 impl Bending {
@@ -25,6 +27,7 @@ impl Bending {
             triangles: mesh.triangles.clone(),
             hinges: mesh.hinges.clone(),
             normals: vec![([0.0; 3], 0.0); mesh.triangles.len()],
+            grads: vec![[0.0; 3]; mesh.triangles.len()],
         }
     }
 
@@ -88,18 +91,22 @@ impl ForceTerm for Bending {
             let (nn, l) = normal(*t, x);
             self.normals[k] = (scale(1.0 / l, nn), l);
         }
+        // a triangle's force is linear in the gradient with respect to its normal: the
+        // hinges' gradients are summed per triangle first (in hinge order), so that each
+        // triangle's three cross products are taken once, not once per hinge
+        self.grads.fill([0.0; 3]);
         for h in &self.hinges {
             let (n1, l1) = self.normals[h.t1];
             let (n2, l2) = self.normals[h.t2];
             let c = dot(n1, n2);
-            let g1 = scale(self.k_b / l1, sub(n2, scale(c, n1)));
-            let g2 = scale(self.k_b / l2, sub(n1, scale(c, n2)));
-            for (t, g) in [(self.triangles[h.t1], g1), (self.triangles[h.t2], g2)] {
-                let (a, b, cc) = (x[t[0]], x[t[1]], x[t[2]]);
-                add_to(&mut f[t[0]], cross(sub(b, cc), g));
-                add_to(&mut f[t[1]], cross(sub(cc, a), g));
-                add_to(&mut f[t[2]], cross(sub(a, b), g));
-            }
+            add_to(&mut self.grads[h.t1], scale(self.k_b / l1, sub(n2, scale(c, n1))));
+            add_to(&mut self.grads[h.t2], scale(self.k_b / l2, sub(n1, scale(c, n2))));
+        }
+        for (t, g) in self.triangles.iter().zip(&self.grads) {
+            let (a, b, cc) = (x[t[0]], x[t[1]], x[t[2]]);
+            add_to(&mut f[t[0]], cross(sub(b, cc), *g));
+            add_to(&mut f[t[1]], cross(sub(cc, a), *g));
+            add_to(&mut f[t[2]], cross(sub(a, b), *g));
         }
         Ok(())
     }

@@ -11,8 +11,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, RwLock};
 
 use super::fast::{
-    far_slab_free, far_slab_wall, far_slabs, near_image_rows, near_runs_free, near_share_len, Flavour, Run, Soa,
-    BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN,
+    far_slab_free, far_slab_wall, far_slabs, near_image_rows, near_runs_free, near_share_len, Flavour, Run,
+    Soa, BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN,
 };
 use super::pool::{Job, Pool};
 use super::Kernel;
@@ -105,7 +105,8 @@ impl Shared {
                 out[i - a] = [k * u[lane], k * u[BLOCK + lane], k * u[2 * BLOCK + lane]];
             }
         }
-        let near: [_; SLABS] = std::array::from_fn(|s| self.near_outs[s].read().unwrap_or_else(|e| e.into_inner()));
+        let near: [_; SLABS] =
+            std::array::from_fn(|s| self.near_outs[s].read().unwrap_or_else(|e| e.into_inner()));
         let m = near_share_len(self.soa.len());
         // a share adds nothing (+0.0) outside the nodes its runs touch: skipped
         for (i, o) in (a..b).zip(out.iter_mut()) {
@@ -306,8 +307,32 @@ impl FastVelocity {
         sh.img_cols.clear();
         sh.img_offsets.clear();
         sh.img_offsets.push(0);
-        for i in 0..x.len() {
-            sh.cols.extend((0..x.len()).filter(|&j| near(i, j)).map(|j| j as u32));
+        // the near pairs from a grid of cells of the list's radius: a node's lie in its cell
+        // and the 26 around it (the ranges of the nodes sorted by cell, looked up once per
+        // cell); each row sorted ascending
+        let cell = |p: V3| p.map(|c| (c / radius).floor() as i64);
+        let mut order: Vec<([i64; 3], u32)> =
+            x.iter().enumerate().map(|(i, p)| (cell(*p), i as u32)).collect();
+        order.sort_unstable();
+        let mut rows: Vec<Vec<u32>> = vec![Vec::new(); x.len()];
+        let mut a = 0;
+        while a < order.len() {
+            let key = order[a].0;
+            let b = a + order[a..].iter().take_while(|e| e.0 == key).count();
+            for d in 0..27i64 {
+                let k = [0, 1, 2].map(|c| key[c].saturating_add(d / [9, 3, 1][c] % 3 - 1));
+                let lo = order.partition_point(|e| e.0 < k);
+                let hi = lo + order[lo..].iter().take_while(|e| e.0 == k).count();
+                for &(_, i) in &order[a..b] {
+                    let row = &mut rows[i as usize];
+                    row.extend(order[lo..hi].iter().map(|e| e.1).filter(|&j| near(i as usize, j as usize)));
+                }
+            }
+            a = b;
+        }
+        for (i, row) in rows.iter_mut().enumerate() {
+            row.sort_unstable();
+            sh.cols.extend_from_slice(row);
             sh.offsets.push(sh.cols.len() as u32);
             if low(i) {
                 sh.img_cols.extend((0..x.len()).filter(|&j| image_near(i, j)).map(|j| j as u32));

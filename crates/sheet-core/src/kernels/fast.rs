@@ -398,8 +398,9 @@ fn block_twice(s: &Soa, b: usize) -> Aligned<[[f64; STEP]; 6]> {
 /// each source block in turn, so that every lane of a step holds a different pair and no
 /// pair is missed. Writes `fwd` (the rows' own nodes: BLOCK_SLOTS per row, the sums
 /// from later blocks) and `rev` (BLOCK_SLOTS per block of the whole sheet: the sums from
-/// this share's rows, zero before them, including the rows' sums within their own
-/// block). Every node's sums run in an order fixed by the share's rows alone.
+/// this share's rows, including the rows' sums within their own block; the blocks before
+/// them are not written, so they stay zero in a buffer that started so). Every node's
+/// sums run in an order fixed by the share's rows alone.
 #[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
 pub fn far_slab_free(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
     far_slab::<false>(s, b0, b1, fwd, rev)
@@ -419,7 +420,7 @@ fn far_slab<const WALL: bool>(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], re
     const V: usize = BLOCK;
     const PAIRS: usize = BLOCK / ROTS;
     let nb = s.blocks();
-    rev.fill(0.0);
+    rev[b0 * BLOCK_SLOTS..].fill(0.0);
     let comps = [&s.x, &s.y, &s.z, &s.fx, &s.fy, &s.fz];
     for ib in b0..b1 {
         // rotations 2p and 2p + 1 of the target block side by side: in rotation k, lane
@@ -662,7 +663,8 @@ pub fn near_image_rows(
                 (u[l], small[l]) = (w, sm);
             }
             for l in 0..m {
-                let v = if small[l] { near_scalar_image(kappa, eta, s, i, cols[p + l] as usize) } else { u[l] };
+                let v =
+                    if small[l] { near_scalar_image(kappa, eta, s, i, cols[p + l] as usize) } else { u[l] };
                 acc[0] += v[0];
                 acc[1] += v[1];
                 acc[2] += v[2];
