@@ -8,10 +8,11 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use sheet_core::{Method, Outcome};
 
-use crate::study::{euler_limit, run_timed, scene, Case};
+use crate::study::{euler_limit, run_timed, run_timed_with, scene, Case};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use sheet_core::rng::SplitMix64;
+use sheet_core::scene::Preconditioner;
 use sheet_core::vec3::{norm, sub, V3};
 
 /// Arguments of `settle bench`.
@@ -62,6 +63,10 @@ enum What {
         /// The accuracy a setting must keep: |d - d_ref| / d_ref.
         #[arg(long, default_value_t = 5e-3)]
         accuracy: f64,
+        /// Also run rosw with the dense preconditioner (run.preconditioner = "dense";
+        /// minutes per run at n = 49).
+        #[arg(long)]
+        dense: bool,
     },
     /// The job store (SQLite or PostgreSQL): claim latency among many queued jobs, worker
     /// processes on short jobs (nothing lost or doubled, claim-to-start time), and the
@@ -129,8 +134,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         What::Kernels { n, seconds } => kernels(&n, seconds),
         What::Store(a) => crate::bench_store::run(a),
         What::Runs { n, t_end, tol, window, reference_tol } => runs(n, t_end, tol, window, reference_tol),
-        What::Integrators { n, t_end, tols, reference_tol, accuracy } => {
-            integrators(&n, t_end, &tols, reference_tol, accuracy)
+        What::Integrators { n, t_end, tols, reference_tol, accuracy, dense } => {
+            integrators(&n, t_end, &tols, reference_tol, accuracy, dense)
         }
     }
 }
@@ -182,6 +187,7 @@ fn integrators(
     tols: &[f64],
     reference_tol: f64,
     accuracy: f64,
+    dense: bool,
 ) -> Result<ExitCode> {
     println!(
         "reference wall case (E_G = 8, alpha = 0, d0 = 1.5, phi = 90), t_end = {t_end}, {} threads on {}",
@@ -193,28 +199,43 @@ fn integrators(
         println!("\nn = {n}: reference rkc tol {reference_tol:e}: {ref_s:.1} s, d(t_end) = {d_ref:.9}\n");
         println!("| integrator | tol | wall s | evaluations | steps | d(t_end) | rel. error of d |");
         println!("|---|---|---|---|---|---|---|");
-        let mut best: Vec<(Method, f64, f64)> = Vec::new();
-        for method in [Method::Rkc, Method::Rosw] {
+        let mut best: Vec<(&str, f64, f64)> = Vec::new();
+        let mut configs = vec![
+            ("rkc", Method::Rkc, Preconditioner::Sparse),
+            ("rosw", Method::Rosw, Preconditioner::Sparse),
+        ];
+        if dense {
+            configs.push(("rosw (dense)", Method::Rosw, Preconditioner::Dense));
+        }
+        for (name, method, pre) in configs {
             for &tol in tols {
-                let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, None, tol)?;
+                let (sim, outcome, wall) = run_timed_with(Case::Wall, n, t_end, method, None, tol, pre)?;
                 let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
                 let err = ((d - d_ref) / d_ref).abs();
                 let steps = sim.adaptive_stats().map_or(0, |s| s.steps);
                 let note =
                     if outcome == Outcome::Completed { String::new() } else { format!(" ({outcome:?})") };
                 println!(
-                    "| {} | {tol:e} | {wall:.2} | {} | {steps} | {d:.9} | {err:.2e}{note} |",
-                    method.name(),
+                    "| {name} | {tol:e} | {wall:.2} | {} | {steps} | {d:.9} | {err:.2e}{note} |",
                     sim.evals()
                 );
                 if outcome == Outcome::Completed && err <= accuracy {
-                    best.push((method, tol, wall));
+                    best.push((name, tol, wall));
                 }
             }
         }
-        let fastest =
-            |m: Method| best.iter().filter(|b| b.0 == m).min_by(|a, b| a.2.total_cmp(&b.2)).copied();
-        if let (Some(r), Some(w)) = (fastest(Method::Rkc), fastest(Method::Rosw)) {
+        let fastest = |m: &str| best.iter().filter(|b| b.0 == m).min_by(|a, b| a.2.total_cmp(&b.2)).copied();
+        if let (Some(r), Some(w)) = (fastest("rkc"), fastest("rosw (dense)")) {
+            println!(
+                "\nn = {n}, within {accuracy:e} of the reference: rkc at its best (tol {:e}) {:.2} s, rosw with the dense preconditioner at its best (tol {:e}) {:.2} s: {:.1}x",
+                r.1,
+                r.2,
+                w.1,
+                w.2,
+                r.2 / w.2
+            );
+        }
+        if let (Some(r), Some(w)) = (fastest("rkc"), fastest("rosw")) {
             println!(
                 "\nn = {n}, within {accuracy:e} of the reference: rkc at its best (tol {:e}) {:.2} s, rosw at its best (tol {:e}) {:.2} s: {:.1}x",
                 r.1,

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use plotters::prelude::*;
-use sheet_core::scene::{StepSize, WallSpec};
+use sheet_core::scene::{Preconditioner, StepSize, WallSpec};
 use sheet_core::vec3::{norm, sub};
 use sheet_core::{Method, Outcome, Scene, SceneSpec, Simulation};
 
@@ -149,8 +149,22 @@ pub(crate) fn run_timed(
     dt: Option<f64>,
     tol: f64,
 ) -> Result<(Simulation, Outcome, f64)> {
+    run_timed_with(case, n, t_end, method, dt, tol, Preconditioner::default())
+}
+
+/// `run_timed` with the linearly implicit integrator's preconditioner given.
+pub(crate) fn run_timed_with(
+    case: Case,
+    n: usize,
+    t_end: f64,
+    method: Method,
+    dt: Option<f64>,
+    tol: f64,
+    preconditioner: Preconditioner,
+) -> Result<(Simulation, Outcome, f64)> {
     let mut spec = scene(case, n, t_end);
     spec.run.integrator = method;
+    spec.run.preconditioner = preconditioner;
     spec.run.tol = tol;
     if method == Method::Rosw {
         // its steps are not tied to the samples; only its error controller limits them

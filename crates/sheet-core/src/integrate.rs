@@ -31,6 +31,18 @@ pub trait Rhs {
         }
         Ok(())
     }
+
+    /// A sparse approximation of the Jacobian's stiff part at (t, y), as (row, column,
+    /// value) triplets in `out` (cleared first), for the linearly implicit integrator's
+    /// sparse preconditioner; false when the right-hand side has none (the default).
+    fn jacobian_sparse(
+        &mut self,
+        _t: f64,
+        _y: &[f64],
+        _out: &mut Vec<(usize, usize, f64)>,
+    ) -> Result<bool, RhsError> {
+        Ok(false)
+    }
 }
 
 /// The time integrator of a run.

@@ -206,3 +206,28 @@ pub fn jacobian(
     });
     Ok(())
 }
+
+/// A sparse approximation of J: D H, where D holds each node's own 3 x 3 mobility block
+/// (the kernel at r = 0: the regularized self-mobility, with the wall's image beside the
+/// wall) and H is as in [`jacobian`]; as (row, column, value) triplets, column by column.
+pub fn local_jacobian(
+    plan: &mut Plan,
+    kernel: &Kernel,
+    terms: &mut Terms,
+    x: &[V3],
+    out: &mut Vec<(usize, usize, f64)>,
+) -> Result<(), RhsError> {
+    let cols = local_hessian(plan, terms, x)?;
+    let own: Vec<[[f64; 3]; 3]> = x.iter().map(|p| kernel.tensor(*p, *p)).collect();
+    out.clear();
+    for (col, h_col) in cols.iter().enumerate() {
+        let i = col / 3;
+        for (&k, h) in plan.support[i].iter().zip(h_col) {
+            for r in 0..3 {
+                let v: f64 = (0..3).map(|c| own[k][r][c] * h[c]).sum();
+                out.push((3 * k + r, col, v));
+            }
+        }
+    }
+    Ok(())
+}

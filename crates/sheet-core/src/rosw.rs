@@ -5,13 +5,15 @@
 //! stability.
 //!
 //! Each stage solves (I - h gamma J) x = r with J at the step's start, applied without
-//! forming it: J v by a forward difference of f (one evaluation). The solver is GMRES,
-//! right-preconditioned by an LU factorisation of I - h_p gamma W, where W = M H is the
-//! dense approximate Jacobian of [`crate::jacobian`] at an earlier state and h_p an
-//! earlier step. The factorisation is kept while GMRES converges in a few iterations and
-//! made anew when it slows down or the step moves far from h_p (it is single precision
-//! and sequential: close enough for a preconditioner, and the same bits for any thread
-//! count).
+//! forming it: J v by a forward difference of f (one evaluation), to a residual of a tenth
+//! of the tolerance. The solver is GMRES, right-preconditioned by an LU factorisation of
+//! I - h_p gamma W, where W approximates J at an earlier state and h_p is an earlier step.
+//! W is the right-hand side's sparse one where it has one and the run asks for it
+//! (a scene's D H: each node's own mobility block times the derivative of the local
+//! forces, [`crate::jacobian::local_jacobian`]; a sparse LU) and else its dense one (a
+//! scene's M H, [`crate::jacobian::jacobian`]; a single-precision dense LU). W is made
+//! anew when GMRES slows down, its factorisation alone when the step moves far from h_p;
+//! both factorisations are sequential, so the bits do not depend on the thread count.
 //!
 //! Steps are not tied to the sample times: the integrator keeps its own (t, y) at or
 //! ahead of the sample asked for, and answers a sample time inside its last step by cubic
@@ -89,8 +91,14 @@ impl Tableau {
 
 /// The most GMRES iterations of one stage solve.
 const KRYLOV_MAX: usize = 40;
-/// GMRES stops at this residual relative to the right-hand side.
+/// GMRES stops at this residual relative to the right-hand side, or at KRYLOV_ETA times
+/// the integrator's tolerance (RMS), whichever is larger: a stage's linear-solve error
+/// then stays a tenth of the local error allowed (a residual r of the stage system gives
+/// an error of its solution of at most about |r|, since |1 - h gamma lambda| >= 1 for
+/// every decaying mode).
 const KRYLOV_TOL: f64 = 1e-5;
+/// See KRYLOV_TOL.
+const KRYLOV_ETA: f64 = 0.1;
 /// A stage solve that needed more iterations than this makes a new preconditioner.
 const KRYLOV_SLOW: usize = 10;
 
@@ -142,6 +150,8 @@ pub struct RoswState {
 /// for the explicit methods) and dense output.
 pub struct Rosw {
     tol: f64,
+    /// Whether to ask the right-hand side for a sparse W (`Rhs::jacobian_sparse`).
+    sparse: bool,
     h_max: f64,
     tab: Tableau,
     state: RoswState,
@@ -152,6 +162,11 @@ pub struct Rosw {
     /// The preconditioner's factors, in single precision: it only needs to be close, and
     /// its solves, which read the whole matrix, take half the memory traffic.
     lu: Option<faer::linalg::solvers::PartialPivLu<f32>>,
+    /// The sparse preconditioner: W's triplets (empty: dense), the symbolic and the
+    /// numeric factorisation.
+    sw: Vec<(usize, usize, f64)>,
+    ssym: Option<faer::sparse::linalg::solvers::SymbolicLu<usize>>,
+    slu: Option<faer::sparse::linalg::solvers::Lu<usize, f64>>,
     u: [Vec<f64>; 4],
     stage: Vec<f64>,
     fs: Vec<f64>,
@@ -169,17 +184,22 @@ pub struct Rosw {
 }
 
 impl Rosw {
-    /// A fresh integrator for states of length `dim` (the start is the first `advance`'s).
-    pub fn new(tol: f64, h_max: f64, dim: usize) -> Rosw {
+    /// A fresh integrator for states of length `dim` (the start is the first `advance`'s);
+    /// `sparse`: precondition with the right-hand side's sparse W where it has one.
+    pub fn new(tol: f64, h_max: f64, dim: usize, sparse: bool) -> Rosw {
         let v = || vec![0.0; dim];
         Rosw {
             tol,
+            sparse,
             h_max,
             tab: Tableau::new(),
             state: RoswState::default(),
             w: Vec::new(),
             w_valid: false,
             lu: None,
+            sw: Vec::new(),
+            ssym: None,
+            slu: None,
             u: [v(), v(), v(), v()],
             stage: v(),
             fs: v(),
@@ -205,6 +225,7 @@ impl Rosw {
         self.state = state;
         self.w_valid = false;
         self.lu = None;
+        self.slu = None;
     }
 
     /// Counters.
@@ -234,11 +255,15 @@ impl Rosw {
             return Ok(());
         }
         let n = self.state.y.len();
-        self.w.resize(n * n, 0.0);
         let (t, y) = (self.state.w_t, self.state.w_y.clone());
-        rhs.jacobian(t, &y, &mut self.w)?;
+        if !(self.sparse && rhs.jacobian_sparse(t, &y, &mut self.sw)?) {
+            self.sw.clear();
+            self.w.resize(n * n, 0.0);
+            rhs.jacobian(t, &y, &mut self.w)?;
+        }
         self.w_valid = true;
         self.lu = None;
+        self.slu = None;
         Ok(())
     }
 
@@ -257,6 +282,27 @@ impl Rosw {
     fn factor(&mut self, h: f64) {
         let n = self.state.y.len();
         let hg = h * self.tab.gamma;
+        if !self.sw.is_empty() {
+            use faer::sparse::{SparseColMat, Triplet};
+            let entries: Vec<Triplet<usize, usize, f64>> = self
+                .sw
+                .iter()
+                .map(|&(r, c, v)| Triplet::new(r, c, if r == c { 1.0 } else { 0.0 } - hg * v))
+                .collect();
+            let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries).expect("a sparse W");
+            faer::set_global_parallelism(faer::Par::Seq);
+            let sym = self.ssym.get_or_insert_with(|| {
+                faer::sparse::linalg::solvers::SymbolicLu::try_new(a.symbolic()).expect("symbolic LU")
+            });
+            self.slu = Some(
+                faer::sparse::linalg::solvers::Lu::try_new_with_symbolic(sym.clone(), a.as_ref())
+                    .expect("sparse LU"),
+            );
+            self.lu = None;
+            self.state.h_factored = h;
+            self.state.factorisations += 1;
+            return;
+        }
         let w = &self.w;
         let mut a = faer::Mat::<f32>::zeros(n, n);
         for j in 0..n {
@@ -274,6 +320,11 @@ impl Rosw {
 
     /// Applies the preconditioner, the factorisation of I - h_p gamma W_p, in place.
     fn precondition(&mut self, v: &mut [f64]) {
+        if let Some(slu) = &self.slu {
+            let mut col = faer::MatMut::from_column_major_slice_mut(v, v.len(), 1);
+            slu.solve_in_place(col.as_mut());
+            return;
+        }
         let lu = self.lu.as_ref().expect("factored before solving");
         for (i, x) in v.iter().enumerate() {
             self.rhs_col[(i, 0)] = *x as f32;
@@ -344,6 +395,7 @@ impl Rosw {
         let mut g = vec![bn];
         let mut done = None;
         let mut result = Ok(());
+        let stop = (KRYLOV_TOL * bn).max(KRYLOV_ETA * self.tol * (n as f64).sqrt());
         for k in 0..KRYLOV_MAX {
             z.copy_from_slice(&basis[k]);
             self.precondition(&mut z);
@@ -374,7 +426,7 @@ impl Rosw {
             g.push(-s * g[k]);
             g[k] *= c;
             hess.push(col);
-            if g[k + 1].abs() <= KRYLOV_TOL * bn || wn == 0.0 {
+            if g[k + 1].abs() <= stop || wn == 0.0 {
                 done = Some(k + 1);
                 break;
             }
@@ -502,9 +554,10 @@ impl Rosw {
             } else if hf <= 0.0 || !(0.5 * hf..=2.0 * hf).contains(&h) {
                 self.state.h_factored = 0.0;
                 self.lu = None;
+                self.slu = None;
             }
             self.ensure_w(rhs)?;
-            if self.lu.is_none() {
+            if self.lu.is_none() && self.slu.is_none() {
                 // after new_w at this step; after a restore at the kept step, same bits
                 let hf = if self.state.h_factored > 0.0 { self.state.h_factored } else { h };
                 self.factor(hf);
@@ -643,7 +696,7 @@ mod tests {
     /// The error at t = 2 with `steps` equal steps (a huge tolerance and h_max = h).
     fn error(steps: usize, lambda: f64, w_scale: f64) -> f64 {
         let h = 2.0 / steps as f64;
-        let mut r = Rosw::new(1e10, h, 1);
+        let mut r = Rosw::new(1e10, h, 1, false);
         r.state.h = h;
         let mut y = [1.0];
         r.advance(&mut Prothero { lambda, w_scale }, 0.0, &mut y, 2.0, 2.0).unwrap();
@@ -671,7 +724,7 @@ mod tests {
     fn dense_output_is_exact_at_the_step_ends_and_third_order_between() {
         // samples every 0.1 inside steps of 0.5: the interpolant's error shrinks like h^4
         let sampled = |h: f64| {
-            let mut r = Rosw::new(1e10, h, 1);
+            let mut r = Rosw::new(1e10, h, 1, false);
             r.state.h = h;
             let mut y = [1.0];
             let mut worst: f64 = 0.0;
@@ -705,25 +758,34 @@ mod tests {
     fn restored_state_continues_bit_identically() {
         let lambdas: Vec<f64> = (0..30).map(|i| 10f64.powf(5.0 * i as f64 / 29.0)).collect();
         let run = |stop_at: Option<usize>| {
-            let mut r = Rosw::new(1e-6, 10.0, 30);
+            let mut r = Rosw::new(1e-6, 10.0, 30, false);
             let mut rhs = Spectrum(lambdas.clone());
             let mut y = vec![2.0; 30];
             let mut out = Vec::new();
             for k in 1..=12 {
                 if stop_at == Some(k) {
                     let saved = serde_json::to_string(r.state()).unwrap();
-                    r = Rosw::new(1e-6, 10.0, 30);
+                    r = Rosw::new(1e-6, 10.0, 30, false);
                     r.restore(serde_json::from_str(&saved).unwrap());
                 }
                 r.advance(&mut rhs, 0.0, &mut y, k as f64 * 0.25, 3.0).unwrap();
                 out.push(y.clone());
             }
-            (out, r.state().stats.steps, r.state().jacobians)
+            let st = r.state();
+            ((out, st.stats.steps, st.jacobians), st.factorisations)
         };
-        let whole = run(None);
-        assert!(whole.1 > 10 && whole.2 > 1, "{} steps, {} Jacobians", whole.1, whole.2);
+        // W made once, at the start, and factorised again as the steps grow: a restore
+        // rebuilds W at a state long past and its factors at a step long past (one
+        // factorisation more than the uninterrupted run: the rebuilt one)
+        let (whole, factorisations) = run(None);
+        assert!(
+            whole.1 > 10 && whole.2 >= 1 && factorisations > 2,
+            "{} steps, {} Jacobians, {factorisations} factorisations",
+            whole.1,
+            whole.2
+        );
         for k in [2, 5, 9] {
-            assert_eq!(run(Some(k)), whole, "restored before sample {k}");
+            assert_eq!(run(Some(k)).0, whole, "restored before sample {k}");
         }
     }
 }

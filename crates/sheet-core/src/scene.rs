@@ -194,6 +194,20 @@ pub enum KernelImpl {
     Reference,
 }
 
+/// The preconditioner of the linearly implicit integrator (`run.integrator = "rosw"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Preconditioner {
+    /// Each node's own mobility block times the derivative of the local forces (D H),
+    /// factorised by a sparse LU: cheap enough to be made again at most steps, and a cost
+    /// that grows like the node count.
+    #[default]
+    Sparse,
+    /// The whole mobility times H (M H), a dense single-precision LU: fewer GMRES
+    /// iterations, a cost that grows like the cube of the node count.
+    Dense,
+}
+
 /// Run control.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -213,6 +227,10 @@ pub struct RunSpec {
     /// Largest adaptive step; default: sample_dt.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub h_max: Option<f64>,
+    /// The linearly implicit integrator's preconditioner: `"sparse"` (default) or
+    /// `"dense"`.
+    #[serde(skip_serializing_if = "is_default")]
+    pub preconditioner: Preconditioner,
 }
 
 impl Default for RunSpec {
@@ -225,6 +243,7 @@ impl Default for RunSpec {
             kernels: KernelImpl::Fast,
             tol: 1e-5,
             h_max: None,
+            preconditioner: Preconditioner::Sparse,
         }
     }
 }
@@ -257,6 +276,7 @@ pub const SCENE_KEYS: &[&str] = &[
     "run.kernels",
     "run.tol",
     "run.h_max",
+    "run.preconditioner",
 ];
 
 /// A whole scene as written in a scene file.
@@ -631,5 +651,19 @@ impl Rhs for Scene {
         let (x, _) = y.as_chunks::<3>();
         let plan = self.plan.get_or_insert_with(|| crate::jacobian::Plan::new(&self.mesh));
         crate::jacobian::jacobian(plan, &self.kernel, &mut self.terms, x, jac)
+    }
+
+    /// D H: each node's own mobility block times the derivative of the local forces
+    /// (crate::jacobian::local_jacobian).
+    fn jacobian_sparse(
+        &mut self,
+        _t: f64,
+        y: &[f64],
+        out: &mut Vec<(usize, usize, f64)>,
+    ) -> Result<bool, RhsError> {
+        let (x, _) = y.as_chunks::<3>();
+        let plan = self.plan.get_or_insert_with(|| crate::jacobian::Plan::new(&self.mesh));
+        crate::jacobian::local_jacobian(plan, &self.kernel, &mut self.terms, x, out)?;
+        Ok(true)
     }
 }

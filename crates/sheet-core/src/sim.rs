@@ -12,7 +12,7 @@ use crate::integrate::{
 };
 use crate::observe::{centre_of_mass, Sample};
 use crate::rosw::{Rosw, RoswState};
-use crate::scene::{Scene, StepRule, StepSize, MODEL_VERSION};
+use crate::scene::{Preconditioner, Scene, StepRule, StepSize, MODEL_VERSION};
 use crate::vec3::V3;
 
 /// What kind of numerical trouble ended a run.
@@ -195,7 +195,15 @@ impl Simulation {
                 // steps are not tied to the samples (dense output): by default only the
                 // error controller limits them
                 let h_max = scene.spec.run.h_max.unwrap_or(scene.spec.run.t_end);
-                (Stepper::Rosw(Box::new(Rosw::new(scene.spec.run.tol, h_max, dim))), f64::NAN)
+                (
+                    Stepper::Rosw(Box::new(Rosw::new(
+                        scene.spec.run.tol,
+                        h_max,
+                        dim,
+                        scene.spec.run.preconditioner == Preconditioner::Sparse,
+                    ))),
+                    f64::NAN,
+                )
             }
             None => {
                 let adaptive = method.adaptive().expect("a method is fixed or adaptive");

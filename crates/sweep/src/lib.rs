@@ -681,6 +681,9 @@ t_end = 1.0
             ),
             ("wall.repulsion", &|s: &mut SceneSpec| s.wall.as_mut().unwrap().repulsion = false),
             ("start.phi_from", &|s: &mut SceneSpec| s.start.phi_from = sheet_core::scene::PhiFrom::Wall),
+            ("run.preconditioner", &|s: &mut SceneSpec| {
+                s.run.preconditioner = sheet_core::scene::Preconditioner::Dense
+            }),
         ] {
             let mut other = base.clone();
             change(&mut other);
@@ -690,7 +693,10 @@ t_end = 1.0
         let covered: std::collections::BTreeSet<String> = all
             .iter()
             .map(|(p, _)| p.clone())
-            .chain(["sheet.diagonals", "wall.repulsion", "start.phi_from"].map(String::from))
+            .chain(
+                ["sheet.diagonals", "wall.repulsion", "start.phi_from", "run.preconditioner"]
+                    .map(String::from),
+            )
             .collect();
         let vocabulary: std::collections::BTreeSet<String> =
             sheet_core::scene::SCENE_KEYS.iter().map(|s| s.to_string()).collect();
