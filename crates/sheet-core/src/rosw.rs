@@ -131,6 +131,10 @@ pub struct RoswState {
     pub h_factored: f64,
     /// Accepted steps since W was computed.
     pub w_age: u32,
+    /// Whether the sparse preconditioner could not be factorised once, so that the dense
+    /// one is used from then on.
+    #[serde(default)]
+    pub dense_fallback: bool,
     /// Whether the last step's GMRES was slow (more than KRYLOV_SLOW iterations in a
     /// stage) or failed: the next step makes a new preconditioner.
     pub slow: bool,
@@ -166,7 +170,7 @@ pub struct Rosw {
     /// numeric factorisation.
     sw: Vec<(usize, usize, f64)>,
     ssym: Option<faer::sparse::linalg::solvers::SymbolicLu<usize>>,
-    slu: Option<faer::sparse::linalg::solvers::Lu<usize, f64>>,
+    slu: Option<faer::sparse::linalg::solvers::Lu<usize, f32>>,
     u: [Vec<f64>; 4],
     stage: Vec<f64>,
     fs: Vec<f64>,
@@ -256,7 +260,7 @@ impl Rosw {
         }
         let n = self.state.y.len();
         let (t, y) = (self.state.w_t, self.state.w_y.clone());
-        if !(self.sparse && rhs.jacobian_sparse(t, &y, &mut self.sw)?) {
+        if !(self.sparse && !self.state.dense_fallback && rhs.jacobian_sparse(t, &y, &mut self.sw)?) {
             self.sw.clear();
             self.w.resize(n * n, 0.0);
             rhs.jacobian(t, &y, &mut self.w)?;
@@ -283,25 +287,23 @@ impl Rosw {
         let n = self.state.y.len();
         let hg = h * self.tab.gamma;
         if !self.sw.is_empty() {
-            use faer::sparse::{SparseColMat, Triplet};
-            let entries: Vec<Triplet<usize, usize, f64>> = self
-                .sw
-                .iter()
-                .map(|&(r, c, v)| Triplet::new(r, c, if r == c { 1.0 } else { 0.0 } - hg * v))
-                .collect();
-            let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries).expect("a sparse W");
-            faer::set_global_parallelism(faer::Par::Seq);
-            let sym = self.ssym.get_or_insert_with(|| {
-                faer::sparse::linalg::solvers::SymbolicLu::try_new(a.symbolic()).expect("symbolic LU")
-            });
-            self.slu = Some(
-                faer::sparse::linalg::solvers::Lu::try_new_with_symbolic(sym.clone(), a.as_ref())
-                    .expect("sparse LU"),
-            );
-            self.lu = None;
-            self.state.h_factored = h;
-            self.state.factorisations += 1;
-            return;
+            match self.factor_sparse(hg) {
+                Some(lu) => {
+                    self.slu = Some(lu);
+                    self.lu = None;
+                    self.state.h_factored = h;
+                    self.state.factorisations += 1;
+                    return;
+                }
+                None => {
+                    // singular (or not factorisable): the dense preconditioner from here on,
+                    // recorded in the state so that a restored run does the same
+                    self.state.dense_fallback = true;
+                    self.sw.clear();
+                    self.w_valid = false;
+                    return;
+                }
+            }
         }
         let w = &self.w;
         let mut a = faer::Mat::<f32>::zeros(n, n);
@@ -318,11 +320,39 @@ impl Rosw {
         self.state.factorisations += 1;
     }
 
+    /// The sparse LU (single precision, like the dense one) of I - hg W from W's triplets;
+    /// None when the matrix cannot be factorised.
+    fn factor_sparse(&mut self, hg: f64) -> Option<faer::sparse::linalg::solvers::Lu<usize, f32>> {
+        use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+        use faer::sparse::{SparseColMat, Triplet};
+        let n = self.state.y.len();
+        let entries: Vec<Triplet<usize, usize, f32>> = self
+            .sw
+            .iter()
+            .map(|&(r, c, v)| Triplet::new(r, c, (if r == c { 1.0 } else { 0.0 } - hg * v) as f32))
+            .collect();
+        let a = SparseColMat::<usize, f32>::try_new_from_triplets(n, n, &entries).ok()?;
+        faer::set_global_parallelism(faer::Par::Seq);
+        if self.ssym.is_none() {
+            self.ssym = Some(SymbolicLu::try_new(a.symbolic()).ok()?);
+        }
+        let lu = Lu::try_new_with_symbolic(self.ssym.clone()?, a.as_ref()).ok()?;
+        // a factorisation that overflowed in single precision is no preconditioner
+        let mut probe = faer::Mat::<f32>::from_fn(n, 1, |_, _| 1.0);
+        lu.solve_in_place(probe.as_mut());
+        (0..n).all(|i| probe[(i, 0)].is_finite()).then_some(lu)
+    }
+
     /// Applies the preconditioner, the factorisation of I - h_p gamma W_p, in place.
     fn precondition(&mut self, v: &mut [f64]) {
         if let Some(slu) = &self.slu {
-            let mut col = faer::MatMut::from_column_major_slice_mut(v, v.len(), 1);
-            slu.solve_in_place(col.as_mut());
+            for (i, x) in v.iter().enumerate() {
+                self.rhs_col[(i, 0)] = *x as f32;
+            }
+            slu.solve_in_place(self.rhs_col.as_mut());
+            for (i, x) in v.iter_mut().enumerate() {
+                *x = f64::from(self.rhs_col[(i, 0)]);
+            }
             return;
         }
         let lu = self.lu.as_ref().expect("factored before solving");
@@ -561,6 +591,11 @@ impl Rosw {
                 // after new_w at this step; after a restore at the kept step, same bits
                 let hf = if self.state.h_factored > 0.0 { self.state.h_factored } else { h };
                 self.factor(hf);
+                if self.lu.is_none() && self.slu.is_none() {
+                    // the sparse factorisation failed: the dense W at the same state
+                    self.ensure_w(rhs)?;
+                    self.factor(hf);
+                }
             }
             self.last_iterations = 0;
             let result = self.step(rhs, h);
@@ -752,6 +787,61 @@ mod tests {
             }
             Ok(())
         }
+    }
+
+    /// `Spectrum` with a sparse W: its diagonal, or NaN (a W that cannot be factorised).
+    struct Sparse {
+        inner: Spectrum,
+        broken: bool,
+    }
+    impl Rhs for Sparse {
+        fn dim(&self) -> usize {
+            self.inner.dim()
+        }
+        fn eval(&mut self, t: f64, y: &[f64], d: &mut [f64]) -> Result<(), RhsError> {
+            self.inner.eval(t, y, d)
+        }
+        fn jacobian_sparse(
+            &mut self,
+            _t: f64,
+            _y: &[f64],
+            out: &mut Vec<(usize, usize, f64)>,
+        ) -> Result<bool, RhsError> {
+            out.clear();
+            out.extend(
+                self.inner.0.iter().enumerate().map(|(i, l)| (i, i, if self.broken { f64::NAN } else { -l })),
+            );
+            Ok(true)
+        }
+    }
+
+    #[test]
+    fn a_sparse_w_that_cannot_be_factorised_falls_back_to_the_dense_one() {
+        let lambdas: Vec<f64> = (0..30).map(|i| 10f64.powf(5.0 * i as f64 / 29.0)).collect();
+        let run = |broken: bool, sparse: bool, stop_at: Option<usize>| {
+            let mut r = Rosw::new(1e-6, 10.0, 30, sparse);
+            let mut rhs = Sparse { inner: Spectrum(lambdas.clone()), broken };
+            let mut y = vec![2.0; 30];
+            for k in 1..=12 {
+                if stop_at == Some(k) {
+                    let saved = serde_json::to_string(r.state()).unwrap();
+                    r = Rosw::new(1e-6, 10.0, 30, sparse);
+                    r.restore(serde_json::from_str(&saved).unwrap());
+                }
+                r.advance(&mut rhs, 0.0, &mut y, k as f64 * 0.25, 3.0).unwrap();
+            }
+            (y, r.state().dense_fallback, r.state().stats.steps)
+        };
+        let dense = run(false, false, None);
+        let sparse = run(false, true, None);
+        let broken = run(true, true, None);
+        assert!(!dense.1 && !sparse.1 && broken.1);
+        // the diagonal W is exact but for the coupling: the same answer to the tolerance
+        let diff = sparse.0.iter().zip(&dense.0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-4, "sparse against dense: {diff:e}");
+        // after the fallback exactly the dense run's steps, and a restore keeps to them
+        assert_eq!(broken.0, dense.0);
+        assert_eq!(run(true, true, Some(5)), broken);
     }
 
     #[test]

@@ -209,6 +209,28 @@ fn the_linearly_implicit_integrator_agrees_with_rkc_and_keeps_its_bits() {
 }
 
 #[test]
+fn both_preconditioners_of_the_linearly_implicit_integrator_agree() {
+    // the same n = 9 wall run with the sparse D H and the dense M H preconditioner: they
+    // change only how GMRES converges, not what it converges to (to the tolerance)
+    let mut spec = free(9, 8.0, 20.0);
+    spec.run.sample_dt = 0.5;
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    spec.run.integrator = Method::Rosw;
+    spec.run.tol = 1e-4;
+    let sparse = run(spec.clone());
+    spec.run.preconditioner = sheet_core::scene::Preconditioner::Dense;
+    let dense = run(spec);
+    let (a, b) = (sparse.samples(), dense.samples());
+    assert_eq!(a.len(), b.len());
+    for (p, q) in a.iter().zip(b) {
+        let (dp, dq) = (p.d.unwrap(), q.d.unwrap());
+        assert!((dp - dq).abs() < 5e-4 * dp, "d at t = {}: {dp} (sparse) vs {dq} (dense)", p.t);
+    }
+    let (s, d) = (sparse.rosw_state().unwrap(), dense.rosw_state().unwrap());
+    assert!(!s.dense_fallback && s.jacobians > 0 && d.jacobians > 0);
+}
+
+#[test]
 fn scenes_build_only_what_they_call_for() {
     let free_scene = Scene::new(free(5, 8.0, 1.0)).unwrap();
     assert_eq!(free_scene.effects(), ["membrane", "bending", "gravity", "self_repulsion", "stokeslet"]);
