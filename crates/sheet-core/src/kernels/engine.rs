@@ -35,12 +35,10 @@ enum Phase {
     Targets,
 }
 
-struct Shared {
-    flavour: Flavour,
-    kappa: f64,
-    eta: f64,
-    soa: Soa,
-    phase: Phase,
+/// The neighbour lists of one set of positions (they set no bit of a result: pairs
+/// beyond the cutoff contribute +0.0).
+#[derive(Default)]
+struct Lists {
     /// CSR near list: entries offsets[i]..offsets[i+1] have target i, sources `cols`
     /// ascending; symmetric (j is listed for i exactly when i is listed for j).
     offsets: Vec<u32>,
@@ -49,14 +47,44 @@ struct Shared {
     /// none: only a sheet within half the cutoff distance of the wall has any).
     img_offsets: Vec<u32>,
     img_cols: Vec<u32>,
-    /// The unordered pairs i <= j of the near list as runs along the diagonals,
-    /// the shares of the near pass (node ranges of i, fixed by the node count), each
-    /// share's runs and its sums.
+    /// The unordered pairs i <= j of the near list as runs along the diagonals, and each
+    /// near share's runs.
     runs: Vec<Run>,
-    near_shares: Vec<(usize, usize)>,
     share_runs: Vec<(usize, usize)>,
     /// The nodes each share's runs add to (outside them its sums are +0.0).
     share_span: Vec<(usize, usize)>,
+}
+
+impl Lists {
+    /// Empty lists of `nodes` nodes.
+    fn new(nodes: usize) -> Lists {
+        Lists {
+            offsets: vec![0; nodes + 1],
+            img_offsets: vec![0; nodes + 1],
+            share_runs: vec![(0, 0); SLABS],
+            share_span: vec![(0, 0); SLABS],
+            ..Lists::default()
+        }
+    }
+}
+
+/// A set of lists kept aside with the positions they were built at.
+struct Kept {
+    reference: Vec<V3>,
+    images_listed: bool,
+    lists: Lists,
+}
+
+struct Shared {
+    flavour: Flavour,
+    kappa: f64,
+    eta: f64,
+    soa: Soa,
+    phase: Phase,
+    /// The neighbour lists in use.
+    lists: Lists,
+    /// The near pass's shares: node ranges of i, fixed by the node count.
+    near_shares: Vec<(usize, usize)>,
     near_outs: Vec<RwLock<Vec<f64>>>,
     /// The target-side tasks (phase two in free space, the only phase beside the wall):
     /// target ranges, each with its output; and the next task to claim.
@@ -112,7 +140,7 @@ impl Shared {
         for (i, o) in (a..b).zip(out.iter_mut()) {
             for (d, od) in o.iter_mut().enumerate() {
                 let mut u = 0.0;
-                for (share, &(lo, hi)) in near.iter().zip(&self.share_span) {
+                for (share, &(lo, hi)) in near.iter().zip(&self.lists.share_span) {
                     if lo <= i && i < hi {
                         u += share[d * m + i];
                     }
@@ -121,7 +149,16 @@ impl Shared {
             }
         }
         if self.flavour == Flavour::Wall {
-            near_image_rows(self.kappa, self.eta, &self.soa, &self.img_offsets, &self.img_cols, a, b, out)
+            near_image_rows(
+                self.kappa,
+                self.eta,
+                &self.soa,
+                &self.lists.img_offsets,
+                &self.lists.img_cols,
+                a,
+                b,
+                out,
+            )
         }
     }
 
@@ -134,15 +171,15 @@ impl Shared {
                 Flavour::Free => far_slab_free(&self.soa, b0, b1, &mut o.fwd, &mut o.rev),
                 Flavour::Wall => far_slab_wall(&self.soa, b0, b1, &mut o.fwd, &mut o.rev),
             }
-        } else if let Some(&(r0, r1)) = self.share_runs.get(t - self.slabs.len()) {
+        } else if let Some(&(r0, r1)) = self.lists.share_runs.get(t - self.slabs.len()) {
             let mut o = self.near_outs[t - self.slabs.len()].write().unwrap_or_else(|e| e.into_inner());
-            near_runs_free(self.kappa, self.eta, &self.soa, &self.runs[r0..r1], &mut o);
+            near_runs_free(self.kappa, self.eta, &self.soa, &self.lists.runs[r0..r1], &mut o);
         }
     }
 
     fn tasks(&self) -> usize {
         match self.phase {
-            Phase::Pairs => self.slabs.len() + self.share_runs.len(),
+            Phase::Pairs => self.slabs.len() + self.lists.share_runs.len(),
             Phase::Targets => self.chunks.len(),
         }
     }
@@ -184,11 +221,15 @@ enum Exec {
 pub struct FastVelocity {
     exec: Exec,
     inline_out: Vec<V3>,
+    /// The positions the lists in use were built at, and whether their image list has any
+    /// pair.
     reference: Vec<V3>,
+    images_listed: bool,
+    /// The lists used before them: an implicit integrator's evaluations alternate between
+    /// a step's start (its Jacobian-vector products) and its stages, far apart.
+    kept: Option<Kept>,
     radius: f64,
     rebuilds: u64,
-    /// Whether the image list had any pair at the last rebuild.
-    images_listed: bool,
     flavour: Flavour,
 }
 
@@ -217,14 +258,8 @@ impl FastVelocity {
             eta,
             soa: Soa::default(),
             phase: Phase::Targets,
-            offsets: vec![0; nodes + 1],
-            cols: Vec::new(),
-            img_offsets: vec![0; nodes + 1],
-            img_cols: Vec::new(),
-            runs: Vec::new(),
+            lists: Lists::new(nodes),
             near_shares: (0..SLABS).map(|s| (nodes * s / SLABS, nodes * (s + 1) / SLABS)).collect(),
-            share_runs: vec![(0, 0); SLABS],
-            share_span: vec![(0, 0); SLABS],
             near_outs: (0..SLABS).map(|_| RwLock::new(vec![0.0; 3 * near_share_len(nodes)])).collect(),
             outs: chunks.iter().map(|_| Mutex::new(Vec::new())).collect(),
             next: AtomicUsize::new(0),
@@ -255,6 +290,7 @@ impl FastVelocity {
             radius: (1.0 + SKIN) * CUTOFF / kappa,
             rebuilds: 0,
             images_listed: false,
+            kept: None,
             flavour,
         }
     }
@@ -265,11 +301,16 @@ impl FastVelocity {
     }
 
     fn needs_rebuild(&self, x: &[V3]) -> bool {
+        self.stale(x, &self.reference, self.images_listed)
+    }
+
+    /// Whether lists built at `reference` may miss a pair of `x`.
+    fn stale(&self, x: &[V3], reference: &[V3], images_listed: bool) -> bool {
         // pair distances cannot have fallen below the cutoff while every node moved less
         // than half the skin relative to the mean motion (a common translation changes no
         // distance)
         let half_skin = 0.5 * (self.radius - self.radius / (1.0 + SKIN));
-        if moved_beyond(x, &self.reference, half_skin, [true; 3]) {
+        if moved_beyond(x, reference, half_skin, [true; 3]) {
             return true;
         }
         if self.flavour == Flavour::Free {
@@ -280,8 +321,8 @@ impl FastVelocity {
         // wall; otherwise they cannot have fallen below the cutoff while every node moved
         // less than half the skin relative to the mean motion along the wall (x and z)
         let cutoff = self.radius / (1.0 + SKIN);
-        let far_from_wall = !self.images_listed && x.iter().all(|p| p[1] >= 0.5 * cutoff);
-        !far_from_wall && moved_beyond(x, &self.reference, half_skin, [true, false, true])
+        let far_from_wall = !images_listed && x.iter().all(|p| p[1] >= 0.5 * cutoff);
+        !far_from_wall && moved_beyond(x, reference, half_skin, [true, false, true])
     }
 
     fn rebuild(sh: &mut Shared, x: &[V3], radius: f64) {
@@ -301,12 +342,12 @@ impl FastVelocity {
         // with y_i + min y beyond the cutoff stay empty (on a sheet away from the wall all)
         let y_min = x.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
         let low = |i: usize| wall && x[i][1] + y_min < radius;
-        sh.cols.clear();
-        sh.offsets.clear();
-        sh.offsets.push(0);
-        sh.img_cols.clear();
-        sh.img_offsets.clear();
-        sh.img_offsets.push(0);
+        sh.lists.cols.clear();
+        sh.lists.offsets.clear();
+        sh.lists.offsets.push(0);
+        sh.lists.img_cols.clear();
+        sh.lists.img_offsets.clear();
+        sh.lists.img_offsets.push(0);
         // the near pairs from a grid of cells of the list's radius: a node's lie in its cell
         // and the 26 around it (the ranges of the nodes sorted by cell, looked up once per
         // cell); each row sorted ascending
@@ -332,14 +373,14 @@ impl FastVelocity {
         }
         for (i, row) in rows.iter_mut().enumerate() {
             row.sort_unstable();
-            sh.cols.extend_from_slice(row);
-            sh.offsets.push(sh.cols.len() as u32);
+            sh.lists.cols.extend_from_slice(row);
+            sh.lists.offsets.push(sh.lists.cols.len() as u32);
             if low(i) {
-                sh.img_cols.extend((0..x.len()).filter(|&j| image_near(i, j)).map(|j| j as u32));
+                sh.lists.img_cols.extend((0..x.len()).filter(|&j| image_near(i, j)).map(|j| j as u32));
             }
-            sh.img_offsets.push(sh.img_cols.len() as u32);
+            sh.lists.img_offsets.push(sh.lists.img_cols.len() as u32);
         }
-        sh.runs.clear();
+        sh.lists.runs.clear();
         Self::build_runs(sh);
     }
 
@@ -347,18 +388,18 @@ impl FastVelocity {
     /// j - i = k, within the near shares (so that a pair's share depends on i alone),
     /// sorted by (share, k, i0).
     fn build_runs(sh: &mut Shared) {
-        let n = sh.offsets.len() - 1;
+        let n = sh.lists.offsets.len() - 1;
         let share_of = |i: usize| sh.near_shares.iter().position(|&(a, b)| a <= i && i < b).unwrap_or(0);
         // the upper pairs as (share, k, i), in that order
         let mut upper: Vec<(u32, u32, u32)> = Vec::new();
         for i in 0..n {
-            let row = &sh.cols[sh.offsets[i] as usize..sh.offsets[i + 1] as usize];
+            let row = &sh.lists.cols[sh.lists.offsets[i] as usize..sh.lists.offsets[i + 1] as usize];
             let share = share_of(i) as u32;
             upper.extend(row.iter().filter(|&&j| j as usize >= i).map(|&j| (share, j - i as u32, i as u32)));
         }
         upper.sort_unstable();
-        sh.share_runs.iter_mut().for_each(|r| *r = (0, 0));
-        sh.share_span.iter_mut().for_each(|r| *r = (0, 0));
+        sh.lists.share_runs.iter_mut().for_each(|r| *r = (0, 0));
+        sh.lists.share_span.iter_mut().for_each(|r| *r = (0, 0));
         let mut q = 0;
         while q < upper.len() {
             let (share, k, i0) = upper[q];
@@ -366,13 +407,14 @@ impl FastVelocity {
             while q + len < upper.len() && len < RUN && upper[q + len] == (share, k, i0 + len as u32) {
                 len += 1;
             }
-            let (r, span) = (&mut sh.share_runs[share as usize], &mut sh.share_span[share as usize]);
+            let (r, span) =
+                (&mut sh.lists.share_runs[share as usize], &mut sh.lists.share_span[share as usize]);
             if r.1 == 0 {
-                r.0 = sh.runs.len();
+                r.0 = sh.lists.runs.len();
                 *span = (i0 as usize, i0 as usize);
             }
-            sh.runs.push(Run { i0, k, len: len as u32 });
-            r.1 = sh.runs.len();
+            sh.lists.runs.push(Run { i0, k, len: len as u32 });
+            r.1 = sh.lists.runs.len();
             // the nodes this run adds to: i0.. and i0 + k.., len of each
             span.0 = span.0.min(i0 as usize);
             span.1 = span.1.max((i0 + k) as usize + len);
@@ -382,17 +424,44 @@ impl FastVelocity {
 
     /// Velocities `out` of the nodes `x` under nodal forces `f`.
     pub fn velocities(&mut self, x: &[V3], f: &[V3], out: &mut [V3]) {
-        let rebuild = self.needs_rebuild(x);
+        // the lists: those in use, else the kept ones, else new ones (the ones in use kept)
+        let stale = self.needs_rebuild(x);
+        let back = stale && self.kept.as_ref().is_some_and(|k| !self.stale(x, &k.reference, k.images_listed));
         let radius = self.radius;
-        let load = |sh: &mut Shared| {
+        let mut kept = self.kept.take();
+        let mut images_listed = self.images_listed;
+        {
+            let mut guard;
+            let sh: &mut Shared = match &mut self.exec {
+                Exec::Inline(sh) => sh,
+                Exec::Threads(pool) => {
+                    guard = pool.job_mut();
+                    &mut guard
+                }
+            };
             sh.soa.load(x, f);
-            if rebuild {
-                Self::rebuild(sh, x, radius);
+            if stale {
+                let k = kept.get_or_insert_with(|| Kept {
+                    reference: Vec::new(),
+                    images_listed: false,
+                    lists: Lists::new(x.len()),
+                });
+                std::mem::swap(&mut sh.lists, &mut k.lists);
+                std::mem::swap(&mut self.reference, &mut k.reference);
+                std::mem::swap(&mut images_listed, &mut k.images_listed);
+                if !back {
+                    Self::rebuild(sh, x, radius);
+                    self.reference.clear();
+                    self.reference.extend_from_slice(x);
+                    images_listed = !sh.lists.img_cols.is_empty();
+                    self.rebuilds += 1;
+                }
             }
-        };
+        }
+        self.kept = kept;
+        self.images_listed = images_listed;
         match &mut self.exec {
             Exec::Inline(sh) => {
-                load(sh);
                 sh.phase = Phase::Pairs;
                 (0..sh.tasks()).for_each(|t| sh.task(t));
                 sh.phase = Phase::Targets;
@@ -400,7 +469,6 @@ impl FastVelocity {
                 out.copy_from_slice(&self.inline_out);
             }
             Exec::Threads(pool) => {
-                load(&mut pool.job_mut());
                 for phase in [Phase::Pairs, Phase::Targets] {
                     {
                         let mut sh = pool.job_mut();
@@ -415,15 +483,6 @@ impl FastVelocity {
                     out[a..b].copy_from_slice(&o);
                 }
             }
-        }
-        if rebuild {
-            self.reference.clear();
-            self.reference.extend_from_slice(x);
-            self.rebuilds += 1;
-            self.images_listed = match &self.exec {
-                Exec::Inline(sh) => !sh.img_cols.is_empty(),
-                Exec::Threads(pool) => !pool.job().img_cols.is_empty(),
-            };
         }
     }
 }

@@ -108,6 +108,27 @@ fn beside_the_wall_the_list_is_kept_while_the_sheet_moves_along_the_wall() {
 }
 
 #[test]
+fn lists_of_two_configurations_far_apart_are_both_kept() {
+    // an implicit integrator alternates between a step's start and its stages: two lists,
+    // each built once, and every velocity equal to a fresh engine's bit for bit
+    for kernel in [Kernel::Stokeslet { kappa: 13.1, eta: 1.0 }, Kernel::Blakelet { kappa: 13.1, eta: 1.0 }] {
+        let a = sheet(13, 5, 0.1, 0.1);
+        let b = sheet(13, 6, 0.4, 0.3);
+        let f = forces(a.len(), 4);
+        let mut kept = FastVelocity::new(kernel, a.len(), 2);
+        let mut u = vec![[0.0; 3]; a.len()];
+        for step in 0..10 {
+            let x = if step % 3 == 1 { &b } else { &a };
+            kept.velocities(x, &f, &mut u);
+            let mut fresh = vec![[0.0; 3]; x.len()];
+            FastVelocity::new(kernel, x.len(), 1).velocities(x, &f, &mut fresh);
+            assert_eq!(u, fresh, "{} step {step}", kernel.name());
+        }
+        assert_eq!(kept.rebuilds(), 2, "{}", kernel.name());
+    }
+}
+
+#[test]
 fn away_from_the_wall_the_list_is_kept_while_the_sheet_moves_towards_it() {
     // lowest node 1.0 from the wall, more than half the cutoff distance (6.5 / kappa /
     // 2 = 0.25): no image is near, so a move towards the wall changes no listed pair until
