@@ -5,8 +5,9 @@
 //! stability.
 //!
 //! Each stage solves (I - h gamma J) x = r with J at the step's start, applied without
-//! forming it: J v by a forward difference of f (one evaluation), to a residual of a tenth
-//! of the tolerance. The solver is GMRES, right-preconditioned by an LU factorisation of
+//! forming it: J v by a forward difference of f (one evaluation), to a residual of a
+//! twentieth of the tolerance, starting from the directions the step's earlier stage
+//! solves found. The solver is GMRES, right-preconditioned by an LU factorisation of
 //! I - h_p gamma W, where W approximates J at an earlier state and h_p is an earlier step.
 //! W is the right-hand side's sparse one where it has one and the run asks for it
 //! (a scene's D H: each node's own mobility block times the derivative of the local
@@ -93,12 +94,13 @@ impl Tableau {
 const KRYLOV_MAX: usize = 40;
 /// GMRES stops at this residual relative to the right-hand side, or at KRYLOV_ETA times
 /// the integrator's tolerance (RMS), whichever is larger: a stage's linear-solve error
-/// then stays a tenth of the local error allowed (a residual r of the stage system gives
+/// then stays a twentieth of the local error allowed (a tenth moved the sampled
+/// velocities of a short wall run by 2.5e-3 against RKC's, twice the tolerance's effect) (a residual r of the stage system gives
 /// an error of its solution of at most about |r|, since |1 - h gamma lambda| >= 1 for
-/// every decaying mode).
+/// every decaying mode). Never above a tenth of the right-hand side.
 const KRYLOV_TOL: f64 = 1e-5;
 /// See KRYLOV_TOL.
-const KRYLOV_ETA: f64 = 0.1;
+const KRYLOV_ETA: f64 = 0.05;
 /// A stage solve that needed more iterations than this makes a new preconditioner.
 const KRYLOV_SLOW: usize = 10;
 
@@ -183,6 +185,10 @@ pub struct Rosw {
     y_norm: f64,
     /// GMRES scratch: the Krylov basis (kept between solves) and two vectors.
     basis: Vec<Vec<f64>>,
+    /// The directions this step's earlier stage solves found: pairs (q, s) with
+    /// (I - hg J) P^-1 s = q and the q orthonormal, so that a later stage's right-hand side
+    /// starts from its part outside their span (cleared at each step).
+    found: Vec<(Vec<f64>, Vec<f64>)>,
     z: Vec<f64>,
     w_v: Vec<f64>,
 }
@@ -213,6 +219,7 @@ impl Rosw {
             last_iterations: 0,
             y_norm: 0.0,
             basis: Vec::new(),
+            found: Vec::new(),
             z: v(),
             w_v: v(),
         }
@@ -395,8 +402,10 @@ impl Rosw {
 
     /// Solves (I - hg J) x = hg r by GMRES, right-preconditioned with the kept
     /// factorisation, J at the step's start (so the method is a Rosenbrock method in
-    /// exact arithmetic, whatever the preconditioner's age). Returns the iterations, or
-    /// None when GMRES did not converge.
+    /// exact arithmetic, whatever the preconditioner's age). The part of hg r in the span
+    /// of the directions this step's earlier solves found is solved for at once (their
+    /// images are known), and GMRES starts from the rest. Returns the iterations, or None
+    /// when GMRES did not converge.
     fn solve(
         &mut self,
         rhs: &mut dyn Rhs,
@@ -405,66 +414,86 @@ impl Rosw {
         r: &mut [f64],
     ) -> Result<Option<usize>, RhsError> {
         let n = r.len();
-        let bn = r.iter().map(|x| (hg * x) * (hg * x)).sum::<f64>().sqrt();
-        if bn == 0.0 {
+        let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
+        let b_norm = r.iter().map(|x| (hg * x) * (hg * x)).sum::<f64>().sqrt();
+        if b_norm == 0.0 {
             r.fill(0.0);
             return Ok(Some(0));
         }
-        let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
-        // basis of the Krylov space of A P^-1, started at b = hg r (x0 = 0)
+        let stop = (KRYLOV_TOL * b_norm).max((KRYLOV_ETA * self.tol * (n as f64).sqrt()).min(0.1 * b_norm));
+        // the start: b = hg r less its projection on the found directions, whose
+        // preconditioned solutions add up in `zsum`
         let mut basis = std::mem::take(&mut self.basis);
         let (mut z, mut w) = (std::mem::take(&mut self.z), std::mem::take(&mut self.w_v));
         if basis.is_empty() {
             basis.push(vec![0.0; n]);
         }
-        for (q, v) in basis[0].iter_mut().zip(r.iter()) {
-            *q = hg * v / bn;
+        let mut rest: Vec<f64> = r.iter().map(|x| hg * x).collect();
+        let mut zsum = vec![0.0; n];
+        for (q, sv) in &self.found {
+            let a = dot(q, &rest);
+            for ((x, qk), (zk, sk)) in rest.iter_mut().zip(q).zip(zsum.iter_mut().zip(sv)) {
+                *x -= a * qk;
+                *zk += a * sk;
+            }
         }
+        let bn = rest.iter().map(|x| x * x).sum::<f64>().sqrt();
         let mut hess: Vec<Vec<f64>> = Vec::new();
-        let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+        let mut arnoldi: Vec<Vec<f64>> = Vec::new();
         let mut g = vec![bn];
-        let mut done = None;
+        let mut done = if bn <= stop { Some(0) } else { None };
         let mut result = Ok(());
-        let stop = (KRYLOV_TOL * bn).max(KRYLOV_ETA * self.tol * (n as f64).sqrt());
-        for k in 0..KRYLOV_MAX {
-            z.copy_from_slice(&basis[k]);
-            self.precondition(&mut z);
-            if let Err(e) = self.apply(rhs, t, hg, &z, &mut w) {
-                result = Err(e);
-                break;
+        if done.is_none() {
+            // basis of the Krylov space of A P^-1, started at the rest
+            for (q, v) in basis[0].iter_mut().zip(&rest) {
+                *q = v / bn;
             }
-            let mut col = vec![0.0; k + 2];
-            for (i, q) in basis[..=k].iter().enumerate() {
-                col[i] = dot(&w, q);
-                for (wk, qk) in w.iter_mut().zip(q) {
-                    *wk -= col[i] * qk;
+            let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+            for k in 0..KRYLOV_MAX {
+                z.copy_from_slice(&basis[k]);
+                self.precondition(&mut z);
+                if let Err(e) = self.apply(rhs, t, hg, &z, &mut w) {
+                    result = Err(e);
+                    break;
                 }
-            }
-            let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
-            col[k + 1] = wn;
-            for i in 0..k {
-                let (a, c) = (col[i], col[i + 1]);
-                col[i] = cs[i] * a + sn[i] * c;
-                col[i + 1] = -sn[i] * a + cs[i] * c;
-            }
-            let rr = (col[k] * col[k] + col[k + 1] * col[k + 1]).sqrt();
-            let (c, s) = if rr == 0.0 { (1.0, 0.0) } else { (col[k] / rr, col[k + 1] / rr) };
-            cs.push(c);
-            sn.push(s);
-            col[k] = rr;
-            col[k + 1] = 0.0;
-            g.push(-s * g[k]);
-            g[k] *= c;
-            hess.push(col);
-            if g[k + 1].abs() <= stop || wn == 0.0 {
-                done = Some(k + 1);
-                break;
-            }
-            if basis.len() == k + 1 {
-                basis.push(vec![0.0; n]);
-            }
-            for (q, v) in basis[k + 1].iter_mut().zip(&w) {
-                *q = v / wn;
+                let mut col = vec![0.0; k + 2];
+                for (i, q) in basis[..=k].iter().enumerate() {
+                    col[i] = dot(&w, q);
+                    for (wk, qk) in w.iter_mut().zip(q) {
+                        *wk -= col[i] * qk;
+                    }
+                }
+                let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+                col[k + 1] = wn;
+                arnoldi.push(col.clone());
+                for i in 0..k {
+                    let (a, c) = (col[i], col[i + 1]);
+                    col[i] = cs[i] * a + sn[i] * c;
+                    col[i + 1] = -sn[i] * a + cs[i] * c;
+                }
+                let rr = (col[k] * col[k] + col[k + 1] * col[k + 1]).sqrt();
+                let (c, s) = if rr == 0.0 { (1.0, 0.0) } else { (col[k] / rr, col[k + 1] / rr) };
+                cs.push(c);
+                sn.push(s);
+                col[k] = rr;
+                col[k + 1] = 0.0;
+                g.push(-s * g[k]);
+                g[k] *= c;
+                hess.push(col);
+                if basis.len() == k + 1 {
+                    basis.push(vec![0.0; n]);
+                }
+                if wn > 0.0 {
+                    for (q, v) in basis[k + 1].iter_mut().zip(&w) {
+                        *q = v / wn;
+                    }
+                } else {
+                    basis[k + 1].fill(0.0);
+                }
+                if g[k + 1].abs() <= stop || wn == 0.0 {
+                    done = Some(k + 1);
+                    break;
+                }
             }
         }
         self.z = z;
@@ -474,7 +503,7 @@ impl Rosw {
             return Err(e);
         }
         let m = hess.len();
-        // y = H^-1 g (upper triangular), x = P^-1 (V y)
+        // y = H^-1 g (upper triangular), x = P^-1 (zsum + V y)
         let mut yk = vec![0.0; m];
         for i in (0..m).rev() {
             let mut s = g[i];
@@ -483,10 +512,36 @@ impl Rosw {
             }
             yk[i] = s / hess[i][i];
         }
-        r.fill(0.0);
+        r.copy_from_slice(&zsum);
         for (q, c) in basis.iter().zip(&yk) {
             for (x, v) in r.iter_mut().zip(q) {
                 *x += c * v;
+            }
+        }
+        // the new directions for the later stages: A P^-1 v_k = sum_j H_jk v_j (the
+        // Arnoldi relation), orthonormalised against the found ones
+        if done.is_some() {
+            for (k, col) in arnoldi.iter().enumerate() {
+                let mut c = vec![0.0; n];
+                for (j, h) in col.iter().enumerate().filter(|(j, _)| *j < basis.len()) {
+                    for (x, v) in c.iter_mut().zip(&basis[j]) {
+                        *x += h * v;
+                    }
+                }
+                let mut sv = basis[k].clone();
+                for (q, sq) in &self.found {
+                    let a = dot(q, &c);
+                    for ((x, qk), (y, sk)) in c.iter_mut().zip(q).zip(sv.iter_mut().zip(sq)) {
+                        *x -= a * qk;
+                        *y -= a * sk;
+                    }
+                }
+                let cn = c.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if cn > 1e-8 {
+                    c.iter_mut().for_each(|x| *x /= cn);
+                    sv.iter_mut().for_each(|x| *x /= cn);
+                    self.found.push((c, sv));
+                }
             }
         }
         self.basis = basis;
@@ -499,6 +554,7 @@ impl Rosw {
     /// `fnew`; returns the scaled error.
     fn step(&mut self, rhs: &mut dyn Rhs, h: f64) -> Result<f64, RhsError> {
         let n = self.state.y.len();
+        self.found.clear();
         let hg = h * self.tab.gamma;
         let t = self.state.t;
         let c = self.tab.times;
