@@ -17,9 +17,10 @@
 //! both factorisations are sequential, so the bits do not depend on the thread count.
 //!
 //! Steps are not tied to the sample times: the integrator keeps its own (t, y) at or
-//! ahead of the sample asked for, and answers a sample time inside its last step by cubic
-//! Hermite interpolation from the step's two ends and their derivatives (O(h^4), below the
-//! method's own error); the velocity there is the interpolant's derivative. Its whole
+//! ahead of the sample asked for, and answers a sample time inside its last step by the
+//! quadratic through its last three step ends (states only: a cubic Hermite interpolant's
+//! h f terms carry the stiff modes' error, amplified by h lambda, into the samples); the
+//! velocity there is the quadratic's derivative. Its whole
 //! carried state, including the state W was computed at and the step its factorisation is
 //! for, is [`RoswState`]: a restored integrator rebuilds W and its factors from it with
 //! the same bits and goes on exactly as an uninterrupted one.
@@ -119,6 +120,12 @@ pub struct RoswState {
     pub y_prev: Vec<f64>,
     /// f there.
     pub f_prev: Vec<f64>,
+    /// The start of the step before (empty state: none yet), for the interpolant.
+    #[serde(default)]
+    pub t_prev2: f64,
+    /// The state there.
+    #[serde(default)]
+    pub y_prev2: Vec<f64>,
     /// The step to try next.
     pub h: f64,
     /// The last accepted step and its error (for the controller).
@@ -684,10 +691,13 @@ impl Rosw {
             }
             // accept
             let st = &mut self.state;
+            std::mem::swap(&mut st.y_prev2, &mut st.y_prev);
             std::mem::swap(&mut st.y_prev, &mut st.y);
             std::mem::swap(&mut st.f_prev, &mut st.f);
-            st.y.copy_from_slice(&self.ynew);
+            st.y.clear();
+            st.y.extend_from_slice(&self.ynew);
             st.f.copy_from_slice(&self.fnew);
+            st.t_prev2 = st.t_prev;
             st.t_prev = now;
             st.t = if last { t_stop } else { now + h };
             st.stats.steps += 1;
@@ -716,46 +726,63 @@ impl Rosw {
         Ok(())
     }
 
-    /// The derivative of the interpolant at `t` (dy/dt at a sample inside a step: made of
-    /// the step's two ends and their derivatives alone, so it carries no stiff error of
-    /// the interpolated state).
+    /// The derivative of the interpolant at `t`: f itself at a step's end, inside a step
+    /// the derivative of the interpolating quadratic (see `interpolate`).
     pub fn derivative(&self, t: f64, out: &mut [f64]) {
         let st = &self.state;
         if t == st.t || st.t == st.t_prev {
             out.copy_from_slice(&st.f);
             return;
         }
-        let h = st.t - st.t_prev;
-        let s = (t - st.t_prev) / h;
-        let (d00, d10, d01, d11) = (
-            6.0 * s * s - 6.0 * s,
-            3.0 * s * s - 4.0 * s + 1.0,
-            6.0 * s - 6.0 * s * s,
-            3.0 * s * s - 2.0 * s,
-        );
-        for k in 0..out.len() {
-            out[k] = (d00 * st.y_prev[k] + d01 * st.y[k]) / h + d10 * st.f_prev[k] + d11 * st.f[k];
+        let (a, b, c) = (st.t_prev2, st.t_prev, st.t);
+        if st.y_prev2.len() == out.len() && a < b {
+            let (la, lb, lc) = (
+                ((t - b) + (t - c)) / ((a - b) * (a - c)),
+                ((t - a) + (t - c)) / ((b - a) * (b - c)),
+                ((t - a) + (t - b)) / ((c - a) * (c - b)),
+            );
+            for k in 0..out.len() {
+                out[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
+            }
+        } else {
+            // the first step: the quadratic through its two ends with the slope f at its
+            // start (the initial state, whose f is the physics itself)
+            let h = c - b;
+            let s = (t - b) / h;
+            for k in 0..out.len() {
+                out[k] = st.f_prev[k] + 2.0 * s * (st.y[k] - st.y_prev[k] - h * st.f_prev[k]) / h;
+            }
         }
     }
 
-    /// The state at `t` in [t_prev, t] of the last step, by cubic Hermite interpolation
-    /// (exact at both ends).
+    /// The state at `t` in [t_prev, t] of the last step: the quadratic through the last
+    /// three step ends (in the first step, through its two ends with the initial slope),
+    /// exact at both ends. Not the cubic Hermite interpolant: its terms h f carry f's stiff
+    /// components, h lambda times a state's stiff error, into the samples (a flexible
+    /// sheet's wrinkling B, sampled inside steps of 10, scattered by 15 % and more).
     fn interpolate(&self, t: f64, y: &mut [f64]) {
         let st = &self.state;
         if t == st.t || st.t == st.t_prev {
             y.copy_from_slice(&st.y);
             return;
         }
-        let h = st.t - st.t_prev;
-        let s = (t - st.t_prev) / h;
-        let (h00, h10, h01, h11) = (
-            (1.0 + 2.0 * s) * (1.0 - s) * (1.0 - s),
-            s * (1.0 - s) * (1.0 - s),
-            s * s * (3.0 - 2.0 * s),
-            s * s * (s - 1.0),
-        );
-        for k in 0..y.len() {
-            y[k] = h00 * st.y_prev[k] + h10 * h * st.f_prev[k] + h01 * st.y[k] + h11 * h * st.f[k];
+        let (a, b, c) = (st.t_prev2, st.t_prev, st.t);
+        if st.y_prev2.len() == y.len() && a < b {
+            let (la, lb, lc) = (
+                (t - b) * (t - c) / ((a - b) * (a - c)),
+                (t - a) * (t - c) / ((b - a) * (b - c)),
+                (t - a) * (t - b) / ((c - a) * (c - b)),
+            );
+            for k in 0..y.len() {
+                y[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
+            }
+        } else {
+            let h = c - b;
+            let s = (t - b) / h;
+            for k in 0..y.len() {
+                y[k] =
+                    st.y_prev[k] + h * s * st.f_prev[k] + s * s * (st.y[k] - st.y_prev[k] - h * st.f_prev[k]);
+            }
         }
     }
 }
