@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use sheet_core::{Method, Outcome};
 
-use crate::study::{euler_limit, run_timed, run_timed_with, scene, Case};
+use crate::study::{euler_limit, run_timed, scene, Case};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use sheet_core::rng::SplitMix64;
@@ -209,7 +209,7 @@ fn integrators(
         }
         for (name, method, pre) in configs {
             for &tol in tols {
-                let (sim, outcome, wall) = run_timed_with(Case::Wall, n, t_end, method, None, tol, pre)?;
+                let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, None, tol, pre)?;
                 let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
                 let err = ((d - d_ref) / d_ref).abs();
                 let steps = sim.adaptive_stats().map_or(0, |s| s.steps);
@@ -251,7 +251,7 @@ fn integrators(
 
 /// Runs one configuration; returns (wall seconds, evaluations, d at the end).
 fn timed(n: usize, t_end: f64, method: Method, dt: Option<f64>, tol: f64) -> Result<(f64, u64, f64)> {
-    let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, dt, tol)?;
+    let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, dt, tol, Preconditioner::default())?;
     anyhow::ensure!(outcome == Outcome::Completed, "{} run ended as {outcome:?}", method.name());
     let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
     Ok((wall, sim.evals(), d))

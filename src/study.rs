@@ -139,21 +139,9 @@ fn observable(case: Case, s: &sheet_core::Sample) -> f64 {
 }
 
 /// Runs the reference scene of `case` on an n x n mesh to `t_end` with `method` (a fixed
-/// step `dt`, or adaptive at `tol`); returns the simulation, its outcome and the wall
-/// seconds of the run.
+/// step `dt`, or adaptive at `tol`; rosw with `preconditioner`); returns the simulation,
+/// its outcome and the wall seconds of the run.
 pub(crate) fn run_timed(
-    case: Case,
-    n: usize,
-    t_end: f64,
-    method: Method,
-    dt: Option<f64>,
-    tol: f64,
-) -> Result<(Simulation, Outcome, f64)> {
-    run_timed_with(case, n, t_end, method, dt, tol, Preconditioner::default())
-}
-
-/// `run_timed` with the linearly implicit integrator's preconditioner given.
-pub(crate) fn run_timed_with(
     case: Case,
     n: usize,
     t_end: f64,
@@ -180,7 +168,8 @@ pub(crate) fn run_timed_with(
 }
 
 fn run_one(case: Case, n: usize, window: &'static str, t_end: f64, cfg: &Config) -> Result<RunResult> {
-    let (sim, outcome, wall_s) = run_timed(case, n, t_end, cfg.method, cfg.dt, cfg.tol)?;
+    let (sim, outcome, wall_s) =
+        run_timed(case, n, t_end, cfg.method, cfg.dt, cfg.tol, Preconditioner::default())?;
     let last = sim.samples().last().cloned();
     let stats = sim.adaptive_stats().cloned().unwrap_or_default();
     let r = RunResult {
@@ -226,7 +215,8 @@ pub(crate) fn euler_limit(case: Case, n: usize) -> Result<(f64, f64)> {
     let estimate = probe.stability().dt_limit;
     // 3000 Euler steps (tol is read only by the adaptive methods)
     let stable = |dt: f64| -> Result<bool> {
-        let (sim, outcome, _) = run_timed(case, n, 3000.0 * dt, Method::Euler, Some(dt), 1e-5)?;
+        let (sim, outcome, _) =
+            run_timed(case, n, 3000.0 * dt, Method::Euler, Some(dt), 1e-5, Preconditioner::default())?;
         Ok(outcome == Outcome::Completed && sim.samples().last().is_some_and(|s| s.max_strain < 0.05))
     };
     let (mut lo, mut hi) = (0.0, f64::INFINITY);

@@ -726,6 +726,21 @@ impl Rosw {
         Ok(())
     }
 
+    /// The weights of the quadratic through the last three step ends at `t`, for the state
+    /// and for its derivative; None in the first step.
+    fn quadratic(&self, t: f64) -> Option<([f64; 3], [f64; 3])> {
+        let st = &self.state;
+        let (a, b, c) = (st.t_prev2, st.t_prev, st.t);
+        if st.y_prev2.len() != st.y.len() || !(a < b) {
+            return None;
+        }
+        let (da, db, dc) = ((a - b) * (a - c), (b - a) * (b - c), (c - a) * (c - b));
+        Some((
+            [(t - b) * (t - c) / da, (t - a) * (t - c) / db, (t - a) * (t - b) / dc],
+            [((t - b) + (t - c)) / da, ((t - a) + (t - c)) / db, ((t - a) + (t - b)) / dc],
+        ))
+    }
+
     /// The derivative of the interpolant at `t`: f itself at a step's end, inside a step
     /// the derivative of the interpolating quadratic (see `interpolate`).
     pub fn derivative(&self, t: f64, out: &mut [f64]) {
@@ -734,21 +749,15 @@ impl Rosw {
             out.copy_from_slice(&st.f);
             return;
         }
-        let (a, b, c) = (st.t_prev2, st.t_prev, st.t);
-        if st.y_prev2.len() == out.len() && a < b {
-            let (la, lb, lc) = (
-                ((t - b) + (t - c)) / ((a - b) * (a - c)),
-                ((t - a) + (t - c)) / ((b - a) * (b - c)),
-                ((t - a) + (t - b)) / ((c - a) * (c - b)),
-            );
+        if let Some((_, [la, lb, lc])) = self.quadratic(t) {
             for k in 0..out.len() {
                 out[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
             }
         } else {
             // the first step: the quadratic through its two ends with the slope f at its
             // start (the initial state, whose f is the physics itself)
-            let h = c - b;
-            let s = (t - b) / h;
+            let h = st.t - st.t_prev;
+            let s = (t - st.t_prev) / h;
             for k in 0..out.len() {
                 out[k] = st.f_prev[k] + 2.0 * s * (st.y[k] - st.y_prev[k] - h * st.f_prev[k]) / h;
             }
@@ -766,19 +775,13 @@ impl Rosw {
             y.copy_from_slice(&st.y);
             return;
         }
-        let (a, b, c) = (st.t_prev2, st.t_prev, st.t);
-        if st.y_prev2.len() == y.len() && a < b {
-            let (la, lb, lc) = (
-                (t - b) * (t - c) / ((a - b) * (a - c)),
-                (t - a) * (t - c) / ((b - a) * (b - c)),
-                (t - a) * (t - b) / ((c - a) * (c - b)),
-            );
+        if let Some(([la, lb, lc], _)) = self.quadratic(t) {
             for k in 0..y.len() {
                 y[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
             }
         } else {
-            let h = c - b;
-            let s = (t - b) / h;
+            let h = st.t - st.t_prev;
+            let s = (t - st.t_prev) / h;
             for k in 0..y.len() {
                 y[k] =
                     st.y_prev[k] + h * s * st.f_prev[k] + s * s * (st.y[k] - st.y_prev[k] - h * st.f_prev[k]);
