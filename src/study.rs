@@ -442,18 +442,20 @@ fn read_csv(path: &Path) -> Result<Vec<RunResult>> {
     Ok(rows)
 }
 
+/// The plot's families of runs: (label prefix, legend name, colour), the first prefix that
+/// matches a run's label wins.
+const FAMILIES: [(&str, &str, RGBColor); 6] = [
+    ("euler, paper", "euler, paper dt", RGBColor(200, 30, 30)),
+    ("euler", "euler at its limit", RGBColor(240, 140, 20)),
+    ("rk4", "rk4 at its limit", RGBColor(150, 80, 200)),
+    ("bs23", "bs23", RGBColor(30, 150, 60)),
+    ("rosw", "rosw", RGBColor(0, 170, 170)),
+    ("rkc", "rkc", RGBColor(30, 90, 200)),
+];
+
 fn family(label: &str) -> (&'static str, RGBColor) {
-    if label.starts_with("euler, paper") {
-        ("euler, paper dt", RGBColor(200, 30, 30))
-    } else if label.starts_with("euler") {
-        ("euler at its limit", RGBColor(240, 140, 20))
-    } else if label.starts_with("rk4") {
-        ("rk4 at its limit", RGBColor(150, 80, 200))
-    } else if label.starts_with("bs23") {
-        ("bs23", RGBColor(30, 150, 60))
-    } else {
-        ("rkc", RGBColor(30, 90, 200))
-    }
+    let f = FAMILIES.iter().find(|f| label.starts_with(f.0)).unwrap_or(&FAMILIES[FAMILIES.len() - 1]);
+    (f.1, f.2)
 }
 
 fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
@@ -490,7 +492,7 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
             .y_label_formatter(&|v| format!("{v:.0e}"))
             .draw()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        for fam in ["euler, paper dt", "euler at its limit", "rk4 at its limit", "bs23", "rkc"] {
+        for fam in FAMILIES.map(|f| f.1) {
             let series: Vec<(f64, f64)> =
                 pts.iter().filter(|p| family(&p.0.label).0 == fam).map(|p| (p.1, p.2)).collect();
             if series.is_empty() {

@@ -94,11 +94,11 @@ impl Tableau {
 /// The most GMRES iterations of one stage solve.
 const KRYLOV_MAX: usize = 40;
 /// GMRES stops at this residual relative to the right-hand side, or at KRYLOV_ETA times
-/// the integrator's tolerance (RMS), whichever is larger: a stage's linear-solve error
-/// then stays a twentieth of the local error allowed (a tenth moved the sampled
-/// velocities of a short wall run by 2.5e-3 against RKC's, twice the tolerance's effect) (a residual r of the stage system gives
-/// an error of its solution of at most about |r|, since |1 - h gamma lambda| >= 1 for
-/// every decaying mode). Never above a tenth of the right-hand side.
+/// the integrator's tolerance (RMS), whichever is larger, but never above a tenth of the
+/// right-hand side. A residual r of a stage system gives its solution an error of at most
+/// about |r|, since |1 - h gamma lambda| >= 1 for every decaying mode, so the linear-solve
+/// error stays a twentieth of the local error allowed. (A tenth moved the sampled
+/// velocities of a short wall run by 2.5e-3 against RKC's, failing the agreement test.)
 const KRYLOV_TOL: f64 = 1e-5;
 /// See KRYLOV_TOL.
 const KRYLOV_ETA: f64 = 0.05;
@@ -192,10 +192,12 @@ pub struct Rosw {
     y_norm: f64,
     /// GMRES scratch: the Krylov basis (kept between solves) and two vectors.
     basis: Vec<Vec<f64>>,
-    /// The directions this step's earlier stage solves found: pairs (q, s) with
-    /// (I - hg J) P^-1 s = q and the q orthonormal, so that a later stage's right-hand side
-    /// starts from its part outside their span (cleared at each step).
+    /// The directions this step's earlier stage solves found: the first `n_found` pairs
+    /// (q, s) with (I - hg J) P^-1 s = q and the q orthonormal, so that a later stage's
+    /// right-hand side starts from its part outside their span (none at a step's start;
+    /// the vectors are kept for the next step).
     found: Vec<(Vec<f64>, Vec<f64>)>,
+    n_found: usize,
     z: Vec<f64>,
     w_v: Vec<f64>,
 }
@@ -227,6 +229,7 @@ impl Rosw {
             y_norm: 0.0,
             basis: Vec::new(),
             found: Vec::new(),
+            n_found: 0,
             z: v(),
             w_v: v(),
         }
@@ -359,23 +362,20 @@ impl Rosw {
 
     /// Applies the preconditioner, the factorisation of I - h_p gamma W_p, in place.
     fn precondition(&mut self, v: &mut [f64]) {
-        if let Some(slu) = &self.slu {
+        /// v = P^-1 v through single precision.
+        fn solve_f32(p: &impl Solve<f32>, col: &mut faer::Mat<f32>, v: &mut [f64]) {
             for (i, x) in v.iter().enumerate() {
-                self.rhs_col[(i, 0)] = *x as f32;
+                col[(i, 0)] = *x as f32;
             }
-            slu.solve_in_place(self.rhs_col.as_mut());
+            p.solve_in_place(col.as_mut());
             for (i, x) in v.iter_mut().enumerate() {
-                *x = f64::from(self.rhs_col[(i, 0)]);
+                *x = f64::from(col[(i, 0)]);
             }
-            return;
         }
-        let lu = self.lu.as_ref().expect("factored before solving");
-        for (i, x) in v.iter().enumerate() {
-            self.rhs_col[(i, 0)] = *x as f32;
-        }
-        lu.solve_in_place(self.rhs_col.as_mut());
-        for (i, x) in v.iter_mut().enumerate() {
-            *x = f64::from(self.rhs_col[(i, 0)]);
+        match (&self.slu, &self.lu) {
+            (Some(slu), _) => solve_f32(slu, &mut self.rhs_col, v),
+            (None, Some(lu)) => solve_f32(lu, &mut self.rhs_col, v),
+            (None, None) => panic!("factored before solving"),
         }
     }
 
@@ -437,7 +437,7 @@ impl Rosw {
         }
         let mut rest: Vec<f64> = r.iter().map(|x| hg * x).collect();
         let mut zsum = vec![0.0; n];
-        for (q, sv) in &self.found {
+        for (q, sv) in &self.found[..self.n_found] {
             let a = dot(q, &rest);
             for ((x, qk), (zk, sk)) in rest.iter_mut().zip(q).zip(zsum.iter_mut().zip(sv)) {
                 *x -= a * qk;
@@ -529,15 +529,20 @@ impl Rosw {
         // Arnoldi relation), orthonormalised against the found ones
         if done.is_some() {
             for (k, col) in arnoldi.iter().enumerate() {
-                let mut c = vec![0.0; n];
+                if self.n_found == self.found.len() {
+                    self.found.push((vec![0.0; n], vec![0.0; n]));
+                }
+                let (done_pairs, free) = self.found.split_at_mut(self.n_found);
+                let (c, sv) = &mut free[0];
+                c.fill(0.0);
                 for (j, h) in col.iter().enumerate().filter(|(j, _)| *j < basis.len()) {
                     for (x, v) in c.iter_mut().zip(&basis[j]) {
                         *x += h * v;
                     }
                 }
-                let mut sv = basis[k].clone();
-                for (q, sq) in &self.found {
-                    let a = dot(q, &c);
+                sv.copy_from_slice(&basis[k]);
+                for (q, sq) in done_pairs.iter() {
+                    let a = dot(q, c);
                     for ((x, qk), (y, sk)) in c.iter_mut().zip(q).zip(sv.iter_mut().zip(sq)) {
                         *x -= a * qk;
                         *y -= a * sk;
@@ -547,7 +552,7 @@ impl Rosw {
                 if cn > 1e-8 {
                     c.iter_mut().for_each(|x| *x /= cn);
                     sv.iter_mut().for_each(|x| *x /= cn);
-                    self.found.push((c, sv));
+                    self.n_found += 1;
                 }
             }
         }
@@ -561,7 +566,7 @@ impl Rosw {
     /// `fnew`; returns the scaled error.
     fn step(&mut self, rhs: &mut dyn Rhs, h: f64) -> Result<f64, RhsError> {
         let n = self.state.y.len();
-        self.found.clear();
+        self.n_found = 0;
         let hg = h * self.tab.gamma;
         let t = self.state.t;
         let c = self.tab.times;
@@ -843,7 +848,7 @@ mod tests {
 
     #[test]
     fn dense_output_is_exact_at_the_step_ends_and_third_order_between() {
-        // samples every 0.1 inside steps of 0.5: the interpolant's error shrinks like h^4
+        // samples every 0.1 inside steps of h: the interpolant's error shrinks like h^3
         let sampled = |h: f64| {
             let mut r = Rosw::new(1e10, h, 1, false);
             r.state.h = h;

@@ -23,7 +23,8 @@ use crate::vec3::{add, cross, norm, scale, V3};
 /// 4: the Blakelet's far pass once per pair (its sums in another order: last bits).
 /// 5: beside the wall, the near pass of the direct terms once per pair and the image
 /// corrections only for the pairs whose image lies near; the far image terms share g h
-/// between the two directions (last bits).
+/// between the two directions; bending sums each triangle's hinge gradients first (last
+/// bits); rosw's sparse preconditioner, its GMRES stop and its quadratic interpolant.
 pub const MODEL_VERSION: u32 = 5;
 
 fn is_default<T: Default + PartialEq>(v: &T) -> bool {

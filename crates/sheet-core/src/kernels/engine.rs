@@ -39,6 +39,8 @@ enum Phase {
 /// beyond the cutoff contribute +0.0).
 #[derive(Default)]
 struct Lists {
+    /// The positions they were built at (empty: never built).
+    reference: Vec<V3>,
     /// CSR near list: entries offsets[i]..offsets[i+1] have target i, sources `cols`
     /// ascending; symmetric (j is listed for i exactly when i is listed for j).
     offsets: Vec<u32>,
@@ -68,13 +70,6 @@ impl Lists {
     }
 }
 
-/// A set of lists kept aside with the positions they were built at.
-struct Kept {
-    reference: Vec<V3>,
-    images_listed: bool,
-    lists: Lists,
-}
-
 struct Shared {
     flavour: Flavour,
     kappa: f64,
@@ -86,8 +81,8 @@ struct Shared {
     /// The near pass's shares: node ranges of i, fixed by the node count.
     near_shares: Vec<(usize, usize)>,
     near_outs: Vec<RwLock<Vec<f64>>>,
-    /// The target-side tasks (phase two in free space, the only phase beside the wall):
-    /// target ranges, each with its output; and the next task to claim.
+    /// The target-side tasks (phase two): target ranges, each with its output; and the
+    /// next task to claim.
     chunks: Vec<(usize, usize)>,
     outs: Vec<Mutex<Vec<V3>>>,
     next: AtomicUsize,
@@ -221,13 +216,9 @@ enum Exec {
 pub struct FastVelocity {
     exec: Exec,
     inline_out: Vec<V3>,
-    /// The positions the lists in use were built at, and whether their image list has any
-    /// pair.
-    reference: Vec<V3>,
-    images_listed: bool,
-    /// The lists used before them: an implicit integrator's evaluations alternate between
-    /// a step's start (its Jacobian-vector products) and its stages, far apart.
-    kept: Option<Kept>,
+    /// The lists used before those in use: an implicit integrator's evaluations alternate
+    /// between a step's start (its Jacobian-vector products) and its stages, far apart.
+    kept: Option<Lists>,
     radius: f64,
     rebuilds: u64,
     flavour: Flavour,
@@ -286,10 +277,8 @@ impl FastVelocity {
         FastVelocity {
             exec,
             inline_out: Vec::new(),
-            reference: Vec::new(),
             radius: (1.0 + SKIN) * CUTOFF / kappa,
             rebuilds: 0,
-            images_listed: false,
             kept: None,
             flavour,
         }
@@ -300,29 +289,25 @@ impl FastVelocity {
         self.rebuilds
     }
 
-    fn needs_rebuild(&self, x: &[V3]) -> bool {
-        self.stale(x, &self.reference, self.images_listed)
-    }
-
-    /// Whether lists built at `reference` may miss a pair of `x`.
-    fn stale(&self, x: &[V3], reference: &[V3], images_listed: bool) -> bool {
+    /// Whether `lists` may miss a pair of `x`.
+    fn stale(flavour: Flavour, radius: f64, x: &[V3], lists: &Lists) -> bool {
         // pair distances cannot have fallen below the cutoff while every node moved less
         // than half the skin relative to the mean motion (a common translation changes no
         // distance)
-        let half_skin = 0.5 * (self.radius - self.radius / (1.0 + SKIN));
-        if moved_beyond(x, reference, half_skin, [true; 3]) {
+        let half_skin = 0.5 * (radius - radius / (1.0 + SKIN));
+        if moved_beyond(x, &lists.reference, half_skin, [true; 3]) {
             return true;
         }
-        if self.flavour == Flavour::Free {
+        if flavour == Flavour::Free {
             return false;
         }
         // beside the wall y = 0, image distances |R| >= y_i + y_j: an empty image list
         // stays right while every node is at least half the cutoff distance from the
         // wall; otherwise they cannot have fallen below the cutoff while every node moved
         // less than half the skin relative to the mean motion along the wall (x and z)
-        let cutoff = self.radius / (1.0 + SKIN);
-        let far_from_wall = !images_listed && x.iter().all(|p| p[1] >= 0.5 * cutoff);
-        !far_from_wall && moved_beyond(x, reference, half_skin, [true, false, true])
+        let cutoff = radius / (1.0 + SKIN);
+        let far_from_wall = lists.img_cols.is_empty() && x.iter().all(|p| p[1] >= 0.5 * cutoff);
+        !far_from_wall && moved_beyond(x, &lists.reference, half_skin, [true, false, true])
     }
 
     fn rebuild(sh: &mut Shared, x: &[V3], radius: f64) {
@@ -382,6 +367,8 @@ impl FastVelocity {
         }
         sh.lists.runs.clear();
         Self::build_runs(sh);
+        sh.lists.reference.clear();
+        sh.lists.reference.extend_from_slice(x);
     }
 
     /// Splits the upper half (j >= i) of the symmetric list into runs along the diagonals
@@ -425,11 +412,7 @@ impl FastVelocity {
     /// Velocities `out` of the nodes `x` under nodal forces `f`.
     pub fn velocities(&mut self, x: &[V3], f: &[V3], out: &mut [V3]) {
         // the lists: those in use, else the kept ones, else new ones (the ones in use kept)
-        let stale = self.needs_rebuild(x);
-        let back = stale && self.kept.as_ref().is_some_and(|k| !self.stale(x, &k.reference, k.images_listed));
-        let radius = self.radius;
-        let mut kept = self.kept.take();
-        let mut images_listed = self.images_listed;
+        let (flavour, radius) = (self.flavour, self.radius);
         {
             let mut guard;
             let sh: &mut Shared = match &mut self.exec {
@@ -440,26 +423,15 @@ impl FastVelocity {
                 }
             };
             sh.soa.load(x, f);
-            if stale {
-                let k = kept.get_or_insert_with(|| Kept {
-                    reference: Vec::new(),
-                    images_listed: false,
-                    lists: Lists::new(x.len()),
-                });
-                std::mem::swap(&mut sh.lists, &mut k.lists);
-                std::mem::swap(&mut self.reference, &mut k.reference);
-                std::mem::swap(&mut images_listed, &mut k.images_listed);
-                if !back {
+            if Self::stale(flavour, radius, x, &sh.lists) {
+                let kept = self.kept.get_or_insert_with(|| Lists::new(x.len()));
+                std::mem::swap(&mut sh.lists, kept);
+                if Self::stale(flavour, radius, x, &sh.lists) {
                     Self::rebuild(sh, x, radius);
-                    self.reference.clear();
-                    self.reference.extend_from_slice(x);
-                    images_listed = !sh.lists.img_cols.is_empty();
                     self.rebuilds += 1;
                 }
             }
         }
-        self.kept = kept;
-        self.images_listed = images_listed;
         match &mut self.exec {
             Exec::Inline(sh) => {
                 sh.phase = Phase::Pairs;

@@ -177,6 +177,8 @@ fn the_linearly_implicit_integrator_agrees_with_rkc_and_keeps_its_bits() {
         st.stats.steps,
         st.stats.max_step
     );
+    // W made more than once, so that the restores below rebuild one made after the start
+    assert!(st.jacobians > 1, "{} W", st.jacobians);
     // the same bits for any thread count
     for threads in [1, 3] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -378,4 +380,49 @@ fn the_approximate_jacobian_is_the_velocity_s_derivative_less_the_mobility_s_cha
     let colours = sheet_core::jacobian::Plan::new(&mesh).colours();
     assert_eq!(colours, 18, "colours of the greedy colouring at n = 25");
     eprintln!("relative difference {rel:e}; {colours} colours at n = 25");
+}
+
+#[test]
+fn the_sparse_approximate_jacobian_is_each_node_s_own_mobility_times_h() {
+    use sheet_core::integrate::Rhs;
+    // the same bent sheet: the sparse W applied to a vector equals each node's own
+    // mobility block times a central difference of the forces along that vector
+    let mut spec = free(7, 8.0, 2.0);
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.2, ..WallSpec::default() });
+    spec.repulsion.enabled = false;
+    spec.run.integrator = Method::Rkc;
+    spec.run.tol = 1e-6;
+    let sim = run(spec.clone());
+    let x = sim.positions().to_vec();
+    let y: Vec<f64> = x.as_flattened().to_vec();
+    let mut scene = Scene::new(spec).unwrap();
+    let mut triplets = Vec::new();
+    assert!(scene.jacobian_sparse(0.0, &y, &mut triplets).unwrap());
+    let n = y.len();
+    let v: Vec<f64> = (0..n).map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.5).collect();
+    let mut wv = vec![0.0; n];
+    for &(r, c, w) in &triplets {
+        wv[r] += w * v[c];
+    }
+    let h = 1e-6;
+    let shifted = |sign: f64| -> Vec<[f64; 3]> {
+        x.iter().enumerate().map(|(i, p)| std::array::from_fn(|d| p[d] + sign * h * v[3 * i + d])).collect()
+    };
+    let (mut fp, mut fm) = (vec![[0.0; 3]; x.len()], vec![[0.0; 3]; x.len()]);
+    scene.forces(&shifted(1.0), &mut fp).unwrap();
+    scene.forces(&shifted(-1.0), &mut fm).unwrap();
+    let mut want = vec![0.0; n];
+    for k in 0..x.len() {
+        let own = scene.kernel.tensor(x[k], x[k]);
+        for r in 0..3 {
+            want[3 * k + r] = (0..3).map(|c| own[r][c] * (fp[k][c] - fm[k][c]) / (2.0 * h)).sum();
+        }
+    }
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let diff: Vec<f64> = wv.iter().zip(&want).map(|(a, b)| a - b).collect();
+    let rel = norm(&diff) / norm(&want);
+    assert!(rel < 1e-5, "|W v - D H v| / |D H v| = {rel:e}");
+    // as sparse as H: 3 rows per node of each column's force support, at most 13 nodes
+    // (itself, its 6 neighbours and the 6 far corners of its hinges)
+    assert!(triplets.len() <= 39 * n, "{} entries for {n} columns", triplets.len());
 }

@@ -24,6 +24,13 @@ fn forces(len: usize, seed: u64) -> Vec<V3> {
     (0..len).map(|_| add([0.006, 0.0, 0.0], rand_v3(&mut g, 0.01))).collect()
 }
 
+/// The velocities of a fresh engine on one thread (its lists built for `x` alone).
+fn fresh(kernel: Kernel, x: &[V3], f: &[V3]) -> Vec<V3> {
+    let mut u = vec![[0.0; 3]; x.len()];
+    FastVelocity::new(kernel, x.len(), 1).velocities(x, f, &mut u);
+    u
+}
+
 fn compare(kernel: Kernel, x: &[V3], f: &[V3]) -> f64 {
     let mut want = vec![[0.0; 3]; x.len()];
     kernel.velocities(x, f, x, &mut want);
@@ -93,18 +100,14 @@ fn beside_the_wall_the_list_is_kept_while_the_sheet_moves_along_the_wall() {
     for step in 0..12 {
         let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.3 * step as f64, 0.0, -0.2 * step as f64])).collect();
         kept.velocities(&x, &f, &mut u);
-        let mut fresh = vec![[0.0; 3]; x.len()];
-        FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
-        assert_eq!(u, fresh, "step {step}");
+        assert_eq!(u, fresh(kernel, &x, &f), "step {step}");
     }
     assert_eq!(kept.rebuilds(), 1);
     let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.0, -0.2, 0.0])).collect();
     assert!(x.iter().all(|p| p[1] > 0.15) && x.iter().any(|p| p[1] < 0.25));
     kept.velocities(&x, &f, &mut u);
     assert_eq!(kept.rebuilds(), 2);
-    let mut fresh = vec![[0.0; 3]; x.len()];
-    FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
-    assert_eq!(u, fresh);
+    assert_eq!(u, fresh(kernel, &x, &f));
 }
 
 #[test]
@@ -120,9 +123,7 @@ fn lists_of_two_configurations_far_apart_are_both_kept() {
         for step in 0..10 {
             let x = if step % 3 == 1 { &b } else { &a };
             kept.velocities(x, &f, &mut u);
-            let mut fresh = vec![[0.0; 3]; x.len()];
-            FastVelocity::new(kernel, x.len(), 1).velocities(x, &f, &mut fresh);
-            assert_eq!(u, fresh, "{} step {step}", kernel.name());
+            assert_eq!(u, fresh(kernel, x, &f), "{} step {step}", kernel.name());
         }
         assert_eq!(kept.rebuilds(), 2, "{}", kernel.name());
     }
@@ -142,9 +143,7 @@ fn away_from_the_wall_the_list_is_kept_while_the_sheet_moves_towards_it() {
     for (step, dy) in [0.0, -0.2, -0.4, -0.6, -0.7, -0.95].into_iter().enumerate() {
         let x: Vec<V3> = x0.iter().map(|p| add(*p, [0.0, dy, 0.0])).collect();
         kept.velocities(&x, &f, &mut u);
-        let mut fresh = vec![[0.0; 3]; x.len()];
-        FastVelocity::new(kernel, x.len(), 1).velocities(&x, &f, &mut fresh);
-        assert_eq!(u, fresh, "step {step}, lowest node at {}", low + dy);
+        assert_eq!(u, fresh(kernel, &x, &f), "step {step}, lowest node at {}", low + dy);
         let err = compare(kernel, &x, &f);
         assert!(err < 1e-13, "step {step}: relative difference {err:e}");
         let want = if low + dy >= 0.25 { 1 } else { 2 };
