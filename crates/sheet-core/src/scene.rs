@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{RhsError, SceneError};
-use crate::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
+use crate::forces::{Bending, ForceTerm, Gravity, LocalForces, Membrane, SelfRepulsion, WallRepulsion};
 use crate::integrate::{Method, Rhs};
 use crate::kernels::{FastVelocity, Kernel};
 use crate::mesh::Mesh;
@@ -403,6 +403,12 @@ impl Terms {
         self.membrane.add_forces(x, out)?;
         self.bending.add_forces(x, out)?;
         self.gravity.add_forces(x, out)?;
+        self.add_repulsions(x, out)
+    }
+
+    /// Adds the repulsions' forces, the terms after the local ones (`LocalForces` computes
+    /// the others, in the same order).
+    pub fn add_repulsions(&mut self, x: &[V3], out: &mut [V3]) -> Result<(), RhsError> {
         if let Some(t) = &mut self.self_repulsion {
             t.add_forces(x, out)?;
         }
@@ -479,8 +485,22 @@ impl Scene {
                 .map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
         };
         let nn = mesh.nodes();
-        let fast = (spec.run.kernels == KernelImpl::Fast)
-            .then(|| FastVelocity::new(kernel, nn, rayon::current_num_threads()));
+        let threads = rayon::current_num_threads();
+        let fast = (spec.run.kernels == KernelImpl::Fast).then(|| {
+            let mut engine = FastVelocity::new(kernel, nn, threads);
+            if threads > 1 {
+                // the local forces on the engine's threads too (the same bits)
+                let t = &terms;
+                engine.set_forces(Box::new(LocalForces::new(
+                    &t.membrane,
+                    &t.bending,
+                    &t.gravity,
+                    nn,
+                    threads,
+                )));
+            }
+            engine
+        });
         Ok(Scene {
             fast,
             spec,
@@ -604,7 +624,10 @@ impl Scene {
             }
         }
         let mut forces = std::mem::take(&mut self.forces);
-        let res = self.forces(x, &mut forces);
+        let res = match self.fast.as_mut().and_then(|e| e.forces(x, &mut forces)) {
+            Some(local) => local.and_then(|()| self.terms.add_repulsions(x, &mut forces)),
+            None => self.forces(x, &mut forces),
+        };
         let res = res.and_then(|()| {
             if let Some(node) = forces.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
                 return Err(RhsError::NonFinite { what: "force", node });

@@ -51,6 +51,7 @@ impl Bending {
     }
 }
 
+#[inline(always)]
 fn normal(t: [usize; 3], x: &[V3]) -> (V3, f64) {
     let nn = cross(sub(x[t[1]], x[t[0]]), sub(x[t[2]], x[t[0]]));
     (nn, norm(nn))
@@ -87,27 +88,65 @@ impl ForceTerm for Bending {
     }
 
     fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
-        for (k, t) in self.triangles.iter().enumerate() {
-            let (nn, l) = normal(*t, x);
-            self.normals[k] = (scale(1.0 / l, nn), l);
+        let all = 0..self.triangles.len();
+        let (mut normals, mut grads) = (std::mem::take(&mut self.normals), std::mem::take(&mut self.grads));
+        self.add_forces_of(x, all.clone(), 0..self.hinges.len(), all, &mut normals, &mut grads, f);
+        (self.normals, self.grads) = (normals, grads);
+        Ok(())
+    }
+}
+
+impl Bending {
+    /// Adds the forces of the triangles `tris` to their nodes, from the gradients of the
+    /// hinges `hinges`, from the normals of the triangles `near` (all ascending; `near`
+    /// holds `tris` and both triangles of every listed hinge, and the hinges every hinge
+    /// of a listed triangle). That is the whole bending force on every node all of whose
+    /// triangles are listed: `add_forces` lists all, `LocalForces` a share's.
+    /// `normals` and `grads` are scratch, one entry per triangle.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn add_forces_of(
+        &self,
+        x: &[V3],
+        near: impl Iterator<Item = usize> + Clone,
+        hinges: impl Iterator<Item = usize>,
+        tris: impl Iterator<Item = usize>,
+        normals: &mut [(V3, f64)],
+        grads: &mut [V3],
+        f: &mut [V3],
+    ) {
+        for k in near.clone() {
+            let (nn, l) = normal(self.triangles[k], x);
+            normals[k] = (scale(1.0 / l, nn), l);
         }
         // a triangle's force is linear in the gradient with respect to its normal: the
         // hinges' gradients are summed per triangle first (in hinge order), so that each
         // triangle's three cross products are taken once, not once per hinge
-        self.grads.fill([0.0; 3]);
-        for h in &self.hinges {
-            let (n1, l1) = self.normals[h.t1];
-            let (n2, l2) = self.normals[h.t2];
+        for k in near {
+            grads[k] = [0.0; 3];
+        }
+        for h in hinges.map(|k| &self.hinges[k]) {
+            let (n1, l1) = normals[h.t1];
+            let (n2, l2) = normals[h.t2];
             let c = dot(n1, n2);
-            add_to(&mut self.grads[h.t1], scale(self.k_b / l1, sub(n2, scale(c, n1))));
-            add_to(&mut self.grads[h.t2], scale(self.k_b / l2, sub(n1, scale(c, n2))));
+            add_to(&mut grads[h.t1], scale(self.k_b / l1, sub(n2, scale(c, n1))));
+            add_to(&mut grads[h.t2], scale(self.k_b / l2, sub(n1, scale(c, n2))));
         }
-        for (t, g) in self.triangles.iter().zip(&self.grads) {
+        for k in tris {
+            let (t, g) = (self.triangles[k], grads[k]);
             let (a, b, cc) = (x[t[0]], x[t[1]], x[t[2]]);
-            add_to(&mut f[t[0]], cross(sub(b, cc), *g));
-            add_to(&mut f[t[1]], cross(sub(cc, a), *g));
-            add_to(&mut f[t[2]], cross(sub(a, b), *g));
+            add_to(&mut f[t[0]], cross(sub(b, cc), g));
+            add_to(&mut f[t[1]], cross(sub(cc, a), g));
+            add_to(&mut f[t[2]], cross(sub(a, b), g));
         }
-        Ok(())
+    }
+
+    /// The triangles (in mesh order).
+    pub(crate) fn triangles(&self) -> &[[usize; 3]] {
+        &self.triangles
+    }
+
+    /// The hinges (in mesh order).
+    pub(crate) fn hinges(&self) -> &[Hinge] {
+        &self.hinges
     }
 }

@@ -30,9 +30,16 @@ impl ForceTerm for Gravity {
     }
 
     fn add_forces(&mut self, _x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
-        for (fi, a) in f.iter_mut().zip(&self.areas) {
+        self.add_forces_of(0..self.areas.len(), f);
+        Ok(())
+    }
+}
+
+impl Gravity {
+    /// Adds the forces on the nodes `nodes` to `f`.
+    pub(crate) fn add_forces_of(&self, nodes: std::ops::Range<usize>, f: &mut [V3]) {
+        for (fi, a) in f[nodes.clone()].iter_mut().zip(&self.areas[nodes]) {
             add_to(fi, scale(*a, self.g_hat));
         }
-        Ok(())
     }
 }

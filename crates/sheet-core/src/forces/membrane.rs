@@ -42,6 +42,7 @@ impl Membrane {
         Membrane { shear_modulus, triangles: mesh.triangles.clone(), dinv, area0 }
     }
 
+    #[inline(always)]
     fn strain(&self, k: usize, x: &[V3]) -> Strain {
         let t = self.triangles[k];
         let e1 = sub(x[t[1]], x[t[0]]);
@@ -101,8 +102,23 @@ impl ForceTerm for Membrane {
     }
 
     fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
+        self.add_forces_of(x, 0..self.triangles.len(), f)
+    }
+}
+
+impl Membrane {
+    /// Adds the forces of the triangles `tris` (ascending) to their nodes: the whole
+    /// membrane's forces on every node all of whose triangles are listed (`add_forces`
+    /// lists all; `LocalForces` a share's). The first degenerate triangle listed is the
+    /// error.
+    pub(crate) fn add_forces_of(
+        &self,
+        x: &[V3],
+        tris: impl Iterator<Item = usize>,
+        f: &mut [V3],
+    ) -> Result<(), RhsError> {
         let g = self.shear_modulus;
-        for k in 0..self.triangles.len() {
+        for k in tris {
             let s = self.strain(k, x);
             if !(s.det > 0.0) {
                 return Err(RhsError::DegenerateTriangle { triangle: k, det_c: s.det });

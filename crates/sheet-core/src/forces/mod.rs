@@ -4,12 +4,14 @@
 
 mod bending;
 mod gravity;
+mod local;
 mod membrane;
 mod repulsion;
 
 pub use bending::wrinkling;
 pub use bending::Bending;
 pub use gravity::Gravity;
+pub use local::LocalForces;
 pub use membrane::Membrane;
 pub use repulsion::{min_self_gap, SelfRepulsion, WallRepulsion};
 

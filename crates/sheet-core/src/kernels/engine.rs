@@ -15,7 +15,8 @@ use super::fast::{
     Soa, BLOCK, BLOCK_SLOTS, CUTOFF, LANES, RUN,
 };
 use super::pool::{Job, Pool};
-use super::Kernel;
+use super::{Kernel, NodeForces};
+use crate::error::RhsError;
 use crate::vec3::{dot, moved_beyond, sub, V3};
 
 /// The neighbour list holds pairs within (1 + SKIN) times the cutoff distance.
@@ -27,6 +28,8 @@ const SLABS: usize = 8;
 /// Which part of an evaluation the workers run.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Phase {
+    /// The forces' shares (`FastVelocity::forces`).
+    Forces,
     /// The far sums and the direct near corrections of each unordered pair, both
     /// directions at once.
     Pairs,
@@ -86,6 +89,9 @@ struct Shared {
     chunks: Vec<(usize, usize)>,
     outs: Vec<Mutex<Vec<V3>>>,
     next: AtomicUsize,
+    /// The forces computed on the threads, and the positions they are computed at.
+    forces: Option<Box<dyn NodeForces>>,
+    x: Vec<V3>,
     /// Free space: the shares of the symmetric far pass (block rows) and their sums.
     slabs: Vec<(usize, usize)>,
     slab_of_block: Vec<usize>,
@@ -174,6 +180,7 @@ impl Shared {
 
     fn tasks(&self) -> usize {
         match self.phase {
+            Phase::Forces => self.forces.as_ref().map_or(0, |f| f.shares()),
             Phase::Pairs => self.slabs.len() + self.lists.share_runs.len(),
             Phase::Targets => self.chunks.len(),
         }
@@ -181,6 +188,11 @@ impl Shared {
 
     fn task(&self, t: usize) {
         match self.phase {
+            Phase::Forces => {
+                if let Some(f) = &self.forces {
+                    f.compute(t, &self.x)
+                }
+            }
             Phase::Pairs => self.pair_task(t),
             Phase::Targets => {
                 let (a, b) = self.chunks[t];
@@ -268,6 +280,8 @@ impl FastVelocity {
                 .collect(),
             slabs,
             chunks,
+            forces: None,
+            x: Vec::new(),
         };
         let exec = if threads == 1 {
             Exec::Inline(Box::new(shared))
@@ -406,6 +420,39 @@ impl FastVelocity {
             span.0 = span.0.min(i0 as usize);
             span.1 = span.1.max((i0 + k) as usize + len);
             q += len;
+        }
+    }
+
+    /// Gives the engine forces to compute on its threads (`forces`).
+    pub fn set_forces(&mut self, forces: Box<dyn NodeForces>) {
+        match &mut self.exec {
+            Exec::Inline(sh) => sh.forces = Some(forces),
+            Exec::Threads(pool) => pool.job_mut().forces = Some(forces),
+        }
+    }
+
+    /// Computes the forces given by `set_forces` at `x` into `out`, their shares spread
+    /// over the engine's threads; `None` if none were given.
+    pub fn forces(&mut self, x: &[V3], out: &mut [V3]) -> Option<Result<(), RhsError>> {
+        match &mut self.exec {
+            Exec::Inline(sh) => {
+                let f = sh.forces.as_ref()?;
+                (0..f.shares()).for_each(|s| f.compute(s, x));
+                Some(f.gather(out))
+            }
+            Exec::Threads(pool) => {
+                {
+                    let mut sh = pool.job_mut();
+                    sh.forces.as_ref()?;
+                    sh.x.clear();
+                    sh.x.extend_from_slice(x);
+                    sh.phase = Phase::Forces;
+                    sh.next.store(0, Ordering::Relaxed);
+                }
+                pool.run(&mut ());
+                let sh = pool.job();
+                Some(sh.forces.as_ref()?.gather(out))
+            }
         }
     }
 

@@ -16,6 +16,19 @@ pub mod vmath;
 
 pub use engine::FastVelocity;
 
+/// Node forces that the fast engine computes on its threads before its sums
+/// (`FastVelocity::forces`), in shares claimed like its own tasks. Which thread computes
+/// a share, and how many shares there are, must change no bit of the forces.
+pub trait NodeForces: Send + Sync {
+    /// How many shares.
+    fn shares(&self) -> usize;
+    /// Computes share `s` at the positions `x` (the share keeps its result).
+    fn compute(&self, s: usize, x: &[V3]);
+    /// Writes the forces of every share's nodes into `out` (after every share is computed),
+    /// or the error the serial computation would meet first.
+    fn gather(&self, out: &mut [V3]) -> Result<(), crate::error::RhsError>;
+}
+
 use crate::vec3::{add, dot, scale, sub, V3};
 
 const PI: f64 = std::f64::consts::PI;
