@@ -1,72 +1,105 @@
 //! Where a velocity evaluation's time goes outside the kernel sum, at n = 25 beside the
-//! wall and in free space, on the sheet of an RKC run at t = 20 (bent, not flat):
-//! `cargo run --release -p sheet-core --example eval_split`. Each figure is the best of
-//! 15 batches of 40, in ms; the whole-run line divides an RKC run's wall time by its
-//! evaluations (integrator vector work, power iterations and samples included).
-use std::time::Instant;
+//! wall and in free space: `cargo run --release -p sheet-core --example eval_split`.
+//!
+//! The split is read inside the same evaluations (`Scene::timing`: the forces, the kernel
+//! sum, the whole evaluation), so the kernel sum and the rest share the caches and the
+//! machine's moment; on a shared 2-core machine timings of separate loops drift by tens of
+//! percent between runs. Per scene: 60 batches of 40 evaluations on the sheet of an RKC
+//! run at t = 20 (bent, not flat); the table gives the median batch, in ms per
+//! evaluation. The run lines split whole runs to t = 20 (RKC and rosw) the same way: the
+//! time outside the kernel sums is then the forces, the integrator's vector work (for
+//! rosw its linear algebra), the samples, the list rebuilds and the checks.
+use std::time::{Duration, Instant};
 
 use sheet_core::integrate::{Method, Rhs};
-use sheet_core::kernels::FastVelocity;
-use sheet_core::scene::WallSpec;
+use sheet_core::scene::{EvalTiming, WallSpec};
 use sheet_core::{Scene, SceneSpec, Simulation};
 
-fn best(mut f: impl FnMut()) -> f64 {
-    let mut best = f64::INFINITY;
-    for _ in 0..15 {
-        let t = Instant::now();
-        for _ in 0..40 {
-            f();
-        }
-        best = best.min(t.elapsed().as_secs_f64() / 40.0 * 1e3);
+fn ms(d: Duration, evals: u64) -> f64 {
+    d.as_secs_f64() * 1e3 / evals as f64
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn spec(wall: bool, integrator: Method) -> SceneSpec {
+    let mut spec = SceneSpec::default();
+    spec.sheet.n = 25;
+    spec.sheet.e_g = 8.0;
+    if wall {
+        spec.wall = Some(WallSpec { alpha_deg: 0.0, d0: 1.5, ..WallSpec::default() });
     }
-    best
+    spec.start.phi_deg = 90.0;
+    spec.run.t_end = 20.0;
+    spec.run.sample_dt = 1.0;
+    spec.run.integrator = integrator;
+    spec.run.tol = if integrator == Method::Rkc { 1e-4 } else { 1e-3 };
+    spec
 }
 
 fn main() {
     let threads = rayon::current_num_threads();
-    println!("n = 25, {threads} threads; ms per evaluation (best of 15 x 40)");
-    println!("| scene | kernel sum | forces | whole evaluation | outside the kernel sum | RKC run, wall / evaluations |");
-    println!("|---|---|---|---|---|---|");
+    println!("n = 25, {threads} threads; ms per evaluation, the median of 60 batches of 40, split inside the evaluations");
+    println!("| scene | kernel sum | forces | whole evaluation | outside the kernel sum | forces | rest |");
+    println!("|---|---|---|---|---|---|---|");
+    let mut runs = Vec::new();
     for wall in [true, false] {
-        let mut spec = SceneSpec::default();
-        spec.sheet.n = 25;
-        spec.sheet.e_g = 8.0;
-        if wall {
-            spec.wall = Some(WallSpec { alpha_deg: 0.0, d0: 1.5, ..WallSpec::default() });
-        }
-        spec.start.phi_deg = 90.0;
-        spec.run.t_end = 20.0;
-        spec.run.sample_dt = 1.0;
-        spec.run.integrator = Method::Rkc;
-        spec.run.tol = 1e-4;
-        let mut sim = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap();
+        let name = if wall { "wall (Blakelet)" } else { "free (Stokeslet)" };
+        let mut sim = Simulation::new(Scene::new(spec(wall, Method::Rkc)).unwrap()).unwrap();
         let t0 = Instant::now();
         sim.run(&mut |_, _| true);
-        let per_eval_run = t0.elapsed().as_secs_f64() * 1e3 / sim.evals() as f64;
-        let x = sim.positions().to_vec();
-        let mut scene = Scene::new(spec).unwrap();
-        let nn = x.len();
-        let mut f = vec![[0.0; 3]; nn];
-        scene.forces(&x, &mut f).unwrap();
-        let mut engine = FastVelocity::new(scene.kernel, nn, threads);
-        let mut u = vec![[0.0; 3]; nn];
-        let t_kernel = best(|| engine.velocities(&x, &f, &mut u));
-        let mut want = vec![[0.0; 3]; nn];
-        scene.kernel.velocities(&x, &f, &x, &mut want);
-        let scale = want.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-        let diff =
-            u.iter().flatten().zip(want.iter().flatten()).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-        eprintln!("fast against reference: max difference {:.1e} of the largest velocity", diff / scale);
-        let mut g = vec![[0.0; 3]; nn];
-        let t_forces = best(|| scene.forces(&x, &mut g).unwrap());
-        let y: Vec<f64> = x.as_flattened().to_vec();
+        runs.push((name, "rkc 1e-4", t0.elapsed(), sim.evals(), sim.scene().timing()));
+        let mut rosw = Simulation::new(Scene::new(spec(wall, Method::Rosw)).unwrap()).unwrap();
+        let t0 = Instant::now();
+        rosw.run(&mut |_, _| true);
+        runs.push((name, "rosw 1e-3", t0.elapsed(), rosw.evals(), rosw.scene().timing()));
+
+        let y: Vec<f64> = sim.positions().as_flattened().to_vec();
+        let mut scene = Scene::new(spec(wall, Method::Rkc)).unwrap();
         let mut dy = vec![0.0; y.len()];
-        let t_eval = best(|| scene.eval(0.0, &y, &mut dy).unwrap());
+        let (mut kernel, mut forces, mut whole) = (Vec::new(), Vec::new(), Vec::new());
+        for batch in 0..61 {
+            let before = scene.timing();
+            for _ in 0..40 {
+                scene.eval(0.0, &y, &mut dy).unwrap();
+            }
+            let after = scene.timing();
+            if batch > 0 {
+                // (the first batch warms the caches and the lists)
+                kernel.push(ms(after.kernel_sums - before.kernel_sums, 40));
+                forces.push(ms(after.forces - before.forces, 40));
+                whole.push(ms(after.evaluations - before.evaluations, 40));
+            }
+        }
+        let outside: Vec<f64> = whole.iter().zip(&kernel).map(|(w, k)| (w - k) / k).collect();
+        let of_forces: Vec<f64> = forces.iter().zip(&kernel).map(|(f, k)| f / k).collect();
+        let rest: Vec<f64> =
+            whole.iter().zip(&kernel).zip(&forces).map(|((w, k), f)| (w - k - f) / k).collect();
         println!(
-            "| {} | {t_kernel:.3} | {t_forces:.3} | {t_eval:.3} | {:.0} % | {per_eval_run:.3} ({:.0} % outside) |",
-            if wall { "wall (Blakelet)" } else { "free (Stokeslet)" },
-            100.0 * (t_eval - t_kernel) / t_kernel,
-            100.0 * (per_eval_run - t_kernel) / t_kernel
+            "| {name} | {:.4} | {:.4} | {:.4} | {:.1} % | {:.1} % | {:.1} % |",
+            median(kernel),
+            median(forces),
+            median(whole),
+            100.0 * median(outside),
+            100.0 * median(of_forces),
+            100.0 * median(rest)
+        );
+    }
+    println!();
+    println!("Whole runs to t = 20 (one each), split inside the run:");
+    println!("| scene | integrator | evaluations | wall per evaluation | kernel sum | outside it, in the evaluations | outside it, in the run |");
+    println!("|---|---|---|---|---|---|---|");
+    for (name, integrator, wall, evals, t) in runs {
+        let t: EvalTiming = t;
+        let k = t.kernel_sums.as_secs_f64();
+        println!(
+            "| {name} | {integrator} | {evals} | {:.4} | {:.4} | {:.1} % | {:.1} % |",
+            ms(wall, evals),
+            ms(t.kernel_sums, evals),
+            100.0 * (t.evaluations.as_secs_f64() - k) / k,
+            100.0 * (wall.as_secs_f64() - k) / k
         );
     }
 }

@@ -7,6 +7,8 @@
 //! (sin alpha, cos alpha, 0); the initial normal is n = sin(phi) g_hat + cos(phi) e_perp and
 //! one in-plane edge lies along z. Free space uses alpha = 0 and puts the centre at the origin.
 
+use std::time::{Duration, Instant};
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{RhsError, SceneError};
@@ -15,7 +17,7 @@ use crate::integrate::{Method, Rhs};
 use crate::kernels::{FastVelocity, Kernel};
 use crate::mesh::Mesh;
 use crate::rng::SplitMix64;
-use crate::vec3::{add, cross, norm, scale, V3};
+use crate::vec3::{add, cross, dot, norm, scale, V3};
 
 /// Version of the physical model; bump by hand whenever a change alters results.
 /// 2: the fast free-space engine's symmetric passes (results change in the last bits).
@@ -456,6 +458,9 @@ pub struct Scene {
     forces: Vec<V3>,
     velocities: Vec<V3>,
     evals: u64,
+    /// Wall time in the kernel sums and in whole velocity evaluations so far (a statistic
+    /// for `eval_split`; no result reads it).
+    timing: EvalTiming,
     /// The colouring of the approximate Jacobian (made when first needed).
     plan: Option<crate::jacobian::Plan>,
 }
@@ -513,6 +518,7 @@ impl Scene {
             forces: vec![[0.0; 3]; nn],
             velocities: vec![[0.0; 3]; nn],
             evals: 0,
+            timing: EvalTiming::default(),
             plan: None,
         })
     }
@@ -600,6 +606,11 @@ impl Scene {
         }
     }
 
+    /// Wall time spent in the kernel sums and in whole velocity evaluations so far.
+    pub fn timing(&self) -> EvalTiming {
+        self.timing
+    }
+
     /// Right-hand-side evaluations so far.
     pub fn evals(&self) -> u64 {
         self.evals
@@ -615,6 +626,13 @@ impl Scene {
 
     /// Node velocities at configuration `x`, with all checks.
     pub fn velocity(&mut self, x: &[V3], out: &mut [V3]) -> Result<(), RhsError> {
+        let start = Instant::now();
+        let res = self.velocity_timed(x, out);
+        self.timing.evaluations += start.elapsed();
+        res
+    }
+
+    fn velocity_timed(&mut self, x: &[V3], out: &mut [V3]) -> Result<(), RhsError> {
         if let Some(node) = x.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(RhsError::NonFinite { what: "position", node });
         }
@@ -624,22 +642,27 @@ impl Scene {
             }
         }
         let mut forces = std::mem::take(&mut self.forces);
+        let start = Instant::now();
         let res = match self.fast.as_mut().and_then(|e| e.forces(x, &mut forces)) {
             Some(local) => local.and_then(|()| self.terms.add_repulsions(x, &mut forces)),
             None => self.forces(x, &mut forces),
         };
+        self.timing.forces += start.elapsed();
         let res = res.and_then(|()| {
             if let Some(node) = forces.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
                 return Err(RhsError::NonFinite { what: "force", node });
             }
+            let start = Instant::now();
             match &mut self.fast {
                 Some(engine) => engine.velocities(x, &forces, out),
                 None => self.kernel.velocities(x, &forces, x, out),
             }
+            self.timing.kernel_sums += start.elapsed();
             if let Some(node) = out.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
                 return Err(RhsError::NonFinite { what: "velocity", node });
             }
-            if let Some(node) = out.iter().position(|v| norm(*v) > BLOWUP_SPEED) {
+            // (|v|^2 against the square: no root per node)
+            if let Some(node) = out.iter().position(|v| dot(*v, *v) > BLOWUP_SPEED * BLOWUP_SPEED) {
                 return Err(RhsError::BlowUp { node, speed: norm(out[node]) });
             }
             Ok(())
@@ -648,6 +671,17 @@ impl Scene {
         self.evals += 1;
         res
     }
+}
+
+/// Wall time a scene spent evaluating velocities (`Scene::timing`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EvalTiming {
+    /// In the forces (all terms).
+    pub forces: Duration,
+    /// In the kernel sums (the fast engine's or the reference summation).
+    pub kernel_sums: Duration,
+    /// In whole evaluations (checks, forces and kernel sums).
+    pub evaluations: Duration,
 }
 
 /// A node speed beyond this (about 1e5 times the settling speed of a flat sheet) is a

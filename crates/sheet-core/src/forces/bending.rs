@@ -2,7 +2,11 @@
 //! (1 - n1 . n2), k_b = ratio * K_B with K_B = 1/E_G (the paper's ratio is 1.03).
 //! B = sum (1 - n1 . n2) is the wrinkling parameter, so E_b = k_b B.
 
-use super::ForceTerm;
+use std::ops::Range;
+
+use multiversion::multiversion;
+
+use super::{Edges, ForceTerm};
 use crate::error::RhsError;
 use crate::mesh::{Hinge, Mesh};
 use crate::vec3::{add_to, cross, dot, norm, scale, sub, V3};
@@ -13,10 +17,8 @@ pub struct Bending {
     k_b: f64,
     triangles: Vec<[usize; 3]>,
     hinges: Vec<Hinge>,
-    /// Scratch: unit normals and the lengths of the unnormalised ones, per triangle.
-    normals: Vec<(V3, f64)>,
-    /// Scratch: per triangle, the sum over its hinges of dE/dn (the unnormalised normal).
-    grads: Vec<V3>,
+    /// The edges and scratch of `add_forces`.
+    scratch: (Edges, BendingScratch),
 }
 
 impl Bending {
@@ -26,8 +28,7 @@ impl Bending {
             k_b,
             triangles: mesh.triangles.clone(),
             hinges: mesh.hinges.clone(),
-            normals: vec![([0.0; 3], 0.0); mesh.triangles.len()],
-            grads: vec![[0.0; 3]; mesh.triangles.len()],
+            scratch: Default::default(),
         }
     }
 
@@ -89,47 +90,64 @@ impl ForceTerm for Bending {
 
     fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
         let all = 0..self.triangles.len();
-        let (mut normals, mut grads) = (std::mem::take(&mut self.normals), std::mem::take(&mut self.grads));
-        self.add_forces_of(x, all.clone(), 0..self.hinges.len(), all, &mut normals, &mut grads, f);
-        (self.normals, self.grads) = (normals, grads);
+        let (mut edges, mut scratch) = std::mem::take(&mut self.scratch);
+        edges.gather(&self.triangles, x, all.clone());
+        self.add_forces_of(x, &edges, all.clone(), 0..self.hinges.len(), all, &mut scratch, f);
+        self.scratch = (edges, scratch);
         Ok(())
     }
 }
 
+/// Bending's per-triangle scratch: the unit normals (an array per component) with k_b over
+/// the unnormalised normal's length, and the gradients with respect to the unnormalised
+/// normals.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct BendingScratch {
+    normals: [Vec<f64>; 3],
+    kb_over_l: Vec<f64>,
+    grads: Vec<V3>,
+}
+
 impl Bending {
     /// Adds the forces of the triangles `tris` to their nodes, from the gradients of the
-    /// hinges `hinges`, from the normals of the triangles `near` (all ascending; `near`
-    /// holds `tris` and both triangles of every listed hinge, and the hinges every hinge
-    /// of a listed triangle). That is the whole bending force on every node all of whose
-    /// triangles are listed: `add_forces` lists all, `LocalForces` a share's.
-    /// `normals` and `grads` are scratch, one entry per triangle.
+    /// hinges `hinges`, from the normals of the triangles `near`, from their `edges` (`near` holds `tris` and both triangles of every listed hinge, and the
+    /// hinges every hinge of a triangle in `tris`). That is the whole bending force on every
+    /// node all of whose triangles are in `tris`: `add_forces` takes all, `LocalForces` a
+    /// share's.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn add_forces_of(
         &self,
         x: &[V3],
-        near: impl Iterator<Item = usize> + Clone,
-        hinges: impl Iterator<Item = usize>,
-        tris: impl Iterator<Item = usize>,
-        normals: &mut [(V3, f64)],
-        grads: &mut [V3],
+        edges: &Edges,
+        near: Range<usize>,
+        hinges: Range<usize>,
+        tris: Range<usize>,
+        scratch: &mut BendingScratch,
         f: &mut [V3],
     ) {
-        for k in near.clone() {
-            let (nn, l) = normal(self.triangles[k], x);
-            normals[k] = (scale(1.0 / l, nn), l);
+        let BendingScratch { normals, kb_over_l, grads } = scratch;
+        for v in normals.iter_mut().chain([&mut *kb_over_l]) {
+            v.resize(self.triangles.len(), 0.0);
         }
+        grads.resize(self.triangles.len(), [0.0; 3]);
+        let r = near.clone();
+        let [nx, ny, nz] = normals;
+        unit_normals(
+            self.k_b,
+            [&edges.e1[0][r.clone()], &edges.e1[1][r.clone()], &edges.e1[2][r.clone()]],
+            [&edges.e2[0][r.clone()], &edges.e2[1][r.clone()], &edges.e2[2][r.clone()]],
+            [&mut nx[r.clone()], &mut ny[r.clone()], &mut nz[r.clone()]],
+            &mut kb_over_l[r.clone()],
+        );
         // a triangle's force is linear in the gradient with respect to its normal: the
         // hinges' gradients are summed per triangle first (in hinge order), so that each
         // triangle's three cross products are taken once, not once per hinge
-        for k in near {
-            grads[k] = [0.0; 3];
-        }
-        for h in hinges.map(|k| &self.hinges[k]) {
-            let (n1, l1) = normals[h.t1];
-            let (n2, l2) = normals[h.t2];
+        grads[r].fill([0.0; 3]);
+        for h in &self.hinges[hinges] {
+            let (n1, n2) = ([nx[h.t1], ny[h.t1], nz[h.t1]], [nx[h.t2], ny[h.t2], nz[h.t2]]);
             let c = dot(n1, n2);
-            add_to(&mut grads[h.t1], scale(self.k_b / l1, sub(n2, scale(c, n1))));
-            add_to(&mut grads[h.t2], scale(self.k_b / l2, sub(n1, scale(c, n2))));
+            add_to(&mut grads[h.t1], scale(kb_over_l[h.t1], sub(n2, scale(c, n1))));
+            add_to(&mut grads[h.t2], scale(kb_over_l[h.t2], sub(n1, scale(c, n2))));
         }
         for k in tris {
             let (t, g) = (self.triangles[k], grads[k]);
@@ -148,5 +166,24 @@ impl Bending {
     /// The hinges (in mesh order).
     pub(crate) fn hinges(&self) -> &[Hinge] {
         &self.hinges
+    }
+}
+
+/// Each triangle's unit normal and k_b over its unnormalised normal's length (the
+/// arithmetic of `normal`, lane by lane).
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+fn unit_normals(k_b: f64, e1: [&[f64]; 3], e2: [&[f64]; 3], n: [&mut [f64]; 3], kb_over_l: &mut [f64]) {
+    let len = kb_over_l.len();
+    let ([ax, ay, az], [bx, by, bz]) = (e1.map(|v| &v[..len]), e2.map(|v| &v[..len]));
+    let [nx, ny, nz] = n;
+    let (nx, ny, nz) = (&mut nx[..len], &mut ny[..len], &mut nz[..len]);
+    for k in 0..len {
+        let nn = cross([ax[k], ay[k], az[k]], [bx[k], by[k], bz[k]]);
+        let l = norm(nn);
+        let s = 1.0 / l;
+        nx[k] = s * nn[0];
+        ny[k] = s * nn[1];
+        nz[k] = s * nn[2];
+        kb_over_l[k] = k_b / l;
     }
 }

@@ -6,29 +6,39 @@
 //! (`Terms::add_forces`), so the forces are the same bits whatever the shares and whoever
 //! computes them.
 //!
-//! Each share works on its own copies of the positions and of the terms' rest data:
+//! Each share works on its own copy of the positions it reads and of the terms' rest data:
 //! measured at n = 25 on the 2-core machine, two threads reading the same arrays made each
 //! share a third slower than alone (0.033 ms for both shares against 0.034 ms serial; with
 //! the copies 0.027 ms).
 
 use std::sync::Mutex;
 
-use super::{Bending, Gravity, Membrane};
+use std::ops::Range;
+
+use super::bending::BendingScratch;
+use super::membrane::MembraneScratch;
+use super::{Bending, Edges, Gravity, Membrane};
 use crate::error::RhsError;
 use crate::kernels::NodeForces;
 use crate::vec3::V3;
 
-/// What one share computes: its nodes, and the triangles and hinges around them.
+/// What one share computes: its nodes, and ranges of the triangles and hinges around
+/// them (a triangle or hinge in a range that does not touch the share's nodes adds only to
+/// other nodes, whose sums are dropped).
 struct Share {
     nodes: (usize, usize),
-    /// The triangles with a node in the share (ascending): membrane and bending forces.
-    tris: Vec<usize>,
-    /// The hinges with a triangle among `tris` (ascending): bending's gradients.
-    hinges: Vec<usize>,
-    /// `tris` and both triangles of every hinge (ascending): bending's normals.
-    near: Vec<usize>,
+    /// The triangles from the first to the last with a node in the share: membrane and
+    /// bending forces.
+    tris: Range<usize>,
+    /// The hinges from the first to the last with a triangle in `tris`: bending's
+    /// gradients.
+    hinges: Range<usize>,
+    /// `tris` and both triangles of every hinge in `hinges`: edges and normals.
+    near: Range<usize>,
     /// The nodes of `near`'s triangles, ascending (`f` is zeroed there).
     touched: Vec<usize>,
+    /// The nodes from the first to the last of `touched`: the positions the share reads.
+    reads: Range<usize>,
 }
 
 /// A share's terms, positions, scratch and result.
@@ -40,8 +50,9 @@ struct Work {
     x: Vec<V3>,
     /// Forces on every node (only the share's own are complete).
     f: Vec<V3>,
-    normals: Vec<(V3, f64)>,
-    grads: Vec<V3>,
+    edges: Edges,
+    membrane_scratch: MembraneScratch,
+    bending_scratch: BendingScratch,
     result: Option<Result<(), RhsError>>,
 }
 
@@ -52,14 +63,16 @@ impl Work {
             self.f[i] = [0.0; 3];
         }
         let x = &self.x;
-        self.membrane.add_forces_of(x, sh.tris.iter().copied(), &mut self.f)?;
+        // the edges once for both terms (the same subtractions either would make)
+        self.edges.gather(self.membrane.triangles(), x, sh.near.clone());
+        self.membrane.add_forces_of(&self.edges, sh.tris.clone(), &mut self.membrane_scratch, &mut self.f)?;
         self.bending.add_forces_of(
             x,
-            sh.near.iter().copied(),
-            sh.hinges.iter().copied(),
-            sh.tris.iter().copied(),
-            &mut self.normals,
-            &mut self.grads,
+            &self.edges,
+            sh.near.clone(),
+            sh.hinges.clone(),
+            sh.tris.clone(),
+            &mut self.bending_scratch,
             &mut self.f,
         );
         self.gravity.add_forces_of(sh.nodes.0..sh.nodes.1, &mut self.f);
@@ -86,31 +99,32 @@ impl LocalForces {
         let work = (0..shares)
             .map(|s| {
                 let (lo, hi) = (nodes * s / shares, nodes * (s + 1) / shares);
-                let tris: Vec<usize> = (0..triangles.len())
-                    .filter(|&k| triangles[k].iter().any(|&i| lo <= i && i < hi))
-                    .collect();
-                let mut listed = vec![false; triangles.len()];
-                tris.iter().for_each(|&k| listed[k] = true);
-                let share_hinges: Vec<usize> =
-                    (0..hinges.len()).filter(|&h| listed[hinges[h].t1] || listed[hinges[h].t2]).collect();
-                let mut near = listed;
-                for &h in &share_hinges {
-                    near[hinges[h].t1] = true;
-                    near[hinges[h].t2] = true;
-                }
-                let near: Vec<usize> = (0..triangles.len()).filter(|&k| near[k]).collect();
-                let mut touched: Vec<usize> = near.iter().flat_map(|&k| triangles[k]).chain(lo..hi).collect();
+                let touches = |k: usize| triangles[k].iter().any(|&i| lo <= i && i < hi);
+                let (t0, t1) =
+                    ((0..triangles.len()).find(|&k| touches(k)), (0..triangles.len()).rfind(|&k| touches(k)));
+                let tris = t0.zip(t1).map_or(0..0, |(a, b)| a..b + 1);
+                let in_tris = |k: usize| tris.contains(&k);
+                let listed = |h: usize| in_tris(hinges[h].t1) || in_tris(hinges[h].t2);
+                let (h0, h1) =
+                    ((0..hinges.len()).find(|&h| listed(h)), (0..hinges.len()).rfind(|&h| listed(h)));
+                let share_hinges = h0.zip(h1).map_or(0..0, |(a, b)| a..b + 1);
+                let ends =
+                    share_hinges.clone().flat_map(|h| [hinges[h].t1, hinges[h].t2]).chain(tris.clone());
+                let near = ends.clone().min().zip(ends.max()).map_or(0..0, |(a, b)| a..b + 1);
+                let mut touched: Vec<usize> = near.clone().flat_map(|k| triangles[k]).chain(lo..hi).collect();
                 touched.sort_unstable();
                 touched.dedup();
+                let reads = touched.first().zip(touched.last()).map_or(0..0, |(&a, &b)| a..b + 1);
                 Mutex::new(Work {
-                    share: Share { nodes: (lo, hi), tris, hinges: share_hinges, near, touched },
+                    share: Share { nodes: (lo, hi), tris, hinges: share_hinges, near, touched, reads },
                     membrane: membrane.clone(),
                     bending: bending.clone(),
                     gravity: gravity.clone(),
                     x: Vec::with_capacity(nodes),
                     f: vec![[0.0; 3]; nodes],
-                    normals: vec![([0.0; 3], 0.0); triangles.len()],
-                    grads: vec![[0.0; 3]; triangles.len()],
+                    edges: Edges::default(),
+                    membrane_scratch: MembraneScratch::default(),
+                    bending_scratch: BendingScratch::default(),
                     result: None,
                 })
             })
@@ -124,10 +138,17 @@ impl NodeForces for LocalForces {
         self.work.len()
     }
 
-    fn compute(&self, s: usize, x: &[V3]) {
+    fn load(&mut self, x: &[V3]) {
+        for w in &mut self.work {
+            let w = w.get_mut().unwrap_or_else(|e| e.into_inner());
+            let r = w.share.reads.clone();
+            w.x.resize(x.len(), [0.0; 3]);
+            w.x[r.clone()].copy_from_slice(&x[r]);
+        }
+    }
+
+    fn compute(&self, s: usize) {
         let mut w = self.work[s].lock().unwrap_or_else(|e| e.into_inner());
-        w.x.clear();
-        w.x.extend_from_slice(x);
         w.result = Some(w.compute());
     }
 

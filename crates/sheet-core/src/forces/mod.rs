@@ -16,7 +16,33 @@ pub use membrane::Membrane;
 pub use repulsion::{min_self_gap, SelfRepulsion, WallRepulsion};
 
 use crate::error::RhsError;
-use crate::vec3::V3;
+use crate::vec3::{sub, V3};
+
+/// Each triangle's edge vectors from its first node, x[t1] - x[t0] and x[t2] - x[t0], one
+/// array per component (so that the membrane's and bending's per-triangle arithmetic
+/// vectorizes; each lane does the scalar operations, so the bits are the scalar ones).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Edges {
+    pub e1: [Vec<f64>; 3],
+    pub e2: [Vec<f64>; 3],
+}
+
+impl Edges {
+    /// Edges of `triangles` (entries outside `range` are left as they are).
+    pub fn gather(&mut self, triangles: &[[usize; 3]], x: &[V3], range: std::ops::Range<usize>) {
+        for v in self.e1.iter_mut().chain(self.e2.iter_mut()) {
+            v.resize(triangles.len(), 0.0);
+        }
+        for k in range {
+            let t = triangles[k];
+            let (a, b) = (sub(x[t[1]], x[t[0]]), sub(x[t[2]], x[t[0]]));
+            for c in 0..3 {
+                self.e1[c][k] = a[c];
+                self.e2[c][k] = b[c];
+            }
+        }
+    }
+}
 
 /// One conservative force term on the sheet's nodes.
 pub trait ForceTerm: Send {

@@ -89,9 +89,8 @@ struct Shared {
     chunks: Vec<(usize, usize)>,
     outs: Vec<Mutex<Vec<V3>>>,
     next: AtomicUsize,
-    /// The forces computed on the threads, and the positions they are computed at.
+    /// The forces computed on the threads.
     forces: Option<Box<dyn NodeForces>>,
-    x: Vec<V3>,
     /// Free space: the shares of the symmetric far pass (block rows) and their sums.
     slabs: Vec<(usize, usize)>,
     slab_of_block: Vec<usize>,
@@ -190,7 +189,7 @@ impl Shared {
         match self.phase {
             Phase::Forces => {
                 if let Some(f) = &self.forces {
-                    f.compute(t, &self.x)
+                    f.compute(t)
                 }
             }
             Phase::Pairs => self.pair_task(t),
@@ -281,7 +280,6 @@ impl FastVelocity {
             slabs,
             chunks,
             forces: None,
-            x: Vec::new(),
         };
         let exec = if threads == 1 {
             Exec::Inline(Box::new(shared))
@@ -436,16 +434,15 @@ impl FastVelocity {
     pub fn forces(&mut self, x: &[V3], out: &mut [V3]) -> Option<Result<(), RhsError>> {
         match &mut self.exec {
             Exec::Inline(sh) => {
-                let f = sh.forces.as_ref()?;
-                (0..f.shares()).for_each(|s| f.compute(s, x));
+                let f = sh.forces.as_mut()?;
+                f.load(x);
+                (0..f.shares()).for_each(|s| f.compute(s));
                 Some(f.gather(out))
             }
             Exec::Threads(pool) => {
                 {
                     let mut sh = pool.job_mut();
-                    sh.forces.as_ref()?;
-                    sh.x.clear();
-                    sh.x.extend_from_slice(x);
+                    sh.forces.as_mut()?.load(x);
                     sh.phase = Phase::Forces;
                     sh.next.store(0, Ordering::Relaxed);
                 }

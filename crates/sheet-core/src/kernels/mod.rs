@@ -22,8 +22,10 @@ pub use engine::FastVelocity;
 pub trait NodeForces: Send + Sync {
     /// How many shares.
     fn shares(&self) -> usize;
-    /// Computes share `s` at the positions `x` (the share keeps its result).
-    fn compute(&self, s: usize, x: &[V3]);
+    /// Takes the positions for the next `compute`s (on the caller, before the workers run).
+    fn load(&mut self, x: &[V3]);
+    /// Computes share `s` at the loaded positions (the share keeps its result).
+    fn compute(&self, s: usize);
     /// Writes the forces of every share's nodes into `out` (after every share is computed),
     /// or the error the serial computation would meet first.
     fn gather(&self, out: &mut [V3]) -> Result<(), crate::error::RhsError>;
