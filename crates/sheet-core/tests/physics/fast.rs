@@ -230,3 +230,33 @@ fn symmetric_far_pass_case(flavour: sheet_core::kernels::fast::Flavour, slab: Sl
         assert!(worst < 1e-14, "{flavour:?}, {shares} shares: relative difference {worst:e}");
     }
 }
+
+/// The local forces given to the engine are computed on its threads (one share per
+/// thread), repeatedly at changing positions: the serial bits every time, and `None`
+/// from an engine given none.
+#[test]
+fn the_engine_computes_the_local_forces_on_its_threads_to_the_serial_bits() {
+    use sheet_core::forces::{Bending, ForceTerm, Gravity, LocalForces, Membrane};
+    let mesh = Mesh::square(17).unwrap();
+    let kernel = Kernel::Stokeslet { kappa: 20.0, eta: 1.0 };
+    let (mut m, mut b, mut g) =
+        (Membrane::new(&mesh, 50.0), Bending::new(&mesh, 0.2), Gravity::new(&mesh, [1.0, 0.0, 0.0]));
+    for threads in [1, 2, 3] {
+        let mut engine = FastVelocity::new(kernel, mesh.nodes(), threads);
+        let mut got = vec![[0.0; 3]; mesh.nodes()];
+        assert!(engine.forces(&sheet(17, 1, 0.5, 0.1), &mut got).is_none());
+        engine.set_forces(Box::new(LocalForces::new(&m, &b, &g, mesh.nodes(), threads)));
+        for seed in 0..4 {
+            let x = sheet(17, seed, 0.5, 0.1 * seed as f64);
+            let mut want = vec![[0.0; 3]; x.len()];
+            m.add_forces(&x, &mut want).unwrap();
+            b.add_forces(&x, &mut want).unwrap();
+            g.add_forces(&x, &mut want).unwrap();
+            engine.forces(&x, &mut got).expect("forces were given").unwrap();
+            assert!(
+                got.iter().flatten().zip(want.iter().flatten()).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "{threads} threads, seed {seed}"
+            );
+        }
+    }
+}

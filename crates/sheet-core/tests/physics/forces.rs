@@ -280,3 +280,63 @@ fn degenerate_triangles_are_reported_not_hidden() {
     let err = m.add_forces(&x, &mut f).unwrap_err();
     assert!(err.to_string().contains("degenerated"), "{err}");
 }
+
+/// The serial membrane + bending + gravity forces of `x`, or their error.
+fn serial_local(mesh: &Mesh, x: &[V3]) -> Result<Vec<V3>, sheet_core::RhsError> {
+    let (mut m, mut b, mut g) =
+        (Membrane::new(mesh, 37.0), Bending::new(mesh, 0.13), Gravity::new(mesh, [0.6, -0.8, 0.0]));
+    let mut f = vec![[0.0; 3]; x.len()];
+    m.add_forces(x, &mut f)?;
+    b.add_forces(x, &mut f)?;
+    g.add_forces(x, &mut f)?;
+    Ok(f)
+}
+
+/// The same in `shares` node shares (`LocalForces`, as the fast engine's threads compute
+/// them), the shares computed in reverse order.
+fn shared_local(mesh: &Mesh, x: &[V3], shares: usize) -> Result<Vec<V3>, sheet_core::RhsError> {
+    use sheet_core::kernels::NodeForces;
+    let (m, b, g) =
+        (Membrane::new(mesh, 37.0), Bending::new(mesh, 0.13), Gravity::new(mesh, [0.6, -0.8, 0.0]));
+    let mut local = sheet_core::forces::LocalForces::new(&m, &b, &g, x.len(), shares);
+    assert_eq!(local.shares(), shares.min(x.len()));
+    local.load(x);
+    (0..local.shares()).rev().for_each(|s| local.compute(s));
+    let mut f = vec![[f64::NAN; 3]; x.len()];
+    local.gather(&mut f)?;
+    Ok(f)
+}
+
+/// The fast engine's threads compute the local forces in node shares; each node's sum must
+/// be the serial one bit for bit, whatever the number of shares and on either mesh
+/// diagonal pattern, and the error of a sheet with degenerate triangles the serial error
+/// (the lowest triangle), whichever share meets it.
+#[test]
+fn local_forces_in_node_shares_are_the_serial_bits() {
+    for (n, mesh) in [
+        (9, Mesh::square(9).unwrap()),
+        (13, Mesh::with_diagonals(13, sheet_core::scene::Diagonals::Uniform).unwrap()),
+    ] {
+        for seed in 0..3 {
+            let x = deformed(&mesh, 40 + seed, 0.02);
+            let want = serial_local(&mesh, &x).unwrap();
+            for shares in [1, 2, 3, 5, 8] {
+                let got = shared_local(&mesh, &x, shares).unwrap();
+                assert!(
+                    got.iter().flatten().zip(want.iter().flatten()).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "n = {n}, seed {seed}, {shares} shares: the forces differ from the serial bits"
+                );
+            }
+        }
+        // two collapsed triangles, one near each end of the node range
+        let mut x = deformed(&mesh, 7, 0.0);
+        let last = x.len() - 2;
+        x[last] = x[last - n];
+        x[1] = x[n + 1];
+        let want = serial_local(&mesh, &x).unwrap_err();
+        assert!(matches!(want, sheet_core::RhsError::DegenerateTriangle { .. }), "{want}");
+        for shares in [1, 2, 3, 8] {
+            assert_eq!(shared_local(&mesh, &x, shares).unwrap_err(), want, "n = {n}, {shares} shares");
+        }
+    }
+}
