@@ -72,7 +72,9 @@ impl SelfRepulsion {
 }
 
 /// Pairs (i < j), sorted, closer than `radius` and not within 3 rings, found with a grid of
-/// cells of size `radius`.
+/// cells of size `radius`: a node's partners lie in its cell and the 26 around it. The
+/// nodes are sorted by cell, so each occupied cell finds the three cells along z of each of
+/// its 9 (x, y) columns with one binary search.
 fn close_pairs(x: &[V3], radius: f64, ring3: &[Vec<usize>]) -> Vec<(u32, u32)> {
     let cell = |p: V3| -> [i64; 3] {
         [(p[0] / radius).floor() as i64, (p[1] / radius).floor() as i64, (p[2] / radius).floor() as i64]
@@ -81,26 +83,33 @@ fn close_pairs(x: &[V3], radius: f64, ring3: &[Vec<usize>]) -> Vec<(u32, u32)> {
     order.sort_unstable();
     let r2max = radius * radius;
     let mut pairs = Vec::new();
-    for (i, p) in x.iter().enumerate() {
-        let c = cell(*p);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let key = [c[0] + dx, c[1] + dy, c[2] + dz];
-                    let start = order.partition_point(|e| e.0 < key);
-                    for e in order[start..].iter().take_while(|e| e.0 == key) {
-                        let j = e.1 as usize;
+    let mut a = 0;
+    while a < order.len() {
+        let key = order[a].0;
+        let b = a + order[a..].iter().take_while(|e| e.0 == key).count();
+        for dx in -1..=1i64 {
+            for dy in -1..=1i64 {
+                let (cx, cy) = (key[0].saturating_add(dx), key[1].saturating_add(dy));
+                let first = [cx, cy, key[2].saturating_sub(1)];
+                let last = [cx, cy, key[2].saturating_add(1)];
+                let lo = order.partition_point(|e| e.0 < first);
+                let hi = lo + order[lo..].iter().take_while(|e| e.0 <= last).count();
+                for &(_, i) in &order[a..b] {
+                    let (i, p) = (i as usize, x[i as usize]);
+                    for &(_, j) in &order[lo..hi] {
+                        let j = j as usize;
                         if j <= i {
                             continue;
                         }
-                        let d = sub(x[j], *p);
-                        if dot(d, d) < r2max && ring3[i].binary_search(&j).is_err() {
+                        let dv = sub(x[j], p);
+                        if dot(dv, dv) < r2max && ring3[i].binary_search(&j).is_err() {
                             pairs.push((i as u32, j as u32));
                         }
                     }
                 }
             }
         }
+        a = b;
     }
     pairs.sort_unstable();
     pairs
@@ -124,13 +133,17 @@ impl ForceTerm for SelfRepulsion {
     }
 
     fn energy(&self, x: &[V3]) -> f64 {
-        close_pairs(x, self.sigma, &self.ring3)
-            .iter()
-            .map(|&(i, j)| {
-                let d = sub(x[j as usize], x[i as usize]);
-                self.pair_energy(dot(d, d))
-            })
-            .sum()
+        let r2 = |&(i, j): &(u32, u32)| {
+            let d = sub(x[j as usize], x[i as usize]);
+            dot(d, d)
+        };
+        if !self.needs_rebuild(x) {
+            // the forces' list still holds every pair within sigma: the same pairs in the
+            // same (sorted) order as a fresh search, without the search
+            let s2 = self.sigma * self.sigma;
+            return self.pairs.iter().map(r2).filter(|&r2| r2 < s2).map(|r2| self.pair_energy(r2)).sum();
+        }
+        close_pairs(x, self.sigma, &self.ring3).iter().map(|p| self.pair_energy(r2(p))).sum()
     }
 
     fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {

@@ -157,8 +157,14 @@ fn self_repulsion_neighbour_list_never_changes_the_forces() {
         let mut f1 = vec![[0.0; 3]; x.len()];
         let mut f2 = vec![[0.0; 3]; x.len()];
         kept.add_forces(&x, &mut f1).unwrap();
-        SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone()).add_forces(&x, &mut f2).unwrap();
+        let mut fresh = SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone());
+        fresh.add_forces(&x, &mut f2).unwrap();
         assert_eq!(f1, f2, "step {step}");
+        // the energy from the kept list (and from the fresh one, built at x) is that of a
+        // fresh search
+        let want = SelfRepulsion::new(0.06, 4e-6, mesh.ring3.clone()).energy(&x);
+        assert_eq!(kept.energy(&x).to_bits(), want.to_bits(), "step {step}");
+        assert_eq!(fresh.energy(&x).to_bits(), want.to_bits(), "step {step}");
     }
     assert!(kept.rebuilds() < 30, "{} rebuilds", kept.rebuilds());
     assert!(kept.energy(&x) > 0.0);
