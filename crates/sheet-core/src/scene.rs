@@ -449,7 +449,10 @@ pub struct Scene {
     pub e_perp: V3,
     /// The fluid kernel.
     pub kernel: Kernel,
-    /// The force terms.
+    /// The force terms. With more than one thread the fast engine computes the membrane,
+    /// bending and gravity forces of its evaluations from copies of these made with the
+    /// scene (`LocalForces`), so a term replaced here changes only `forces` and the
+    /// Jacobians: build a new scene instead.
     pub terms: Terms,
     /// The fast engine, when the scene uses it.
     fast: Option<FastVelocity>,
@@ -458,8 +461,8 @@ pub struct Scene {
     forces: Vec<V3>,
     velocities: Vec<V3>,
     evals: u64,
-    /// Wall time in the kernel sums and in whole velocity evaluations so far (a statistic
-    /// for `eval_split`; no result reads it).
+    /// Wall time in the forces, the kernel sums and whole velocity evaluations so far (a
+    /// statistic for `eval_split`; no result reads it).
     timing: EvalTiming,
     /// The colouring of the approximate Jacobian (made when first needed).
     plan: Option<crate::jacobian::Plan>,
@@ -606,7 +609,7 @@ impl Scene {
         }
     }
 
-    /// Wall time spent in the kernel sums and in whole velocity evaluations so far.
+    /// Wall time spent in the forces, the kernel sums and whole velocity evaluations so far.
     pub fn timing(&self) -> EvalTiming {
         self.timing
     }

@@ -110,10 +110,10 @@ pub(crate) struct BendingScratch {
 
 impl Bending {
     /// Adds the forces of the triangles `tris` to their nodes, from the gradients of the
-    /// hinges `hinges`, from the normals of the triangles `near`, from their `edges` (`near` holds `tris` and both triangles of every listed hinge, and the
-    /// hinges every hinge of a triangle in `tris`). That is the whole bending force on every
-    /// node all of whose triangles are in `tris`: `add_forces` takes all, `LocalForces` a
-    /// share's.
+    /// hinges `hinges`, from the normals of the triangles `near`, from their `edges`.
+    /// `hinges` must hold every hinge of a triangle in `tris`, and `near` both triangles of
+    /// every hinge in `hinges`. That is the whole bending force on every node all of whose
+    /// triangles are in `tris`: `add_forces` takes all, `LocalForces` a share's.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn add_forces_of(
         &self,

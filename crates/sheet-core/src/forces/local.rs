@@ -7,13 +7,12 @@
 //! computes them.
 //!
 //! Each share works on its own copy of the positions it reads and of the terms' rest data:
-//! measured at n = 25 on the 2-core machine, two threads reading the same arrays made each
-//! share a third slower than alone (0.033 ms for both shares against 0.034 ms serial; with
-//! the copies 0.027 ms).
-
-use std::sync::Mutex;
+//! measured at n = 25 on the 2-core machine (commit 37e1cb6), two threads reading the same
+//! arrays made each share a third slower than alone (0.033 ms for both shares against
+//! 0.034 ms serial; with the copies 0.025 ms).
 
 use std::ops::Range;
+use std::sync::Mutex;
 
 use super::bending::BendingScratch;
 use super::membrane::MembraneScratch;

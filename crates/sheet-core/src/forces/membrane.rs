@@ -135,9 +135,9 @@ pub(crate) struct MembraneScratch {
 }
 
 impl Membrane {
-    /// Adds the forces of the triangles `tris` to their nodes, from their `edges`: the whole membrane's forces on every node
-    /// all of whose triangles are in `tris` (`add_forces` takes all; `LocalForces` a
-    /// share's). The first degenerate triangle is the error.
+    /// Adds the forces of the triangles `tris` to their nodes, from their `edges`: the whole
+    /// membrane's forces on every node all of whose triangles are in `tris` (`add_forces`
+    /// takes all; `LocalForces` a share's). The first degenerate triangle is the error.
     pub(crate) fn add_forces_of(
         &self,
         edges: &Edges,
