@@ -200,6 +200,10 @@ pub struct Rosw {
     n_found: usize,
     z: Vec<f64>,
     w_v: Vec<f64>,
+    /// GMRES scratch: the right-hand side less its part in the found directions, and that
+    /// part's preconditioned solution.
+    rest: Vec<f64>,
+    zsum: Vec<f64>,
 }
 
 impl Rosw {
@@ -232,6 +236,8 @@ impl Rosw {
             n_found: 0,
             z: v(),
             w_v: v(),
+            rest: v(),
+            zsum: v(),
         }
     }
 
@@ -435,8 +441,11 @@ impl Rosw {
         if basis.is_empty() {
             basis.push(vec![0.0; n]);
         }
-        let mut rest: Vec<f64> = r.iter().map(|x| hg * x).collect();
-        let mut zsum = vec![0.0; n];
+        let (mut rest, mut zsum) = (std::mem::take(&mut self.rest), std::mem::take(&mut self.zsum));
+        rest.clear();
+        rest.extend(r.iter().map(|x| hg * x));
+        zsum.clear();
+        zsum.resize(n, 0.0);
         for (q, sv) in &self.found[..self.n_found] {
             let a = dot(q, &rest);
             for ((x, qk), (zk, sk)) in rest.iter_mut().zip(q).zip(zsum.iter_mut().zip(sv)) {
@@ -507,6 +516,7 @@ impl Rosw {
         self.w_v = w;
         if let Err(e) = result {
             self.basis = basis;
+            (self.rest, self.zsum) = (rest, zsum);
             return Err(e);
         }
         let m = hess.len();
@@ -557,6 +567,7 @@ impl Rosw {
             }
         }
         self.basis = basis;
+        (self.rest, self.zsum) = (rest, zsum);
         self.precondition(r);
         self.state.krylov_iterations += m as u64;
         Ok(done)
@@ -746,6 +757,14 @@ impl Rosw {
         ))
     }
 
+    /// `out` = the last three step ends' states weighted by `w` (oldest first).
+    fn through_ends(&self, [la, lb, lc]: [f64; 3], out: &mut [f64]) {
+        let st = &self.state;
+        for k in 0..out.len() {
+            out[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
+        }
+    }
+
     /// The derivative of the interpolant at `t`: f itself at a step's end, inside a step
     /// the derivative of the interpolating quadratic (see `interpolate`).
     pub fn derivative(&self, t: f64, out: &mut [f64]) {
@@ -754,10 +773,8 @@ impl Rosw {
             out.copy_from_slice(&st.f);
             return;
         }
-        if let Some((_, [la, lb, lc])) = self.quadratic(t) {
-            for k in 0..out.len() {
-                out[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
-            }
+        if let Some((_, w)) = self.quadratic(t) {
+            self.through_ends(w, out);
         } else {
             // the first step: the quadratic through its two ends with the slope f at its
             // start (the initial state, whose f is the physics itself)
@@ -780,10 +797,8 @@ impl Rosw {
             y.copy_from_slice(&st.y);
             return;
         }
-        if let Some(([la, lb, lc], _)) = self.quadratic(t) {
-            for k in 0..y.len() {
-                y[k] = la * st.y_prev2[k] + lb * st.y_prev[k] + lc * st.y[k];
-            }
+        if let Some((w, _)) = self.quadratic(t) {
+            self.through_ends(w, y);
         } else {
             let h = st.t - st.t_prev;
             let s = (t - st.t_prev) / h;

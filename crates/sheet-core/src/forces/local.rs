@@ -162,9 +162,9 @@ impl NodeForces for LocalForces {
         for w in &self.work {
             let w = w.lock().unwrap_or_else(|e| e.into_inner());
             let (lo, hi) = w.share.nodes;
-            match w.result.clone().expect("every share computed before the gather") {
+            match w.result.as_ref().expect("every share computed before the gather") {
                 Ok(()) => out[lo..hi].copy_from_slice(&w.f[lo..hi]),
-                Err(e) if first.as_ref().is_none_or(|f| rank(&e) < rank(f)) => first = Some(e),
+                Err(e) if first.as_ref().is_none_or(|f| rank(e) < rank(f)) => first = Some(e.clone()),
                 Err(_) => {}
             }
         }

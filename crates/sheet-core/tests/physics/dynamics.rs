@@ -341,17 +341,23 @@ fn the_open_model_choices_change_what_they_say() {
     );
 }
 
-#[test]
-fn the_approximate_jacobian_is_the_velocity_s_derivative_less_the_mobility_s_change() {
-    use sheet_core::integrate::Rhs;
-    // a bent sheet beside the wall (an RKC run to t = 2), self-repulsion off: J = M H
-    // leaves out only dM/dx F, small beside the stiff M H
+/// A 7 x 7 sheet beside a 30-degree wall, bent by an RKC run to t = 2, self-repulsion off:
+/// its spec and the run.
+fn bent_beside_the_wall() -> (SceneSpec, Simulation) {
     let mut spec = free(7, 8.0, 2.0);
     spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.2, ..WallSpec::default() });
     spec.repulsion.enabled = false;
     spec.run.integrator = Method::Rkc;
     spec.run.tol = 1e-6;
-    let sim = run(spec.clone());
+    (spec.clone(), run(spec))
+}
+
+#[test]
+fn the_approximate_jacobian_is_the_velocity_s_derivative_less_the_mobility_s_change() {
+    use sheet_core::integrate::Rhs;
+    // a bent sheet beside the wall, self-repulsion off: J = M H leaves out only dM/dx F,
+    // small beside the stiff M H
+    let (spec, sim) = bent_beside_the_wall();
     let y: Vec<f64> = sim.positions().as_flattened().to_vec();
     let mut scene = Scene::new(spec).unwrap();
     let n = y.len();
@@ -387,12 +393,7 @@ fn the_sparse_approximate_jacobian_is_each_node_s_own_mobility_times_h() {
     use sheet_core::integrate::Rhs;
     // the same bent sheet: the sparse W applied to a vector equals each node's own
     // mobility block times a central difference of the forces along that vector
-    let mut spec = free(7, 8.0, 2.0);
-    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.2, ..WallSpec::default() });
-    spec.repulsion.enabled = false;
-    spec.run.integrator = Method::Rkc;
-    spec.run.tol = 1e-6;
-    let sim = run(spec.clone());
+    let (spec, sim) = bent_beside_the_wall();
     let x = sim.positions().to_vec();
     let y: Vec<f64> = x.as_flattened().to_vec();
     let mut scene = Scene::new(spec).unwrap();

@@ -346,3 +346,32 @@ fn local_forces_in_node_shares_are_the_serial_bits() {
         }
     }
 }
+
+/// FNV-1a over the bits of `f`.
+fn bits_hash(f: &[V3]) -> u64 {
+    f.iter()
+        .flatten()
+        .flat_map(|v| v.to_bits().to_le_bytes())
+        .fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// The forces' bits are pinned: a change that moves them must bump `MODEL_VERSION`
+/// (scene.rs; job identities and checkpoints depend on it) and then re-pin these. The
+/// vectorized and threaded paths of this round kept them (the same hashes at 1b6b7f4, the
+/// commit before them).
+#[test]
+fn the_forces_bits_are_pinned() {
+    let mesh = Mesh::square(13).unwrap();
+    let local = serial_local(&mesh, &deformed(&mesh, 11, 0.02)).unwrap();
+    let mesh9 = Mesh::square(9).unwrap();
+    let x = folded(&mesh9, 0.05, 2);
+    let mut rep = vec![[0.0; 3]; x.len()];
+    SelfRepulsion::new(0.06, 4e-6, mesh9.ring3.clone()).add_forces(&x, &mut rep).unwrap();
+    assert!(rep.iter().flatten().any(|v| *v != 0.0), "the folded sheet touches itself");
+    let got = (bits_hash(&local), bits_hash(&rep));
+    assert_eq!(
+        got,
+        (0xbec7_beac_c766_7caf, 0x3ede_cd5b_1c84_ee15),
+        "the forces' bits moved: bump MODEL_VERSION and re-pin ({got:#x?})"
+    );
+}
