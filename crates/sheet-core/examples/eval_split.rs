@@ -8,12 +8,13 @@
 //! run at t = 20 (bent, not flat); the table gives the median batch, in ms per
 //! evaluation. The run lines split whole runs to t = 20 (RKC and rosw) the same way: the
 //! time outside the kernel sums is then the forces, the integrator's vector work (for
-//! rosw its linear algebra), the samples, the list rebuilds and the checks.
+//! rosw its linear algebra), the samples, the list rebuilds and the checks. A last table
+//! times the forces on the calling thread alone and one sample.
 use std::time::{Duration, Instant};
 
 use sheet_core::integrate::{Method, Rhs};
 use sheet_core::scene::{EvalTiming, WallSpec};
-use sheet_core::{Scene, SceneSpec, Simulation};
+use sheet_core::{Sample, Scene, SceneSpec, Simulation};
 
 fn ms(d: Duration, evals: u64) -> f64 {
     d.as_secs_f64() * 1e3 / evals as f64
@@ -45,6 +46,7 @@ fn main() {
     println!("| scene | kernel sum | forces | whole evaluation | outside the kernel sum | forces | rest |");
     println!("|---|---|---|---|---|---|---|");
     let mut runs = Vec::new();
+    let mut serial_forces = Vec::new();
     for wall in [true, false] {
         let name = if wall { "wall (Blakelet)" } else { "free (Stokeslet)" };
         let mut sim = Simulation::new(Scene::new(spec(wall, Method::Rkc)).unwrap()).unwrap();
@@ -73,6 +75,26 @@ fn main() {
                 whole.push(ms(after.evaluations - before.evaluations, 40));
             }
         }
+        // the same forces on the calling thread alone (Scene::forces), and one sample
+        let x = sim.positions().to_vec();
+        let mut f = vec![[0.0; 3]; x.len()];
+        let serial: Vec<f64> = (0..60)
+            .map(|_| {
+                let t0 = Instant::now();
+                for _ in 0..40 {
+                    scene.forces(&x, &mut f).unwrap();
+                }
+                ms(t0.elapsed(), 40)
+            })
+            .collect();
+        let sample: Vec<f64> = (0..20)
+            .map(|_| {
+                let t0 = Instant::now();
+                std::hint::black_box(Sample::observe(&scene, 0.0, &x, &x, [0.0; 3]));
+                ms(t0.elapsed(), 1)
+            })
+            .collect();
+        serial_forces.push((name, median(serial), median(sample)));
         let outside: Vec<f64> = whole.iter().zip(&kernel).map(|(w, k)| (w - k) / k).collect();
         let of_forces: Vec<f64> = forces.iter().zip(&kernel).map(|(f, k)| f / k).collect();
         let rest: Vec<f64> =
@@ -86,6 +108,13 @@ fn main() {
             100.0 * median(of_forces),
             100.0 * median(rest)
         );
+    }
+    println!();
+    println!("The forces on the calling thread alone (Scene::forces, median of 60 batches of 40) and one sample (Sample::observe, median of 20), ms:");
+    println!("| scene | forces, one thread | a sample |");
+    println!("|---|---|---|");
+    for (name, forces, sample) in serial_forces {
+        println!("| {name} | {forces:.4} | {sample:.3} |");
     }
     println!();
     println!("Whole runs to t = 20 (one each), split inside the run:");
