@@ -483,7 +483,9 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(70)
-            .build_cartesian_2d((xmin / 2.0..xmax * 2.0).log_scale(), (ymin / 3.0..ymax * 3.0).log_scale())
+            // a decade and a bit of room right of the slowest run: the legend sits there, over
+            // no point (it hid one when the axis ended at twice the slowest run)
+            .build_cartesian_2d((xmin / 2.0..xmax * 20.0).log_scale(), (ymin / 3.0..ymax * 3.0).log_scale())
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         chart
             .configure_mesh()
