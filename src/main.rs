@@ -168,7 +168,9 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // the last guard of the passwords: whatever error carried a URL, it is shown
+            // without its password (the store's errors already name it redacted)
+            eprintln!("error: {}", queue::redacted(&format!("{e:#}")));
             ExitCode::from(1)
         }
     }

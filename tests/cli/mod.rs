@@ -8,6 +8,7 @@ mod postgres;
 mod probe;
 mod refine;
 mod report;
+mod secrets;
 mod sensitivity;
 mod shards;
 mod simulate;

@@ -57,9 +57,13 @@ pub enum QueueError {
         /// The selector given.
         selector: String,
     },
-    /// A read-only query was not read-only, or failed.
-    #[error("query refused or failed: {0}")]
+    /// A request the store refused or could not answer, in the words of the operation.
+    #[error("{0}")]
     Query(String),
+    /// `settle query`'s SQL was refused (not one read-only statement that returns rows)
+    /// or failed.
+    #[error("settle query: {0}")]
+    Sql(String),
     /// A stored value is not one this binary knows (a state, status or outcome).
     #[error("database {path}: unknown {what} `{value}` in the store")]
     Corrupt {

@@ -36,10 +36,12 @@ mod read;
 mod record;
 mod retry;
 mod shard;
+mod sql;
 mod submit;
 mod types;
 
 pub use error::QueueError;
-pub use open::{checksum, create_database, is_postgres, shown_url, split_password, Backend, Store};
+pub use open::{checksum, create_database, is_postgres, redacted, shown_url, split_password, Backend, Store};
 pub use shard::Merged;
+pub use sql::QueryEnd;
 pub use types::*;

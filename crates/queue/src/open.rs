@@ -40,6 +40,9 @@ pub struct Store {
     /// PostgreSQL only: the URL as given (password included), for `settle query`'s own
     /// connection.
     pub(crate) url: Option<String>,
+    /// SQLite only: opened as immutable (a folder it cannot write), as `settle query`'s
+    /// own connection must be too.
+    pub(crate) immutable: bool,
 }
 
 /// Whether `target` names a PostgreSQL server rather than a SQLite file.
@@ -47,15 +50,57 @@ pub fn is_postgres(target: &Path) -> bool {
     target.to_str().is_some_and(|s| s.starts_with("postgres://") || s.starts_with("postgresql://"))
 }
 
-/// A PostgreSQL URL as it may be shown: the password replaced by `***`.
+/// A PostgreSQL URL as it may be shown: the password replaced by `***`, whether or not the
+/// URL parses (`redacted`).
 pub fn shown_url(url: &str) -> String {
-    match url::Url::parse(url) {
-        Ok(mut u) if u.password().is_some() => {
-            let _ = u.set_password(Some("***"));
-            u.to_string()
+    redacted(url)
+}
+
+/// `text` with every password of a PostgreSQL URL in it replaced by `***`, decided on the
+/// text alone, before and whatever any parser makes of it: a password may hold an
+/// unencoded `#`, `/`, `?` or `@`, with which the URL does not parse (or parses to another
+/// host, with part of the password as its path). In `scheme://userinfo@host...` the
+/// userinfo runs to the last `@`; a `:` in it starts the password, which is hidden up to
+/// that `@` (more than the password is hidden when the path or query holds an `@`: a
+/// URL shown in an error may lose its host, never leak its password). A `password=`
+/// parameter is hidden up to the next `&` or space. Text that holds no URL is returned
+/// as it is.
+pub fn redacted(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) =
+        ["postgres://", "postgresql://"].iter().filter_map(|s| rest.find(s).map(|i| (i, s.len()))).min()
+    {
+        let (i, len) = start;
+        out.push_str(&rest[..i + len]);
+        let after = &rest[i + len..];
+        // the URL ends at white space or a quote (an error message around it), unless its
+        // userinfo has a `:` and the `@` comes later on the line (a password with a space)
+        let stop = |t: &str| {
+            t.find(|c: char| c.is_whitespace() || c == '`' || c == '\'' || c == '"').unwrap_or(t.len())
+        };
+        let mut end = stop(after);
+        let line = after.find('\n').unwrap_or(after.len());
+        if !after[..end].contains('@') && after[..end].contains(':') {
+            if let Some(at) = after[..line].rfind('@') {
+                end = at + stop(&after[at..]);
+            }
         }
-        _ => url.to_string(),
+        let url = &after[..end];
+        let mut shown = match (url.rfind('@'), url.find(':')) {
+            (Some(at), Some(colon)) if colon < at => format!("{}:***{}", &url[..colon], &url[at..]),
+            _ => url.to_string(),
+        };
+        if let Some(p) = shown.to_ascii_lowercase().find("password=") {
+            let v = p + "password=".len();
+            let e = shown[v..].find('&').map_or(shown.len(), |k| v + k);
+            shown.replace_range(v..e, "***");
+        }
+        out.push_str(&shown);
+        rest = &after[end..];
     }
+    out.push_str(rest);
+    out
 }
 
 /// A PostgreSQL URL without its password, and the password (percent-decoded), if it had one.
@@ -114,6 +159,11 @@ async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx:
 /// seconds (default 30) while the server cannot be reached (starting, restarting), never
 /// on a refusal that waiting cannot mend (a wrong password, no such database).
 async fn pg_pool(url: &str, shown: &str) -> Result<AnyPool, QueueError> {
+    if let Err(e) = url::Url::parse(url) {
+        return Err(QueueError::Query(format!(
+            "{shown}: not a valid URL ({e}); a `#`, `/`, `?`, `@` or `:` in the user name or password must be percent-encoded (%23, %2F, %3F, %40, %3A)"
+        )));
+    }
     let budget =
         std::env::var("SETTLE_PG_CONNECT_S").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(30.0);
     let start = std::time::Instant::now();
@@ -305,6 +355,7 @@ impl Store {
             backend: Backend::Sqlite,
             server_clock: false,
             url: None,
+            immutable: !writable,
         })
     }
 
@@ -371,7 +422,15 @@ impl Store {
             drop(guard);
         }
         let reader = sqlite_pool(&sqlite_url(path, "ro", false)?, 4, false).await.map_err(db)?;
-        Ok(Store { path: shown, writer, reader, backend: Backend::Sqlite, server_clock: false, url: None })
+        Ok(Store {
+            path: shown,
+            writer,
+            reader,
+            backend: Backend::Sqlite,
+            server_clock: false,
+            url: None,
+            immutable: false,
+        })
     }
 
     /// A PostgreSQL store on `pool`: one pool for reads and writes, the server's clock.
@@ -383,6 +442,7 @@ impl Store {
             backend: Backend::Postgres,
             server_clock: true,
             url: Some(url.to_string()),
+            immutable: false,
         }
     }
 
@@ -500,6 +560,36 @@ mod tests {
         for plain in ["postgres://settle@h/db", "postgres:///db?host=/tmp/sock", "not a url"] {
             assert_eq!(shown_url(plain), plain);
             assert_eq!(split_password(plain), (plain.to_string(), None));
+        }
+    }
+
+    #[test]
+    fn passwords_are_hidden_whatever_the_url_makes_of_them() {
+        // unencoded characters that make the URL fail to parse, or parse to another host
+        for (pass, tail) in [
+            ("pa#ss", "@127.0.0.1:1/db"),
+            ("pa/ss", "@127.0.0.1:5432/db"),
+            ("pa?ss", "@h/db"),
+            ("p@ss", "@h:99999/db"),
+            ("12/34", "@h/db"),
+            ("s3cr:et", "@h/db"),
+            ("x y", "@h/db"),
+        ] {
+            let url = format!("postgres://settle:{pass}{tail}");
+            let shown = redacted(&url);
+            assert!(!shown.contains(pass), "{url} shown as {shown}");
+            assert!(shown.starts_with("postgres://settle:***@"), "{shown}");
+            let in_text = redacted(&format!("error: database {url}: invalid port number"));
+            assert!(!in_text.contains(pass) && in_text.ends_with("invalid port number"), "{in_text}");
+        }
+        let q = redacted("postgresql://u@h/db?sslmode=require&password=hunter2&x=1");
+        assert_eq!(q, "postgresql://u@h/db?sslmode=require&password=***&x=1");
+        assert_eq!(
+            redacted("two: postgres://a:b@h/x and postgres://c:d@k/y"),
+            "two: postgres://a:***@h/x and postgres://c:***@k/y"
+        );
+        for plain in ["postgres://settle@h:5432/db", "postgres://h:5432/db", "settle.db", "/tmp/a:b@c.db"] {
+            assert_eq!(redacted(plain), plain);
         }
     }
 }

@@ -1,6 +1,6 @@
 //! Reads: typed rows for what the commands need (results, samples, labels, attempts,
-//! failed jobs, status), `explain`'s dump of one job, labels written back, and the
-//! read-only SQL of `settle query`.
+//! failed jobs, status), `explain`'s dump of one job, labels written back (`settle
+//! query` is `sql`).
 
 use std::collections::HashMap;
 
@@ -20,87 +20,6 @@ fn in_campaign(col: &str) -> String {
         "($1 IS NULL OR EXISTS (SELECT 1 FROM memberships m JOIN campaigns c ON c.id = m.campaign_id
                                  WHERE m.job_id = {col} AND c.name = $1))"
     )
-}
-
-/// Refuses anything but one read-only statement (quoted text is skipped when looking for a
-/// second statement).
-fn read_only_statement(sql: &str) -> Result<(), QueueError> {
-    let refuse = |why: &str| Err(QueueError::Query(format!("settle query is read-only: {why}")));
-    let mut outside = String::new();
-    let mut quote: Option<char> = None;
-    for c in sql.chars() {
-        match quote {
-            Some(q) if c == q => quote = None,
-            Some(_) => {}
-            None if c == '\'' || c == '"' => quote = Some(c),
-            None => outside.push(c),
-        }
-    }
-    let body = outside.trim().trim_end_matches(';');
-    if body.contains(';') {
-        return refuse("one statement at a time");
-    }
-    let first = body.split_whitespace().next().unwrap_or("").to_ascii_uppercase();
-    if !matches!(first.as_str(), "SELECT" | "WITH" | "VALUES" | "EXPLAIN") {
-        return refuse(&format!("`{first}` is not a query (use SELECT, WITH, VALUES or EXPLAIN)"));
-    }
-    let words: Vec<String> =
-        body.split(|c: char| !c.is_ascii_alphanumeric() && c != '_').map(str::to_ascii_uppercase).collect();
-    for w in ["ATTACH", "VACUUM", "PRAGMA", "INSERT", "UPDATE", "DELETE", "CREATE", "DROP", "ALTER"] {
-        if words.iter().any(|x| x == w) {
-            return refuse(&format!("`{w}` writes"));
-        }
-    }
-    Ok(())
-}
-
-/// `settle query` on PostgreSQL: its own connection, a READ ONLY transaction, and the
-/// simple query protocol, whose rows come as text: so every type the server has reads
-/// (sqlx's `Any` driver refuses NUMERIC, which `SUM` and `AVG` of integers return, dates,
-/// JSON, ...). Integers, reals and NUMERIC become JSON numbers (a whole NUMERIC an
-/// integer), booleans JSON booleans,
-/// BYTEA `<n bytes>`, everything else its text.
-async fn pg_text_rows(
-    url: &str,
-    sql: &str,
-) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), sqlx::Error> {
-    use sqlx::{Column, Connection, Executor, TypeInfo, ValueRef};
-    let mut conn = sqlx::PgConnection::connect(url).await?;
-    conn.execute("BEGIN TRANSACTION READ ONLY").await?;
-    let rows = sqlx::raw_sql(sql).fetch_all(&mut conn).await;
-    let names: Vec<String> = match &rows {
-        Ok(r) if !r.is_empty() => r[0].columns().iter().map(|c| c.name().to_string()).collect(),
-        Ok(_) => (&mut conn).describe(sql).await?.columns().iter().map(|c| c.name().to_string()).collect(),
-        Err(_) => Vec::new(),
-    };
-    let _ = conn.execute("ROLLBACK").await;
-    let _ = conn.close().await;
-    let mut out = Vec::new();
-    for r in rows? {
-        let mut vals = Vec::new();
-        for i in 0..r.columns().len() {
-            let raw = r.try_get_raw(i)?;
-            if raw.is_null() {
-                vals.push(serde_json::Value::Null);
-                continue;
-            }
-            let ty = raw.type_info().name().to_string();
-            let text: String = r.try_get_unchecked(i)?;
-            let number = |t: &str| t.parse::<f64>().ok().map(serde_json::Value::from);
-            vals.push(match ty.as_str() {
-                // a NUMERIC that is a whole number (SUM of integers) is an integer, as on SQLite
-                "INT2" | "INT4" | "INT8" | "NUMERIC" if text.parse::<i64>().is_ok() => {
-                    serde_json::Value::from(text.parse::<i64>().expect("checked"))
-                }
-                "FLOAT4" | "FLOAT8" | "NUMERIC" => number(&text).unwrap_or(serde_json::Value::String(text)),
-                "BOOL" => serde_json::Value::Bool(text == "t"),
-                "BYTEA" => serde_json::json!(format!("<{} bytes>", text.len().saturating_sub(2) / 2)),
-                _ => serde_json::Value::String(text),
-            });
-        }
-        out.push(vals);
-    }
-    Ok((names, out))
 }
 
 impl Store {
@@ -408,26 +327,6 @@ impl Store {
         .map(|r| (r.get::<String, _>(0), r.get::<i64, _>(1)))
         .collect();
         Ok(Status { states, running, lost, failures })
-    }
-
-    /// Runs a read-only query (`settle query`); returns column names and rows of JSON values.
-    /// One statement, beginning with SELECT, WITH, VALUES or EXPLAIN, on a read-only
-    /// connection: so neither the database nor any other file (`VACUUM INTO`, `ATTACH`) can
-    /// be written.
-    pub async fn query(&self, sql: &str) -> Result<(Vec<String>, Vec<Vec<serde_json::Value>>), QueueError> {
-        read_only_statement(sql)?;
-        let rows = match (&self.backend, &self.url) {
-            (Backend::Postgres, Some(url)) => pg_text_rows(url, sql).await,
-            _ => self.json_rows(sql, None).await,
-        };
-        rows.map_err(|e| {
-            let m = e.to_string();
-            if m.contains("readonly") || m.contains("read-only transaction") {
-                QueueError::Query(format!("settle query is read-only ({m})"))
-            } else {
-                QueueError::Query(m)
-            }
-        })
     }
 
     /// Rows of `sql` (with `$1` bound to `id` when given) as JSON values by column, in one

@@ -368,30 +368,174 @@ both! {
     fn read_only_queries_cannot_write(f) {
         let s = &f.s;
         submit(s, "c", &jobs(2, "a"), 3).await;
-        assert!(s.query("DELETE FROM jobs").await.is_err());
-        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs").await, 2);
-        // nor any other file
+        let memberships = count(s, "SELECT COUNT(*) FROM memberships").await;
         let copy = f._dir.path().join("copy.db");
-        let mut refused = vec![
+        let spilled = f._dir.path().join("spilled.txt");
+        // Every write attempt, with every quoting form that hides a `;` or a quote from a
+        // text filter. The engine parses the text: none may change anything.
+        let mut attempts = vec![
+            "DELETE FROM jobs".to_string(),
+            "UPDATE jobs SET state = 'failed'".to_string(),
+            "CREATE TABLE t(x int)".to_string(),
+            "DROP TABLE memberships".to_string(),
+            "INSERT INTO campaigns(name) VALUES ('x')".to_string(),
             format!("VACUUM INTO '{}'", copy.display()),
             format!("ATTACH '{}' AS other", copy.display()),
             format!("SELECT 1; VACUUM INTO '{}'", copy.display()),
             "WITH x AS (SELECT 1) DELETE FROM jobs".to_string(),
+            "SELECT 'a'; DELETE FROM memberships".to_string(),
+            "SELECT 'it''s'; DELETE FROM memberships".to_string(),
+            "SELECT \"x;\" FROM (SELECT 1 AS \"x;\") q; DELETE FROM memberships".to_string(),
+            "SELECT 1 -- a comment\n; DELETE FROM memberships".to_string(),
+            "/* ; */ DELETE FROM memberships".to_string(),
+            "SELECT 1 /* ' */; DELETE FROM memberships".to_string(),
+            "SELECT 1 /* \" */; UPDATE jobs SET state = 'failed'".to_string(),
         ];
         if f.backend == Backend::Postgres {
-            // a statement that writes although it begins with SELECT: the server's
-            // read-only transaction refuses it
-            refused.push("SELECT * INTO stolen FROM jobs".to_string());
-            refused.push("SELECT nextval('jobs_id_seq')".to_string());
+            attempts.extend([
+                // the issue's two: quoting forms a `'`-and-`"` filter does not know
+                "SELECT E'\\''; COMMIT; CREATE TABLE t(x int); DELETE FROM memberships; --".to_string(),
+                "SELECT $$'$$; COMMIT; UPDATE jobs SET state = 'failed'".to_string(),
+                "SELECT $tag$ ' $$ ; $tag$; COMMIT; DELETE FROM memberships".to_string(),
+                "SELECT U&'\\0027'; COMMIT; DELETE FROM memberships".to_string(),
+                "SELECT E'\\\\'; COMMIT; DROP TABLE memberships".to_string(),
+                "SELECT 1 /* nested /* ' */ ; */; COMMIT; DELETE FROM memberships".to_string(),
+                // one statement that writes although it reads like a query
+                "SELECT * INTO stolen FROM jobs".to_string(),
+                "SELECT nextval('jobs_id_seq')".to_string(),
+                "SELECT setval('jobs_id_seq', 1000)".to_string(),
+                "WITH d AS (DELETE FROM memberships RETURNING 1) SELECT * FROM d".to_string(),
+                "EXPLAIN ANALYZE DELETE FROM memberships".to_string(),
+                "CREATE TABLE t AS SELECT 1 AS x".to_string(),
+                "SELECT lo_from_bytea(0, 'x')".to_string(),
+                // statements that would leave the read-only transaction or the session
+                "COMMIT".to_string(),
+                "SET TRANSACTION READ WRITE".to_string(),
+                "SET default_transaction_read_only = off".to_string(),
+                "SELECT set_config('transaction_read_only', 'off', false)".to_string(),
+                "DO $$ BEGIN CREATE TABLE t(x int); END $$".to_string(),
+                format!("COPY (SELECT 1) TO '{}'", spilled.display()),
+                "COPY memberships FROM STDIN".to_string(),
+            ]);
+        } else {
+            attempts.extend([
+                "PRAGMA user_version = 9".to_string(),
+                "PRAGMA journal_mode = DELETE".to_string(),
+                "SELECT * FROM pragma_user_version(9)".to_string(),
+                "PRAGMA wal_checkpoint(TRUNCATE)".to_string(),
+                "PRAGMA optimize".to_string(),
+                "CREATE TEMP TABLE q(x int)".to_string(),
+                "SELECT load_extension('x')".to_string(),
+                "REINDEX".to_string(),
+                "ANALYZE".to_string(),
+            ]);
         }
-        for sql in refused {
-            let e = s.query(&sql).await.unwrap_err().to_string();
-            assert!(e.contains("settle query is read-only"), "{sql}: {e}");
+        let mut answers = Vec::new();
+        for sql in &attempts {
+            match s.query(sql).await {
+                // PostgreSQL lets a read-only transaction create a large object (and
+                // may accept the set_config); the rollback undoes it: checked below
+                Ok(r) if sql.starts_with("SELECT set_config") || sql.starts_with("SELECT lo_from_bytea") => {
+                    answers.push(format!("{sql}: accepted, rolled back: {r:?}"))
+                }
+                Ok(r) => panic!("{sql}: accepted ({r:?})"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(e.starts_with("settle query: "), "{sql}: {e}");
+                    answers.push(format!("{sql}: {e}"));
+                }
+            }
+        }
+        // a second statement is found by the engine's parser, whatever hid its `;`
+        for (sql, answer) in attempts.iter().zip(&answers) {
+            if ["; DELETE", "; COMMIT", "; UPDATE"].iter().any(|w| sql.contains(w)) {
+                assert!(answer.contains("one statement at a time"), "{answer}");
+            }
         }
         assert!(!copy.exists(), "a query wrote a file");
-        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs").await, 2);
-        // quoted text is not a statement
-        assert_eq!(s.query("SELECT 'a; VACUUM' AS t").await.unwrap().1.len(), 1);
+        assert!(!spilled.exists(), "a query wrote a file on the server");
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs WHERE state = 'queued'").await, 2, "{answers:#?}");
+        assert_eq!(count(s, "SELECT COUNT(*) FROM memberships").await, memberships, "{answers:#?}");
+        assert_eq!(count(s, "SELECT COUNT(*) FROM campaigns").await, 1, "{answers:#?}");
+        let tables = if f.backend == Backend::Postgres {
+            "SELECT COUNT(*) FROM information_schema.tables WHERE table_name IN ('t', 'stolen')"
+        } else {
+            "SELECT COUNT(*) FROM sqlite_master WHERE name IN ('t', 'stolen', 'q')"
+        };
+        assert_eq!(count(s, tables).await, 0, "{answers:#?}");
+        if f.backend == Backend::Postgres {
+            assert_eq!(count(s, "SELECT COUNT(*) FROM pg_largeobject_metadata").await, 0, "{answers:#?}");
+        }
+        // the store still writes as before: the next job id follows the last
+        let next = s.submit(
+            &NewCampaign { name: "d", file: "d.toml", definition: "t", checkpoint_interval_s: 60.0,
+                snapshot_dt: 0.0, priority: 0, max_attempts: 3, replace: false },
+            &jobs(1, "z"), 0.0).await.unwrap();
+        assert_eq!(next.added, 1);
+        assert_eq!(count(s, "SELECT MAX(id) FROM jobs").await, 3, "a sequence moved");
+        // and quoted or commented `;` and quotes are text, not statements
+        let mut reads = vec![
+            ("SELECT 'a; VACUUM' AS t", "a; VACUUM"),
+            ("SELECT 'it''s; x' AS t", "it's; x"),
+            ("SELECT 1 AS t -- a comment; with a semicolon", "1"),
+            ("/* ; DELETE FROM jobs; */ SELECT 2 AS t", "2"),
+            ("SELECT \"x;\" AS t FROM (SELECT 3 AS \"x;\") q", "3"),
+        ];
+        if f.backend == Backend::Sqlite {
+            // introspection pragmas read
+            reads.extend([
+                ("SELECT name AS t FROM pragma_table_info('jobs') WHERE cid = 0", "id"),
+                ("SELECT integrity_check AS t FROM pragma_integrity_check()", "ok"),
+            ]);
+        }
+        if f.backend == Backend::Postgres {
+            reads.extend([
+                ("SELECT $$;'$$ AS t", ";'"),
+                ("SELECT $tag$ $$ ; $tag$ AS t", " $$ ; "),
+                ("SELECT E'\\'; x' AS t", "'; x"),
+                ("SELECT U&'\\0027;' AS t", "';"),
+                ("SHOW transaction_read_only", "on"),
+            ]);
+        }
+        for (sql, want) in reads {
+            let (_, rows) = s.query(sql).await.unwrap_or_else(|e| panic!("{sql}: {e}"));
+            let got = match &rows[0][0] {
+                serde_json::Value::String(t) => t.clone(),
+                v => v.to_string(),
+            };
+            assert_eq!(got, want, "{sql}");
+        }
+    }
+}
+
+both! {
+    fn query_rows_stream_and_stop_at_the_limit(f) {
+        let s = &f.s;
+        submit(s, "c", &jobs(5, "a"), 3).await;
+        let mut names = Vec::new();
+        let mut seen = Vec::new();
+        let end = s
+            .query_each("SELECT id FROM jobs ORDER BY id", Some(3), |n| names = n.to_vec(), |r| seen.push(r))
+            .await
+            .unwrap();
+        assert_eq!(names, ["id"]);
+        assert_eq!(seen, [[serde_json::json!(1)], [serde_json::json!(2)], [serde_json::json!(3)]]);
+        assert_eq!(end, queue::QueryEnd { rows: 3, truncated: true });
+        let end = s.query_each("SELECT id FROM jobs", Some(5), |_| {}, |_| {}).await.unwrap();
+        assert_eq!(end, queue::QueryEnd { rows: 5, truncated: false });
+        // a large result is read row by row: a million rows without holding them
+        let big = if f.backend == Backend::Postgres {
+            "SELECT g AS n FROM generate_series(1, 1000000) g"
+        } else {
+            "WITH RECURSIVE g(n) AS (SELECT 1 UNION ALL SELECT n + 1 FROM g WHERE n < 1000000) SELECT n FROM g"
+        };
+        let mut last = 0;
+        let end = s.query_each(big, None, |_| {}, |r| last = r[0].as_i64().unwrap()).await.unwrap();
+        assert_eq!((end.rows, last), (1_000_000, 1_000_000));
+        let end = s.query_each(big, Some(10), |_| {}, |_| {}).await.unwrap();
+        assert_eq!(end, queue::QueryEnd { rows: 10, truncated: true });
+        // and the store is usable at once after a query cut short
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs").await, 5);
     }
 }
 
