@@ -219,13 +219,15 @@ impl Events for Printer {
                     ));
                 }
             }
-            Event::Waiting { seconds, .. } => {
-                // at most one line a minute while other workers hold the remaining jobs
+            // this process's own workers holding the last jobs is no news
+            Event::Waiting { others: false, .. } => {}
+            Event::Waiting { seconds, others: true, .. } => {
+                // at most one line a minute while other processes hold the remaining jobs
                 let mut last = self.last_wait.lock().unwrap_or_else(|e| e.into_inner());
                 if last.is_none_or(|t| t.elapsed().as_secs_f64() > 60.0) {
                     *last = Some(std::time::Instant::now());
                     self.say(format!(
-                        "waiting for jobs held by other workers (their leases run out if they died); next try in {seconds:.1} s"
+                        "waiting for jobs held by other processes' workers (their leases run out if they died); next try in {seconds:.1} s"
                     ));
                 }
             }
@@ -431,8 +433,21 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             );
         }
         let html = dir.join("report.html");
-        let what = crate::report::write(&store, name, &html, 5).await?;
-        println!("report: {} ({what})", html.display());
+        let max = std::env::var("SETTLE_RUN_REPORT_MAX_JOBS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(crate::report::RUN_REPORT_MAX_JOBS);
+        if campaign.jobs.len() > max {
+            // a section per job does not scale (20,000 jobs: 276 s, 243 MB): not at the end
+            // of every run
+            println!(
+                "report: not written ({} jobs, more than {max}; `settle report {name}` writes it, SETTLE_RUN_REPORT_MAX_JOBS raises the limit)",
+                campaign.jobs.len(),
+            );
+        } else {
+            let what = crate::report::write(&store, name, &html, 5).await?;
+            println!("report: {} ({what})", html.display());
+        }
         let code = report_failures(&store, Some(name)).await?;
         store.close().await;
         Ok(code)
@@ -627,7 +642,8 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
     println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for (r, last) in &rows {
-        let p = |k: &str, digits| num(r.params.get(k).copied(), digits);
+        // parameters as given (7.5 stays 7.5, never rounded to 8)
+        let p = |k: &str| r.params.get(k).map_or("-".to_string(), |v| crate::tables::fmt(*v));
         let outcome = match (&r.result.status, &r.result.kind) {
             (ResultStatus::Completed, _) => "completed".to_string(),
             (s, Some(k)) => format!("{s}: {k}"),
@@ -635,10 +651,10 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
         };
         println!(
             "| {} | {} | {} | {} | {outcome} | {} | {} | {} | {} | {} |",
-            p(sweep::axis::E_G, 2),
-            p(sweep::axis::ALPHA_DEG, 0),
-            p(sweep::axis::D0, 2),
-            p(sweep::axis::PHI_DEG, 0),
+            p(sweep::axis::E_G),
+            p(sweep::axis::ALPHA_DEG),
+            p(sweep::axis::D0),
+            p(sweep::axis::PHI_DEG),
             num(Some(r.result.t_reached), 1),
             num(last.as_ref().and_then(|l| l.d), 3),
             num(last.as_ref().map(|l| l.v_sed), 4),

@@ -49,13 +49,34 @@ pub async fn known_campaign(store: &Store, campaign: Option<&str>) -> Result<()>
     anyhow::bail!("{}: no campaign `{name}`{near}; its campaigns: {list}", store.path())
 }
 
-/// Writes `text` to `path` through a temporary file and a rename, so that a reader never
-/// sees a half-written file.
-pub fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+/// A temporary name beside `path` that no other process or thread uses: its pid and a
+/// counter (two `settle run` of one campaign in one folder write the same figures; each
+/// writes its own temporary file and the last rename wins).
+pub fn temp_beside(path: &Path) -> std::path::PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let k = NEXT.fetch_add(1, Ordering::Relaxed);
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.{}.{k}.tmp", std::process::id()))
+}
+
+/// Writes `bytes` to `path` through a temporary file of this process's own and a rename,
+/// so that a reader never sees a half-written file and concurrent writers never collide.
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = temp_beside(path);
+    if let Err(e) = std::fs::write(&tmp, bytes) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("cannot write {}", path.display()));
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        anyhow::Error::new(e).context(format!("cannot rename {} to {}", tmp.display(), path.display()))
+    })
+}
+
+/// `write_bytes_atomic` of text.
+pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    write_bytes_atomic(path, text.as_bytes())
 }
 
 /// The one job `selector` names (an id or a hash prefix), or an error saying how many it

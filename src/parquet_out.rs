@@ -56,7 +56,7 @@ impl Table {
             })
             .collect();
         let schema = Arc::new(parse_message_type(&format!("message {name} {{ {} }}", fields.join(" ")))?);
-        let tmp = path.with_extension("parquet.tmp");
+        let tmp = crate::db::temp_beside(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut w = SerializedFileWriter::new(file, schema, Arc::new(WriterProperties::builder().build()))?;
         let mut rg = w.next_row_group()?;

@@ -96,15 +96,18 @@ pub fn png_bytes(svg: &[u8]) -> Result<Vec<u8>> {
     pixmap.encode_png().map_err(e)
 }
 
-/// Renders an SVG file to a PNG beside it (through a temporary name).
+/// Renders an SVG file to a PNG beside it (through a temporary name of its own).
 pub fn png_of(svg: &Path) -> Result<PathBuf> {
     let data = std::fs::read(svg).with_context(|| format!("cannot read {}", svg.display()))?;
     let png = svg.with_extension("png");
-    let tmp = svg.with_extension("png.tmp");
-    std::fs::write(&tmp, png_bytes(&data)?).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &png)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), png.display()))?;
+    crate::db::write_bytes_atomic(&png, &png_bytes(&data)?)?;
     Ok(png)
+}
+
+/// Renders SVG text to the PNG `png` (no SVG file written).
+pub fn write_png(svg: &str, png: &Path) -> Result<PathBuf> {
+    crate::db::write_bytes_atomic(png, &png_bytes(svg.as_bytes())?)?;
+    Ok(png.to_path_buf())
 }
 
 /// A figure: its file stem and its SVG text.

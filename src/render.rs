@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use queue::{FrameRow, Store};
 use sheet_core::{Scene, SceneSpec};
 
-use crate::db::{centre_of, one_job, open_read_only, out_dir, runtime, write_atomic};
+use crate::db::{centre_of, one_job, open_read_only, out_dir, runtime};
 use crate::tables::fmt;
 
 /// What colours the triangles.
@@ -304,9 +304,7 @@ pub async fn render(
     let chosen: Vec<&FrameRow> = match which {
         None => frames.iter().collect(),
         Some(None) => vec![frames.last().expect("not empty")],
-        Some(Some(t)) => {
-            vec![frames.iter().min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs())).expect("not empty")]
-        }
+        Some(Some(t)) => vec![frame_near(&frames, t, spec.run.t_end, job)?],
     };
     // one colour scale for every frame of the job, so a movie's colours mean one thing
     let range = frames
@@ -321,13 +319,27 @@ pub async fn render(
     let mut written = Vec::new();
     for f in chosen {
         let svg = picture(&scene, &f.positions, &cam, &caption(job, &spec, f.t), colour, range, centre_y);
-        let path = out.join(format!("job-{job}-{:06}.svg", f.idx));
-        write_atomic(&path, &svg)?;
-        let png = crate::plot::png_of(&path)?;
-        std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+        let png = crate::plot::write_png(&svg, &out.join(format!("job-{job}-{:06}.png", f.idx)))?;
         written.push(png);
     }
     Ok(written)
+}
+
+/// The stored frame nearest `t`, refusing a `t` that is not a number, negative, beyond
+/// the run's t_end, or beyond the frames stored so far by more than half their spacing.
+fn frame_near(frames: &[FrameRow], t: f64, t_end: f64, job: i64) -> Result<&FrameRow> {
+    let (first, last) = (frames[0].t, frames[frames.len() - 1].t);
+    if !t.is_finite() {
+        bail!("--t {t}: not a time; job {job}'s frames run from t = {} to {}", fmt(first), fmt(last));
+    }
+    if t < 0.0 || t > t_end {
+        bail!("--t {t}: outside the run (t = 0 to its t_end {})", fmt(t_end));
+    }
+    let spacing = if frames.len() > 1 { (last - first) / (frames.len() - 1) as f64 } else { 0.0 };
+    if t > last + 0.5 * spacing {
+        bail!("--t {t}: job {job} has frames up to t = {} so far", fmt(last));
+    }
+    Ok(frames.iter().min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs())).expect("not empty"))
 }
 
 pub fn run(args: RenderArgs) -> Result<ExitCode> {
@@ -336,6 +348,13 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         let job = one_job(&store, &args.job).await?;
         let which = if args.all { None } else { Some(args.t) };
         let files = render(&store, job, which, args.colour, &args.out).await?;
+        if let (Some(t), [file]) = (args.t, &files[..]) {
+            let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let idx: i64 = stem.rsplit('-').next().and_then(|i| i.parse().ok()).unwrap_or(-1);
+            if let Some(f) = store.frames(job).await?.iter().find(|f| f.idx == idx) {
+                eprintln!("the frame at t = {} (sample {idx}), the nearest to --t {t}", fmt(f.t));
+            }
+        }
         for f in &files {
             println!("{}", f.display());
         }
@@ -398,11 +417,13 @@ pub async fn atlas(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let path = out.with_extension("svg");
-    write_atomic(&path, &svg)?;
-    let png = crate::plot::png_of(&path)?;
-    std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+    let png = crate::plot::write_png(&svg, &out.with_extension("png"))?;
     Ok((png, drawn))
+}
+
+/// The centre of mass's distance from the wall: area-weighted, as the samples' `d` is.
+fn wall_distance(scene: &Scene, x: &[[f64; 3]]) -> f64 {
+    sheet_core::observe::centre_of_mass(&scene.mesh.areas, x)[1]
 }
 
 /// The atlas as SVG text, and the number of cells drawn.
@@ -479,19 +500,20 @@ pub async fn atlas_svg(store: &Store, campaign: &str) -> Result<(String, usize)>
             Some(f) => Some(f.positions),
             None => finals.remove(&l.job),
         };
+        let mut d = String::new();
         if let Some(last) = &last {
             let spec = runner::records::spec_of(&store.job_spec(l.job).await?)?;
             let scene = Scene::new(spec)?;
             thumbnail(&mut svg, &scene, last, (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0));
             drawn += 1;
+            // the centre of mass's distance from the wall in the last frame: area-weighted,
+            // as the samples' d is (not the plain mean of the nodes)
+            if l.is_wall() {
+                d = format!(", d = {:.2}", wall_distance(&scene, last));
+            }
         } else {
             let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
         }
-        // the centre of mass's distance from the wall in the last frame
-        let d = match &last {
-            Some(x) if l.is_wall() => format!(", d = {:.2}", centre_of(x)[1]),
-            _ => String::new(),
-        };
         let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
     }
     svg.push_str("</svg>");
@@ -508,4 +530,27 @@ pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_atlas_distance_is_the_samples_d() {
+        let spec: SceneSpec = toml::from_str("[sheet]\nn = 7\n[wall]\nd0 = 1.5\n").unwrap();
+        let scene = Scene::new(spec).unwrap();
+        // a sheet bent towards the wall at one edge: the plain mean of the nodes is not
+        // the area-weighted centre (corner and edge nodes carry less area)
+        let x: Vec<[f64; 3]> = scene
+            .initial
+            .iter()
+            .enumerate()
+            .map(|(i, p)| [p[0], p[1] - 0.02 * ((i % 7) as f64).powi(3), p[2]])
+            .collect();
+        let v = vec![[0.0; 3]; x.len()];
+        let sample = sheet_core::observe::Sample::observe(&scene, 0.0, &x, &v, centre_of(&scene.initial));
+        assert_eq!(wall_distance(&scene, &x), sample.d.unwrap());
+        assert!((centre_of(&x)[1] - sample.d.unwrap()).abs() > 0.01, "the test cannot tell the two apart");
+    }
 }

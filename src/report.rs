@@ -90,8 +90,13 @@ fn params_text(p: &queue::Params) -> String {
     p.iter().map(|(k, v)| format!("{k} = {}", fmt(*v))).collect::<Vec<_>>().join(", ")
 }
 
+/// `settle run` writes the report at its end only for campaigns of at most this many
+/// jobs (the report has a section per job: 20,000 jobs took 276 s and wrote 243 MB).
+pub const RUN_REPORT_MAX_JOBS: usize = 2000;
+
+/// Whether a job ran to its end (done, or failed for good); a cancelled job did not.
 fn finished(s: JobState) -> bool {
-    matches!(s, JobState::Done | JobState::Failed | JobState::Cancelled)
+    matches!(s, JobState::Done | JobState::Failed)
 }
 
 /// Writes the report of `campaign` to `out` (through a temporary name); returns a line that
@@ -117,7 +122,8 @@ pub async fn write(store: &Store, campaign: &str, out: &Path, shapes: usize) -> 
     }
     let mut finals = crate::render::final_positions(store, campaign).await?;
     let done = jobs.iter().filter(|j| finished(j.state)).count();
-    let partial = done < jobs.len();
+    let cancelled = jobs.iter().filter(|j| j.state == JobState::Cancelled).count();
+    let partial = done + cancelled < jobs.len();
 
     let mut h = String::new();
     h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">");
@@ -147,8 +153,9 @@ pub async fn write(store: &Store, campaign: &str, out: &Path, shapes: usize) -> 
     h.push_str("</body></html>\n");
     write_atomic(out, &h)?;
     Ok(format!(
-        "{} jobs, {done} finished, {} labelled{}",
+        "{} jobs, {done} finished, {}{} labelled{}",
         jobs.len(),
+        if cancelled > 0 { format!("{cancelled} cancelled, ") } else { String::new() },
         labels.len(),
         if partial { "; partial" } else { "" }
     ))
@@ -181,8 +188,9 @@ fn progress(h: &mut String, jobs: &[JobBrief], attempts: &BTreeMap<i64, Vec<Atte
         }
     }
     h.push_str("</table>");
-    let cpu = |j: &JobBrief| attempts[&j.id].iter().filter_map(|a| a.cpu_s).sum::<f64>();
-    let used: f64 = jobs.iter().map(cpu).sum();
+    // folds from +0.0: an empty f64 sum is -0.0, shown as "-0.000 CPU-hours"
+    let cpu = |j: &JobBrief| attempts[&j.id].iter().filter_map(|a| a.cpu_s).fold(0.0, |a, b| a + b);
+    let used: f64 = jobs.iter().map(cpu).fold(0.0, |a, b| a + b);
     let n_att: usize = attempts.values().map(Vec::len).sum();
     let done: Vec<&JobBrief> = jobs.iter().filter(|j| j.state == JobState::Done).collect();
     let _ = write!(h, "<p>CPU used: {:.3} CPU-hours in {n_att} attempts.", used / 3600.0);
@@ -436,11 +444,14 @@ async fn job_section(
     h.push_str("<table><tr><th>attempt</th><th>host</th><th>pid</th><th>outcome</th><th>resumed from t</th><th>wall s</th><th>CPU s</th><th>steps</th><th>rejected</th><th>evaluations</th><th>error</th></tr>");
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_default();
     let opti = |v: Option<i64>| v.map(|x| x.to_string()).unwrap_or_default();
-    for a in attempts {
+    // numbered within the job (1, 2, ...), as "attempt(s) used" counts them; the store's
+    // attempt id in the tooltip
+    for (k, a) in attempts.iter().enumerate() {
         let _ = write!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td title=\"attempt id {}\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             a.id,
+            k + 1,
             esc(&a.host),
             a.pid,
             a.outcome,

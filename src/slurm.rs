@@ -45,10 +45,11 @@ pub struct SlurmArgs {
     /// Cores of each task (that many jobs at once, one thread each).
     #[arg(long, default_value_t = 1)]
     pub cpus_per_task: usize,
-    /// Seconds between checkpoints; the warning signal comes this plus 60 s before the
+    /// Seconds between checkpoints (default: the campaign's own
+    /// `run.checkpoint_interval_s`); the warning signal comes this plus 60 s before the
     /// walltime.
-    #[arg(long, default_value_t = 60.0)]
-    pub checkpoint_interval: f64,
+    #[arg(long)]
+    pub checkpoint_interval: Option<f64>,
     /// A task whose shard still has work when it leaves submits itself again.
     #[arg(long)]
     pub resubmit: bool,
@@ -102,6 +103,14 @@ enum Target {
 pub fn run(args: SlurmArgs) -> Result<ExitCode> {
     let (campaign, text) = crate::campaign::load_campaign(&args.campaign)?;
     let name = campaign.file.name.clone();
+    // every argument checked before anything is submitted: a refusal changes nothing
+    let wall = walltime_s(&args.time)?;
+    anyhow::ensure!(args.array != Some(0), "--array must be at least 1");
+    anyhow::ensure!(args.cpus_per_task >= 1, "--cpus-per-task must be at least 1");
+    if let Some(ci) = args.checkpoint_interval {
+        anyhow::ensure!(ci.is_finite() && ci > 0.0, "--checkpoint-interval {ci} must be positive");
+    }
+    let interval = args.checkpoint_interval.unwrap_or(campaign.checkpoint_interval_s);
     let (target, k) = match (&args.shards, &args.db) {
         (Some(_), Some(db)) if queue::is_postgres(db) => {
             bail!("give either --db postgres://... (tasks share the server) or --shards DIR (a shard each), not both")
@@ -167,15 +176,8 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
         }
     };
     anyhow::ensure!(k >= 1, "--array must be at least 1");
-    anyhow::ensure!(args.cpus_per_task >= 1, "--cpus-per-task must be at least 1");
-    anyhow::ensure!(
-        args.checkpoint_interval.is_finite() && args.checkpoint_interval > 0.0,
-        "--checkpoint-interval {} must be positive",
-        args.checkpoint_interval
-    );
-    let wall = walltime_s(&args.time)?;
     // the warning: a checkpoint interval and a minute before the end, at most half the time
-    let lead = ((args.checkpoint_interval + 60.0).ceil() as u64).min(wall / 2).max(1);
+    let lead = ((interval + 60.0).ceil() as u64).min(wall / 2).max(1);
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let out = abs(&args.out)?;
     let script = out.join(format!("{name}.sbatch"));
@@ -216,7 +218,7 @@ SCRIPT={script}
 # leave by the walltime even if the warning is lost: the worker stops claiming one
 # checkpoint interval before it
 export SETTLE_DEADLINE=$(( $(date +%s) + {wall} ))
-"$SETTLE" work --db "$DB"{campaign_arg} --workers {c} --threads-per-job 1 --checkpoint-interval {ci} --progress never &
+"$SETTLE" work --db "$DB"{campaign_arg} --workers {c} --threads-per-job 1{ci} --progress never &
 pid=$!
 # SLURM signals this shell (--signal=B:...); the worker leaves on USR1 as on SIGTERM
 trap 'kill -USR1 "$pid" 2>/dev/null' USR1 TERM
@@ -244,7 +246,8 @@ exit "$code"
             ),
             Target::Shards(_) => "SELECT COUNT(*) FROM jobs WHERE state IN ('queued', 'running')".to_string(),
         },
-        ci = args.checkpoint_interval,
+        // the campaign's own interval unless one was given here
+        ci = args.checkpoint_interval.map(|c| format!(" --checkpoint-interval {c}")).unwrap_or_default(),
         resubmit = u8::from(args.resubmit),
     ));
     write_atomic(&script, &s)?;

@@ -430,6 +430,95 @@ fn processes_opening_a_new_database_together_create_it_once() {
 }
 
 #[test]
+fn a_process_waiting_on_its_own_workers_does_not_say_others_hold_the_jobs() {
+    // two workers, four jobs of different lengths: one worker ends up waiting on the
+    // other's last job, which is this process's own, not another process's
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(dir.path(), "own.db");
+    let figures = db_arg(dir.path(), "figures");
+    let o = settle(
+        &["run", &file, "--db", &db, "--workers", "2", "--progress", "never", "--figures", &figures],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("waiting for jobs held"), "{}", stderr(&o));
+    // beyond the report's size limit, `settle run` says so instead of writing it
+    let o = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["run", &file, "--db", &db, "--progress", "never"])
+        .env("SETTLE_RUN_REPORT_MAX_JOBS", "3")
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && out.contains("report: not written (4 jobs, more than 3;"), "{out}");
+}
+
+#[test]
+fn settle_runs_of_one_campaign_in_one_folder_all_succeed() {
+    // every process writes the same figures, atlas and report: each through temporary
+    // names of its own (it was one shared name: five of eight exited 1 with "cannot
+    // remove figures/NAME/atlas.svg")
+    let dir = tempfile::tempdir().unwrap();
+    // alpha values that are not whole degrees: the outcome table shows them as given
+    let file =
+        write(dir.path(), "tiny.toml", &TINY.replace("alpha_deg = [0.0, 60.0]", "alpha_deg = [7.5, 22.5]"));
+    let children: Vec<_> = (0..4)
+        .map(|_| {
+            Command::new(env!("CARGO_BIN_EXE_settle"))
+                .args(["run", &file, "--db", "shared.db", "--progress", "never"])
+                .current_dir(dir.path())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let mut tables = 0;
+    for c in children {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let out = String::from_utf8_lossy(&o.stdout);
+        if out.contains("| E_G | alpha | d0 |") {
+            assert!(out.contains("| 7.5 |") && out.contains("| 22.5 |") && !out.contains("| 8 |"), "{out}");
+            tables += 1;
+        }
+    }
+    assert!(tables >= 1, "no outcome table printed");
+    let db = db_arg(dir.path(), "shared.db");
+    assert_eq!(query(&db, "SELECT state, COUNT(*) AS n FROM jobs GROUP BY state"), "state,n\ndone,4\n");
+    // no temporary file left behind, and every figure whole
+    let mut left = Vec::new();
+    let mut pngs = 0;
+    for e in walk(dir.path()) {
+        let name = e.file_name().unwrap().to_string_lossy().into_owned();
+        if name.ends_with(".tmp") {
+            left.push(name.clone());
+        }
+        if name.ends_with(".png") {
+            let bytes = std::fs::read(&e).unwrap();
+            assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 1000, "{}", e.display());
+            pngs += 1;
+        }
+    }
+    assert!(left.is_empty(), "{left:?}");
+    assert!(pngs >= 2, "{pngs} pictures");
+}
+
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
 fn a_closed_database_is_whole_without_its_wal_and_backup_copies_a_live_one() {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "tiny.toml", TINY);

@@ -135,6 +135,19 @@ fn a_vtk_series_reads_back_in_meshio_with_the_stored_frames_and_times() {
         "{}",
         String::from_utf8_lossy(&o.stdout)
     );
+    assert!(
+        stderr(&o).contains("the frame at t = ") && stderr(&o).contains("the nearest to --t 7"),
+        "{}",
+        stderr(&o)
+    );
+    // a time that is no time, or outside the run, is refused, never quietly the nearest
+    for (t, why) in
+        [("NaN", "not a time"), ("inf", "not a time"), ("=-1", "outside the run"), ("1e6", "outside the run")]
+    {
+        let arg = if t.starts_with("=") { format!("--t{t}") } else { format!("--t={t}") };
+        let o = settle(&["render", "1", &arg, "--db", &db, "--out", pics.to_str().unwrap()], None);
+        assert!(!o.status.success() && stderr(&o).contains(why), "--t {t}: {}", stderr(&o));
+    }
     let o = settle(
         &["atlas", "frames", "--db", &db, "--out", dir.path().join("atlas.png").to_str().unwrap()],
         None,

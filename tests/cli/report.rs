@@ -84,6 +84,7 @@ fn the_report_opens_in_a_browser_and_its_table_links_to_each_run() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&early).unwrap();
     assert!(text.contains("class=\"partial\"") && text.contains("Partial: 0 of 4 jobs finished"));
+    assert!(text.contains("CPU used: 0.000 CPU-hours in 0 attempts") && !text.contains("-0.000"), "{text}");
     // the whole campaign: `settle run` writes the report and says where
     let o = settle(&["run", &file, "--db", &db, "--figures", figs.to_str().unwrap()], None);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -107,6 +108,10 @@ fn the_report_opens_in_a_browser_and_its_table_links_to_each_run() {
     assert_eq!(text.matches("<img class=\"shape\"").count(), 20, "five shapes for each of the four jobs");
     assert!(text.contains("Nothing remains") && text.contains("<td>done</td><td>4</td>"));
     assert!(text.contains("In every run: d0 = 1.5"), "the fixed parameters said once");
+    // attempts numbered within their job, as "1 attempt(s) used" counts them, whatever
+    // the store's attempt ids (job 4's is 4)
+    assert!(text.contains("1 attempt(s) used"), "{text}");
+    assert_eq!(text.matches("\">1</td>").count(), 4, "each job's one attempt is its attempt 1");
     // bad input: a folder as --out, an unknown campaign; the good report stays as it was
     let e = settle(&["report", "rep", "--db", &db, "--out", dir.path().to_str().unwrap()], None);
     assert!(!e.status.success() && stderr(&e).contains("is a folder"), "{}", stderr(&e));

@@ -105,6 +105,26 @@ fn shards_worked_apart_merge_into_the_results_of_one_database() {
     let e = settle(&["merge", &main, &truncated], None);
     assert!(!e.status.success() && stderr(&e).contains("nothing was merged"), "{}", stderr(&e));
     assert_eq!(dump(&main), before, "a refused shard changed the database");
+    // the database into itself, by its name or a link: refused at once (it waited 30 s
+    // on its own lock, then said "database is locked")
+    let link = p("link.db");
+    std::os::unix::fs::symlink(&main, &link).unwrap();
+    for same in [&main, &link] {
+        let t = std::time::Instant::now();
+        let e = settle(&["merge", &main, same], None);
+        assert!(
+            !e.status.success() && stderr(&e).contains("it is the database being merged into"),
+            "{}",
+            stderr(&e)
+        );
+        assert!(t.elapsed().as_secs_f64() < 10.0, "{:?}", t.elapsed());
+    }
+    // a missing shard is a missing file, not a campaign to run
+    let e = settle(&["merge", &main, &p("nowhere.db")], None);
+    let text = stderr(&e);
+    assert!(!e.status.success() && text.contains("no such file") && !text.contains("settle run"), "{text}");
+    assert!(!text.contains("query refused or failed"), "{text}");
+    assert_eq!(dump(&main), before, "a refused shard changed the database");
     // the three good shards
     let o = settle(&["merge", &main, &shard(0), &shard(1), &shard(2)], None);
     assert!(o.status.success(), "{}", stderr(&o));

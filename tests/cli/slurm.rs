@@ -156,6 +156,14 @@ fn array_tasks_share_a_postgres_store_leave_on_usr1_and_resubmit() {
     let Some(db) = super::store_arg("postgres", dir.path(), "arr") else { return };
     let e = settle(&["slurm", &file, "--db", &db, "--time", "00:10:00"], None);
     assert!(!e.status.success() && stderr(&e).contains("--array K"), "{}", stderr(&e));
+    // bad arguments are refused before the campaign is submitted (the call below adds 2)
+    for (args, why) in [
+        (["--array", "2", "--time", "soon"], "not a SLURM time"),
+        (["--array", "0", "--time", "00:10:00"], "--array must be at least 1"),
+    ] {
+        let e = settle(&[&["slurm", file.as_str(), "--db", db.as_str()][..], &args[..]].concat(), None);
+        assert!(!e.status.success() && stderr(&e).contains(why), "{}", stderr(&e));
+    }
     let out = p("slurm");
     let o = settle(
         &["slurm", &file, "--db", &db, "--array", "2", "--time", "00:10:00", "--resubmit", "--out", &out],
@@ -170,6 +178,8 @@ fn array_tasks_share_a_postgres_store_leave_on_usr1_and_resubmit() {
     assert!(!text.contains("settle-test"), "the password is in the script:\n{text}");
     assert!(text.contains("#SBATCH --array=0-1") && text.contains("--campaign 'arr'"), "{text}");
     assert!(text.contains("DB='postgres://settle@127.0.0.1:"), "{text}");
+    // the campaign's own checkpoint interval: no --checkpoint-interval given, none passed
+    assert!(!text.contains("--checkpoint-interval"), "{text}");
     let (path, calls) = stand_in_sbatch(dir.path());
     let task = |k: &str| slurm_task(&script, &path, k, &[("PGPASSWORD", "settle-test")]);
     // task 0 gets SLURM's warning once its worker runs a job

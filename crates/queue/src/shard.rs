@@ -134,6 +134,18 @@ impl Store {
     /// doc). All or nothing.
     pub async fn merge(&self, shard: &Path, now: f64) -> Result<Merged, QueueError> {
         self.sqlite_only("merge")?;
+        if !shard.exists() {
+            return Err(refuse(shard, "no such file"));
+        }
+        // the same file (by another name, or a link): attaching it to itself would wait
+        // on its own lock
+        let same = match (std::fs::canonicalize(shard), std::fs::canonicalize(&self.path)) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if same {
+            return Err(refuse(shard, format!("it is the database being merged into ({})", self.path)));
+        }
         // the shard as a settle database of this schema version, whole
         let s = Store::open_read_only(shard).await.map_err(|e| refuse(shard, e))?;
         let check: String = sqlx::query_scalar("PRAGMA quick_check")

@@ -81,12 +81,15 @@ pub enum Event {
         /// The error.
         error: String,
     },
-    /// Nothing claimable now, but other workers hold runnable jobs: waiting `seconds`.
+    /// Nothing claimable now, but workers hold runnable jobs: waiting `seconds`.
     Waiting {
         /// Worker index.
         worker: usize,
         /// Seconds until the next try.
         seconds: f64,
+        /// Whether another process holds some of them (else only this process's own
+        /// workers do).
+        others: bool,
     },
 }
 

@@ -119,9 +119,12 @@ pub async fn work(ctx: Context) -> Result<WorkReport, RunnerError> {
     }
 }
 
-async fn runnable(store: &Store, campaign: Option<&str>) -> Result<bool, RunnerError> {
+/// Whether jobs remain queued or running, and whether a process other than this one
+/// (whose workers are named `prefix...`) holds any of the running ones.
+async fn runnable(store: &Store, campaign: Option<&str>, prefix: &str) -> Result<(bool, bool), RunnerError> {
     let st = store.status(campaign).await?;
-    Ok(st.count(JobState::Queued) + st.count(JobState::Running) > 0)
+    let others = st.running.iter().any(|r| !r.owner.starts_with(prefix));
+    Ok((st.count(JobState::Queued) + st.count(JobState::Running) > 0, others))
 }
 
 async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError> {
@@ -141,7 +144,9 @@ async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError>
                 report.add(&end);
             }
             None => {
-                if !runnable(&ctx.store, cfg.campaign.as_deref()).await? {
+                let (left, others) =
+                    runnable(&ctx.store, cfg.campaign.as_deref(), &format!("{host}:{pid}:")).await?;
+                if !left {
                     break;
                 }
                 // a holder on this host that no longer exists gives its jobs back at once
@@ -153,7 +158,7 @@ async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError>
                 }
                 // work held by others: wait for it to finish or for a lease to expire
                 let seconds = (cfg.lease_s / 4.0).clamp(0.05, 2.0);
-                ctx.events.on(&Event::Waiting { worker: w, seconds });
+                ctx.events.on(&Event::Waiting { worker: w, seconds, others });
                 tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
             }
         }
