@@ -202,7 +202,10 @@ fn a_killed_worker_s_job_is_taken_back_on_its_host_without_waiting_for_the_lease
     let db = db_arg(dir.path(), "k.db");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
     let mut first = Command::new(env!("CARGO_BIN_EXE_settle"))
-        .args(["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.15"])
+        // a lease far longer than the test: the job can only come back by the reclaim of
+        // a holder that is gone, never by its lease running out (on a slow machine the
+        // other jobs took longer than a 30 s lease, and the test measured the lease)
+        .args(["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.15", "--lease", "900"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -212,14 +215,14 @@ fn a_killed_worker_s_job_is_taken_back_on_its_host_without_waiting_for_the_lease
         assert!(start.elapsed() < Duration::from_secs(30), "no checkpoint");
         std::thread::sleep(Duration::from_millis(20));
     }
-    first.kill().unwrap(); // SIGKILL: its lease (30 s) stays on the job
+    first.kill().unwrap(); // SIGKILL: its lease (900 s) stays on the job
     first.wait().unwrap();
     let start = Instant::now();
     let o = settle(&["work", "--db", &db, "--workers", "2"], None);
     let took = start.elapsed();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("is gone; taking it back without waiting for its lease"), "{}", stderr(&o));
-    assert!(took < Duration::from_secs(25), "the second worker took {took:?}: it waited for the lease");
+    assert!(took < Duration::from_secs(600), "the second worker took {took:?}: it waited for the lease");
     assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,4\n");
     assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'"), "COUNT(*)\n1\n");
     assert_ne!(query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0"), "COUNT(*)\n0\n");
@@ -427,6 +430,27 @@ fn processes_opening_a_new_database_together_create_it_once() {
         .filter(|e| e.as_ref().unwrap().path().is_file())
         .count();
     assert_eq!(query(&db, "SELECT COUNT(*) FROM _sqlx_migrations"), format!("COUNT(*)\n{migrations}\n"));
+}
+
+#[test]
+fn a_database_in_a_folder_that_cannot_be_written_is_refused_at_once() {
+    // as root, permissions do not stop a write: a read-only filesystem does
+    let dir = tempfile::tempdir().unwrap();
+    let mnt = dir.path().join("ro");
+    std::fs::create_dir(&mnt).unwrap();
+    let mounted =
+        Command::new("mount").args(["-t", "tmpfs", "-o", "ro,size=100k", "tmpfs"]).arg(&mnt).status();
+    if !mounted.is_ok_and(|s| s.success()) && super::skip_unmountable("mount a read-only tmpfs") {
+        return;
+    }
+    let _guard = super::Unmount(mnt.clone());
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = db_arg(&mnt, "x.db");
+    let t = Instant::now();
+    let o = settle(&["run", &file, "--db", &db, "--submit-only"], None);
+    let text = stderr(&o);
+    assert!(!o.status.success() && text.contains("cannot write in the folder"), "{text}");
+    assert!(t.elapsed() < Duration::from_secs(10), "{:?}: {text}", t.elapsed());
 }
 
 #[test]

@@ -383,6 +383,19 @@ impl Store {
         }
         let db = |source| QueueError::Db { path: shown.clone(), cause: source };
         let exists = path.exists();
+        // SQLite writes the file and its -wal and -shm beside it: a folder that cannot be
+        // written is said at once (the pool would wait 60 s, then say it timed out)
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if !tempfile_probe(dir) {
+            let why = match std::fs::metadata(dir) {
+                Err(_) => "it does not exist".to_string(),
+                Ok(_) => "permission denied, or a read-only filesystem".to_string(),
+            };
+            return Err(QueueError::Query(format!(
+                "{shown}: cannot write in the folder {} ({why}); SQLite writes the database and its -wal and -shm files there: choose a folder you can write (commands that only read, such as settle status and settle query, need no write access)",
+                dir.display()
+            )));
+        }
         let writer = sqlite_pool(&sqlite_url(path, "rwc", false)?, 1, true).await.map_err(db)?;
         let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
         let newest = || async {

@@ -258,8 +258,8 @@ fn sqlite_run(
         uri,
         OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_URI | OpenFlags::SQLITE_OPEN_NO_MUTEX,
     )
-    .map_err(|e| failed(e))?;
-    conn.busy_timeout(std::time::Duration::from_secs(30)).map_err(|e| failed(e))?;
+    .map_err(failed)?;
+    conn.busy_timeout(std::time::Duration::from_secs(30)).map_err(failed)?;
     conn.set_limit(Limit::SQLITE_LIMIT_ATTACHED, 0);
     conn.authorizer(Some(|ctx: rusqlite::hooks::AuthContext<'_>| match ctx.action {
         AuthAction::Select
@@ -304,7 +304,7 @@ fn sqlite_run(
         }
         let mut vals = Vec::with_capacity(n);
         for i in 0..n {
-            vals.push(match r.get_ref(i).map_err(|e| failed(e))? {
+            vals.push(match r.get_ref(i).map_err(failed)? {
                 ValueRef::Null => serde_json::Value::Null,
                 ValueRef::Integer(v) => serde_json::json!(v),
                 ValueRef::Real(v) => serde_json::json!(v),
