@@ -376,7 +376,19 @@ async fn work_queue(
     Ok(runner::work(ctx).await?)
 }
 
+/// The largest campaign whose report `settle run` writes at its end:
+/// `SETTLE_RUN_REPORT_MAX_JOBS`, or `report::RUN_REPORT_MAX_JOBS`.
+fn run_report_max() -> Result<usize> {
+    match std::env::var("SETTLE_RUN_REPORT_MAX_JOBS") {
+        Ok(v) => {
+            v.parse().with_context(|| format!("SETTLE_RUN_REPORT_MAX_JOBS = `{v}`: not a number of jobs"))
+        }
+        Err(_) => Ok(crate::report::RUN_REPORT_MAX_JOBS),
+    }
+}
+
 pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let max = run_report_max()?;
     let (campaign, text) = load_campaign(&args.campaign)?;
     let rt = runtime()?;
     rt.block_on(async {
@@ -433,10 +445,6 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             );
         }
         let html = dir.join("report.html");
-        let max = std::env::var("SETTLE_RUN_REPORT_MAX_JOBS")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(crate::report::RUN_REPORT_MAX_JOBS);
         if campaign.jobs.len() > max {
             // a section per job does not scale (20,000 jobs: 276 s, 243 MB): not at the end
             // of every run

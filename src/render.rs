@@ -286,14 +286,15 @@ pub fn camera_for(scene: &Scene, pixels: f64) -> Camera {
     Camera::new(scene.g_hat, pixels / 4.0)
 }
 
-/// Renders frames of `job`; returns the PNG paths.
+/// Renders frames of `job`; returns each PNG's path with its frame's sample index and
+/// simulated time.
 pub async fn render(
     store: &Store,
     job: i64,
     which: Option<Option<f64>>,
     colour: Colour,
     out: &Path,
-) -> Result<Vec<PathBuf>> {
+) -> Result<Vec<(PathBuf, i64, f64)>> {
     let spec = runner::records::spec_of(&store.job_spec(job).await?)?;
     let frames = store.frames(job).await?;
     if frames.is_empty() {
@@ -320,7 +321,7 @@ pub async fn render(
     for f in chosen {
         let svg = picture(&scene, &f.positions, &cam, &caption(job, &spec, f.t), colour, range, centre_y);
         let png = crate::plot::write_png(&svg, &out.join(format!("job-{job}-{:06}.png", f.idx)))?;
-        written.push(png);
+        written.push((png, f.idx, f.t));
     }
     Ok(written)
 }
@@ -348,14 +349,10 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         let job = one_job(&store, &args.job).await?;
         let which = if args.all { None } else { Some(args.t) };
         let files = render(&store, job, which, args.colour, &args.out).await?;
-        if let (Some(t), [file]) = (args.t, &files[..]) {
-            let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let idx: i64 = stem.rsplit('-').next().and_then(|i| i.parse().ok()).unwrap_or(-1);
-            if let Some(f) = store.frames(job).await?.iter().find(|f| f.idx == idx) {
-                eprintln!("the frame at t = {} (sample {idx}), the nearest to --t {t}", fmt(f.t));
-            }
+        if let (Some(t), [(_, idx, at)]) = (args.t, &files[..]) {
+            eprintln!("the frame at t = {} (sample {idx}), the nearest to --t {t}", fmt(*at));
         }
-        for f in &files {
+        for (f, _, _) in &files {
             println!("{}", f.display());
         }
         store.close().await;
@@ -540,8 +537,9 @@ mod tests {
     fn the_atlas_distance_is_the_samples_d() {
         let spec: SceneSpec = toml::from_str("[sheet]\nn = 7\n[wall]\nd0 = 1.5\n").unwrap();
         let scene = Scene::new(spec).unwrap();
-        // a sheet bent towards the wall at one edge: the plain mean of the nodes is not
-        // the area-weighted centre (corner and edge nodes carry less area)
+        // each row of nodes moved towards the wall by a different amount: the plain mean
+        // of the nodes is not the area-weighted centre (corner and edge nodes carry less
+        // area)
         let x: Vec<[f64; 3]> = scene
             .initial
             .iter()

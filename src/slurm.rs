@@ -120,7 +120,7 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
             let Some(k) = args.array else {
                 bail!(
                     "--array K: how many tasks should work {} (each runs --cpus-per-task jobs at once)",
-                    queue::shown_url(&url)
+                    queue::redacted(&url)
                 )
             };
             // the tasks only work: submit the campaign now (idempotent), so a wrong URL

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use super::{query, settle, stderr, write};
 
 /// Four jobs of one to two seconds each on a coarse mesh.
-const TINY: &str = r#"
+pub(super) const TINY: &str = r#"
 name = "tiny"
 [base.sheet]
 n = 9
@@ -476,6 +476,16 @@ fn a_process_waiting_on_its_own_workers_does_not_say_others_hold_the_jobs() {
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && out.contains("report: not written (4 jobs, more than 3;"), "{out}");
+    // and a limit that is no number is refused before anything runs, naming it
+    let o = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["run", &file, "--db", &db, "--progress", "never"])
+        .env("SETTLE_RUN_REPORT_MAX_JOBS", "lots")
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("SETTLE_RUN_REPORT_MAX_JOBS = `lots`"), "{err}");
+    assert!(o.stdout.is_empty(), "{}", String::from_utf8_lossy(&o.stdout));
 }
 
 #[test]

@@ -23,12 +23,8 @@ fn settle_quick(args: &[&str]) -> (bool, String) {
 #[test]
 fn passwords_are_never_printed_by_any_command() {
     let dir = tempfile::tempdir().unwrap();
-    let campaign = write(
-        dir.path(),
-        "c.toml",
-        "[campaign]\nname = \"c\"\nscene = \"../scenes/quick.toml\"\n[axes]\nE_G = [1.0]\n",
-    );
-    std::fs::create_dir_all(dir.path().join("shards")).unwrap();
+    // a valid campaign, so that `run` and `slurm` get as far as the URL
+    let campaign = write(dir.path(), "c.toml", super::campaign::TINY);
     let shard = write(dir.path(), "shard.db", "");
     let out = dir.path().join("out").display().to_string();
     // each password is unique text, so that any part of it in the output is found
@@ -56,15 +52,17 @@ fn passwords_are_never_printed_by_any_command() {
             vec!["report", "c", "--db", url],
             vec!["classify", "--db", url],
             vec!["backup", &out, "--db", url],
-            vec!["extend", "c", "--db", url, "--t-end", "10"],
+            vec!["extend", &campaign, "--db", url, "--t-end", "10"],
             vec!["retry", "1", "--db", url],
             vec!["cancel", "1", "--db", url],
         ];
         for args in commands {
             let (ok, text) = settle_quick(&args);
             assert!(!ok, "{args:?} succeeded: {text}");
-            // clap's own usage errors are no test of the URL: every command must reach it
+            // clap's own usage errors are no test of the URL: every command must reach it,
+            // and name the URL with its password hidden
             assert!(!text.contains("Usage:"), "{args:?}: {text}");
+            assert!(text.contains("***"), "{args:?} did not get as far as the URL: {text}");
             let pieces: Vec<&str> = password.split(['#', '/', '?', '@']).filter(|p| p.len() >= 3).collect();
             for piece in pieces {
                 assert!(!text.contains(piece), "{args:?} printed the password ({piece}): {text}");

@@ -41,7 +41,7 @@ mod submit;
 mod types;
 
 pub use error::QueueError;
-pub use open::{checksum, create_database, is_postgres, redacted, shown_url, split_password, Backend, Store};
+pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;
 pub use sql::QueryEnd;
 pub use types::*;

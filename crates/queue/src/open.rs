@@ -50,13 +50,8 @@ pub fn is_postgres(target: &Path) -> bool {
     target.to_str().is_some_and(|s| s.starts_with("postgres://") || s.starts_with("postgresql://"))
 }
 
-/// A PostgreSQL URL as it may be shown: the password replaced by `***`, whether or not the
-/// URL parses (`redacted`).
-pub fn shown_url(url: &str) -> String {
-    redacted(url)
-}
-
-/// `text` with every password of a PostgreSQL URL in it replaced by `***`, decided on the
+/// `text` (a URL as it may be shown, or a message holding URLs) with every password of a
+/// PostgreSQL URL in it replaced by `***`, decided on the
 /// text alone, before and whatever any parser makes of it: a password may hold an
 /// unencoded `#`, `/`, `?` or `@`, with which the URL does not parse (or parses to another
 /// host, with part of the password as its path). In `scheme://userinfo@host...` the
@@ -117,7 +112,9 @@ pub fn split_password(url: &str) -> (String, Option<String>) {
     }
 }
 
-fn sqlite_url(path: &Path, mode: &str, immutable: bool) -> Result<String, QueueError> {
+/// A path percent-encoded for a SQLite URI (`sqlite://` for sqlx, `file:` for `settle
+/// query`'s own connection).
+pub(crate) fn uri_path(path: &Path) -> Result<String, QueueError> {
     let text =
         path.to_str().ok_or_else(|| QueueError::Query(format!("{}: not a UTF-8 path", path.display())))?;
     let mut enc = String::new();
@@ -129,8 +126,12 @@ fn sqlite_url(path: &Path, mode: &str, immutable: bool) -> Result<String, QueueE
             _ => enc.push(b as char),
         }
     }
+    Ok(enc)
+}
+
+fn sqlite_url(path: &Path, mode: &str, immutable: bool) -> Result<String, QueueError> {
     let imm = if immutable { "&immutable=true" } else { "" };
-    Ok(format!("sqlite://{enc}?mode={mode}{imm}"))
+    Ok(format!("sqlite://{}?mode={mode}{imm}", uri_path(path)?))
 }
 
 /// A SQLite pool: `busy_timeout` 30 s, `synchronous = FULL`, foreign keys on; the writer
@@ -329,7 +330,7 @@ impl Store {
         sqlx::any::install_default_drivers();
         if is_postgres(path) {
             let url = path.to_str().expect("a URL is UTF-8");
-            let shown = shown_url(url);
+            let shown = redacted(url);
             let pool = pg_pool(url, &shown).await?;
             let found = Self::schema_version(&pool, &shown).await?;
             let known = PG_MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
@@ -460,7 +461,7 @@ impl Store {
     }
 
     async fn open_postgres(url: &str) -> Result<Store, QueueError> {
-        let shown = shown_url(url);
+        let shown = redacted(url);
         let pool = pg_pool(url, &shown).await?;
         let known = PG_MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
         // refuse a schema this binary does not know before touching anything
@@ -545,7 +546,7 @@ pub async fn create_database(admin_url: &str, name: &str) -> Result<String, Queu
     if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
         return Err(QueueError::Query(format!("`{name}` is not a plain database name")));
     }
-    let shown = shown_url(admin_url);
+    let shown = redacted(admin_url);
     let db = |cause| QueueError::Db { path: shown.clone(), cause };
     let mut conn = sqlx::PgConnection::connect(admin_url).await.map_err(db)?;
     conn.execute(format!("CREATE DATABASE {name}").as_str()).await.map_err(db)?;
@@ -562,7 +563,7 @@ mod tests {
     #[test]
     fn urls_are_shown_without_their_password_and_split_from_it() {
         let u = "postgres://settle:p%40ss+w@db.example:5433/campaigns?sslmode=require";
-        assert_eq!(shown_url(u), "postgres://settle:***@db.example:5433/campaigns?sslmode=require");
+        assert_eq!(redacted(u), "postgres://settle:***@db.example:5433/campaigns?sslmode=require");
         assert_eq!(
             split_password(u),
             (
@@ -571,7 +572,7 @@ mod tests {
             )
         );
         for plain in ["postgres://settle@h/db", "postgres:///db?host=/tmp/sock", "not a url"] {
-            assert_eq!(shown_url(plain), plain);
+            assert_eq!(redacted(plain), plain);
             assert_eq!(split_password(plain), (plain.to_string(), None));
         }
     }

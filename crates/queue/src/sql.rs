@@ -188,17 +188,8 @@ fn read_only_words(m: String) -> QueueError {
 /// `file:` URI of a SQLite database opened read-only (and immutable where its folder
 /// cannot be written, as the store's own reader does).
 fn sqlite_uri(path: &Path, immutable: bool) -> Result<String, QueueError> {
-    let text = path.to_str().ok_or_else(|| failed(format!("{}: not a UTF-8 path", path.display())))?;
-    let mut enc = String::new();
-    for b in text.bytes() {
-        match b {
-            b'%' | b'?' | b'#' | b' ' | b'"' | b'<' | b'>' | b'`' | b'{' | b'}' | 0..=0x1f | 0x7f.. => {
-                enc.push_str(&format!("%{b:02X}"))
-            }
-            _ => enc.push(b as char),
-        }
-    }
-    Ok(format!("file:{enc}?mode=ro{}", if immutable { "&immutable=1" } else { "" }))
+    let imm = if immutable { "&immutable=1" } else { "" };
+    Ok(format!("file:{}?mode=ro{imm}", crate::open::uri_path(path)?))
 }
 
 /// The pragmas a query may read (`SELECT * FROM pragma_table_info('jobs')`, `PRAGMA
@@ -216,7 +207,7 @@ fn reading_pragma(name: &str, value: Option<&str>) -> bool {
         "foreign_key_check",
         "integrity_check",
     ];
-    const WITHOUT: [&str; 14] = [
+    const WITHOUT: [&str; 13] = [
         "quick_check",
         "database_list",
         "collation_list",
@@ -229,7 +220,6 @@ fn reading_pragma(name: &str, value: Option<&str>) -> bool {
         "page_count",
         "page_size",
         "freelist_count",
-        "journal_mode",
         "encoding",
     ];
     let name = name.to_ascii_lowercase();
