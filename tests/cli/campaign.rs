@@ -25,14 +25,16 @@ integrator = "rkc"
 tol = 1e-6
 "#;
 
-/// The same grid, heavier: about 8 s on two cores, so that a worker can be killed often.
+/// The same grid, heavier (t = 100 at tol 1e-7), so that a worker can be killed often.
 pub(super) const KILLED: &str = r#"
 name = "killed"
 # a kill before the job's first checkpoint costs it an attempt (counted at claim); one
-# after progress does not
-max_attempts = 100
+# after progress does not. Workers live 0.2-0.8 s: on a slow machine most lives of a job
+# end before its first checkpoint (at 100 attempts, two jobs failed after 428 kills, the
+# code before this change too), so the budget is no part of what the test asks
+max_attempts = 5000
 [base.sheet]
-n = 13
+n = 9
 [base.wall]
 d0 = 1.5
 [axes]
@@ -120,7 +122,9 @@ fn workers_killed_at_random_moments_lose_nothing_on_postgres() {
 #[test]
 #[ignore]
 fn workers_killed_25_times_on_postgres_lose_nothing() {
-    killed_at_random_moments("postgres", &KILLED.replace("t_end = 100.0", "t_end = 300.0"), 25);
+    // the mesh of docs/BENCH.md's measurement (n = 13), whatever KILLED uses
+    let bench = KILLED.replace("n = 9", "n = 13").replace("t_end = 100.0", "t_end = 300.0");
+    killed_at_random_moments("postgres", &bench, 25);
 }
 
 /// Kills a worker with SIGKILL at random moments, again and again, until the campaign is
@@ -158,7 +162,11 @@ fn killed_at_random_moments(backend: &str, campaign: &str, min_kills: usize) {
         let mut finished = false;
         while start.elapsed() < wait {
             if let Some(status) = child.try_wait().unwrap() {
-                assert!(status.success(), "worker failed");
+                if !status.success() {
+                    let mut err = String::new();
+                    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+                    panic!("worker failed ({status}) after {kills} kills: {err}");
+                }
                 finished = true;
                 break;
             }
@@ -468,21 +476,19 @@ fn a_process_waiting_on_its_own_workers_does_not_say_others_hold_the_jobs() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("waiting for jobs held"), "{}", stderr(&o));
     // beyond the report's size limit, `settle run` says so instead of writing it
-    let o = Command::new(env!("CARGO_BIN_EXE_settle"))
-        .args(["run", &file, "--db", &db, "--progress", "never"])
-        .env("SETTLE_RUN_REPORT_MAX_JOBS", "3")
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
+    let run_with_limit = |limit: &str| {
+        Command::new(env!("CARGO_BIN_EXE_settle"))
+            .args(["run", &file, "--db", &db, "--progress", "never"])
+            .env("SETTLE_RUN_REPORT_MAX_JOBS", limit)
+            .current_dir(dir.path())
+            .output()
+            .unwrap()
+    };
+    let o = run_with_limit("3");
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && out.contains("report: not written (4 jobs, more than 3;"), "{out}");
     // and a limit that is no number is refused before anything runs, naming it
-    let o = Command::new(env!("CARGO_BIN_EXE_settle"))
-        .args(["run", &file, "--db", &db, "--progress", "never"])
-        .env("SETTLE_RUN_REPORT_MAX_JOBS", "lots")
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
+    let o = run_with_limit("lots");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("SETTLE_RUN_REPORT_MAX_JOBS = `lots`"), "{err}");
     assert!(o.stdout.is_empty(), "{}", String::from_utf8_lossy(&o.stdout));
