@@ -8,12 +8,12 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use sheet_core::{Method, Outcome};
 
-use crate::study::{euler_limit, run_timed, scene, Case};
 use sheet_core::kernels::{FastVelocity, Kernel};
 use sheet_core::mesh::Mesh;
 use sheet_core::rng::SplitMix64;
 use sheet_core::scene::Preconditioner;
 use sheet_core::vec3::{norm, sub, V3};
+use study::accuracy::{euler_limit, run_timed, scene, Case};
 
 /// Arguments of `settle bench`.
 #[derive(clap::Args)]
@@ -192,7 +192,7 @@ fn integrators(
     println!(
         "reference wall case (E_G = 8, alpha = 0, d0 = 1.5, phi = 90), t_end = {t_end}, {} threads on {}",
         rayon::current_num_threads(),
-        crate::study::machine()
+        crate::studies::machine()
     );
     for &n in ns {
         let (ref_s, _, d_ref) = timed(n, t_end, Method::Rkc, None, reference_tol)?;
@@ -261,7 +261,7 @@ fn runs(n: usize, t_end: f64, tol: f64, window: f64, reference_tol: f64) -> Resu
     println!(
         "reference wall case, n = {n}, t_end = {t_end}, {} threads on {}",
         rayon::current_num_threads(),
-        crate::study::machine()
+        crate::studies::machine()
     );
     let (rkc_s, rkc_evals, d) = timed(n, t_end, Method::Rkc, None, tol)?;
     println!("rkc tol {tol:e}: {rkc_s:.1} s, {rkc_evals} evaluations, d(t_end) = {d:.9}");

@@ -11,7 +11,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::ValueEnum;
 use queue::{JobState, ResultStatus, Store};
-use runner::{Event, Events, StoredResult};
+use runner::{Event, Events};
 use sweep::Campaign;
 
 use crate::db::{now, open, open_existing, open_read_only, runtime};
@@ -387,6 +387,45 @@ fn run_report_max() -> Result<usize> {
     }
 }
 
+/// What `settle run` prints and writes once its jobs are worked: the results table, the
+/// labels of the jobs without one, the phase table, the figures and the atlas (each drawn
+/// once) and the report (up to `max` jobs) in `dir`. The campaign is read once: each
+/// result and each label one time.
+async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize) -> Result<()> {
+    let mut view = study::CampaignView::load(store, name).await?;
+    print_results(&view);
+    let labelled = view.label_missing(store, now()).await?;
+    if labelled > 0 {
+        eprintln!("{labelled} runs labelled");
+    }
+    println!("\n{}", study::table::phase_tables(view.labels(), false));
+    // each figure and the atlas drawn once, for their files and the report alike
+    let drawn = crate::report::Drawn::of(store, &view).await?;
+    let files = crate::plot::write_figures(&drawn.figures, dir)?;
+    if let Some((svg, shapes)) = &drawn.atlas {
+        let atlas = crate::render::write_atlas(svg, &dir.join("atlas.png"))?;
+        println!("atlas: {} ({shapes} shapes)", atlas.display());
+    }
+    if files.is_empty() {
+        println!("figures: none (no labelled run has a value to plot: undetermined runs have no metrics)");
+    } else {
+        println!("figures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "));
+    }
+    let html = dir.join("report.html");
+    if jobs > max {
+        // a section per job does not scale (20,000 jobs: 276 s, 243 MB): not at the end
+        // of every run
+        println!(
+            "report: not written ({} jobs, more than {max}; `settle report {name}` writes it, SETTLE_RUN_REPORT_MAX_JOBS raises the limit)",
+            jobs,
+        );
+    } else {
+        let what = crate::report::write(store, &view, &drawn, &html, 5).await?;
+        println!("report: {} ({what})", html.display());
+    }
+    Ok(())
+}
+
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let max = run_report_max()?;
     let (campaign, text) = load_campaign(&args.campaign)?;
@@ -421,41 +460,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         let report = work_queue(&store, &args.work, Some(name.to_string()), stop).await?;
         print_status(&store, Some(name)).await?;
         eprintln!("{} jobs finished by this process", report.done);
-        print_results(&store, name).await?;
-        let labelled = runner::label::label_jobs(&store, Some(name), false, now()).await?;
-        if labelled > 0 {
-            eprintln!("{labelled} runs labelled");
-        }
-        let labels = crate::tables::labels(&store, Some(name)).await?;
-        println!("\n{}", crate::tables::phase_tables(&labels, false));
-        let dir = args.figures.join(name);
-        let files = crate::plot::figures(&store, Some(&campaign.file.name), &dir).await?;
-        if !labels.is_empty() {
-            let (atlas, shapes) = crate::render::atlas(&store, name, &dir.join("atlas.png")).await?;
-            println!("atlas: {} ({shapes} shapes)", atlas.display());
-        }
-        if files.is_empty() {
-            println!(
-                "figures: none (no labelled run has a value to plot: undetermined runs have no metrics)"
-            );
-        } else {
-            println!(
-                "figures: {}",
-                files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
-            );
-        }
-        let html = dir.join("report.html");
-        if campaign.jobs.len() > max {
-            // a section per job does not scale (20,000 jobs: 276 s, 243 MB): not at the end
-            // of every run
-            println!(
-                "report: not written ({} jobs, more than {max}; `settle report {name}` writes it, SETTLE_RUN_REPORT_MAX_JOBS raises the limit)",
-                campaign.jobs.len(),
-            );
-        } else {
-            let what = crate::report::write(&store, name, &html, 5).await?;
-            println!("report: {} ({what})", html.display());
-        }
+        outputs(&store, name, &args.figures.join(name), campaign.jobs.len(), max).await?;
         let code = report_failures(&store, Some(name)).await?;
         store.close().await;
         Ok(code)
@@ -501,7 +506,7 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
             let mut froms: Vec<f64> = done.iter().map(|d| d.from).collect();
             froms.sort_by(f64::total_cmp);
             froms.dedup();
-            let froms: Vec<String> = froms.into_iter().map(crate::tables::fmt).collect();
+            let froms: Vec<String> = froms.into_iter().map(study::fmt).collect();
             eprintln!(
                 "campaign {name}: extending {} {what} runs (jobs {}) from t = {} to t = {}, each from its last checkpoint",
                 done.len(),
@@ -636,22 +641,19 @@ async fn print_status(store: &Store, campaign: Option<&str>) -> Result<()> {
 }
 
 /// The campaign's finished jobs as a Markdown table.
-async fn print_results(store: &Store, campaign: &str) -> Result<()> {
-    let mut rows = Vec::new();
-    for r in store.results(Some(campaign), None).await? {
-        let stored = StoredResult::from_json(&r.result.summary, r.job)?;
-        rows.push((r, stored.result.final_sample));
-    }
+fn print_results(view: &study::CampaignView) {
+    let mut rows: Vec<(&queue::ResultRow, &Option<runner::SampleRecord>)> =
+        view.results().map(|f| (&f.row, &f.stored.result.final_sample)).collect();
     if rows.is_empty() {
-        return Ok(());
+        return;
     }
-    rows.sort_by(|a, b| crate::tables::by_params(&a.0.params, &b.0.params).then(a.0.job.cmp(&b.0.job)));
+    rows.sort_by(|a, b| study::by_params(&a.0.params, &b.0.params).then(a.0.job.cmp(&b.0.job)));
     let num = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |x| format!("{x:.digits$}"));
     println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for (r, last) in &rows {
         // parameters as given (7.5 stays 7.5, never rounded to 8)
-        let p = |k: &str| r.params.get(k).map_or("-".to_string(), |v| crate::tables::fmt(*v));
+        let p = |k: &str| r.params.get(k).map_or("-".to_string(), |v| study::fmt(*v));
         let outcome = match (&r.result.status, &r.result.kind) {
             (ResultStatus::Completed, _) => "completed".to_string(),
             (s, Some(k)) => format!("{s}: {k}"),
@@ -670,7 +672,6 @@ async fn print_results(store: &Store, campaign: &str) -> Result<()> {
             num(last.as_ref().map(|l| l.drift), 3)
         );
     }
-    Ok(())
 }
 
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
@@ -871,4 +872,68 @@ pub fn cancel(args: SelectArgs) -> Result<ExitCode> {
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+
+    use queue::{ReadCounts, Store};
+    use runner::{Context, ManualClock, Silent, WorkerConfig};
+
+    /// Four short jobs on a coarse mesh (well under a second of CPU each).
+    const SMALL: &str = "name = \"small\"\n[base.sheet]\nn = 5\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 40.0]\nalpha_deg = [0.0, 60.0]\n[run]\nt_end = 6.0\nsample_dt = 0.5\nintegrator = \"rkc\"\ntol = 1e-6\nsnapshot_dt = 2.0\n";
+
+    #[test]
+    fn settle_run_reads_each_result_and_each_label_once() {
+        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+        rt.block_on(async {
+            let dir = tempfile::tempdir().unwrap();
+            let store = Store::open(&dir.path().join("s.db")).await.unwrap();
+            let c = sweep::Campaign::parse("small.toml", SMALL).unwrap();
+            runner::submit::submit(&store, "small.toml", SMALL, &c, 1000.0, false).await.unwrap();
+            let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+            let context = Context {
+                store: store.clone(),
+                config: WorkerConfig {
+                    workers: 2,
+                    threads_per_job: 1,
+                    campaign: None,
+                    lease_s: 600.0,
+                    checkpoint_s: None,
+                    batch_job: None,
+                },
+                clock,
+                events: Arc::new(Silent),
+                stop: Arc::new(AtomicBool::new(false)),
+                code_version: "test",
+            };
+            assert_eq!(runner::work(context).await.unwrap().done, 4);
+            let before = store.read_counts();
+            super::outputs(&store, "small", &dir.path().join("figures"), 4, 100).await.unwrap();
+            let after = store.read_counts();
+            let read = |a: ReadCounts, b: ReadCounts| {
+                (
+                    a.results - b.results,
+                    a.result_rows - b.result_rows,
+                    a.labels - b.labels,
+                    a.label_rows - b.label_rows,
+                )
+            };
+            // one read of the results (four rows) and one of the labels (none yet: the
+            // four are made from the results already read)
+            assert_eq!(read(after, before), (1, 4, 1, 0));
+            assert!(dir.path().join("figures/report.html").exists());
+            assert!(dir.path().join("figures/atlas.png").exists());
+            assert_eq!(
+                store.labels(Some("small"), classify::CLASSIFIER_VERSION as i64).await.unwrap().len(),
+                4
+            );
+            // run again: the labels stored are read once, nothing is labelled again
+            let before = store.read_counts();
+            super::outputs(&store, "small", &dir.path().join("figures"), 4, 100).await.unwrap();
+            assert_eq!(read(store.read_counts(), before), (1, 4, 1, 4));
+        });
+    }
 }

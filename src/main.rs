@@ -19,7 +19,7 @@ mod sensitivity;
 mod shards;
 mod simulate;
 mod slurm;
-mod study;
+mod studies;
 mod tables;
 
 use std::process::ExitCode;
@@ -53,7 +53,7 @@ enum Command {
     /// Benchmarks measured against baselines in the same run.
     Bench(bench::Args),
     /// Studies: what accuracy costs in time.
-    Study(study::Args),
+    Study(studies::Args),
     /// Submit a campaign file and work its jobs (default database ./settle.db). Exit status:
     /// 0 every job done, 4 some jobs failed (listed on stderr), 1 an error.
     Run(campaign::RunArgs),
@@ -120,7 +120,7 @@ fn run() -> Result<ExitCode> {
         Command::Probe(a) => probe::run(a),
         Command::Rigid(a) => rigid::run(a),
         Command::Bench(a) => bench::run(a),
-        Command::Study(a) => study::run(a),
+        Command::Study(a) => studies::run(a),
         Command::Run(a) => campaign::run(a),
         Command::Work(a) => campaign::work(a),
         Command::Status(a) => campaign::status(a),

@@ -11,10 +11,10 @@ use classify::Phase;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use queue::Store;
-use runner::SampleRecord;
+use study::{CampaignView, GridKey, Labelled};
 
 use crate::db::{open_read_only, runtime};
-use crate::tables::{fmt, labels, Labelled};
+use study::fmt;
 
 /// `settle plot`.
 #[derive(clap::Args)]
@@ -31,16 +31,29 @@ pub struct PlotArgs {
 }
 
 /// The colour of a label in every figure.
-fn color(p: Phase) -> RGBColor {
+/// The one phase palette (figures, atlas, report): a wall phase and the free-space
+/// conformation drawn beside it share a colour.
+pub fn phase_rgb(p: Phase) -> (u8, u8, u8) {
     match p {
-        Phase::Depositing | Phase::ConcaveTaco => RGBColor(200, 30, 30),
-        Phase::Sliding | Phase::ConvexTaco => RGBColor(30, 90, 200),
-        Phase::Rolling | Phase::Complex => RGBColor(150, 80, 200),
-        Phase::Trapped | Phase::Bowl => RGBColor(240, 140, 20),
-        Phase::Escaping => RGBColor(30, 150, 60),
-        Phase::Flat => RGBColor(120, 120, 120),
-        Phase::Undetermined => RGBColor(0, 0, 0),
+        Phase::Depositing | Phase::ConcaveTaco => (200, 30, 30),
+        Phase::Sliding | Phase::ConvexTaco => (30, 90, 200),
+        Phase::Rolling | Phase::Complex => (150, 80, 200),
+        Phase::Trapped | Phase::Bowl => (240, 140, 20),
+        Phase::Escaping => (30, 150, 60),
+        Phase::Flat => (120, 120, 120),
+        Phase::Undetermined => (0, 0, 0),
     }
+}
+
+/// A phase's colour as HTML writes it (`#c81e1e`).
+pub fn phase_hex(p: Phase) -> String {
+    let (r, g, b) = phase_rgb(p);
+    format!("#{r:02x}{g:02x}{b:02x}")
+}
+
+fn color(p: Phase) -> RGBColor {
+    let (r, g, b) = phase_rgb(p);
+    RGBColor(r, g, b)
 }
 
 fn e(err: impl std::fmt::Display) -> anyhow::Error {
@@ -113,25 +126,18 @@ pub fn write_png(svg: &str, png: &Path) -> Result<PathBuf> {
 /// A figure: its file stem and its SVG text.
 pub type Figure = (&'static str, String);
 
-/// The figures that the database's runs allow, as SVG text (nothing written).
-pub async fn figure_svgs(store: &Store, campaign: Option<&str>) -> Result<Vec<Figure>> {
-    let labels = labels(store, campaign).await?;
-    let wall: Vec<&Labelled> = labels.iter().filter(|l| l.is_wall()).collect();
-    let free: Vec<&Labelled> = labels.iter().filter(|l| !l.is_wall()).collect();
+/// The figures that a campaign's labels allow, as SVG text (nothing written); the wall
+/// runs' samples are read for d(t).
+pub async fn figure_svgs(store: &Store, view: &CampaignView) -> Result<Vec<Figure>> {
+    let wall: Vec<&Labelled> = view.wall().collect();
+    let free: Vec<&Labelled> = view.free().collect();
     let mut made = Vec::new();
     made.extend(phase_diagram(&wall)?);
     if !wall.is_empty() {
         let mut curves = Vec::new();
         for l in &wall {
-            let xy: Vec<(f64, f64)> = store
-                .samples(l.job)
-                .await?
-                .iter()
-                .map(|s| SampleRecord::from_json(&s.data, l.job, s.idx))
-                .collect::<Result<Vec<_>, _>>()?
-                .into_iter()
-                .filter_map(|r| Some((r.t, r.d?)))
-                .collect();
+            let xy: Vec<(f64, f64)> =
+                view.samples(store, l.job).await?.into_iter().filter_map(|r| Some((r.t, r.d?))).collect();
             curves.push((l.phase, l.param(sweep::axis::E_G).unwrap_or(f64::NAN), xy));
         }
         made.extend(d_of_t(&curves)?);
@@ -140,18 +146,22 @@ pub async fn figure_svgs(store: &Store, campaign: Option<&str>) -> Result<Vec<Fi
     Ok(made)
 }
 
-/// Writes the figures that the database's runs allow (SVG, and PNG beside each); returns
-/// the SVG paths.
-pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
+/// Writes figures (SVG, and PNG beside each) into `out`; returns the SVG paths.
+pub fn write_figures(figures: &[Figure], out: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut written = Vec::new();
-    for (stem, svg) in figure_svgs(store, campaign).await? {
+    for (stem, svg) in figures {
         let path = out.join(format!("{stem}.svg"));
-        crate::db::write_atomic(&path, &svg)?;
+        crate::db::write_atomic(&path, svg)?;
         png_of(&path)?;
         written.push(path);
     }
     Ok(written)
+}
+
+/// Draws and writes the figures of a view's labels into `out`; returns the SVG paths.
+pub async fn figures(store: &Store, view: &CampaignView, out: &Path) -> Result<Vec<PathBuf>> {
+    write_figures(&figure_svgs(store, view).await?, out)
 }
 
 /// Width of the legend panel at the right of every figure: a legend inside the plot
@@ -236,9 +246,8 @@ fn legend<DB: DrawingBackend>(
 /// The distinct values of `v` in order, when they are few enough to label each one (the
 /// swept E_G values, as the paper's axes show them); `None` when there are more.
 fn few_values(v: impl IntoIterator<Item = f64>) -> Option<Vec<f64>> {
-    let set: BTreeSet<i64> =
-        v.into_iter().filter(|x| x.is_finite()).map(|x| (x * 1e6).round() as i64).collect();
-    (set.len() <= 16).then(|| set.into_iter().map(|x| x as f64 / 1e6).collect())
+    let set: BTreeSet<GridKey> = v.into_iter().filter(|x| x.is_finite()).map(GridKey::of).collect();
+    (set.len() <= 16).then(|| set.into_iter().map(GridKey::value).collect())
 }
 
 /// A tick label of a log axis: 1, 2, 5, 10, 20, ... as written, others left out (the
@@ -258,25 +267,18 @@ fn phase_diagram(wall: &[&Labelled]) -> Result<Option<Figure>> {
     let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
         return Ok(None);
     };
-    let alphas: Vec<f64> = {
-        let set: BTreeSet<i64> = wall
-            .iter()
-            .filter_map(|l| l.param(sweep::axis::ALPHA_DEG))
-            .map(|a| (a * 1e6).round() as i64)
-            .collect();
-        set.into_iter().map(|a| a as f64 / 1e6).collect()
+    let values = |name: &str| -> Vec<f64> {
+        let set: BTreeSet<GridKey> = wall.iter().filter_map(|l| l.param(name)).map(GridKey::of).collect();
+        set.into_iter().map(GridKey::value).collect()
     };
-    let d0s: Vec<f64> = {
-        let set: BTreeSet<i64> =
-            wall.iter().filter_map(|l| l.param(sweep::axis::D0)).map(|d| (d * 1e6).round() as i64).collect();
-        set.into_iter().map(|d| d as f64 / 1e6).collect()
-    };
+    let (alphas, d0s) = (values(sweep::axis::ALPHA_DEG), values(sweep::axis::D0));
     // the tilts' smallest spacing sets the room for the d0 offsets
     let gap = alphas.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
     let gap = if gap.is_finite() { gap } else { 10.0 };
     let step = if d0s.len() > 1 { 0.4 * gap / (d0s.len() - 1) as f64 } else { 0.0 };
     let offset = |d0: Option<f64>| {
-        let i = d0.and_then(|d| d0s.iter().position(|x| (x - d).abs() < 1e-9)).unwrap_or(0) as f64;
+        let i =
+            d0.and_then(|d| d0s.iter().position(|x| GridKey::of(*x) == GridKey::of(d))).unwrap_or(0) as f64;
         (i - (d0s.len().max(1) - 1) as f64 / 2.0) * step
     };
     let (xlo, xhi) = (alphas[0] - 0.5 * gap, alphas[alphas.len() - 1] + 0.5 * gap);
@@ -493,7 +495,8 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
-        let files = figures(&store, args.campaign.as_deref(), &args.out).await?;
+        let view = CampaignView::load_labels(&store, args.campaign.as_deref()).await?;
+        let files = figures(&store, &view, &args.out).await?;
         if files.is_empty() {
             println!("no figures: no labelled run has a value to plot (run `settle classify` after the campaign; undetermined runs have no metrics)");
         }

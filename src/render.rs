@@ -16,7 +16,8 @@ use queue::{FrameRow, Store};
 use sheet_core::{Scene, SceneSpec};
 
 use crate::db::{centre_of, one_job, open_read_only, out_dir, runtime};
-use crate::tables::fmt;
+use study::grid::Columns;
+use study::{fmt, CampaignView, Grid, GridKey, Labelled};
 
 /// What colours the triangles.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -377,21 +378,6 @@ pub fn thumbnail(svg: &mut String, scene: &Scene, x: &[[f64; 3]], area: (f64, f6
     draw_sheet(svg, scene, x, &cam, centre, area, Colour::Height, (mid - half, mid + half));
 }
 
-/// The final node positions of a campaign's recorded results, by job.
-pub async fn final_positions(
-    store: &Store,
-    campaign: &str,
-) -> Result<std::collections::HashMap<i64, Vec<[f64; 3]>>> {
-    let mut finals = std::collections::HashMap::new();
-    for r in store.results(Some(campaign), None).await? {
-        finals.insert(
-            r.job,
-            runner::records::StoredResult::from_json(&r.result.summary, r.job)?.final_positions,
-        );
-    }
-    Ok(finals)
-}
-
 /// `settle atlas`.
 #[derive(clap::Args)]
 pub struct AtlasArgs {
@@ -409,13 +395,18 @@ pub struct AtlasArgs {
 /// as in the phase diagram), a column per value of the other swept parameters (alpha, d0
 /// side by side, ...), each cell the job's last frame with its label. Returns the PNG and
 /// the number of cells drawn.
-pub async fn atlas(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
-    let (svg, drawn) = atlas_svg(store, campaign).await?;
+pub async fn atlas(store: &Store, view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
+    let (svg, drawn) = atlas_svg(store, view).await?;
+    write_atlas(&svg, out)?;
+    Ok((out.with_extension("png"), drawn))
+}
+
+/// Writes an atlas's SVG text as the PNG `out`.
+pub fn write_atlas(svg: &str, out: &Path) -> Result<PathBuf> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let png = crate::plot::write_png(&svg, &out.with_extension("png"))?;
-    Ok((png, drawn))
+    crate::plot::write_png(svg, &out.with_extension("png"))
 }
 
 /// The centre of mass's distance from the wall: area-weighted, as the samples' `d` is.
@@ -424,51 +415,24 @@ fn wall_distance(scene: &Scene, x: &[[f64; 3]]) -> f64 {
 }
 
 /// The atlas as SVG text, and the number of cells drawn.
-pub async fn atlas_svg(store: &Store, campaign: &str) -> Result<(String, usize)> {
-    let labels = crate::tables::labels(store, Some(campaign)).await?;
+pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, usize)> {
+    let campaign = view.name.as_deref().unwrap_or("every campaign");
+    let labels = view.labels();
     if labels.is_empty() {
         bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
     }
-    let mut finals = final_positions(store, campaign).await?;
-    let key = |v: f64| (v * 1e6).round() as i64;
-    let mut rows: Vec<i64> = labels.iter().filter_map(|l| l.param(sweep::axis::E_G)).map(key).collect();
-    rows.sort_unstable();
-    rows.dedup();
-    rows.reverse();
-    let col_of = |l: &crate::tables::Labelled| -> Vec<(String, i64)> {
-        l.params
-            .iter()
-            .filter(|(k, _)| k.as_str() != sweep::axis::E_G)
-            .map(|(k, v)| (k.clone(), key(*v)))
-            .collect()
-    };
-    let mut cols: Vec<Vec<(String, i64)>> = labels.iter().map(col_of).collect();
-    cols.sort();
-    cols.dedup();
+    let grid = Grid::new(labels, sweep::axis::E_G, Columns::Rest);
+    let rows: Vec<GridKey> = grid.rows.iter().rev().copied().collect();
+    let cols = &grid.cols;
     // columns that vary: their names head the columns
-    let varying: Vec<String> = cols
-        .first()
-        .map(|c| c.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>())
-        .unwrap_or_default()
-        .into_iter()
-        .filter(|k| {
-            cols.iter()
-                .map(|c| c.iter().find(|(n, _)| n == k).map(|x| x.1))
-                .collect::<std::collections::BTreeSet<_>>()
-                .len()
-                > 1
-        })
-        .collect();
+    let varying = grid.varying();
     let (cw, ch, left, top) = (170.0, 160.0, 80.0, 70.0);
     let (w, h) = (left + cw * cols.len() as f64 + 10.0, top + ch * rows.len() as f64 + 10.0);
     let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
     let _ = write!(svg, "<text x=\"10\" y=\"26\" font-family=\"sans-serif\" font-size=\"20\">{campaign}: final shapes and labels</text>");
     for (c, col) in cols.iter().enumerate() {
-        let head: Vec<String> = col
-            .iter()
-            .filter(|(k, _)| varying.contains(k))
-            .map(|(k, v)| format!("{k} = {}", fmt(*v as f64 / 1e6)))
-            .collect();
+        let head: Vec<String> =
+            col.iter().filter(|(k, _)| varying.contains(k)).map(|(k, v)| format!("{k} = {v}")).collect();
         let _ = write!(svg, "<text x=\"{:.1}\" y=\"56\" font-family=\"sans-serif\" font-size=\"12\" text-anchor=\"middle\">{}</text>", left + cw * (c as f64 + 0.5), head.join(", "));
     }
     for (r, row) in rows.iter().enumerate() {
@@ -476,45 +440,62 @@ pub async fn atlas_svg(store: &Store, campaign: &str) -> Result<(String, usize)>
             svg,
             "<text x=\"10\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">E_G = {}</text>",
             top + ch * (r as f64 + 0.5),
-            fmt(*row as f64 / 1e6)
+            row
         );
     }
     let mut drawn = 0;
-    for l in &labels {
-        let (Some(r), Some(c)) = (
-            l.param(sweep::axis::E_G).and_then(|g| rows.iter().position(|x| *x == key(g))),
-            cols.iter().position(|x| *x == col_of(l)),
-        ) else {
-            continue;
-        };
-        let (ox, oy) = (left + cw * c as f64, top + ch * r as f64);
-        let _ = write!(
-            svg,
-            "<rect x=\"{ox}\" y=\"{oy}\" width=\"{cw}\" height=\"{ch}\" fill=\"none\" stroke=\"#dddddd\"/>"
-        );
-        // the last frame, or (for runs recorded without frames) the final positions
-        let last = match store.frames(l.job).await?.pop() {
-            Some(f) => Some(f.positions),
-            None => finals.remove(&l.job),
-        };
-        let mut d = String::new();
-        if let Some(last) = &last {
-            let spec = runner::records::spec_of(&store.job_spec(l.job).await?)?;
-            let scene = Scene::new(spec)?;
-            thumbnail(&mut svg, &scene, last, (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0));
-            drawn += 1;
-            // the centre of mass's distance from the wall in the last frame: area-weighted,
-            // as the samples' d is (not the plain mean of the nodes)
-            if l.is_wall() {
-                d = format!(", d = {:.2}", wall_distance(&scene, last));
+    for (r, row) in rows.iter().enumerate() {
+        for (c, col) in cols.iter().enumerate() {
+            for l in grid.cell(*row, col) {
+                drawn +=
+                    cell(&mut svg, store, view, l, (left + cw * c as f64, top + ch * r as f64), (cw, ch))
+                        .await?;
             }
-        } else {
-            let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
         }
-        let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
     }
     svg.push_str("</svg>");
     Ok((svg, drawn))
+}
+
+/// Draws one run's cell of the atlas at `(ox, oy)`; 1 when a shape was drawn.
+async fn cell(
+    svg: &mut String,
+    store: &Store,
+    view: &CampaignView,
+    l: &Labelled,
+    (ox, oy): (f64, f64),
+    (cw, ch): (f64, f64),
+) -> Result<usize> {
+    let _ = write!(
+        svg,
+        "<rect x=\"{ox}\" y=\"{oy}\" width=\"{cw}\" height=\"{ch}\" fill=\"none\" stroke=\"#dddddd\"/>"
+    );
+    // the last frame, or (for runs recorded without frames) the final positions
+    let result = view.result(l.job);
+    let last = match store.frames(l.job).await?.pop() {
+        Some(f) => Some(f.positions),
+        None => result.map(|r| r.stored.final_positions.clone()),
+    };
+    let mut d = String::new();
+    let mut drawn = 0;
+    if let Some(last) = &last {
+        let spec = match result {
+            Some(r) => runner::records::spec_of(&r.row.spec)?,
+            None => runner::records::spec_of(&store.job_spec(l.job).await?)?,
+        };
+        let scene = Scene::new(spec)?;
+        thumbnail(svg, &scene, last, (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0));
+        drawn = 1;
+        // the centre of mass's distance from the wall in the last frame: area-weighted,
+        // as the samples' d is (not the plain mean of the nodes)
+        if l.is_wall() {
+            d = format!(", d = {:.2}", wall_distance(&scene, last));
+        }
+    } else {
+        let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
+    }
+    let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
+    Ok(drawn)
 }
 
 pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
@@ -522,7 +503,8 @@ pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, Some(&args.campaign)).await?;
         let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("atlas-{}.png", args.campaign)));
-        let (png, n) = atlas(&store, &args.campaign, &out).await?;
+        let view = CampaignView::load(&store, &args.campaign).await?;
+        let (png, n) = atlas(&store, &view, &out).await?;
         println!("{} ({n} shapes)", png.display());
         store.close().await;
         Ok(ExitCode::SUCCESS)

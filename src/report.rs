@@ -14,11 +14,10 @@ use base64::Engine as _;
 use classify::Phase;
 use plotters::prelude::*;
 use queue::{AttemptRow, JobBrief, JobState, Store};
-use runner::SampleRecord;
 use sheet_core::Scene;
 
 use crate::db::{open_read_only, runtime, write_atomic};
-use crate::tables::{fmt, Labelled};
+use study::{fmt, CampaignView, GridKey, Labelled};
 
 /// `settle report`.
 #[derive(clap::Args)]
@@ -41,7 +40,9 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, Some(&args.campaign)).await?;
         let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("report-{}.html", args.campaign)));
-        let summary = write(&store, &args.campaign, &out, args.shapes).await?;
+        let view = CampaignView::load(&store, &args.campaign).await?;
+        let drawn = Drawn::of(&store, &view).await?;
+        let summary = write(&store, &view, &drawn, &out, args.shapes).await?;
         store.close().await;
         println!("{} ({summary})", out.display());
         Ok(ExitCode::SUCCESS)
@@ -73,16 +74,8 @@ fn img(png: &[u8], alt: &str, class: &str) -> String {
 }
 
 /// The label's colour, as the figures draw it.
-fn colour(p: Phase) -> &'static str {
-    match p {
-        Phase::Depositing | Phase::ConcaveTaco => "#c81e1e",
-        Phase::Sliding | Phase::ConvexTaco => "#1e5ac8",
-        Phase::Rolling | Phase::Complex => "#9650c8",
-        Phase::Trapped | Phase::Bowl => "#f08c14",
-        Phase::Escaping => "#1e963c",
-        Phase::Flat => "#787878",
-        Phase::Undetermined => "#000000",
-    }
+fn colour(p: Phase) -> String {
+    crate::plot::phase_hex(p)
 }
 
 /// The swept parameters as `k = v, ...`.
@@ -99,9 +92,34 @@ fn finished(s: JobState) -> bool {
     matches!(s, JobState::Done | JobState::Failed)
 }
 
-/// Writes the report of `campaign` to `out` (through a temporary name); returns a line that
-/// says what it holds.
-pub async fn write(store: &Store, campaign: &str, out: &Path, shapes: usize) -> Result<String> {
+/// A campaign's figures and atlas, drawn once for the files and the report alike.
+pub struct Drawn {
+    /// `settle plot`'s figures.
+    pub figures: Vec<crate::plot::Figure>,
+    /// The atlas's SVG text and the number of shapes in it (none before any label).
+    pub atlas: Option<(String, usize)>,
+}
+
+impl Drawn {
+    /// Draws the figures and the atlas of a view.
+    pub async fn of(store: &Store, view: &CampaignView) -> Result<Drawn> {
+        let figures = crate::plot::figure_svgs(store, view).await?;
+        let atlas =
+            if view.labels().is_empty() { None } else { Some(crate::render::atlas_svg(store, view).await?) };
+        Ok(Drawn { figures, atlas })
+    }
+}
+
+/// Writes the report of a campaign's view to `out` (through a temporary name), with its
+/// figures and atlas as drawn; returns a line that says what it holds.
+pub async fn write(
+    store: &Store,
+    view: &CampaignView,
+    drawn: &Drawn,
+    out: &Path,
+    shapes: usize,
+) -> Result<String> {
+    let campaign = view.name.as_deref().unwrap_or("");
     if out.is_dir() {
         anyhow::bail!(
             "{} is a folder: give --out a file name, such as {}/report.html",
@@ -112,15 +130,14 @@ pub async fn write(store: &Store, campaign: &str, out: &Path, shapes: usize) -> 
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let jobs = store.campaign_jobs(campaign).await?;
-    let labels = crate::tables::labels(store, Some(campaign)).await?;
+    let jobs = &view.jobs;
+    let labels = view.labels();
     let by_job: BTreeMap<i64, &Labelled> = labels.iter().map(|l| (l.job, l)).collect();
-    let stored = store.campaign(campaign).await?;
+    let stored = &view.campaign;
     let mut attempts: BTreeMap<i64, Vec<AttemptRow>> = BTreeMap::new();
-    for j in &jobs {
+    for j in jobs {
         attempts.insert(j.id, store.attempts(j.id).await?);
     }
-    let mut finals = crate::render::final_positions(store, campaign).await?;
     let done = jobs.iter().filter(|j| finished(j.state)).count();
     let cancelled = jobs.iter().filter(|j| j.state == JobState::Cancelled).count();
     let partial = done + cancelled < jobs.len();
@@ -141,14 +158,13 @@ pub async fn write(store: &Store, campaign: &str, out: &Path, shapes: usize) -> 
             jobs.len()
         );
     }
-    progress(&mut h, &jobs, &attempts);
+    progress(&mut h, jobs, &attempts);
     h.push_str("<h2 id=\"phase-table\">Phase table</h2>");
-    phase_table(&mut h, &jobs, &by_job);
-    figures(&mut h, store, campaign, !labels.is_empty()).await?;
+    phase_table(&mut h, jobs, &by_job);
+    figures(&mut h, drawn)?;
     h.push_str("<h2 id=\"runs\">Runs</h2>");
-    for j in &jobs {
-        let last = finals.remove(&j.id);
-        job_section(&mut h, store, j, by_job.get(&j.id).copied(), &attempts[&j.id], shapes, last).await?;
+    for j in jobs {
+        job_section(&mut h, store, view, j, by_job.get(&j.id).copied(), &attempts[&j.id], shapes).await?;
     }
     h.push_str("</body></html>\n");
     write_atomic(out, &h)?;
@@ -219,20 +235,20 @@ fn progress(h: &mut String, jobs: &[JobBrief], attempts: &BTreeMap<i64, Vec<Atte
 /// The phase table: a row per E_G (largest first), a column per value of the other swept
 /// parameters; each cell links to its runs' sections.
 fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labelled>) {
-    let key = |v: f64| (v * 1e6).round() as i64;
+    let key = GridKey::of;
     let e_g = |j: &JobBrief| j.params.get(sweep::axis::E_G).copied();
-    let col_of = |j: &JobBrief| -> Vec<(String, i64)> {
+    let col_of = |j: &JobBrief| -> Vec<(String, GridKey)> {
         j.params
             .iter()
             .filter(|(k, _)| k.as_str() != sweep::axis::E_G)
             .map(|(k, v)| (k.clone(), key(*v)))
             .collect()
     };
-    let mut rows: Vec<i64> = jobs.iter().filter_map(e_g).map(key).collect();
+    let mut rows: Vec<GridKey> = jobs.iter().filter_map(e_g).map(key).collect();
     rows.sort_unstable();
     rows.dedup();
     rows.reverse();
-    let mut cols: Vec<Vec<(String, i64)>> = jobs.iter().map(col_of).collect();
+    let mut cols: Vec<Vec<(String, GridKey)>> = jobs.iter().map(col_of).collect();
     cols.sort();
     cols.dedup();
     // the columns' heads name the parameters that vary between them; the rest is said once
@@ -245,30 +261,22 @@ fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labell
     };
     let fixed: Vec<String> = cols
         .first()
-        .map(|c| {
-            c.iter()
-                .filter(|(k, _)| !varies(k))
-                .map(|(k, v)| format!("{k} = {}", fmt(*v as f64 / 1e6)))
-                .collect()
-        })
+        .map(|c| c.iter().filter(|(k, _)| !varies(k)).map(|(k, v)| format!("{k} = {v}")).collect())
         .unwrap_or_default();
     if !fixed.is_empty() {
         let _ = write!(h, "<p>In every run: {}.</p>", esc(&fixed.join(", ")));
     }
     h.push_str("<table class=\"phase\"><tr><th>E_G</th>");
     for c in &cols {
-        let head: Vec<String> = c
-            .iter()
-            .filter(|(k, _)| varies(k))
-            .map(|(k, v)| format!("{k} = {}", fmt(*v as f64 / 1e6)))
-            .collect();
+        let head: Vec<String> =
+            c.iter().filter(|(k, _)| varies(k)).map(|(k, v)| format!("{k} = {v}")).collect();
         let _ = write!(h, "<th>{}</th>", esc(&head.join(", ")));
     }
     h.push_str("</tr>");
-    let rows: Vec<Option<i64>> =
+    let rows: Vec<Option<GridKey>> =
         if rows.is_empty() { vec![None] } else { rows.into_iter().map(Some).collect() };
     for r in &rows {
-        let _ = write!(h, "<tr><th>{}</th>", r.map(|v| fmt(v as f64 / 1e6)).unwrap_or_else(|| "-".into()));
+        let _ = write!(h, "<tr><th>{}</th>", r.map(|v| v.to_string()).unwrap_or_else(|| "-".into()));
         for c in &cols {
             h.push_str("<td>");
             let cell: Vec<&JobBrief> =
@@ -295,17 +303,16 @@ fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labell
 }
 
 /// The campaign's figures (`settle plot`'s, inline) and its atlas.
-async fn figures(h: &mut String, store: &Store, campaign: &str, any_label: bool) -> Result<()> {
+fn figures(h: &mut String, d: &Drawn) -> Result<()> {
     h.push_str("<h2 id=\"figures\">Figures</h2>");
-    if !any_label {
+    let Some((atlas, drawn)) = &d.atlas else {
         h.push_str("<p>None yet: no run is labelled.</p>");
         return Ok(());
-    }
-    for (_, svg) in crate::plot::figure_svgs(store, Some(campaign)).await? {
-        let body = svg.find("<svg").map(|i| &svg[i..]).unwrap_or(&svg);
+    };
+    for (_, svg) in &d.figures {
+        let body = svg.find("<svg").map(|i| &svg[i..]).unwrap_or(svg);
         let _ = write!(h, "<figure>{body}</figure>");
     }
-    let (atlas, drawn) = crate::render::atlas_svg(store, campaign).await?;
     let _ = write!(
         h,
         "<h3 id=\"atlas\">Atlas ({drawn} final shapes)</h3>{}",
@@ -351,11 +358,11 @@ fn chart(title: &str, xy: &[(f64, f64)]) -> Result<String> {
 async fn job_section(
     h: &mut String,
     store: &Store,
+    view: &CampaignView,
     j: &JobBrief,
     label: Option<&Labelled>,
     attempts: &[AttemptRow],
     shapes: usize,
-    final_positions: Option<Vec<[f64; 3]>>,
 ) -> Result<()> {
     let _ = write!(
         h,
@@ -390,11 +397,7 @@ async fn job_section(
     } else {
         h.push_str("<p>No label yet.</p>");
     }
-    let samples = store.samples(j.id).await?;
-    let recs = samples
-        .iter()
-        .map(|s| SampleRecord::from_json(&s.data, j.id, s.idx))
-        .collect::<Result<Vec<_>, _>>()?;
+    let recs = view.samples(store, j.id).await?;
     if !recs.is_empty() {
         h.push_str("<div class=\"shapes\">");
         let d: Vec<(f64, f64)> = recs.iter().filter_map(|r| Some((r.t, r.d?))).collect();
@@ -411,15 +414,18 @@ async fn job_section(
         store.frames(j.id).await?.into_iter().map(|f| (f.t, f.positions)).collect();
     let mut note = "";
     if frames.is_empty() {
-        if let Some(x) = final_positions {
-            frames.push((j.progress_t, x));
+        if let Some(r) = view.result(j.id) {
+            frames.push((j.progress_t, r.stored.final_positions.clone()));
             note = " (final; no frames stored)";
         }
     }
     if frames.is_empty() {
         h.push_str("<p>No frames (snapshot_dt = 0, or the job has not run yet).</p>");
     } else if shapes > 0 {
-        let spec = runner::records::spec_of(&store.job_spec(j.id).await?)?;
+        let spec = match view.result(j.id) {
+            Some(r) => runner::records::spec_of(&r.row.spec)?,
+            None => runner::records::spec_of(&store.job_spec(j.id).await?)?,
+        };
         let scene = Scene::new(spec)?;
         let (n, m) = (frames.len(), shapes.min(frames.len()));
         let pick: Vec<usize> =

@@ -43,6 +43,18 @@ pub struct Store {
     /// SQLite only: opened as immutable (a folder it cannot write), as `settle query`'s
     /// own connection must be too.
     pub(crate) immutable: bool,
+    /// How many reads of results and labels this store (and its clones) made.
+    pub(crate) reads: std::sync::Arc<ReadCounter>,
+}
+
+/// Counts of the reads a campaign's readers are judged by (results and labels), shared
+/// by a store's clones.
+#[derive(Debug, Default)]
+pub(crate) struct ReadCounter {
+    pub(crate) results: std::sync::atomic::AtomicU64,
+    pub(crate) result_rows: std::sync::atomic::AtomicU64,
+    pub(crate) labels: std::sync::atomic::AtomicU64,
+    pub(crate) label_rows: std::sync::atomic::AtomicU64,
 }
 
 /// Whether `target` names a PostgreSQL server rather than a SQLite file.
@@ -357,6 +369,7 @@ impl Store {
             server_clock: false,
             url: None,
             immutable: !writable,
+            reads: Default::default(),
         })
     }
 
@@ -444,6 +457,7 @@ impl Store {
             server_clock: false,
             url: None,
             immutable: false,
+            reads: Default::default(),
         })
     }
 
@@ -457,6 +471,7 @@ impl Store {
             server_clock: true,
             url: Some(url.to_string()),
             immutable: false,
+            reads: Default::default(),
         }
     }
 

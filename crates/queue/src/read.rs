@@ -11,7 +11,7 @@ use crate::error::QueueError;
 use crate::open::{checksum, Backend, Store};
 use crate::types::{
     AttemptOutcome, AttemptRow, FailedJob, FrameRow, JobBrief, JobResult, JobState, LabelRow, NewLabel,
-    Params, ResultRow, ResultStatus, RunningJob, SampleRow, Status,
+    Params, ReadCounts, ResultRow, ResultStatus, RunningJob, SampleRow, Status,
 };
 
 /// `($1 IS NULL OR <the job `col` belongs to campaign $1>)`.
@@ -23,6 +23,29 @@ fn in_campaign(col: &str) -> String {
 }
 
 impl Store {
+    /// How many times results and labels were read through this store and its clones, and
+    /// how many rows each read returned in all: what a test of "read once" counts.
+    pub fn read_counts(&self) -> ReadCounts {
+        use std::sync::atomic::Ordering::Relaxed;
+        ReadCounts {
+            results: self.reads.results.load(Relaxed),
+            result_rows: self.reads.result_rows.load(Relaxed),
+            labels: self.reads.labels.load(Relaxed),
+            label_rows: self.reads.label_rows.load(Relaxed),
+        }
+    }
+
+    fn count_reads(
+        &self,
+        calls: &std::sync::atomic::AtomicU64,
+        rows: &std::sync::atomic::AtomicU64,
+        n: usize,
+    ) {
+        use std::sync::atomic::Ordering::Relaxed;
+        calls.fetch_add(1, Relaxed);
+        rows.fetch_add(n as u64, Relaxed);
+    }
+
     fn parse<T: std::str::FromStr>(&self, what: &'static str, value: String) -> Result<T, QueueError> {
         value.parse().map_err(|_| QueueError::Corrupt { path: self.path.clone(), what, value })
     }
@@ -59,6 +82,7 @@ impl Store {
             .await
             .map_err(self.db())?;
         let mut params = self.params(campaign).await?;
+        self.count_reads(&self.reads.results, &self.reads.result_rows, rows.len());
         rows.into_iter()
             .map(|r| {
                 let job: i64 = r.get(0);
@@ -173,6 +197,7 @@ impl Store {
             .await
             .map_err(self.db())?;
         let mut params = self.params(campaign).await?;
+        self.count_reads(&self.reads.labels, &self.reads.label_rows, rows.len());
         Ok(rows
             .into_iter()
             .map(|r| {

@@ -426,3 +426,16 @@ pub struct JobBrief {
     /// Swept parameters.
     pub params: Params,
 }
+
+/// The reads of results and labels a store made (`Store::read_counts`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReadCounts {
+    /// Calls of `Store::results`.
+    pub results: u64,
+    /// Result rows they returned.
+    pub result_rows: u64,
+    /// Calls of `Store::labels`.
+    pub labels: u64,
+    /// Label rows they returned.
+    pub label_rows: u64,
+}

@@ -30,8 +30,18 @@ pub fn series_of(samples: &[SampleRecord], wall: bool, job: i64) -> Result<Serie
     Ok(s)
 }
 
-/// The label of one finished job from its result and samples.
-pub fn label_of(row: &ResultRow, samples: &[SampleRecord]) -> Result<Label, RunnerError> {
+/// A job's stored samples, decoded, in order.
+pub async fn samples_of(store: &Store, job: i64) -> Result<Vec<SampleRecord>, RunnerError> {
+    store.samples(job).await?.iter().map(|s| SampleRecord::from_json(&s.data, job, s.idx)).collect()
+}
+
+/// The label of one finished job from its result row, that row's decoded summary and its
+/// samples.
+pub fn label_of(
+    row: &ResultRow,
+    stored: &StoredResult,
+    samples: &[SampleRecord],
+) -> Result<Label, RunnerError> {
     let spec = spec_of(&row.spec)?;
     let wall = spec.wall.is_some();
     let series = series_of(samples, wall, row.job)?;
@@ -46,7 +56,6 @@ pub fn label_of(row: &ResultRow, samples: &[SampleRecord]) -> Result<Label, Runn
     if wall {
         return Ok(classify_wall(&series, &info));
     }
-    let stored = StoredResult::from_json(&row.result.summary, row.job)?;
     let mesh = Mesh::of(&spec.sheet)?;
     let x = &stored.final_positions;
     if x.len() != mesh.nodes() {
@@ -82,13 +91,9 @@ pub async fn label_jobs(
     let rows = store.results(campaign, unlabelled).await?;
     let mut labels = Vec::with_capacity(rows.len());
     for row in &rows {
-        let samples = store
-            .samples(row.job)
-            .await?
-            .iter()
-            .map(|s| SampleRecord::from_json(&s.data, row.job, s.idx))
-            .collect::<Result<Vec<_>, _>>()?;
-        let l = label_of(row, &samples)?;
+        let samples = samples_of(store, row.job).await?;
+        let stored = StoredResult::from_json(&row.result.summary, row.job)?;
+        let l = label_of(row, &stored, &samples)?;
         labels.push(NewLabel {
             job: row.job,
             version: l.version as i64,

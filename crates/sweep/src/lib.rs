@@ -17,6 +17,8 @@ use sha2::{Digest, Sha256};
 use sheet_core::{Method, SceneSpec, MODEL_VERSION};
 use thiserror::Error;
 
+pub mod edit;
+
 /// What is wrong with a campaign file; always names the file, and the key (with the line
 /// when the parser knows it).
 #[derive(Debug, Clone, PartialEq, Error)]

@@ -11,9 +11,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use plotters::prelude::*;
-use sheet_core::scene::{Preconditioner, StepSize, WallSpec};
-use sheet_core::vec3::{norm, sub};
-use sheet_core::{Method, Outcome, Scene, SceneSpec, Simulation};
+use study::accuracy::{self, best_full, Case, Limit, RunResult};
 
 /// Arguments of `settle study`.
 #[derive(clap::Args)]
@@ -70,261 +68,32 @@ pub fn run(args: Args) -> Result<ExitCode> {
     }
 }
 
-#[derive(Clone, Copy, PartialEq)]
-pub(crate) enum Case {
-    /// Beside a vertical wall.
-    Wall,
-    /// Free space.
-    Free,
-}
-
-impl Case {
-    fn name(self) -> &'static str {
-        match self {
-            Case::Wall => "wall",
-            Case::Free => "free",
-        }
-    }
-}
-
-/// The reference scenes: E_G = 8, phi = 90; beside a vertical wall at d0 = 1.5, or in free
-/// space.
-pub(crate) fn scene(case: Case, n: usize, t_end: f64) -> SceneSpec {
-    let mut s = SceneSpec::default();
-    s.sheet.n = n;
-    s.sheet.e_g = 8.0;
-    s.sheet.ca = 0.01;
-    if case == Case::Wall {
-        s.wall = Some(WallSpec { alpha_deg: 0.0, d0: 1.5, ..WallSpec::default() });
-    }
-    s.run.t_end = t_end;
-    s.run.sample_dt = t_end;
-    s.run.h_max = Some(2.0);
-    s
-}
-
-#[derive(Clone)]
-struct Config {
-    label: String,
-    method: Method,
-    dt: Option<f64>,
-    tol: f64,
-}
-
-struct RunResult {
-    case: Case,
-    n: usize,
-    window: &'static str,
-    t_end: f64,
-    label: String,
-    dt: Option<f64>,
-    wall_s: f64,
-    evals: u64,
-    steps: u64,
-    rejected: (u64, u64),
-    outcome: String,
-    observable: f64,
-    b: f64,
-    positions: Vec<[f64; 3]>,
-    err_obs: f64,
-    err_pos: f64,
-    err_mesh: f64,
-}
-
-fn observable(case: Case, s: &sheet_core::Sample) -> f64 {
-    match case {
-        Case::Wall => s.d.unwrap_or(f64::NAN),
-        Case::Free => s.v_sed,
-    }
-}
-
-/// Runs the reference scene of `case` on an n x n mesh to `t_end` with `method` (a fixed
-/// step `dt`, or adaptive at `tol`; rosw with `preconditioner`); returns the simulation,
-/// its outcome and the wall seconds of the run.
-pub(crate) fn run_timed(
-    case: Case,
-    n: usize,
-    t_end: f64,
-    method: Method,
-    dt: Option<f64>,
-    tol: f64,
-    preconditioner: Preconditioner,
-) -> Result<(Simulation, Outcome, f64)> {
-    let mut spec = scene(case, n, t_end);
-    spec.run.integrator = method;
-    spec.run.preconditioner = preconditioner;
-    spec.run.tol = tol;
-    if method == Method::Rosw {
-        // its steps are not tied to the samples; only its error controller limits them
-        spec.run.h_max = None;
-    }
-    if let Some(dt) = dt {
-        spec.run.dt = StepSize::Fixed(dt);
-    }
-    let mut sim = Simulation::new(Scene::new(spec)?)?;
-    let start = Instant::now();
-    let outcome = sim.run(&mut |_, _| true);
-    Ok((sim, outcome, start.elapsed().as_secs_f64()))
-}
-
-fn run_one(case: Case, n: usize, window: &'static str, t_end: f64, cfg: &Config) -> Result<RunResult> {
-    let (sim, outcome, wall_s) =
-        run_timed(case, n, t_end, cfg.method, cfg.dt, cfg.tol, Preconditioner::default())?;
-    let last = sim.samples().last().cloned();
-    let stats = sim.adaptive_stats().cloned().unwrap_or_default();
-    let r = RunResult {
-        case,
-        n,
-        window,
-        t_end,
-        label: cfg.label.clone(),
-        dt: cfg.dt,
-        wall_s,
-        evals: sim.evals(),
-        steps: sim.steps(),
-        rejected: (stats.rejected_error, stats.rejected_failure),
-        outcome: match &outcome {
-            Outcome::Completed => "completed".into(),
-            Outcome::Failed { kind, t, .. } => format!("{kind} at t = {t:.3}"),
-            Outcome::Stopped => "stopped".into(),
-        },
-        observable: last.as_ref().map_or(f64::NAN, |s| observable(case, s)),
-        b: last.as_ref().map_or(f64::NAN, |s| s.b),
-        positions: sim.positions().to_vec(),
-        err_obs: f64::NAN,
-        err_pos: f64::NAN,
-        err_mesh: f64::NAN,
-    };
-    eprintln!(
-        "  {} n={n} {window} t={t_end} {}: {:.2} s, {} evals, {} steps, obs {:.9} ({})",
-        case.name(),
-        cfg.label,
-        r.wall_s,
-        r.evals,
-        r.steps,
-        r.observable,
-        r.outcome
-    );
-    Ok(r)
-}
-
-/// The largest forward-Euler step that stays stable over `steps` steps from t = 0, by
-/// search around the power-iteration estimate: (largest stable, smallest unstable).
-pub(crate) fn euler_limit(case: Case, n: usize) -> Result<(f64, f64)> {
-    let probe = Simulation::new(Scene::new(scene(case, n, 1.0))?)?;
-    let estimate = probe.stability().dt_limit;
-    // 3000 Euler steps (tol is read only by the adaptive methods)
-    let stable = |dt: f64| -> Result<bool> {
-        let (sim, outcome, _) =
-            run_timed(case, n, 3000.0 * dt, Method::Euler, Some(dt), 1e-5, Preconditioner::default())?;
-        Ok(outcome == Outcome::Completed && sim.samples().last().is_some_and(|s| s.max_strain < 0.05))
-    };
-    let (mut lo, mut hi) = (0.0, f64::INFINITY);
-    let mut f = 1.2;
-    while f > 0.3 {
-        let dt = f * estimate;
-        if stable(dt)? {
-            lo = dt;
-            break;
-        }
-        hi = dt;
-        f -= 0.1;
-    }
-    // refine between lo and hi by bisection (3 halvings)
-    if hi.is_finite() && lo > 0.0 {
-        for _ in 0..3 {
-            let mid = 0.5 * (lo + hi);
-            if stable(mid)? {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-    }
-    Ok((lo, hi))
-}
-
 fn accuracy(meshes: &[usize], out: &Path, wall_t_end: f64, free_t_end: f64, window: f64) -> Result<ExitCode> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let threads = rayon::current_num_threads();
     let started = Instant::now();
-    let mut rows: Vec<RunResult> = Vec::new();
-    let mut limits = Vec::new();
-    let reference = Config { label: "rkc 1e-9 (reference)".into(), method: Method::Rkc, dt: None, tol: 1e-9 };
-    // the adaptive stiff integrators, side by side on every mesh and window
-    let rkc: Vec<Config> = [1e-3, 1e-4, 1e-5, 1e-6]
-        .iter()
-        .map(|&tol| Config { label: format!("rkc {tol:e}"), method: Method::Rkc, dt: None, tol })
-        .chain([1e-3, 1e-4, 1e-5].iter().map(|&tol| Config {
-            label: format!("rosw {tol:e}"),
-            method: Method::Rosw,
-            dt: None,
-            tol,
-        }))
-        .collect();
-    for case in [Case::Wall, Case::Free] {
-        let full = match case {
-            Case::Wall => wall_t_end,
-            Case::Free => free_t_end,
-        };
-        for &n in meshes {
-            eprintln!("{} n = {n}", case.name());
-            let (lo, hi) = euler_limit(case, n)?;
-            let paper = scene(case, n, 1.0).paper_dt();
-            limits.push((case, n, paper, lo, hi));
-            let mut short = vec![
-                Config { label: "euler, paper dt".into(), method: Method::Euler, dt: Some(paper), tol: 1e-5 },
-                Config {
-                    label: "euler, 0.95 x limit".into(),
-                    method: Method::Euler,
-                    dt: Some(0.95 * lo),
-                    tol: 1e-5,
-                },
-                Config {
-                    label: "rk4, 0.95 x limit".into(),
-                    method: Method::Rk4,
-                    dt: Some(0.95 * lo * Method::Rk4.real_stability_bound() / 2.0),
-                    tol: 1e-5,
-                },
-                Config { label: "bs23 1e-5".into(), method: Method::Bs23, dt: None, tol: 1e-5 },
-            ];
-            short.extend(rkc.iter().cloned());
-            for (window_name, t_end, configs) in [("short", window, short), ("full", full, rkc.clone())] {
-                let mut reference_run = run_one(case, n, window_name, t_end, &reference)?;
-                let mut runs: Vec<RunResult> = Vec::new();
-                for cfg in &configs {
-                    runs.push(run_one(case, n, window_name, t_end, cfg)?);
-                }
-                for r in &mut runs {
-                    r.err_obs = ((r.observable - reference_run.observable) / reference_run.observable).abs();
-                    let rms = r
-                        .positions
-                        .iter()
-                        .zip(&reference_run.positions)
-                        .map(|(a, b)| norm(sub(*a, *b)).powi(2))
-                        .sum::<f64>()
-                        / r.positions.len() as f64;
-                    r.err_pos = rms.sqrt();
-                }
-                reference_run.err_obs = 0.0;
-                reference_run.err_pos = 0.0;
-                rows.push(reference_run);
-                rows.extend(runs);
-            }
-        }
-    }
-    // discretisation error: each row's observable against the finest mesh's reference
-    let finest = *meshes.iter().max().unwrap_or(&25);
-    let refs: Vec<(Case, &'static str, f64)> = rows
-        .iter()
-        .filter(|r| r.n == finest && r.label.contains("reference"))
-        .map(|r| (r.case, r.window, r.observable))
-        .collect();
-    for r in &mut rows {
-        if let Some((_, _, v)) = refs.iter().find(|(c, w, _)| *c == r.case && *w == r.window) {
-            r.err_mesh = ((r.observable - v) / v).abs();
-        }
-    }
+    let (rows, limits) = accuracy::study(
+        meshes,
+        wall_t_end,
+        free_t_end,
+        window,
+        |case, n| eprintln!("{} n = {n}", case.name()),
+        |r| {
+            eprintln!(
+                "  {} n={} {} t={} {}: {:.2} s, {} evals, {} steps, obs {:.9} ({})",
+                r.case.name(),
+                r.n,
+                r.window,
+                r.t_end,
+                r.label,
+                r.wall_s,
+                r.evals,
+                r.steps,
+                r.observable,
+                r.outcome
+            )
+        },
+    )?;
     write_csv(&out.join("accuracy.csv"), &rows)?;
     plot(&out.join("accuracy.svg"), &rows)?;
     let elapsed = started.elapsed().as_secs_f64();
@@ -532,7 +301,7 @@ fn plot(path: &Path, rows: &[RunResult]) -> Result<()> {
 fn write_report(
     path: &Path,
     rows: &[RunResult],
-    limits: &[(Case, usize, f64, f64, f64)],
+    limits: &[Limit],
     threads: usize,
     elapsed: f64,
     command: &str,
@@ -632,14 +401,6 @@ fn write_report(
     }
     let _ = writeln!(s, "\n![error against cost](accuracy.svg)\n");
     std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// The fastest full-window wall run at mesh n whose observable error is within `tol`.
-fn best_full(rows: &[RunResult], n: usize, tol: f64) -> Option<&RunResult> {
-    rows.iter()
-        .filter(|r| r.case == Case::Wall && r.n == n && r.window == "full" && !r.label.contains("reference"))
-        .filter(|r| r.err_obs <= tol)
-        .min_by(|a, b| a.wall_s.total_cmp(&b.wall_s))
 }
 
 /// CPU model and core count, for the report.

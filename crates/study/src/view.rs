@@ -1,0 +1,147 @@
+//! `CampaignView`: a campaign read once.
+
+use std::collections::BTreeMap;
+
+use classify::CLASSIFIER_VERSION;
+use queue::{JobBrief, NewLabel, ResultRow, Store, StoredCampaign};
+use runner::{SampleRecord, StoredResult};
+
+use crate::error::StudyError;
+use crate::labels::{decode_all, Labelled};
+
+/// A finished job's result: the stored row and its summary decoded (once).
+#[derive(Debug, Clone)]
+pub struct Finished {
+    /// The row as stored (spec, status, kind, reason, t reached, summary).
+    pub row: ResultRow,
+    /// The summary, decoded: the result record and the final positions.
+    pub stored: StoredResult,
+}
+
+/// A campaign as its readers see it: its jobs in order, their results decoded once, the
+/// labels of this classifier version decoded and ordered by parameters; samples and frames
+/// are read on demand ([`CampaignView::samples`], `Store::frames`).
+#[derive(Debug, Clone)]
+pub struct CampaignView {
+    /// The campaign's name (none: every campaign of the store, a view of labels alone).
+    pub name: Option<String>,
+    /// Its file and text as submitted (none for a name the store does not know).
+    pub campaign: Option<StoredCampaign>,
+    /// Its jobs in campaign order.
+    pub jobs: Vec<JobBrief>,
+    results: BTreeMap<i64, Finished>,
+    labels: Vec<Labelled>,
+    by_job: BTreeMap<i64, usize>,
+}
+
+impl CampaignView {
+    /// Reads the campaign: jobs, results and labels, one read of each.
+    pub async fn load(store: &Store, campaign: &str) -> Result<CampaignView, StudyError> {
+        let jobs = store.campaign_jobs(campaign).await?;
+        let stored = store.campaign(campaign).await?;
+        let mut results = BTreeMap::new();
+        for row in store.results(Some(campaign), None).await? {
+            let decoded = StoredResult::from_json(&row.result.summary, row.job)?;
+            results.insert(row.job, Finished { row, stored: decoded });
+        }
+        let labels = decode_all(store.labels(Some(campaign), CLASSIFIER_VERSION as i64).await?)?;
+        let mut view = CampaignView {
+            name: Some(campaign.to_string()),
+            campaign: stored,
+            jobs,
+            results,
+            labels,
+            by_job: BTreeMap::new(),
+        };
+        view.index();
+        Ok(view)
+    }
+
+    /// The labels of a campaign (or, with `None`, of the whole store) alone: no jobs and no
+    /// results, for the tables and figures that need nothing else.
+    pub async fn load_labels(store: &Store, campaign: Option<&str>) -> Result<CampaignView, StudyError> {
+        let labels = decode_all(store.labels(campaign, CLASSIFIER_VERSION as i64).await?)?;
+        let mut view = CampaignView {
+            name: campaign.map(str::to_string),
+            campaign: None,
+            jobs: Vec::new(),
+            results: BTreeMap::new(),
+            labels,
+            by_job: BTreeMap::new(),
+        };
+        view.index();
+        Ok(view)
+    }
+
+    fn index(&mut self) {
+        self.by_job = self.labels.iter().enumerate().map(|(i, l)| (l.job, i)).collect();
+    }
+
+    /// Labels every finished job that has no label of this classifier version, from the
+    /// results already read and each job's samples, stores the labels and adds them to
+    /// the view; returns how many.
+    pub async fn label_missing(&mut self, store: &Store, now: f64) -> Result<usize, StudyError> {
+        let mut new = Vec::new();
+        let mut decoded = Vec::new();
+        for f in self.results.values().filter(|f| !self.by_job.contains_key(&f.row.job)) {
+            let samples = runner::label::samples_of(store, f.row.job).await?;
+            let l = runner::label::label_of(&f.row, &f.stored, &samples)?;
+            let metrics = runner::label::metrics_json(&l);
+            decoded.push(Labelled::decode(queue::LabelRow {
+                job: f.row.job,
+                params: f.row.params.clone(),
+                label: l.label.as_str().to_string(),
+                metrics: metrics.clone(),
+            })?);
+            new.push(NewLabel {
+                job: f.row.job,
+                version: l.version as i64,
+                label: l.label.as_str().to_string(),
+                metrics,
+            });
+        }
+        if new.is_empty() {
+            return Ok(0);
+        }
+        store.put_labels(&new, now).await?;
+        self.labels.extend(decoded);
+        self.labels.sort_by(|a, b| crate::labels::by_params(&a.params, &b.params).then(a.job.cmp(&b.job)));
+        self.index();
+        Ok(new.len())
+    }
+
+    /// The labels, ordered by their swept parameters (E_G, alpha, d0, phi), then job.
+    pub fn labels(&self) -> &[Labelled] {
+        &self.labels
+    }
+
+    /// A job's label.
+    pub fn label(&self, job: i64) -> Option<&Labelled> {
+        self.by_job.get(&job).map(|&i| &self.labels[i])
+    }
+
+    /// The wall runs' labels (in order).
+    pub fn wall(&self) -> impl Iterator<Item = &Labelled> {
+        self.labels.iter().filter(|l| l.is_wall())
+    }
+
+    /// The free-space runs' labels (in order).
+    pub fn free(&self) -> impl Iterator<Item = &Labelled> {
+        self.labels.iter().filter(|l| !l.is_wall())
+    }
+
+    /// The finished jobs' results, in job order.
+    pub fn results(&self) -> impl Iterator<Item = &Finished> {
+        self.results.values()
+    }
+
+    /// A job's result.
+    pub fn result(&self, job: i64) -> Option<&Finished> {
+        self.results.get(&job)
+    }
+
+    /// A job's samples, decoded (read from the store now: a view does not keep series).
+    pub async fn samples(&self, store: &Store, job: i64) -> Result<Vec<SampleRecord>, StudyError> {
+        Ok(runner::label::samples_of(store, job).await?)
+    }
+}

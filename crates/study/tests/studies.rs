@@ -1,0 +1,257 @@
+//! The studies in-process, against a real store: a campaign view read once and labelled
+//! from the results it holds, the refinement loop's rounds and its replay from the store,
+//! the sensitivity report, and the accuracy study on a coarse mesh.
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use classify::{Phase, CLASSIFIER_VERSION};
+use queue::{NewLabel, Store};
+use runner::{Context, ManualClock, Silent, WorkerConfig};
+use study::refine::{Refine, Round};
+use study::CampaignView;
+use sweep::Campaign;
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+}
+
+/// Two short jobs on a coarse mesh (well under a second of CPU each).
+const SHORT: &str = r#"
+name = "short"
+[base.sheet]
+n = 5
+[base.wall]
+d0 = 1.5
+[axes]
+e_g = [1.0, 40.0]
+[run]
+t_end = 6.0
+sample_dt = 0.5
+integrator = "rkc"
+tol = 1e-6
+snapshot_dt = 2.0
+"#;
+
+#[test]
+fn a_view_reads_once_and_labels_from_the_results_it_holds() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("s.db")).await.unwrap();
+        let c = Campaign::parse("short.toml", SHORT).unwrap();
+        runner::submit::submit(&store, "short.toml", SHORT, &c, 1000.0, false).await.unwrap();
+        let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+        let config = WorkerConfig {
+            workers: 1,
+            threads_per_job: 1,
+            campaign: None,
+            lease_s: 600.0,
+            checkpoint_s: None,
+            batch_job: None,
+        };
+        let context = Context {
+            store: store.clone(),
+            config,
+            clock,
+            events: Arc::new(Silent),
+            stop: Arc::new(AtomicBool::new(false)),
+            code_version: "test",
+        };
+        assert_eq!(runner::work(context).await.unwrap().done, 2);
+
+        let before = store.read_counts();
+        let mut view = CampaignView::load(&store, "short").await.unwrap();
+        assert_eq!(view.jobs.len(), 2);
+        assert_eq!(view.results().count(), 2);
+        assert!(view.labels().is_empty());
+        assert_eq!(view.label_missing(&store, 2000.0).await.unwrap(), 2);
+        assert_eq!(view.label_missing(&store, 2000.0).await.unwrap(), 0, "labelled once");
+        let after = store.read_counts();
+        assert_eq!((after.results - before.results, after.result_rows - before.result_rows), (1, 2));
+        assert_eq!((after.labels - before.labels, after.label_rows - before.label_rows), (1, 0));
+        // the labels made in memory are the labels stored, and what `label_jobs` would make
+        let fresh = CampaignView::load(&store, "short").await.unwrap();
+        let key = |v: &CampaignView| {
+            v.labels()
+                .iter()
+                .map(|l| (l.job, l.phase, l.metrics.to_string(), l.params.clone()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(key(&view), key(&fresh));
+        assert_eq!(runner::label::label_jobs(&store, Some("short"), true, 3000.0).await.unwrap(), 2);
+        assert_eq!(key(&CampaignView::load(&store, "short").await.unwrap()), key(&view));
+        // ordered by E_G; results decoded with their final positions (25 nodes)
+        let egs: Vec<f64> = view.labels().iter().map(|l| l.param("e_g").unwrap()).collect();
+        assert_eq!(egs, [1.0, 40.0]);
+        let first = view.result(view.labels()[0].job).unwrap();
+        assert_eq!(first.stored.final_positions.len(), 25);
+        assert_eq!(first.row.result.t_reached, 6.0);
+        let samples = view.samples(&store, first.row.job).await.unwrap();
+        assert_eq!(samples.len(), 13);
+    });
+}
+
+/// A campaign swept along alpha whose "runs" are labelled by a rule (sliding below 37
+/// degrees, depositing above) instead of simulated: the loop's logic alone.
+const LINE: &str = r#"
+name = "line"
+[base.sheet]
+n = 5
+[base.wall]
+d0 = 1.5
+[axes]
+alpha_deg = [0.0, 60.0]
+[run]
+t_end = 6.0
+sample_dt = 0.5
+"#;
+
+/// Submits a round's campaign and labels its unlabelled jobs by the rule.
+async fn fake_work(store: &Store, r: Round<'_>) {
+    runner::submit::submit(store, r.file, r.text, r.campaign, 1000.0, false).await.unwrap();
+    let have: Vec<i64> = store
+        .labels(Some(&r.campaign.file.name), CLASSIFIER_VERSION as i64)
+        .await
+        .unwrap()
+        .iter()
+        .map(|l| l.job)
+        .collect();
+    let mut new = Vec::new();
+    for j in store.campaign_jobs(&r.campaign.file.name).await.unwrap() {
+        if have.contains(&j.id) {
+            continue;
+        }
+        let phase = if j.params["alpha_deg"] < 37.0 { Phase::Sliding } else { Phase::Depositing };
+        new.push(NewLabel {
+            job: j.id,
+            version: CLASSIFIER_VERSION as i64,
+            label: phase.as_str().into(),
+            metrics: "{\"reason\": \"rule\"}".into(),
+        });
+    }
+    store.put_labels(&new, 1000.0).await.unwrap();
+}
+
+#[test]
+fn refinement_bisects_the_boundary_and_replays_from_the_store() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("r.db")).await.unwrap();
+        let base = Campaign::parse("line.toml", LINE).unwrap();
+        assert!(Refine::new(&base, "e_g")
+            .unwrap_err()
+            .to_string()
+            .contains("does not sweep it (its axes: alpha_deg)"));
+        let refine = Refine::new(&base, "wall.alpha_deg").unwrap();
+        assert_eq!((refine.along.as_str(), refine.name.as_str()), ("alpha_deg", "line.refine-alpha_deg"));
+        let mut calls = Vec::new();
+        let mut said = Vec::new();
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            calls.push((r.new, r.campaign.jobs.len()));
+            fake_work(&store, r).await;
+            Ok(())
+        };
+        let got = refine
+            .run(&store, LINE, "out/line.refine-alpha_deg.toml", 3, work, |k, n| said.push((k, n)))
+            .await
+            .unwrap();
+        // midpoints 30 (sliding), 45 and 37.5 (depositing): three rounds, one point each
+        assert_eq!(calls, [(true, 2), (true, 3), (true, 4), (true, 5)]);
+        assert_eq!(said, [(1, 1), (2, 1), (3, 1)]);
+        assert_eq!((got.rounds, got.points, got.labels.len()), (3, 3, 5));
+        let b = refine.boundaries(&got.labels);
+        assert_eq!(b.len(), 1);
+        assert_eq!((b[0].from, b[0].to), ((30.0, Phase::Sliding), (37.5, Phase::Depositing)));
+        let md =
+            refine.markdown(&base, &got, "settle refine line.toml --axis alpha_deg --depth 3", 1.0, "f.toml");
+        assert!(md.contains("| the whole grid | sliding | depositing | (30, 37.5) | 33.75 | 5 |"), "{md}");
+        assert!(Campaign::parse("again.toml", &got.text).unwrap().jobs.len() == 5);
+
+        // the same call again: the stored campaign is worked once, as stored, and every
+        // round is found in the store
+        let mut calls = Vec::new();
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            calls.push((r.new, r.campaign.jobs.len()));
+            fake_work(&store, r).await;
+            Ok(())
+        };
+        let again =
+            refine.run(&store, LINE, "out/line.refine-alpha_deg.toml", 3, work, |_, _| {}).await.unwrap();
+        assert_eq!(calls, [(false, 5)]);
+        assert_eq!((again.rounds, again.points, again.text), (got.rounds, got.points, got.text));
+        // a deeper call goes on from there: one more point
+        let mut calls = Vec::new();
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            calls.push((r.new, r.campaign.jobs.len()));
+            fake_work(&store, r).await;
+            Ok(())
+        };
+        let deeper =
+            refine.run(&store, LINE, "out/line.refine-alpha_deg.toml", 4, work, |_, _| {}).await.unwrap();
+        assert_eq!(calls, [(false, 5), (true, 6)]);
+        assert_eq!(deeper.points, 4);
+        let b = refine.boundaries(&deeper.labels);
+        assert_eq!((b[0].from.0, b[0].to.0), (33.75, 37.5));
+    });
+}
+
+#[test]
+fn a_sensitivity_report_compares_variants_cell_by_cell() {
+    use study::sensitivity::{report, variants, Choice};
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("v.db")).await.unwrap();
+        let base = Campaign::parse("line.toml", LINE).unwrap();
+        let choices = vec![Choice::parse("d_lim=0.3").unwrap()];
+        let vs = variants(&base, LINE, "line.toml", &choices).unwrap();
+        assert_eq!(vs.len(), 1);
+        assert_eq!(vs[0].name, "line.d_lim=0.3");
+        // the baseline by the rule; the variant moves the boundary below 37 degrees
+        fake_work(&store, Round { file: "line.toml", text: LINE, campaign: &base, new: true }).await;
+        let v = &vs[0];
+        runner::submit::submit(&store, "line.toml", &v.text, &v.campaign, 1000.0, false).await.unwrap();
+        let jobs = store.campaign_jobs(&v.name).await.unwrap();
+        let labels: Vec<NewLabel> = jobs
+            .iter()
+            .map(|j| NewLabel {
+                job: j.id,
+                version: CLASSIFIER_VERSION as i64,
+                label: "depositing".into(),
+                metrics: "{}".into(),
+            })
+            .collect();
+        store.put_labels(&labels, 1000.0).await.unwrap();
+        let r =
+            report(&store, &base, &choices, &vs, "settle study sensitivity line.toml --vary d_lim=0.3", 2.0)
+                .await
+                .unwrap();
+        assert!(r.md.contains("| 0.3 | 2 | 1 | - | - | 0 |"), "{}", r.md);
+        assert!(r.md.contains("- E_G = 8, alpha = 0, d0 = 1.5: sliding -> depositing"), "{}", r.md);
+        assert_eq!(r.csv.lines().count(), 3, "{}", r.csv);
+        assert!(r.csv.contains("d_lim,0.3,8,0,1.5,90,,depositing,,,sliding,1"), "{}", r.csv);
+    });
+}
+
+#[test]
+fn the_accuracy_study_converges_on_a_coarse_mesh() {
+    use study::accuracy::{study, Case};
+    let mut meshes = Vec::new();
+    let mut runs = 0;
+    let (rows, limits) = study(&[5], 1.0, 1.0, 0.25, |c, n| meshes.push((c, n)), |_| runs += 1).unwrap();
+    assert!(meshes == [(Case::Wall, 5), (Case::Free, 5)]);
+    assert_eq!(runs, rows.len());
+    // per case: short window (reference + 4 fixed/explicit + 7 adaptive) and full (reference + 7)
+    assert_eq!(rows.len(), 2 * (12 + 8));
+    for (case, n, paper, lo, hi) in &limits {
+        assert!(*n == 5 && *paper > 0.0 && lo < hi && *lo > 0.0, "{case:?}: {lo} {hi}");
+    }
+    for r in &rows {
+        assert_eq!(r.outcome, "completed", "{} {}", r.label, r.window);
+        if r.label.contains("reference") {
+            assert_eq!((r.err_obs, r.err_pos, r.err_mesh), (0.0, 0.0, 0.0));
+        }
+        if r.label.starts_with("rkc 1e-6") {
+            assert!(r.err_obs < 1e-4, "{} {}: {}", r.label, r.window, r.err_obs);
+        }
+    }
+}
