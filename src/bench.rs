@@ -13,7 +13,12 @@ use sheet_core::mesh::Mesh;
 use sheet_core::rng::SplitMix64;
 use sheet_core::scene::Preconditioner;
 use sheet_core::vec3::{norm, sub, V3};
-use study::accuracy::{euler_limit, run_timed, scene, Case};
+use study::accuracy::{euler_limit, run_timed, scene, Case, Integration};
+
+/// The benchmarks' threads: the global pool's (`--threads`).
+fn exec() -> sheet_core::Exec {
+    sheet_core::Exec::threads(rayon::current_num_threads())
+}
 
 /// Arguments of `settle bench`.
 #[derive(clap::Args)]
@@ -209,7 +214,13 @@ fn integrators(
         }
         for (name, method, pre) in configs {
             for &tol in tols {
-                let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, None, tol, pre)?;
+                let (sim, outcome, wall) = run_timed(
+                    Case::Wall,
+                    n,
+                    t_end,
+                    Integration { method, dt: None, tol, preconditioner: pre },
+                    exec(),
+                )?;
                 let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
                 let err = ((d - d_ref) / d_ref).abs();
                 let steps = sim.adaptive_stats().map_or(0, |s| s.steps);
@@ -251,7 +262,13 @@ fn integrators(
 
 /// Runs one configuration; returns (wall seconds, evaluations, d at the end).
 fn timed(n: usize, t_end: f64, method: Method, dt: Option<f64>, tol: f64) -> Result<(f64, u64, f64)> {
-    let (sim, outcome, wall) = run_timed(Case::Wall, n, t_end, method, dt, tol, Preconditioner::default())?;
+    let (sim, outcome, wall) = run_timed(
+        Case::Wall,
+        n,
+        t_end,
+        Integration { method, dt, tol, preconditioner: Preconditioner::default() },
+        exec(),
+    )?;
     anyhow::ensure!(outcome == Outcome::Completed, "{} run ended as {outcome:?}", method.name());
     let d = sim.samples().last().and_then(|s| s.d).unwrap_or(f64::NAN);
     Ok((wall, sim.evals(), d))
@@ -279,7 +296,7 @@ fn runs(n: usize, t_end: f64, tol: f64, window: f64, reference_tol: f64) -> Resu
         "euler at the paper's dt {paper:.3e}: {e_s:.1} s for t = {window}, {e_full:.0} s extrapolated: {:.1}x the rkc run",
         e_full / rkc_s
     );
-    let (limit, unstable) = euler_limit(Case::Wall, n)?;
+    let (limit, unstable) = euler_limit(Case::Wall, n, exec())?;
     let (l_s, _, _) = timed(n, window, Method::Euler, Some(0.95 * limit), tol)?;
     let l_full = l_s * t_end / window;
     println!(

@@ -1,7 +1,7 @@
 //! The database side shared by the commands: the async runtime and opening the store.
 //! Leaf module: it imports no other command module.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use queue::Store;
@@ -106,4 +106,20 @@ pub fn centre_of(x: &[[f64; 3]]) -> [f64; 3] {
         }
     }
     c
+}
+
+/// The `--db` option of every command that opens the job store (flattened into each).
+#[derive(clap::Args, Clone, Debug)]
+pub struct DbArg {
+    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
+    #[arg(long = "db", env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
+    pub db: PathBuf,
+}
+
+impl std::ops::Deref for DbArg {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.db
+    }
 }

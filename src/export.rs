@@ -31,9 +31,8 @@ pub struct ReplayArgs {
     /// multiple, and at the last).
     #[arg(long)]
     pub dt: f64,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Output folder of the VTK series.
     #[arg(long, default_value = "replay")]
     pub out: PathBuf,
@@ -55,11 +54,13 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         Ok::<_, anyhow::Error>((job, spec))
     })?;
     let spec = runner::records::spec_of(&spec)?;
-    let mut sim = sheet_core::Simulation::new(Scene::new(spec.clone())?)?;
+    let mut sim = sheet_core::Simulation::new(Scene::new(
+        spec.clone(),
+        sheet_core::Exec::threads(rayon::current_num_threads()),
+    )?)?;
     let (total, dt, t_end) = (sim.total_samples(), spec.run.sample_dt, spec.run.t_end);
-    // Ctrl-C stops the replay between samples (the signal handlers live on the runtime)
-    let _rt = rt.enter();
-    let stop = crate::campaign::stop_on_signals();
+    // Ctrl-C stops the replay between samples
+    let stop = crate::signals::stop_on_signals(None);
     let mut frames = Vec::new();
     let outcome = sim.run(&mut |sim, _| {
         let k = sim.samples_taken() - 1;
@@ -90,9 +91,8 @@ pub enum ExportWhat {
 pub struct ParquetArgs {
     /// The campaign.
     pub campaign: String,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Output folder (finished.parquet, series.parquet, labels.parquet, attempts.parquet).
     #[arg(long, default_value = "parquet")]
     pub out: PathBuf,
@@ -102,9 +102,8 @@ pub struct ParquetArgs {
 pub struct VtkArgs {
     /// The job: its id or a hash prefix (6 characters or more).
     pub job: String,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Output folder (created; files of an earlier export of the same job are replaced).
     #[arg(long, default_value = "vtk")]
     pub out: PathBuf,
@@ -232,7 +231,7 @@ pub fn write_series(
     out: &Path,
 ) -> Result<(PathBuf, usize)> {
     out_dir(out)?;
-    let mut scene = Scene::new(spec)?;
+    let mut scene = Scene::new(spec, sheet_core::Exec::serial())?;
     let nodes = scene.initial.len();
     let mut pvd = String::from(
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n  <Collection>\n",

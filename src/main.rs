@@ -17,6 +17,7 @@ mod report;
 mod rigid;
 mod sensitivity;
 mod shards;
+mod signals;
 mod simulate;
 mod slurm;
 mod studies;

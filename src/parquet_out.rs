@@ -117,20 +117,15 @@ pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(Pa
     finished.str("kind", results.iter().map(|r| r.result.kind.clone()).collect());
     finished.str("reason", results.iter().map(|r| r.result.reason.clone()).collect());
     finished.f64("t_reached", results.iter().map(|r| Some(r.result.t_reached)).collect());
-    let last = |name: &str| -> Vec<Option<f64>> {
-        decoded
-            .iter()
-            .map(|d| {
-                d.result
-                    .final_sample
-                    .as_ref()
-                    .and_then(|s| s.columns().into_iter().find(|c| c.0 == name).map(|c| c.1))
-            })
-            .collect()
+    // the final sample's fields, read from the record (a renamed field is a compile error,
+    // never an all-null column)
+    let last = |field: fn(&SampleRecord) -> Option<f64>| -> Vec<Option<f64>> {
+        decoded.iter().map(|d| d.result.final_sample.as_ref().and_then(field)).collect()
     };
-    for (col, name) in [("d_end", "d"), ("v_sed_end", "v_sed"), ("b_end", "b"), ("drift_end", "drift")] {
-        finished.f64(col, last(name));
-    }
+    finished.f64("d_end", last(|s| s.d));
+    finished.f64("v_sed_end", last(|s| Some(s.v_sed)));
+    finished.f64("b_end", last(|s| Some(s.b)));
+    finished.f64("drift_end", last(|s| Some(s.drift)));
     let path = out.join("finished.parquet");
     finished.write("finished", &path)?;
     written.push((path, results.len()));

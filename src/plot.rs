@@ -19,9 +19,8 @@ use study::fmt;
 /// `settle plot`.
 #[derive(clap::Args)]
 pub struct PlotArgs {
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Only this campaign's jobs.
     #[arg(long)]
     pub campaign: Option<String>,

@@ -42,9 +42,8 @@ pub struct RenderArgs {
     /// What colours the triangles.
     #[arg(long, value_enum, default_value = "height")]
     pub colour: Colour,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Output folder.
     #[arg(long, default_value = "render")]
     pub out: PathBuf,
@@ -302,7 +301,7 @@ pub async fn render(
         bail!("job {job} has no frames (its campaign had snapshot_dt = 0, or it has not run yet)");
     }
     out_dir(out)?;
-    let scene = Scene::new(spec.clone())?;
+    let scene = Scene::new(spec.clone(), sheet_core::Exec::serial())?;
     let chosen: Vec<&FrameRow> = match which {
         None => frames.iter().collect(),
         Some(None) => vec![frames.last().expect("not empty")],
@@ -383,9 +382,8 @@ pub fn thumbnail(svg: &mut String, scene: &Scene, x: &[[f64; 3]], area: (f64, f6
 pub struct AtlasArgs {
     /// The campaign (its name in the database).
     pub campaign: String,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// The PNG to write (default: atlas-CAMPAIGN.png).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -483,7 +481,7 @@ async fn cell(
             Some(r) => runner::records::spec_of(&r.row.spec)?,
             None => runner::records::spec_of(&store.job_spec(l.job).await?)?,
         };
-        let scene = Scene::new(spec)?;
+        let scene = Scene::new(spec, sheet_core::Exec::serial())?;
         thumbnail(svg, &scene, last, (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0));
         drawn = 1;
         // the centre of mass's distance from the wall in the last frame: area-weighted,
@@ -518,7 +516,7 @@ mod tests {
     #[test]
     fn the_atlas_distance_is_the_samples_d() {
         let spec: SceneSpec = toml::from_str("[sheet]\nn = 7\n[wall]\nd0 = 1.5\n").unwrap();
-        let scene = Scene::new(spec).unwrap();
+        let scene = Scene::new(spec, sheet_core::Exec::serial()).unwrap();
         // each row of nodes moved towards the wall by a different amount: the plain mean
         // of the nodes is not the area-weighted centre (corner and edge nodes carry less
         // area)

@@ -24,9 +24,8 @@ use study::{fmt, CampaignView, GridKey, Labelled};
 pub struct ReportArgs {
     /// The campaign (its name in the database).
     pub campaign: String,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// The HTML file to write (default: report-CAMPAIGN.html).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -426,7 +425,7 @@ async fn job_section(
             Some(r) => runner::records::spec_of(&r.row.spec)?,
             None => runner::records::spec_of(&store.job_spec(j.id).await?)?,
         };
-        let scene = Scene::new(spec)?;
+        let scene = Scene::new(spec, sheet_core::Exec::serial())?;
         let (n, m) = (frames.len(), shapes.min(frames.len()));
         let pick: Vec<usize> =
             if m == 1 { vec![n - 1] } else { (0..m).map(|k| k * (n - 1) / (m - 1)).collect() };

@@ -23,7 +23,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<ExitCode> {
     let spec = load_scene(&args.scene)?;
-    let mut scene = Scene::new(spec).with_context(|| format!("in scene file {}", args.scene.display()))?;
+    let mut scene = Scene::new(spec, sheet_core::Exec::threads(rayon::current_num_threads()))
+        .with_context(|| format!("in scene file {}", args.scene.display()))?;
     let x = scene.initial.clone();
     let mut f = vec![[0.0; 3]; x.len()];
     scene.forces(&x, &mut f).context("cannot evaluate the forces of the initial sheet")?;

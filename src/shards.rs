@@ -14,9 +14,8 @@ use crate::db::{now, open_existing, runtime};
 pub struct ExportShardsArgs {
     /// The campaign (its name in the database).
     pub campaign: String,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// The folder the shards go in.
     #[arg(long)]
     pub into: PathBuf,

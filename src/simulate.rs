@@ -45,35 +45,6 @@ pub fn load_scene(path: &Path) -> Result<SceneSpec> {
     Ok(spec)
 }
 
-/// A flag set by the first SIGINT or SIGTERM (a second one exits at once).
-fn stop_on_signal() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    std::thread::spawn(move || {
-        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
-        rt.block_on(async {
-            use tokio::signal::unix::{signal, SignalKind};
-            let (Ok(mut int), Ok(mut term)) =
-                (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
-            else {
-                return;
-            };
-            for k in 0.. {
-                tokio::select! {
-                    _ = int.recv() => {}
-                    _ = term.recv() => {}
-                }
-                if k > 0 {
-                    std::process::exit(130);
-                }
-                flag.store(true, Ordering::SeqCst);
-            }
-        });
-    });
-    stop
-}
-
 /// Below this many nodes a scene runs on one thread unless `--threads` says otherwise: a
 /// second thread gained 5-10 % on an idle machine and lost 12-18 % on a loaded one at n = 13
 /// (docs/BENCH.md), so the default must not be the one that can lose.
@@ -90,7 +61,8 @@ pub fn run(args: Args, threads_given: bool) -> Result<ExitCode> {
 }
 
 fn run_scene(args: Args, spec: SceneSpec) -> Result<ExitCode> {
-    let scene = Scene::new(spec).with_context(|| format!("in scene file {}", args.scene.display()))?;
+    let scene = Scene::new(spec, sheet_core::Exec::threads(rayon::current_num_threads()))
+        .with_context(|| format!("in scene file {}", args.scene.display()))?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
     let mut sim =
@@ -115,7 +87,7 @@ fn run_scene(args: Args, spec: SceneSpec) -> Result<ExitCode> {
     let cpu0 = runner::provenance::thread_cpu_seconds();
     // Ctrl-C (or SIGTERM) stops between samples; the outputs so far are written, with
     // outcome "stopped"
-    let stop = stop_on_signal();
+    let stop = crate::signals::stop_on_signals(None);
     let outcome = sim.run(&mut |_, p| {
         bar.update(p.t, p.t_end);
         !stop.load(std::sync::atomic::Ordering::SeqCst)

@@ -77,6 +77,7 @@ fn accuracy(meshes: &[usize], out: &Path, wall_t_end: f64, free_t_end: f64, wind
         wall_t_end,
         free_t_end,
         window,
+        sheet_core::Exec::threads(threads),
         |case, n| eprintln!("{} n = {n}", case.name()),
         |r| {
             eprintln!(

@@ -2,7 +2,6 @@
 //! (never rerunning a simulation), and the phase-diagram tables regenerated from the
 //! database. Cells, d0 groups and columns come from the data.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Result;
@@ -13,9 +12,8 @@ use crate::db::{now, open_existing, open_read_only, runtime};
 /// `settle classify`.
 #[derive(clap::Args)]
 pub struct ClassifyArgs {
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Only this campaign's jobs.
     #[arg(long)]
     pub campaign: Option<String>,
@@ -30,9 +28,8 @@ pub struct TableArgs {
     /// Which table (only `phase-diagram`).
     #[arg(value_parser = ["phase-diagram"])]
     pub which: String,
-    /// The job store: an SQLite file, or a PostgreSQL server as a `postgres://` URL (env SETTLE_DB).
-    #[arg(long, env = "SETTLE_DB", hide_env_values = true, default_value = "settle.db")]
-    pub db: PathBuf,
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
     /// Only this campaign's jobs.
     #[arg(long)]
     pub campaign: Option<String>,

@@ -16,6 +16,8 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+use threshold as T;
+
 /// Bumped whenever a criterion or threshold changes (labels are stored per version).
 /// 2: a slow escape decided from the dipole-law fit (`ESCAPE_SLOW`); beside a vertical wall
 /// a steady distance is trapped, never sliding (the paper's words); an undetermined wall
@@ -28,18 +30,125 @@ pub const MIN_T_END: f64 = 20.0;
 /// Fewest samples in the final window.
 pub const MIN_WINDOW_SAMPLES: usize = 8;
 
-/// The names of the metrics that tables, plots and queries read from a label.
+/// The name of every metric a label stores (the keys of its metrics JSON): tables, plots,
+/// queries and the evidence texts use these names.
 pub mod metric {
-    /// Sliding distance (mean d over the final window).
+    /// Sliding distance (mean d over the final window), sliding runs.
     pub const D_S: &str = "d_s";
+    /// Mean d of a trapped run's final window.
+    pub const D_TRAP: &str = "d_trap";
     /// Terminal settling velocity (free space).
     pub const V_TERMINAL: &str = "v_terminal";
+    /// Relative standard deviation of v_sed over the final window (free space).
+    pub const V_REL_STD: &str = "v_rel_std";
     /// Final wrinkling B (free space).
     pub const B_FINAL: &str = "b";
     /// Largest lateral drift (free space).
     pub const MAX_DRIFT: &str = "max_drift";
     /// Escape rate k of d = (3 k t + d0^3)^(1/3).
     pub const K: &str = "k";
+    /// The escape fit's d0.
+    pub const D0_FIT: &str = "d0_fit";
+    /// The escape fit's R^2.
+    pub const R2: &str = "r2";
+    /// Mean d over the final window.
+    pub const D_MEAN: &str = "d_mean";
+    /// Change of d over the final window (its linear trend times the window's span).
+    pub const D_CHANGE: &str = "d_change";
+    /// Smallest node-to-wall gap at the end.
+    pub const GAP_END: &str = "gap_end";
+    /// Mean B over the final window.
+    pub const B_MEAN: &str = "b_mean";
+    /// Relative standard deviation of B over the final window.
+    pub const B_REL_STD: &str = "b_rel_std";
+    /// Mean |n_y| of the mean normal over the final window (1: flat on the wall).
+    pub const NORMAL_Y: &str = "normal_y";
+    /// Mean v_sed over the final window (wall runs).
+    pub const V_SED: &str = "v_sed";
+    /// Angle the mean normal turned in the x-y plane over the final window, radians.
+    pub const TURNED_RAD: &str = "turned_rad";
+    /// Peak-to-peak amplitude of d about its trend.
+    pub const D_AMPLITUDE: &str = "d_amplitude";
+    /// Zero crossings of d about its trend.
+    pub const D_ZERO_CROSSINGS: &str = "d_zero_crossings";
+    /// Time at which the final window starts.
+    pub const WINDOW_START: &str = "window_start";
+    /// Period of a rolling run's oscillation of d.
+    pub const PERIOD: &str = "period";
+    /// Half the peak-to-peak amplitude of a rolling run's d.
+    pub const AMPLITUDE: &str = "amplitude";
+    /// Larger principal curvature of the fitted final shape (free space).
+    pub const K1: &str = "k1";
+    /// Smaller principal curvature of the fitted final shape (free space).
+    pub const K2: &str = "k2";
+    /// RMS residual of the quadratic fit over the displacement's range (free space).
+    pub const FIT_RESIDUAL: &str = "fit_residual";
+
+    /// Every metric name (a label's metrics are among these, tested).
+    pub const ALL: &[&str] = &[
+        D_S,
+        D_TRAP,
+        V_TERMINAL,
+        V_REL_STD,
+        B_FINAL,
+        MAX_DRIFT,
+        K,
+        D0_FIT,
+        R2,
+        D_MEAN,
+        D_CHANGE,
+        GAP_END,
+        B_MEAN,
+        B_REL_STD,
+        NORMAL_Y,
+        V_SED,
+        TURNED_RAD,
+        D_AMPLITUDE,
+        D_ZERO_CROSSINGS,
+        WINDOW_START,
+        PERIOD,
+        AMPLITUDE,
+        K1,
+        K2,
+        FIT_RESIDUAL,
+    ];
+}
+
+/// The criteria's thresholds, versioned with `CLASSIFIER_VERSION` (a change to any is a
+/// new version); the evidence texts quote them.
+pub mod threshold {
+    /// ROLL: the mean normal turns by at least this many radians (1.5 pi).
+    pub const ROLL_TURN_RAD: f64 = 1.5 * std::f64::consts::PI;
+    /// ROLL: at least this many zero crossings of d about its trend (two periods).
+    pub const ROLL_CROSSINGS: usize = 4;
+    /// ROLL: peak-to-peak amplitude of d above this.
+    pub const ROLL_AMPLITUDE: f64 = 0.05;
+    /// DEPOSIT: the gap ends within this many d_lim.
+    pub const DEPOSIT_GAP_D_LIM: f64 = 1.5;
+    /// DEPOSIT: the mean normal within this many degrees of the wall normal.
+    pub const DEPOSIT_TILT_DEG: f64 = 15.0;
+    /// DEPOSIT: d changes by less than this over the window.
+    pub const DEPOSIT_D_CHANGE: f64 = 0.02;
+    /// ESCAPE: d grows by more than this share of its mean.
+    pub const ESCAPE_GROWTH: f64 = 0.05;
+    /// ESCAPE_SLOW: d grows by more than this share of its mean.
+    pub const ESCAPE_SLOW_GROWTH: f64 = 0.01;
+    /// Clear of the wall: the gap stays above this many d_lim throughout.
+    pub const CLEAR_D_LIM: f64 = 2.0;
+    /// SLIDE: d changes by less than this share of its mean.
+    pub const SLIDE_D_CHANGE: f64 = 0.01;
+    /// SLIDE: B's relative standard deviation below this; TRAP: at least this.
+    pub const STEADY_B_REL_STD: f64 = 0.01;
+    /// SLIDE: the sheet moves along the wall faster than this.
+    pub const SLIDE_V_SED: f64 = 1e-3;
+    /// TRAP: d changes by less than this share of its mean.
+    pub const TRAP_D_CHANGE: f64 = 0.05;
+    /// CONFORM: flat when the final B is below this.
+    pub const FLAT_B: f64 = 0.01;
+    /// CONFORM: complex when the fit's RMS residual exceeds this share of the range.
+    pub const COMPLEX_RESIDUAL: f64 = 0.2;
+    /// CONFORM: a taco when |k2| < this times |k1|.
+    pub const TACO_RATIO: f64 = 0.5;
 }
 
 /// A run's label: a wall phase, a free-space conformation, or undetermined.
@@ -262,7 +371,13 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     if let Some((kind, reason)) = &info.numerical {
         return label(Phase::Undetermined, format!("numerical outcome {kind}: {reason}"), m);
     }
-    let d_lim = info.d_lim.unwrap_or(0.1);
+    let Some(d_lim) = info.d_lim else {
+        return label(
+            Phase::Undetermined,
+            "a wall run without its d_lim (the scene's wall repulsion range)".into(),
+            m,
+        );
+    };
     let start = match window(s) {
         Ok(w) => w,
         Err(why) => return label(Phase::Undetermined, why, m),
@@ -299,34 +414,45 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     let amplitude =
         resid.iter().cloned().fold(f64::MIN, f64::max) - resid.iter().cloned().fold(f64::MAX, f64::min);
     for (k, v) in [
-        ("d_mean", d_mean),
-        ("d_change", change),
-        ("gap_end", gap[gap.len() - 1]),
-        ("b_mean", mean(b)),
-        ("b_rel_std", b_rel),
-        ("normal_y", ny),
-        ("v_sed", v),
-        ("turned_rad", turned),
-        ("d_amplitude", amplitude),
-        ("d_zero_crossings", crossings.len() as f64),
-        ("window_start", t[0]),
+        (metric::D_MEAN, d_mean),
+        (metric::D_CHANGE, change),
+        (metric::GAP_END, gap[gap.len() - 1]),
+        (metric::B_MEAN, mean(b)),
+        (metric::B_REL_STD, b_rel),
+        (metric::NORMAL_Y, ny),
+        (metric::V_SED, v),
+        (metric::TURNED_RAD, turned),
+        (metric::D_AMPLITUDE, amplitude),
+        (metric::D_ZERO_CROSSINGS, crossings.len() as f64),
+        (metric::WINDOW_START, t[0]),
     ] {
         m.insert(k.to_string(), v);
     }
-    if turned.abs() >= 1.5 * std::f64::consts::PI && crossings.len() >= 4 && amplitude > 0.05 {
+    let cos_tilt = T::DEPOSIT_TILT_DEG.to_radians().cos();
+    if turned.abs() >= T::ROLL_TURN_RAD
+        && crossings.len() >= T::ROLL_CROSSINGS
+        && amplitude > T::ROLL_AMPLITUDE
+    {
         let period = 2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
-        m.insert("period".into(), period);
-        m.insert("amplitude".into(), amplitude / 2.0);
+        m.insert(metric::PERIOD.into(), period);
+        m.insert(metric::AMPLITUDE.into(), amplitude / 2.0);
         return label(
             Phase::Rolling,
             format!("ROLL: turned {turned:.2} rad, d oscillates (period {period:.2})"),
             m,
         );
     }
-    if gap[gap.len() - 1] <= 1.5 * d_lim && ny >= 15f64.to_radians().cos() && change.abs() < 0.02 {
+    if gap[gap.len() - 1] <= T::DEPOSIT_GAP_D_LIM * d_lim
+        && ny >= cos_tilt
+        && change.abs() < T::DEPOSIT_D_CHANGE
+    {
         return label(
             Phase::Depositing,
-            format!("DEPOSIT: gap {:.3} within 1.5 d_lim, flat on the wall", gap[gap.len() - 1]),
+            format!(
+                "DEPOSIT: gap {:.3} within {} d_lim, flat on the wall",
+                gap[gap.len() - 1],
+                T::DEPOSIT_GAP_D_LIM
+            ),
             m,
         );
     }
@@ -336,14 +462,15 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
     let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
     let r2 = 1.0 - ss_res / ss_tot.max(1e-300);
-    let clear = gap.iter().all(|g| *g > 2.0 * d_lim);
-    let fast = slope > 0.0 && change > 0.05 * d_mean;
-    let slow = slope > 0.0 && change > 0.01 * d_mean && s3 > 0.0 && r2 >= ESCAPE_SLOW_R2 && clear;
+    let clear = gap.iter().all(|g| *g > T::CLEAR_D_LIM * d_lim);
+    let fast = slope > 0.0 && change > T::ESCAPE_GROWTH * d_mean;
+    let slow =
+        slope > 0.0 && change > T::ESCAPE_SLOW_GROWTH * d_mean && s3 > 0.0 && r2 >= ESCAPE_SLOW_R2 && clear;
     if fast || slow {
         m.insert(metric::K.into(), s3 / 3.0);
         // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
-        m.insert("d0_fit".into(), c3.cbrt());
-        m.insert("r2".into(), r2);
+        m.insert(metric::D0_FIT.into(), c3.cbrt());
+        m.insert(metric::R2.into(), r2);
         let (name, how) = if fast {
             ("ESCAPE", format!("d grew by {change:.3} over the window"))
         } else {
@@ -358,7 +485,12 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         return label(Phase::Escaping, format!("{name}: {how}, k = {:.4}", s3 / 3.0), m);
     }
     let vertical = info.alpha_deg.is_some_and(|a| a == 0.0);
-    if !vertical && change.abs() < 0.01 * d_mean && clear && b_rel < 0.01 && v > 1e-3 {
+    if !vertical
+        && change.abs() < T::SLIDE_D_CHANGE * d_mean
+        && clear
+        && b_rel < T::STEADY_B_REL_STD
+        && v > T::SLIDE_V_SED
+    {
         m.insert(metric::D_S.into(), d_mean);
         return label(
             Phase::Sliding,
@@ -366,8 +498,8 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
             m,
         );
     }
-    if change.abs() < 0.05 * d_mean && (b_rel >= 0.01 || vertical) {
-        m.insert("d_trap".into(), d_mean);
+    if change.abs() < T::TRAP_D_CHANGE * d_mean && (b_rel >= T::STEADY_B_REL_STD || vertical) {
+        m.insert(metric::D_TRAP.into(), d_mean);
         return label(
             Phase::Trapped,
             format!("TRAP: d nearly constant ({d_mean:.3}), shape oscillating (B rel. std {b_rel:.3})"),
@@ -375,20 +507,43 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         );
     }
     // say what each criterion saw
+    let pct = |x: f64| 100.0 * x;
     let evidence = [
-        format!("ROLL: turned {turned:.2} rad of 1.5 pi, {} d crossings of 4, amplitude {amplitude:.3} of 0.05", crossings.len()),
         format!(
-            "DEPOSIT: gap {:.3} vs 1.5 d_lim = {:.3}, |n_y| {ny:.3} vs cos 15 = 0.966, d change {change:.3} vs 0.02",
+            "ROLL: turned {turned:.2} rad of 1.5 pi, {} d crossings of {}, amplitude {amplitude:.3} of {}",
+            crossings.len(),
+            T::ROLL_CROSSINGS,
+            T::ROLL_AMPLITUDE
+        ),
+        format!(
+            "DEPOSIT: gap {:.3} vs {} d_lim = {:.3}, |n_y| {ny:.3} vs cos {} = {cos_tilt:.3}, d change {change:.3} vs {}",
             gap[gap.len() - 1],
-            1.5 * d_lim
+            T::DEPOSIT_GAP_D_LIM,
+            T::DEPOSIT_GAP_D_LIM * d_lim,
+            T::DEPOSIT_TILT_DEG,
+            T::DEPOSIT_D_CHANGE
         ),
         format!(
-            "ESCAPE: d change {change:.3} vs 5 % of d = {:.3}; ESCAPE_SLOW: vs 1 % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
-            0.05 * d_mean,
-            0.01 * d_mean
+            "ESCAPE: d change {change:.3} vs {:.0} % of d = {:.3}; ESCAPE_SLOW: vs {:.0} % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
+            pct(T::ESCAPE_GROWTH),
+            T::ESCAPE_GROWTH * d_mean,
+            pct(T::ESCAPE_SLOW_GROWTH),
+            T::ESCAPE_SLOW_GROWTH * d_mean
         ),
-        format!("SLIDE: tilted wall: {}, d change {change:.3} vs 1 % of d = {:.3}, B rel. std {b_rel:.4} vs 0.01, v_sed {v:.4} vs 0.001, clear: {clear}", !vertical, 0.01 * d_mean),
-        format!("TRAP: d change {change:.3} vs 5 % of d = {:.3}, B rel. std {b_rel:.4} vs at least 0.01", 0.05 * d_mean),
+        format!(
+            "SLIDE: tilted wall: {}, d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs {}, v_sed {v:.4} vs {}, clear: {clear}",
+            !vertical,
+            pct(T::SLIDE_D_CHANGE),
+            T::SLIDE_D_CHANGE * d_mean,
+            T::STEADY_B_REL_STD,
+            T::SLIDE_V_SED
+        ),
+        format!(
+            "TRAP: d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs at least {}",
+            pct(T::TRAP_D_CHANGE),
+            T::TRAP_D_CHANGE * d_mean,
+            T::STEADY_B_REL_STD
+        ),
     ];
     label(Phase::Undetermined, format!("no criterion met in the final window; {}", evidence.join("; ")), m)
 }
@@ -403,7 +558,7 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
 pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (Phase, BTreeMap<String, f64>) {
     let mut m = BTreeMap::new();
     m.insert(metric::B_FINAL.into(), b_final);
-    if b_final < 0.01 {
+    if b_final < T::FLAT_B {
         return (Phase::Flat, m);
     }
     // least squares on [X^2, Y^2, XY, X, Y, 1] by normal equations
@@ -448,12 +603,12 @@ pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (Phase, B
     let rad = (0.25 * (p - q).powi(2) + r * r).sqrt();
     let (e1, e2) = (mid + rad, mid - rad);
     let (k1, k2) = if e1.abs() >= e2.abs() { (e1, e2) } else { (e2, e1) };
-    m.insert("k1".into(), k1);
-    m.insert("k2".into(), k2);
-    m.insert("fit_residual".into(), resid.sqrt() / range.max(1e-300));
-    let shape = if resid.sqrt() > 0.2 * range {
+    m.insert(metric::K1.into(), k1);
+    m.insert(metric::K2.into(), k2);
+    m.insert(metric::FIT_RESIDUAL.into(), resid.sqrt() / range.max(1e-300));
+    let shape = if resid.sqrt() > T::COMPLEX_RESIDUAL * range {
         Phase::Complex
-    } else if k2.abs() < 0.5 * k1.abs() {
+    } else if k2.abs() < T::TACO_RATIO * k1.abs() {
         if k1 < 0.0 {
             Phase::ConvexTaco
         } else {
@@ -481,7 +636,7 @@ pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64
     m.append(&mut cm);
     let v = &s.v_sed[start..];
     m.insert(metric::V_TERMINAL.into(), mean(v));
-    m.insert("v_rel_std".into(), std(v) / mean(v).abs().max(1e-12));
+    m.insert(metric::V_REL_STD.into(), std(v) / mean(v).abs().max(1e-12));
     m.insert(metric::MAX_DRIFT.into(), s.drift.iter().cloned().fold(0.0, f64::max));
     label(shape, format!("CONFORM: {shape}"), m)
 }

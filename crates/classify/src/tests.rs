@@ -188,3 +188,58 @@ fn beside_a_vertical_wall_a_steady_distance_is_trapped_not_sliding() {
     assert_eq!(l.label, "trapped", "{l:?}");
     assert!((l.metrics["d_trap"] - 0.8).abs() < 1e-3);
 }
+
+#[test]
+fn a_wall_run_without_its_d_lim_is_undetermined_not_guessed() {
+    let s = series(200, 100.0, |t| (0.8 + 0.3 * (-t / 5.0).exp(), 0.5, 0.2, ACROSS));
+    let l = classify_wall(&s, &RunInfo { d_lim: None, ..wall() });
+    assert_eq!(l.label, Phase::Undetermined);
+    assert!(l.reason.contains("without its d_lim"), "{}", l.reason);
+}
+
+#[test]
+fn every_metric_a_label_stores_is_named() {
+    let mut labels = vec![
+        classify_wall(&series(200, 100.0, |t| (0.8 + 0.3 * (-t / 5.0).exp(), 0.5, 0.2, ACROSS)), &wall()),
+        classify_wall(&series(200, 100.0, |t| (1.0 + 0.05 * t, 0.9 + 0.05 * t, 0.2, ACROSS)), &wall()),
+        classify_wall(
+            &series(200, 100.0, |t| (1.0 + 0.1 * (t / 3.0).sin(), 0.9, 0.2 + 0.1 * (t / 2.0).sin(), ACROSS)),
+            &wall(),
+        ),
+        classify_wall(
+            &series(400, 200.0, |t| {
+                let a = 2.0 * std::f64::consts::PI * t / 20.0;
+                (1.0 + 0.2 * a.sin(), 0.5 + 0.2 * a.sin(), 0.5, [a.sin(), a.cos(), 0.0])
+            }),
+            &wall(),
+        ),
+        classify_wall(&series(200, 100.0, |t| (2.0 - 0.004 * t, 1.5, 0.2, ACROSS)), &wall()),
+    ];
+    let g = grid();
+    let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
+    let mut free = series(200, 100.0, |_| (0.0, 0.0, 0.3, ACROSS));
+    free.d.clear();
+    labels.push(classify_free(&free, &RunInfo { d_lim: None, alpha_deg: None, numerical: None }, &g, &along));
+    let phases: Vec<Phase> = labels.iter().map(|l| l.label).collect();
+    assert_eq!(
+        phases,
+        [
+            Phase::Sliding,
+            Phase::Escaping,
+            Phase::Trapped,
+            Phase::Rolling,
+            Phase::Undetermined,
+            Phase::ConvexTaco
+        ],
+        "{labels:?}"
+    );
+    for l in &labels {
+        for k in l.metrics.keys() {
+            assert!(metric::ALL.contains(&k.as_str()), "{k} ({}) is not in classify::metric", l.label);
+        }
+    }
+    let mut names = metric::ALL.to_vec();
+    names.sort_unstable();
+    names.dedup();
+    assert_eq!(names.len(), metric::ALL.len(), "a metric name twice");
+}

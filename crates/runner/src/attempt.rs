@@ -126,7 +126,7 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
         .map_err(|e| thread_err(e.to_string()))?;
     pool.install(|| {
         let cpu0 = thread_cpu_seconds();
-        let scene = Scene::new(plan.spec)?;
+        let scene = Scene::new(plan.spec, sheet_core::Exec::threads(plan.threads))?;
         let mut sim = match &plan.resume.checkpoint {
             Some(c) => Simulation::resume(scene, c)?,
             None => Simulation::new(scene)?,

@@ -417,7 +417,9 @@ fn view_paths() -> Vec<(String, String)> {
 fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
     // a wall run's records, every optional field present
     let spec = sweep::Campaign::parse("unit.toml", CAMPAIGN).unwrap().jobs[0].spec.clone();
-    let mut sim = sheet_core::Simulation::new(sheet_core::Scene::new(spec).unwrap()).unwrap();
+    let mut sim =
+        sheet_core::Simulation::new(sheet_core::Scene::new(spec, sheet_core::Exec::serial()).unwrap())
+            .unwrap();
     let outcome = sim.run(&mut |_, _| true);
     let sample = serde_json::to_value(SampleRecord::of(sim.samples().last().unwrap())).unwrap();
     let result = StoredResult {

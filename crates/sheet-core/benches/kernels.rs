@@ -46,7 +46,7 @@ fn wall_scene(n: usize) -> Scene {
     let mut spec = SceneSpec::default();
     spec.sheet.n = n;
     spec.wall = Some(WallSpec::default());
-    Scene::new(spec).unwrap()
+    Scene::new(spec, sheet_core::Exec::available()).unwrap()
 }
 
 /// One forward-Euler step of the paper's wall scene (one velocity evaluation).

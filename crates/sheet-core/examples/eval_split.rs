@@ -49,17 +49,22 @@ fn main() {
     let mut serial_forces = Vec::new();
     for wall in [true, false] {
         let name = if wall { "wall (Blakelet)" } else { "free (Stokeslet)" };
-        let mut sim = Simulation::new(Scene::new(spec(wall, Method::Rkc)).unwrap()).unwrap();
+        let mut sim =
+            Simulation::new(Scene::new(spec(wall, Method::Rkc), sheet_core::Exec::threads(threads)).unwrap())
+                .unwrap();
         let t0 = Instant::now();
         sim.run(&mut |_, _| true);
         runs.push((name, "rkc 1e-4", t0.elapsed(), sim.evals(), sim.scene().timing()));
-        let mut rosw = Simulation::new(Scene::new(spec(wall, Method::Rosw)).unwrap()).unwrap();
+        let mut rosw = Simulation::new(
+            Scene::new(spec(wall, Method::Rosw), sheet_core::Exec::threads(threads)).unwrap(),
+        )
+        .unwrap();
         let t0 = Instant::now();
         rosw.run(&mut |_, _| true);
         runs.push((name, "rosw 1e-3", t0.elapsed(), rosw.evals(), rosw.scene().timing()));
 
         let y: Vec<f64> = sim.positions().as_flattened().to_vec();
-        let mut scene = Scene::new(spec(wall, Method::Rkc)).unwrap();
+        let mut scene = Scene::new(spec(wall, Method::Rkc), sheet_core::Exec::threads(threads)).unwrap();
         let mut dy = vec![0.0; y.len()];
         let (mut kernel, mut forces, mut whole) = (Vec::new(), Vec::new(), Vec::new());
         for batch in 0..61 {

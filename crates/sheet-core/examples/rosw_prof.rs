@@ -28,7 +28,7 @@ fn main() {
     spec.run.sample_dt = t_end;
     spec.run.integrator = method;
     spec.run.tol = tol;
-    let mut scene = Scene::new(spec.clone()).unwrap();
+    let mut scene = Scene::new(spec.clone(), sheet_core::Exec::available()).unwrap();
     let y: Vec<f64> = scene.initial.as_flattened().to_vec();
     let dim = y.len();
     let mut jac = vec![0.0; dim * dim];
@@ -50,7 +50,7 @@ fn main() {
     faer::set_global_parallelism(faer::Par::Seq);
     let _lu = a.partial_piv_lu();
     println!("factorisation: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
-    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    let mut sim = Simulation::new(Scene::new(spec, sheet_core::Exec::available()).unwrap()).unwrap();
     let t = Instant::now();
     let out = sim.run(&mut |_, _| true);
     if method == Method::Rkc {

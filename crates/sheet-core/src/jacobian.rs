@@ -19,8 +19,8 @@ use rayon::prelude::*;
 
 use crate::error::RhsError;
 use crate::forces::ForceTerm;
+use crate::forces::Terms;
 use crate::mesh::Mesh;
-use crate::scene::Terms;
 use crate::vec3::V3;
 use crate::Kernel;
 

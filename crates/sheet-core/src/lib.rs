@@ -21,8 +21,9 @@
 //!   finite differences of the local forces) for
 //! - [`rosw`]: the linearly implicit Rosenbrock-W integrator (ROS34PW2) with a kept
 //!   approximate Jacobian, dense output and checkpointable state
-//! - [`scene`]: validated scene specs built into exactly the terms they call for;
+//! - [`spec`]: the scene vocabulary (`SceneSpec`, `SCENE_KEYS`), defaults and validation;
 //!   `MODEL_VERSION`
+//! - [`scene`]: a validated spec built into exactly the terms it calls for (`Scene`)
 //! - [`observe`]: observables of a configuration (one [`Sample`])
 //! - [`sim`]: a run from t = 0 to t_end, with outcomes, checkpoints and resume
 //! - [`rigid`]: rigid-body resistance and settling with the same kernels
@@ -45,6 +46,7 @@ pub mod rng;
 pub mod rosw;
 pub mod scene;
 pub mod sim;
+pub mod spec;
 pub mod vec3;
 
 pub use error::{RhsError, SceneError};
@@ -53,5 +55,5 @@ pub use integrate::{FixedStep, Method, Rhs};
 pub use kernels::Kernel;
 pub use mesh::Mesh;
 pub use observe::Sample;
-pub use scene::{Scene, SceneSpec, MODEL_VERSION};
+pub use scene::{Exec, Scene, SceneSpec, MODEL_VERSION};
 pub use sim::{FailureKind, Outcome, Simulation, Stability};

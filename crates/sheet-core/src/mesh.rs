@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 
 use crate::error::SceneError;
-use crate::scene::Diagonals;
+use crate::spec::Diagonals;
 
 /// An interior edge shared by two triangles; both triangles keep the counter-clockwise
 /// vertex order of the rest mesh, so their normals are consistently oriented.
@@ -42,7 +42,7 @@ pub struct Mesh {
 
 impl Mesh {
     /// The mesh of a sheet spec (its size and diagonals).
-    pub fn of(sheet: &crate::scene::SheetSpec) -> Result<Mesh, SceneError> {
+    pub fn of(sheet: &crate::spec::SheetSpec) -> Result<Mesh, SceneError> {
         Self::with_diagonals(sheet.n, sheet.diagonals)
     }
 

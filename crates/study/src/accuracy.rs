@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use sheet_core::scene::{Preconditioner, StepSize, WallSpec};
 use sheet_core::vec3::{norm, sub};
-use sheet_core::{Method, Outcome, Scene, SceneSpec, Simulation};
+use sheet_core::{Exec, Method, Outcome, Scene, SceneSpec, Simulation};
 
 use crate::error::StudyError;
 
@@ -61,6 +61,18 @@ pub struct Config {
     pub tol: f64,
 }
 
+impl Config {
+    /// How it integrates (with the default preconditioner).
+    pub fn integration(&self) -> Integration {
+        Integration {
+            method: self.method,
+            dt: self.dt,
+            tol: self.tol,
+            preconditioner: Preconditioner::default(),
+        }
+    }
+}
+
 /// One run of the study and its errors.
 #[derive(Debug, Clone)]
 pub struct RunResult {
@@ -108,18 +120,30 @@ pub fn observable(case: Case, s: &sheet_core::Sample) -> f64 {
     }
 }
 
-/// Runs the reference scene of `case` on an n x n mesh to `t_end` with `method` (a fixed
-/// step `dt`, or adaptive at `tol`; rosw with `preconditioner`); returns the simulation,
-/// its outcome and the wall seconds of the run.
+/// How a run of the study integrates: the method, a fixed step `dt` or adaptive at `tol`,
+/// and (rosw) the preconditioner.
+#[derive(Debug, Clone, Copy)]
+pub struct Integration {
+    /// The integrator.
+    pub method: Method,
+    /// A fixed step, or adaptive.
+    pub dt: Option<f64>,
+    /// The adaptive methods' tolerance.
+    pub tol: f64,
+    /// rosw's preconditioner.
+    pub preconditioner: Preconditioner,
+}
+
+/// Runs the reference scene of `case` on an n x n mesh to `t_end` as `how` says; returns
+/// the simulation, its outcome and the wall seconds of the run.
 pub fn run_timed(
     case: Case,
     n: usize,
     t_end: f64,
-    method: Method,
-    dt: Option<f64>,
-    tol: f64,
-    preconditioner: Preconditioner,
+    how: Integration,
+    exec: Exec,
 ) -> Result<(Simulation, Outcome, f64), StudyError> {
+    let Integration { method, dt, tol, preconditioner } = how;
     let mut spec = scene(case, n, t_end);
     spec.run.integrator = method;
     spec.run.preconditioner = preconditioner;
@@ -131,7 +155,7 @@ pub fn run_timed(
     if let Some(dt) = dt {
         spec.run.dt = StepSize::Fixed(dt);
     }
-    let mut sim = Simulation::new(Scene::new(spec)?)?;
+    let mut sim = Simulation::new(Scene::new(spec, exec)?)?;
     let start = Instant::now();
     let outcome = sim.run(&mut |_, _| true);
     Ok((sim, outcome, start.elapsed().as_secs_f64()))
@@ -144,9 +168,9 @@ pub fn run_one(
     window: &'static str,
     t_end: f64,
     cfg: &Config,
+    exec: Exec,
 ) -> Result<RunResult, StudyError> {
-    let (sim, outcome, wall_s) =
-        run_timed(case, n, t_end, cfg.method, cfg.dt, cfg.tol, Preconditioner::default())?;
+    let (sim, outcome, wall_s) = run_timed(case, n, t_end, cfg.integration(), exec)?;
     let last = sim.samples().last().cloned();
     let stats = sim.adaptive_stats().cloned().unwrap_or_default();
     let r = RunResult {
@@ -177,13 +201,23 @@ pub fn run_one(
 
 /// The largest forward-Euler step that stays stable over `steps` steps from t = 0, by
 /// search around the power-iteration estimate: (largest stable, smallest unstable).
-pub fn euler_limit(case: Case, n: usize) -> Result<(f64, f64), StudyError> {
-    let probe = Simulation::new(Scene::new(scene(case, n, 1.0))?)?;
+pub fn euler_limit(case: Case, n: usize, exec: Exec) -> Result<(f64, f64), StudyError> {
+    let probe = Simulation::new(Scene::new(scene(case, n, 1.0), exec)?)?;
     let estimate = probe.stability().dt_limit;
     // 3000 Euler steps (tol is read only by the adaptive methods)
     let stable = |dt: f64| -> Result<bool, StudyError> {
-        let (sim, outcome, _) =
-            run_timed(case, n, 3000.0 * dt, Method::Euler, Some(dt), 1e-5, Preconditioner::default())?;
+        let (sim, outcome, _) = run_timed(
+            case,
+            n,
+            3000.0 * dt,
+            Integration {
+                method: Method::Euler,
+                dt: Some(dt),
+                tol: 1e-5,
+                preconditioner: Preconditioner::default(),
+            },
+            exec,
+        )?;
         Ok(outcome == Outcome::Completed && sim.samples().last().is_some_and(|s| s.max_strain < 0.05))
     };
     let (mut lo, mut hi) = (0.0, f64::INFINITY);
@@ -223,6 +257,7 @@ pub fn study(
     wall_t_end: f64,
     free_t_end: f64,
     window: f64,
+    exec: Exec,
     mut on_mesh: impl FnMut(Case, usize),
     mut on_run: impl FnMut(&RunResult),
 ) -> Result<(Vec<RunResult>, Vec<Limit>), StudyError> {
@@ -247,7 +282,7 @@ pub fn study(
         };
         for &n in meshes {
             on_mesh(case, n);
-            let (lo, hi) = euler_limit(case, n)?;
+            let (lo, hi) = euler_limit(case, n, exec)?;
             let paper = scene(case, n, 1.0).paper_dt();
             limits.push((case, n, paper, lo, hi));
             let mut short = vec![
@@ -268,11 +303,11 @@ pub fn study(
             ];
             short.extend(rkc.iter().cloned());
             for (window_name, t_end, configs) in [("short", window, short), ("full", full, rkc.clone())] {
-                let mut reference_run = run_one(case, n, window_name, t_end, &reference)?;
+                let mut reference_run = run_one(case, n, window_name, t_end, &reference, exec)?;
                 on_run(&reference_run);
                 let mut runs: Vec<RunResult> = Vec::new();
                 for cfg in &configs {
-                    let r = run_one(case, n, window_name, t_end, cfg)?;
+                    let r = run_one(case, n, window_name, t_end, cfg, exec)?;
                     on_run(&r);
                     runs.push(r);
                 }

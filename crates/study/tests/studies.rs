@@ -237,7 +237,9 @@ fn the_accuracy_study_converges_on_a_coarse_mesh() {
     use study::accuracy::{study, Case};
     let mut meshes = Vec::new();
     let mut runs = 0;
-    let (rows, limits) = study(&[5], 1.0, 1.0, 0.25, |c, n| meshes.push((c, n)), |_| runs += 1).unwrap();
+    let (rows, limits) =
+        study(&[5], 1.0, 1.0, 0.25, sheet_core::Exec::serial(), |c, n| meshes.push((c, n)), |_| runs += 1)
+            .unwrap();
     assert!(meshes == [(Case::Wall, 5), (Case::Free, 5)]);
     assert_eq!(runs, rows.len());
     // per case: short window (reference + 4 fixed/explicit + 7 adaptive) and full (reference + 7)

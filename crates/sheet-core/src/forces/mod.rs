@@ -7,6 +7,7 @@ mod gravity;
 mod local;
 mod membrane;
 mod repulsion;
+mod terms;
 
 pub use bending::wrinkling;
 pub use bending::Bending;
@@ -14,6 +15,7 @@ pub use gravity::Gravity;
 pub use local::LocalForces;
 pub use membrane::Membrane;
 pub use repulsion::{min_self_gap, SelfRepulsion, WallRepulsion};
+pub use terms::Terms;
 
 use crate::error::RhsError;
 use crate::vec3::{sub, V3};

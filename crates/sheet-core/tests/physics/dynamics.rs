@@ -6,6 +6,7 @@ use sheet_core::observe::centre_of_mass;
 use sheet_core::rigid::rigid_motion;
 use sheet_core::scene::{StepRule, StepSize, WallSpec};
 use sheet_core::vec3::dot;
+use sheet_core::Exec;
 use sheet_core::{Method, Outcome, Scene, SceneSpec, Simulation};
 
 fn free(n: usize, e_g: f64, t_end: f64) -> SceneSpec {
@@ -18,7 +19,11 @@ fn free(n: usize, e_g: f64, t_end: f64) -> SceneSpec {
 }
 
 fn run(spec: SceneSpec) -> Simulation {
-    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    run_on(spec, Exec::available())
+}
+
+fn run_on(spec: SceneSpec, exec: Exec) -> Simulation {
+    let mut sim = Simulation::new(Scene::new(spec, exec).unwrap()).unwrap();
     let out = sim.run(&mut |_, _| true);
     assert_eq!(out, Outcome::Completed);
     sim
@@ -48,7 +53,7 @@ fn stiff_flat_sheet_settles_broadside_like_a_rigid_body() {
     assert!((last.phi_deg - 90.0).abs() < 0.01);
     // the same kernel, solved as a rigid body on the final shape with the final forces
     let x = sim.positions().to_vec();
-    let mut scene = Scene::new(sim.scene().spec.clone()).unwrap();
+    let mut scene = Scene::new(sim.scene().spec.clone(), Exec::available()).unwrap();
     let mut f = vec![[0.0; 3]; x.len()];
     scene.forces(&x, &mut f).unwrap();
     let c = centre_of_mass(&scene.mesh.areas, &x);
@@ -92,11 +97,11 @@ fn flexible_sheet_folds_and_stays_mirror_symmetric() {
 #[test]
 fn an_unstable_step_ends_the_run_as_an_outcome() {
     let spec = free(9, 8.0, 1.0);
-    let probe = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap();
+    let probe = Simulation::new(Scene::new(spec.clone(), Exec::available()).unwrap()).unwrap();
     let limit = probe.stability().dt_limit;
     let mut spec = spec;
     spec.run.dt = StepSize::Fixed(4.0 * limit);
-    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    let mut sim = Simulation::new(Scene::new(spec, Exec::available()).unwrap()).unwrap();
     match sim.run(&mut |_, _| true) {
         Outcome::Failed { step, kind, reason, .. } => {
             assert!(step > 0);
@@ -113,15 +118,16 @@ fn an_unstable_step_ends_the_run_as_an_outcome() {
 fn stability_estimate_brackets_the_real_euler_limit() {
     // Euler just below the estimated limit is stable; 1.5x above it is not.
     let spec = free(7, 8.0, 0.3);
-    let limit = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap().stability().dt_limit;
+    let limit =
+        Simulation::new(Scene::new(spec.clone(), Exec::available()).unwrap()).unwrap().stability().dt_limit;
     let mut ok = spec.clone();
     ok.run.dt = StepSize::Fixed(0.9 * limit);
     let mut bad = spec;
     bad.run.dt = StepSize::Fixed(1.5 * limit);
-    let mut sim = Simulation::new(Scene::new(ok).unwrap()).unwrap();
+    let mut sim = Simulation::new(Scene::new(ok, Exec::available()).unwrap()).unwrap();
     assert_eq!(sim.run(&mut |_, _| true), Outcome::Completed);
     assert!(sim.samples().last().unwrap().max_strain < 1e-2);
-    let mut sim = Simulation::new(Scene::new(bad).unwrap()).unwrap();
+    let mut sim = Simulation::new(Scene::new(bad, Exec::available()).unwrap()).unwrap();
     assert!(matches!(sim.run(&mut |_, _| true), Outcome::Failed { .. }));
 }
 
@@ -133,7 +139,7 @@ fn results_do_not_depend_on_the_thread_count() {
     let mut runs = Vec::new();
     for threads in [1, 2, 4] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        let sim = pool.install(|| run(spec.clone()));
+        let sim = pool.install(|| run_on(spec.clone(), Exec::threads(threads)));
         runs.push((sim.positions().to_vec(), sim.samples().to_vec()));
     }
     assert!(runs[0] == runs[1] && runs[0] == runs[2]);
@@ -182,7 +188,7 @@ fn the_linearly_implicit_integrator_agrees_with_rkc_and_keeps_its_bits() {
     // the same bits for any thread count
     for threads in [1, 3] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        let again = pool.install(|| run(spec.clone()));
+        let again = pool.install(|| run_on(spec.clone(), Exec::threads(threads)));
         assert!(
             again.samples() == rosw.samples() && again.positions() == rosw.positions(),
             "{threads} threads"
@@ -191,7 +197,7 @@ fn the_linearly_implicit_integrator_agrees_with_rkc_and_keeps_its_bits() {
     // stopped mid-run and resumed from the checkpoint (through JSON, as the store keeps
     // it): the same samples bit for bit
     for stop_after in [3, 17, 30] {
-        let mut first = Simulation::new(Scene::new(spec.clone()).unwrap()).unwrap();
+        let mut first = Simulation::new(Scene::new(spec.clone(), Exec::available()).unwrap()).unwrap();
         let mut seen = 0;
         let out = first.run(&mut |_, _| {
             seen += 1;
@@ -199,9 +205,11 @@ fn the_linearly_implicit_integrator_agrees_with_rkc_and_keeps_its_bits() {
         });
         assert_eq!(out, Outcome::Stopped);
         let saved = serde_json::to_string(&first.checkpoint()).unwrap();
-        let mut resumed =
-            Simulation::resume(Scene::new(spec.clone()).unwrap(), &serde_json::from_str(&saved).unwrap())
-                .unwrap();
+        let mut resumed = Simulation::resume(
+            Scene::new(spec.clone(), Exec::available()).unwrap(),
+            &serde_json::from_str(&saved).unwrap(),
+        )
+        .unwrap();
         assert_eq!(resumed.run(&mut |_, _| true), Outcome::Completed);
         let mut all = first.samples().to_vec();
         all.extend_from_slice(resumed.samples());
@@ -234,12 +242,12 @@ fn both_preconditioners_of_the_linearly_implicit_integrator_agree() {
 
 #[test]
 fn scenes_build_only_what_they_call_for() {
-    let free_scene = Scene::new(free(5, 8.0, 1.0)).unwrap();
+    let free_scene = Scene::new(free(5, 8.0, 1.0), Exec::available()).unwrap();
     assert_eq!(free_scene.effects(), ["membrane", "bending", "gravity", "self_repulsion", "stokeslet"]);
     let mut spec = free(5, 8.0, 1.0);
     spec.wall = Some(WallSpec::default());
     spec.repulsion.enabled = false;
-    let wall_scene = Scene::new(spec).unwrap();
+    let wall_scene = Scene::new(spec, Exec::available()).unwrap();
     assert_eq!(wall_scene.effects(), ["membrane", "bending", "gravity", "wall_repulsion", "blakelet"]);
 }
 
@@ -278,15 +286,16 @@ fn bad_scenes_are_refused_naming_key_and_value() {
     for (edit, key) in cases {
         let mut s = free(9, 8.0, 1.0);
         edit(&mut s);
-        let err = Scene::new(s).err().unwrap_or_else(|| panic!("{key} accepted"));
+        let err = Scene::new(s, Exec::available()).err().unwrap_or_else(|| panic!("{key} accepted"));
         assert_eq!(err.key, key, "{err}");
         assert!(err.to_string().contains(key));
     }
-    // edge-on (phi = 0) at d0 = 1.5 is fine: the sheet's normal is along the wall normal
+    // edge-on (phi = 0) at d0 = 0.5 is fine: the sheet's normal is along the wall normal, its
+    // nodes all at the centre's distance
     let mut s = free(9, 8.0, 1.0);
     s.wall = Some(WallSpec { d0: 0.5, ..WallSpec::default() });
     s.start.phi_deg = 0.0;
-    assert!(Scene::new(s).is_ok());
+    assert!(Scene::new(s, Exec::available()).is_ok());
 }
 
 /// The model choices the paper leaves open, as scene keys: what phi is measured against
@@ -312,17 +321,17 @@ fn the_open_model_choices_change_what_they_say() {
         n.map(|v| v / l)
     };
     // phi = 90 against gravity: the sheet is perpendicular to gravity (normal along g_hat)
-    let s = Scene::new(spec.clone()).unwrap();
+    let s = Scene::new(spec.clone(), Exec::available()).unwrap();
     let n = normal(&s);
     assert!(dot(n, s.g_hat).abs() > 0.999, "{n:?} vs g {:?}", s.g_hat);
     // against the wall: perpendicular to the wall (normal along the wall, x)
     spec.start.phi_from = PhiFrom::Wall;
-    let s = Scene::new(spec.clone()).unwrap();
+    let s = Scene::new(spec.clone(), Exec::available()).unwrap();
     let n = normal(&s);
     assert!(n[0].abs() > 0.999 && n[1].abs() < 1e-3, "{n:?}");
     assert!(s.effects().contains(&"wall_repulsion"));
     spec.wall.as_mut().unwrap().repulsion = false;
-    let s = Scene::new(spec.clone()).unwrap();
+    let s = Scene::new(spec.clone(), Exec::available()).unwrap();
     assert!(!s.effects().contains(&"wall_repulsion"), "{:?}", s.effects());
     assert!(s.terms.wall_repulsion.is_none());
     // free space has no wall to measure phi against
@@ -359,7 +368,7 @@ fn the_approximate_jacobian_is_the_velocity_s_derivative_less_the_mobility_s_cha
     // small beside the stiff M H
     let (spec, sim) = bent_beside_the_wall();
     let y: Vec<f64> = sim.positions().as_flattened().to_vec();
-    let mut scene = Scene::new(spec).unwrap();
+    let mut scene = Scene::new(spec, Exec::available()).unwrap();
     let n = y.len();
     let mut j = vec![0.0; n * n];
     scene.jacobian(0.0, &y, &mut j).unwrap();
@@ -396,7 +405,7 @@ fn the_sparse_approximate_jacobian_is_each_node_s_own_mobility_times_h() {
     let (spec, sim) = bent_beside_the_wall();
     let x = sim.positions().to_vec();
     let y: Vec<f64> = x.as_flattened().to_vec();
-    let mut scene = Scene::new(spec).unwrap();
+    let mut scene = Scene::new(spec, Exec::available()).unwrap();
     let mut triplets = Vec::new();
     assert!(scene.jacobian_sparse(0.0, &y, &mut triplets).unwrap());
     let n = y.len();

@@ -27,7 +27,7 @@ fn spec(n: usize, e_g: f64, t_end: f64, sample_dt: f64) -> SceneSpec {
 fn run_stable(spec: SceneSpec) -> (Simulation, Vec<Sample>) {
     let name =
         format!("n={} E_G={} wall={:?} phi={}", spec.sheet.n, spec.sheet.e_g, spec.wall, spec.start.phi_deg);
-    let mut sim = Simulation::new(Scene::new(spec).unwrap()).unwrap();
+    let mut sim = Simulation::new(Scene::new(spec, sheet_core::Exec::available()).unwrap()).unwrap();
     let outcome = sim.run(&mut |_, _| true);
     let stats = sim.adaptive_stats().unwrap().clone();
     eprintln!(
@@ -129,7 +129,7 @@ fn start_near_the_wall(n: usize) {
     let (_, samples) = run_stable(s);
     let first = &samples[0];
     assert!((first.min_wall_gap.unwrap() - 2.0 * l_min).abs() < 1e-3);
-    // it sinks along the wall far more slowly than in free space, and stays beside it
+    // it stays beside the wall: its centre ends within one half-width of it
     let last = samples.last().unwrap();
     assert!(last.d.unwrap() < 1.0);
 }

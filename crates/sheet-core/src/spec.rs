@@ -1,0 +1,373 @@
+//! The scene vocabulary: what a scene file may say (`SceneSpec` and its tables, every key
+//! in `SCENE_KEYS`), its defaults, and its validation (every error names the key and the
+//! value). Nothing here builds a mesh or a force: `scene` builds a `Scene` from a spec.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::SceneError;
+use crate::integrate::Method;
+
+/// Version of the physical model; bump by hand whenever a change alters results.
+/// 2: the fast free-space engine's symmetric passes (results change in the last bits).
+/// 3: a fourth-order 1/sqrt in every fast pass (last bits again, beside the wall too).
+/// 4: the Blakelet's far pass once per pair (its sums in another order: last bits).
+/// 5: beside the wall, the near pass of the direct terms once per pair and the image
+/// corrections only for the pairs whose image lies near; the far image terms share g h
+/// between the two directions; bending sums each triangle's hinge gradients first (last
+/// bits); rosw's sparse preconditioner, its GMRES stop and its quadratic interpolant.
+pub const MODEL_VERSION: u32 = 5;
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// The triangulation's diagonals (the paper does not say which).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Diagonals {
+    /// Alternating ("checkerboard") diagonals: mirror-symmetric about both mid-lines.
+    #[default]
+    Alternating,
+    /// Every cell split along the same diagonal (lower left to upper right).
+    Uniform,
+}
+
+/// What the initial orientation phi is measured against (the same for a vertical wall and
+/// in free space; the paper does not say which beside a tilted wall).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PhiFrom {
+    /// n = sin(phi) g_hat + cos(phi) e_perp: phi = 90 puts the sheet perpendicular to
+    /// gravity.
+    #[default]
+    Gravity,
+    /// n = sin(phi) x + cos(phi) y (x down the wall, y its normal): phi = 90 puts the sheet
+    /// perpendicular to the wall.
+    Wall,
+}
+
+/// The sheet's material and mesh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SheetSpec {
+    /// Nodes per side (n x n nodes).
+    pub n: usize,
+    /// Elasto-gravitational number E_G = Delta_rho g a^3 h0 / K_B.
+    pub e_g: f64,
+    /// Capillary number Ca = Delta_rho g a h0 / G.
+    pub ca: f64,
+    /// k_b / K_B (the paper's 1.03).
+    pub kb_ratio: f64,
+    /// kappa l_min (the paper's 2.1842).
+    pub kappa_lmin: f64,
+    /// Viscosity (1 in the project's units).
+    pub eta: f64,
+    /// The triangulation's diagonals (written only when not the default, so that the
+    /// identities of jobs from before this key existed do not change).
+    #[serde(skip_serializing_if = "is_default")]
+    pub diagonals: Diagonals,
+}
+
+impl Default for SheetSpec {
+    fn default() -> Self {
+        SheetSpec {
+            n: 25,
+            e_g: 8.0,
+            ca: 0.01,
+            kb_ratio: 1.03,
+            kappa_lmin: 2.1842,
+            eta: 1.0,
+            diagonals: Diagonals::Alternating,
+        }
+    }
+}
+
+/// A no-slip wall at y = 0. Absent: free space.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WallSpec {
+    /// Tilt of the wall from vertical, degrees, in [0, 90).
+    pub alpha_deg: f64,
+    /// Initial wall-normal distance of the centre of mass.
+    pub d0: f64,
+    /// Range of the wall repulsion (nodes closer than this are pushed away).
+    pub d_lim: f64,
+    /// Strength of the wall repulsion, same form and units as phi0.
+    pub phi_w: f64,
+    /// Include the wall repulsion at all (written only when off).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub repulsion: bool,
+}
+
+impl Default for WallSpec {
+    fn default() -> Self {
+        WallSpec { alpha_deg: 0.0, d0: 1.5, d_lim: 0.1, phi_w: 4e-6, repulsion: true }
+    }
+}
+
+/// Initial condition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartSpec {
+    /// Angle between the sheet normal and e_perp (+y for alpha = 0), degrees.
+    pub phi_deg: f64,
+    /// Amplitude of the random normal displacement of each node.
+    pub perturbation: f64,
+    /// Seed of the perturbation.
+    pub seed: u64,
+    /// What phi is measured against beside a tilted wall (written only when not the
+    /// default).
+    #[serde(skip_serializing_if = "is_default")]
+    pub phi_from: PhiFrom,
+}
+
+impl Default for StartSpec {
+    fn default() -> Self {
+        StartSpec { phi_deg: 90.0, perturbation: 1e-4, seed: 1, phi_from: PhiFrom::Gravity }
+    }
+}
+
+/// Self-repulsion (truncated Lennard-Jones between non-neighbours).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RepulsionSpec {
+    /// Include the term at all.
+    pub enabled: bool,
+    /// Range sigma (the paper's 0.06 a).
+    pub sigma: f64,
+    /// Strength phi0 (the paper's 4e-6).
+    pub phi0: f64,
+}
+
+impl Default for RepulsionSpec {
+    fn default() -> Self {
+        RepulsionSpec { enabled: true, sigma: 0.06, phi0: 4e-6 }
+    }
+}
+
+/// How to step `dt`: the paper's rule or a given value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum StepSize {
+    /// A fixed step.
+    Fixed(f64),
+    /// `"paper"`: dt = min(0.1 Ca l_min, 5e-4).
+    Rule(StepRule),
+}
+
+/// Named step-size rules.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StepRule {
+    /// dt = min(0.1 Ca l_min, 5e-4).
+    Paper,
+    /// The paper's dt, or 0.9 of the stability limit estimated at the start if smaller.
+    Stable,
+}
+
+/// Which implementation of the velocity sums to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum KernelImpl {
+    /// Singular far field over all pairs plus regularized near corrections (kernels::fast),
+    /// equal to the reference within 1e-13 relative.
+    #[default]
+    Fast,
+    /// The straightforward direct summation of the regularized kernels.
+    Reference,
+}
+
+/// The preconditioner of the linearly implicit integrator (`run.integrator = "rosw"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Preconditioner {
+    /// Each node's own mobility block times the derivative of the local forces (D H),
+    /// factorised by a sparse LU: cheap enough to be made again at most steps, and a cost
+    /// that grows like the node count.
+    #[default]
+    Sparse,
+    /// The whole mobility times H (M H), a dense single-precision LU: fewer GMRES
+    /// iterations, a cost that grows like the cube of the node count.
+    Dense,
+}
+
+/// Run control.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSpec {
+    /// Simulated end time.
+    pub t_end: f64,
+    /// Sampling interval of the observables (simulated time).
+    pub sample_dt: f64,
+    /// Time integrator.
+    pub integrator: Method,
+    /// Step size: `"paper"` (default), `"stable"`, or a number.
+    pub dt: StepSize,
+    /// Velocity-sum implementation: `"fast"` (default) or `"reference"`.
+    pub kernels: KernelImpl,
+    /// Absolute local-error tolerance of the adaptive integrators (in units of a).
+    pub tol: f64,
+    /// Largest adaptive step; default: sample_dt.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub h_max: Option<f64>,
+    /// The linearly implicit integrator's preconditioner: `"sparse"` (default) or
+    /// `"dense"`.
+    #[serde(skip_serializing_if = "is_default")]
+    pub preconditioner: Preconditioner,
+}
+
+impl Default for RunSpec {
+    fn default() -> Self {
+        RunSpec {
+            t_end: 300.0,
+            sample_dt: 0.5,
+            integrator: Method::Euler,
+            dt: StepSize::Rule(StepRule::Paper),
+            kernels: KernelImpl::Fast,
+            tol: 1e-5,
+            h_max: None,
+            preconditioner: Preconditioner::Sparse,
+        }
+    }
+}
+
+/// Every key of the scene vocabulary, as `table.key` (what a campaign may sweep).
+pub const SCENE_KEYS: &[&str] = &[
+    "sheet.n",
+    "sheet.e_g",
+    "sheet.ca",
+    "sheet.kb_ratio",
+    "sheet.kappa_lmin",
+    "sheet.eta",
+    "sheet.diagonals",
+    "wall.alpha_deg",
+    "wall.d0",
+    "wall.d_lim",
+    "wall.phi_w",
+    "wall.repulsion",
+    "start.phi_deg",
+    "start.perturbation",
+    "start.seed",
+    "start.phi_from",
+    "repulsion.enabled",
+    "repulsion.sigma",
+    "repulsion.phi0",
+    "run.t_end",
+    "run.sample_dt",
+    "run.integrator",
+    "run.dt",
+    "run.kernels",
+    "run.tol",
+    "run.h_max",
+    "run.preconditioner",
+];
+
+/// A whole scene as written in a scene file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SceneSpec {
+    /// Sheet.
+    pub sheet: SheetSpec,
+    /// Wall; `None` is free space.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall: Option<WallSpec>,
+    /// Initial condition.
+    pub start: StartSpec,
+    /// Self-repulsion.
+    pub repulsion: RepulsionSpec,
+    /// Run control.
+    pub run: RunSpec,
+}
+
+fn positive(key: &str, v: f64) -> Result<(), SceneError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(SceneError::invalid(key, v, "must be positive and finite"))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), SceneError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(SceneError::invalid(key, v, "must be non-negative and finite"))
+    }
+}
+
+impl SceneSpec {
+    /// Checks every value; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let s = &self.sheet;
+        if s.n < 3 {
+            return Err(SceneError::invalid("sheet.n", s.n as f64, "must be at least 3"));
+        }
+        if s.n > 201 {
+            return Err(SceneError::invalid("sheet.n", s.n as f64, "must be at most 201"));
+        }
+        positive("sheet.e_g", s.e_g)?;
+        positive("sheet.ca", s.ca)?;
+        positive("sheet.kb_ratio", s.kb_ratio)?;
+        positive("sheet.kappa_lmin", s.kappa_lmin)?;
+        positive("sheet.eta", s.eta)?;
+        if let Some(w) = &self.wall {
+            if !(w.alpha_deg.is_finite() && (0.0..90.0).contains(&w.alpha_deg)) {
+                return Err(SceneError::invalid("wall.alpha_deg", w.alpha_deg, "must lie in [0, 90)"));
+            }
+            positive("wall.d0", w.d0)?;
+            positive("wall.d_lim", w.d_lim)?;
+            non_negative("wall.phi_w", w.phi_w)?;
+        }
+        if self.wall.is_none() && self.start.phi_from == PhiFrom::Wall {
+            return Err(SceneError::invalid_str(
+                "start.phi_from",
+                "wall",
+                "needs a wall (this scene is free space)",
+            ));
+        }
+        if !self.start.phi_deg.is_finite() {
+            return Err(SceneError::invalid("start.phi_deg", self.start.phi_deg, "must be finite"));
+        }
+        non_negative("start.perturbation", self.start.perturbation)?;
+        if self.start.perturbation > 0.1 {
+            return Err(SceneError::invalid(
+                "start.perturbation",
+                self.start.perturbation,
+                "must be at most 0.1",
+            ));
+        }
+        positive("repulsion.sigma", self.repulsion.sigma)?;
+        non_negative("repulsion.phi0", self.repulsion.phi0)?;
+        positive("run.t_end", self.run.t_end)?;
+        positive("run.sample_dt", self.run.sample_dt)?;
+        if self.run.sample_dt > self.run.t_end {
+            return Err(SceneError::invalid(
+                "run.sample_dt",
+                self.run.sample_dt,
+                &format!("is longer than run.t_end = {} (the run would keep two samples)", self.run.t_end),
+            ));
+        }
+        if let StepSize::Fixed(dt) = self.run.dt {
+            positive("run.dt", dt)?;
+        }
+        positive("run.tol", self.run.tol)?;
+        if let Some(h) = self.run.h_max {
+            positive("run.h_max", h)?;
+        }
+        Ok(())
+    }
+
+    /// The paper's step, dt = min(0.1 Ca l_min, 5e-4).
+    pub fn paper_dt(&self) -> f64 {
+        let l_min = 2.0 / (self.sheet.n - 1) as f64;
+        (0.1 * self.sheet.ca * l_min).min(5e-4)
+    }
+}

@@ -1,0 +1,393 @@
+//! Campaign commands: `run`, `work`, `status`, `query`, `explain`, `retry`, `cancel`.
+//! The worker loop is `runner`'s; this module parses, prints and picks exit codes.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use queue::{ResultStatus, Store};
+use sweep::Campaign;
+
+use crate::db::{now, open, open_existing, runtime};
+
+mod manage;
+mod query;
+mod status;
+mod worker;
+
+pub use manage::{backup, cancel, explain, retry, BackupArgs, SelectArgs};
+pub use query::{query, QueryArgs};
+use status::print_status;
+pub use status::{status, StatusArgs};
+use worker::{leave_by, report_failures, work_queue};
+
+/// The stop flag of the campaign commands: the first signal checkpoints and releases.
+pub fn stop_on_signals() -> Arc<AtomicBool> {
+    crate::signals::stop_on_signals(Some(
+        "stopping: finishing the current step, checkpointing and releasing (signal again to exit at once)",
+    ))
+}
+
+/// Exit status of `run` and `work` when jobs failed (attempts used up, or a bad spec).
+pub const EXIT_JOBS_FAILED: u8 = 4;
+
+/// Database and worker options shared by `run` and `work`.
+#[derive(clap::Args, Clone)]
+pub struct WorkArgs {
+    #[command(flatten)]
+    pub db: crate::db::DbArg,
+    /// Jobs run in parallel by this process (default: one per core, one thread each).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Threads per job (default: cores / workers).
+    #[arg(long)]
+    pub threads_per_job: Option<usize>,
+    /// Lease length in seconds; a worker that stops heartbeating loses its jobs after this.
+    #[arg(long, default_value_t = 30.0)]
+    pub lease: f64,
+    /// Seconds between checkpoints (default: the campaign's, 60 unless it says otherwise).
+    #[arg(long)]
+    pub checkpoint_interval: Option<f64>,
+    /// A line per job event on stderr.
+    #[arg(long)]
+    pub verbose: bool,
+    /// Campaign progress on stderr: a bar with ETA on a terminal, a line per finished job
+    /// otherwise (auto), always a bar, or nothing.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub progress: crate::progress::When,
+    /// Leave by this time (seconds since the Unix epoch), as before a batch system's
+    /// walltime: one checkpoint interval before it the workers stop claiming, checkpoint,
+    /// give their jobs back without using an attempt, and the process exits 0.
+    #[arg(long, env = "SETTLE_DEADLINE")]
+    pub deadline: Option<f64>,
+}
+
+/// `settle run CAMPAIGN.toml`.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// The campaign file.
+    pub campaign: PathBuf,
+    #[command(flatten)]
+    pub work: WorkArgs,
+    /// Only submit; do not work.
+    #[arg(long)]
+    pub submit_only: bool,
+    /// Redefine a campaign whose stored definition has jobs the file no longer has (they
+    /// leave the campaign; their results stay in the database).
+    #[arg(long)]
+    pub force: bool,
+    /// Where the campaign's figures go (in a folder named after it).
+    #[arg(long, default_value = "figures")]
+    pub figures: PathBuf,
+}
+
+/// Loads, validates and expands a campaign file; returns it with the file's text.
+pub fn load_campaign(path: &Path) -> Result<(Campaign, String)> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read campaign file {}", path.display()))?;
+    Ok((Campaign::parse(&path.display().to_string(), &text)?, text))
+}
+
+/// The largest campaign whose report `settle run` writes at its end:
+/// `SETTLE_RUN_REPORT_MAX_JOBS`, or `report::RUN_REPORT_MAX_JOBS`.
+fn run_report_max() -> Result<usize> {
+    match std::env::var("SETTLE_RUN_REPORT_MAX_JOBS") {
+        Ok(v) => {
+            v.parse().with_context(|| format!("SETTLE_RUN_REPORT_MAX_JOBS = `{v}`: not a number of jobs"))
+        }
+        Err(_) => Ok(crate::report::RUN_REPORT_MAX_JOBS),
+    }
+}
+
+/// What `settle run` prints and writes once its jobs are worked: the results table, the
+/// labels of the jobs without one, the phase table, the figures and the atlas (each drawn
+/// once) and the report (up to `max` jobs) in `dir`. The campaign is read once: each
+/// result and each label one time.
+async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize) -> Result<()> {
+    let mut view = study::CampaignView::load(store, name).await?;
+    print_results(&view);
+    let labelled = view.label_missing(store, now()).await?;
+    if labelled > 0 {
+        eprintln!("{labelled} runs labelled");
+    }
+    println!("\n{}", study::table::phase_tables(view.labels(), false));
+    // each figure and the atlas drawn once, for their files and the report alike
+    let drawn = crate::report::Drawn::of(store, &view).await?;
+    let files = crate::plot::write_figures(&drawn.figures, dir)?;
+    if let Some((svg, shapes)) = &drawn.atlas {
+        let atlas = crate::render::write_atlas(svg, &dir.join("atlas.png"))?;
+        println!("atlas: {} ({shapes} shapes)", atlas.display());
+    }
+    if files.is_empty() {
+        println!("figures: none (no labelled run has a value to plot: undetermined runs have no metrics)");
+    } else {
+        println!("figures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", "));
+    }
+    let html = dir.join("report.html");
+    if jobs > max {
+        // a section per job does not scale (20,000 jobs: 276 s, 243 MB): not at the end
+        // of every run
+        println!(
+            "report: not written ({} jobs, more than {max}; `settle report {name}` writes it, SETTLE_RUN_REPORT_MAX_JOBS raises the limit)",
+            jobs,
+        );
+    } else {
+        let what = crate::report::write(store, &view, &drawn, &html, 5).await?;
+        println!("report: {} ({what})", html.display());
+    }
+    Ok(())
+}
+
+pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let max = run_report_max()?;
+    let (campaign, text) = load_campaign(&args.campaign)?;
+    let rt = runtime()?;
+    rt.block_on(async {
+        let store = open(&args.work.db).await?;
+        let file = args.campaign.display().to_string();
+        let sub = runner::submit::submit(&store, &file, &text, &campaign, now(), args.force).await?;
+        if sub.dropped > 0 {
+            eprintln!(
+                "campaign {} redefined: {} jobs left it (kept in the database; queued ones cancelled)",
+                campaign.file.name, sub.dropped
+            );
+        }
+        eprintln!(
+            "campaign {}: {} jobs ({} new, {} already in {})",
+            campaign.file.name,
+            campaign.jobs.len(),
+            sub.added,
+            sub.existing,
+            store.path()
+        );
+        if args.submit_only {
+            store.close().await;
+            return Ok(ExitCode::SUCCESS);
+        }
+        let name = campaign.file.name.as_str();
+        let stop = stop_on_signals();
+        if let Some(deadline) = args.work.deadline {
+            leave_by(deadline, args.work.checkpoint_interval.unwrap_or(60.0), stop.clone())?;
+        }
+        let report = work_queue(&store, &args.work, Some(name.to_string()), stop).await?;
+        print_status(&store, Some(name)).await?;
+        eprintln!("{} jobs finished by this process", report.done);
+        outputs(&store, name, &args.figures.join(name), campaign.jobs.len(), max).await?;
+        let code = report_failures(&store, Some(name)).await?;
+        store.close().await;
+        Ok(code)
+    })
+}
+
+/// `settle extend CAMPAIGN.toml --t-end T`.
+#[derive(clap::Args)]
+pub struct ExtendArgs {
+    /// The campaign file (already run).
+    pub campaign: PathBuf,
+    /// The later end time (a multiple of the runs' sample_dt).
+    #[arg(long)]
+    pub t_end: f64,
+    /// Extend every completed run, not only the undetermined ones.
+    #[arg(long)]
+    pub all: bool,
+    #[command(flatten)]
+    pub work: WorkArgs,
+    /// Where the campaign's figures go (in a folder named after it).
+    #[arg(long, default_value = "figures")]
+    pub figures: PathBuf,
+}
+
+/// Extends the campaign's undetermined (or all) finished runs to a later t_end from their
+/// last checkpoints, then works, labels and reports the campaign as `run` does.
+pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
+    let (campaign, _) = load_campaign(&args.campaign)?;
+    let name = campaign.file.name.clone();
+    let which = if args.all { runner::extend::Which::All } else { runner::extend::Which::Undetermined };
+    runtime()?.block_on(async {
+        let store = open_existing(&args.work.db).await?;
+        crate::db::known_campaign(&store, Some(&name)).await?;
+        // labels first, so that "undetermined" is this classifier's verdict on every run
+        runner::label::label_jobs(&store, Some(&name), false, now()).await?;
+        let done = runner::extend::extend(&store, &name, args.t_end, which, now())
+            .await
+            .with_context(|| format!("cannot extend campaign {name}"))?;
+        let what = if args.all { "completed" } else { "undetermined" };
+        if done.is_empty() {
+            eprintln!("campaign {name}: no {what} run ends before t = {}; nothing to extend", args.t_end);
+        } else {
+            let mut froms: Vec<f64> = done.iter().map(|d| d.from).collect();
+            froms.sort_by(f64::total_cmp);
+            froms.dedup();
+            let froms: Vec<String> = froms.into_iter().map(study::fmt).collect();
+            eprintln!(
+                "campaign {name}: extending {} {what} runs (jobs {}) from t = {} to t = {}, each from its last checkpoint",
+                done.len(),
+                done.iter().map(|d| d.job.to_string()).collect::<Vec<_>>().join(", "),
+                froms.join(", "),
+                args.t_end
+            );
+        }
+        store.close().await;
+        Ok::<_, anyhow::Error>(())
+    })?;
+    run(RunArgs {
+        campaign: args.campaign,
+        work: args.work,
+        submit_only: false,
+        force: false,
+        figures: args.figures,
+    })
+}
+
+/// Submits a campaign, works its jobs and labels them (for studies that run several
+/// campaigns); the exit status says whether jobs failed.
+pub async fn work_campaign(
+    store: &Store,
+    args: &WorkArgs,
+    file: &str,
+    text: &str,
+    campaign: &Campaign,
+    stop: Arc<AtomicBool>,
+    force: bool,
+) -> Result<ExitCode> {
+    let name = campaign.file.name.as_str();
+    let sub = runner::submit::submit(store, file, text, campaign, now(), force).await?;
+    eprintln!(
+        "campaign {name}: {} jobs ({} new, {} already in the database)",
+        campaign.jobs.len(),
+        sub.added,
+        sub.existing
+    );
+    work_queue(store, args, Some(name.to_string()), stop).await?;
+    runner::label::label_jobs(store, Some(name), false, now()).await?;
+    report_failures(store, Some(name)).await
+}
+
+/// `settle work`: the worker options, and which campaign's jobs to take.
+#[derive(clap::Args)]
+pub struct WorkCmd {
+    #[command(flatten)]
+    pub work: WorkArgs,
+    /// Only this campaign's jobs (default: whatever is queued).
+    #[arg(long)]
+    pub campaign: Option<String>,
+}
+
+pub fn work(cmd: WorkCmd) -> Result<ExitCode> {
+    let args = cmd.work;
+    let rt = runtime()?;
+    rt.block_on(async {
+        // a typo in --db must not create an empty database and report 0 jobs
+        let store = open_existing(&args.db).await?;
+        crate::db::known_campaign(&store, cmd.campaign.as_deref()).await?;
+        let stop = stop_on_signals();
+        if let Some(deadline) = args.deadline {
+            leave_by(deadline, args.checkpoint_interval.unwrap_or(60.0), stop.clone())?;
+        }
+        let report = work_queue(&store, &args, cmd.campaign.clone(), stop).await?;
+        eprintln!("{} jobs finished by this process", report.done);
+        let code = report_failures(&store, cmd.campaign.as_deref()).await?;
+        store.close().await;
+        Ok(code)
+    })
+}
+
+/// The campaign's finished jobs as a Markdown table.
+fn print_results(view: &study::CampaignView) {
+    let mut rows: Vec<(&queue::ResultRow, &Option<runner::SampleRecord>)> =
+        view.results().map(|f| (&f.row, &f.stored.result.final_sample)).collect();
+    if rows.is_empty() {
+        return;
+    }
+    rows.sort_by(|a, b| study::by_params(&a.0.params, &b.0.params).then(a.0.job.cmp(&b.0.job)));
+    let num = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |x| format!("{x:.digits$}"));
+    println!("\n| E_G | alpha | d0 | phi | outcome | t reached | d(t_end) | v_sed | B | drift |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (r, last) in &rows {
+        // parameters as given (7.5 stays 7.5, never rounded to 8)
+        let p = |k: &str| r.params.get(k).map_or("-".to_string(), |v| study::fmt(*v));
+        let outcome = match (&r.result.status, &r.result.kind) {
+            (ResultStatus::Completed, _) => "completed".to_string(),
+            (s, Some(k)) => format!("{s}: {k}"),
+            (s, None) => s.to_string(),
+        };
+        println!(
+            "| {} | {} | {} | {} | {outcome} | {} | {} | {} | {} | {} |",
+            p(sweep::axis::E_G),
+            p(sweep::axis::ALPHA_DEG),
+            p(sweep::axis::D0),
+            p(sweep::axis::PHI_DEG),
+            num(Some(r.result.t_reached), 1),
+            num(last.as_ref().and_then(|l| l.d), 3),
+            num(last.as_ref().map(|l| l.v_sed), 4),
+            num(last.as_ref().map(|l| l.b), 4),
+            num(last.as_ref().map(|l| l.drift), 3)
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+
+    use queue::{ReadCounts, Store};
+    use runner::{Context, ManualClock, Silent, WorkerConfig};
+
+    /// Four short jobs on a coarse mesh (well under a second of CPU each).
+    const SMALL: &str = "name = \"small\"\n[base.sheet]\nn = 5\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 40.0]\nalpha_deg = [0.0, 60.0]\n[run]\nt_end = 6.0\nsample_dt = 0.5\nintegrator = \"rkc\"\ntol = 1e-6\nsnapshot_dt = 2.0\n";
+
+    #[test]
+    fn settle_run_reads_each_result_and_each_label_once() {
+        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+        rt.block_on(async {
+            let dir = tempfile::tempdir().unwrap();
+            let store = Store::open(&dir.path().join("s.db")).await.unwrap();
+            let c = sweep::Campaign::parse("small.toml", SMALL).unwrap();
+            runner::submit::submit(&store, "small.toml", SMALL, &c, 1000.0, false).await.unwrap();
+            let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+            let context = Context {
+                store: store.clone(),
+                config: WorkerConfig {
+                    workers: 2,
+                    threads_per_job: 1,
+                    campaign: None,
+                    lease_s: 600.0,
+                    checkpoint_s: None,
+                    batch_job: None,
+                },
+                clock,
+                events: Arc::new(Silent),
+                stop: Arc::new(AtomicBool::new(false)),
+                code_version: "test",
+            };
+            assert_eq!(runner::work(context).await.unwrap().done, 4);
+            let before = store.read_counts();
+            super::outputs(&store, "small", &dir.path().join("figures"), 4, 100).await.unwrap();
+            let after = store.read_counts();
+            let read = |a: ReadCounts, b: ReadCounts| {
+                (
+                    a.results - b.results,
+                    a.result_rows - b.result_rows,
+                    a.labels - b.labels,
+                    a.label_rows - b.label_rows,
+                )
+            };
+            // one read of the results (four rows) and one of the labels (none yet: the
+            // four are made from the results already read)
+            assert_eq!(read(after, before), (1, 4, 1, 0));
+            assert!(dir.path().join("figures/report.html").exists());
+            assert!(dir.path().join("figures/atlas.png").exists());
+            assert_eq!(
+                store.labels(Some("small"), classify::CLASSIFIER_VERSION as i64).await.unwrap().len(),
+                4
+            );
+            // run again: the labels stored are read once, nothing is labelled again
+            let before = store.read_counts();
+            super::outputs(&store, "small", &dir.path().join("figures"), 4, 100).await.unwrap();
+            assert_eq!(read(store.read_counts(), before), (1, 4, 1, 4));
+        });
+    }
+}

@@ -1,0 +1,217 @@
+//! The workers of `run` and `work`: their configuration from the flags, the event printer
+//! (progress, warnings, finished jobs), the deadline, and the failed jobs' summary.
+
+use std::io::IsTerminal;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Result;
+
+use crate::db::now;
+use queue::{JobState, ResultStatus, Store};
+use runner::{Event, Events};
+
+use super::{WorkArgs, EXIT_JOBS_FAILED};
+
+/// Prints the workers' events on stderr: warnings always; finished jobs as a campaign bar
+/// (terminal) or a line each with the count and an ETA; job lines with `--verbose`.
+struct Printer {
+    verbose: bool,
+    bar: Option<indicatif::ProgressBar>,
+    lines: bool,
+    total: usize,
+    done: std::sync::atomic::AtomicUsize,
+    done_here: std::sync::atomic::AtomicUsize,
+    started: std::time::Instant,
+    last_wait: std::sync::Mutex<Option<std::time::Instant>>,
+}
+
+impl Printer {
+    fn new(args: &WorkArgs, total: usize, done: usize) -> Printer {
+        use crate::progress::When;
+        let tty = std::io::stderr().is_terminal();
+        let bar = (args.progress == When::Always || (args.progress == When::Auto && tty)).then(|| {
+            let b = indicatif::ProgressBar::with_draw_target(
+                Some(total as u64),
+                indicatif::ProgressDrawTarget::stderr_with_hz(4),
+            );
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "campaign [{bar:40}] {pos}/{len} jobs done, elapsed {elapsed}, eta {eta}",
+                )
+                .expect("a valid template")
+                .progress_chars("=> "),
+            );
+            b.set_position(done as u64);
+            b
+        });
+        Printer {
+            verbose: args.verbose,
+            lines: bar.is_none() && args.progress == When::Auto,
+            bar,
+            total,
+            done: done.into(),
+            done_here: 0.into(),
+            started: std::time::Instant::now(),
+            last_wait: std::sync::Mutex::new(None),
+        }
+    }
+
+    fn say(&self, line: String) {
+        match &self.bar {
+            Some(b) => b.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+}
+
+impl Drop for Printer {
+    fn drop(&mut self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+impl Events for Printer {
+    fn on(&self, event: &Event) {
+        use std::sync::atomic::Ordering;
+        match event {
+            Event::Claimed { worker, job, attempt_no } if self.verbose => {
+                self.say(format!("worker {worker}: job {job} attempt {attempt_no}"))
+            }
+            Event::Finished { job, status, wall_s } => {
+                let done = self.done.fetch_add(1, Ordering::SeqCst) + 1;
+                let here = self.done_here.fetch_add(1, Ordering::SeqCst) + 1;
+                if let Some(b) = &self.bar {
+                    b.set_position(done as u64);
+                }
+                if self.lines || self.verbose {
+                    let left = self.total.saturating_sub(done);
+                    let eta = self.started.elapsed().as_secs_f64() / here as f64 * left as f64;
+                    let status = if *status == ResultStatus::Completed { String::new() } else { format!(" ({status})") };
+                    self.say(format!(
+                        "job {job} done{status} in {wall_s:.1} s; {done}/{} done, ETA {eta:.0} s",
+                        self.total
+                    ));
+                }
+            }
+            // this process's own workers holding the last jobs is no news
+            Event::Waiting { others: false, .. } => {}
+            Event::Waiting { seconds, others: true, .. } => {
+                // at most one line a minute while other processes hold the remaining jobs
+                let mut last = self.last_wait.lock().unwrap_or_else(|e| e.into_inner());
+                if last.is_none_or(|t| t.elapsed().as_secs_f64() > 60.0) {
+                    *last = Some(std::time::Instant::now());
+                    self.say(format!(
+                        "waiting for jobs held by other processes' workers (their leases run out if they died); next try in {seconds:.1} s"
+                    ));
+                }
+            }
+            Event::CheckpointSkipped { job, why } => self.say(format!("warning: job {job}: {why}; skipped")),
+            Event::Released { job, t } => {
+                self.say(format!("job {job} stopped at t = {t:.3} and released; it resumes from there"))
+            }
+            Event::LeaseLost { job } => self.say(format!(
+                "warning: lost the lease on job {job} (it expired and another worker claimed the job); nothing recorded"
+            )),
+            Event::Cancelled { job } => self.say(format!("job {job} was cancelled; its run stopped")),
+            Event::HolderGone { job, pid } => self.say(format!(
+                "job {job}: its worker (pid {pid} on this host) is gone; taking it back without waiting for its lease"
+            )),
+            Event::HeartbeatFailed { job, error } => self.say(format!("warning: heartbeat of job {job} failed: {error}")),
+            Event::Failed { job, error } => self.say(format!("job {job} failed: {error}")),
+            _ => {}
+        }
+    }
+}
+
+/// Lists the failed jobs (of a campaign) on stderr; the exit status for them.
+pub(super) async fn report_failures(store: &Store, campaign: Option<&str>) -> Result<ExitCode> {
+    let failed = store.failed_jobs(campaign).await?;
+    if failed.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!(
+        "{} jobs failed (`settle explain ID` shows why, `settle retry ID` queues one again):",
+        failed.len()
+    );
+    for f in &failed {
+        let params = f.params.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ");
+        eprintln!("  job {} ({params}) after {} attempts: {}", f.job, f.attempts, f.error);
+    }
+    Ok(ExitCode::from(EXIT_JOBS_FAILED))
+}
+
+fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    anyhow::ensure!(w.workers != Some(0), "--workers 0: at least one worker is needed");
+    anyhow::ensure!(w.threads_per_job != Some(0), "--threads-per-job 0: each job needs at least one thread");
+    let workers = w.workers.unwrap_or(cores);
+    let threads = w.threads_per_job.unwrap_or((cores / workers).max(1));
+    anyhow::ensure!(w.lease.is_finite() && w.lease >= 0.3, "--lease {} must be at least 0.3 s", w.lease);
+    if let Some(c) = w.checkpoint_interval {
+        anyhow::ensure!(c.is_finite() && c > 0.0, "--checkpoint-interval {c} must be positive");
+    }
+    Ok(runner::WorkerConfig {
+        workers,
+        threads_per_job: threads,
+        campaign,
+        lease_s: w.lease,
+        checkpoint_s: w.checkpoint_interval,
+        batch_job: batch_job(),
+    })
+}
+
+/// Sets `stop` one checkpoint interval (`margin` seconds) before `deadline`: from then on
+/// no job could reach its next checkpoint, so the workers stop claiming, checkpoint and
+/// give their jobs back. A deadline already that close stops at once.
+pub(super) fn leave_by(deadline: f64, margin: f64, stop: Arc<AtomicBool>) -> Result<()> {
+    anyhow::ensure!(deadline.is_finite(), "--deadline {deadline} is not a time");
+    let wait = deadline - margin - now();
+    if wait <= 0.0 {
+        eprintln!("the deadline is less than one checkpoint interval ({margin} s) away: claiming nothing");
+        stop.store(true, Ordering::SeqCst);
+        return Ok(());
+    }
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs_f64(wait)).await;
+        if !stop.swap(true, Ordering::SeqCst) {
+            eprintln!("{margin} s to the deadline: stopping claiming, checkpointing and releasing");
+        }
+    });
+    Ok(())
+}
+
+/// The batch system's id of this process: SLURM's array job and task, or its job.
+fn batch_job() -> Option<String> {
+    let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+    match (var("SLURM_ARRAY_JOB_ID"), var("SLURM_ARRAY_TASK_ID"), var("SLURM_JOB_ID")) {
+        (Some(a), Some(t), _) => Some(format!("slurm {a}_{t}")),
+        (_, _, Some(j)) => Some(format!("slurm {j}")),
+        _ => None,
+    }
+}
+
+/// Works the queue (of `campaign`) with this process's workers until nothing is left or
+/// `stop` is set.
+pub(super) async fn work_queue(
+    store: &Store,
+    args: &WorkArgs,
+    campaign: Option<String>,
+    stop: Arc<AtomicBool>,
+) -> Result<runner::WorkReport> {
+    let st = store.status(campaign.as_deref()).await?;
+    let printer = Printer::new(args, st.total() as usize, st.count(JobState::Done) as usize);
+    let ctx = runner::Context {
+        store: store.clone(),
+        config: config(args, campaign)?,
+        clock: Arc::new(runner::SystemClock),
+        events: Arc::new(printer),
+        stop,
+        code_version: env!("CARGO_PKG_VERSION"),
+    };
+    Ok(runner::work(ctx).await?)
+}
