@@ -2,7 +2,7 @@
 """Independent cross-check of `settle probe` (pure Python, standard library only).
 
 Implements the regularized Stokeslet and the regularized Blakelet in the *paper's grouping*
-(FORMULA-NOTES.md section 2.2: the printed D_{i2l}, R and R^d, and P^d with the corrected sign
+(docs/FORMULAS.md section 2.2: the printed D_{i2l}, R and R^d, and P^d with the corrected sign
 and last term), which is a different formulation from the one the Rust code uses (section 2.1),
 then compares the two on random cases: targets on the wall, at the source, near and far from
 the wall, several kappa and eta.

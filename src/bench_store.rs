@@ -159,7 +159,18 @@ pub fn run(args: StoreArgs) -> Result<ExitCode> {
         bail!("{}: holds a benchmark's campaigns already; give a new database", store.path());
     }
 
-    // 1. claim latency among many queued jobs
+    claims(&rt, &store, &args)?;
+    let short_ok = short_jobs(&rt, &store, &args, dir.path())?;
+    real_jobs(&rt, &store, &args, dir.path())?;
+    rt.block_on(store.close());
+    if !short_ok {
+        bail!("jobs were lost, doubled or failed (above)");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// 1. The claim's latency among many queued jobs, and the completion's.
+fn claims(rt: &tokio::runtime::Runtime, store: &Store, args: &StoreArgs) -> Result<()> {
     let c = NewCampaign {
         name: "bench-queued",
         file: "(settle bench store)",
@@ -212,23 +223,26 @@ pub fn run(args: StoreArgs) -> Result<ExitCode> {
     let cancelled = rt.block_on(store.cancel("bench-queued", now()))?;
     println!("   the other {cancelled} cancelled in {:.1} s", t.elapsed().as_secs_f64());
 
-    // 2. worker processes on short real jobs
+    Ok(())
+}
+
+/// 2. Worker processes on short real jobs: none lost, doubled or failed (the result).
+fn short_jobs(rt: &tokio::runtime::Runtime, store: &Store, args: &StoreArgs, dir: &Path) -> Result<bool> {
     let name = "bench-short";
-    let wall =
-        work_campaign(&args.db, dir.path(), name, &campaign_text(name, args.jobs, 5, 5.0), args.processes)?;
-    let attempts = rt.block_on(attempts_of(&store, name))?;
+    let wall = work_campaign(&args.db, dir, name, &campaign_text(name, args.jobs, 5, 5.0), args.processes)?;
+    let attempts = rt.block_on(attempts_of(store, name))?;
     let jobs_n = rt.block_on(one_number(
-        &store,
+        store,
         &format!(
             "SELECT COUNT(*) FROM memberships m JOIN campaigns c ON c.id = m.campaign_id WHERE c.name = '{name}'"
         ),
     ))?;
     let done = rt.block_on(one_number(
-        &store,
+        store,
         &format!("SELECT COUNT(*) FROM job_params WHERE campaign = '{name}' AND state = 'done'"),
     ))?;
     let results = rt.block_on(one_number(
-        &store,
+        store,
         &format!(
             "SELECT COUNT(*) FROM results r JOIN memberships m ON m.job_id = r.job_id JOIN campaigns c ON c.id = m.campaign_id WHERE c.name = '{name}'"
         ),
@@ -246,12 +260,14 @@ pub fn run(args: StoreArgs) -> Result<ExitCode> {
         attempts.len()
     );
     println!("   claim to start per job: median {sm:.2} ms, p95 {sp95:.2} ms, max {smax:.2} ms");
-    let short_ok = done == jobs_n && results == jobs_n && lost == 0 && doubled == 0 && failed == 0;
+    Ok(done == jobs_n && results == jobs_n && lost == 0 && doubled == 0 && failed == 0)
+}
 
-    // 3. the store's share of real jobs' wall time
+/// 3. The store's share of real jobs' wall time.
+fn real_jobs(rt: &tokio::runtime::Runtime, store: &Store, args: &StoreArgs, dir: &Path) -> Result<()> {
     let name = "bench-real";
-    let wall = work_campaign(&args.db, dir.path(), name, &campaign_text(name, args.real, 13, 100.0), 2)?;
-    let attempts = rt.block_on(attempts_of(&store, name))?;
+    let wall = work_campaign(&args.db, dir, name, &campaign_text(name, args.real, 13, 100.0), 2)?;
+    let attempts = rt.block_on(attempts_of(store, name))?;
     let (mut store_s, mut wall_s) = (0.0, 0.0);
     for (_, p) in &attempts {
         let claim = p["claim_s"].as_f64().unwrap_or(0.0);
@@ -265,9 +281,5 @@ pub fn run(args: StoreArgs) -> Result<ExitCode> {
         wall_s,
         100.0 * store_s / wall_s
     );
-    rt.block_on(store.close());
-    if !short_ok {
-        bail!("jobs were lost, doubled or failed (above)");
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }

@@ -141,9 +141,7 @@ pub fn sheet_vtu(scene: &mut Scene, x: &[[f64; 3]]) -> Result<String> {
     let disp =
         x.iter().zip(&scene.initial).flat_map(|(p, q)| (0..3).map(move |d| (p[d] - c[d]) - (q[d] - c0[d])));
     let tri = &scene.mesh.triangles;
-    let rest_area = scene.terms.membrane.rest_areas();
-    let membrane = scene.terms.membrane.triangle_energies(x);
-    let bending = scene.terms.bending.triangle_energies(x);
+    let (membrane, bending) = scene.terms.energy_densities(x);
     let mut s = String::new();
     let _ = write!(
         s,
@@ -154,8 +152,8 @@ pub fn sheet_vtu(scene: &mut Scene, x: &[[f64; 3]]) -> Result<String> {
     array(&mut s, "force", 3, f.iter().flatten().copied());
     array(&mut s, "displacement", 3, disp);
     s.push_str("      </PointData>\n      <CellData Scalars=\"bending_energy_density\">\n");
-    array(&mut s, "membrane_energy_density", 1, membrane.iter().zip(rest_area).map(|(e, a)| e / a));
-    array(&mut s, "bending_energy_density", 1, bending.iter().zip(rest_area).map(|(e, a)| e / a));
+    array(&mut s, "membrane_energy_density", 1, membrane.iter().copied());
+    array(&mut s, "bending_energy_density", 1, bending.iter().copied());
     s.push_str("      </CellData>\n      <Points>\n");
     array(&mut s, "positions", 3, x.iter().flatten().copied());
     s.push_str("      </Points>\n");

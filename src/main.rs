@@ -2,6 +2,7 @@
 //! flow. This file parses the command line and dispatches; each command lives in its own
 //! module and is a thin layer over the library crates.
 
+mod atlas;
 mod bench;
 mod bench_store;
 mod campaign;
@@ -86,7 +87,7 @@ enum Command {
     /// Pictures of a job's sheet in 3D from its stored frames (PNG; --all for a movie's frames).
     Render(render::RenderArgs),
     /// One image of a campaign's final shapes on its (E_G, alpha, d0) grid, each with its label.
-    Atlas(render::AtlasArgs),
+    Atlas(atlas::AtlasArgs),
     /// One self-contained HTML report of a campaign (offline, any browser): progress and
     /// cost, the phase table linked to every run, figures, atlas, each run's series, label,
     /// shapes over time, attempts and provenance.
@@ -137,7 +138,7 @@ fn run() -> Result<ExitCode> {
         Command::Export(a) => export::run(a),
         Command::Replay(a) => export::replay(a),
         Command::Render(a) => render::run(a),
-        Command::Atlas(a) => render::run_atlas(a),
+        Command::Atlas(a) => atlas::run_atlas(a),
         Command::Report(a) => report::run(a),
         Command::ExportShards(a) => shards::export(a),
         Command::Merge(a) => shards::merge(a),

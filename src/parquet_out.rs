@@ -103,9 +103,17 @@ fn params(t: &mut Table, rows: &[&queue::Params]) {
 /// Writes the four files of `campaign` into `out`; returns their paths and row counts.
 pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(PathBuf, usize)>> {
     crate::db::out_dir(out)?;
-    let mut written = Vec::new();
-    // finished: one row per result
     let results = store.results(Some(campaign), None).await?;
+    Ok(vec![
+        finished(&results, out)?,
+        series(store, &results, out).await?,
+        labels(store, campaign, out).await?,
+        attempts(store, campaign, out).await?,
+    ])
+}
+
+/// finished.parquet: one row per result.
+fn finished(results: &[queue::ResultRow], out: &Path) -> Result<(PathBuf, usize)> {
     let mut finished = Table::new();
     let decoded: Vec<StoredResult> = results
         .iter()
@@ -128,12 +136,15 @@ pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(Pa
     finished.f64("drift_end", last(|s| Some(s.drift)));
     let path = out.join("finished.parquet");
     finished.write("finished", &path)?;
-    written.push((path, results.len()));
-    // series: every sample of every finished job, every observable
+    Ok((path, results.len()))
+}
+
+/// series.parquet: every sample of every finished job, every observable.
+async fn series(store: &Store, results: &[queue::ResultRow], out: &Path) -> Result<(PathBuf, usize)> {
     // (job, sample index, its observables)
     type Row = (i64, i64, Vec<(&'static str, f64)>);
     let mut rows: Vec<Row> = Vec::new();
-    for r in &results {
+    for r in results {
         for s in store.samples(r.job).await? {
             rows.push((r.job, s.idx, SampleRecord::from_json(&s.data, r.job, s.idx)?.columns()));
         }
@@ -157,8 +168,11 @@ pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(Pa
     }
     let path = out.join("series.parquet");
     series.write("series", &path)?;
-    written.push((path, rows.len()));
-    // labels, with the metrics tables read most, and all of them as JSON
+    Ok((path, rows.len()))
+}
+
+/// labels.parquet: the metrics tables read most, and all of them as JSON.
+async fn labels(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
     let labels = store.labels(Some(campaign), i64::from(classify::CLASSIFIER_VERSION)).await?;
     let mut lt = Table::new();
     lt.i64("job_id", labels.iter().map(|l| Some(l.job)).collect());
@@ -186,8 +200,11 @@ pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(Pa
     lt.str("metrics", labels.iter().map(|l| Some(l.metrics.clone())).collect());
     let path = out.join("labels.parquet");
     lt.write("labels", &path)?;
-    written.push((path, labels.len()));
-    // attempts of every job of the campaign
+    Ok((path, labels.len()))
+}
+
+/// attempts.parquet: every attempt of every job of the campaign.
+async fn attempts(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
     let mut attempts = Vec::new();
     for job in store.select(campaign).await? {
         for a in store.attempts(job).await? {
@@ -212,8 +229,7 @@ pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(Pa
     at.i64("evals", attempts.iter().map(|a| a.1.evals).collect());
     let path = out.join("attempts.parquet");
     at.write("attempts", &path)?;
-    written.push((path, attempts.len()));
-    Ok(written)
+    Ok((path, attempts.len()))
 }
 
 pub fn run(campaign: &str, db: &Path, out: &Path) -> Result<ExitCode> {

@@ -11,13 +11,13 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use queue::{FrameRow, Store};
+use sheet_core::vec3::{cross, dot, norm};
 use sheet_core::{Scene, SceneSpec};
 
 use crate::db::{centre_of, one_job, open_read_only, out_dir, runtime};
-use study::grid::Columns;
-use study::{fmt, CampaignView, Grid, GridKey, Labelled};
+use study::fmt;
 
 /// What colours the triangles.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -58,16 +58,8 @@ pub struct Camera {
     pub scale: f64,
 }
 
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
 fn unit(a: [f64; 3]) -> [f64; 3] {
-    let n = dot(a, a).sqrt();
+    let n = norm(a);
     [a[0] / n, a[1] / n, a[2] / n]
 }
 
@@ -115,10 +107,7 @@ fn values(scene: &Scene, x: &[[f64; 3]], colour: Colour) -> Vec<f64> {
             let mean = h.iter().sum::<f64>() / h.len() as f64;
             tri.iter().map(|t| (h[t[0]] + h[t[1]] + h[t[2]]) / 3.0 - mean).collect()
         }
-        Colour::Bending => {
-            let e = scene.terms.bending.triangle_energies(x);
-            e.iter().zip(scene.terms.membrane.rest_areas()).map(|(e, a)| e / a).collect()
-        }
+        Colour::Bending => scene.terms.energy_densities(x).1,
     }
 }
 
@@ -375,160 +364,4 @@ pub fn thumbnail(svg: &mut String, scene: &Scene, x: &[[f64; 3]], area: (f64, f6
     let half = (0.5 * (hi - lo)).max(0.01);
     let mid = 0.5 * (hi + lo);
     draw_sheet(svg, scene, x, &cam, centre, area, Colour::Height, (mid - half, mid + half));
-}
-
-/// `settle atlas`.
-#[derive(clap::Args)]
-pub struct AtlasArgs {
-    /// The campaign (its name in the database).
-    pub campaign: String,
-    #[command(flatten)]
-    pub db: crate::db::DbArg,
-    /// The PNG to write (default: atlas-CAMPAIGN.png).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
-
-/// One image of a campaign's final shapes on its grid: a row per E_G (largest at the top,
-/// as in the phase diagram), a column per value of the other swept parameters (alpha, d0
-/// side by side, ...), each cell the job's last frame with its label. Returns the PNG and
-/// the number of cells drawn.
-pub async fn atlas(store: &Store, view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
-    let (svg, drawn) = atlas_svg(store, view).await?;
-    write_atlas(&svg, out)?;
-    Ok((out.with_extension("png"), drawn))
-}
-
-/// Writes an atlas's SVG text as the PNG `out`.
-pub fn write_atlas(svg: &str, out: &Path) -> Result<PathBuf> {
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    crate::plot::write_png(svg, &out.with_extension("png"))
-}
-
-/// The centre of mass's distance from the wall: area-weighted, as the samples' `d` is.
-fn wall_distance(scene: &Scene, x: &[[f64; 3]]) -> f64 {
-    sheet_core::observe::centre_of_mass(&scene.mesh.areas, x)[1]
-}
-
-/// The atlas as SVG text, and the number of cells drawn.
-pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, usize)> {
-    let campaign = view.name.as_deref().unwrap_or("every campaign");
-    let labels = view.labels();
-    if labels.is_empty() {
-        bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
-    }
-    let grid = Grid::new(labels, sweep::axis::E_G, Columns::Rest);
-    let rows: Vec<GridKey> = grid.rows.iter().rev().copied().collect();
-    let cols = &grid.cols;
-    // columns that vary: their names head the columns
-    let varying = grid.varying();
-    let (cw, ch, left, top) = (170.0, 160.0, 80.0, 70.0);
-    let (w, h) = (left + cw * cols.len() as f64 + 10.0, top + ch * rows.len() as f64 + 10.0);
-    let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
-    let _ = write!(svg, "<text x=\"10\" y=\"26\" font-family=\"sans-serif\" font-size=\"20\">{campaign}: final shapes and labels</text>");
-    for (c, col) in cols.iter().enumerate() {
-        let head: Vec<String> =
-            col.iter().filter(|(k, _)| varying.contains(k)).map(|(k, v)| format!("{k} = {v}")).collect();
-        let _ = write!(svg, "<text x=\"{:.1}\" y=\"56\" font-family=\"sans-serif\" font-size=\"12\" text-anchor=\"middle\">{}</text>", left + cw * (c as f64 + 0.5), head.join(", "));
-    }
-    for (r, row) in rows.iter().enumerate() {
-        let _ = write!(
-            svg,
-            "<text x=\"10\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\">E_G = {}</text>",
-            top + ch * (r as f64 + 0.5),
-            row
-        );
-    }
-    let mut drawn = 0;
-    for (r, row) in rows.iter().enumerate() {
-        for (c, col) in cols.iter().enumerate() {
-            for l in grid.cell(*row, col) {
-                drawn +=
-                    cell(&mut svg, store, view, l, (left + cw * c as f64, top + ch * r as f64), (cw, ch))
-                        .await?;
-            }
-        }
-    }
-    svg.push_str("</svg>");
-    Ok((svg, drawn))
-}
-
-/// Draws one run's cell of the atlas at `(ox, oy)`; 1 when a shape was drawn.
-async fn cell(
-    svg: &mut String,
-    store: &Store,
-    view: &CampaignView,
-    l: &Labelled,
-    (ox, oy): (f64, f64),
-    (cw, ch): (f64, f64),
-) -> Result<usize> {
-    let _ = write!(
-        svg,
-        "<rect x=\"{ox}\" y=\"{oy}\" width=\"{cw}\" height=\"{ch}\" fill=\"none\" stroke=\"#dddddd\"/>"
-    );
-    // the last frame, or (for runs recorded without frames) the final positions
-    let result = view.result(l.job);
-    let last = match store.frames(l.job).await?.pop() {
-        Some(f) => Some(f.positions),
-        None => result.map(|r| r.stored.final_positions.clone()),
-    };
-    let mut d = String::new();
-    let mut drawn = 0;
-    if let Some(last) = &last {
-        let spec = match result {
-            Some(r) => runner::records::spec_of(&r.row.spec)?,
-            None => runner::records::spec_of(&store.job_spec(l.job).await?)?,
-        };
-        let scene = Scene::new(spec, sheet_core::Exec::serial())?;
-        thumbnail(svg, &scene, last, (ox + 2.0, oy + 2.0, cw - 4.0, ch - 24.0));
-        drawn = 1;
-        // the centre of mass's distance from the wall in the last frame: area-weighted,
-        // as the samples' d is (not the plain mean of the nodes)
-        if l.is_wall() {
-            d = format!(", d = {:.2}", wall_distance(&scene, last));
-        }
-    } else {
-        let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
-    }
-    let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
-    Ok(drawn)
-}
-
-pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
-    runtime()?.block_on(async {
-        let store = open_read_only(&args.db).await?;
-        crate::db::known_campaign(&store, Some(&args.campaign)).await?;
-        let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("atlas-{}.png", args.campaign)));
-        let view = CampaignView::load(&store, &args.campaign).await?;
-        let (png, n) = atlas(&store, &view, &out).await?;
-        println!("{} ({n} shapes)", png.display());
-        store.close().await;
-        Ok(ExitCode::SUCCESS)
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_atlas_distance_is_the_samples_d() {
-        let spec: SceneSpec = toml::from_str("[sheet]\nn = 7\n[wall]\nd0 = 1.5\n").unwrap();
-        let scene = Scene::new(spec, sheet_core::Exec::serial()).unwrap();
-        // each row of nodes moved towards the wall by a different amount: the plain mean
-        // of the nodes is not the area-weighted centre (corner and edge nodes carry less
-        // area)
-        let x: Vec<[f64; 3]> = scene
-            .initial
-            .iter()
-            .enumerate()
-            .map(|(i, p)| [p[0], p[1] - 0.02 * ((i % 7) as f64).powi(3), p[2]])
-            .collect();
-        let v = vec![[0.0; 3]; x.len()];
-        let sample = sheet_core::observe::Sample::observe(&scene, 0.0, &x, &v, centre_of(&scene.initial));
-        assert_eq!(wall_distance(&scene, &x), sample.d.unwrap());
-        assert!((centre_of(&x)[1] - sample.d.unwrap()).abs() > 0.01, "the test cannot tell the two apart");
-    }
 }

@@ -111,7 +111,27 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
         anyhow::ensure!(ci.is_finite() && ci > 0.0, "--checkpoint-interval {ci} must be positive");
     }
     let interval = args.checkpoint_interval.unwrap_or(campaign.checkpoint_interval_s);
-    let (target, k) = match (&args.shards, &args.db) {
+    let (target, k) = target(&args, &campaign, &text)?;
+    anyhow::ensure!(k >= 1, "--array must be at least 1");
+    // the warning: a checkpoint interval and a minute before the end, at most half the time
+    let lead = ((interval + 60.0).ceil() as u64).min(wall / 2).max(1);
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let out = abs(&args.out)?;
+    let script = out.join(format!("{name}.sbatch"));
+    let exe = std::env::current_exe().context("cannot find the settle binary")?;
+    let s = script_text(&args, &name, &target, k, (wall, lead), (&exe, &script), &out);
+    write_atomic(&script, &s)?;
+    println!("{}", script.display());
+    submit(&args, &script, &target)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Where the array tasks work, and how many there are: a PostgreSQL store (the campaign
+/// submitted to it now, so a wrong URL or password shows here and not in K queued tasks)
+/// or a folder of shards.
+fn target(args: &SlurmArgs, campaign: &sweep::Campaign, text: &str) -> Result<(Target, usize)> {
+    let name = &campaign.file.name;
+    Ok(match (&args.shards, &args.db) {
         (Some(_), Some(db)) if queue::is_postgres(db) => {
             bail!("give either --db postgres://... (tasks share the server) or --shards DIR (a shard each), not both")
         }
@@ -129,7 +149,7 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
                 let store = crate::db::open(db).await?;
                 let file = args.campaign.display().to_string();
                 let sub =
-                    runner::submit::submit(&store, &file, &text, &campaign, crate::db::now(), false).await?;
+                    runner::submit::submit(&store, &file, text, campaign, crate::db::now(), false).await?;
                 eprintln!(
                     "campaign {name}: {} jobs ({} new, {} already in {})",
                     campaign.jobs.len(),
@@ -174,21 +194,28 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
             }
             (Target::Shards(shards), k)
         }
-    };
-    anyhow::ensure!(k >= 1, "--array must be at least 1");
-    // the warning: a checkpoint interval and a minute before the end, at most half the time
-    let lead = ((interval + 60.0).ceil() as u64).min(wall / 2).max(1);
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let out = abs(&args.out)?;
-    let script = out.join(format!("{name}.sbatch"));
-    let exe = std::env::current_exe().context("cannot find the settle binary")?;
+    })
+}
+
+/// The sbatch script's text.
+fn script_text(
+    args: &SlurmArgs,
+    name: &str,
+    target: &Target,
+    k: usize,
+    times: (u64, u64),
+    files: (&Path, &Path),
+    out: &Path,
+) -> String {
+    let (wall, lead) = times;
+    let (exe, script) = files;
     let mut s = String::new();
     s.push_str("#!/bin/bash\n");
-    let (what, db_line, campaign_arg) = match &target {
+    let (what, db_line, campaign_arg) = match target {
         Target::Postgres { url, .. } => (
             format!("every task works the queue on {url}"),
             format!("DB={}", sh(url)),
-            format!(" --campaign {}", sh(&name)),
+            format!(" --campaign {}", sh(name)),
         ),
         Target::Shards(shards) => (
             format!("task k works shard k of {}", shards.display()),
@@ -239,7 +266,7 @@ exit "$code"
         exe = sh(&exe.to_string_lossy()),
         script = sh(&script.to_string_lossy()),
         c = args.cpus_per_task,
-        left_sql = match &target {
+        left_sql = match target {
             Target::Postgres { .. } => format!(
                 "SELECT COUNT(*) FROM job_params WHERE campaign = '{}' AND state IN ('queued', 'running')",
                 name.replace('\'', "''")
@@ -250,12 +277,15 @@ exit "$code"
         ci = args.checkpoint_interval.map(|c| format!(" --checkpoint-interval {c}")).unwrap_or_default(),
         resubmit = u8::from(args.resubmit),
     ));
-    write_atomic(&script, &s)?;
-    println!("{}", script.display());
+    s
+}
+
+/// Submits the script with sbatch (`--submit`), or says how to.
+fn submit(args: &SlurmArgs, script: &Path, target: &Target) -> Result<()> {
     if args.submit {
         let mut cmd = std::process::Command::new("sbatch");
-        cmd.arg("--parsable").arg(&script);
-        if let Target::Postgres { password: Some(p), .. } = &target {
+        cmd.arg("--parsable").arg(script);
+        if let Target::Postgres { password: Some(p), .. } = target {
             if std::env::var_os("PGPASSWORD").is_none() {
                 cmd.env("PGPASSWORD", p);
             }
@@ -267,9 +297,9 @@ exit "$code"
         println!("submitted: job {}", String::from_utf8_lossy(&o.stdout).trim());
     } else {
         println!("submit with: sbatch {}", script.display());
-        if let Target::Postgres { password: Some(_), .. } = &target {
+        if let Target::Postgres { password: Some(_), .. } = target {
             println!("the password is not in the script: export PGPASSWORD (or use ~/.pgpass) before sbatch");
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }

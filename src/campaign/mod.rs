@@ -117,7 +117,7 @@ async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize)
     let drawn = crate::report::Drawn::of(store, &view).await?;
     let files = crate::plot::write_figures(&drawn.figures, dir)?;
     if let Some((svg, shapes)) = &drawn.atlas {
-        let atlas = crate::render::write_atlas(svg, &dir.join("atlas.png"))?;
+        let atlas = crate::atlas::write_atlas(svg, &dir.join("atlas.png"))?;
         println!("atlas: {} ({shapes} shapes)", atlas.display());
     }
     if files.is_empty() {

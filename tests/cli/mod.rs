@@ -125,3 +125,26 @@ pub fn store_arg(backend: &str, dir: &Path, name: &str) -> Option<String> {
         other => panic!("no backend {other}"),
     }
 }
+
+/// Waits (at most 60 s) until process `pid` catches signal `sig` (its handler installed:
+/// the bit in /proc's SigCgt mask), so that a test signals a process that is ready for it
+/// rather than after a delay guessed for this machine's speed.
+pub fn wait_until_it_catches(pid: u32, sig: u32) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+        let caught = status
+            .lines()
+            .find_map(|l| l.strip_prefix("SigCgt:"))
+            .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+            .is_some_and(|m| m & (1 << (sig - 1)) != 0);
+        if caught {
+            return;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "process {pid} never installed its handler of signal {sig}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}

@@ -129,7 +129,8 @@ fn ctrl_c_writes_the_samples_so_far_with_outcome_stopped() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // signal once its handler is installed (not after a guessed delay)
+    super::wait_until_it_catches(child.id(), 2);
     assert!(std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()

@@ -10,6 +10,10 @@
 //! All criteria look at the final window: the last quarter of the run (at least 8 samples;
 //! a run shorter than `MIN_T_END` or with fewer samples is too short to tell).
 
+// A library never prints: the binary does (ENGINEERING: only the binary prints).
+#![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
+#![warn(unreachable_pub)]
+
 use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
@@ -367,7 +371,7 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   is trapped, oscillating or not ("sediments at an almost constant wall-normal
 ///   distance", the paper's trapped sheet). Reports d_trap, the mean d.
 pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
-    let mut m = BTreeMap::new();
+    let m = BTreeMap::new();
     if let Some((kind, reason)) = &info.numerical {
         return label(Phase::Undetermined, format!("numerical outcome {kind}: {reason}"), m);
     }
@@ -382,170 +386,244 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
         Ok(w) => w,
         Err(why) => return label(Phase::Undetermined, why, m),
     };
-    let (t, d, gap, b) = (&s.t[start..], &s.d[start..], &s.min_wall_gap[start..], &s.b[start..]);
-    let span = t[t.len() - 1] - t[0];
-    let (slope, intercept) = linear_fit(t, d);
-    let d_mean = mean(d);
-    let change = slope * span;
-    let b_rel = std(b) / mean(b).abs().max(1e-12);
-    let ny = mean(&s.normal[start..].iter().map(|n| n[1].abs()).collect::<Vec<_>>());
-    let v = mean(&s.v_sed[start..]);
-    // orientation turning
-    let mut turned = 0.0;
-    let angle = |n: &[f64; 3]| n[0].atan2(n[1]);
-    for w in s.normal[start..].windows(2) {
-        let mut da = angle(&w[1]) - angle(&w[0]);
-        while da > std::f64::consts::PI {
-            da -= 2.0 * std::f64::consts::PI;
-        }
-        while da < -std::f64::consts::PI {
-            da += 2.0 * std::f64::consts::PI;
-        }
-        turned += da;
-    }
-    // oscillation of d about its trend
-    let resid: Vec<f64> = t.iter().zip(d).map(|(ti, di)| di - (slope * ti + intercept)).collect();
-    let crossings: Vec<f64> = t
-        .windows(2)
-        .zip(resid.windows(2))
-        .filter(|(_, r)| r[0] * r[1] < 0.0)
-        .map(|(tt, r)| tt[0] + (tt[1] - tt[0]) * r[0] / (r[0] - r[1]))
-        .collect();
-    let amplitude =
-        resid.iter().cloned().fold(f64::MIN, f64::max) - resid.iter().cloned().fold(f64::MAX, f64::min);
-    for (k, v) in [
-        (metric::D_MEAN, d_mean),
-        (metric::D_CHANGE, change),
-        (metric::GAP_END, gap[gap.len() - 1]),
-        (metric::B_MEAN, mean(b)),
-        (metric::B_REL_STD, b_rel),
-        (metric::NORMAL_Y, ny),
-        (metric::V_SED, v),
-        (metric::TURNED_RAD, turned),
-        (metric::D_AMPLITUDE, amplitude),
-        (metric::D_ZERO_CROSSINGS, crossings.len() as f64),
-        (metric::WINDOW_START, t[0]),
-    ] {
-        m.insert(k.to_string(), v);
-    }
-    let cos_tilt = T::DEPOSIT_TILT_DEG.to_radians().cos();
-    if turned.abs() >= T::ROLL_TURN_RAD
-        && crossings.len() >= T::ROLL_CROSSINGS
-        && amplitude > T::ROLL_AMPLITUDE
-    {
-        let period = 2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
-        m.insert(metric::PERIOD.into(), period);
-        m.insert(metric::AMPLITUDE.into(), amplitude / 2.0);
-        return label(
-            Phase::Rolling,
-            format!("ROLL: turned {turned:.2} rad, d oscillates (period {period:.2})"),
-            m,
-        );
-    }
-    if gap[gap.len() - 1] <= T::DEPOSIT_GAP_D_LIM * d_lim
-        && ny >= cos_tilt
-        && change.abs() < T::DEPOSIT_D_CHANGE
-    {
-        return label(
-            Phase::Depositing,
-            format!(
-                "DEPOSIT: gap {:.3} within {} d_lim, flat on the wall",
-                gap[gap.len() - 1],
-                T::DEPOSIT_GAP_D_LIM
-            ),
-            m,
-        );
-    }
-    // the dipole-law fit d^3 = 3 k t + c over the window
-    let d3: Vec<f64> = d.iter().map(|x| x.powi(3)).collect();
-    let (s3, c3) = linear_fit(t, &d3);
-    let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
-    let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
-    let r2 = 1.0 - ss_res / ss_tot.max(1e-300);
-    let clear = gap.iter().all(|g| *g > T::CLEAR_D_LIM * d_lim);
-    let fast = slope > 0.0 && change > T::ESCAPE_GROWTH * d_mean;
-    let slow =
-        slope > 0.0 && change > T::ESCAPE_SLOW_GROWTH * d_mean && s3 > 0.0 && r2 >= ESCAPE_SLOW_R2 && clear;
-    if fast || slow {
-        m.insert(metric::K.into(), s3 / 3.0);
-        // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
-        m.insert(metric::D0_FIT.into(), c3.cbrt());
-        m.insert(metric::R2.into(), r2);
-        let (name, how) = if fast {
-            ("ESCAPE", format!("d grew by {change:.3} over the window"))
-        } else {
-            (
-                "ESCAPE_SLOW",
-                format!(
-                    "d grew by {change:.3} ({:.1} % of d), following the dipole law (R^2 = {r2:.4})",
-                    100.0 * change / d_mean
-                ),
-            )
-        };
-        return label(Phase::Escaping, format!("{name}: {how}, k = {:.4}", s3 / 3.0), m);
-    }
+    let w = WallWindow::measure(s, start, d_lim);
     let vertical = info.alpha_deg.is_some_and(|a| a == 0.0);
-    if !vertical
-        && change.abs() < T::SLIDE_D_CHANGE * d_mean
-        && clear
-        && b_rel < T::STEADY_B_REL_STD
-        && v > T::SLIDE_V_SED
-    {
-        m.insert(metric::D_S.into(), d_mean);
-        return label(
-            Phase::Sliding,
-            format!("SLIDE: steady at d_s = {d_mean:.3}, moving along the wall at {v:.4}"),
-            m,
-        );
+    w.decide(d_lim, vertical)
+}
+
+/// What the criteria of `classify_wall` read from a final window.
+struct WallWindow {
+    /// Start of the window.
+    t0: f64,
+    /// Mean d.
+    d_mean: f64,
+    /// Change of d over the window (trend times span).
+    change: f64,
+    /// Its linear trend.
+    slope: f64,
+    /// The gap at the end.
+    gap_end: f64,
+    /// Mean B.
+    b_mean: f64,
+    /// B's relative standard deviation.
+    b_rel: f64,
+    /// Mean |n_y|.
+    ny: f64,
+    /// Mean v_sed.
+    v: f64,
+    /// Angle the mean normal turned.
+    turned: f64,
+    /// Times d crosses its trend.
+    crossings: Vec<f64>,
+    /// Peak-to-peak amplitude of d about its trend.
+    amplitude: f64,
+    /// The dipole-law fit d^3 = s3 t + c3 and its R^2.
+    s3: f64,
+    c3: f64,
+    r2: f64,
+    /// The gap above `CLEAR_D_LIM` d_lim throughout.
+    clear: bool,
+}
+
+impl WallWindow {
+    fn measure(s: &Series, start: usize, d_lim: f64) -> WallWindow {
+        let (t, d, gap, b) = (&s.t[start..], &s.d[start..], &s.min_wall_gap[start..], &s.b[start..]);
+        let span = t[t.len() - 1] - t[0];
+        let (slope, intercept) = linear_fit(t, d);
+        // orientation turning
+        let mut turned = 0.0;
+        let angle = |n: &[f64; 3]| n[0].atan2(n[1]);
+        for w in s.normal[start..].windows(2) {
+            let mut da = angle(&w[1]) - angle(&w[0]);
+            while da > std::f64::consts::PI {
+                da -= 2.0 * std::f64::consts::PI;
+            }
+            while da < -std::f64::consts::PI {
+                da += 2.0 * std::f64::consts::PI;
+            }
+            turned += da;
+        }
+        // oscillation of d about its trend
+        let resid: Vec<f64> = t.iter().zip(d).map(|(ti, di)| di - (slope * ti + intercept)).collect();
+        let crossings: Vec<f64> = t
+            .windows(2)
+            .zip(resid.windows(2))
+            .filter(|(_, r)| r[0] * r[1] < 0.0)
+            .map(|(tt, r)| tt[0] + (tt[1] - tt[0]) * r[0] / (r[0] - r[1]))
+            .collect();
+        let amplitude =
+            resid.iter().cloned().fold(f64::MIN, f64::max) - resid.iter().cloned().fold(f64::MAX, f64::min);
+        // the dipole-law fit d^3 = 3 k t + c over the window
+        let d3: Vec<f64> = d.iter().map(|x| x.powi(3)).collect();
+        let (s3, c3) = linear_fit(t, &d3);
+        let ss_res: f64 = t.iter().zip(&d3).map(|(ti, y)| (y - (s3 * ti + c3)).powi(2)).sum();
+        let ss_tot: f64 = d3.iter().map(|y| (y - mean(&d3)).powi(2)).sum();
+        WallWindow {
+            t0: t[0],
+            d_mean: mean(d),
+            change: slope * span,
+            slope,
+            gap_end: gap[gap.len() - 1],
+            b_mean: mean(b),
+            b_rel: std(b) / mean(b).abs().max(1e-12),
+            ny: mean(&s.normal[start..].iter().map(|n| n[1].abs()).collect::<Vec<_>>()),
+            v: mean(&s.v_sed[start..]),
+            turned,
+            crossings,
+            amplitude,
+            s3,
+            c3,
+            r2: 1.0 - ss_res / ss_tot.max(1e-300),
+            clear: gap.iter().all(|g| *g > T::CLEAR_D_LIM * d_lim),
+        }
     }
-    if change.abs() < T::TRAP_D_CHANGE * d_mean && (b_rel >= T::STEADY_B_REL_STD || vertical) {
-        m.insert(metric::D_TRAP.into(), d_mean);
-        return label(
-            Phase::Trapped,
-            format!("TRAP: d nearly constant ({d_mean:.3}), shape oscillating (B rel. std {b_rel:.3})"),
-            m,
-        );
+
+    /// The metrics every wall label stores.
+    fn metrics(&self) -> BTreeMap<String, f64> {
+        [
+            (metric::D_MEAN, self.d_mean),
+            (metric::D_CHANGE, self.change),
+            (metric::GAP_END, self.gap_end),
+            (metric::B_MEAN, self.b_mean),
+            (metric::B_REL_STD, self.b_rel),
+            (metric::NORMAL_Y, self.ny),
+            (metric::V_SED, self.v),
+            (metric::TURNED_RAD, self.turned),
+            (metric::D_AMPLITUDE, self.amplitude),
+            (metric::D_ZERO_CROSSINGS, self.crossings.len() as f64),
+            (metric::WINDOW_START, self.t0),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
     }
-    // say what each criterion saw
-    let pct = |x: f64| 100.0 * x;
-    let evidence = [
-        format!(
-            "ROLL: turned {turned:.2} rad of 1.5 pi, {} d crossings of {}, amplitude {amplitude:.3} of {}",
-            crossings.len(),
-            T::ROLL_CROSSINGS,
-            T::ROLL_AMPLITUDE
-        ),
-        format!(
-            "DEPOSIT: gap {:.3} vs {} d_lim = {:.3}, |n_y| {ny:.3} vs cos {} = {cos_tilt:.3}, d change {change:.3} vs {}",
-            gap[gap.len() - 1],
-            T::DEPOSIT_GAP_D_LIM,
-            T::DEPOSIT_GAP_D_LIM * d_lim,
-            T::DEPOSIT_TILT_DEG,
-            T::DEPOSIT_D_CHANGE
-        ),
-        format!(
-            "ESCAPE: d change {change:.3} vs {:.0} % of d = {:.3}; ESCAPE_SLOW: vs {:.0} % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
-            pct(T::ESCAPE_GROWTH),
-            T::ESCAPE_GROWTH * d_mean,
-            pct(T::ESCAPE_SLOW_GROWTH),
-            T::ESCAPE_SLOW_GROWTH * d_mean
-        ),
-        format!(
-            "SLIDE: tilted wall: {}, d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs {}, v_sed {v:.4} vs {}, clear: {clear}",
-            !vertical,
-            pct(T::SLIDE_D_CHANGE),
-            T::SLIDE_D_CHANGE * d_mean,
-            T::STEADY_B_REL_STD,
-            T::SLIDE_V_SED
-        ),
-        format!(
-            "TRAP: d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs at least {}",
-            pct(T::TRAP_D_CHANGE),
-            T::TRAP_D_CHANGE * d_mean,
-            T::STEADY_B_REL_STD
-        ),
-    ];
-    label(Phase::Undetermined, format!("no criterion met in the final window; {}", evidence.join("; ")), m)
+
+    /// The criteria in their documented order.
+    fn decide(&self, d_lim: f64, vertical: bool) -> Label {
+        let mut m = self.metrics();
+        let WallWindow { d_mean, change, slope, turned, amplitude, s3, c3, r2, clear, b_rel, v, .. } = *self;
+        let crossings = &self.crossings;
+        let cos_tilt = T::DEPOSIT_TILT_DEG.to_radians().cos();
+        if turned.abs() >= T::ROLL_TURN_RAD
+            && crossings.len() >= T::ROLL_CROSSINGS
+            && amplitude > T::ROLL_AMPLITUDE
+        {
+            let period = 2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+            m.insert(metric::PERIOD.into(), period);
+            m.insert(metric::AMPLITUDE.into(), amplitude / 2.0);
+            return label(
+                Phase::Rolling,
+                format!("ROLL: turned {turned:.2} rad, d oscillates (period {period:.2})"),
+                m,
+            );
+        }
+        if self.gap_end <= T::DEPOSIT_GAP_D_LIM * d_lim
+            && self.ny >= cos_tilt
+            && change.abs() < T::DEPOSIT_D_CHANGE
+        {
+            return label(
+                Phase::Depositing,
+                format!(
+                    "DEPOSIT: gap {:.3} within {} d_lim, flat on the wall",
+                    self.gap_end,
+                    T::DEPOSIT_GAP_D_LIM
+                ),
+                m,
+            );
+        }
+        let fast = slope > 0.0 && change > T::ESCAPE_GROWTH * d_mean;
+        let slow = slope > 0.0
+            && change > T::ESCAPE_SLOW_GROWTH * d_mean
+            && s3 > 0.0
+            && r2 >= ESCAPE_SLOW_R2
+            && clear;
+        if fast || slow {
+            m.insert(metric::K.into(), s3 / 3.0);
+            // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
+            m.insert(metric::D0_FIT.into(), c3.cbrt());
+            m.insert(metric::R2.into(), r2);
+            let (name, how) = if fast {
+                ("ESCAPE", format!("d grew by {change:.3} over the window"))
+            } else {
+                (
+                    "ESCAPE_SLOW",
+                    format!(
+                        "d grew by {change:.3} ({:.1} % of d), following the dipole law (R^2 = {r2:.4})",
+                        100.0 * change / d_mean
+                    ),
+                )
+            };
+            return label(Phase::Escaping, format!("{name}: {how}, k = {:.4}", s3 / 3.0), m);
+        }
+        if !vertical
+            && change.abs() < T::SLIDE_D_CHANGE * d_mean
+            && clear
+            && b_rel < T::STEADY_B_REL_STD
+            && v > T::SLIDE_V_SED
+        {
+            m.insert(metric::D_S.into(), d_mean);
+            return label(
+                Phase::Sliding,
+                format!("SLIDE: steady at d_s = {d_mean:.3}, moving along the wall at {v:.4}"),
+                m,
+            );
+        }
+        if change.abs() < T::TRAP_D_CHANGE * d_mean && (b_rel >= T::STEADY_B_REL_STD || vertical) {
+            m.insert(metric::D_TRAP.into(), d_mean);
+            return label(
+                Phase::Trapped,
+                format!("TRAP: d nearly constant ({d_mean:.3}), shape oscillating (B rel. std {b_rel:.3})"),
+                m,
+            );
+        }
+        let why =
+            format!("no criterion met in the final window; {}", self.evidence(d_lim, vertical, cos_tilt));
+        label(Phase::Undetermined, why, m)
+    }
+
+    /// What each criterion saw, against its thresholds.
+    fn evidence(&self, d_lim: f64, vertical: bool, cos_tilt: f64) -> String {
+        let WallWindow { d_mean, change, turned, amplitude, r2, clear, b_rel, v, ny, .. } = *self;
+        let pct = |x: f64| 100.0 * x;
+        [
+            format!(
+                "ROLL: turned {turned:.2} rad of 1.5 pi, {} d crossings of {}, amplitude {amplitude:.3} of {}",
+                self.crossings.len(),
+                T::ROLL_CROSSINGS,
+                T::ROLL_AMPLITUDE
+            ),
+            format!(
+                "DEPOSIT: gap {:.3} vs {} d_lim = {:.3}, |n_y| {ny:.3} vs cos {} = {cos_tilt:.3}, d change {change:.3} vs {}",
+                self.gap_end,
+                T::DEPOSIT_GAP_D_LIM,
+                T::DEPOSIT_GAP_D_LIM * d_lim,
+                T::DEPOSIT_TILT_DEG,
+                T::DEPOSIT_D_CHANGE
+            ),
+            format!(
+                "ESCAPE: d change {change:.3} vs {:.0} % of d = {:.3}; ESCAPE_SLOW: vs {:.0} % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
+                pct(T::ESCAPE_GROWTH),
+                T::ESCAPE_GROWTH * d_mean,
+                pct(T::ESCAPE_SLOW_GROWTH),
+                T::ESCAPE_SLOW_GROWTH * d_mean
+            ),
+            format!(
+                "SLIDE: tilted wall: {}, d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs {}, v_sed {v:.4} vs {}, clear: {clear}",
+                !vertical,
+                pct(T::SLIDE_D_CHANGE),
+                T::SLIDE_D_CHANGE * d_mean,
+                T::STEADY_B_REL_STD,
+                T::SLIDE_V_SED
+            ),
+            format!(
+                "TRAP: d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs at least {}",
+                pct(T::TRAP_D_CHANGE),
+                T::TRAP_D_CHANGE * d_mean,
+                T::STEADY_B_REL_STD
+            ),
+        ]
+        .join("; ")
+    }
 }
 
 /// The free-space conformation of a final shape: `rest` are the rest coordinates (X, Y)

@@ -28,6 +28,10 @@
 //! reads, status, explain, `settle query`), `shard` (shards out, merge back), `types`,
 //! `error`.
 
+// A library never prints: the binary does (ENGINEERING: only the binary prints).
+#![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
+#![warn(unreachable_pub)]
+
 mod error;
 mod lease;
 mod manage;

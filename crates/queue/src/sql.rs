@@ -14,7 +14,7 @@
 //!   transaction refuses every write to a table or sequence, and a statement cannot end
 //!   it and go on (it is one statement). Side effects that are not writes (a superuser's
 //!   `pg_terminate_backend`) are the role's: give `settle query` a role without
-//!   superuser on a shared server (README).
+//!   superuser on a shared server (docs/store-and-clusters.md).
 //! - **SQLite**: a connection of its own (rusqlite over the same SQLite library) opened
 //!   read-only, no database may be attached (`SQLITE_LIMIT_ATTACHED` = 0, which also stops
 //!   `VACUUM INTO`, the one statement that writes a file from a read-only connection), and

@@ -13,6 +13,10 @@
 //! This crate owns the records and the runner. It knows the store, the physics and the
 //! classifier, but nothing of command lines, terminals, tables or figures.
 
+// A library never prints: the binary does (ENGINEERING: only the binary prints).
+#![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
+#![warn(unreachable_pub)]
+
 pub mod attempt;
 pub mod clock;
 mod error;

@@ -353,9 +353,17 @@ fn the_heartbeat_renews_with_the_clock_and_notices_a_lost_lease() {
             clock.clone(),
             Arc::new(Silent),
         );
-        tokio::time::sleep(Duration::from_millis(250)).await;
-        // renewed from the injected clock (5100 + 0.3), with the progress reached
-        let st = store.status(None).await.unwrap();
+        // renewed from the injected clock (5100 + 0.3), with the progress reached: polled
+        // (a deadline, not a guessed delay)
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        let st = loop {
+            let st = store.status(None).await.unwrap();
+            if st.running.first().is_some_and(|r| r.progress_t == 1.25) {
+                break st;
+            }
+            assert!(std::time::Instant::now() < deadline, "the heartbeat never renewed the lease");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        };
         assert_eq!(st.running.len(), 1);
         assert!((st.running[0].lease_expires - 5100.3).abs() < 1e-9, "{:?}", st.running[0]);
         assert_eq!(st.running[0].progress_t, 1.25);
@@ -364,8 +372,11 @@ fn the_heartbeat_renews_with_the_clock_and_notices_a_lost_lease() {
         clock.advance(10.0);
         let b = Claimant { worker: "B", host: "elsewhere", pid: 2 };
         assert!(store.claim(&b, None, clock.now(), 0.3).await.unwrap().is_some());
-        tokio::time::sleep(Duration::from_millis(250)).await;
-        assert!(signals.is_lost(), "the heartbeat did not notice the lost lease");
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while !signals.is_lost() {
+            assert!(std::time::Instant::now() < deadline, "the heartbeat did not notice the lost lease");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
         drop(hb);
     });
 }

@@ -31,8 +31,15 @@
 //! - [`vec3`]: 3-vectors as arrays; [`error`]: scene and right-hand-side errors
 //!
 //! This crate knows nothing of files, databases, async or global random state, and no
-//! clock enters a result: the only clock read is the kernel pool's `Instant`, which
-//! decides how long an idle worker spins before it parks.
+//! clock enters a result. It reads `Instant` in three places, none of which a result
+//! depends on: the kernel pool (how long an idle worker, and the caller waiting for the
+//! workers, spin before they park), and `Scene::timing` (the wall time of the forces,
+//! the kernel sums and whole evaluations, a statistic for `eval_split`). Its threads are a
+//! parameter (`Exec`), never a global pool's size.
+
+// A library never prints: the binary does (ENGINEERING: only the binary prints).
+#![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
+#![warn(unreachable_pub)]
 
 pub mod error;
 pub mod forces;

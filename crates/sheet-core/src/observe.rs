@@ -1,4 +1,4 @@
-//! Observables sampled along a run (MODEL-NOTES section 8), in the crate's units: lengths in
+//! Observables sampled along a run (docs/MODEL-CHOICES.md section 8), in the crate's units: lengths in
 //! a, velocities in Delta_rho g h0 a / eta, energies in Delta_rho g h0 a^3.
 
 use serde::Serialize;

@@ -2,7 +2,7 @@
 //! Ca, n, perturbation and seed) built once into exactly the force terms and the one fluid
 //! kernel it calls for, exposed to integrators as a right-hand side dX/dt = v(X).
 //!
-//! Geometry (MODEL-NOTES section 6): the wall is y = 0 with fluid in y > 0; a tilted wall is
+//! Geometry (docs/MODEL-CHOICES.md section 6): the wall is y = 0 with fluid in y > 0; a tilted wall is
 //! modelled by tilting gravity, g_hat = (cos alpha, -sin alpha, 0); e_perp =
 //! (sin alpha, cos alpha, 0); the initial normal is n = sin(phi) g_hat + cos(phi) e_perp and
 //! one in-plane edge lies along z. Free space uses alpha = 0 and puts the centre at the origin.

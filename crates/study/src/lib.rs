@@ -16,6 +16,10 @@
 //!
 //! It knows no terminals or files: it returns data and text, the binary prints.
 
+// A library never prints: the binary does (ENGINEERING: only the binary prints).
+#![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
+#![warn(unreachable_pub)]
+
 pub mod accuracy;
 mod error;
 pub mod grid;

@@ -242,73 +242,88 @@ pub async fn report(
         "\nAll variants and the baseline: {total_cpu:.3} CPU-hours of attempts (jobs shared between variants counted once per variant)."
     );
     for (ci, c) in choices.iter().enumerate() {
-        let varied = c.param();
-        let _ = writeln!(md, "\n## `{}`\n", c.key);
-        let _ = writeln!(
-            md,
-            "| value | cells | labels changed | median change of d_s | median change of k | CPU-seconds |"
-        );
-        let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
-        let mut details = String::new();
-        let index: BTreeMap<_, &Labelled> = base_labels.iter().map(|l| (cell(l, varied), l)).collect();
-        for v in variants.iter().filter(|x| x.choice == ci) {
-            let view = CampaignView::load(store, &v.name).await?;
-            let ls = view.labels();
-            let cmp = compare(base_labels, ls, varied);
-            let pct = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:+.1} %", 100.0 * x));
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {:.0} |",
-                shown(&v.value),
-                ls.len(),
-                cmp.changed.len(),
-                pct(median(&cmp.d_s_rel)),
-                pct(median(&cmp.k_rel)),
-                3600.0 * cpu[v.name.as_str()]
-            );
-            let _ = writeln!(details, "\n{} = {}:\n", c.key, shown(&v.value));
-            if cmp.changed.is_empty() {
-                let _ = writeln!(details, "- no cell changes label");
-            }
-            for ch in &cmp.changed {
-                let _ = writeln!(details, "- {ch}");
-            }
-            let b = e_g_boundaries(ls);
-            if !b.is_empty() {
-                let _ = writeln!(details, "- boundaries: {}", b.join("; "));
-            }
-            let _ = writeln!(
-                details,
-                "\n![phase diagram, {} = {}]({}/phase-diagram.png)",
-                c.key,
-                shown(&v.value),
-                v.name
-            );
-            for l in ls {
-                let bl = index.get(&cell(l, varied)).map(|b| b.phase.to_string()).unwrap_or_default();
-                let p = |k: &str| l.param(k).map_or(String::new(), |x| x.to_string());
-                let m = |k: &str| l.metric(k).map_or(String::new(), |x| x.to_string());
-                let _ = writeln!(
-                    csv,
-                    "{},{},{},{},{},{},{},{},{},{},{},{}",
-                    c.key,
-                    shown(&v.value),
-                    p(axis::E_G),
-                    p(axis::ALPHA_DEG),
-                    p(axis::D0),
-                    p(axis::PHI_DEG),
-                    p("seed"),
-                    l.phase,
-                    m(metric::D_S),
-                    m(metric::K),
-                    bl,
-                    u8::from(bl != l.phase.to_string())
-                );
-            }
-        }
-        md.push_str(&details);
+        let vs: Vec<&Variant> = variants.iter().filter(|x| x.choice == ci).collect();
+        choice_section(store, c, &vs, base_labels, &cpu, (&mut md, &mut csv)).await?;
     }
     Ok(Report { md, csv })
+}
+
+/// One choice's section of the report (its table, each value's changes and figure) and
+/// its rows of the CSV.
+async fn choice_section(
+    store: &Store,
+    c: &Choice,
+    variants: &[&Variant],
+    base_labels: &[Labelled],
+    cpu: &BTreeMap<&str, f64>,
+    (md, csv): (&mut String, &mut String),
+) -> Result<(), StudyError> {
+    let varied = c.param();
+    let _ = writeln!(md, "\n## `{}`\n", c.key);
+    let _ = writeln!(
+        md,
+        "| value | cells | labels changed | median change of d_s | median change of k | CPU-seconds |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
+    let mut details = String::new();
+    let index: BTreeMap<_, &Labelled> = base_labels.iter().map(|l| (cell(l, varied), l)).collect();
+    for v in variants {
+        let view = CampaignView::load(store, &v.name).await?;
+        let ls = view.labels();
+        let cmp = compare(base_labels, ls, varied);
+        let pct = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:+.1} %", 100.0 * x));
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {:.0} |",
+            shown(&v.value),
+            ls.len(),
+            cmp.changed.len(),
+            pct(median(&cmp.d_s_rel)),
+            pct(median(&cmp.k_rel)),
+            3600.0 * cpu[v.name.as_str()]
+        );
+        let _ = writeln!(details, "\n{} = {}:\n", c.key, shown(&v.value));
+        if cmp.changed.is_empty() {
+            let _ = writeln!(details, "- no cell changes label");
+        }
+        for ch in &cmp.changed {
+            let _ = writeln!(details, "- {ch}");
+        }
+        let b = e_g_boundaries(ls);
+        if !b.is_empty() {
+            let _ = writeln!(details, "- boundaries: {}", b.join("; "));
+        }
+        let _ = writeln!(
+            details,
+            "\n![phase diagram, {} = {}]({}/phase-diagram.png)",
+            c.key,
+            shown(&v.value),
+            v.name
+        );
+        for l in ls {
+            let bl = index.get(&cell(l, varied)).map(|b| b.phase.to_string()).unwrap_or_default();
+            let p = |k: &str| l.param(k).map_or(String::new(), |x| x.to_string());
+            let m = |k: &str| l.metric(k).map_or(String::new(), |x| x.to_string());
+            let _ = writeln!(
+                csv,
+                "{},{},{},{},{},{},{},{},{},{},{},{}",
+                c.key,
+                shown(&v.value),
+                p(axis::E_G),
+                p(axis::ALPHA_DEG),
+                p(axis::D0),
+                p(axis::PHI_DEG),
+                p("seed"),
+                l.phase,
+                m(metric::D_S),
+                m(metric::K),
+                bl,
+                u8::from(bl != l.phase.to_string())
+            );
+        }
+    }
+    md.push_str(&details);
+    Ok(())
 }
 
 #[cfg(test)]

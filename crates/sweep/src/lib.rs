@@ -9,6 +9,10 @@
 //! model version is bumped by hand when the physics changes. This crate knows nothing of
 //! databases.
 
+// A library never prints: the binary does (ENGINEERING: only the binary prints).
+#![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
+#![warn(unreachable_pub)]
+
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
@@ -381,196 +385,214 @@ impl Campaign {
     pub fn parse(path: &str, text: &str) -> Result<Campaign, CampaignError> {
         let err = |message: String| CampaignError { file: path.to_string(), message };
         let file: CampaignFile = toml::from_str(text).map_err(|e| err(did_you_mean(&e.to_string())))?;
-        if file.name.is_empty()
-            || file.name.starts_with('.')
-            || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.=".contains(c))
-        {
-            return Err(err(format!("`name` = {:?}: use letters, digits, `-`, `_`, `.` and `=`", file.name)));
-        }
-        if file.max_attempts == 0 {
-            return Err(err("`max_attempts` = 0: must be at least 1".into()));
-        }
-        let mut base = file.base.clone();
-        let rc = &file.run;
-        if let Some(v) = rc.t_end {
-            base.run.t_end = v;
-        }
-        if let Some(v) = rc.sample_dt {
-            base.run.sample_dt = v;
-        }
-        if let Some(v) = rc.integrator {
-            base.run.integrator = v;
-        }
-        if let Some(v) = rc.tol {
-            base.run.tol = v;
-        }
-        if let Some(v) = rc.n {
-            base.sheet.n = v;
-        }
-        let checkpoint_interval_s = rc.checkpoint_interval_s.unwrap_or(60.0);
-        if !(checkpoint_interval_s.is_finite() && checkpoint_interval_s > 0.0) {
-            return Err(err(format!(
-                "`run.checkpoint_interval_s` = {checkpoint_interval_s}: must be positive"
-            )));
-        }
-        let snapshot_dt = rc.snapshot_dt.unwrap_or(10.0);
-        if !(snapshot_dt.is_finite() && snapshot_dt >= 0.0) {
-            return Err(err(format!("`run.snapshot_dt` = {snapshot_dt}: must be 0 (no frames) or positive")));
-        }
-        // the base's values first (a NaN cannot travel through JSON to the jobs)
-        base.validate().map_err(|e| err(format!("in the base scene: {e}")))?;
-        let mut axes: Vec<SweptAxis> = Vec::new();
-        for (key, v) in &file.axes {
-            let at = |m: String| match axis_line(text, key) {
-                Some(line) => err(format!("line {line}: {m}")),
-                None => err(m),
-            };
-            let path = resolve(key).map_err(at)?;
-            if axes.iter().any(|a| a.path == path) {
-                return Err(at(format!("`axes.{key}` sweeps `{path}`, which another axis already sweeps")));
-            }
-            let values = axis_values(key, v).map_err(at)?;
-            let name = path.rsplit('.').next().unwrap_or(path).to_string();
-            axes.push(SweptAxis { name, path, values });
-        }
-        if let Some(n) = file.replicates {
-            if n == 0 {
-                return Err(err("`replicates` = 0: must be at least 1".into()));
-            }
-            if axes.iter().any(|a| a.path == "start.seed") {
-                return Err(err("`replicates` and `axes.seed` both set the seeds: keep one".into()));
-            }
-            axes.push(SweptAxis {
-                name: "seed".into(),
-                path: "start.seed",
-                values: (1..=n).map(Value::from).collect(),
-            });
-        }
-        if base.wall.is_none() {
-            if let Some(a) = axes.iter().find(|a| a.path.starts_with("wall.")) {
-                return Err(err(format!(
-                    "`axes.{}` sweeps the wall, but `[base.wall]` is absent (free space)",
-                    a.name
-                )));
-            }
-        }
-        // E_G, alpha, d0, phi first (E_G outermost), then the others sorted by path
-        let classic = ["sheet.e_g", "wall.alpha_deg", "wall.d0", "start.phi_deg"];
-        let rank = |a: &SweptAxis| classic.iter().position(|c| *c == a.path).unwrap_or(classic.len());
-        axes.sort_by(|a, b| rank(a).cmp(&rank(b)).then(a.path.cmp(b.path)));
-        let base_json = serde_json::to_value(&base).expect("scene specs serialise");
-        let get = |path: &str| path.split('.').try_fold(&base_json, |v, k| v.get(k)).and_then(Value::as_f64);
-        let mut jobs = Vec::new();
-        let total: usize = axes.iter().map(|a| a.values.len()).product();
-        if total > 1_000_000 {
-            return Err(err(format!("the axes make {total} jobs; at most 1000000")));
-        }
-        // each job's value for every axis: the grid (mixed-radix digits, the last axis
-        // fastest), then the single points
-        let mut picks: Vec<Vec<(Value, f64)>> = (0..total)
-            .map(|k| {
-                let mut rest = k;
-                let mut pick = vec![(Value::Null, 0.0); axes.len()];
-                for (i, a) in axes.iter().enumerate().rev() {
-                    let j = rest % a.values.len();
-                    pick[i] = (a.values[j].clone(), a.stored(j));
-                    rest /= a.values.len();
-                }
-                pick
-            })
-            .collect();
+        let (base, checkpoint_interval_s, snapshot_dt) = validated(&file).map_err(err)?;
+        let axes = swept_axes(&file, text, &base).map_err(err)?;
+        let mut picks = grid_picks(&axes).map_err(err)?;
         for (pi, point) in file.points.iter().enumerate() {
-            let at = |m: String| err(format!("`points` entry {}: {m}", pi + 1));
-            let mut pick = Vec::new();
-            for a in &axes {
-                let given: Vec<(&String, &toml::Value)> =
-                    point.iter().filter(|(k, _)| resolve(k).ok() == Some(a.path)).collect();
-                let [(key, v)] = given[..] else {
-                    return Err(at(format!("give exactly one value for the axis `{}`", a.name)));
-                };
-                let value = match v {
-                    toml::Value::Integer(i) => Value::from(*i),
-                    toml::Value::Float(f) if f.is_finite() => Value::from(*f),
-                    toml::Value::Boolean(b) => Value::from(*b),
-                    toml::Value::String(s) => Value::from(s.clone()),
-                    other => {
-                        return Err(at(format!(
-                            "`{key}` = {other}: a point takes one number, boolean or string"
-                        )))
-                    }
-                };
-                let stored = match &value {
-                    Value::Number(n) => n.as_f64().unwrap_or(f64::NAN),
-                    _ => match a.values.iter().position(|x| *x == value) {
-                        Some(j) => a.stored(j),
-                        None => return Err(at(format!("`{key}` = {v}: not one of the axis's values"))),
-                    },
-                };
-                pick.push((value, stored));
-            }
-            if let Some((k, _)) =
-                point.iter().find(|(k, _)| !axes.iter().any(|a| resolve(k).ok() == Some(a.path)))
-            {
-                return Err(at(format!("`{k}` is not one of the campaign's axes")));
-            }
-            picks.push(pick);
+            picks.push(point_pick(point, &axes).map_err(|m| err(format!("`points` entry {}: {m}", pi + 1)))?);
         }
-        for (k, pick) in picks.iter().enumerate() {
-            let mut json = base_json.clone();
-            for (a, (v, _)) in axes.iter().zip(pick) {
-                let (table, leaf) = a.path.split_once('.').expect("scene keys are table.key");
-                let mut value = v.clone();
-                // an integral number for an integer key (n, seed)
-                if matches!(leaf, "n" | "seed") {
-                    if let Some(f) = value.as_f64().filter(|f| f.fract() == 0.0 && *f >= 0.0) {
-                        value = Value::from(f as u64);
-                    }
-                }
-                json[table][leaf] = value;
-            }
-            let spec: SceneSpec = serde_json::from_value(json).map_err(|e| {
-                let what =
-                    axes.iter().zip(pick).map(|(a, (v, _))| format!("{} = {v}", a.name)).collect::<Vec<_>>();
-                err(format!("job {k} ({}): {e}", what.join(", ")))
-            })?;
-            let mut params: Vec<(String, f64)> = Vec::new();
-            let value_of = |path: &str| {
-                axes.iter()
-                    .zip(pick)
-                    .find(|(a, _)| a.path == path)
-                    .map(|(_, (_, x))| *x)
-                    .or_else(|| get(path))
-            };
-            params.push((axis::E_G.into(), value_of("sheet.e_g").unwrap_or(f64::NAN)));
-            if base.wall.is_some() {
-                params.push((axis::ALPHA_DEG.into(), value_of("wall.alpha_deg").unwrap_or(f64::NAN)));
-                params.push((axis::D0.into(), value_of("wall.d0").unwrap_or(f64::NAN)));
-            }
-            params.push((axis::PHI_DEG.into(), value_of("start.phi_deg").unwrap_or(f64::NAN)));
-            for (a, (_, x)) in axes.iter().zip(pick) {
-                if !classic.contains(&a.path) {
-                    params.push((a.name.clone(), *x));
-                }
-            }
-            // building the scene checks every value, including the start geometry
-            sheet_core::Scene::check(&spec)
-                .map_err(|e| err(format!("job {} ({}): {e}", jobs.len(), describe(&params))))?;
-            let (canonical, hash) = identity(&spec);
-            jobs.push(Job { index: jobs.len(), spec, canonical, hash, params });
-        }
-        let extra_axes = axes.into_iter().filter(|a| !classic.contains(&a.path)).collect();
-        let mut seen = std::collections::HashSet::new();
-        for j in &jobs {
-            if !seen.insert(j.hash.clone()) {
-                return Err(err(format!(
-                    "job {} ({}) repeats an earlier grid point",
-                    j.index,
-                    describe(&j.params)
-                )));
-            }
-        }
+        let jobs = expand(&base, &axes, &picks).map_err(err)?;
+        let extra_axes = axes.into_iter().filter(|a| !CLASSIC.contains(&a.path)).collect();
         Ok(Campaign { file, path: path.to_string(), checkpoint_interval_s, snapshot_dt, extra_axes, jobs })
     }
+}
+
+/// The classic axes' paths, outermost first: E_G, alpha, d0, phi.
+const CLASSIC: [&str; 4] = ["sheet.e_g", "wall.alpha_deg", "wall.d0", "start.phi_deg"];
+
+/// The campaign file's own checks, and its base scene with the `[run]` section applied (the
+/// one home of `t_end`, `sample_dt`, `integrator`, `tol` and `n` in a campaign): the base,
+/// the checkpoint interval and the frames' spacing.
+fn validated(file: &CampaignFile) -> Result<(SceneSpec, f64, f64), String> {
+    if file.name.is_empty()
+        || file.name.starts_with('.')
+        || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.=".contains(c))
+    {
+        return Err(format!("`name` = {:?}: use letters, digits, `-`, `_`, `.` and `=`", file.name));
+    }
+    if file.max_attempts == 0 {
+        return Err("`max_attempts` = 0: must be at least 1".into());
+    }
+    let mut base = file.base.clone();
+    let rc = &file.run;
+    if let Some(v) = rc.t_end {
+        base.run.t_end = v;
+    }
+    if let Some(v) = rc.sample_dt {
+        base.run.sample_dt = v;
+    }
+    if let Some(v) = rc.integrator {
+        base.run.integrator = v;
+    }
+    if let Some(v) = rc.tol {
+        base.run.tol = v;
+    }
+    if let Some(v) = rc.n {
+        base.sheet.n = v;
+    }
+    let checkpoint_interval_s = rc.checkpoint_interval_s.unwrap_or(60.0);
+    if !(checkpoint_interval_s.is_finite() && checkpoint_interval_s > 0.0) {
+        return Err(format!("`run.checkpoint_interval_s` = {checkpoint_interval_s}: must be positive"));
+    }
+    let snapshot_dt = rc.snapshot_dt.unwrap_or(10.0);
+    if !(snapshot_dt.is_finite() && snapshot_dt >= 0.0) {
+        return Err(format!("`run.snapshot_dt` = {snapshot_dt}: must be 0 (no frames) or positive"));
+    }
+    // the base's values first (a NaN cannot travel through JSON to the jobs)
+    base.validate().map_err(|e| format!("in the base scene: {e}"))?;
+    Ok((base, checkpoint_interval_s, snapshot_dt))
+}
+
+/// The axes (with `replicates` as a seed axis), each resolved to its scene path once, in
+/// their order: E_G, alpha, d0, phi (E_G outermost), then the others sorted by path.
+fn swept_axes(file: &CampaignFile, text: &str, base: &SceneSpec) -> Result<Vec<SweptAxis>, String> {
+    let mut axes: Vec<SweptAxis> = Vec::new();
+    for (key, v) in &file.axes {
+        let at = |m: String| match axis_line(text, key) {
+            Some(line) => format!("line {line}: {m}"),
+            None => m,
+        };
+        let path = resolve(key).map_err(at)?;
+        if axes.iter().any(|a| a.path == path) {
+            return Err(at(format!("`axes.{key}` sweeps `{path}`, which another axis already sweeps")));
+        }
+        let values = axis_values(key, v).map_err(at)?;
+        let name = path.rsplit('.').next().unwrap_or(path).to_string();
+        axes.push(SweptAxis { name, path, values });
+    }
+    if let Some(n) = file.replicates {
+        if n == 0 {
+            return Err("`replicates` = 0: must be at least 1".into());
+        }
+        if axes.iter().any(|a| a.path == "start.seed") {
+            return Err("`replicates` and `axes.seed` both set the seeds: keep one".into());
+        }
+        axes.push(SweptAxis {
+            name: "seed".into(),
+            path: "start.seed",
+            values: (1..=n).map(Value::from).collect(),
+        });
+    }
+    if base.wall.is_none() {
+        if let Some(a) = axes.iter().find(|a| a.path.starts_with("wall.")) {
+            return Err(format!(
+                "`axes.{}` sweeps the wall, but `[base.wall]` is absent (free space)",
+                a.name
+            ));
+        }
+    }
+    let rank = |a: &SweptAxis| CLASSIC.iter().position(|c| *c == a.path).unwrap_or(CLASSIC.len());
+    axes.sort_by(|a, b| rank(a).cmp(&rank(b)).then(a.path.cmp(b.path)));
+    Ok(axes)
+}
+
+/// One axis value of a job: as written, and as stored (a string's or boolean's position).
+type Pick = Vec<(Value, f64)>;
+
+/// Each grid job's value for every axis (mixed-radix digits, the last axis fastest).
+fn grid_picks(axes: &[SweptAxis]) -> Result<Vec<Pick>, String> {
+    let total: usize = axes.iter().map(|a| a.values.len()).product();
+    if total > 1_000_000 {
+        return Err(format!("the axes make {total} jobs; at most 1000000"));
+    }
+    Ok((0..total)
+        .map(|k| {
+            let mut rest = k;
+            let mut pick = vec![(Value::Null, 0.0); axes.len()];
+            for (i, a) in axes.iter().enumerate().rev() {
+                let j = rest % a.values.len();
+                pick[i] = (a.values[j].clone(), a.stored(j));
+                rest /= a.values.len();
+            }
+            pick
+        })
+        .collect())
+}
+
+/// A single point's value for every axis: exactly one per axis, and no other key.
+fn point_pick(point: &toml::Table, axes: &[SweptAxis]) -> Result<Pick, String> {
+    let mut pick = Vec::new();
+    for a in axes {
+        let given: Vec<(&String, &toml::Value)> =
+            point.iter().filter(|(k, _)| resolve(k).ok() == Some(a.path)).collect();
+        let [(key, v)] = given[..] else {
+            return Err(format!("give exactly one value for the axis `{}`", a.name));
+        };
+        let value = match v {
+            toml::Value::Integer(i) => Value::from(*i),
+            toml::Value::Float(f) if f.is_finite() => Value::from(*f),
+            toml::Value::Boolean(b) => Value::from(*b),
+            toml::Value::String(s) => Value::from(s.clone()),
+            other => return Err(format!("`{key}` = {other}: a point takes one number, boolean or string")),
+        };
+        let stored = match &value {
+            Value::Number(n) => n.as_f64().unwrap_or(f64::NAN),
+            _ => match a.values.iter().position(|x| *x == value) {
+                Some(j) => a.stored(j),
+                None => return Err(format!("`{key}` = {v}: not one of the axis's values")),
+            },
+        };
+        pick.push((value, stored));
+    }
+    if let Some((k, _)) = point.iter().find(|(k, _)| !axes.iter().any(|a| resolve(k).ok() == Some(a.path))) {
+        return Err(format!("`{k}` is not one of the campaign's axes"));
+    }
+    Ok(pick)
+}
+
+/// The jobs: each pick set in the base's JSON and read back as a scene (so an axis can
+/// never reach a key the vocabulary does not have), checked completely, with its identity
+/// and stored parameters; a job that repeats an earlier one is refused.
+fn expand(base: &SceneSpec, axes: &[SweptAxis], picks: &[Pick]) -> Result<Vec<Job>, String> {
+    let base_json = serde_json::to_value(base).expect("scene specs serialise");
+    let get = |path: &str| path.split('.').try_fold(&base_json, |v, k| v.get(k)).and_then(Value::as_f64);
+    let mut jobs: Vec<Job> = Vec::new();
+    for (k, pick) in picks.iter().enumerate() {
+        let mut json = base_json.clone();
+        for (a, (v, _)) in axes.iter().zip(pick) {
+            let (table, leaf) = a.path.split_once('.').expect("scene keys are table.key");
+            let mut value = v.clone();
+            // an integral number for an integer key (n, seed)
+            if matches!(leaf, "n" | "seed") {
+                if let Some(f) = value.as_f64().filter(|f| f.fract() == 0.0 && *f >= 0.0) {
+                    value = Value::from(f as u64);
+                }
+            }
+            json[table][leaf] = value;
+        }
+        let spec: SceneSpec = serde_json::from_value(json).map_err(|e| {
+            let what =
+                axes.iter().zip(pick).map(|(a, (v, _))| format!("{} = {v}", a.name)).collect::<Vec<_>>();
+            format!("job {k} ({}): {e}", what.join(", "))
+        })?;
+        let value_of = |path: &str| {
+            axes.iter().zip(pick).find(|(a, _)| a.path == path).map(|(_, (_, x))| *x).or_else(|| get(path))
+        };
+        let mut params: Vec<(String, f64)> = Vec::new();
+        params.push((axis::E_G.into(), value_of("sheet.e_g").unwrap_or(f64::NAN)));
+        if base.wall.is_some() {
+            params.push((axis::ALPHA_DEG.into(), value_of("wall.alpha_deg").unwrap_or(f64::NAN)));
+            params.push((axis::D0.into(), value_of("wall.d0").unwrap_or(f64::NAN)));
+        }
+        params.push((axis::PHI_DEG.into(), value_of("start.phi_deg").unwrap_or(f64::NAN)));
+        for (a, (_, x)) in axes.iter().zip(pick) {
+            if !CLASSIC.contains(&a.path) {
+                params.push((a.name.clone(), *x));
+            }
+        }
+        // building the scene checks every value, including the start geometry
+        sheet_core::Scene::check(&spec)
+            .map_err(|e| format!("job {} ({}): {e}", jobs.len(), describe(&params)))?;
+        let (canonical, hash) = identity(&spec);
+        jobs.push(Job { index: jobs.len(), spec, canonical, hash, params });
+    }
+    let mut seen = std::collections::HashSet::new();
+    for j in &jobs {
+        if !seen.insert(j.hash.clone()) {
+            return Err(format!("job {} ({}) repeats an earlier grid point", j.index, describe(&j.params)));
+        }
+    }
+    Ok(jobs)
 }
 
 /// `e_g = 8, alpha_deg = 30, ...`

@@ -1,4 +1,4 @@
-//! Dihedral bending (MODEL-NOTES section 4): E_b = k_b sum over interior edges of
+//! Dihedral bending (docs/MODEL-CHOICES.md section 4): E_b = k_b sum over interior edges of
 //! (1 - n1 . n2), k_b = ratio * K_B with K_B = 1/E_G (the paper's ratio is 1.03).
 //! B = sum (1 - n1 . n2) is the wrinkling parameter, so E_b = k_b B.
 

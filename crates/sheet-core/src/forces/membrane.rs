@@ -1,4 +1,4 @@
-//! Neo-Hookean constant-strain-triangle membrane (MODEL-NOTES section 3):
+//! Neo-Hookean constant-strain-triangle membrane (docs/MODEL-CHOICES.md section 3):
 //! W = (G/2)(tr C + 1/det C - 3) per unit rest area, G = 1/Ca in units of Delta_rho g h0 a.
 
 use std::ops::Range;

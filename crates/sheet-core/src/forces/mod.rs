@@ -31,7 +31,7 @@ pub(crate) struct Edges {
 
 impl Edges {
     /// Edges of `triangles` (entries outside `range` are left as they are).
-    pub fn gather(&mut self, triangles: &[[usize; 3]], x: &[V3], range: std::ops::Range<usize>) {
+    pub(crate) fn gather(&mut self, triangles: &[[usize; 3]], x: &[V3], range: std::ops::Range<usize>) {
         for v in self.e1.iter_mut().chain(self.e2.iter_mut()) {
             v.resize(triangles.len(), 0.0);
         }

@@ -1,4 +1,4 @@
-//! Truncated Lennard-Jones repulsions (MODEL-NOTES section 5).
+//! Truncated Lennard-Jones repulsions (docs/MODEL-CHOICES.md section 5).
 //!
 //! Self-repulsion: E = 4 phi0 [(s/r)^12 - (s/r)^6] for r < s between nodes that are not
 //! within 3 rings of each other on the rest mesh. Pairs come from a neighbour list built

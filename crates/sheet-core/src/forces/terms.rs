@@ -55,4 +55,12 @@ impl Terms {
         }
         v
     }
+
+    /// Each triangle's membrane and bending energy per unit rest area at `x`, in the mesh's
+    /// triangle order (what `settle render --colour bending` and `settle export vtk` show).
+    pub fn energy_densities(&self, x: &[V3]) -> (Vec<f64>, Vec<f64>) {
+        let areas = self.membrane.rest_areas();
+        let per_area = |e: Vec<f64>| e.iter().zip(areas).map(|(e, a)| e / a).collect::<Vec<f64>>();
+        (per_area(self.membrane.triangle_energies(x)), per_area(self.bending.triangle_energies(x)))
+    }
 }

@@ -1,5 +1,5 @@
 //! Regularized Stokeslet (free space) and regularized Blakelet (wall y = 0, fluid y > 0),
-//! exactly as in FORMULA-NOTES.md sections 1 and 2.1, with the blob
+//! exactly as in docs/FORMULAS.md sections 1 and 2.1, with the blob
 //! delta_kappa = kappa^3 pi^-3/2 exp(-kappa^2 r^2) (5/2 - kappa^2 r^2).
 //!
 //! Velocities are in units of Delta_rho g h0 a / eta when forces are in Delta_rho g h0 a^2;
@@ -130,7 +130,7 @@ pub fn stokeslet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
 }
 
 /// Velocity at `x` due to a regularized Blakelet of strength `f` at `x0` (x0 in y >= 0;
-/// the wall is y = 0). FORMULA-NOTES 2.1:
+/// the wall is y = 0). docs/FORMULAS.md 2.1:
 /// B F = G(r)F - G(R)F - 2h D(R) M F + (h^2/eta) P(R) M F + (h/eta) w (F R_y - e_y R.F)
 #[inline]
 pub fn blakelet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {

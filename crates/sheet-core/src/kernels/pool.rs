@@ -37,7 +37,7 @@ struct Control {
 }
 
 /// A job the workers run: `run(job, worker_index, scratch)`.
-pub trait Job: Send + Sync + 'static {
+pub(super) trait Job: Send + Sync + 'static {
     /// Per-worker scratch, kept across jobs.
     type Scratch: Default + Send + 'static;
     /// Runs the job on worker `w` (0 is the caller). The caller's run alone must complete
@@ -46,7 +46,7 @@ pub trait Job: Send + Sync + 'static {
 }
 
 /// `workers` threads sharing one job object.
-pub struct Pool<J: Job> {
+pub(super) struct Pool<J: Job> {
     ctl: Arc<Control>,
     job: Arc<RwLock<J>>,
     handles: Vec<JoinHandle<()>>,
@@ -54,7 +54,7 @@ pub struct Pool<J: Job> {
 
 impl<J: Job> Pool<J> {
     /// Starts `workers` threads (worker indices 1..=workers; index 0 is the caller).
-    pub fn new(job: J, workers: usize) -> Pool<J> {
+    pub(super) fn new(job: J, workers: usize) -> Pool<J> {
         let ctl = Arc::new(Control {
             generation: AtomicU64::new(0),
             open: AtomicU64::new(0),
@@ -79,12 +79,12 @@ impl<J: Job> Pool<J> {
     }
 
     /// Exclusive access to the job between runs.
-    pub fn job_mut(&self) -> std::sync::RwLockWriteGuard<'_, J> {
+    pub(super) fn job_mut(&self) -> std::sync::RwLockWriteGuard<'_, J> {
         self.job.write().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Shared access to the job.
-    pub fn job(&self) -> std::sync::RwLockReadGuard<'_, J> {
+    pub(super) fn job(&self) -> std::sync::RwLockReadGuard<'_, J> {
         self.job.read().unwrap_or_else(|e| e.into_inner())
     }
 
@@ -94,7 +94,7 @@ impl<J: Job> Pool<J> {
     /// # Panics
     ///
     /// If the job panicked on the caller or on any worker (after every worker is done).
-    pub fn run(&self, scratch: &mut J::Scratch) {
+    pub(super) fn run(&self, scratch: &mut J::Scratch) {
         let ctl = &*self.ctl;
         ctl.panicked.store(false, Ordering::SeqCst);
         let g = ctl.generation.load(Ordering::SeqCst) + 1;

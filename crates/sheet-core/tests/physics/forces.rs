@@ -1,6 +1,6 @@
 //! Every force term against a central difference of its energy on random deformed sheets;
 //! rigid-motion invariance of the energies; zero net force and torque of internal forces;
-//! the analytic anchors of MODEL-NOTES sections 3 and 4.
+//! the analytic anchors of docs/MODEL-CHOICES.md sections 3 and 4.
 
 use super::common::{rand_v3, rng, uniform};
 use sheet_core::forces::{Bending, ForceTerm, Gravity, Membrane, SelfRepulsion, WallRepulsion};
@@ -262,7 +262,7 @@ fn membrane_energy_of_uniform_stretches() {
 
 #[test]
 fn bending_onto_a_cylinder_about_a_side() {
-    // MODEL-NOTES 4: a sheet bent onto a cylinder about a side axis has discrete energy
+    // docs/MODEL-CHOICES.md 4: a sheet bent onto a cylinder about a side axis has discrete energy
     // k_b (n-2)/(n-1) times the continuum (K_B/2) c^2 * area when k_b = K_B.
     for n in [9, 25] {
         let mesh = Mesh::square(n).unwrap();

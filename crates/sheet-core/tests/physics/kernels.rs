@@ -1,4 +1,4 @@
-//! The kernel identities of FORMULA-NOTES.md section 4, checked numerically: no slip on the
+//! The kernel identities of docs/FORMULAS.md section 4, checked numerically: no slip on the
 //! wall, divergence, far-field and singular limits, the near-wall self-mobility law,
 //! reciprocity, mirror symmetry, and the free-space limits of the regularized Stokeslet.
 
@@ -179,7 +179,7 @@ fn blakelet_has_no_slip_on_the_wall() {
 
 #[test]
 fn blakelet_self_mobility_vanishes_on_the_wall() {
-    // FORMULA-NOTES 4.3: mu_par/mu0 = 0.0389, mu_perp/mu0 = 1.6e-4 at kappa h = 0.1
+    // docs/FORMULAS.md 4.3: mu_par/mu0 = 0.0389, mu_perp/mu0 = 1.6e-4 at kappa h = 0.1
     let kappa = 10.0;
     let mu0 = kappa / (2.0 * PI.powf(1.5));
     let x0 = [0.0, 0.1 / kappa, 0.0];
@@ -190,7 +190,7 @@ fn blakelet_self_mobility_vanishes_on_the_wall() {
 
 #[test]
 fn blakelet_self_mobility_follows_the_point_blob_law() {
-    // FORMULA-NOTES 4.4: mu_par = kappa/(2 pi^3/2 eta) - 3/(32 pi eta h),
+    // docs/FORMULAS.md 4.4: mu_par = kappa/(2 pi^3/2 eta) - 3/(32 pi eta h),
     // mu_perp = kappa/(2 pi^3/2 eta) - 3/(16 pi eta h), exact once kappa h >~ 4; diagonal.
     for (kappa, eta) in [(5.0, 1.0), (26.21, 1.0), (8.0, 2.5)] {
         for kh in [4.0, 6.0, 20.0, 100.0] {

@@ -12,12 +12,13 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use base64::Engine as _;
 use classify::Phase;
-use plotters::prelude::*;
 use queue::{AttemptRow, JobBrief, JobState, Store};
-use sheet_core::Scene;
 
 use crate::db::{open_read_only, runtime, write_atomic};
 use study::{fmt, CampaignView, GridKey, Labelled};
+
+mod job;
+use job::job_section;
 
 /// `settle report`.
 #[derive(clap::Args)]
@@ -104,7 +105,7 @@ impl Drawn {
     pub async fn of(store: &Store, view: &CampaignView) -> Result<Drawn> {
         let figures = crate::plot::figure_svgs(store, view).await?;
         let atlas =
-            if view.labels().is_empty() { None } else { Some(crate::render::atlas_svg(store, view).await?) };
+            if view.labels().is_empty() { None } else { Some(crate::atlas::atlas_svg(store, view).await?) };
         Ok(Drawn { figures, atlas })
     }
 }
@@ -317,170 +318,5 @@ fn figures(h: &mut String, d: &Drawn) -> Result<()> {
         "<h3 id=\"atlas\">Atlas ({drawn} final shapes)</h3>{}",
         img(&crate::plot::png_bytes(atlas.as_bytes())?, "atlas of final shapes", "atlas")
     );
-    Ok(())
-}
-
-/// A small line chart of one series.
-fn chart(title: &str, xy: &[(f64, f64)]) -> Result<String> {
-    let e = |err: &dyn std::fmt::Display| anyhow::anyhow!("report chart {title}: {err}");
-    let pts: Vec<(f64, f64)> = xy.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
-    let mut s = String::new();
-    if pts.len() < 2 {
-        return Ok(s);
-    }
-    let (x0, x1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, p| (a.0.min(p.0), a.1.max(p.0)));
-    let (y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, p| (a.0.min(p.1), a.1.max(p.1)));
-    let pad = 0.08 * (y1 - y0).max(1e-6 * y1.abs().max(1e-9));
-    {
-        let root = SVGBackend::with_string(&mut s, (330, 220)).into_drawing_area();
-        root.fill(&WHITE).map_err(|x| e(&x))?;
-        let mut c = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 15))
-            .margin(6)
-            .margin_right(18)
-            .x_label_area_size(28)
-            .y_label_area_size(52)
-            .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
-            .map_err(|x| e(&x))?;
-        c.configure_mesh()
-            .disable_mesh()
-            .x_desc("t")
-            .label_style(("sans-serif", 11))
-            .draw()
-            .map_err(|x| e(&x))?;
-        c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2))).map_err(|x| e(&x))?;
-        root.present().map_err(|x| e(&x))?;
-    }
-    Ok(s)
-}
-
-async fn job_section(
-    h: &mut String,
-    store: &Store,
-    view: &CampaignView,
-    j: &JobBrief,
-    label: Option<&Labelled>,
-    attempts: &[AttemptRow],
-    shapes: usize,
-) -> Result<()> {
-    let _ = write!(
-        h,
-        "<section class=\"job\" id=\"job-{}\"><h3>Job {}: {}</h3><p>hash <code>{}</code>; {}, t = {} of {}, {} attempt(s) used. <a href=\"#phase-table\">back to the table</a></p>",
-        j.id,
-        j.id,
-        esc(&params_text(&j.params)),
-        esc(&j.hash[..j.hash.len().min(16)]),
-        j.state,
-        fmt(j.progress_t),
-        fmt(j.t_end),
-        j.attempts
-    );
-    if let Some(l) = label {
-        let reason = l.metrics.get("reason").and_then(|r| r.as_str()).unwrap_or("");
-        let _ = write!(
-            h,
-            "<p>Label: <b style=\"color:{}\">{}</b> (classifier version {}). <span class=\"reason\">Why: {}</span></p>",
-            colour(l.phase),
-            l.phase,
-            classify::CLASSIFIER_VERSION,
-            esc(reason)
-        );
-        if let Some(m) = l.metrics.as_object() {
-            h.push_str("<table><tr><th>metric</th><th>value</th></tr>");
-            for (k, v) in m.iter().filter(|(k, _)| k.as_str() != "reason") {
-                let v = v.as_f64().map(|x| format!("{x:.6}")).unwrap_or_else(|| v.to_string());
-                let _ = write!(h, "<tr><td>{}</td><td>{}</td></tr>", esc(k), esc(&v));
-            }
-            h.push_str("</table>");
-        }
-    } else {
-        h.push_str("<p>No label yet.</p>");
-    }
-    let recs = view.samples(store, j.id).await?;
-    if !recs.is_empty() {
-        h.push_str("<div class=\"shapes\">");
-        let d: Vec<(f64, f64)> = recs.iter().filter_map(|r| Some((r.t, r.d?))).collect();
-        if !d.is_empty() {
-            h.push_str(&chart("d(t), distance from the wall", &d)?);
-        }
-        h.push_str(&chart("v_sed(t)", &recs.iter().map(|r| (r.t, r.v_sed)).collect::<Vec<_>>())?);
-        h.push_str(&chart("B(t), wrinkling", &recs.iter().map(|r| (r.t, r.b)).collect::<Vec<_>>())?);
-        h.push_str("</div>");
-    }
-    // the frames to show: evenly spread, the last among them; a run recorded without
-    // frames shows its final shape
-    let mut frames: Vec<(f64, Vec<[f64; 3]>)> =
-        store.frames(j.id).await?.into_iter().map(|f| (f.t, f.positions)).collect();
-    let mut note = "";
-    if frames.is_empty() {
-        if let Some(r) = view.result(j.id) {
-            frames.push((j.progress_t, r.stored.final_positions.clone()));
-            note = " (final; no frames stored)";
-        }
-    }
-    if frames.is_empty() {
-        h.push_str("<p>No frames (snapshot_dt = 0, or the job has not run yet).</p>");
-    } else if shapes > 0 {
-        let spec = match view.result(j.id) {
-            Some(r) => runner::records::spec_of(&r.row.spec)?,
-            None => runner::records::spec_of(&store.job_spec(j.id).await?)?,
-        };
-        let scene = Scene::new(spec, sheet_core::Exec::serial())?;
-        let (n, m) = (frames.len(), shapes.min(frames.len()));
-        let pick: Vec<usize> =
-            if m == 1 { vec![n - 1] } else { (0..m).map(|k| k * (n - 1) / (m - 1)).collect() };
-        h.push_str("<div class=\"shapes\">");
-        for k in pick {
-            let (t, x) = &frames[k];
-            let (w, ht) = (170.0, 140.0);
-            let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{ht}\" viewBox=\"0 0 {w} {ht}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
-            crate::render::thumbnail(&mut svg, &scene, x, (2.0, 2.0, w - 4.0, ht - 4.0));
-            svg.push_str("</svg>");
-            let png = crate::plot::png_bytes(svg.as_bytes())?;
-            let _ = write!(
-                h,
-                "<figure>{}<figcaption>t = {}{note}</figcaption></figure>",
-                img(&png, &format!("job {} at t = {}", j.id, t), "shape"),
-                fmt(*t)
-            );
-        }
-        h.push_str("</div>");
-    }
-    h.push_str("<table><tr><th>attempt</th><th>host</th><th>pid</th><th>outcome</th><th>resumed from t</th><th>wall s</th><th>CPU s</th><th>steps</th><th>rejected</th><th>evaluations</th><th>error</th></tr>");
-    let opt = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_default();
-    let opti = |v: Option<i64>| v.map(|x| x.to_string()).unwrap_or_default();
-    // numbered within the job (1, 2, ...), as "attempt(s) used" counts them; the store's
-    // attempt id in the tooltip
-    for (k, a) in attempts.iter().enumerate() {
-        let _ = write!(
-            h,
-            "<tr><td title=\"attempt id {}\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            a.id,
-            k + 1,
-            esc(&a.host),
-            a.pid,
-            a.outcome,
-            a.resumed_from_t.map(fmt).unwrap_or_default(),
-            opt(a.wall_s),
-            opt(a.cpu_s),
-            opti(a.steps),
-            opti(a.rejected),
-            opti(a.evals),
-            esc(a.error.as_deref().unwrap_or(""))
-        );
-    }
-    h.push_str("</table>");
-    if let Some(p) = attempts.iter().rev().find_map(|a| a.provenance.as_deref()) {
-        let pretty = serde_json::from_str::<serde_json::Value>(p)
-            .ok()
-            .and_then(|v| serde_json::to_string_pretty(&v).ok())
-            .unwrap_or_else(|| p.to_string());
-        let _ = write!(
-            h,
-            "<details><summary>provenance of the last attempt</summary><pre>{}</pre></details>",
-            esc(&pretty)
-        );
-    }
-    h.push_str("</section>");
     Ok(())
 }

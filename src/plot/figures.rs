@@ -1,0 +1,234 @@
+//! The figures of a campaign's labels: the phase diagram, d(t) of the wall runs, the
+//! free-space runs' settling velocity and wrinkling, each drawn from the data alone.
+
+use super::*;
+
+/// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
+/// side, their offsets and the axis ranges taken from the data.
+pub(super) fn phase_diagram(wall: &[&Labelled]) -> Result<Option<Figure>> {
+    let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
+        return Ok(None);
+    };
+    let values = |name: &str| -> Vec<f64> {
+        let set: BTreeSet<GridKey> = wall.iter().filter_map(|l| l.param(name)).map(GridKey::of).collect();
+        set.into_iter().map(GridKey::value).collect()
+    };
+    let (alphas, d0s) = (values(sweep::axis::ALPHA_DEG), values(sweep::axis::D0));
+    // the tilts' smallest spacing sets the room for the d0 offsets
+    let gap = alphas.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
+    let gap = if gap.is_finite() { gap } else { 10.0 };
+    let step = if d0s.len() > 1 { 0.4 * gap / (d0s.len() - 1) as f64 } else { 0.0 };
+    let offset = |d0: Option<f64>| {
+        let i =
+            d0.and_then(|d| d0s.iter().position(|x| GridKey::of(*x) == GridKey::of(d))).unwrap_or(0) as f64;
+        (i - (d0s.len().max(1) - 1) as f64 / 2.0) * step
+    };
+    let (xlo, xhi) = (alphas[0] - 0.5 * gap, alphas[alphas.len() - 1] + 0.5 * gap);
+    let e_gs = few_values(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let (plot, side) = with_legend_panel(&root);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption("phase diagram beside a tilted wall", ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xlo..xhi, (lo..hi).log_scale())
+            .map_err(e)?;
+        let desc = if d0s.len() > 1 {
+            format!(
+                "wall tilt alpha [deg] (side by side, left to right: d0 = {})",
+                d0s.iter().map(|d| fmt(*d)).collect::<Vec<_>>().join(", ")
+            )
+        } else {
+            "wall tilt alpha [deg]".to_string()
+        };
+        // tick labels only at the swept tilts (drawn below), and no light mesh: on a log
+        // axis its minor lines crowd into a grey band near each decade
+        chart
+            .configure_mesh()
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(BLACK.mix(0.08))
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_label_formatter(&|v| if e_gs.is_some() { String::new() } else { log_tick(v) })
+            .x_desc(desc)
+            .y_desc("E_G")
+            .draw()
+            .map_err(e)?;
+        let guide = BLACK.mix(0.15);
+        for &a in &alphas {
+            chart.draw_series(LineSeries::new([(a, lo), (a, hi)], guide.stroke_width(1))).map_err(e)?;
+            let (x, y) = chart.backend_coord(&(a, lo));
+            let style = ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+            root.draw(&Text::new(fmt(a), (x, y + 6), style)).map_err(e)?;
+        }
+        // E_G labelled at the swept values when they are few
+        for &g in e_gs.iter().flatten() {
+            let (x, y) = chart.backend_coord(&(xlo, g));
+            let style = ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
+            root.draw(&Text::new(fmt(g), (x - 6, y), style)).map_err(e)?;
+        }
+        let mut entries = Vec::new();
+        for phase in Phase::ALL.into_iter().filter(|p| p.is_wall()) {
+            let pts: Vec<(f64, f64)> = wall
+                .iter()
+                .filter(|l| l.phase == phase)
+                .filter_map(|l| {
+                    Some((
+                        l.param(sweep::axis::ALPHA_DEG)? + offset(l.param(sweep::axis::D0)),
+                        l.param(sweep::axis::E_G)?,
+                    ))
+                })
+                .collect();
+            if !pts.is_empty() {
+                for p in &pts {
+                    draw_marker(chart.plotting_area(), phase, *p)?;
+                }
+                entries.push((format!("{phase} ({})", pts.len()), Glyph::Marker(phase)));
+            }
+        }
+        legend(&side, "label (runs)", &entries)?;
+        root.present().map_err(e)?;
+    }
+    Ok(Some(("phase-diagram", svg)))
+}
+
+/// d(t) of every wall run, coloured by label, one legend entry per label.
+/// One d(t) curve: its label, its E_G and its (t, d) points.
+pub(super) type Curve = (Phase, f64, Vec<(f64, f64)>);
+
+pub(super) fn d_of_t(curves: &[Curve]) -> Result<Option<Figure>> {
+    let (Some((_, t_max)), Some((_, d_max))) = (
+        span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.0)), false),
+        span(curves.iter().flat_map(|c| c.2.iter().map(|p| p.1)), false),
+    ) else {
+        return Ok(None);
+    };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let (plot, side) = with_legend_panel(&root);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(
+                format!("wall-normal distance d(t) of {} runs, coloured by label", curves.len()),
+                ("sans-serif", 22),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_max, 0.0..d_max)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .light_line_style(TRANSPARENT)
+            .x_label_formatter(&|v| fmt(*v))
+            .y_label_formatter(&|v| fmt(*v))
+            .x_desc("t")
+            .y_desc("d")
+            .draw()
+            .map_err(e)?;
+        let mut entries = Vec::new();
+        for phase in Phase::ALL {
+            let mut mine: Vec<_> = curves.iter().filter(|c| c.0 == phase).collect();
+            if mine.is_empty() {
+                continue;
+            }
+            // within a label, the shade orders the runs by E_G: pale for the smallest
+            mine.sort_by(|a, b| a.1.total_cmp(&b.1));
+            let c = color(phase);
+            for (k, (_, _, xy)) in mine.iter().enumerate() {
+                let depth = if mine.len() > 1 { k as f64 / (mine.len() - 1) as f64 } else { 1.0 };
+                chart
+                    .draw_series(LineSeries::new(xy.iter().copied(), shade(c, depth).stroke_width(2)))
+                    .map_err(e)?;
+            }
+            entries.push((format!("{phase} ({})", mine.len()), Glyph::Line(c)));
+        }
+        let (lo, hi) = curves
+            .iter()
+            .map(|c| c.1)
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |a, v| (a.0.min(v), a.1.max(v)));
+        if lo < hi {
+            entries.push((String::new(), Glyph::None));
+            entries.push((format!("E_G {} to {}, by rank:", fmt(lo), fmt(hi)), Glyph::None));
+            entries.push(("pale: smallest E_G".to_string(), Glyph::Line(shade(BLACK, 0.0))));
+            entries.push(("dark: largest E_G".to_string(), Glyph::Line(shade(BLACK, 1.0))));
+        }
+        legend(&side, "label (runs)", &entries)?;
+        root.present().map_err(e)?;
+    }
+    Ok(Some(("d-of-t", svg)))
+}
+
+/// Terminal settling velocity and final B against E_G of the free-space runs.
+pub(super) fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
+    let pts: Vec<(f64, f64, f64, Phase)> = free
+        .iter()
+        .filter_map(|l| {
+            Some((
+                l.param(sweep::axis::E_G)?,
+                l.metric(classify::metric::V_TERMINAL)?,
+                l.metric(classify::metric::B_FINAL)?,
+                l.phase,
+            ))
+        })
+        .collect();
+    let Some((lo, hi)) = span(pts.iter().map(|p| p.0), true) else {
+        return Ok(None);
+    };
+    let e_gs = few_values(pts.iter().map(|p| p.0));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 800)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let (plot, side) = with_legend_panel(&root);
+        let panels = plot.split_evenly((2, 1));
+        for (k, panel) in panels.iter().enumerate() {
+            let y = |p: &(f64, f64, f64, Phase)| if k == 0 { p.1 } else { p.2 };
+            let Some((ylo, yhi)) = span(pts.iter().map(y), false) else { continue };
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    if k == 0 { "terminal settling velocity" } else { "final wrinkling B" },
+                    ("sans-serif", 20),
+                )
+                .margin(15)
+                .x_label_area_size(40)
+                .y_label_area_size(70)
+                .build_cartesian_2d((lo..hi).log_scale(), ylo..yhi)
+                .map_err(e)?;
+            chart
+                .configure_mesh()
+                .light_line_style(TRANSPARENT)
+                .bold_line_style(BLACK.mix(0.08))
+                .x_label_formatter(&|v| if e_gs.is_some() { String::new() } else { log_tick(v) })
+                .x_desc("E_G")
+                .y_desc(if k == 0 { "v_sed" } else { "B" })
+                .draw()
+                .map_err(e)?;
+            for p in &pts {
+                chart.draw_series([Circle::new((p.0, y(p)), 6, color(p.3).filled())]).map_err(e)?;
+            }
+            for &g in e_gs.iter().flatten() {
+                let (x, y) = chart.backend_coord(&(g, ylo));
+                let style =
+                    ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+                root.draw(&Text::new(fmt(g), (x, y + 6), style)).map_err(e)?;
+            }
+        }
+        let entries: Vec<(String, Glyph)> = Phase::ALL
+            .into_iter()
+            .filter_map(|phase| {
+                let n = pts.iter().filter(|p| p.3 == phase).count();
+                (n > 0).then(|| (format!("{phase} ({n})"), Glyph::Dot(color(phase))))
+            })
+            .collect();
+        legend(&side, "shape (runs)", &entries)?;
+        root.present().map_err(e)?;
+    }
+    Ok(Some(("free-space", svg)))
+}
