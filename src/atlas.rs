@@ -46,7 +46,7 @@ pub fn write_atlas(svg: &str, out: &Path) -> Result<PathBuf> {
 
 /// The centre of mass's distance from the wall: area-weighted, as the samples' `d` is.
 fn wall_distance(scene: &Scene, x: &[[f64; 3]]) -> f64 {
-    sheet_core::observe::centre_of_mass(&scene.mesh.areas, x)[1]
+    sheet_core::observe::centre_of_mass(&scene.mesh().areas, x)[1]
 }
 
 /// The atlas as SVG text, and the number of cells drawn.
@@ -160,13 +160,13 @@ mod tests {
         // of the nodes is not the area-weighted centre (corner and edge nodes carry less
         // area)
         let x: Vec<[f64; 3]> = scene
-            .initial
+            .initial()
             .iter()
             .enumerate()
             .map(|(i, p)| [p[0], p[1] - 0.02 * ((i % 7) as f64).powi(3), p[2]])
             .collect();
         let v = vec![[0.0; 3]; x.len()];
-        let sample = sheet_core::observe::Sample::observe(&scene, 0.0, &x, &v, centre_of(&scene.initial));
+        let sample = sheet_core::observe::Sample::observe(&scene, 0.0, &x, &v, centre_of(scene.initial()));
         assert_eq!(wall_distance(&scene, &x), sample.d.unwrap());
         assert!((centre_of(&x)[1] - sample.d.unwrap()).abs() > 0.01, "the test cannot tell the two apart");
     }

@@ -137,11 +137,11 @@ pub fn sheet_vtu(scene: &mut Scene, x: &[[f64; 3]]) -> Result<String> {
     scene.forces(x, &mut f).context("the forces at this frame")?;
     // displacement from the rest shape: the frame against the initial placement, both
     // taken about their centres of mass
-    let (c, c0) = (centre_of(x), centre_of(&scene.initial));
+    let (c, c0) = (centre_of(x), centre_of(scene.initial()));
     let disp =
-        x.iter().zip(&scene.initial).flat_map(|(p, q)| (0..3).map(move |d| (p[d] - c[d]) - (q[d] - c0[d])));
-    let tri = &scene.mesh.triangles;
-    let (membrane, bending) = scene.terms.energy_densities(x);
+        x.iter().zip(scene.initial()).flat_map(|(p, q)| (0..3).map(move |d| (p[d] - c[d]) - (q[d] - c0[d])));
+    let tri = &scene.mesh().triangles;
+    let (membrane, bending) = scene.terms().energy_densities(x);
     let mut s = String::new();
     let _ = write!(
         s,
@@ -230,7 +230,7 @@ pub fn write_series(
 ) -> Result<(PathBuf, usize)> {
     out_dir(out)?;
     let mut scene = Scene::new(spec, sheet_core::Exec::serial())?;
-    let nodes = scene.initial.len();
+    let nodes = scene.initial().len();
     let mut pvd = String::from(
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n  <Collection>\n",
     );

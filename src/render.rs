@@ -99,15 +99,15 @@ fn rgb(c: [f64; 3]) -> String {
 
 /// The values the colour shows, per triangle.
 fn values(scene: &Scene, x: &[[f64; 3]], colour: Colour) -> Vec<f64> {
-    let tri = &scene.mesh.triangles;
+    let tri = &scene.mesh().triangles;
     match colour {
         Colour::Height => {
-            let g = scene.g_hat;
+            let g = scene.g_hat();
             let h: Vec<f64> = x.iter().map(|p| -dot(*p, g)).collect();
             let mean = h.iter().sum::<f64>() / h.len() as f64;
             tri.iter().map(|t| (h[t[0]] + h[t[1]] + h[t[2]]) / 3.0 - mean).collect()
         }
-        Colour::Bending => scene.terms.energy_densities(x).1,
+        Colour::Bending => scene.terms().energy_densities(x).1,
     }
 }
 
@@ -154,7 +154,7 @@ pub fn draw_sheet(
     let vals = values(scene, x, colour);
     let light = unit([0.3, 0.8, 0.5]);
     let mut order: Vec<(f64, usize)> = scene
-        .mesh
+        .mesh()
         .triangles
         .iter()
         .enumerate()
@@ -163,7 +163,7 @@ pub fn draw_sheet(
     // farthest first
     order.sort_by(|a, b| b.0.total_cmp(&a.0));
     for (_, k) in order {
-        let t = scene.mesh.triangles[k];
+        let t = scene.mesh().triangles[k];
         let n = unit(cross(
             [x[t[1]][0] - x[t[0]][0], x[t[1]][1] - x[t[0]][1], x[t[1]][2] - x[t[0]][2]],
             [x[t[2]][0] - x[t[0]][0], x[t[2]][1] - x[t[0]][1], x[t[2]][2] - x[t[0]][2]],
@@ -202,7 +202,7 @@ fn picture(
     draw_sheet(&mut s, scene, x, cam, centre, (0.0, 40.0, 680.0, 540.0), colour, range);
     let _ = write!(s, "<text x=\"20\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\">{caption}</text>");
     // gravity arrow, bottom left
-    let (gx, gy, _) = cam.project(scene.g_hat, [0.0; 3]);
+    let (gx, gy, _) = cam.project(scene.g_hat(), [0.0; 3]);
     let len = (gx * gx + gy * gy).sqrt().max(1e-9);
     let (ux, uy) = (gx / len, gy / len);
     let (x0, y0) = (60.0, 520.0);
@@ -272,7 +272,7 @@ pub fn caption(job: i64, spec: &SceneSpec, t: f64) -> String {
 
 /// The camera's scale for a job: the sheet's size at rest fills about half the picture.
 pub fn camera_for(scene: &Scene, pixels: f64) -> Camera {
-    Camera::new(scene.g_hat, pixels / 4.0)
+    Camera::new(scene.g_hat(), pixels / 4.0)
 }
 
 /// Renders frames of `job`; returns each PNG's path with its frame's sample index and

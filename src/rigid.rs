@@ -25,19 +25,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let spec = load_scene(&args.scene)?;
     let mut scene = Scene::new(spec, sheet_core::Exec::threads(rayon::current_num_threads()))
         .with_context(|| format!("in scene file {}", args.scene.display()))?;
-    let x = scene.initial.clone();
+    let x = scene.initial().to_vec();
     let mut f = vec![[0.0; 3]; x.len()];
     scene.forces(&x, &mut f).context("cannot evaluate the forces of the initial sheet")?;
-    let c = centre_of_mass(&scene.mesh.areas, &x);
-    let (u, w) = rigid_motion(&scene.kernel, &x, &f, c)?;
+    let c = centre_of_mass(&scene.mesh().areas, &x);
+    let (u, w) = rigid_motion(&scene.kernel(), &x, &f, c)?;
     println!(
         "{}",
         serde_json::to_string_pretty(&json!({
-            "kernel": scene.kernel.name(),
+            "kernel": scene.kernel().name(),
             "nodes": x.len(),
             "velocity": u,
             "angular_velocity": w,
-            "v_sed": dot(u, scene.g_hat),
+            "v_sed": dot(u, scene.g_hat()),
         }))?
     );
     Ok(ExitCode::SUCCESS)

@@ -74,13 +74,13 @@ fn run_scene(args: Args, spec: SceneSpec) -> Result<ExitCode> {
             "dt = {:.3e} exceeds the estimated stability limit {:.3e} of {} for this scene; the run will likely blow up (set run.dt = \"stable\" or a smaller number)",
             st.dt,
             st.dt_limit,
-            sim.scene().spec.run.integrator.name()
+            sim.scene().spec().run.integrator.name()
         ));
     }
     for w in &warnings {
         eprintln!("warning: {w}");
     }
-    let t_end = sim.scene().spec.run.t_end;
+    let t_end = sim.scene().spec().run.t_end;
     let label = args.scene.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let mut bar = SimProgress::new(args.progress, t_end, &label);
     let start = Instant::now();
@@ -157,7 +157,7 @@ fn write_outputs(
         let _ = writeln!(pos, "{i},{:e},{:e},{:e}", p[0], p[1], p[2]);
         let _ = writeln!(obj, "v {:e} {:e} {:e}", p[0], p[1], p[2]);
     }
-    for t in &scene.mesh.triangles {
+    for t in &scene.mesh().triangles {
         let _ = writeln!(obj, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
     }
     write_atomic(&out.join("final_positions.csv"), &pos)?;
@@ -166,15 +166,15 @@ fn write_outputs(
     let summary = SimulateSummary {
         settle_version: env!("CARGO_PKG_VERSION").into(),
         model_version: MODEL_VERSION,
-        scene: scene.spec.clone(),
-        kernel: scene.kernel.name().into(),
+        scene: scene.spec().clone(),
+        kernel: scene.kernel().name().into(),
         kappa: scene.kappa(),
-        l_min: scene.mesh.l_min,
-        k_b: scene.terms.bending.k_b(),
-        shear_modulus: 1.0 / scene.spec.sheet.ca,
-        nodes: scene.mesh.nodes(),
-        triangles: scene.mesh.triangles.len(),
-        integrator: scene.spec.run.integrator.name().into(),
+        l_min: scene.mesh().l_min,
+        k_b: scene.terms().bending.k_b(),
+        shear_modulus: 1.0 / scene.spec().sheet.ca,
+        nodes: scene.mesh().nodes(),
+        triangles: scene.mesh().triangles.len(),
+        integrator: scene.spec().run.integrator.name().into(),
         threads: rayon::current_num_threads(),
         warnings: warnings.to_vec(),
         result: ResultRecord::of(sim, outcome),

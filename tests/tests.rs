@@ -2,3 +2,7 @@
 
 // `settle simulate`: outputs, progress, bad scene files, numerical outcomes.
 mod cli;
+
+// The code's shape, as ARCHITECTURE.md states it: module and function sizes, no import
+// circle.
+mod structure;

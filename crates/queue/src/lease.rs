@@ -108,65 +108,9 @@ impl Store {
         // rows other claims hold (`FOR UPDATE SKIP LOCKED`). On PostgreSQL one round trip
         // gets the lock, the server's clock and whether any lease has expired at all (if
         // none has, the bookkeeping is skipped, and so are expired jobs by this claim).
-        let (now, housekeeping) = match self.backend {
-            Backend::Sqlite => (now, true),
-            Backend::Postgres => {
-                let clock = if self.server_clock {
-                    "CAST(EXTRACT(EPOCH FROM now()) AS DOUBLE PRECISION)"
-                } else {
-                    "CAST($1 AS DOUBLE PRECISION)"
-                };
-                let sql = format!(
-                    "WITH t AS (SELECT {clock} AS now)
-                     SELECT pg_try_advisory_xact_lock(7353001), t.now,
-                            EXISTS (SELECT 1 FROM jobs WHERE state = 'running' AND lease_expires < t.now)
-                     FROM t"
-                );
-                let mut q = sqlx::query_as::<_, (bool, f64, bool)>(&sql);
-                if !self.server_clock {
-                    q = q.bind(now);
-                }
-                let (locked, now, expired) = q.fetch_one(&mut *tx).await.map_err(&db)?;
-                (now, locked && expired)
-            }
-        };
+        let (now, housekeeping) = self.claim_clock(&mut tx, now).await?;
         if housekeeping {
-            // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
-            // died of its host (a kill, an out-of-memory kill, a lost node), not of its job:
-            // it does not count against max_attempts. One that died without progress counts,
-            // so a job that crashes its worker is caught.
-            sqlx::query(
-                "UPDATE jobs SET attempts = attempts - 1
-                 WHERE state = 'running' AND lease_expires < $1 AND EXISTS
-                   (SELECT 1 FROM checkpoints c JOIN attempts a ON a.id = c.attempt_id
-                    WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')",
-            )
-            .bind(now)
-            .execute(&mut *tx)
-            .await
-            .map_err(&db)?;
-            sqlx::query(
-                "UPDATE attempts SET outcome = 'lost', ended_at = $1,
-                     error = CASE WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
-                                  THEN 'lease expired after progress (not counted against max_attempts)'
-                                  ELSE 'lease expired' END
-                 WHERE outcome = 'running' AND job_id IN
-                   (SELECT id FROM jobs WHERE state = 'running' AND lease_expires < $1)
-                   AND token = (SELECT lease_token FROM jobs WHERE jobs.id = attempts.job_id)",
-            )
-            .bind(now)
-            .execute(&mut *tx)
-            .await
-            .map_err(&db)?;
-            sqlx::query(
-                "UPDATE jobs SET state = 'failed', last_error = 'lease expired with no attempts left', updated_at = $1,
-                     lease_owner = NULL
-                 WHERE state = 'running' AND lease_expires < $1 AND attempts >= max_attempts",
-            )
-            .bind(now)
-            .execute(&mut *tx)
-            .await
-            .map_err(&db)?;
+            self.record_expired(&mut tx, now).await?;
         }
         let skip_locked = match self.backend {
             Backend::Sqlite => "",
@@ -232,6 +176,81 @@ impl Store {
             checkpointed,
             claim_s: 0.0,
         }))
+    }
+
+    /// The claim's "now" and whether it does the bookkeeping of expired leases: on SQLite
+    /// the caller's clock and always; on PostgreSQL one round trip gets the advisory lock,
+    /// the server's clock and whether any lease has expired at all.
+    async fn claim_clock(
+        &self,
+        tx: &mut Transaction<'static, Any>,
+        now: f64,
+    ) -> Result<(f64, bool), QueueError> {
+        let db = self.db();
+        Ok(match self.backend {
+            Backend::Sqlite => (now, true),
+            Backend::Postgres => {
+                let clock = if self.server_clock {
+                    "CAST(EXTRACT(EPOCH FROM now()) AS DOUBLE PRECISION)"
+                } else {
+                    "CAST($1 AS DOUBLE PRECISION)"
+                };
+                let sql = format!(
+                    "WITH t AS (SELECT {clock} AS now)
+                     SELECT pg_try_advisory_xact_lock(7353001), t.now,
+                            EXISTS (SELECT 1 FROM jobs WHERE state = 'running' AND lease_expires < t.now)
+                     FROM t"
+                );
+                let mut q = sqlx::query_as::<_, (bool, f64, bool)>(&sql);
+                if !self.server_clock {
+                    q = q.bind(now);
+                }
+                let (locked, now, expired) = q.fetch_one(&mut **tx).await.map_err(&db)?;
+                (now, locked && expired)
+            }
+        })
+    }
+
+    /// Expired leases: the attempt is lost, and a job out of attempts fails.
+    async fn record_expired(&self, tx: &mut Transaction<'static, Any>, now: f64) -> Result<(), QueueError> {
+        let db = self.db();
+        // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
+        // died of its host (a kill, an out-of-memory kill, a lost node), not of its job:
+        // it does not count against max_attempts. One that died without progress counts,
+        // so a job that crashes its worker is caught.
+        sqlx::query(
+            "UPDATE jobs SET attempts = attempts - 1
+             WHERE state = 'running' AND lease_expires < $1 AND EXISTS
+               (SELECT 1 FROM checkpoints c JOIN attempts a ON a.id = c.attempt_id
+                WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')",
+        )
+        .bind(now)
+        .execute(&mut **tx)
+        .await
+        .map_err(&db)?;
+        sqlx::query(
+            "UPDATE attempts SET outcome = 'lost', ended_at = $1,
+                 error = CASE WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
+                              THEN 'lease expired after progress (not counted against max_attempts)'
+                              ELSE 'lease expired' END
+             WHERE outcome = 'running' AND job_id IN
+               (SELECT id FROM jobs WHERE state = 'running' AND lease_expires < $1)
+               AND token = (SELECT lease_token FROM jobs WHERE jobs.id = attempts.job_id)",
+        )
+        .bind(now)
+        .execute(&mut **tx)
+        .await
+        .map_err(&db)?;
+        sqlx::query(
+            "UPDATE jobs SET state = 'failed', last_error = 'lease expired with no attempts left', updated_at = $1,
+                 lease_owner = NULL
+             WHERE state = 'running' AND lease_expires < $1 AND attempts >= max_attempts",
+        )
+        .bind(now)
+        .execute(&mut **tx)
+        .await
+        .map_err(&db)?;
+        Ok(())
     }
 
     /// One try of `heartbeat` (documented with the public operation, in `retry`).

@@ -229,6 +229,24 @@ async fn merge_attached(conn: &mut sqlx::AnyConnection, now: f64) -> Result<Merg
     .execute(&mut *conn)
     .await?
     .rows_affected();
+    copy_rows(conn).await?;
+    let merged = sqlx::query(
+        "UPDATE main.jobs SET state = m.state, attempts = m.attempts, progress_t = m.progress_t, last_error = m.last_error,
+                lease_owner = NULL, lease_expires = NULL, updated_at = $1
+         FROM m WHERE main.jobs.id = m.tid",
+    )
+    .bind(now)
+    .execute(&mut *conn)
+    .await?
+    .rows_affected();
+    sqlx::query("COMMIT").execute(&mut *conn).await?;
+    Ok(Merged { merged, already, unfinished: unfinished as u64 })
+}
+
+/// Copies the rows of the jobs in `m` (the shard's finished jobs to merge) from the shard:
+/// their attempts (mapped to new ids in `am`), checkpoints, samples, frames, results and
+/// labels, replacing what this database held for those jobs' series.
+async fn copy_rows(conn: &mut sqlx::AnyConnection) -> Result<(), MergeError> {
     let cols = "token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t, provenance, wall_s, cpu_s, steps, rejected, evals";
     let a_cols = cols.split(", ").map(|c| format!("a.{c}")).collect::<Vec<_>>().join(", ");
     sqlx::query(&format!(
@@ -280,15 +298,5 @@ async fn merge_attached(conn: &mut sqlx::AnyConnection, now: f64) -> Result<Merg
     )
     .execute(&mut *conn)
     .await?;
-    let merged = sqlx::query(
-        "UPDATE main.jobs SET state = m.state, attempts = m.attempts, progress_t = m.progress_t, last_error = m.last_error,
-                lease_owner = NULL, lease_expires = NULL, updated_at = $1
-         FROM m WHERE main.jobs.id = m.tid",
-    )
-    .bind(now)
-    .execute(&mut *conn)
-    .await?
-    .rows_affected();
-    sqlx::query("COMMIT").execute(&mut *conn).await?;
-    Ok(Merged { merged, already, unfinished: unfinished as u64 })
+    Ok(())
 }

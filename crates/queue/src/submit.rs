@@ -91,41 +91,52 @@ impl Store {
             .await
             .map_err(&db)?;
         }
-        let mut dropped = 0;
-        if c.replace {
-            let keep: std::collections::HashSet<&str> = jobs.iter().map(|j| j.hash.as_str()).collect();
-            let members: Vec<(i64, String)> = sqlx::query_as(
-                "SELECT m.job_id, j.hash FROM memberships m JOIN jobs j ON j.id = m.job_id WHERE m.campaign_id = $1",
-            )
-            .bind(campaign)
-            .fetch_all(&mut *tx)
-            .await
-            .map_err(&db)?;
-            let gone: Vec<i64> =
-                members.into_iter().filter(|(_, h)| !keep.contains(h.as_str())).map(|(id, _)| id).collect();
-            dropped = gone.len();
-            for id in gone {
-                sqlx::query("DELETE FROM memberships WHERE campaign_id = $1 AND job_id = $2")
-                    .bind(campaign)
-                    .bind(id)
-                    .execute(&mut *tx)
-                    .await
-                    .map_err(&db)?;
-                // a queued job that no campaign holds any more would still be run by
-                // `settle work`: cancel it (`settle retry` brings it back)
-                sqlx::query(
-                    "UPDATE jobs SET state = 'cancelled', updated_at = $2,
-                         last_error = 'dropped from its campaign by a redefinition'
-                     WHERE id = $1 AND state = 'queued' AND NOT EXISTS (SELECT 1 FROM memberships WHERE job_id = $1)",
-                )
-                .bind(id)
-                .bind(now)
-                .execute(&mut *tx)
-                .await
-                .map_err(&db)?;
-            }
-        }
+        let dropped = if c.replace { self.drop_others(&mut tx, campaign, jobs, now).await? } else { 0 };
         tx.commit().await.map_err(&db)?;
         Ok(Submitted { added, existing: jobs.len() - added, dropped })
+    }
+
+    /// A redefinition's jobs that left the campaign: their memberships removed, and a queued
+    /// one that no campaign holds any more cancelled; returns how many left.
+    async fn drop_others(
+        &self,
+        tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+        campaign: i64,
+        jobs: &[NewJob],
+        now: f64,
+    ) -> Result<usize, QueueError> {
+        let db = self.db();
+        let keep: std::collections::HashSet<&str> = jobs.iter().map(|j| j.hash.as_str()).collect();
+        let members: Vec<(i64, String)> = sqlx::query_as(
+            "SELECT m.job_id, j.hash FROM memberships m JOIN jobs j ON j.id = m.job_id WHERE m.campaign_id = $1",
+        )
+        .bind(campaign)
+        .fetch_all(&mut **tx)
+        .await
+        .map_err(&db)?;
+        let gone: Vec<i64> =
+            members.into_iter().filter(|(_, h)| !keep.contains(h.as_str())).map(|(id, _)| id).collect();
+        let dropped = gone.len();
+        for id in gone {
+            sqlx::query("DELETE FROM memberships WHERE campaign_id = $1 AND job_id = $2")
+                .bind(campaign)
+                .bind(id)
+                .execute(&mut **tx)
+                .await
+                .map_err(&db)?;
+            // a queued job that no campaign holds any more would still be run by
+            // `settle work`: cancel it (`settle retry` brings it back)
+            sqlx::query(
+                "UPDATE jobs SET state = 'cancelled', updated_at = $2,
+                     last_error = 'dropped from its campaign by a redefinition'
+                 WHERE id = $1 AND state = 'queued' AND NOT EXISTS (SELECT 1 FROM memberships WHERE job_id = $1)",
+            )
+            .bind(id)
+            .bind(now)
+            .execute(&mut **tx)
+            .await
+            .map_err(&db)?;
+        }
+        Ok(dropped)
     }
 }

@@ -136,7 +136,7 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
         let mut last_ck = clock.now();
         let mut store_error: Option<QueueError> = None;
         let mut db_s = 0.0;
-        let (dt, t_end) = (sim.scene().spec.run.sample_dt, sim.scene().spec.run.t_end);
+        let (dt, t_end) = (sim.scene().spec().run.sample_dt, sim.scene().spec().run.t_end);
         let total = sim.total_samples();
         let outcome = sim.run(&mut |sim, p| {
             if let Some(s) = sim.samples().last() {

@@ -234,7 +234,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
     drop(heartbeat);
     let run = joined?;
     let cost = run.cost();
-    let spec_run = &run.sim.scene().spec.run;
+    let spec_run = &run.sim.scene().spec().run;
     let provenance = Provenance {
         code_version: ctx.code_version,
         model_version: sheet_core::MODEL_VERSION,

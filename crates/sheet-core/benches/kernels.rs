@@ -53,7 +53,7 @@ fn wall_scene(n: usize) -> Scene {
 #[divan::bench(args = [13, 25])]
 fn euler_step(bencher: divan::Bencher, n: usize) {
     let mut scene = wall_scene(n);
-    let mut y = scene.initial.as_flattened().to_vec();
+    let mut y = scene.initial().as_flattened().to_vec();
     let mut stepper = FixedStep::new(FixedMethod::Euler, y.len());
     bencher.bench_local(|| stepper.step(&mut scene, 0.0, &mut y, 1e-6).unwrap());
 }
@@ -62,7 +62,7 @@ fn euler_step(bencher: divan::Bencher, n: usize) {
 #[divan::bench(args = [13, 25])]
 fn rkc_step(bencher: divan::Bencher, n: usize) {
     let mut scene = wall_scene(n);
-    let y0 = scene.initial.as_flattened().to_vec();
+    let y0 = scene.initial().as_flattened().to_vec();
     bencher.bench_local(|| {
         let mut it = Adaptive::new(AdaptiveMethod::Rkc, 1e3, 0.1, y0.len());
         let (mut t, mut y) = (0.0, y0.clone());

@@ -29,7 +29,7 @@ fn main() {
     spec.run.integrator = method;
     spec.run.tol = tol;
     let mut scene = Scene::new(spec.clone(), sheet_core::Exec::available()).unwrap();
-    let y: Vec<f64> = scene.initial.as_flattened().to_vec();
+    let y: Vec<f64> = scene.initial().as_flattened().to_vec();
     let dim = y.len();
     let mut jac = vec![0.0; dim * dim];
     let t = Instant::now();

@@ -482,19 +482,7 @@ impl Rosw {
                 let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
                 col[k + 1] = wn;
                 arnoldi.push(col.clone());
-                for i in 0..k {
-                    let (a, c) = (col[i], col[i + 1]);
-                    col[i] = cs[i] * a + sn[i] * c;
-                    col[i + 1] = -sn[i] * a + cs[i] * c;
-                }
-                let rr = (col[k] * col[k] + col[k + 1] * col[k + 1]).sqrt();
-                let (c, s) = if rr == 0.0 { (1.0, 0.0) } else { (col[k] / rr, col[k + 1] / rr) };
-                cs.push(c);
-                sn.push(s);
-                col[k] = rr;
-                col[k + 1] = 0.0;
-                g.push(-s * g[k]);
-                g[k] *= c;
+                rotate(&mut col, (&mut cs, &mut sn), &mut g, k);
                 hess.push(col);
                 if basis.len() == k + 1 {
                     basis.push(vec![0.0; n]);
@@ -520,57 +508,50 @@ impl Rosw {
             return Err(e);
         }
         let m = hess.len();
-        // y = H^-1 g (upper triangular), x = P^-1 (zsum + V y)
-        let mut yk = vec![0.0; m];
-        for i in (0..m).rev() {
-            let mut s = g[i];
-            for j in i + 1..m {
-                s -= hess[j][i] * yk[j];
-            }
-            yk[i] = s / hess[i][i];
-        }
-        r.copy_from_slice(&zsum);
-        for (q, c) in basis.iter().zip(&yk) {
-            for (x, v) in r.iter_mut().zip(q) {
-                *x += c * v;
-            }
-        }
-        // the new directions for the later stages: A P^-1 v_k = sum_j H_jk v_j (the
-        // Arnoldi relation), orthonormalised against the found ones
+        // x = P^-1 (zsum + V y), y = H^-1 g (upper triangular)
+        combine(&hess, &g, &basis, &zsum, r);
         if done.is_some() {
-            for (k, col) in arnoldi.iter().enumerate() {
-                if self.n_found == self.found.len() {
-                    self.found.push((vec![0.0; n], vec![0.0; n]));
-                }
-                let (done_pairs, free) = self.found.split_at_mut(self.n_found);
-                let (c, sv) = &mut free[0];
-                c.fill(0.0);
-                for (j, h) in col.iter().enumerate().filter(|(j, _)| *j < basis.len()) {
-                    for (x, v) in c.iter_mut().zip(&basis[j]) {
-                        *x += h * v;
-                    }
-                }
-                sv.copy_from_slice(&basis[k]);
-                for (q, sq) in done_pairs.iter() {
-                    let a = dot(q, c);
-                    for ((x, qk), (y, sk)) in c.iter_mut().zip(q).zip(sv.iter_mut().zip(sq)) {
-                        *x -= a * qk;
-                        *y -= a * sk;
-                    }
-                }
-                let cn = c.iter().map(|x| x * x).sum::<f64>().sqrt();
-                if cn > 1e-8 {
-                    c.iter_mut().for_each(|x| *x /= cn);
-                    sv.iter_mut().for_each(|x| *x /= cn);
-                    self.n_found += 1;
-                }
-            }
+            self.keep_directions(&arnoldi, &basis);
         }
         self.basis = basis;
         (self.rest, self.zsum) = (rest, zsum);
         self.precondition(r);
         self.state.krylov_iterations += m as u64;
         Ok(done)
+    }
+
+    /// Keeps the directions a converged solve found for the step's later stages: A P^-1
+    /// v_k = sum_j H_jk v_j (the Arnoldi relation), orthonormalised against the found ones.
+    fn keep_directions(&mut self, arnoldi: &[Vec<f64>], basis: &[Vec<f64>]) {
+        let n = self.state.y.len();
+        let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
+        for (k, col) in arnoldi.iter().enumerate() {
+            if self.n_found == self.found.len() {
+                self.found.push((vec![0.0; n], vec![0.0; n]));
+            }
+            let (done_pairs, free) = self.found.split_at_mut(self.n_found);
+            let (c, sv) = &mut free[0];
+            c.fill(0.0);
+            for (j, h) in col.iter().enumerate().filter(|(j, _)| *j < basis.len()) {
+                for (x, v) in c.iter_mut().zip(&basis[j]) {
+                    *x += h * v;
+                }
+            }
+            sv.copy_from_slice(&basis[k]);
+            for (q, sq) in done_pairs.iter() {
+                let a = dot(q, c);
+                for ((x, qk), (y, sk)) in c.iter_mut().zip(q).zip(sv.iter_mut().zip(sq)) {
+                    *x -= a * qk;
+                    *y -= a * sk;
+                }
+            }
+            let cn = c.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if cn > 1e-8 {
+                c.iter_mut().for_each(|x| *x /= cn);
+                sv.iter_mut().for_each(|x| *x /= cn);
+                self.n_found += 1;
+            }
+        }
     }
 
     /// One step of size h from the carried (t, y): the new state in `ynew`, f there in
@@ -806,6 +787,45 @@ impl Rosw {
                 y[k] =
                     st.y_prev[k] + h * s * st.f_prev[k] + s * s * (st.y[k] - st.y_prev[k] - h * st.f_prev[k]);
             }
+        }
+    }
+}
+
+/// GMRES's Givens rotations on column `k` of the Hessenberg matrix: the earlier rotations
+/// applied, a new one (kept in `cs`, `sn`) that zeroes its subdiagonal entry, and the same
+/// rotation applied to the residual vector `g`.
+fn rotate(col: &mut [f64], (cs, sn): (&mut Vec<f64>, &mut Vec<f64>), g: &mut Vec<f64>, k: usize) {
+    for i in 0..k {
+        let (a, c) = (col[i], col[i + 1]);
+        col[i] = cs[i] * a + sn[i] * c;
+        col[i + 1] = -sn[i] * a + cs[i] * c;
+    }
+    let rr = (col[k] * col[k] + col[k + 1] * col[k + 1]).sqrt();
+    let (c, s) = if rr == 0.0 { (1.0, 0.0) } else { (col[k] / rr, col[k + 1] / rr) };
+    cs.push(c);
+    sn.push(s);
+    col[k] = rr;
+    col[k + 1] = 0.0;
+    g.push(-s * g[k]);
+    g[k] *= c;
+}
+
+/// `r = zsum + V y` with `y = H^-1 g`, H upper triangular (stored by columns, as GMRES
+/// made it) and V the Krylov basis.
+fn combine(hess: &[Vec<f64>], g: &[f64], basis: &[Vec<f64>], zsum: &[f64], r: &mut [f64]) {
+    let m = hess.len();
+    let mut yk = vec![0.0; m];
+    for i in (0..m).rev() {
+        let mut s = g[i];
+        for j in i + 1..m {
+            s -= hess[j][i] * yk[j];
+        }
+        yk[i] = s / hess[i][i];
+    }
+    r.copy_from_slice(zsum);
+    for (q, c) in basis.iter().zip(&yk) {
+        for (x, v) in r.iter_mut().zip(q) {
+            *x += c * v;
         }
     }
 }

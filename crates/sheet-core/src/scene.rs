@@ -23,24 +23,24 @@ pub use crate::spec::*;
 /// A built scene: mesh, initial state, force terms, fluid kernel.
 pub struct Scene {
     /// The validated specification.
-    pub spec: SceneSpec,
+    pub(crate) spec: SceneSpec,
     /// The rest mesh.
-    pub mesh: Mesh,
+    pub(crate) mesh: Mesh,
     /// Unit gravity direction.
-    pub g_hat: V3,
+    pub(crate) g_hat: V3,
     /// Unit vector across gravity, away from the wall, in the x-y plane.
-    pub e_perp: V3,
+    pub(crate) e_perp: V3,
     /// The fluid kernel.
-    pub kernel: Kernel,
+    pub(crate) kernel: Kernel,
     /// The force terms. With more than one thread the fast engine computes the membrane,
     /// bending and gravity forces of its evaluations from copies of these made with the
-    /// scene (`LocalForces`), so a term replaced here changes only `forces` and the
-    /// Jacobians: build a new scene instead.
-    pub terms: Terms,
+    /// scene (`LocalForces`), so a term replaced here would change only `forces` and the
+    /// Jacobians: private, so that only a new scene changes them.
+    pub(crate) terms: Terms,
     /// The fast engine, when the scene uses it.
     fast: Option<FastVelocity>,
     /// Initial node positions.
-    pub initial: Vec<V3>,
+    pub(crate) initial: Vec<V3>,
     forces: Vec<V3>,
     velocities: Vec<V3>,
     evals: u64,
@@ -133,6 +133,42 @@ impl Scene {
             timing: EvalTiming::default(),
             plan: None,
         })
+    }
+
+    /// The validated specification.
+    pub fn spec(&self) -> &SceneSpec {
+        &self.spec
+    }
+
+    /// The rest mesh.
+    pub fn mesh(&self) -> &Mesh {
+        &self.mesh
+    }
+
+    /// Unit gravity direction.
+    pub fn g_hat(&self) -> V3 {
+        self.g_hat
+    }
+
+    /// Unit vector across gravity, away from the wall, in the x-y plane.
+    pub fn e_perp(&self) -> V3 {
+        self.e_perp
+    }
+
+    /// The fluid kernel.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+
+    /// The force terms (read only: a changed term would not reach the fast engine's
+    /// copies; build a new scene).
+    pub fn terms(&self) -> &Terms {
+        &self.terms
+    }
+
+    /// Initial node positions.
+    pub fn initial(&self) -> &[V3] {
+        &self.initial
     }
 
     /// Checks a spec completely (values and start geometry) without building the scene.

@@ -48,17 +48,17 @@ fn stiff_flat_sheet_settles_broadside_like_a_rigid_body() {
     );
     assert!(last.b < 1e-3, "did not stay flat: B = {}", last.b);
     // the 1e-4 random perturbation makes a sheet drift by about 3e-6 of its fall
-    let fall = dot(sheet_core::vec3::sub(last.com, samples[0].com), sim.scene().g_hat);
+    let fall = dot(sheet_core::vec3::sub(last.com, samples[0].com), sim.scene().g_hat());
     assert!(last.drift < 1e-5 * fall, "drifted sideways by {} in a fall of {fall}", last.drift);
     assert!((last.phi_deg - 90.0).abs() < 0.01);
     // the same kernel, solved as a rigid body on the final shape with the final forces
     let x = sim.positions().to_vec();
-    let mut scene = Scene::new(sim.scene().spec.clone(), Exec::available()).unwrap();
+    let mut scene = Scene::new(sim.scene().spec().clone(), Exec::available()).unwrap();
     let mut f = vec![[0.0; 3]; x.len()];
     scene.forces(&x, &mut f).unwrap();
-    let c = centre_of_mass(&scene.mesh.areas, &x);
-    let (u, _) = rigid_motion(&scene.kernel, &x, &f, c).unwrap();
-    let rigid = dot(u, scene.g_hat);
+    let c = centre_of_mass(&scene.mesh().areas, &x);
+    let (u, _) = rigid_motion(&scene.kernel(), &x, &f, c).unwrap();
+    let rigid = dot(u, scene.g_hat());
     assert!((last.v_sed - rigid).abs() < 1e-5 * rigid, "flexible {} vs rigid {rigid}", last.v_sed);
 }
 
@@ -75,7 +75,7 @@ fn flexible_sheet_folds_and_stays_mirror_symmetric() {
     // sheet's in-plane axes, here y and z) and under the half turn (i, j) -> (n-1-i, n-1-j)
     let x = sim.positions();
     let id = |i: usize, j: usize| j * n + i;
-    let com = centre_of_mass(&sim.scene().mesh.areas, x);
+    let com = centre_of_mass(&sim.scene().mesh().areas, x);
     let mut worst = 0.0f64;
     for j in 0..n {
         for i in 0..n {
@@ -307,8 +307,8 @@ fn the_open_model_choices_change_what_they_say() {
     spec.sheet.n = 9;
     spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
     let normal = |s: &Scene| {
-        let x = &s.initial;
-        let mesh = &s.mesh;
+        let x = s.initial();
+        let mesh = s.mesh();
         let mut n = [0.0; 3];
         for t in &mesh.triangles {
             let c = sheet_core::vec3::cross(
@@ -323,7 +323,7 @@ fn the_open_model_choices_change_what_they_say() {
     // phi = 90 against gravity: the sheet is perpendicular to gravity (normal along g_hat)
     let s = Scene::new(spec.clone(), Exec::available()).unwrap();
     let n = normal(&s);
-    assert!(dot(n, s.g_hat).abs() > 0.999, "{n:?} vs g {:?}", s.g_hat);
+    assert!(dot(n, s.g_hat()).abs() > 0.999, "{n:?} vs g {:?}", s.g_hat());
     // against the wall: perpendicular to the wall (normal along the wall, x)
     spec.start.phi_from = PhiFrom::Wall;
     let s = Scene::new(spec.clone(), Exec::available()).unwrap();
@@ -333,7 +333,7 @@ fn the_open_model_choices_change_what_they_say() {
     spec.wall.as_mut().unwrap().repulsion = false;
     let s = Scene::new(spec.clone(), Exec::available()).unwrap();
     assert!(!s.effects().contains(&"wall_repulsion"), "{:?}", s.effects());
-    assert!(s.terms.wall_repulsion.is_none());
+    assert!(s.terms().wall_repulsion.is_none());
     // free space has no wall to measure phi against
     let mut free = SceneSpec::default();
     free.start.phi_from = PhiFrom::Wall;
@@ -423,7 +423,7 @@ fn the_sparse_approximate_jacobian_is_each_node_s_own_mobility_times_h() {
     scene.forces(&shifted(-1.0), &mut fm).unwrap();
     let mut want = vec![0.0; n];
     for k in 0..x.len() {
-        let own = scene.kernel.tensor(x[k], x[k]);
+        let own = scene.kernel().tensor(x[k], x[k]);
         for r in 0..3 {
             want[3 * k + r] = (0..3).map(|c| own[r][c] * (fp[k][c] - fm[k][c]) / (2.0 * h)).sum();
         }
