@@ -7,6 +7,7 @@ mod bench;
 mod bench_store;
 mod campaign;
 mod db;
+mod exact;
 mod export;
 mod parquet_out;
 mod plot;
@@ -52,6 +53,9 @@ enum Command {
     Probe(probe::Args),
     /// Rigid-body settling velocity of a scene's initial sheet (dense mobility solve).
     Rigid(rigid::Args),
+    /// The exact continuum reference: a rigid flat plate by a boundary-element solve, in
+    /// free space or beside the wall.
+    Continuum(exact::Args),
     /// Benchmarks measured against baselines in the same run.
     Bench(bench::Args),
     /// Studies: what accuracy costs in time.
@@ -121,6 +125,7 @@ fn run() -> Result<ExitCode> {
         Command::Simulate(a) => simulate::run(a, cli.threads.is_some()),
         Command::Probe(a) => probe::run(a),
         Command::Rigid(a) => rigid::run(a),
+        Command::Continuum(a) => exact::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Study(a) => studies::run(a),
         Command::Run(a) => campaign::run(a),

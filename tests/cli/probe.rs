@@ -56,3 +56,24 @@ fn bad_requests_are_refused() {
         assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
     }
 }
+
+/// `settle continuum resistance`: the exact plate's matrix as JSON, and a plate that
+/// does not clear the wall refused with its lowest point's height.
+#[test]
+fn the_continuum_plate_prints_its_resistance_and_refuses_one_through_the_wall() {
+    let o = settle(&["continuum", "resistance", "--free", "--panels", "16", "--format", "json"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r: [[f64; 6]; 6] = serde_json::from_value(v["resistance"].clone()).unwrap();
+    // the broadside drag (normal along y): 16 pi C = 18.4368 less the n = 16 error, -0.36 %
+    let exact = 16.0 * PI * 0.366_787_4;
+    assert!(((r[1][1] - exact) / exact + 3.59e-3).abs() < 1e-4, "{}", r[1][1]);
+    let o = settle(&["continuum", "resistance", "--d", "1.0", "--tilt", "30", "--panels", "8"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.starts_with("beside the wall: d = 1, tilt 30 deg, gap 0.5000; 8 x 8 panels"), "{text}");
+    assert_eq!(text.lines().count(), 7, "{text}");
+    let o = settle(&["continuum", "resistance", "--d", "0.3", "--tilt", "60"], None);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("lowest point is at y = -0.566"), "{}", stderr(&o));
+}
