@@ -35,10 +35,95 @@ enum What {
         #[arg(long, default_value = "text", value_parser = ["text", "json"])]
         format: String,
     },
+    /// The plate's glide states beside a wall tilted by alpha (gravity g = (cos alpha,
+    /// -sin alpha, 0), weight 4): where it neither approaches nor leaves the wall and does
+    /// not turn, with the eigenvalues of its (d, tilt) dynamics there; or that none was
+    /// found from the starts tried.
+    Glide {
+        /// Wall tilt alpha, degrees (0: a vertical wall).
+        #[arg(long)]
+        alpha: f64,
+        /// Panels per side: the states are searched for with the first count and followed
+        /// to the others (their convergence in the panel count).
+        #[arg(long, value_delimiter = ',', default_value = "6")]
+        panels: Vec<usize>,
+        /// A table (text) or JSON.
+        #[arg(long, default_value = "text", value_parser = ["text", "json"])]
+        format: String,
+    },
+}
+
+/// The starts of the glide search: heights of the centre and tilts from the wall plane.
+const GLIDE_HEIGHTS: [f64; 3] = [0.3, 0.8, 1.5];
+const GLIDE_TILTS: [f64; 5] = [-30.0, -15.0, 0.0, 15.0, 30.0];
+
+fn glide(alpha: f64, panels: &[usize], json: bool) -> Result<ExitCode> {
+    anyhow::ensure!(
+        alpha.is_finite() && (0.0..90.0).contains(&alpha),
+        "--alpha {alpha}: give 0 to 90 degrees (not 90)"
+    );
+    let first = panels.first().copied().unwrap_or(6);
+    let found = continuum::glide::glides(alpha, first, &GLIDE_HEIGHTS, &GLIDE_TILTS)?;
+    let starts = GLIDE_HEIGHTS.len() * GLIDE_TILTS.len();
+    // each state followed to the finer panel counts: (panels, state or lost)
+    let mut rows: Vec<(usize, Option<continuum::glide::Glide>)> = Vec::new();
+    for g in &found {
+        rows.push((first, Some(g.clone())));
+        let mut last = g.clone();
+        for &n in &panels[1..] {
+            let next = continuum::glide::follow(&last, alpha, n)?;
+            if let Some(s) = &next {
+                last = s.clone();
+            }
+            rows.push((n, next));
+        }
+    }
+    if json {
+        let states: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(n, g)| match g {
+                Some(g) => serde_json::json!({"panels": n, "d": g.d, "gap": g.gap, "tilt_deg": g.tilt_deg,
+                    "u_along": g.u_along, "eigenvalues": g.eigenvalues, "stable": g.stable}),
+                None => serde_json::json!({"panels": n, "lost": true}),
+            })
+            .collect();
+        println!("{}", serde_json::json!({"alpha_deg": alpha, "starts": starts, "glides": states}));
+    } else if found.is_empty() {
+        println!("alpha = {alpha}, {first} x {first} panels: no glide state found from {starts} starts (d 0.3 to 1.5, tilt -30 to 30 degrees)");
+    } else {
+        println!(
+            "alpha = {alpha}: {} glide state(s) from {starts} starts at {first} x {first} panels",
+            found.len()
+        );
+        println!("| panels | d | gap | tilt deg | u along | eigenvalues | stable |");
+        println!("|---|---|---|---|---|---|---|");
+        for (n, g) in &rows {
+            let Some(g) = g else {
+                println!("| {n} | lost | | | | | |");
+                continue;
+            };
+            let ev: Vec<String> = g
+                .eigenvalues
+                .iter()
+                .map(|(re, im)| if *im == 0.0 { format!("{re:.4}") } else { format!("{re:.4} {im:+.4}i") })
+                .collect();
+            println!(
+                "| {n} | {:.4} | {:.4} | {:.2} | {:.4} | {} | {} |",
+                g.d,
+                g.gap,
+                g.tilt_deg,
+                g.u_along,
+                ev.join(", "),
+                g.stable
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
+        What::Glide { alpha, panels, format } => glide(alpha, &panels, format == "json"),
         What::Resistance { d, tilt, free, panels, format } => {
             let (plate, fluid) =
                 if free { (Plate::free(), Fluid::Free) } else { (Plate::beside_wall(d, tilt)?, Fluid::Wall) };

@@ -77,3 +77,23 @@ fn the_continuum_plate_prints_its_resistance_and_refuses_one_through_the_wall() 
     assert!(!o.status.success());
     assert!(stderr(&o).contains("lowest point is at y = -0.566"), "{}", stderr(&o));
 }
+
+/// `settle continuum glide`: the rigid plate beside a 30-degree wall glides stably, found
+/// at 6 x 6 panels and followed to 8; a wall tilt out of range is refused.
+#[test]
+fn the_continuum_plate_glides_beside_a_tilted_wall() {
+    let o = settle(&["continuum", "glide", "--alpha", "30", "--panels", "6,8", "--format", "json"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let g = v["glides"].as_array().unwrap();
+    assert_eq!(g.len(), 2, "{v}");
+    let (a, b) = (&g[0], &g[1]);
+    assert_eq!((a["panels"].as_u64(), b["panels"].as_u64()), (Some(6), Some(8)));
+    // measured: d 0.7605 and 0.7667, tilt -18.65 degrees, stable
+    assert!((a["d"].as_f64().unwrap() - 0.7605).abs() < 1e-3, "{a}");
+    assert!((b["d"].as_f64().unwrap() - 0.7667).abs() < 1e-3, "{b}");
+    assert!((b["tilt_deg"].as_f64().unwrap() + 18.65).abs() < 0.05, "{b}");
+    assert_eq!(b["stable"], true);
+    let o = settle(&["continuum", "glide", "--alpha", "95"], None);
+    assert!(!o.status.success() && stderr(&o).contains("--alpha 95: give 0 to 90 degrees"), "{}", stderr(&o));
+}

@@ -11,7 +11,8 @@
 //! integrated analytically over each flat panel (`panel`), the image part by Gauss
 //! quadrature refined where the image is near (`green`). The dense system is solved by a
 //! sequential LU (faer). `resistance` gives the 6 x 6 matrix that maps the plate's
-//! velocity and rotation to the force and torque it exerts on the fluid.
+//! velocity and rotation to the force and torque it exerts on the fluid; `glide` the
+//! plate's settling motion under gravity tilted toward the wall and its glide states.
 //!
 //! Physics only: no files, no printing, no clock.
 
@@ -19,6 +20,7 @@
 #![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
 #![warn(unreachable_pub)]
 
+pub mod glide;
 pub mod green;
 pub mod panel;
 mod plate;
