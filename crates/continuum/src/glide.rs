@@ -86,12 +86,25 @@ pub struct Glide {
 
 /// Newton's method on (d', theta') = 0 from (d, tilt), finite differences for the
 /// Jacobian; `None` when it leaves the fluid or does not converge.
-fn newton(mut d: f64, mut th: f64, alpha_deg: f64, n: usize) -> Option<(f64, f64, [[f64; 2]; 2])> {
+fn newton(d: f64, th: f64, alpha_deg: f64, n: usize) -> Option<(f64, f64, [[f64; 2]; 2])> {
+    fixed_point(&mut |d, th| rates(d, th, alpha_deg, n).ok(), d, th)
+}
+
+/// Newton's method on `rates(d, theta) = (d', theta')` = 0 (theta in degrees) from
+/// (d, theta): finite differences for the Jacobian, steps damped to half the gap and 10
+/// degrees; the state and the Jacobian there, or `None` when `rates` fails, the state
+/// leaves the fluid (a gap below 0.01) or 20 steps do not converge. For any model of the
+/// plate's motion: the continuum's or the discrete sheet's.
+pub fn fixed_point(
+    rates: &mut dyn FnMut(f64, f64) -> Option<[f64; 2]>,
+    mut d: f64,
+    mut th: f64,
+) -> Option<(f64, f64, [[f64; 2]; 2])> {
     for _ in 0..20 {
-        let f = rates(d, th, alpha_deg, n).ok()?;
+        let f = rates(d, th)?;
         let (hd, ht) = (1e-5 * d.max(0.1), 1e-3);
-        let fd = rates(d + hd, th, alpha_deg, n).ok()?;
-        let ft = rates(d, th + ht, alpha_deg, n).ok()?;
+        let fd = rates(d + hd, th)?;
+        let ft = rates(d, th + ht)?;
         let j = [[(fd[0] - f[0]) / hd, (ft[0] - f[0]) / ht], [(fd[1] - f[1]) / hd, (ft[1] - f[1]) / ht]];
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
         if det == 0.0 || !det.is_finite() {
@@ -145,6 +158,12 @@ pub fn glides(
 /// The glide state at (d, th) with the Jacobian `j` of its dynamics there.
 fn state(d: f64, th: f64, j: [[f64; 2]; 2], alpha_deg: f64, n: usize) -> Result<Glide, ContinuumError> {
     let m = settling(d, th, alpha_deg, n)?;
+    Ok(characterise(d, th, j, m.u[0]))
+}
+
+/// A glide state from its (d, theta), the Jacobian `j` of (d', theta') there and its speed
+/// down the wall.
+pub fn characterise(d: f64, th: f64, j: [[f64; 2]; 2], u_along: f64) -> Glide {
     let (tr, det) = (j[0][0] + j[1][1], j[0][0] * j[1][1] - j[0][1] * j[1][0]);
     let disc = 0.25 * tr * tr - det;
     let eigenvalues = if disc >= 0.0 {
@@ -152,14 +171,14 @@ fn state(d: f64, th: f64, j: [[f64; 2]; 2], alpha_deg: f64, n: usize) -> Result<
     } else {
         [(0.5 * tr, (-disc).sqrt()), (0.5 * tr, -(-disc).sqrt())]
     };
-    Ok(Glide {
+    Glide {
         d,
         gap: d - th.to_radians().sin().abs(),
         tilt_deg: th,
-        u_along: m.u[0],
+        u_along,
         eigenvalues,
         stable: eigenvalues.iter().all(|e| e.0 < 0.0),
-    })
+    }
 }
 
 /// The glide state `g` (found with fewer panels) followed to `n` panels per side by

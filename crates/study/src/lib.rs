@@ -9,6 +9,8 @@
 //!   along an axis).
 //! - [`accuracy`]: what accuracy costs in time (meshes x integrators against converged
 //!   references, the forward-Euler limit by bisection).
+//! - [`rigid_limit`]: the discrete sheet as a rigid body beside a tilted wall, and its
+//!   glide states, to compare with the continuum plate's (`continuum::glide`).
 //! - [`table`]: the phase-diagram tables as text.
 //! - [`refine`] and [`sensitivity`]: the bisection of label boundaries along an axis and
 //!   the comparison of a campaign with variants of one choice, as pure functions of
@@ -25,6 +27,7 @@ mod error;
 pub mod grid;
 pub mod labels;
 pub mod refine;
+pub mod rigid_limit;
 pub mod sensitivity;
 pub mod table;
 pub mod view;

@@ -1,0 +1,64 @@
+//! The discrete sheet in its rigid limit beside a tilted wall (issue 24, section 2): the
+//! flat n x n sheet of regularized Blakelets, moving rigidly under its weight, and its glide
+//! states, found with the same Newton method as the continuum plate's
+//! (`continuum::glide::fixed_point`), so that the two answers can be compared state for
+//! state.
+
+use continuum::glide::{characterise, fixed_point, Glide};
+use sheet_core::kernels::Kernel;
+use sheet_core::mesh::Mesh;
+use sheet_core::rigid::rigid_motion;
+use sheet_core::spec::SheetSpec;
+
+use crate::error::StudyError;
+
+/// The discrete sheet: n x n nodes, blobs of size 1 / kappa with kappa l_min = `kappa_lmin`.
+#[derive(Debug, Clone)]
+pub struct RigidSheet {
+    mesh: Mesh,
+    kernel: Kernel,
+}
+
+impl RigidSheet {
+    /// The sheet of the scene vocabulary's defaults with `n` nodes per side and the given
+    /// kappa l_min.
+    pub fn new(n: usize, kappa_lmin: f64) -> Result<RigidSheet, StudyError> {
+        let spec = SheetSpec { n, kappa_lmin, ..SheetSpec::default() };
+        let mesh = Mesh::of(&spec)?;
+        let kernel = Kernel::Blakelet { kappa: kappa_lmin / mesh.l_min, eta: spec.eta };
+        Ok(RigidSheet { mesh, kernel })
+    }
+
+    /// (d', theta' in degrees) of the rigid sheet with its centre at height `d`, tilted by
+    /// `tilt_deg` from the wall plane (as `continuum::Plate::beside_wall`), under gravity
+    /// (cos alpha, -sin alpha, 0) with its weight 4 spread by the nodes' areas.
+    pub fn rates(&self, d: f64, tilt_deg: f64, alpha_deg: f64) -> Option<[f64; 2]> {
+        let (u, w) = self.motion(d, tilt_deg, alpha_deg)?;
+        Some([u[1], -w[2].to_degrees()])
+    }
+
+    /// The rigid motion (U, Omega) at a state; `None` when a node is not above the wall.
+    fn motion(&self, d: f64, tilt_deg: f64, alpha_deg: f64) -> Option<([f64; 3], [f64; 3])> {
+        let (t, a) = (tilt_deg.to_radians(), alpha_deg.to_radians());
+        let (e1, e2) = ([t.cos(), -t.sin(), 0.0], [0.0, 0.0, -1.0]);
+        let x: Vec<[f64; 3]> = self
+            .mesh
+            .rest
+            .iter()
+            .map(|p| std::array::from_fn(|i| [0.0, d, 0.0][i] + p[0] * e1[i] + p[1] * e2[i]))
+            .collect();
+        if x.iter().any(|p| p[1] <= 0.0) {
+            return None;
+        }
+        let f: Vec<[f64; 3]> = self.mesh.areas.iter().map(|w| [w * a.cos(), -w * a.sin(), 0.0]).collect();
+        rigid_motion(&self.kernel, &x, &f, [0.0, d, 0.0]).ok()
+    }
+
+    /// The glide state reached by Newton's method from (d, tilt), with its speed down the
+    /// wall; `None` when there is none near.
+    pub fn glide(&self, alpha_deg: f64, d: f64, tilt_deg: f64) -> Option<Glide> {
+        let (d, th, j) = fixed_point(&mut |d, th| self.rates(d, th, alpha_deg), d, tilt_deg)?;
+        let (u, _) = self.motion(d, th, alpha_deg)?;
+        Some(characterise(d, th, j, u[0]))
+    }
+}
