@@ -72,6 +72,11 @@ pub fn label_of(
     Ok(classify_free(&series, &info, &mesh.rest, &along))
 }
 
+/// The row the store keeps for job `job`'s label `l` (its metrics as `metrics_json`).
+pub fn new_label(job: i64, l: &Label) -> NewLabel {
+    NewLabel { job, version: l.version as i64, label: l.label.as_str().to_string(), metrics: metrics_json(l) }
+}
+
 /// The metrics JSON the store keeps with a label: the classifier's numbers and its reason.
 pub fn metrics_json(l: &Label) -> String {
     let mut m = serde_json::to_value(&l.metrics).unwrap_or_default();
@@ -93,13 +98,7 @@ pub async fn label_jobs(
     for row in &rows {
         let samples = samples_of(store, row.job).await?;
         let stored = StoredResult::from_json(&row.result.summary, row.job)?;
-        let l = label_of(row, &stored, &samples)?;
-        labels.push(NewLabel {
-            job: row.job,
-            version: l.version as i64,
-            label: l.label.as_str().to_string(),
-            metrics: metrics_json(&l),
-        });
+        labels.push(new_label(row.job, &label_of(row, &stored, &samples)?));
     }
     store.put_labels(&labels, now).await?;
     Ok(labels.len())

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 
 use classify::CLASSIFIER_VERSION;
-use queue::{JobBrief, NewLabel, ResultRow, Store, StoredCampaign};
+use queue::{JobBrief, ResultRow, Store, StoredCampaign};
 use runner::{SampleRecord, StoredResult};
 
 use crate::error::StudyError;
@@ -85,20 +85,15 @@ impl CampaignView {
         let mut decoded = Vec::new();
         for f in self.results.values().filter(|f| !self.by_job.contains_key(&f.row.job)) {
             let samples = runner::label::samples_of(store, f.row.job).await?;
-            let l = runner::label::label_of(&f.row, &f.stored, &samples)?;
-            let metrics = runner::label::metrics_json(&l);
+            let row =
+                runner::label::new_label(f.row.job, &runner::label::label_of(&f.row, &f.stored, &samples)?);
             decoded.push(Labelled::decode(queue::LabelRow {
-                job: f.row.job,
+                job: row.job,
                 params: f.row.params.clone(),
-                label: l.label.as_str().to_string(),
-                metrics: metrics.clone(),
+                label: row.label.clone(),
+                metrics: row.metrics.clone(),
             })?);
-            new.push(NewLabel {
-                job: f.row.job,
-                version: l.version as i64,
-                label: l.label.as_str().to_string(),
-                metrics,
-            });
+            new.push(row);
         }
         if new.is_empty() {
             return Ok(0);

@@ -263,7 +263,7 @@ fn the_rigid_discrete_sheet_glides_at_the_papers_blob_size_and_not_with_small_bl
     use study::rigid_limit::RigidSheet;
     // measured (docs/VALIDATION.md section 3): at n = 13 beside a 30-degree wall the rigid
     // sheet of the paper's kappa l_min glides at d 0.562, tilt -15.2 degrees, stably; with
-    // kappa l_min = 4 Newton finds no glide near it (the leaky sheet falls to the wall)
+    // kappa l_min = 4 Newton finds no glide near it
     let paper = RigidSheet::new(13, 2.1842).unwrap().glide(30.0, 0.59, -17.0).unwrap();
     assert!((paper.d - 0.5622).abs() < 1e-3 && (paper.tilt_deg + 15.22).abs() < 0.02, "{paper:?}");
     assert!(paper.stable && paper.u_along > 0.1, "{paper:?}");
