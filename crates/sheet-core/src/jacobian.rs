@@ -142,7 +142,7 @@ fn step(v: f64) -> f64 {
 
 /// out += a * x (the compiler keeps the same operations on every vector width: one
 /// multiply and one add per element, never fused).
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "aarch64+neon"))]
 fn axpy(a: f64, x: &[f64], out: &mut [f64]) {
     for (o, v) in out.iter_mut().zip(x) {
         *o += a * v;

@@ -171,7 +171,7 @@ impl Bending {
 
 /// Each triangle's unit normal and k_b over its unnormalised normal's length (the
 /// arithmetic of `normal`, lane by lane).
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 fn unit_normals(k_b: f64, e1: [&[f64]; 3], e2: [&[f64]; 3], n: [&mut [f64]; 3], kb_over_l: &mut [f64]) {
     let len = kb_over_l.len();
     let ([ax, ay, az], [bx, by, bz]) = (e1.map(|v| &v[..len]), e2.map(|v| &v[..len]));

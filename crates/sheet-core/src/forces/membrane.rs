@@ -186,7 +186,7 @@ impl Membrane {
 /// Each triangle's forces on its second and third nodes, [f2, f3] = -A0 P D0^-T with
 /// P = G (F - F C^-1 / det C), and det C (the arithmetic of `strain`, lane by lane).
 #[allow(clippy::too_many_arguments)]
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 fn triangle_forces(
     g: f64,
     di: [&[f64]; 4],

@@ -189,7 +189,7 @@ fn free_sources<const GUARD: bool>(
 
 /// The far (singular) pass for targets `a..b` of the nodes in `s`, scaled by 1/(8 pi eta);
 /// `out` has length b - a.
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 pub fn far_range(flavour: Flavour, s: &Soa, a: usize, b: usize, k: f64, out: &mut [V3]) {
     let n = s.len();
     let (sx, sy, sz) = (&s.x[..n], &s.y[..n], &s.z[..n]);
@@ -401,7 +401,7 @@ fn block_twice(s: &Soa, b: usize) -> Aligned<[[f64; STEP]; 6]> {
 /// this share's rows, including the rows' sums within their own block; the blocks before
 /// them are not written, so they stay zero in a buffer that started so). Every node's
 /// sums run in an order fixed by the share's rows alone.
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 pub fn far_slab_free(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
     far_slab::<false>(s, b0, b1, fwd, rev)
 }
@@ -409,7 +409,7 @@ pub fn far_slab_free(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [
 /// `far_slab_free` beside the wall y = 0 (8 pi eta times Blake's singular sums): the
 /// Blakelet's reciprocity, S(t, s)^T = S(s, t), gives each pair's two directions from one
 /// evaluation of its distances, as Oseen's symmetry does in free space.
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 pub fn far_slab_wall(s: &Soa, b0: usize, b1: usize, fwd: &mut [f64], rev: &mut [f64]) {
     far_slab::<true>(s, b0, b1, fwd, rev)
 }
@@ -614,7 +614,7 @@ const ROW_LANES: usize = 8;
 /// velocity; pairs whose image lies beyond the cutoff give +0.0 exactly, so the result
 /// does not depend on how many of them the list holds. Pairs with kappa |R| < 1 take the
 /// reference formulas (`near_scalar_image`).
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 #[allow(clippy::too_many_arguments)]
 pub fn near_image_rows(
     kappa: f64,
@@ -728,7 +728,7 @@ pub fn near_share_len(n: usize) -> usize {
 /// pair (t - k, t) before (t, t + k): an order fixed by the pairs alone, so that the
 /// neighbour list's extra pairs, beyond the cutoff and +0.0, change no bit. (Lanes past
 /// a run's length add +0.0.)
-#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2", "aarch64+neon"))]
+#[multiversion(targets("x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon"))]
 pub fn near_runs_free(kappa: f64, eta: f64, s: &Soa, runs: &[Run], acc: &mut [f64]) {
     const L: usize = RUN;
     let nc = NearConst::new(kappa, eta);
