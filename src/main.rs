@@ -6,6 +6,7 @@ mod atlas;
 mod bench;
 mod bench_store;
 mod campaign;
+mod certify;
 mod db;
 mod exact;
 mod export;

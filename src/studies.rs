@@ -43,6 +43,10 @@ enum What {
     /// A campaign's grid rerun with one model choice varied at a time, through the job
     /// store: which cells change label, how d_s, k and the boundaries move, the cost.
     Sensitivity(crate::sensitivity::SensitivityArgs),
+    /// Physics or numerics: every cell rerun on a finer mesh and at nearby
+    /// regularizations, each label marked certified, fragile, under-resolved or
+    /// undetermined.
+    Certify(crate::certify::CertifyArgs),
     /// Redraw the error-against-cost plot from a study's CSV (no runs).
     Replot {
         /// The study's accuracy.csv.
@@ -59,6 +63,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             accuracy(&meshes, &out, wall_t_end, free_t_end, window)
         }
         What::Sensitivity(a) => crate::sensitivity::run(a),
+        What::Certify(a) => crate::certify::run(a),
         What::Replot { csv, out } => {
             let rows = read_csv(&csv)?;
             plot(&out, &rows)?;

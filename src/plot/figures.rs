@@ -4,8 +4,9 @@
 use super::*;
 
 /// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
-/// side, their offsets and the axis ranges taken from the data.
-pub(super) fn phase_diagram(wall: &[&Labelled]) -> Result<Option<Figure>> {
+/// side, their offsets and the axis ranges taken from the data; a ring around the labels
+/// that `rings` names (under-resolved, fragile), with a legend entry for each kind.
+pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) -> Result<Option<Figure>> {
     let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
         return Ok(None);
     };
@@ -31,7 +32,7 @@ pub(super) fn phase_diagram(wall: &[&Labelled]) -> Result<Option<Figure>> {
         root.fill(&WHITE).map_err(e)?;
         let (plot, side) = with_legend_panel(&root);
         let mut chart = ChartBuilder::on(&plot)
-            .caption("phase diagram beside a tilted wall", ("sans-serif", 22))
+            .caption(caption, ("sans-serif", 22))
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -90,10 +91,39 @@ pub(super) fn phase_diagram(wall: &[&Labelled]) -> Result<Option<Figure>> {
                 entries.push((format!("{phase} ({})", pts.len()), Glyph::Marker(phase)));
             }
         }
+        let at = |l: &Labelled| {
+            Some((
+                l.param(sweep::axis::ALPHA_DEG)? + offset(l.param(sweep::axis::D0)),
+                l.param(sweep::axis::E_G)?,
+            ))
+        };
+        entries.extend(draw_rings(chart.plotting_area(), wall, rings, &at)?);
         legend(&side, "label (runs)", &entries)?;
         root.present().map_err(e)?;
     }
     Ok(Some(("phase-diagram", svg)))
+}
+
+/// Draws the rings of `rings` around their labels' markers (placed by `at`); returns a
+/// legend entry per kind of ring drawn.
+fn draw_rings<DB: DrawingBackend, CT: CoordTranslate<From = (f64, f64)>>(
+    area: &DrawingArea<DB, CT>,
+    wall: &[&Labelled],
+    rings: &Rings,
+    at: &dyn Fn(&Labelled) -> Option<(f64, f64)>,
+) -> Result<Vec<(String, Glyph)>> {
+    let mut entries = Vec::new();
+    for ring in [Ring::Fragile, Ring::UnderResolved] {
+        let pts: Vec<(f64, f64)> =
+            wall.iter().filter(|l| rings.get(&l.job) == Some(&ring)).filter_map(|l| at(l)).collect();
+        for p in &pts {
+            draw_ring(area, ring, *p)?;
+        }
+        if !pts.is_empty() {
+            entries.push((format!("{} ({})", ring.word(), pts.len()), Glyph::Ring(ring)));
+        }
+    }
+    Ok(entries)
 }
 
 /// d(t) of every wall run, coloured by label, one legend entry per label.

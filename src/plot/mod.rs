@@ -2,7 +2,7 @@
 //! per label), d(t) for the wall runs, and settling velocity and B against E_G for the
 //! free-space runs.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -134,7 +134,7 @@ pub async fn figure_svgs(store: &Store, view: &CampaignView) -> Result<Vec<Figur
     let wall: Vec<&Labelled> = view.wall().collect();
     let free: Vec<&Labelled> = view.free().collect();
     let mut made = Vec::new();
-    made.extend(phase_diagram(&wall)?);
+    made.extend(phase_diagram(&wall, &under_resolved(&wall), "phase diagram beside a tilted wall")?);
     if !wall.is_empty() {
         let mut curves = Vec::new();
         for l in &wall {
@@ -170,10 +170,65 @@ pub async fn figures(store: &Store, view: &CampaignView, out: &Path) -> Result<V
 /// covered data points.
 const LEGEND_W: u32 = 190;
 
+/// A ring around a phase-diagram marker: what the label's resolution or certification
+/// says (a certified label has none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ring {
+    /// Some variant of `settle study certify` moved it: a grey circle.
+    Fragile,
+    /// Below the resolution near the wall: a black square.
+    UnderResolved,
+}
+
+impl Ring {
+    fn word(self) -> &'static str {
+        match self {
+            Ring::Fragile => "fragile",
+            Ring::UnderResolved => "under-resolved",
+        }
+    }
+}
+
+/// The rings of a diagram's labels, by job.
+pub type Rings = BTreeMap<i64, Ring>;
+
+/// The under-resolved labels among `wall` (their smallest gap over the window below
+/// `classify::threshold::RESOLVED_GAP_LMIN` node spacings).
+pub fn under_resolved(wall: &[&Labelled]) -> Rings {
+    wall.iter()
+        .filter(|l| classify::under_resolved(l.metric(classify::metric::GAP_MIN_LMIN)) == Some(true))
+        .map(|l| (l.job, Ring::UnderResolved))
+        .collect()
+}
+
+/// The phase diagram of `wall` with the rings given (`settle study certify`'s figure).
+pub fn ringed_phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) -> Result<Option<Figure>> {
+    phase_diagram(wall, rings, caption)
+}
+
+fn draw_ring<DB: DrawingBackend, CT: CoordTranslate>(
+    area: &DrawingArea<DB, CT>,
+    ring: Ring,
+    at: CT::From,
+) -> Result<()>
+where
+    CT::From: Clone,
+{
+    let r = match ring {
+        Ring::Fragile => area.draw(&Circle::new(at, 12, RGBColor(120, 120, 120).stroke_width(2))),
+        Ring::UnderResolved => {
+            area.draw(&(EmptyElement::at(at) + Rectangle::new([(-12, -12), (12, 12)], BLACK.stroke_width(2))))
+        }
+    };
+    r.map_err(e)
+}
+
 /// What a legend entry shows.
 enum Glyph {
     /// The marker of a label in the phase diagram.
     Marker(Phase),
+    /// A ring around a marker.
+    Ring(Ring),
     /// A filled dot of a colour.
     Dot(RGBColor),
     /// A line of a colour (curves).
@@ -234,6 +289,7 @@ fn legend<DB: DrawingBackend>(
         let y = top + 24 * k as i32;
         match glyph {
             Glyph::Marker(p) => draw_marker(panel, *p, (22, y))?,
+            Glyph::Ring(r) => draw_ring(panel, *r, (22, y))?,
             Glyph::Dot(c) => panel.draw(&Circle::new((22, y), 6, c.filled())).map_err(e)?,
             Glyph::Line(c) => {
                 panel.draw(&PathElement::new(vec![(10, y), (34, y)], c.stroke_width(3))).map_err(e)?

@@ -26,7 +26,16 @@ use threshold as T;
 /// 2: a slow escape decided from the dipole-law fit (`ESCAPE_SLOW`); beside a vertical wall
 /// a steady distance is trapped, never sliding (the paper's words); an undetermined wall
 /// run's reason lists the evidence each criterion weighed.
-pub const CLASSIFIER_VERSION: u32 = 2;
+///
+/// 3: the artefacts of issue 24 fixed (an escape needs the sheet clear of the wall, a rise
+/// of at least `ESCAPE_MIN_RISE`, a rate above `ESCAPE_MIN_K` and, beside a tilted wall, a
+/// steady shape; a trapped shape's oscillation needs an absolute size, `TRAP_B_STD_MIN`);
+/// a distance still approaching its limit on a time scale longer than the window is
+/// undetermined (`APPROACH`), not steady; every wall label records its resolution near the
+/// wall (`gap_min` in units of l_min and of the blob size) and says when it is below
+/// `RESOLVED_GAP_LMIN`; the escape rate over the fixed span t = 100..300 is stored beside
+/// the final window's.
+pub const CLASSIFIER_VERSION: u32 = 3;
 /// Smallest R^2 of the fit d^3 = 3 k t + c for a slow escape.
 pub const ESCAPE_SLOW_R2: f64 = 0.99;
 /// Shortest run that can be classified (simulated time).
@@ -51,6 +60,9 @@ pub mod metric {
     pub const MAX_DRIFT: &str = "max_drift";
     /// Escape rate k of d = (3 k t + d0^3)^(1/3).
     pub const K: &str = "k";
+    /// Escape rate k of the same law fitted over the fixed span t = 100..300 (runs that
+    /// cover it), the span the paper's figures use; `K` is over the final window.
+    pub const K_100_300: &str = "k_100_300";
     /// The escape fit's d0.
     pub const D0_FIT: &str = "d0_fit";
     /// The escape fit's R^2.
@@ -61,6 +73,18 @@ pub mod metric {
     pub const D_CHANGE: &str = "d_change";
     /// Smallest node-to-wall gap at the end.
     pub const GAP_END: &str = "gap_end";
+    /// Smallest node-to-wall gap over the final window.
+    pub const GAP_MIN: &str = "gap_min";
+    /// `GAP_MIN` in units of the node spacing l_min (the resolution near the wall).
+    pub const GAP_MIN_LMIN: &str = "gap_min_lmin";
+    /// `GAP_MIN` in units of the blob size 1/kappa.
+    pub const GAP_MIN_BLOB: &str = "gap_min_blob";
+    /// Standard deviation of B over the final window.
+    pub const B_STD: &str = "b_std";
+    /// Relaxation time of d estimated from the window (an approach to a limit).
+    pub const RELAX_TIME: &str = "relax_time";
+    /// The limit d approaches, extrapolated from the window.
+    pub const D_LIMIT: &str = "d_limit";
     /// Mean B over the final window.
     pub const B_MEAN: &str = "b_mean";
     /// Relative standard deviation of B over the final window.
@@ -97,11 +121,18 @@ pub mod metric {
         B_FINAL,
         MAX_DRIFT,
         K,
+        K_100_300,
         D0_FIT,
         R2,
         D_MEAN,
         D_CHANGE,
         GAP_END,
+        GAP_MIN,
+        GAP_MIN_LMIN,
+        GAP_MIN_BLOB,
+        B_STD,
+        RELAX_TIME,
+        D_LIMIT,
         B_MEAN,
         B_REL_STD,
         NORMAL_Y,
@@ -137,10 +168,33 @@ pub mod threshold {
     pub const ESCAPE_GROWTH: f64 = 0.05;
     /// ESCAPE_SLOW: d grows by more than this share of its mean.
     pub const ESCAPE_SLOW_GROWTH: f64 = 0.01;
+    /// ESCAPE, ESCAPE_SLOW: d grows by at least this much (absolute) over the window: a
+    /// rise of a few per cent of a tiny d on the repulsion is not an escape.
+    pub const ESCAPE_MIN_RISE: f64 = 0.02;
+    /// ESCAPE, ESCAPE_SLOW: the fitted rate k above this (a sheet whose d^3 grows at 1e-5
+    /// per unit time does not leave the wall within any run).
+    pub const ESCAPE_MIN_K: f64 = 1e-4;
+    /// TRAP: B's standard deviation at least this (absolute): a relative spread of a tiny
+    /// B is no oscillation of the shape.
+    pub const TRAP_B_STD_MIN: f64 = 1e-3;
+    /// APPROACH: the reason says whether the relaxation time exceeds this many window
+    /// spans (a steady label needs the distance still to go below `SLIDE_D_CHANGE` of d).
+    pub const APPROACH_WINDOWS: f64 = 1.0;
+    /// APPROACH: the thirds' step ratio r above this reads as a drift with no limit in
+    /// sight (the extrapolation r / (1 - r) would blow up).
+    pub const APPROACH_MAX_RATIO: f64 = 0.9;
+    /// Resolution: a wall label whose smallest gap over the window is below this many node
+    /// spacings l_min is under-resolved (docs/VALIDATION.md: the discrete rigid sheet's
+    /// glide distance is off the exact plate's by about 0.55 l_min / gap, 28 % at
+    /// 1.8 l_min, and at kappa l_min >= 3 the glide is lost at n = 13 and 17).
+    pub const RESOLVED_GAP_LMIN: f64 = 2.0;
     /// Clear of the wall: the gap stays above this many d_lim throughout.
     pub const CLEAR_D_LIM: f64 = 2.0;
     /// SLIDE: d changes by less than this share of its mean.
     pub const SLIDE_D_CHANGE: f64 = 0.01;
+    /// SLIDE: the gap stays above this many d_lim throughout (off the repulsion: the
+    /// deposit's range, `DEPOSIT_GAP_D_LIM`).
+    pub const SLIDE_GAP_D_LIM: f64 = 1.5;
     /// SLIDE: B's relative standard deviation below this; TRAP: at least this.
     pub const STEADY_B_REL_STD: f64 = 0.01;
     /// SLIDE: the sheet moves along the wall faster than this.
@@ -288,6 +342,11 @@ pub struct RunInfo {
     pub d_lim: Option<f64>,
     /// Wall tilt from vertical, degrees, for wall runs (0: a vertical wall).
     pub alpha_deg: Option<f64>,
+    /// The mesh's node spacing l_min, when known (the resolution near the wall is
+    /// measured in it).
+    pub l_min: Option<f64>,
+    /// The regularization's blob size 1/kappa, when known.
+    pub blob: Option<f64>,
     /// The run ended on numerical trouble: its kind and reason.
     pub numerical: Option<(String, String)>,
 }
@@ -353,23 +412,39 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   mean normal is within 15 degrees of the wall normal (|n_y| >= cos 15), and d changes by
 ///   less than 0.02 over the window.
 /// - **escaping** (`ESCAPE`): d grows throughout the window (slope > 0 and an increase of
-///   more than 5 % of its mean); reports k and d0_fit from the fit d = (3 k t + d0^3)^(1/3)
-///   (the far-field law of a force dipole beside a wall, fitted as d^3 linear in t) and the
-///   fit's R^2. **Slow escape** (`ESCAPE_SLOW`): the same law predicts a rise that slows as
-///   t^(-2/3), so a sheet started far from the wall grows by less than 5 % in the last
-///   quarter of a run; it is escaping too when d rises by more than 1 % of its mean, the
-///   fit has k > 0 and R^2 >= `ESCAPE_SLOW_R2`, and the sheet stays clear of the wall (gap
-///   above 2 d_lim throughout).
+///   more than 5 % of its mean and at least `ESCAPE_MIN_RISE` = 0.02), the sheet stays
+///   clear of the wall (gap above 2 d_lim throughout), the fitted rate k exceeds
+///   `ESCAPE_MIN_K` = 1e-4 and, beside a tilted wall, the shape is steady (B's relative
+///   std below 1 %). Beside a vertical wall it reports k (over the final window) and
+///   k_100_300 (over t = 100..300, when the run covers it) and d0_fit from the fit
+///   d = (3 k t + d0^3)^(1/3) (the far-field law of a force dipole beside a wall, fitted as
+///   d^3 linear in t) and the fit's R^2; beside a tilted wall no dipole law applies and no
+///   k is reported. **Slow escape** (`ESCAPE_SLOW`): the same law predicts a rise that
+///   slows as t^(-2/3), so a sheet started far from the wall grows by less than 5 % in the
+///   last quarter of a run; it is escaping too when d rises by more than 1 % of its mean,
+///   the same conditions hold and the fit has R^2 >= `ESCAPE_SLOW_R2`.
 /// - **sliding** (`SLIDE`), beside a tilted wall only (alpha > 0, where gravity presses the
 ///   sheet toward the wall and a steady distance is a balance against it): d changes by
-///   less than 1 % of its mean, the gap stays above 2 d_lim, B varies by less than 1 %
+///   less than 1 % of its mean, the gap stays above 1.5 d_lim (off the repulsion, outside
+///   the deposit's range; 2 d_lim before version 3), B varies by less than 1 %
 ///   (relative std), and the sheet moves along the wall (v_sed > 1e-3). Reports d_s, the
-///   mean d.
+///   mean d. **Still approaching** (`APPROACH`, undetermined; beside a tilted wall, tried
+///   before SLIDE and TRAP when d changes by less than 5 %): when the means of the
+///   window's thirds show d relaxing toward a limit (the steps' ratio r in (0, 0.9]) more
+///   than 1 % of d away, or moving one way by more than 1 % of d with no limit in sight
+///   (r above 0.9), the distance is not yet steady; the label
+///   reports the time scale and the limit, and `settle extend` continues such runs.
 /// - **trapped** (`TRAP`): d changes by less than 5 % of its mean but the shape keeps
-///   oscillating (B's relative std at least 1 %), and none of the above; beside a vertical
-///   wall (alpha = 0, no weight toward the wall) any distance that changes by less than 5 %
-///   is trapped, oscillating or not ("sediments at an almost constant wall-normal
-///   distance", the paper's trapped sheet). Reports d_trap, the mean d.
+///   oscillating (B's relative std at least 1 % and its std at least `TRAP_B_STD_MIN`),
+///   and none of the above; beside a vertical wall (alpha = 0, no weight toward the wall)
+///   any distance that changes by less than 5 % is trapped, oscillating or not ("sediments
+///   at an almost constant wall-normal distance", the paper's trapped sheet). Reports
+///   d_trap, the mean d.
+///
+/// Every wall label records the smallest gap over the window (`gap_min`), in node spacings
+/// (`gap_min_lmin`) and blob sizes (`gap_min_blob`) when the run info gives them; below
+/// `RESOLVED_GAP_LMIN` node spacings the reason says the state is under-resolved
+/// ([`under_resolved`]).
 pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     let m = BTreeMap::new();
     if let Some((kind, reason)) = &info.numerical {
@@ -388,7 +463,53 @@ pub fn classify_wall(s: &Series, info: &RunInfo) -> Label {
     };
     let w = WallWindow::measure(s, start, d_lim);
     let vertical = info.alpha_deg.is_some_and(|a| a == 0.0);
-    w.decide(d_lim, vertical)
+    let mut l = w.decide(d_lim, vertical);
+    w.resolution(info, &mut l);
+    l
+}
+
+/// Whether a wall label's state is below the resolution the continuum comparison needs:
+/// its smallest gap over the window (`gap_min_lmin`, in node spacings) below
+/// `RESOLVED_GAP_LMIN`. `None` when the label does not record it (free space, or a
+/// version before 3).
+pub fn under_resolved(gap_min_lmin: Option<f64>) -> Option<bool> {
+    gap_min_lmin.map(|g| g < T::RESOLVED_GAP_LMIN)
+}
+
+/// The escape rate k of d^3 = 3 k t + c fitted over t = 100..300, when the run covers that
+/// span with at least `MIN_WINDOW_SAMPLES` samples.
+fn k_over_100_300(s: &Series) -> Option<f64> {
+    let (first, last) = (*s.t.first()?, *s.t.last()?);
+    if first > 100.0 || last < 300.0 {
+        return None;
+    }
+    let (t, d3): (Vec<f64>, Vec<f64>) =
+        s.t.iter()
+            .zip(&s.d)
+            .filter(|(t, _)| (100.0..=300.0).contains(*t))
+            .map(|(t, d)| (*t, d.powi(3)))
+            .unzip();
+    (t.len() >= MIN_WINDOW_SAMPLES).then(|| linear_fit(&t, &d3).0 / 3.0)
+}
+
+/// The mean time and mean d of the window's thirds (by sample count).
+fn thirds(t: &[f64], d: &[f64]) -> Option<[(f64, f64); 3]> {
+    let k = t.len() / 3;
+    (k >= 2).then(|| [0, 1, 2].map(|i| (mean(&t[i * k..(i + 1) * k]), mean(&d[i * k..(i + 1) * k]))))
+}
+
+/// An approach of d to a limit, read from the means of the window's thirds m1, m2, m3: when
+/// r = (m3 - m2) / (m2 - m1) lies in (0, 1), d relaxes like exp(-t / T) with
+/// T = -dt / ln r (dt the time between the thirds' centres) toward
+/// m3 + (m3 - m2) r / (1 - r). Returns (T, the limit).
+fn approach(t: &[f64], d: &[f64]) -> Option<(f64, f64)> {
+    let [(t1, m1), (_, m2), (t3, m3)] = thirds(t, d)?;
+    let r = (m3 - m2) / (m2 - m1);
+    if !(r > 0.0 && r <= T::APPROACH_MAX_RATIO) {
+        return None;
+    }
+    let dt = 0.5 * (t3 - t1);
+    Some((-dt / r.ln(), m3 + (m3 - m2) * r / (1.0 - r)))
 }
 
 /// What the criteria of `classify_wall` read from a final window.
@@ -403,6 +524,18 @@ struct WallWindow {
     slope: f64,
     /// The gap at the end.
     gap_end: f64,
+    /// The smallest gap over the window.
+    gap_min: f64,
+    /// The window's span.
+    span: f64,
+    /// An approach of d to a limit: (relaxation time, limit).
+    approach: Option<(f64, f64)>,
+    /// The means of d over the window's thirds move one way.
+    monotone: bool,
+    /// k over t = 100..300.
+    k_100_300: Option<f64>,
+    /// B's standard deviation.
+    b_std: f64,
     /// Mean B.
     b_mean: f64,
     /// B's relative standard deviation.
@@ -423,6 +556,8 @@ struct WallWindow {
     r2: f64,
     /// The gap above `CLEAR_D_LIM` d_lim throughout.
     clear: bool,
+    /// The gap above `SLIDE_GAP_D_LIM` d_lim throughout (off the repulsion).
+    off_repulsion: bool,
 }
 
 impl WallWindow {
@@ -464,6 +599,12 @@ impl WallWindow {
             change: slope * span,
             slope,
             gap_end: gap[gap.len() - 1],
+            gap_min: gap.iter().copied().fold(f64::INFINITY, f64::min),
+            span,
+            approach: approach(t, d),
+            monotone: thirds(t, d).is_some_and(|[(_, a), (_, b), (_, c)]| (b - a) * (c - b) > 0.0),
+            k_100_300: k_over_100_300(s),
+            b_std: std(b),
             b_mean: mean(b),
             b_rel: std(b) / mean(b).abs().max(1e-12),
             ny: mean(&s.normal[start..].iter().map(|n| n[1].abs()).collect::<Vec<_>>()),
@@ -475,6 +616,7 @@ impl WallWindow {
             c3,
             r2: 1.0 - ss_res / ss_tot.max(1e-300),
             clear: gap.iter().all(|g| *g > T::CLEAR_D_LIM * d_lim),
+            off_repulsion: gap.iter().all(|g| *g > T::SLIDE_GAP_D_LIM * d_lim),
         }
     }
 
@@ -484,7 +626,9 @@ impl WallWindow {
             (metric::D_MEAN, self.d_mean),
             (metric::D_CHANGE, self.change),
             (metric::GAP_END, self.gap_end),
+            (metric::GAP_MIN, self.gap_min),
             (metric::B_MEAN, self.b_mean),
+            (metric::B_STD, self.b_std),
             (metric::B_REL_STD, self.b_rel),
             (metric::NORMAL_Y, self.ny),
             (metric::V_SED, self.v),
@@ -531,17 +675,25 @@ impl WallWindow {
                 m,
             );
         }
-        let fast = slope > 0.0 && change > T::ESCAPE_GROWTH * d_mean;
-        let slow = slope > 0.0
-            && change > T::ESCAPE_SLOW_GROWTH * d_mean
-            && s3 > 0.0
-            && r2 >= ESCAPE_SLOW_R2
-            && clear;
+        // an escape: clear of the wall, a real rise at a real rate, and beside a tilted wall
+        // (where no dipole law applies) a steady shape
+        let escape = slope > 0.0
+            && clear
+            && change >= T::ESCAPE_MIN_RISE
+            && s3 / 3.0 > T::ESCAPE_MIN_K
+            && (vertical || b_rel < T::STEADY_B_REL_STD);
+        let fast = escape && change > T::ESCAPE_GROWTH * d_mean;
+        let slow = escape && change > T::ESCAPE_SLOW_GROWTH * d_mean && r2 >= ESCAPE_SLOW_R2;
         if fast || slow {
-            m.insert(metric::K.into(), s3 / 3.0);
-            // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
-            m.insert(metric::D0_FIT.into(), c3.cbrt());
-            m.insert(metric::R2.into(), r2);
+            if vertical {
+                m.insert(metric::K.into(), s3 / 3.0);
+                if let Some(k) = self.k_100_300 {
+                    m.insert(metric::K_100_300.into(), k);
+                }
+                // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
+                m.insert(metric::D0_FIT.into(), c3.cbrt());
+                m.insert(metric::R2.into(), r2);
+            }
             let (name, how) = if fast {
                 ("ESCAPE", format!("d grew by {change:.3} over the window"))
             } else {
@@ -553,11 +705,19 @@ impl WallWindow {
                     ),
                 )
             };
-            return label(Phase::Escaping, format!("{name}: {how}, k = {:.4}", s3 / 3.0), m);
+            let rate = if vertical { format!(", k = {:.4}", s3 / 3.0) } else { String::new() };
+            return label(Phase::Escaping, format!("{name}: {how}{rate}"), m);
+        }
+        // beside a tilted wall, a distance still approaching its limit is neither a slide nor
+        // trapped yet
+        if !vertical && change.abs() < T::TRAP_D_CHANGE * d_mean {
+            if let Some(l) = self.still_approaching(&mut m) {
+                return l;
+            }
         }
         if !vertical
             && change.abs() < T::SLIDE_D_CHANGE * d_mean
-            && clear
+            && self.off_repulsion
             && b_rel < T::STEADY_B_REL_STD
             && v > T::SLIDE_V_SED
         {
@@ -568,7 +728,8 @@ impl WallWindow {
                 m,
             );
         }
-        if change.abs() < T::TRAP_D_CHANGE * d_mean && (b_rel >= T::STEADY_B_REL_STD || vertical) {
+        let oscillating = b_rel >= T::STEADY_B_REL_STD && self.b_std >= T::TRAP_B_STD_MIN;
+        if change.abs() < T::TRAP_D_CHANGE * d_mean && (oscillating || vertical) {
             m.insert(metric::D_TRAP.into(), d_mean);
             return label(
                 Phase::Trapped,
@@ -579,6 +740,51 @@ impl WallWindow {
         let why =
             format!("no criterion met in the final window; {}", self.evidence(d_lim, vertical, cos_tilt));
         label(Phase::Undetermined, why, m)
+    }
+
+    /// `APPROACH`: d relaxes toward a limit more than 1 % of d away (its time scale
+    /// reported, and whether it exceeds the window), or d drifts one way by more than 1 % of d over the
+    /// window with no limit in sight.
+    fn still_approaching(&self, m: &mut BTreeMap<String, f64>) -> Option<Label> {
+        let (d_mean, span) = (self.d_mean, self.span);
+        if let Some((tau, limit)) = self.approach {
+            if (limit - d_mean).abs() >= T::SLIDE_D_CHANGE * d_mean {
+                m.insert(metric::RELAX_TIME.into(), tau);
+                m.insert(metric::D_LIMIT.into(), limit);
+                let longer = if tau > T::APPROACH_WINDOWS * span { ">" } else { "<=" };
+                let why = format!(
+                    "APPROACH: still approaching d = {limit:.3} from {d_mean:.3}, time scale {tau:.0} {longer} the window's {span:.0}; extend the run"
+                );
+                return Some(label(Phase::Undetermined, why, m.clone()));
+            }
+        }
+        if self.approach.is_none() && self.monotone && self.change.abs() >= T::SLIDE_D_CHANGE * d_mean {
+            let why = format!(
+                "APPROACH: d still moving one way, by {:.3} ({:.1} % of d) over the window, no limit in sight; extend the run",
+                self.change,
+                100.0 * self.change / d_mean
+            );
+            return Some(label(Phase::Undetermined, why, m.clone()));
+        }
+        None
+    }
+
+    /// Records the resolution near the wall in the label's metrics (`gap_min` in node
+    /// spacings and blob sizes) and says in its reason when it is under-resolved.
+    fn resolution(&self, info: &RunInfo, l: &mut Label) {
+        if let Some(b) = info.blob {
+            l.metrics.insert(metric::GAP_MIN_BLOB.into(), self.gap_min / b);
+        }
+        let Some(l_min) = info.l_min else { return };
+        let g = self.gap_min / l_min;
+        l.metrics.insert(metric::GAP_MIN_LMIN.into(), g);
+        if under_resolved(Some(g)) == Some(true) {
+            l.reason.push_str(&format!(
+                "; under-resolved: the smallest gap {:.3} is {g:.2} l_min, below {}",
+                self.gap_min,
+                T::RESOLVED_GAP_LMIN
+            ));
+        }
     }
 
     /// What each criterion saw, against its thresholds.
@@ -601,25 +807,32 @@ impl WallWindow {
                 T::DEPOSIT_D_CHANGE
             ),
             format!(
-                "ESCAPE: d change {change:.3} vs {:.0} % of d = {:.3}; ESCAPE_SLOW: vs {:.0} % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
+                "ESCAPE: d change {change:.3} vs {:.0} % of d = {:.3} and at least {}, k {:.2e} vs {:.0e}; ESCAPE_SLOW: vs {:.0} % = {:.3}, R^2 {r2:.4} vs {ESCAPE_SLOW_R2}, clear of the wall: {clear}",
                 pct(T::ESCAPE_GROWTH),
                 T::ESCAPE_GROWTH * d_mean,
+                T::ESCAPE_MIN_RISE,
+                self.s3 / 3.0,
+                T::ESCAPE_MIN_K,
                 pct(T::ESCAPE_SLOW_GROWTH),
                 T::ESCAPE_SLOW_GROWTH * d_mean
             ),
             format!(
-                "SLIDE: tilted wall: {}, d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs {}, v_sed {v:.4} vs {}, clear: {clear}",
+                "SLIDE: tilted wall: {}, d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs {}, v_sed {v:.4} vs {}, gap above {} d_lim: {}",
                 !vertical,
                 pct(T::SLIDE_D_CHANGE),
                 T::SLIDE_D_CHANGE * d_mean,
                 T::STEADY_B_REL_STD,
-                T::SLIDE_V_SED
+                T::SLIDE_V_SED,
+                T::SLIDE_GAP_D_LIM,
+                self.off_repulsion
             ),
             format!(
-                "TRAP: d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs at least {}",
+                "TRAP: d change {change:.3} vs {:.0} % of d = {:.3}, B rel. std {b_rel:.4} vs at least {}, B std {:.1e} vs at least {:.0e}",
                 pct(T::TRAP_D_CHANGE),
                 T::TRAP_D_CHANGE * d_mean,
-                T::STEADY_B_REL_STD
+                T::STEADY_B_REL_STD,
+                self.b_std,
+                T::TRAP_B_STD_MIN
             ),
         ]
         .join("; ")

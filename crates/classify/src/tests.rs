@@ -19,7 +19,7 @@ fn series(n: usize, t_end: f64, f: impl Fn(f64) -> (f64, f64, f64, [f64; 3])) ->
 }
 
 fn wall() -> RunInfo {
-    RunInfo { d_lim: Some(0.1), alpha_deg: Some(30.0), numerical: None }
+    RunInfo { d_lim: Some(0.1), alpha_deg: Some(30.0), numerical: None, l_min: None, blob: None }
 }
 
 const ALONG_WALL: [f64; 3] = [0.0, 1.0, 0.0];
@@ -61,7 +61,8 @@ fn escaping_fits_the_dipole_law() {
         let d = (3.0 * 0.05 * t + 1.5f64.powi(3)).cbrt();
         (d, d - 0.5, 0.3, ACROSS)
     });
-    let l = classify_wall(&s, &wall());
+    let vertical = RunInfo { alpha_deg: Some(0.0), ..wall() };
+    let l = classify_wall(&s, &vertical);
     assert_eq!(l.label, "escaping", "{l:?}");
     assert!((l.metrics["k"] - 0.05).abs() < 1e-3, "{:?}", l.metrics);
     assert!((l.metrics["d0_fit"] - 1.5).abs() < 1e-2, "{:?}", l.metrics);
@@ -105,6 +106,7 @@ fn short_or_failed_runs_are_undetermined_with_the_reason() {
         d_lim: Some(0.1),
         alpha_deg: Some(30.0),
         numerical: Some(("blow_up".into(), "node 3 ...".into())),
+        ..wall()
     };
     let s = series(200, 100.0, |_| (1.0, 0.5, 0.2, ACROSS));
     let l = classify_wall(&s, &failed);
@@ -142,7 +144,12 @@ fn free_runs_report_velocity_b_and_drift() {
     let s = series(200, 100.0, |_| (0.0, 0.0, 0.4, ACROSS));
     let g = grid();
     let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
-    let l = classify_free(&s, &RunInfo { d_lim: None, alpha_deg: None, numerical: None }, &g, &along);
+    let l = classify_free(
+        &s,
+        &RunInfo { d_lim: None, alpha_deg: None, numerical: None, l_min: None, blob: None },
+        &g,
+        &along,
+    );
     assert_eq!(l.label, "convex taco");
     assert!((l.metrics["v_terminal"] - 0.1).abs() < 1e-12);
     assert!((l.metrics["max_drift"] - 1.0).abs() < 1e-12);
@@ -156,13 +163,20 @@ fn a_slow_escape_is_decided_from_the_dipole_law() {
     let s = series(401, 400.0, |t| (law(t), law(t) - 0.3, 0.2, ACROSS));
     let rise = (law(400.0) - law(300.0)) / law(350.0);
     assert!(rise > 0.01 && rise < 0.05, "the case must be a slow one: {rise}");
-    let l = classify_wall(&s, &wall());
+    let vertical = RunInfo { alpha_deg: Some(0.0), ..wall() };
+    let l = classify_wall(&s, &vertical);
     assert_eq!(l.label, "escaping", "{l:?}");
     assert!(l.reason.starts_with("ESCAPE_SLOW"), "{}", l.reason);
     assert!((l.metrics["k"] - 0.01).abs() < 1e-4, "{:?}", l.metrics);
+    // over t = 100..300 the same law gives the same k (a named metric of its own)
+    assert!((l.metrics["k_100_300"] - 0.01).abs() < 1e-4, "{:?}", l.metrics);
+    // the same rise beside a tilted wall escapes too, but no dipole law is fitted there
+    let tilted = classify_wall(&s, &wall());
+    assert_eq!(tilted.label, "escaping", "{tilted:?}");
+    assert!(!tilted.metrics.contains_key("k"), "{:?}", tilted.metrics);
     // the same slow rise with an oscillating d does not follow the law: not an escape
     let wobbly = series(401, 400.0, |t| (law(t) + 0.05 * (t / 3.0).sin(), law(t) - 0.3, 0.2, ACROSS));
-    assert_ne!(classify_wall(&wobbly, &wall()).label, "escaping");
+    assert_ne!(classify_wall(&wobbly, &vertical).label, "escaping");
     // a rise under 1 % stays steady (sliding)
     let flat = series(401, 400.0, |t| (1.0 + 1e-5 * t, 0.7, 0.2, ACROSS));
     assert_eq!(classify_wall(&flat, &wall()).label, "sliding");
@@ -219,7 +233,12 @@ fn every_metric_a_label_stores_is_named() {
     let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
     let mut free = series(200, 100.0, |_| (0.0, 0.0, 0.3, ACROSS));
     free.d.clear();
-    labels.push(classify_free(&free, &RunInfo { d_lim: None, alpha_deg: None, numerical: None }, &g, &along));
+    labels.push(classify_free(
+        &free,
+        &RunInfo { d_lim: None, alpha_deg: None, numerical: None, l_min: None, blob: None },
+        &g,
+        &along,
+    ));
     let phases: Vec<Phase> = labels.iter().map(|l| l.label).collect();
     assert_eq!(
         phases,
@@ -242,4 +261,65 @@ fn every_metric_a_label_stores_is_named() {
     names.sort_unstable();
     names.dedup();
     assert_eq!(names.len(), metric::ALL.len(), "a metric name twice");
+}
+
+#[test]
+fn version_3_escapes_need_clearance_a_real_rise_a_real_rate_and_beside_a_tilted_wall_a_steady_shape() {
+    let vertical = RunInfo { alpha_deg: Some(0.0), ..wall() };
+    // a sheet lying on the wall (gap 0.083 < d_lim) whose tiny d rises by 15 %
+    let on_wall = series(300, 300.0, |t| (0.12 + 0.02 * t / 300.0, 0.083, 0.3, ALONG_WALL));
+    let l = classify_wall(&on_wall, &vertical);
+    assert_ne!(l.label, "escaping", "{l:?}");
+    // clear of the wall but a rise of 0.01 (under ESCAPE_MIN_RISE) at k about 1e-5
+    let creep = series(300, 300.0, |t| (0.2 + 0.01 * t / 300.0, 0.5, 0.3, ACROSS));
+    let l = classify_wall(&creep, &vertical);
+    assert_ne!(l.label, "escaping", "{l:?}");
+    // beside a tilted wall, a rise while the shape oscillates by 20 % is no escape
+    let wobble = series(300, 300.0, |t| (1.0 + 0.3 * t / 300.0, 0.6, 0.3 + 0.06 * (t / 2.0).sin(), ACROSS));
+    let l = classify_wall(&wobble, &wall());
+    assert_ne!(l.label, "escaping", "{l:?}");
+    // the same rise with a steady shape is one, with no dipole-law k
+    let steady = series(300, 300.0, |t| (1.0 + 0.3 * t / 300.0, 0.6, 0.3, ACROSS));
+    let l = classify_wall(&steady, &wall());
+    assert_eq!(l.label, "escaping", "{l:?}");
+    assert!(!l.metrics.contains_key("k"), "{:?}", l.metrics);
+}
+
+#[test]
+fn a_distance_relaxing_to_a_limit_is_still_approaching_with_its_time_scale() {
+    // d = 0.7 + 0.1 exp(-t / 100) to t = 300: the window (225..300) is inside one time scale
+    let s = series(301, 300.0, |t| (0.7 + 0.1 * (-t / 100.0).exp(), 0.4, 0.2, ACROSS));
+    let l = classify_wall(&s, &wall());
+    assert_eq!(l.label, "undetermined", "{l:?}");
+    assert!(l.reason.starts_with("APPROACH"), "{}", l.reason);
+    assert!((l.metrics["relax_time"] - 100.0).abs() < 2.0, "{:?}", l.metrics);
+    assert!((l.metrics["d_limit"] - 0.7).abs() < 2e-3, "{:?}", l.metrics);
+    // the same law ten time scales on is steady: sliding
+    let s = series(301, 3000.0, |t| (0.7 + 0.1 * (-t / 100.0).exp(), 0.4, 0.2, ACROSS));
+    assert_eq!(classify_wall(&s, &wall()).label, "sliding");
+    // beside a vertical wall the same approach is trapped, as the paper counts it
+    let s = series(301, 300.0, |t| (0.7 + 0.1 * (-t / 100.0).exp(), 0.4, 0.2, ACROSS));
+    assert_eq!(classify_wall(&s, &RunInfo { alpha_deg: Some(0.0), ..wall() }).label, "trapped");
+}
+
+#[test]
+fn every_wall_label_records_its_resolution_near_the_wall() {
+    let info = RunInfo { l_min: Some(0.1), blob: Some(0.05), ..wall() };
+    // sliding at gap 0.4 (4 l_min): resolved
+    let s = series(200, 100.0, |_| (1.0, 0.4, 0.2, ACROSS));
+    let l = classify_wall(&s, &info);
+    assert_eq!(l.label, "sliding");
+    assert!(
+        (l.metrics["gap_min_lmin"] - 4.0).abs() < 1e-12 && (l.metrics["gap_min_blob"] - 8.0).abs() < 1e-12
+    );
+    assert_eq!(under_resolved(Some(l.metrics["gap_min_lmin"])), Some(false));
+    assert!(!l.reason.contains("under-resolved"));
+    // the same at gap 0.16 (1.6 l_min): under-resolved, and the reason says so
+    let s = series(200, 100.0, |_| (1.0, 0.16, 0.2, ACROSS));
+    let l = classify_wall(&s, &info);
+    assert_eq!(l.label, "sliding");
+    assert_eq!(under_resolved(Some(l.metrics["gap_min_lmin"])), Some(true));
+    assert!(l.reason.contains("under-resolved: the smallest gap 0.160 is 1.60 l_min"), "{}", l.reason);
+    // without the mesh's l_min nothing is claimed
+    assert_eq!(under_resolved(classify_wall(&s, &wall()).metrics.get("gap_min_lmin").copied()), None);
 }

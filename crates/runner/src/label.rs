@@ -52,6 +52,8 @@ pub fn label_of(
         d_lim: spec.wall.as_ref().map(|w| w.d_lim),
         alpha_deg: spec.wall.as_ref().map(|w| w.alpha_deg),
         numerical,
+        l_min: Some(spec.sheet.l_min()),
+        blob: Some(spec.sheet.blob()),
     };
     if wall {
         return Ok(classify_wall(&series, &info));

@@ -367,7 +367,18 @@ impl SceneSpec {
 
     /// The paper's step, dt = min(0.1 Ca l_min, 5e-4).
     pub fn paper_dt(&self) -> f64 {
-        let l_min = 2.0 / (self.sheet.n - 1) as f64;
-        (0.1 * self.sheet.ca * l_min).min(5e-4)
+        (0.1 * self.sheet.ca * self.sheet.l_min()).min(5e-4)
+    }
+}
+
+impl SheetSpec {
+    /// The node spacing of the n x n mesh of side 2 (the mesh's shortest edge).
+    pub fn l_min(&self) -> f64 {
+        2.0 / (self.n - 1) as f64
+    }
+
+    /// The blob size 1/kappa = l_min / (kappa l_min).
+    pub fn blob(&self) -> f64 {
+        self.l_min() / self.kappa_lmin
     }
 }

@@ -40,6 +40,35 @@ impl Labelled {
         self.metrics.get(name).and_then(serde_json::Value::as_f64)
     }
 
+    /// The label's reason, as stored.
+    pub fn reason(&self) -> &str {
+        self.metrics.get("reason").and_then(serde_json::Value::as_str).unwrap_or("")
+    }
+
+    /// The reason as a table shows it: the criterion's name or the kind of outcome.
+    pub fn short_reason(&self) -> String {
+        let r = self.reason();
+        if r.starts_with("APPROACH") {
+            "still approaching".into()
+        } else if let Some(rest) = r.strip_prefix("numerical outcome ") {
+            format!("numerical: {}", rest.split(':').next().unwrap_or(rest))
+        } else if r.starts_with("too short") {
+            "too short".into()
+        } else if r.starts_with("too few samples") {
+            "too few samples".into()
+        } else if r.starts_with("no criterion met") {
+            "no criterion met".into()
+        } else {
+            r.split(':').next().unwrap_or(r).to_string()
+        }
+    }
+
+    /// Whether the label's state is below the resolution near the wall
+    /// (`classify::under_resolved`); false when the label does not record it.
+    pub fn under_resolved(&self) -> bool {
+        classify::under_resolved(self.metric(classify::metric::GAP_MIN_LMIN)) == Some(true)
+    }
+
     /// Whether this is a wall run (it has a wall tilt).
     pub fn is_wall(&self) -> bool {
         self.param(sweep::axis::ALPHA_DEG).is_some()

@@ -23,6 +23,7 @@
 #![warn(unreachable_pub)]
 
 pub mod accuracy;
+pub mod certify;
 mod error;
 pub mod grid;
 pub mod labels;

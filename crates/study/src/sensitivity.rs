@@ -100,7 +100,7 @@ pub fn variants(
 
 /// A cell's identity across variants: the classic parameters (and seeds, if any), less the
 /// varied one.
-fn cell(l: &Labelled, varied: &str) -> Coord {
+pub(crate) fn cell(l: &Labelled, varied: &str) -> Coord {
     let mut k: Coord = axis::ALL
         .iter()
         .chain(["seed"].iter())
@@ -111,7 +111,7 @@ fn cell(l: &Labelled, varied: &str) -> Coord {
     k
 }
 
-fn cell_name(l: &Labelled) -> String {
+pub(crate) fn cell_name(l: &Labelled) -> String {
     let mut parts = vec![format!("E_G = {}", l.param(axis::E_G).map_or("-".into(), fmt))];
     if let Some(a) = l.param(axis::ALPHA_DEG) {
         parts.push(format!("alpha = {}", fmt(a)));

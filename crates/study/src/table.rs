@@ -10,27 +10,38 @@ use crate::labels::{fmt, Labelled};
 
 /// One cell of the phase table: its runs grouped by d0 (in order); a group whose runs (seeds,
 /// or other axes) agree shows the label, one that disagrees the share of each label; the
-/// groups side by side ("a / b") when they differ. d_s is the group's mean.
+/// groups side by side ("a / b") when they differ. d_s is the group's mean; an
+/// undetermined group says why (the reason shortened); "‡" marks a group whose labels are
+/// all under-resolved near the wall ("‡ k/n" when k of its n are).
 pub fn cell_text(runs: &[&Labelled]) -> String {
-    let mut groups: BTreeMap<Option<GridKey>, Vec<(Phase, Option<f64>)>> = BTreeMap::new();
+    let mut groups: BTreeMap<Option<GridKey>, Vec<&Labelled>> = BTreeMap::new();
     for l in runs {
-        groups.entry(l.param(axis::D0).map(GridKey::of)).or_default().push((l.phase, l.metric(metric::D_S)));
+        groups.entry(l.param(axis::D0).map(GridKey::of)).or_default().push(l);
     }
     let parts: Vec<String> = groups
         .values()
         .map(|g| {
             let mut counts: BTreeMap<Phase, usize> = BTreeMap::new();
-            for (p, _) in g {
-                *counts.entry(*p).or_default() += 1;
+            for l in g {
+                *counts.entry(l.phase).or_default() += 1;
             }
-            let ds: Vec<f64> = g.iter().filter_map(|x| x.1).collect();
+            let ds: Vec<f64> = g.iter().filter_map(|l| l.metric(metric::D_S)).collect();
             let d_s = (!ds.is_empty()).then(|| ds.iter().sum::<f64>() / ds.len() as f64);
+            let under = g.iter().filter(|l| l.under_resolved()).count();
+            let mark = match under {
+                0 => String::new(),
+                k if k == g.len() => " ‡".to_string(),
+                k => format!(" ‡ {k}/{}", g.len()),
+            };
             if counts.len() == 1 {
                 let (p, n) = counts.iter().next().expect("one label");
                 let share = if *n > 1 { format!(" {n}/{n}") } else { String::new() };
+                let mut why: Vec<String> = g.iter().map(|l| l.short_reason()).collect();
+                why.dedup();
                 match d_s {
-                    Some(d) => format!("{p}{share} (d_s = {d:.2})"),
-                    None => format!("{p}{share}"),
+                    Some(d) => format!("{p}{share} (d_s = {d:.2}){mark}"),
+                    None if *p == Phase::Undetermined => format!("{p}{share} ({}){mark}", why.join(", ")),
+                    None => format!("{p}{share}{mark}"),
                 }
             } else {
                 let mut by: Vec<(&Phase, &usize)> = counts.iter().collect();
@@ -70,7 +81,8 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
                 String::new()
             };
             out.push_str(&format!(
-                "Phase diagram (labels by E_G and wall tilt alpha{split}; d_s of sliding runs):\n\n"
+                "Phase diagram (labels by E_G and wall tilt alpha{split}; d_s of sliding runs; ‡: under-resolved, the smallest gap to the wall below {} node spacings):\n\n",
+                fmt(classify::threshold::RESOLVED_GAP_LMIN)
             ));
         }
         let mut header = vec!["E_G".to_string()];
