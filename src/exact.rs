@@ -51,6 +51,35 @@ enum What {
         #[arg(long, default_value = "text", value_parser = ["text", "json"])]
         format: String,
     },
+    /// The plate's motion in time from the paper's start (perpendicular to the tilted
+    /// gravity, the edge ahead raised), by fourth-order Runge-Kutta on (d, tilt): d, the
+    /// lowest point's gap, the tilt and the speed down the wall at each sample.
+    Trajectory {
+        /// Wall tilt alpha, degrees (0: a vertical wall).
+        #[arg(long)]
+        alpha: f64,
+        /// Height of the centre at t = 0.
+        #[arg(long, default_value_t = 1.5)]
+        d0: f64,
+        /// Tilt at t = 0, degrees (default: alpha - 90, perpendicular to gravity).
+        #[arg(long)]
+        tilt: Option<f64>,
+        /// End time.
+        #[arg(long, default_value_t = 300.0)]
+        t_end: f64,
+        /// Step.
+        #[arg(long, default_value_t = 0.5)]
+        dt: f64,
+        /// Time between printed samples.
+        #[arg(long, default_value_t = 10.0)]
+        sample_dt: f64,
+        /// Panels per side.
+        #[arg(long, default_value_t = 8)]
+        panels: usize,
+        /// A table (text) or JSON.
+        #[arg(long, default_value = "text", value_parser = ["text", "json"])]
+        format: String,
+    },
 }
 
 /// The starts of the glide search: heights of the centre and tilts from the wall plane.
@@ -121,8 +150,57 @@ fn glide(alpha: f64, panels: &[usize], json: bool) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `settle continuum trajectory`.
+fn trajectory(
+    alpha: f64,
+    d0: f64,
+    tilt: Option<f64>,
+    times: (f64, f64, f64),
+    panels: usize,
+    json: bool,
+) -> Result<ExitCode> {
+    use continuum::trajectory::{integrate, paper_start_tilt, End};
+    anyhow::ensure!(
+        alpha.is_finite() && (0.0..90.0).contains(&alpha),
+        "--alpha {alpha}: give 0 to 90 degrees (not 90)"
+    );
+    let tilt = tilt.unwrap_or_else(|| paper_start_tilt(alpha));
+    let (samples, end) = integrate(alpha, d0, tilt, times, panels)?;
+    let ended = match end {
+        End::Reached => format!("reached t = {}", times.0),
+        End::Wall(t) => {
+            format!("the lowest point came within {} of the wall at t = {t}", continuum::trajectory::MIN_GAP)
+        }
+    };
+    if json {
+        let rows: Vec<serde_json::Value> = samples
+            .iter()
+            .map(|s| serde_json::json!({"t": s.t, "d": s.d, "gap": s.gap, "tilt_deg": s.tilt_deg, "u_along": s.u_along}))
+            .collect();
+        let wall_t = match end {
+            End::Wall(t) => Some(t),
+            End::Reached => None,
+        };
+        println!(
+            "{}",
+            serde_json::json!({"alpha_deg": alpha, "d0": d0, "tilt0_deg": tilt, "panels": panels, "samples": rows, "wall_at": wall_t})
+        );
+    } else {
+        println!("alpha = {alpha}, d0 = {d0}, tilt0 = {tilt} degrees, {panels} x {panels} panels, dt = {}: {ended}", times.1);
+        println!("| t | d | gap | tilt deg | u along |");
+        println!("|---|---|---|---|---|");
+        for s in &samples {
+            println!("| {} | {:.4} | {:.4} | {:.2} | {:.4} |", s.t, s.d, s.gap, s.tilt_deg, s.u_along);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
+        What::Trajectory { alpha, d0, tilt, t_end, dt, sample_dt, panels, format } => {
+            trajectory(alpha, d0, tilt, (t_end, dt, sample_dt), panels, format == "json")
+        }
         What::Glide { alpha, panels, format } => glide(alpha, &panels, format == "json"),
         What::Resistance { d, tilt, free, panels, format } => {
             let (plate, fluid) =

@@ -32,18 +32,20 @@ fn stiff_sheets_escape_a_vertical_wall_and_deposit_on_a_steep_one() {
     let figures = dir.path().join("fig").to_string_lossy().into_owned();
     let run = out(&["run", &file, "--db", &db, "--figures", &figures]);
     // `settle run` labels the campaign and prints its table and figures
-    assert!(run.contains("| 1 | escaping | depositing |"), "{run}");
+    // the deposit sits on the repulsion at a gap below two node spacings: under-resolved
+    assert!(run.contains("| 1 | escaping | depositing ‡ |"), "{run}");
     assert!(run.contains("phase-diagram.svg") && dir.path().join("fig/stiff/d-of-t.svg").exists(), "{run}");
     let table = out(&["table", "phase-diagram", "--db", &db]);
     assert_eq!(
         table,
-        "Phase diagram (labels by E_G and wall tilt alpha; d_s of sliding runs):\n\n\
+        "Phase diagram (labels by E_G and wall tilt alpha; d_s of sliding runs; \
+         ‡: under-resolved, the smallest gap to the wall below 2 node spacings):\n\n\
          | E_G | alpha = 0 | alpha = 60 |\n\
          | --- | --- | --- |\n\
-         | 1 | escaping | depositing |\n"
+         | 1 | escaping | depositing ‡ |\n"
     );
     let csv = out(&["table", "phase-diagram", "--db", &db, "--format", "csv"]);
-    assert_eq!(csv, "E_G,alpha = 0,alpha = 60\n1,escaping,depositing\n");
+    assert_eq!(csv, "E_G,alpha = 0,alpha = 60\n1,escaping,depositing ‡\n");
     // the escaping run reports its dipole-law fit
     let k = out(&[
         "query",
@@ -55,8 +57,8 @@ fn stiff_sheets_escape_a_vertical_wall_and_deposit_on_a_steep_one() {
     ]);
     assert!(k.ends_with("\n1\n"), "{k}");
     // already labelled: nothing to do; forced: relabelled from the stored series, no run
-    assert_eq!(out(&["classify", "--db", &db]), "0 jobs labelled (classifier version 2)\n");
-    assert_eq!(out(&["classify", "--db", &db, "--force"]), "2 jobs labelled (classifier version 2)\n");
+    assert_eq!(out(&["classify", "--db", &db]), "0 jobs labelled (classifier version 3)\n");
+    assert_eq!(out(&["classify", "--db", &db, "--force"]), "2 jobs labelled (classifier version 3)\n");
     assert_eq!(out(&["table", "phase-diagram", "--db", &db]), table);
     let attempts = out(&["query", "SELECT COUNT(*) FROM attempts", "--db", &db, "--format", "csv"]);
     assert_eq!(attempts, "COUNT(*)\n2\n");

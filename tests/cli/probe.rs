@@ -97,3 +97,26 @@ fn the_continuum_plate_glides_beside_a_tilted_wall() {
     let o = settle(&["continuum", "glide", "--alpha", "95"], None);
     assert!(!o.status.success() && stderr(&o).contains("--alpha 95: give 0 to 90 degrees"), "{}", stderr(&o));
 }
+
+/// `settle continuum trajectory`: from the paper's start (perpendicular to gravity,
+/// tilt -60 degrees beside a 30-degree wall) the rigid plate turns toward its glide state
+/// and keeps off the wall.
+#[test]
+fn the_continuum_plate_turns_from_the_papers_start_toward_its_glide() {
+    let args = ["continuum", "trajectory", "--alpha", "30", "--panels", "6", "--t-end", "200", "--dt", "1"];
+    let o = settle(&[&args[..], &["--sample-dt", "50", "--format", "json"]].concat(), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let s = v["samples"].as_array().unwrap();
+    assert_eq!(s.len(), 5, "{v}");
+    assert_eq!(v["tilt0_deg"].as_f64(), Some(-60.0));
+    assert!(v["wall_at"].is_null(), "{v}");
+    let tilt: Vec<f64> = s.iter().map(|x| x["tilt_deg"].as_f64().unwrap()).collect();
+    assert!(tilt.windows(2).all(|w| w[1] > w[0]), "it turns toward the wall plane: {tilt:?}");
+    // within a degree of the 6-panel glide state (d 0.7605, tilt -18.65) by t = 200
+    let last = &s[4];
+    assert!((last["tilt_deg"].as_f64().unwrap() + 18.65).abs() < 1.0, "{last}");
+    assert!((last["d"].as_f64().unwrap() - 0.7605).abs() < 0.02, "{last}");
+    let text = settle(&args, None);
+    assert!(String::from_utf8_lossy(&text.stdout).contains("reached t = 200"), "{}", stderr(&text));
+}

@@ -24,6 +24,7 @@ pub mod glide;
 pub mod green;
 pub mod panel;
 mod plate;
+pub mod trajectory;
 
 pub use plate::{resistance, ContinuumError, Fluid, Plate, Resistance};
 

@@ -81,8 +81,15 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
                 String::new()
             };
             out.push_str(&format!(
-                "Phase diagram (labels by E_G and wall tilt alpha{split}; d_s of sliding runs; ‡: under-resolved, the smallest gap to the wall below {} node spacings):\n\n",
-                fmt(classify::threshold::RESOLVED_GAP_LMIN)
+                "Phase diagram (labels by E_G and wall tilt alpha{split}; d_s of sliding runs{}):\n\n",
+                if wall.iter().any(|l| l.under_resolved()) {
+                    format!(
+                        "; ‡: under-resolved, the smallest gap to the wall below {} node spacings",
+                        fmt(classify::threshold::RESOLVED_GAP_LMIN)
+                    )
+                } else {
+                    String::new()
+                }
             ));
         }
         let mut header = vec!["E_G".to_string()];
