@@ -63,7 +63,8 @@ pub mod metric {
     /// Escape rate k of the same law fitted over the fixed span t = 100..300 (runs that
     /// cover it), the span the paper's figures use; `K` is over the final window.
     pub const K_100_300: &str = "k_100_300";
-    /// The escape fit's d0.
+    /// The escape fit's d0: the law d = (3 k t + d0^3)^(1/3), fitted over the final window,
+    /// extrapolated back to t = 0 (only when its d0^3 is positive).
     pub const D0_FIT: &str = "d0_fit";
     /// The escape fit's R^2.
     pub const R2: &str = "r2";
@@ -392,12 +393,19 @@ fn window(s: &Series) -> Result<usize, String> {
     let n = s.t.len();
     let t_end = s.t.last().copied().unwrap_or(0.0);
     if t_end < MIN_T_END {
-        return Err(format!("too short to tell: t_end = {t_end} < {MIN_T_END}"));
+        return Err(format!("too short to tell: t_end = {t_end} < {MIN_T_END}; run to t_end >= {MIN_T_END}"));
     }
     let t0 = s.t[0] + 0.75 * (t_end - s.t[0]);
     let start = s.t.partition_point(|&t| t < t0);
     if n - start < MIN_WINDOW_SAMPLES {
-        return Err(format!("too few samples in the final window: {} < {MIN_WINDOW_SAMPLES}", n - start));
+        // the window (the last quarter) holds about a quarter of the samples: the run
+        // needs (MIN_WINDOW_SAMPLES - 1) sample intervals in its last quarter
+        let dt = (t_end - s.t[0]) / (n.max(2) - 1) as f64;
+        let needed = s.t[0] + 4.0 * (MIN_WINDOW_SAMPLES - 1) as f64 * dt;
+        return Err(format!(
+            "too few samples in the final window: {} < {MIN_WINDOW_SAMPLES}; at this sample spacing ({dt:.3}) run to t_end >= {needed:.0}, or sample more often",
+            n - start
+        ));
     }
     Ok(start)
 }
@@ -690,8 +698,12 @@ impl WallWindow {
                 if let Some(k) = self.k_100_300 {
                     m.insert(metric::K_100_300.into(), k);
                 }
-                // d = (3 k t + d0^3)^(1/3): the fit's d0 is c^(1/3)
-                m.insert(metric::D0_FIT.into(), c3.cbrt());
+                // d = (3 k t + d0^3)^(1/3) fitted over the final window: its d0 is c^(1/3),
+                // the law's d at t = 0 extrapolated back from the window; when the window's
+                // line d^3(t) crosses zero before t = 0 there is no such d0, and none is shown
+                if c3 > 0.0 {
+                    m.insert(metric::D0_FIT.into(), c3.cbrt());
+                }
                 m.insert(metric::R2.into(), r2);
             }
             let (name, how) = if fast {

@@ -323,3 +323,20 @@ fn every_wall_label_records_its_resolution_near_the_wall() {
     // without the mesh's l_min nothing is claimed
     assert_eq!(under_resolved(classify_wall(&s, &wall()).metrics.get("gap_min_lmin").copied()), None);
 }
+
+#[test]
+fn a_run_too_short_says_what_t_end_it_needs_and_no_negative_d0_is_shown() {
+    // 25 samples to t = 24: the last quarter (t >= 18) holds 7 < 8
+    let s = series(25, 24.0, |_| (1.0, 0.5, 0.2, ACROSS));
+    let l = classify_wall(&s, &wall());
+    assert!(l.reason.contains("run to t_end >= 28, or sample more often"), "{}", l.reason);
+    let s = series(10, 10.0, |_| (1.0, 0.5, 0.2, ACROSS));
+    assert!(classify_wall(&s, &wall()).reason.contains("run to t_end >= 20"));
+    // an escape whose window's d^3 line crosses zero before t = 0: no d0_fit
+    let vertical = RunInfo { alpha_deg: Some(0.0), ..wall() };
+    let s = series(300, 300.0, |t| ((0.02 * (t - 200.0)).max(0.0).powi(1) + 1.0, 0.9, 0.3, ACROSS));
+    let l = classify_wall(&s, &vertical);
+    assert_eq!(l.label, "escaping", "{l:?}");
+    assert!(!l.metrics.contains_key("d0_fit"), "{:?}", l.metrics);
+    assert!(l.metrics["k"] > 0.0, "{:?}", l.metrics);
+}
