@@ -37,9 +37,10 @@ impl RigidSheet {
         Some([u[1], -w[2].to_degrees()])
     }
 
-    /// The rigid motion (U, Omega) at a state; `None` when a node is not above the wall.
-    fn motion(&self, d: f64, tilt_deg: f64, alpha_deg: f64) -> Option<([f64; 3], [f64; 3])> {
-        let (t, a) = (tilt_deg.to_radians(), alpha_deg.to_radians());
+    /// The nodes at a state (placed as `continuum::Plate::beside_wall` places the plate);
+    /// `None` when a node is not above the wall.
+    fn positions(&self, d: f64, tilt_deg: f64) -> Option<Vec<[f64; 3]>> {
+        let t = tilt_deg.to_radians();
         let (e1, e2) = ([t.cos(), -t.sin(), 0.0], [0.0, 0.0, -1.0]);
         let x: Vec<[f64; 3]> = self
             .mesh
@@ -47,11 +48,24 @@ impl RigidSheet {
             .iter()
             .map(|p| std::array::from_fn(|i| [0.0, d, 0.0][i] + p[0] * e1[i] + p[1] * e2[i]))
             .collect();
-        if x.iter().any(|p| p[1] <= 0.0) {
-            return None;
-        }
+        x.iter().all(|p| p[1] > 0.0).then_some(x)
+    }
+
+    /// The rigid motion (U, Omega) at a state; `None` when a node is not above the wall.
+    fn motion(&self, d: f64, tilt_deg: f64, alpha_deg: f64) -> Option<([f64; 3], [f64; 3])> {
+        let a = alpha_deg.to_radians();
+        let x = self.positions(d, tilt_deg)?;
         let f: Vec<[f64; 3]> = self.mesh.areas.iter().map(|w| [w * a.cos(), -w * a.sin(), 0.0]).collect();
         rigid_motion(&self.kernel, &x, &f, [0.0, d, 0.0]).ok()
+    }
+
+    /// The 6 x 6 resistance matrix about the centre at a state, in the continuum's layout
+    /// (`continuum::Resistance::matrix`: U then Omega, force then torque); `None` when a
+    /// node is not above the wall or the mobility is singular.
+    pub fn resistance(&self, d: f64, tilt_deg: f64) -> Option<[[f64; 6]; 6]> {
+        let x = self.positions(d, tilt_deg)?;
+        let r = sheet_core::rigid::resistance(&self.kernel, &x, [0.0, d, 0.0]).ok()?;
+        Some(std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)])))
     }
 
     /// The glide state reached by Newton's method from (d, tilt), with its speed down the

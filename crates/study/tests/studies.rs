@@ -271,3 +271,36 @@ fn the_rigid_discrete_sheet_glides_at_the_papers_blob_size_and_not_with_small_bl
     assert!(rates[0].abs() < 1e-8 && rates[1].abs() < 1e-6, "{rates:?}");
     assert!(RigidSheet::new(13, 4.0).unwrap().glide(30.0, 0.59, -17.0).is_none());
 }
+
+#[test]
+fn the_rigid_discrete_sheets_lubrication_drag_falls_short_of_the_plates_near_the_wall() {
+    use study::rigid_limit::RigidSheet;
+    // measured (docs/VALIDATION.md section 4, cargo run --release -p study --example
+    // rigid_resistance -- 8 13 2.1842): parallel to the wall, the n = 13 sheet's wall-normal
+    // drag is within 5 % of the 8-panel plate's at gap 1 and 92 % below it at gap 0.1,
+    // where the fluid escapes between the blobs
+    let sheet = RigidSheet::new(13, 2.1842).unwrap();
+    let drag = |gap: f64| {
+        let r = sheet.resistance(gap, 0.0).unwrap();
+        let c = continuum::resistance(
+            &continuum::Plate::beside_wall(gap, 0.0).unwrap(),
+            continuum::Fluid::Wall,
+            8,
+        )
+        .unwrap();
+        (r[1][1], c.matrix[1][1])
+    };
+    let (far, exact_far) = drag(1.0);
+    assert!((far / exact_far - 1.0).abs() < 0.05, "{far} {exact_far}");
+    let (near, exact_near) = drag(0.1);
+    assert!(near / exact_near < 0.1, "{near} {exact_near}");
+    // the regularized Blakelet is not exactly reciprocal: at d 0.5, tilt 30 degrees the
+    // matrix is symmetric to 1.1 % of its diagonal (measured: largest 1.11e-2, R_y,Omega_x),
+    // where the continuum plate's is to its discretisation (2e-3 at 16 panels)
+    let r = sheet.resistance(0.5, 30.0).unwrap();
+    let worst = (0..36)
+        .map(|k| (k / 6, k % 6))
+        .map(|(i, j)| (r[i][j] - r[j][i]).abs() / r[i][i].abs().max(r[j][j].abs()))
+        .fold(0.0, f64::max);
+    assert!(worst > 5e-3 && worst < 1.5e-2, "{worst}");
+}
