@@ -288,6 +288,12 @@ pub fn work(cmd: WorkCmd) -> Result<ExitCode> {
         }
         let report = work_queue(&store, &args, cmd.campaign.clone(), stop).await?;
         eprintln!("{} jobs finished by this process", report.done);
+        // what it finished gets its label, so the tables, the report and the exports see it
+        // without a `settle classify` (which relabels everything finished, from any worker)
+        let labelled = runner::label::label_jobs(&store, cmd.campaign.as_deref(), false, now()).await?;
+        if labelled > 0 {
+            eprintln!("{labelled} runs labelled (classifier version {})", classify::CLASSIFIER_VERSION);
+        }
         let code = report_failures(&store, cmd.campaign.as_deref()).await?;
         store.close().await;
         Ok(code)

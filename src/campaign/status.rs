@@ -16,9 +16,14 @@ pub struct StatusArgs {
     /// Only this campaign.
     #[arg(long)]
     pub campaign: Option<String>,
+    /// Print the status again every SECONDS until no job is queued or running (or until
+    /// interrupted).
+    #[arg(long, value_name = "SECONDS")]
+    pub watch: Option<f64>,
 }
 
-pub(super) async fn print_status(store: &Store, campaign: Option<&str>) -> Result<()> {
+/// Prints the status; returns the number of jobs queued or running in what it printed.
+pub(super) async fn print_status(store: &Store, campaign: Option<&str>) -> Result<i64> {
     let st = store.status(campaign).await?;
     let (total, done) = (st.total(), st.count(JobState::Done));
     let tty = std::io::stderr().is_terminal();
@@ -75,14 +80,29 @@ pub(super) async fn print_status(store: &Store, campaign: Option<&str>) -> Resul
     for (cause, n) in &st.failures {
         println!("  {n} x {cause}");
     }
-    Ok(())
+    Ok(st.count(JobState::Queued) + st.count(JobState::Running))
 }
 
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
-        print_status(&store, args.campaign.as_deref()).await?;
+        if let Some(every) = args.watch {
+            anyhow::ensure!(
+                every.is_finite() && every > 0.0,
+                "--watch {every}: give a positive number of seconds"
+            );
+        }
+        let mut open = print_status(&store, args.campaign.as_deref()).await?;
+        if let Some(every) = args.watch {
+            let stop = crate::campaign::stop_on_signals();
+            // the last status printed is the one that shows nothing open
+            while open > 0 && !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                tokio::time::sleep(std::time::Duration::from_secs_f64(every)).await;
+                println!();
+                open = print_status(&store, args.campaign.as_deref()).await?;
+            }
+        }
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })

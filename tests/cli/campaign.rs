@@ -236,6 +236,9 @@ fn a_killed_worker_s_job_is_taken_back_on_its_host_without_waiting_for_the_lease
     assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,4\n");
     assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'"), "COUNT(*)\n1\n");
     assert_ne!(query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0"), "COUNT(*)\n0\n");
+    // `settle work` labels what it finished: no `settle classify` needed for the tables
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM labels"), "COUNT(*)\n4\n");
+    assert!(stderr(&o).contains("4 runs labelled (classifier version"), "{}", stderr(&o));
 }
 
 #[test]
@@ -824,4 +827,41 @@ fn the_process_that_creates_the_database_keeps_its_locks() {
     );
     assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,12\n");
     assert_eq!(query(&db, "SELECT COUNT(*) FROM results"), "COUNT(*)\n12\n");
+}
+
+/// `settle status --watch`: reprints while jobs are open and ends when none is queued or
+/// running.
+#[test]
+fn status_watch_follows_a_campaign_to_its_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = dir.path().join("w.db").to_string_lossy().into_owned();
+    let o = settle(&["run", &file, "--db", &db, "--submit-only"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let watch = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["status", "--db", &db, "--watch", "0.2"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let o = settle(&["work", "--db", &db, "--workers", "2"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = watch.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let prints = text.matches("jobs: 4 (").count();
+    assert!(prints >= 2, "it printed once only: {text}");
+    assert!(
+        text.trim_end().lines().rev().find(|l| l.starts_with("jobs:")).unwrap().contains("done 4"),
+        "{text}"
+    );
+    // on a finished campaign it prints once and ends; a bad interval is refused
+    let once = settle(&["status", "--db", &db, "--watch", "0.2"], None);
+    assert_eq!(String::from_utf8_lossy(&once.stdout).matches("jobs:").count(), 1);
+    let bad = settle(&["status", "--db", &db, "--watch", "0"], None);
+    assert!(
+        !bad.status.success() && stderr(&bad).contains("--watch 0: give a positive number of seconds"),
+        "{}",
+        stderr(&bad)
+    );
 }
