@@ -439,7 +439,7 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   mean d. **Still approaching** (`APPROACH`, undetermined; beside a tilted wall, tried
 ///   before SLIDE and TRAP when d changes by less than 5 %): when the means of the
 ///   window's thirds show d relaxing toward a limit (the steps' ratio r in (0, 0.9]) more
-///   than 1 % of d away, or moving one way by more than 1 % of d with no limit in sight
+///   than 1 % of d away or still moving by more than 1 % over the window, or moving one way by more than 1 % of d with no limit in sight
 ///   (r above 0.9), the distance is not yet steady; the label
 ///   reports the time scale and the limit, and `settle extend` continues such runs.
 /// - **trapped** (`TRAP`): d changes by less than 5 % of its mean but the shape keeps
@@ -754,13 +754,15 @@ impl WallWindow {
         label(Phase::Undetermined, why, m)
     }
 
-    /// `APPROACH`: d relaxes toward a limit more than 1 % of d away (its time scale
-    /// reported, and whether it exceeds the window), or d drifts one way by more than 1 % of d over the
+    /// `APPROACH`: d relaxes toward a limit, more than 1 % of d away or still moving by
+    /// more than 1 % over the window (its time scale reported, and whether it exceeds the
+    /// window), or d drifts one way by more than 1 % of d over the
     /// window with no limit in sight.
     fn still_approaching(&self, m: &mut BTreeMap<String, f64>) -> Option<Label> {
         let (d_mean, span) = (self.d_mean, self.span);
         if let Some((tau, limit)) = self.approach {
-            if (limit - d_mean).abs() >= T::SLIDE_D_CHANGE * d_mean {
+            let moving = self.change.abs() >= T::SLIDE_D_CHANGE * d_mean;
+            if moving || (limit - d_mean).abs() >= T::SLIDE_D_CHANGE * d_mean {
                 m.insert(metric::RELAX_TIME.into(), tau);
                 m.insert(metric::D_LIMIT.into(), limit);
                 let longer = if tau > T::APPROACH_WINDOWS * span { ">" } else { "<=" };
