@@ -162,3 +162,29 @@ fn no_module_imports_one_that_imports_it() {
         }
     }
 }
+
+/// Every multiversioned loop's AVX2 clone is compiled with FMA: `x86_64+avx2` alone does not
+/// imply it, and then each `f64::mul_add` is a call to a software fma (20 times slower
+/// kernel sums on an AVX2 machine; docs/BENCH.md).
+#[test]
+fn every_avx2_clone_has_fma() {
+    let mut bad = Vec::new();
+    let mut clones = 0;
+    for r in roots() {
+        let mut files = Vec::new();
+        rust_files(&r, &mut files);
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap();
+            for (i, line) in text.lines().enumerate() {
+                for target in line.split('"').filter(|t| t.starts_with("x86_64+") && t.contains("avx2")) {
+                    clones += 1;
+                    if !target.split('+').any(|x| x == "fma") {
+                        bad.push(format!("{}:{}: {target}", f.display(), i + 1));
+                    }
+                }
+            }
+        }
+    }
+    assert!(clones >= 4, "the multiversioned loops were not found ({clones})");
+    assert!(bad.is_empty(), "AVX2 clones without FMA: {bad:#?}");
+}

@@ -653,7 +653,7 @@ impl WallWindow {
     /// The criteria in their documented order.
     fn decide(&self, d_lim: f64, vertical: bool) -> Label {
         let mut m = self.metrics();
-        let WallWindow { d_mean, change, slope, turned, amplitude, s3, c3, r2, clear, b_rel, v, .. } = *self;
+        let WallWindow { d_mean, change, turned, amplitude, b_rel, v, .. } = *self;
         let crossings = &self.crossings;
         let cos_tilt = T::DEPOSIT_TILT_DEG.to_radians().cos();
         if turned.abs() >= T::ROLL_TURN_RAD
@@ -683,42 +683,8 @@ impl WallWindow {
                 m,
             );
         }
-        // an escape: clear of the wall, a real rise at a real rate, and beside a tilted wall
-        // (where no dipole law applies) a steady shape
-        let escape = slope > 0.0
-            && clear
-            && change >= T::ESCAPE_MIN_RISE
-            && s3 / 3.0 > T::ESCAPE_MIN_K
-            && (vertical || b_rel < T::STEADY_B_REL_STD);
-        let fast = escape && change > T::ESCAPE_GROWTH * d_mean;
-        let slow = escape && change > T::ESCAPE_SLOW_GROWTH * d_mean && r2 >= ESCAPE_SLOW_R2;
-        if fast || slow {
-            if vertical {
-                m.insert(metric::K.into(), s3 / 3.0);
-                if let Some(k) = self.k_100_300 {
-                    m.insert(metric::K_100_300.into(), k);
-                }
-                // d = (3 k t + d0^3)^(1/3) fitted over the final window: its d0 is c^(1/3),
-                // the law's d at t = 0 extrapolated back from the window; when the window's
-                // line d^3(t) crosses zero before t = 0 there is no such d0, and none is shown
-                if c3 > 0.0 {
-                    m.insert(metric::D0_FIT.into(), c3.cbrt());
-                }
-                m.insert(metric::R2.into(), r2);
-            }
-            let (name, how) = if fast {
-                ("ESCAPE", format!("d grew by {change:.3} over the window"))
-            } else {
-                (
-                    "ESCAPE_SLOW",
-                    format!(
-                        "d grew by {change:.3} ({:.1} % of d), following the dipole law (R^2 = {r2:.4})",
-                        100.0 * change / d_mean
-                    ),
-                )
-            };
-            let rate = if vertical { format!(", k = {:.4}", s3 / 3.0) } else { String::new() };
-            return label(Phase::Escaping, format!("{name}: {how}{rate}"), m);
+        if let Some(l) = self.escape(&mut m, vertical) {
+            return l;
         }
         // beside a tilted wall, a distance still approaching its limit is neither a slide nor
         // trapped yet
@@ -752,6 +718,49 @@ impl WallWindow {
         let why =
             format!("no criterion met in the final window; {}", self.evidence(d_lim, vertical, cos_tilt));
         label(Phase::Undetermined, why, m)
+    }
+
+    /// `ESCAPE` / `ESCAPE_SLOW`, or `None`.
+    fn escape(&self, m: &mut BTreeMap<String, f64>, vertical: bool) -> Option<Label> {
+        let WallWindow { d_mean, change, slope, s3, c3, r2, clear, b_rel, .. } = *self;
+        // an escape: clear of the wall, a real rise at a real rate, and beside a tilted wall
+        // (where no dipole law applies) a steady shape
+        let escape = slope > 0.0
+            && clear
+            && change >= T::ESCAPE_MIN_RISE
+            && s3 / 3.0 > T::ESCAPE_MIN_K
+            && (vertical || b_rel < T::STEADY_B_REL_STD);
+        let fast = escape && change > T::ESCAPE_GROWTH * d_mean;
+        let slow = escape && change > T::ESCAPE_SLOW_GROWTH * d_mean && r2 >= ESCAPE_SLOW_R2;
+        if !(fast || slow) {
+            return None;
+        }
+        if vertical {
+            m.insert(metric::K.into(), s3 / 3.0);
+            if let Some(k) = self.k_100_300 {
+                m.insert(metric::K_100_300.into(), k);
+            }
+            // d = (3 k t + d0^3)^(1/3) fitted over the final window: its d0 is c^(1/3),
+            // the law's d at t = 0 extrapolated back from the window; when the window's
+            // line d^3(t) crosses zero before t = 0 there is no such d0, and none is shown
+            if c3 > 0.0 {
+                m.insert(metric::D0_FIT.into(), c3.cbrt());
+            }
+            m.insert(metric::R2.into(), r2);
+        }
+        let (name, how) = if fast {
+            ("ESCAPE", format!("d grew by {change:.3} over the window"))
+        } else {
+            (
+                "ESCAPE_SLOW",
+                format!(
+                    "d grew by {change:.3} ({:.1} % of d), following the dipole law (R^2 = {r2:.4})",
+                    100.0 * change / d_mean
+                ),
+            )
+        };
+        let rate = if vertical { format!(", k = {:.4}", s3 / 3.0) } else { String::new() };
+        Some(label(Phase::Escaping, format!("{name}: {how}{rate}"), m.clone()))
     }
 
     /// `APPROACH`: d relaxes toward a limit, more than 1 % of d away or still moving by
