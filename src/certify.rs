@@ -85,6 +85,11 @@ pub fn run(args: CertifyArgs) -> Result<ExitCode> {
                 code = more;
             }
         }
+        if stop.load(Ordering::SeqCst) {
+            anyhow::bail!(
+                "stopped; run the same command again to go on where it stopped (no report written)"
+            );
+        }
         let base_view = study::CampaignView::load_labels(&store, Some(&base.file.name)).await?;
         let mut labelled = Vec::new();
         for v in &variants {

@@ -286,13 +286,20 @@ pub fn work(cmd: WorkCmd) -> Result<ExitCode> {
         if let Some(deadline) = args.deadline {
             leave_by(deadline, args.checkpoint_interval.unwrap_or(60.0), stop.clone())?;
         }
-        let report = work_queue(&store, &args, cmd.campaign.clone(), stop).await?;
+        let report = work_queue(&store, &args, cmd.campaign.clone(), stop.clone()).await?;
         eprintln!("{} jobs finished by this process", report.done);
-        // what it finished gets its label, so the tables, the report and the exports see it
-        // without a `settle classify` (which relabels everything finished, from any worker)
-        let labelled = runner::label::label_jobs(&store, cmd.campaign.as_deref(), false, now()).await?;
-        if labelled > 0 {
-            eprintln!("{labelled} runs labelled (classifier version {})", classify::CLASSIFIER_VERSION);
+        // when its queue ran empty (not on a stop or a deadline), the finished runs without
+        // a label of this version (of its campaign, or of every campaign) get one, so the
+        // tables, the report and the exports see them without a `settle classify`; a
+        // labelling error is a warning: the work is stored either way
+        if !stop.load(std::sync::atomic::Ordering::SeqCst) {
+            match runner::label::label_jobs(&store, cmd.campaign.as_deref(), false, now()).await {
+                Ok(0) => {}
+                Ok(n) => eprintln!("{n} runs labelled (classifier version {})", classify::CLASSIFIER_VERSION),
+                Err(e) => {
+                    eprintln!("warning: the finished runs were not labelled ({e}); run `settle classify`")
+                }
+            }
         }
         let code = report_failures(&store, cmd.campaign.as_deref()).await?;
         store.close().await;

@@ -30,8 +30,9 @@ use threshold as T;
 /// 3: the artefacts of issue 24 fixed (an escape needs the sheet clear of the wall, a rise
 /// of at least `ESCAPE_MIN_RISE`, a rate above `ESCAPE_MIN_K` and, beside a tilted wall, a
 /// steady shape; a trapped shape's oscillation needs an absolute size, `TRAP_B_STD_MIN`);
-/// a distance still approaching its limit on a time scale longer than the window is
-/// undetermined (`APPROACH`), not steady; every wall label records its resolution near the
+/// beside a tilted wall a distance still approaching its limit (more than 1 % from where
+/// d ends, or still moving by more than 1 % over the window) is undetermined
+/// (`APPROACH`), not steady; every wall label records its resolution near the
 /// wall (`gap_min` in units of l_min and of the blob size) and says when it is below
 /// `RESOLVED_GAP_LMIN`; the escape rate over the fixed span t = 100..300 is stored beside
 /// the final window's.
@@ -401,7 +402,7 @@ fn window(s: &Series) -> Result<usize, String> {
         // the window (the last quarter) holds about a quarter of the samples: the run
         // needs (MIN_WINDOW_SAMPLES - 1) sample intervals in its last quarter
         let dt = (t_end - s.t[0]) / (n.max(2) - 1) as f64;
-        let needed = s.t[0] + 4.0 * (MIN_WINDOW_SAMPLES - 1) as f64 * dt;
+        let needed = (s.t[0] + 4.0 * (MIN_WINDOW_SAMPLES - 1) as f64 * dt).max(t_end).ceil();
         return Err(format!(
             "too few samples in the final window: {} < {MIN_WINDOW_SAMPLES}; at this sample spacing ({dt:.3}) run to t_end >= {needed:.0}, or sample more often",
             n - start
@@ -421,16 +422,17 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   less than 0.02 over the window.
 /// - **escaping** (`ESCAPE`): d grows throughout the window (slope > 0 and an increase of
 ///   more than 5 % of its mean and at least `ESCAPE_MIN_RISE` = 0.02), the sheet stays
-///   clear of the wall (gap above 2 d_lim throughout), the fitted rate k exceeds
-///   `ESCAPE_MIN_K` = 1e-4 and, beside a tilted wall, the shape is steady (B's relative
-///   std below 1 %). Beside a vertical wall it reports k (over the final window) and
+///   clear of the wall (gap above 2 d_lim throughout) and, beside a vertical wall, the
+///   fitted rate k exceeds `ESCAPE_MIN_K` = 1e-4; beside a tilted wall, where no dipole
+///   law applies, the shape must be steady (B's relative std below 1 %) and only this fast
+///   escape exists. Beside a vertical wall it reports k (over the final window) and
 ///   k_100_300 (over t = 100..300, when the run covers it) and d0_fit from the fit
 ///   d = (3 k t + d0^3)^(1/3) (the far-field law of a force dipole beside a wall, fitted as
 ///   d^3 linear in t) and the fit's R^2; beside a tilted wall no dipole law applies and no
 ///   k is reported. **Slow escape** (`ESCAPE_SLOW`): the same law predicts a rise that
 ///   slows as t^(-2/3), so a sheet started far from the wall grows by less than 5 % in the
-///   last quarter of a run; it is escaping too when d rises by more than 1 % of its mean,
-///   the same conditions hold and the fit has R^2 >= `ESCAPE_SLOW_R2`.
+///   last quarter of a run; beside a vertical wall it is escaping too when d rises by more
+///   than 1 % of its mean, the same conditions hold and the fit has R^2 >= `ESCAPE_SLOW_R2`.
 /// - **sliding** (`SLIDE`), beside a tilted wall only (alpha > 0, where gravity presses the
 ///   sheet toward the wall and a steady distance is a balance against it): d changes by
 ///   less than 1 % of its mean, the gap stays above 1.5 d_lim (off the repulsion, outside
@@ -502,22 +504,26 @@ fn k_over_100_300(s: &Series) -> Option<f64> {
 
 /// The mean time and mean d of the window's thirds (by sample count).
 fn thirds(t: &[f64], d: &[f64]) -> Option<[(f64, f64); 3]> {
+    // three equal thirds ending at the newest sample (the oldest `len % 3` left out)
     let k = t.len() / 3;
-    (k >= 2).then(|| [0, 1, 2].map(|i| (mean(&t[i * k..(i + 1) * k]), mean(&d[i * k..(i + 1) * k]))))
+    let o = t.len() - 3 * k;
+    let at = |i: usize| (o + i * k, o + (i + 1) * k);
+    (k >= 2).then(|| [0, 1, 2].map(|i| (mean(&t[at(i).0..at(i).1]), mean(&d[at(i).0..at(i).1]))))
 }
 
-/// An approach of d to a limit, read from the means of the window's thirds m1, m2, m3: when
+/// An approach of d to a limit (its time scale and the limit, and the last third's mean
+/// d, where the approach has got to), read from the means of the window's thirds m1, m2, m3: when
 /// r = (m3 - m2) / (m2 - m1) lies in (0, 1), d relaxes like exp(-t / T) with
 /// T = -dt / ln r (dt the time between the thirds' centres) toward
 /// m3 + (m3 - m2) r / (1 - r). Returns (T, the limit).
-fn approach(t: &[f64], d: &[f64]) -> Option<(f64, f64)> {
+fn approach(t: &[f64], d: &[f64]) -> Option<(f64, f64, f64)> {
     let [(t1, m1), (_, m2), (t3, m3)] = thirds(t, d)?;
     let r = (m3 - m2) / (m2 - m1);
     if !(r > 0.0 && r <= T::APPROACH_MAX_RATIO) {
         return None;
     }
     let dt = 0.5 * (t3 - t1);
-    Some((-dt / r.ln(), m3 + (m3 - m2) * r / (1.0 - r)))
+    Some((-dt / r.ln(), m3 + (m3 - m2) * r / (1.0 - r), m3))
 }
 
 /// What the criteria of `classify_wall` read from a final window.
@@ -536,8 +542,8 @@ struct WallWindow {
     gap_min: f64,
     /// The window's span.
     span: f64,
-    /// An approach of d to a limit: (relaxation time, limit).
-    approach: Option<(f64, f64)>,
+    /// An approach of d to a limit: (relaxation time, limit, the last third's mean d).
+    approach: Option<(f64, f64, f64)>,
     /// The means of d over the window's thirds move one way.
     monotone: bool,
     /// k over t = 100..300.
@@ -725,13 +731,13 @@ impl WallWindow {
         let WallWindow { d_mean, change, slope, s3, c3, r2, clear, b_rel, .. } = *self;
         // an escape: clear of the wall, a real rise at a real rate, and beside a tilted wall
         // (where no dipole law applies) a steady shape
+        // beside a tilted wall no dipole law applies: no fitted rate and no slow escape
         let escape = slope > 0.0
             && clear
             && change >= T::ESCAPE_MIN_RISE
-            && s3 / 3.0 > T::ESCAPE_MIN_K
-            && (vertical || b_rel < T::STEADY_B_REL_STD);
+            && if vertical { s3 / 3.0 > T::ESCAPE_MIN_K } else { b_rel < T::STEADY_B_REL_STD };
         let fast = escape && change > T::ESCAPE_GROWTH * d_mean;
-        let slow = escape && change > T::ESCAPE_SLOW_GROWTH * d_mean && r2 >= ESCAPE_SLOW_R2;
+        let slow = escape && vertical && change > T::ESCAPE_SLOW_GROWTH * d_mean && r2 >= ESCAPE_SLOW_R2;
         if !(fast || slow) {
             return None;
         }
@@ -769,14 +775,14 @@ impl WallWindow {
     /// window with no limit in sight.
     fn still_approaching(&self, m: &mut BTreeMap<String, f64>) -> Option<Label> {
         let (d_mean, span) = (self.d_mean, self.span);
-        if let Some((tau, limit)) = self.approach {
+        if let Some((tau, limit, now)) = self.approach {
             let moving = self.change.abs() >= T::SLIDE_D_CHANGE * d_mean;
-            if moving || (limit - d_mean).abs() >= T::SLIDE_D_CHANGE * d_mean {
+            if moving || (limit - now).abs() >= T::SLIDE_D_CHANGE * d_mean {
                 m.insert(metric::RELAX_TIME.into(), tau);
                 m.insert(metric::D_LIMIT.into(), limit);
                 let longer = if tau > T::APPROACH_WINDOWS * span { ">" } else { "<=" };
                 let why = format!(
-                    "APPROACH: still approaching d = {limit:.3} from {d_mean:.3}, time scale {tau:.0} {longer} the window's {span:.0}; extend the run"
+                    "APPROACH: still approaching d = {limit:.3} (at {now:.3} in the window's last third), time scale {tau:.0} {longer} the window's {span:.0}; extend the run"
                 );
                 return Some(label(Phase::Undetermined, why, m.clone()));
             }

@@ -170,9 +170,11 @@ fn a_slow_escape_is_decided_from_the_dipole_law() {
     assert!((l.metrics["k"] - 0.01).abs() < 1e-4, "{:?}", l.metrics);
     // over t = 100..300 the same law gives the same k (a named metric of its own)
     assert!((l.metrics["k_100_300"] - 0.01).abs() < 1e-4, "{:?}", l.metrics);
-    // the same rise beside a tilted wall escapes too, but no dipole law is fitted there
+    // beside a tilted wall no dipole law applies, so a slow rise is no escape there: the
+    // distance is still moving
     let tilted = classify_wall(&s, &wall());
-    assert_eq!(tilted.label, "escaping", "{tilted:?}");
+    assert_eq!(tilted.label, "undetermined", "{tilted:?}");
+    assert!(tilted.reason.starts_with("APPROACH"), "{}", tilted.reason);
     assert!(!tilted.metrics.contains_key("k"), "{:?}", tilted.metrics);
     // the same slow rise with an oscillating d does not follow the law: not an escape
     let wobbly = series(401, 400.0, |t| (law(t) + 0.05 * (t / 3.0).sin(), law(t) - 0.3, 0.2, ACROSS));
@@ -287,18 +289,20 @@ fn version_3_escapes_need_clearance_a_real_rise_a_real_rate_and_beside_a_tilted_
 
 #[test]
 fn a_distance_relaxing_to_a_limit_is_still_approaching_with_its_time_scale() {
-    // d = 0.7 + 0.1 exp(-t / 100) to t = 300: the window (225..300) is inside one time scale
-    let s = series(301, 300.0, |t| (0.7 + 0.1 * (-t / 100.0).exp(), 0.4, 0.2, ACROSS));
+    // d = 0.7 + 0.1 exp(-t / 200) to t = 300: at the window's end (225..300) d is still
+    // 3 % above its limit
+    let law = |t: f64| 0.7 + 0.1 * (-t / 200.0).exp();
+    let s = series(301, 300.0, |t| (law(t), 0.4, 0.2, ACROSS));
     let l = classify_wall(&s, &wall());
     assert_eq!(l.label, "undetermined", "{l:?}");
     assert!(l.reason.starts_with("APPROACH"), "{}", l.reason);
-    assert!((l.metrics["relax_time"] - 100.0).abs() < 2.0, "{:?}", l.metrics);
+    assert!((l.metrics["relax_time"] - 200.0).abs() < 4.0, "{:?}", l.metrics);
     assert!((l.metrics["d_limit"] - 0.7).abs() < 2e-3, "{:?}", l.metrics);
     // the same law ten time scales on is steady: sliding
-    let s = series(301, 3000.0, |t| (0.7 + 0.1 * (-t / 100.0).exp(), 0.4, 0.2, ACROSS));
+    let s = series(301, 6000.0, |t| (law(t), 0.4, 0.2, ACROSS));
     assert_eq!(classify_wall(&s, &wall()).label, "sliding");
     // beside a vertical wall the same approach is trapped, as the paper counts it
-    let s = series(301, 300.0, |t| (0.7 + 0.1 * (-t / 100.0).exp(), 0.4, 0.2, ACROSS));
+    let s = series(301, 300.0, |t| (law(t), 0.4, 0.2, ACROSS));
     assert_eq!(classify_wall(&s, &RunInfo { alpha_deg: Some(0.0), ..wall() }).label, "trapped");
 }
 

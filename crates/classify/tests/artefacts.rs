@@ -76,7 +76,7 @@ fn a_distance_still_falling_is_still_approaching_not_trapped() {
     // the limit it approaches, within 1.5 % of the steady slide of the same run at t = 600
     // (0.4751, below)
     assert!((l.metrics[metric::D_LIMIT] - 0.469).abs() < 2e-3, "{:?}", l.metrics);
-    assert!((l.metrics[metric::RELAX_TIME] - 42.0).abs() < 1.0, "{:?}", l.metrics);
+    assert!((l.metrics[metric::RELAX_TIME] - 41.0).abs() < 1.0, "{:?}", l.metrics);
 }
 
 #[test]

@@ -138,8 +138,15 @@ pub fn certify(base: &[Labelled], variants: &[VariantLabels], tol: &Tolerance) -
                 variants.iter().zip(&index).map(|(v, ix)| ix.get(&cell(b, &v.param)).copied()).collect();
             let under =
                 found.iter().map(|l| l.map(|l| (l.phase, number(l, tol).map(|(_, x, _)| x)))).collect();
-            let moves: Vec<String> =
+            let mut moves: Vec<String> =
                 variants.iter().zip(&found).filter_map(|(v, l)| moved(b, *l, &v.name, tol)).collect();
+            // a variant below the resolution cannot confirm the label
+            for (v, l) in variants.iter().zip(&found) {
+                if let Some(l) = l.filter(|l| l.under_resolved() && l.phase == b.phase) {
+                    let g = l.metric(metric::GAP_MIN_LMIN).unwrap_or(f64::NAN);
+                    moves.push(format!("{}: under-resolved ({g:.2} l_min)", v.name));
+                }
+            }
             let gap = b.metric(metric::GAP_MIN_LMIN);
             let status = if b.phase == Phase::Undetermined {
                 Status::Undetermined(b.short_reason())

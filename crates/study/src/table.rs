@@ -37,6 +37,7 @@ pub fn cell_text(runs: &[&Labelled]) -> String {
                 let (p, n) = counts.iter().next().expect("one label");
                 let share = if *n > 1 { format!(" {n}/{n}") } else { String::new() };
                 let mut why: Vec<String> = g.iter().map(|l| l.short_reason()).collect();
+                why.sort();
                 why.dedup();
                 match d_s {
                     Some(d) => format!("{p}{share} (d_s = {d:.2}){mark}"),
@@ -46,7 +47,8 @@ pub fn cell_text(runs: &[&Labelled]) -> String {
             } else {
                 let mut by: Vec<(&Phase, &usize)> = counts.iter().collect();
                 by.sort_by(|x, y| y.1.cmp(x.1).then(x.0.cmp(y.0)));
-                by.iter().map(|(p, n)| format!("{p} {n}/{}", g.len())).collect::<Vec<_>>().join(", ")
+                let shares = by.iter().map(|(p, n)| format!("{p} {n}/{}", g.len())).collect::<Vec<_>>();
+                format!("{}{mark}", shares.join(", "))
             }
         })
         .collect();
@@ -68,7 +70,16 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
     let free: Vec<&Labelled> =
         labels.iter().filter(|l| !l.is_wall() && l.param(axis::E_G).is_some()).collect();
     let sep = if csv { "," } else { " | " };
-    let line = |cols: Vec<String>| if csv { cols.join(sep) } else { format!("| {} |", cols.join(sep)) };
+    // a CSV cell with a comma or a quote is quoted (RFC 4180)
+    let quote =
+        |c: String| if c.contains([',', '"']) { format!("\"{}\"", c.replace('"', "\"\"")) } else { c };
+    let line = |cols: Vec<String>| {
+        if csv {
+            cols.into_iter().map(quote).collect::<Vec<_>>().join(sep)
+        } else {
+            format!("| {} |", cols.join(sep))
+        }
+    };
     let grid = Grid::new(wall.iter().copied(), axis::E_G, Columns::Axes(&[axis::ALPHA_DEG]));
     if !grid.is_empty() {
         if !csv {
