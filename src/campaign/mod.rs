@@ -21,7 +21,7 @@ pub use manage::{backup, cancel, explain, retry, BackupArgs, SelectArgs};
 pub use query::{query, QueryArgs};
 use status::print_status;
 pub use status::{status, StatusArgs};
-use worker::{leave_by, report_failures, work_queue};
+use worker::{label_finished, leave_by, report_failures, work_queue};
 
 /// The stop flag of the campaign commands: the first signal checkpoints and releases.
 pub fn stop_on_signals() -> Arc<AtomicBool> {
@@ -288,18 +288,8 @@ pub fn work(cmd: WorkCmd) -> Result<ExitCode> {
         }
         let report = work_queue(&store, &args, cmd.campaign.clone(), stop.clone()).await?;
         eprintln!("{} jobs finished by this process", report.done);
-        // when its queue ran empty (not on a stop or a deadline), the finished runs without
-        // a label of this version (of its campaign, or of every campaign) get one, so the
-        // tables, the report and the exports see them without a `settle classify`; a
-        // labelling error is a warning: the work is stored either way
         if !stop.load(std::sync::atomic::Ordering::SeqCst) {
-            match runner::label::label_jobs(&store, cmd.campaign.as_deref(), false, now()).await {
-                Ok(0) => {}
-                Ok(n) => eprintln!("{n} runs labelled (classifier version {})", classify::CLASSIFIER_VERSION),
-                Err(e) => {
-                    eprintln!("warning: the finished runs were not labelled ({e}); run `settle classify`")
-                }
-            }
+            label_finished(&store, cmd.campaign.as_deref()).await;
         }
         let code = report_failures(&store, cmd.campaign.as_deref()).await?;
         store.close().await;

@@ -215,3 +215,15 @@ pub(super) async fn work_queue(
     };
     Ok(runner::work(ctx).await?)
 }
+
+/// After `settle work` ran its queue empty (not on a stop or a deadline): the finished runs
+/// without a label of this classifier version (of `campaign`, or of every campaign) get
+/// one, so the tables, the report and the exports see them without a `settle classify`; a
+/// labelling error is a warning, the work being stored either way.
+pub(super) async fn label_finished(store: &Store, campaign: Option<&str>) {
+    match runner::label::label_jobs(store, campaign, false, now()).await {
+        Ok(0) => {}
+        Ok(n) => eprintln!("{n} runs labelled (classifier version {})", classify::CLASSIFIER_VERSION),
+        Err(e) => eprintln!("warning: the finished runs were not labelled ({e}); run `settle classify`"),
+    }
+}
