@@ -89,16 +89,24 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
         if let Some(every) = args.watch {
             anyhow::ensure!(
-                every.is_finite() && every > 0.0,
-                "--watch {every}: give a positive number of seconds"
+                every.is_finite() && every > 0.0 && every <= 86_400.0,
+                "--watch {every}: give a positive number of seconds (at most a day)"
             );
         }
         let mut open = print_status(&store, args.campaign.as_deref()).await?;
         if let Some(every) = args.watch {
-            let stop = crate::campaign::stop_on_signals();
-            // the last status printed is the one that shows nothing open
-            while open > 0 && !stop.load(std::sync::atomic::Ordering::SeqCst) {
-                tokio::time::sleep(std::time::Duration::from_secs_f64(every)).await;
+            use std::sync::atomic::Ordering;
+            let stop = crate::signals::stop_on_signals(None);
+            // the last status printed is the one that shows nothing open; the wait is
+            // cut in tenths of a second so that a signal ends it at once
+            'watch: while open > 0 {
+                let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(every);
+                while std::time::Instant::now() < until {
+                    if stop.load(Ordering::SeqCst) {
+                        break 'watch;
+                    }
+                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                }
                 println!();
                 open = print_status(&store, args.campaign.as_deref()).await?;
             }

@@ -860,8 +860,31 @@ fn status_watch_follows_a_campaign_to_its_end() {
     assert_eq!(String::from_utf8_lossy(&once.stdout).matches("jobs:").count(), 1);
     let bad = settle(&["status", "--db", &db, "--watch", "0"], None);
     assert!(
-        !bad.status.success() && stderr(&bad).contains("--watch 0: give a positive number of seconds"),
+        !bad.status.success()
+            && stderr(&bad).contains("--watch 0: give a positive number of seconds (at most a day)"),
         "{}",
         stderr(&bad)
     );
+}
+
+/// A watch over jobs that no worker takes ends at the first SIGINT, not at its next print.
+#[test]
+fn status_watch_ends_at_once_on_a_signal() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "tiny.toml", TINY);
+    let db = dir.path().join("w.db").to_string_lossy().into_owned();
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let child = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["status", "--db", &db, "--watch", "3600"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    super::wait_until_it_catches(child.id(), 2);
+    let start = Instant::now();
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    assert!(start.elapsed() < Duration::from_secs(10), "the watch took {:?} to end", start.elapsed());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).matches("jobs: 4 (queued 4)").count(), 1);
 }
