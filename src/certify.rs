@@ -8,13 +8,12 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::Ordering;
 
 use anyhow::{Context, Result};
 use study::certify::{certify, csv, markdown, Status, Tolerance, VariantLabels};
 use study::sensitivity::{shown, variants, Choice};
 
-use crate::campaign::{load_campaign, stop_on_signals, work_campaign, WorkArgs};
+use crate::campaign::{load_campaign, WorkArgs};
 use crate::db::{open, runtime, write_atomic};
 use crate::plot::{ringed_phase_diagram, write_figures, Ring, Rings};
 
@@ -71,25 +70,14 @@ pub fn run(args: CertifyArgs) -> Result<ExitCode> {
     let tol = Tolerance { d_rel: args.tol_d, k_rel: args.tol_k };
     runtime()?.block_on(async {
         let store = open(&args.work.db).await?;
-        let stop = stop_on_signals();
-        let mut code =
-            work_campaign(&store, &args.work, &file, &text, &base, stop.clone(), args.force).await?;
-        for v in &variants {
-            if stop.load(Ordering::SeqCst) {
-                anyhow::bail!("stopped; run the same command again to go on where it stopped");
-            }
-            let more =
-                work_campaign(&store, &args.work, &file, &v.text, &v.campaign, stop.clone(), args.force)
-                    .await?;
-            if more != ExitCode::SUCCESS {
-                code = more;
-            }
-        }
-        if stop.load(Ordering::SeqCst) {
-            anyhow::bail!(
-                "stopped; run the same command again to go on where it stopped (no report written)"
-            );
-        }
+        let code = crate::sensitivity::work_variants(
+            &store,
+            &args.work,
+            (&file, &text, &base),
+            &variants,
+            args.force,
+        )
+        .await?;
         let base_view = study::CampaignView::load_labels(&store, Some(&base.file.name)).await?;
         let mut labelled = Vec::new();
         for v in &variants {

@@ -34,6 +34,38 @@ pub struct SensitivityArgs {
     pub work: WorkArgs,
 }
 
+/// Works a campaign (its file's name, text and parse) and then each variant of it through
+/// the store, as `settle study sensitivity` and `settle study certify` do; the worst exit
+/// status. A signal stops it before the next campaign, and a stop at any point is an error,
+/// so that no report is written from half-worked variants.
+pub(crate) async fn work_variants(
+    store: &queue::Store,
+    work: &WorkArgs,
+    (file, text, base): (&str, &str, &sweep::Campaign),
+    variants: &[study::sensitivity::Variant],
+    force: bool,
+) -> Result<ExitCode> {
+    use std::sync::atomic::Ordering;
+    let stop = stop_on_signals();
+    let stopped = || {
+        anyhow::anyhow!("stopped; run the same command again to go on where it stopped (no report written)")
+    };
+    let mut code = work_campaign(store, work, file, text, base, stop.clone(), force).await?;
+    for v in variants {
+        if stop.load(Ordering::SeqCst) {
+            return Err(stopped());
+        }
+        let more = work_campaign(store, work, file, &v.text, &v.campaign, stop.clone(), force).await?;
+        if more != ExitCode::SUCCESS {
+            code = more;
+        }
+    }
+    if stop.load(Ordering::SeqCst) {
+        return Err(stopped());
+    }
+    Ok(code)
+}
+
 pub fn run(args: SensitivityArgs) -> Result<ExitCode> {
     let (base, text) = load_campaign(&args.campaign)?;
     let file = args.campaign.display().to_string();
@@ -44,20 +76,7 @@ pub fn run(args: SensitivityArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open(&args.work.db).await?;
         let started = std::time::Instant::now();
-        let stop = stop_on_signals();
-        let mut code =
-            work_campaign(&store, &args.work, &file, &text, &base, stop.clone(), args.force).await?;
-        for v in &variants {
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                anyhow::bail!("stopped; run the same command again to go on where it stopped");
-            }
-            let more =
-                work_campaign(&store, &args.work, &file, &v.text, &v.campaign, stop.clone(), args.force)
-                    .await?;
-            if more != ExitCode::SUCCESS {
-                code = more;
-            }
-        }
+        let code = work_variants(&store, &args.work, (&file, &text, &base), &variants, args.force).await?;
         let command = format!(
             "settle study sensitivity {} {}",
             args.campaign.display(),

@@ -62,3 +62,34 @@ fn a_varied_choice_reports_the_cells_it_changes() {
     let o = settle(&["study", "sensitivity", &file, "--vary", "dlim=0.2", "--db", &db], None);
     assert!(!o.status.success() && stderr(&o).contains("did you mean `d_lim`"), "{}", stderr(&o));
 }
+
+/// `settle study certify`: the grid rerun on a finer mesh and at another blob size through
+/// the store (sharing the sensitivity variants' names), every label given a verdict, and
+/// the report, CSV and figure written; a second call reruns nothing.
+#[test]
+fn certify_gives_every_label_a_verdict_and_reruns_nothing_the_second_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "grid.toml", GRID);
+    let db = dir.path().join("c.db").to_string_lossy().into_owned();
+    let out = dir.path().join("cert");
+    let args = ["study", "certify", &file, "--refine", "n=9", "--vary", "kappa_lmin=3", "--db", &db];
+    let o = settle(&[&args[..], &["--out", out.to_str().unwrap()]].concat(), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = String::from_utf8(o.stdout).unwrap();
+    assert!(md.contains("under every variant (n=9, kappa_lmin=3)"), "{md}");
+    assert!(md.contains("2 labels: "), "{md}");
+    let csv = std::fs::read_to_string(out.join("certify-grid.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(
+        csv.starts_with("job,e_g,alpha_deg,d0,phi_deg,label,number,status,gap_min_lmin,why,n=9 label"),
+        "{csv}"
+    );
+    for line in csv.lines().skip(1) {
+        let status = line.split(',').nth(7).unwrap();
+        assert!(["certified", "fragile", "under-resolved", "undetermined"].contains(&status), "{line}");
+    }
+    assert!(out.join("certified-phase-diagram.png").exists());
+    let again = settle(&[&args[..], &["--out", out.to_str().unwrap()]].concat(), None);
+    assert!(stderr(&again).contains("campaign grid.n=9: 2 jobs (0 new, 2 already in"), "{}", stderr(&again));
+    assert_eq!(String::from_utf8(again.stdout).unwrap(), md);
+}
