@@ -285,11 +285,13 @@ fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labell
                 .iter()
                 .map(|j| match labels.get(&j.id) {
                     Some(l) => format!(
-                        "<a class=\"label\" href=\"#job-{}\" style=\"color:{}\" title=\"job {}\">{}</a>",
+                        "<a class=\"label\" href=\"#job-{}\" style=\"color:{}\" title=\"job {}{}\">{}{}</a>",
                         j.id,
                         colour(l.phase),
                         j.id,
-                        l.phase
+                        if l.under_resolved() { ": under-resolved" } else { "" },
+                        l.phase,
+                        if l.under_resolved() { " ‡" } else { "" }
                     ),
                     None => format!("<a href=\"#job-{}\" title=\"job {}\">({})</a>", j.id, j.id, j.state),
                 })
@@ -300,6 +302,13 @@ fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labell
         h.push_str("</tr>");
     }
     h.push_str("</table>");
+    if labels.values().any(|l| l.under_resolved()) {
+        let _ = write!(
+            h,
+            "<p>‡ under-resolved: the run's smallest gap to the wall over its final window is below {} node spacings (docs/VALIDATION.md).</p>",
+            study::fmt(classify::threshold::RESOLVED_GAP_LMIN)
+        );
+    }
 }
 
 /// The campaign's figures (`settle plot`'s, inline) and its atlas.
