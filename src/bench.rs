@@ -77,6 +77,9 @@ enum What {
     /// processes on short jobs (nothing lost or doubled, claim-to-start time), and the
     /// store's share of real jobs' wall time.
     Store(crate::bench_store::StoreArgs),
+    /// Typed series at scale: a store filled with `--jobs` x `--samples` sample rows, and
+    /// the series view queried by parameter and time (median of runs, the query plan).
+    Series(crate::bench_series::SeriesArgs),
     /// Velocity kernels: reference vs fast, ns per pair and ms per evaluation.
     Kernels {
         /// Nodes per side of the test sheets.
@@ -138,6 +141,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     match args.what {
         What::Kernels { n, seconds } => kernels(&n, seconds),
         What::Store(a) => crate::bench_store::run(a),
+        What::Series(a) => crate::bench_series::run(a),
         What::Runs { n, t_end, tol, window, reference_tol } => runs(n, t_end, tol, window, reference_tol),
         What::Integrators { n, t_end, tols, reference_tol, accuracy, dense } => {
             integrators(&n, t_end, &tols, reference_tol, accuracy, dense)

@@ -4,6 +4,7 @@
 
 mod atlas;
 mod bench;
+mod bench_series;
 mod bench_store;
 mod campaign;
 mod certify;

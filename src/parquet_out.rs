@@ -145,8 +145,8 @@ async fn series(store: &Store, results: &[queue::ResultRow], out: &Path) -> Resu
     type Row = (i64, i64, Vec<(&'static str, f64)>);
     let mut rows: Vec<Row> = Vec::new();
     for r in results {
-        for s in store.samples(r.job).await? {
-            rows.push((r.job, s.idx, SampleRecord::from_json(&s.data, r.job, s.idx)?.columns()));
+        for (idx, s) in runner::label::samples_of(store, r.job).await?.into_iter().enumerate() {
+            rows.push((r.job, idx as i64, s.columns()));
         }
     }
     let names: Vec<&'static str> = {

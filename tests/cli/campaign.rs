@@ -346,20 +346,21 @@ fn sigterm_checkpoints_releases_and_resumes_bit_identically() {
 
 #[test]
 fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
-    // a 400 kB tmpfs for the database (needs root, as CI and the development machines have)
+    // an 800 kB tmpfs for the database (needs root, as CI and the development machines
+    // have): a new database's migrations take about 400 kB of write-ahead log
     let dir = tempfile::tempdir().unwrap();
     let mnt = dir.path().join("small");
     std::fs::create_dir(&mnt).unwrap();
-    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=400k", "tmpfs"]).arg(&mnt).status();
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=800k", "tmpfs"]).arg(&mnt).status();
     if !mounted.is_ok_and(|s| s.success()) && super::skip_unmountable("mount a tmpfs") {
         return;
     }
     let _guard = super::Unmount(mnt.clone());
-    // one job whose time series (4001 samples, ~0.8 kB each) cannot fit
+    // one job whose time series (10,001 samples, ~0.2 kB each) cannot fit
     let file = write(
         dir.path(),
         "big.toml",
-        "name = \"big\"\n[base.sheet]\nn = 5\n[run]\nt_end = 40.0\nsample_dt = 0.01\nintegrator = \"rkc\"\n",
+        "name = \"big\"\n[base.sheet]\nn = 5\n[run]\nt_end = 100.0\nsample_dt = 0.01\nintegrator = \"rkc\"\n",
     );
     let db = db_arg(&mnt, "s.db");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
@@ -377,7 +378,7 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     let o = settle(&["work", "--db", &db, "--workers", "1", "--lease", "0.5"], None);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(query(&db, "SELECT state FROM jobs"), "state\ndone\n");
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n4001\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n10001\n");
 }
 
 #[test]

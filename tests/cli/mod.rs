@@ -13,6 +13,7 @@ mod sensitivity;
 mod shards;
 mod simulate;
 mod slurm;
+mod typed;
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};

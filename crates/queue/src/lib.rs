@@ -19,13 +19,15 @@
 //! try-advisory lock), times from the server's clock (`now()`) unless a test asks for the
 //! caller's, `settle query` in a READ ONLY transaction, and operations tried again while
 //! the server cannot be reached (`retry`). Statements are written once for both, through
-//! sqlx's `Any` driver. Job specs, samples and result summaries are opaque text: this
+//! sqlx's `Any` driver. Job specs and result summaries are opaque text and a sample's
+//! observables are whatever REAL columns the migrations gave `samples` (`typed`): this
 //! crate knows no physics.
 //!
 //! Files: `open` (opening, migrations, pools, the clock), `retry` (the public operations a
 //! worker uses, tried again on PostgreSQL), `submit`, `lease` (claims and the fence),
 //! `record` (what a lease holder writes), `manage` (select, retry, cancel), `read` (typed
-//! reads, status, explain, `settle query`), `shard` (shards out, merge back), `types`,
+//! reads, status, explain, `settle query`), `typed` (typed sample columns, result and label
+//! values, and the upgrade of rows stored before them), `shard` (shards out, merge back), `types`,
 //! `error`.
 
 // A library never prints: the binary does (ENGINEERING: only the binary prints).
@@ -42,6 +44,7 @@ mod retry;
 mod shard;
 mod sql;
 mod submit;
+mod typed;
 mod types;
 
 pub use error::QueueError;

@@ -150,7 +150,12 @@ impl Store {
         .map_err(&db)?
         .rows_affected();
         if n == 1 {
-            for sql in ["DELETE FROM results WHERE job_id = $1", "DELETE FROM labels WHERE job_id = $1"] {
+            for sql in [
+                "DELETE FROM result_values WHERE job_id = $1",
+                "DELETE FROM results WHERE job_id = $1",
+                "DELETE FROM label_values WHERE job_id = $1",
+                "DELETE FROM labels WHERE job_id = $1",
+            ] {
                 sqlx::query(sql).bind(job).execute(&mut *tx).await.map_err(&db)?;
             }
         }

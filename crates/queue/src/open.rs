@@ -45,6 +45,8 @@ pub struct Store {
     pub(crate) immutable: bool,
     /// How many reads of results and labels this store (and its clones) made.
     pub(crate) reads: std::sync::Arc<ReadCounter>,
+    /// The observable columns of `samples` and their statements (read at open).
+    pub(crate) columns: std::sync::Arc<crate::types::SampleColumns>,
 }
 
 /// Counts of the reads a campaign's readers are judged by (results and labels), shared
@@ -347,7 +349,7 @@ impl Store {
             let found = Self::schema_version(&pool, &shown).await?;
             let known = PG_MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
             Self::check_version(&shown, found, known)?;
-            return Ok(Store::postgres(shown, pool, url));
+            return Store::postgres(shown, pool, url).read_ready().await;
         }
         let shown = path.display().to_string();
         let meta = std::fs::metadata(path).map_err(|_| QueueError::Missing { path: shown.clone() })?;
@@ -361,7 +363,7 @@ impl Store {
         let found = Self::schema_version(&reader, &shown).await?;
         let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
         Self::check_version(&shown, found, known)?;
-        Ok(Store {
+        let store = Store {
             path: shown,
             writer: reader.clone(),
             reader,
@@ -370,7 +372,22 @@ impl Store {
             url: None,
             immutable: !writable,
             reads: Default::default(),
-        })
+            columns: Default::default(),
+        };
+        store.read_ready().await
+    }
+
+    /// A store opened for reading, its sample columns read; refused while the rows stored
+    /// before typed values have not been moved yet (a writer's open does it).
+    async fn read_ready(mut self) -> Result<Store, QueueError> {
+        self.load_columns().await?;
+        if !self.typed_done().await? {
+            return Err(QueueError::Query(format!(
+                "{}: its stored samples and results are not yet in typed columns; a command that writes (settle work --db {}, or settle run) upgrades it",
+                self.path, self.path
+            )));
+        }
+        Ok(self)
     }
 
     fn check_version(shown: &str, found: Option<i64>, known: i64) -> Result<(), QueueError> {
@@ -449,8 +466,8 @@ impl Store {
             drop(guard);
         }
         let reader = sqlite_pool(&sqlite_url(path, "ro", false)?, 4, false).await.map_err(db)?;
-        Ok(Store {
-            path: shown,
+        let mut store = Store {
+            path: shown.clone(),
             writer,
             reader,
             backend: Backend::Sqlite,
@@ -458,7 +475,18 @@ impl Store {
             url: None,
             immutable: false,
             reads: Default::default(),
-        })
+            columns: Default::default(),
+        };
+        store.load_columns().await?;
+        if !store.typed_done().await? {
+            // the same folder lock as the migrations: processes opening together upgrade once
+            let io = |e: std::io::Error| QueueError::Db { path: shown.clone(), cause: sqlx::Error::Io(e) };
+            let guard = std::fs::File::open(dir).map_err(io)?;
+            guard.lock().map_err(io)?;
+            store.upgrade_typed().await?;
+            drop(guard);
+        }
+        Ok(store)
     }
 
     /// A PostgreSQL store on `pool`: one pool for reads and writes, the server's clock.
@@ -472,6 +500,7 @@ impl Store {
             url: Some(url.to_string()),
             immutable: false,
             reads: Default::default(),
+            columns: Default::default(),
         }
     }
 
@@ -498,7 +527,11 @@ impl Store {
                 .await
                 .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
         }
-        Ok(Store::postgres(shown, pool, url))
+        let mut store = Store::postgres(shown, pool, url);
+        store.load_columns().await?;
+        // workers opening together may both move old rows: every step is idempotent
+        store.upgrade_typed().await?;
+        Ok(store)
     }
 
     /// The file path, or the server's URL without its password.

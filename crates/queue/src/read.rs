@@ -141,14 +141,7 @@ impl Store {
 
     /// The stored samples of a job, in order.
     pub async fn samples(&self, job: i64) -> Result<Vec<SampleRow>, QueueError> {
-        Ok(sqlx::query("SELECT idx, t, data FROM samples WHERE job_id = $1 ORDER BY idx")
-            .bind(job)
-            .fetch_all(&self.reader)
-            .await
-            .map_err(self.db())?
-            .into_iter()
-            .map(|r| SampleRow { idx: r.get(0), t: r.get(1), data: r.get(2), frame: None })
-            .collect())
+        self.read_samples(job).await
     }
 
     /// A job's frames in time order, each checked against its checksum (a corrupted one is
@@ -230,6 +223,7 @@ impl Store {
             .execute(&mut *tx)
             .await
             .map_err(self.db())?;
+            crate::typed::put_label_values(&mut tx, l.job, l.version, &l.metrics).await.map_err(self.db())?;
         }
         tx.commit().await.map_err(self.db())
     }

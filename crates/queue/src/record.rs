@@ -8,8 +8,9 @@ use sqlx::{Any, Row, Transaction};
 use crate::error::QueueError;
 use crate::lease::JobChange;
 use crate::open::{checksum, Store};
+use crate::typed::{put_result_values, stored};
 use crate::types::{
-    AttemptEnd, AttemptOutcome, Claim, JobResult, NewCheckpoint, SampleRow, StoredCheckpoint,
+    AttemptEnd, AttemptOutcome, Claim, JobResult, NewCheckpoint, SampleColumns, SampleRow, StoredCheckpoint,
 };
 
 /// Checkpoints kept per job (older ones are superseded state).
@@ -17,20 +18,24 @@ const KEEP_CHECKPOINTS: i64 = 3;
 
 async fn put_samples(
     tx: &mut Transaction<'static, Any>,
+    columns: &SampleColumns,
     job: i64,
     samples: &[SampleRow],
 ) -> Result<(), sqlx::Error> {
     for s in samples {
-        sqlx::query(
-            "INSERT INTO samples (job_id, idx, t, data) VALUES ($1, $2, $3, $4)
-             ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, data = excluded.data",
-        )
-        .bind(job)
-        .bind(s.idx)
-        .bind(s.t)
-        .bind(&s.data)
-        .execute(&mut **tx)
-        .await?;
+        if s.values.len() != columns.names.len() {
+            return Err(sqlx::Error::Protocol(format!(
+                "sample {} of job {job} has {} values for the store's {} sample columns",
+                s.idx,
+                s.values.len(),
+                columns.names.len()
+            )));
+        }
+        let mut q = sqlx::query(&columns.insert).bind(job).bind(s.idx).bind(s.t).bind(&s.extra);
+        for v in &s.values {
+            q = q.bind(v.and_then(stored));
+        }
+        q.execute(&mut **tx).await?;
         if let Some(frame) = &s.frame {
             sqlx::query(
                 "INSERT INTO frames (job_id, idx, t, nodes, checksum, data) VALUES ($1, $2, $3, $4, $5, $6)
@@ -95,7 +100,7 @@ impl Store {
     ) -> Result<(), QueueError> {
         let db = self.db();
         let (mut tx, now) = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
-        put_samples(&mut tx, claim.job, samples).await.map_err(&db)?;
+        put_samples(&mut tx, &self.columns, claim.job, samples).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data) VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
@@ -185,7 +190,7 @@ impl Store {
     ) -> Result<(), QueueError> {
         let db = self.db();
         let (mut tx, now) = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
-        put_samples(&mut tx, claim.job, samples).await.map_err(&db)?;
+        put_samples(&mut tx, &self.columns, claim.job, samples).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
@@ -201,6 +206,7 @@ impl Store {
         .execute(&mut *tx)
         .await
         .map_err(&db)?;
+        put_result_values(&mut tx, claim.job, &result.summary).await.map_err(&db)?;
         end_attempt(&mut tx, claim, AttemptOutcome::Done, None, end, now).await.map_err(&db)?;
         tx.commit().await.map_err(&db)
     }

@@ -103,9 +103,18 @@ impl Store {
                     .await
                     .map_err(&db)?;
             }
-            for table in
-                ["labels", "results", "frames", "samples", "checkpoints", "attempts", "params", "memberships"]
-            {
+            for table in [
+                "label_values",
+                "labels",
+                "result_values",
+                "results",
+                "frames",
+                "samples",
+                "checkpoints",
+                "attempts",
+                "params",
+                "memberships",
+            ] {
                 sqlx::query(&format!("DELETE FROM {table} WHERE job_id NOT IN (SELECT id FROM keep)"))
                     .execute(&mut *tx)
                     .await
@@ -160,7 +169,7 @@ impl Store {
         let db = self.db();
         let mut conn = self.writer.acquire().await.map_err(&db)?;
         sqlx::query("ATTACH DATABASE $1 AS shard").bind(name).execute(&mut *conn).await.map_err(&db)?;
-        let result = merge_attached(&mut conn, now).await;
+        let result = merge_attached(&mut conn, &self.columns.names, now).await;
         if result.is_err() {
             let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
         }
@@ -185,7 +194,11 @@ impl From<sqlx::Error> for MergeError {
     }
 }
 
-async fn merge_attached(conn: &mut sqlx::AnyConnection, now: f64) -> Result<Merged, MergeError> {
+async fn merge_attached(
+    conn: &mut sqlx::AnyConnection,
+    columns: &[String],
+    now: f64,
+) -> Result<Merged, MergeError> {
     sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
     let missing: i64 = sqlx::query_scalar(
         "SELECT COUNT(*) FROM shard.jobs s WHERE NOT EXISTS (SELECT 1 FROM main.jobs t WHERE t.hash = s.hash)",
@@ -229,7 +242,7 @@ async fn merge_attached(conn: &mut sqlx::AnyConnection, now: f64) -> Result<Merg
     .execute(&mut *conn)
     .await?
     .rows_affected();
-    copy_rows(conn).await?;
+    copy_rows(conn, columns).await?;
     let merged = sqlx::query(
         "UPDATE main.jobs SET state = m.state, attempts = m.attempts, progress_t = m.progress_t, last_error = m.last_error,
                 lease_owner = NULL, lease_expires = NULL, updated_at = $1
@@ -246,7 +259,7 @@ async fn merge_attached(conn: &mut sqlx::AnyConnection, now: f64) -> Result<Merg
 /// Copies the rows of the jobs in `m` (the shard's finished jobs to merge) from the shard:
 /// their attempts (mapped to new ids in `am`), checkpoints, samples, frames, results and
 /// labels, replacing what this database held for those jobs' series.
-async fn copy_rows(conn: &mut sqlx::AnyConnection) -> Result<(), MergeError> {
+async fn copy_rows(conn: &mut sqlx::AnyConnection, columns: &[String]) -> Result<(), MergeError> {
     let cols = "token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, error, resumed_from_t, provenance, wall_s, cpu_s, steps, rejected, evals";
     let a_cols = cols.split(", ").map(|c| format!("a.{c}")).collect::<Vec<_>>().join(", ");
     sqlx::query(&format!(
@@ -274,9 +287,12 @@ async fn copy_rows(conn: &mut sqlx::AnyConnection) -> Result<(), MergeError> {
     )
     .execute(&mut *conn)
     .await?;
-    sqlx::query(
-        "INSERT INTO main.samples (job_id, idx, t, data) SELECT m.tid, x.idx, x.t, x.data FROM shard.samples x JOIN m ON m.sid = x.job_id",
-    )
+    let list: String = columns.iter().map(|c| format!(", {c}")).collect();
+    let x_list: String = columns.iter().map(|c| format!(", x.{c}")).collect();
+    sqlx::query(&format!(
+        "INSERT INTO main.samples (job_id, idx, t, data{list}) SELECT m.tid, x.idx, x.t, x.data{x_list}
+         FROM shard.samples x JOIN m ON m.sid = x.job_id"
+    ))
     .execute(&mut *conn)
     .await?;
     sqlx::query(
@@ -293,8 +309,26 @@ async fn copy_rows(conn: &mut sqlx::AnyConnection) -> Result<(), MergeError> {
     .execute(&mut *conn)
     .await?;
     sqlx::query(
+        "INSERT INTO main.result_values (job_id, name, value)
+         SELECT m.tid, v.name, v.value FROM shard.result_values v JOIN m ON m.sid = v.job_id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
         "INSERT OR REPLACE INTO main.labels (job_id, classifier_version, label, metrics, created_at)
          SELECT m.tid, l.classifier_version, l.label, l.metrics, l.created_at FROM shard.labels l JOIN m ON m.sid = l.job_id",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "DELETE FROM main.label_values WHERE EXISTS (SELECT 1 FROM shard.label_values v JOIN m ON m.sid = v.job_id
+         WHERE m.tid = main.label_values.job_id AND v.classifier_version = main.label_values.classifier_version)",
+    )
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT INTO main.label_values (job_id, classifier_version, name, value)
+         SELECT m.tid, v.classifier_version, v.name, v.value FROM shard.label_values v JOIN m ON m.sid = v.job_id",
     )
     .execute(&mut *conn)
     .await?;

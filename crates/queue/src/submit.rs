@@ -95,6 +95,9 @@ impl Store {
         }
         let dropped = if c.replace { self.drop_others(&mut tx, campaign, jobs, now).await? } else { 0 };
         tx.commit().await.map_err(&db)?;
+        if added > 0 {
+            self.refresh_stats().await?;
+        }
         Ok(Submitted { added, existing: jobs.len() - added, dropped })
     }
 

@@ -218,8 +218,12 @@ pub struct SampleRow {
     pub idx: i64,
     /// Time.
     pub t: f64,
-    /// Observables (JSON object, opaque to the store).
-    pub data: String,
+    /// The observables, one for each of [`crate::Store::sample_columns`] in its order
+    /// (`None`: absent in this scene, or a NaN; both are NULL in the store).
+    pub values: Vec<Option<f64>>,
+    /// The observables no column holds, as a JSON object (`{}` when every one has a
+    /// column, as for every sample settle writes today).
+    pub extra: String,
     /// The frame taken at this sample, if any: node positions as little-endian f64
     /// (x, y, z of node 0, 1, ...). Stored in `frames`; `samples` reads leave it `None`.
     pub frame: Option<Vec<u8>>,
@@ -446,4 +450,34 @@ pub struct ReadCounts {
     pub labels: u64,
     /// Label rows they returned.
     pub label_rows: u64,
+}
+
+/// What the store knows of its `samples` table: the observable columns (in table order)
+/// and the statements that write and read them, built once at open from the schema (never
+/// from a caller's text).
+#[derive(Debug, Default)]
+pub(crate) struct SampleColumns {
+    pub(crate) names: Vec<String>,
+    pub(crate) insert: String,
+    pub(crate) select: String,
+}
+
+impl SampleColumns {
+    pub(crate) fn new(names: Vec<String>) -> SampleColumns {
+        let n = names.len();
+        let list = names.join(", ");
+        let params: Vec<String> = (5..5 + n).map(|i| format!("${i}")).collect();
+        let updates: Vec<String> = names.iter().map(|c| format!(", {c} = excluded.{c}")).collect();
+        let comma = if n == 0 { "" } else { ", " };
+        SampleColumns {
+            insert: format!(
+                "INSERT INTO samples (job_id, idx, t, data{comma}{list}) VALUES ($1, $2, $3, $4{comma}{})
+                 ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, data = excluded.data{}",
+                params.join(", "),
+                updates.concat()
+            ),
+            select: format!("SELECT idx, t, data{comma}{list} FROM samples WHERE job_id = $1 ORDER BY idx"),
+            names,
+        }
+    }
 }

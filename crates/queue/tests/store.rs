@@ -159,7 +159,13 @@ both! {
         assert_eq!((b.job, b.attempt_no), (a.job, 2));
         // the stale worker can write nothing
         assert!(matches!(s.heartbeat(&a, 19.0, 10.0, 4.0).await, Err(QueueError::LeaseLost { .. })));
-        let row = SampleRow { idx: 0, t: 0.0, data: "{}".into(), frame: None };
+        let row = SampleRow {
+            idx: 0,
+            t: 0.0,
+            values: vec![None; s.sample_columns().len()],
+            extra: "{}".into(),
+            frame: None,
+        };
         assert!(matches!(
             s.checkpoint(&a, std::slice::from_ref(&row), &ck(1.0, 1, b"x"), 19.0).await,
             Err(QueueError::LeaseLost { .. })
@@ -315,6 +321,27 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
+        // migration 9 (typed values): its tables, indexes and columns, and the views it
+        // replaced (stand-ins: the migration drops them)
+        let mut undo: Vec<String> = [
+            "DROP VIEW finished",
+            "DROP VIEW series",
+            "DROP TABLE result_values",
+            "DROP TABLE label_values",
+            "DROP TABLE store_upgrades",
+            "DROP INDEX params_by_value",
+            "DROP INDEX samples_by_time",
+        ]
+        .map(String::from)
+        .to_vec();
+        for c in s.sample_columns() {
+            undo.push(format!("ALTER TABLE samples DROP COLUMN {c}"));
+        }
+        undo.push("CREATE VIEW series AS SELECT 1 AS x".into());
+        undo.push("CREATE VIEW finished AS SELECT 1 AS x".into());
+        for sql in &undo {
+            sqlx::query(sql).execute(&mut raw).await.unwrap();
+        }
         for sql in [
             "PRAGMA writable_schema = ON",
             "UPDATE sqlite_schema SET sql = replace(sql, ', ''cancelled''))', '))') WHERE name = 'attempts'",

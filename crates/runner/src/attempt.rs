@@ -62,9 +62,14 @@ impl AttemptRun {
 }
 
 /// A sample as the store keeps it, with the frame taken at it, if any.
-pub fn sample_row(idx: u64, s: &sheet_core::Sample, frame: Option<&[[f64; 3]]>) -> SampleRow {
+pub fn sample_row(
+    idx: u64,
+    s: &sheet_core::Sample,
+    frame: Option<&[[f64; 3]]>,
+    columns: &[String],
+) -> SampleRow {
     let frame = frame.map(|x| x.iter().flatten().flat_map(|v| v.to_le_bytes()).collect());
-    SampleRow { idx: idx as i64, t: s.t, data: SampleRecord::of(s).to_json(), frame }
+    SampleRecord::of(s).to_row(idx as i64, columns, frame)
 }
 
 /// Whether sample `k` (of `total`, at times min(k dt, t_end)) is a frame: the first sample
@@ -156,7 +161,7 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
             if let Some(s) = sim.samples().last() {
                 let k = sim.samples_taken() - 1;
                 let frame = is_frame(k, total, dt, t_end, plan.snapshot_dt).then(|| sim.positions());
-                pending.push(sample_row(k, s, frame));
+                pending.push(sample_row(k, s, frame, store.sample_columns()));
                 if let Some(why) = decider.as_mut().and_then(|d| d.push(SampleRecord::of(s))) {
                     if p.t < p.t_end {
                         decided = Some(why);

@@ -32,7 +32,8 @@ pub fn series_of(samples: &[SampleRecord], wall: bool, job: i64) -> Result<Serie
 
 /// A job's stored samples, decoded, in order.
 pub async fn samples_of(store: &Store, job: i64) -> Result<Vec<SampleRecord>, RunnerError> {
-    store.samples(job).await?.iter().map(|s| SampleRecord::from_json(&s.data, job, s.idx)).collect()
+    let columns = store.sample_columns();
+    store.samples(job).await?.iter().map(|s| SampleRecord::from_row(s, columns, job)).collect()
 }
 
 /// The label of one finished job from its result row, that row's decoded summary and its

@@ -22,13 +22,19 @@ fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 }
 
 /// A value of a sample's column: always there, or only in some scenes.
-trait Column {
+trait Column: Sized {
     fn push(&self, name: &'static str, out: &mut Vec<(&'static str, f64)>);
+    /// The value from a stored column: `None` when the store has no such column (or
+    /// key), `Some(None)` when it holds NULL (NaN, or absent in this scene).
+    fn take(stored: Option<Option<f64>>, name: &'static str) -> Result<Self, &'static str>;
 }
 
 impl Column for f64 {
     fn push(&self, name: &'static str, out: &mut Vec<(&'static str, f64)>) {
         out.push((name, *self));
+    }
+    fn take(stored: Option<Option<f64>>, name: &'static str) -> Result<Self, &'static str> {
+        stored.map(|v| v.unwrap_or(f64::NAN)).ok_or(name)
     }
 }
 
@@ -37,6 +43,9 @@ impl Column for Option<f64> {
         if let Some(v) = self {
             out.push((name, *v));
         }
+    }
+    fn take(stored: Option<Option<f64>>, _: &'static str) -> Result<Self, &'static str> {
+        Ok(stored.flatten())
     }
 }
 
@@ -56,6 +65,15 @@ macro_rules! sample_record {
                 let mut out = Vec::new();
                 $( Column::push(&self.$name, stringify!($name), &mut out); )+
                 out
+            }
+
+            /// Every column name, in order (`t` first).
+            pub const NAMES: &'static [&'static str] = &[$( stringify!($name) ),+];
+
+            /// The record from stored values looked up by column name; the name of a
+            /// column it must have and `get` lacks is the error.
+            fn from_lookup(get: impl Fn(&str) -> Option<Option<f64>>) -> Result<SampleRecord, &'static str> {
+                Ok(SampleRecord { $( $name: Column::take(get(stringify!($name)), stringify!($name))?, )+ })
             }
         }
     };
@@ -151,6 +169,61 @@ impl SampleRecord {
     /// The JSON the store keeps (keys sorted, as the store has always written them).
     pub fn to_json(&self) -> String {
         serde_json::to_value(self).expect("sample records serialise").to_string()
+    }
+
+    /// The row the store keeps: each value in the store's column of its name (`columns`,
+    /// [`queue::Store::sample_columns`]), any value the store has no column for in the
+    /// row's JSON (so nothing is lost to an older schema).
+    pub fn to_row(&self, idx: i64, columns: &[String], frame: Option<Vec<u8>>) -> queue::SampleRow {
+        let have = self.columns();
+        let values = columns
+            .iter()
+            .map(|c| have.iter().find(|(n, _)| n == c).and_then(|(_, v)| (!v.is_nan()).then_some(*v)));
+        let mut extra = serde_json::Map::new();
+        for (name, v) in &have {
+            if *name != "t" && !columns.iter().any(|c| c == name) {
+                extra.insert(name.to_string(), serde_json::json!(v));
+            }
+        }
+        queue::SampleRow {
+            idx,
+            t: self.t,
+            values: values.collect(),
+            extra: serde_json::Value::Object(extra).to_string(),
+            frame,
+        }
+    }
+
+    /// Decodes a stored row (values in `columns` order, then its JSON); `job` names it in
+    /// the error.
+    pub fn from_row(
+        row: &queue::SampleRow,
+        columns: &[String],
+        job: i64,
+    ) -> Result<SampleRecord, RunnerError> {
+        let bad =
+            |cause: String| RunnerError::Record { what: format!("sample {} of job {job}", row.idx), cause };
+        let extra = match row.extra.as_str() {
+            "{}" => serde_json::Map::new(),
+            text => match serde_json::from_str(text) {
+                Ok(serde_json::Value::Object(map)) => map,
+                _ => return Err(bad(format!("its extra values are not a JSON object: {text:.80}"))),
+            },
+        };
+        SampleRecord::from_lookup(|name| {
+            if name == "t" {
+                return Some(Some(row.t));
+            }
+            if let Some(i) = columns.iter().position(|c| c == name) {
+                return row.values.get(i).copied();
+            }
+            match extra.get(name) {
+                Some(serde_json::Value::Null) => Some(None),
+                Some(v) => v.as_f64().map(Some),
+                None => None,
+            }
+        })
+        .map_err(|name| bad(format!("missing field `{name}`")))
     }
 
     /// Decodes a stored sample; `job` and `idx` name it in the error.

@@ -73,7 +73,17 @@ async fn physics(store: &Store) -> (Vec<(i64, f64, String)>, String, Vec<queue::
     let results = store.results(None, None).await.unwrap();
     assert_eq!(results.len(), 1);
     let job = results[0].job;
-    let samples = store.samples(job).await.unwrap().into_iter().map(|s| (s.idx, s.t, s.data)).collect();
+    let samples = store
+        .samples(job)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|s| {
+            // every value's bits, and the JSON of values without a column
+            let bits: Vec<Option<u64>> = s.values.iter().map(|v| v.map(f64::to_bits)).collect();
+            (s.idx, s.t, format!("{bits:?} {}", s.extra))
+        })
+        .collect();
     (samples, results[0].result.summary.clone(), store.frames(job).await.unwrap())
 }
 
@@ -452,6 +462,20 @@ fn every_json_path_the_sql_views_read_is_a_field_of_the_records() {
             "a view reads `{column}` at $.{path}, which the records do not have"
         );
     }
+    // the views read a result's numbers from result_values by their JSON paths
+    let mut value_names = 0;
+    for sql in migration_sql() {
+        for part in sql.split("v.name = '").skip(1) {
+            let path = part.split('\'').next().unwrap();
+            let found = path.split('.').try_fold(&summary, |v, k| v.get(k));
+            assert!(
+                found.is_some_and(|v| v.is_number()),
+                "a view reads result value `{path}`, which results do not have"
+            );
+            value_names += 1;
+        }
+    }
+    assert!(value_names >= 8, "found {value_names} result values read by views");
     // the job_params view reads the swept parameters by the names sweep gives them
     let mut names = std::collections::BTreeSet::new();
     for sql in migration_sql() {
@@ -542,5 +566,35 @@ fn a_decided_run_ends_early_resumes_to_the_same_end_and_continues_to_the_full_ru
         assert!(early.results(None, None).await.unwrap()[0].result.kind.is_none());
         // nothing decided is left to continue
         assert!(runner::extend::extend_decided(&early, "unit", None, clock.now()).await.unwrap().is_empty());
+    });
+}
+
+/// Every column of a sample has a typed column in the store (none falls back to the row's
+/// JSON), and a stored row reads back as the record it was made from.
+#[test]
+fn every_sample_column_has_a_typed_column_in_the_store() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("cols.db")).await.unwrap();
+        let mut have: Vec<&str> = store.sample_columns().iter().map(|s| s.as_str()).collect();
+        let mut want: Vec<&str> = SampleRecord::NAMES.iter().copied().filter(|n| *n != "t").collect();
+        have.sort_unstable();
+        want.sort_unstable();
+        assert_eq!(have, want, "the samples table's REAL columns and the sample record's fields differ");
+        let spec = sweep::Campaign::parse("unit.toml", CAMPAIGN).unwrap().jobs[0].spec.clone();
+        let mut sim =
+            sheet_core::Simulation::new(sheet_core::Scene::new(spec, sheet_core::Exec::serial()).unwrap())
+                .unwrap();
+        sim.run(&mut |_, _| true);
+        let rec = SampleRecord::of(sim.samples().last().unwrap());
+        let row = rec.to_row(3, store.sample_columns(), None);
+        assert_eq!(row.extra, "{}");
+        assert_eq!(SampleRecord::from_row(&row, store.sample_columns(), 1).unwrap(), rec);
+        // a store without some column keeps its value in the row's JSON, and reads it back
+        let fewer: Vec<String> = store.sample_columns().iter().filter(|c| *c != "b").cloned().collect();
+        let row = rec.to_row(3, &fewer, None);
+        assert!(row.extra.contains("\"b\""), "{}", row.extra);
+        assert_eq!(SampleRecord::from_row(&row, &fewer, 1).unwrap(), rec);
+        store.close().await;
     });
 }

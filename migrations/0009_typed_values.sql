@@ -1,0 +1,80 @@
+-- Typed values. A sample's observables, a result's numbers and a label's metrics were JSON
+-- text, read back through the database's own text-to-float conversion (SQLite's returned a
+-- few values one unit in the last place off what the simulation computed) and parsed row
+-- by row. From this version each observable of a sample is a column of its own, bound from
+-- the f64 the simulation computed; `data` keeps only keys no column holds ('{}' for every
+-- sample this version writes). A result's and a label's numbers (every number of their
+-- JSON, by its dotted path: 'final.d', 'stability.dt_paper', 'd_s', ...) are rows of
+-- result_values and label_values, beside the JSON they came from. The rows stored before
+-- this version are moved by settle's own code when a writer first opens the database
+-- (their JSON parsed exactly, in Rust: the shortest round-trip text serde_json wrote reads
+-- back to the same bits), and store_upgrades records that it is done.
+
+ALTER TABLE samples ADD COLUMN com_x REAL;
+ALTER TABLE samples ADD COLUMN com_y REAL;
+ALTER TABLE samples ADD COLUMN com_z REAL;
+ALTER TABLE samples ADD COLUMN v_x REAL;
+ALTER TABLE samples ADD COLUMN v_y REAL;
+ALTER TABLE samples ADD COLUMN v_z REAL;
+ALTER TABLE samples ADD COLUMN v_sed REAL;
+ALTER TABLE samples ADD COLUMN drift REAL;
+ALTER TABLE samples ADD COLUMN d REAL;
+ALTER TABLE samples ADD COLUMN min_wall_gap REAL;
+ALTER TABLE samples ADD COLUMN b REAL;
+ALTER TABLE samples ADD COLUMN n_x REAL;
+ALTER TABLE samples ADD COLUMN n_y REAL;
+ALTER TABLE samples ADD COLUMN n_z REAL;
+ALTER TABLE samples ADD COLUMN phi_deg REAL;
+ALTER TABLE samples ADD COLUMN e_membrane REAL;
+ALTER TABLE samples ADD COLUMN e_bending REAL;
+ALTER TABLE samples ADD COLUMN e_gravity REAL;
+ALTER TABLE samples ADD COLUMN e_self_repulsion REAL;
+ALTER TABLE samples ADD COLUMN e_wall_repulsion REAL;
+ALTER TABLE samples ADD COLUMN max_strain REAL;
+ALTER TABLE samples ADD COLUMN min_self_gap REAL;
+
+CREATE TABLE result_values (
+    job_id INTEGER NOT NULL REFERENCES jobs (id),
+    name TEXT NOT NULL,
+    value REAL,                       -- NULL: the JSON's null (a NaN, or absent)
+    PRIMARY KEY (job_id, name)
+) WITHOUT ROWID;
+CREATE INDEX result_values_by_value ON result_values (name, value);
+
+CREATE TABLE label_values (
+    job_id INTEGER NOT NULL REFERENCES jobs (id),
+    classifier_version INTEGER NOT NULL,
+    name TEXT NOT NULL,
+    value REAL,
+    PRIMARY KEY (job_id, classifier_version, name)
+) WITHOUT ROWID;
+CREATE INDEX label_values_by_value ON label_values (name, value);
+
+-- Upgrades of stored rows that SQL alone cannot do exactly (see above).
+CREATE TABLE store_upgrades (
+    name TEXT PRIMARY KEY,
+    done_at REAL NOT NULL
+);
+
+-- Series by parameter and time: the parameters by value, a job's samples by time.
+CREATE INDEX params_by_value ON params (name, value, job_id);
+CREATE INDEX samples_by_time ON samples (job_id, t);
+
+DROP VIEW series;
+CREATE VIEW series AS
+SELECT s.job_id, pe.value AS e_g, pa.value AS alpha_deg, pd.value AS d0, pf.value AS phi0_deg,
+       s.idx, s.t, s.com_x, s.com_y, s.com_z, s.v_x, s.v_y, s.v_z, s.v_sed, s.drift, s.d, s.min_wall_gap, s.b, s.n_x, s.n_y, s.n_z, s.phi_deg, s.e_membrane, s.e_bending, s.e_gravity, s.e_self_repulsion, s.e_wall_repulsion, s.max_strain, s.min_self_gap
+FROM samples s
+LEFT JOIN params pe ON pe.job_id = s.job_id AND pe.name = 'e_g'
+LEFT JOIN params pa ON pa.job_id = s.job_id AND pa.name = 'alpha_deg'
+LEFT JOIN params pd ON pd.job_id = s.job_id AND pd.name = 'd0'
+LEFT JOIN params pf ON pf.job_id = s.job_id AND pf.name = 'phi_deg';
+
+DROP VIEW finished;
+CREATE VIEW finished AS
+SELECT jp.campaign, jp.job_id, jp.e_g, jp.alpha_deg, jp.d0, jp.phi_deg, r.status, r.kind, r.t_reached,
+       (SELECT v.value FROM result_values v WHERE v.job_id = r.job_id AND v.name = 'final.d') AS d_end,
+       (SELECT v.value FROM result_values v WHERE v.job_id = r.job_id AND v.name = 'final.v_sed') AS v_sed_end,
+       (SELECT v.value FROM result_values v WHERE v.job_id = r.job_id AND v.name = 'final.b') AS b_end,
+       (SELECT v.value FROM result_values v WHERE v.job_id = r.job_id AND v.name = 'final.drift') AS drift_end
+FROM job_params jp JOIN results r ON r.job_id = jp.job_id;
