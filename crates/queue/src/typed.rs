@@ -240,6 +240,10 @@ impl Store {
             from += jobs_per_statement;
         }
         self.refresh_stats().await?;
+        if self.backend == Backend::Postgres {
+            // what autovacuum does after a bulk insert (its threshold: a tenth of the table)
+            sqlx::query("ANALYZE samples").execute(&self.writer).await.map_err(&db)?;
+        }
         Ok(written)
     }
 
