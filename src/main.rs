@@ -20,6 +20,7 @@ mod render;
 mod report;
 mod rigid;
 mod sensitivity;
+mod serve;
 mod shards;
 mod signals;
 mod simulate;
@@ -60,6 +61,9 @@ enum Command {
     Continuum(exact::Args),
     /// Benchmarks measured against baselines in the same run.
     Bench(bench::Args),
+    /// A live dashboard of the store in a browser (read-only; loopback unless a token is
+    /// given): campaigns with progress, the phase diagram filling in, every job's page.
+    Serve(serve::ServeArgs),
     /// Studies: what accuracy costs in time.
     Study(studies::Args),
     /// Submit a campaign file and work its jobs (default database ./settle.db). Exit status:
@@ -129,6 +133,7 @@ fn run() -> Result<ExitCode> {
         Command::Rigid(a) => rigid::run(a),
         Command::Continuum(a) => exact::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Serve(a) => serve::run(a),
         Command::Study(a) => studies::run(a),
         Command::Run(a) => campaign::run(a),
         Command::Work(a) => campaign::work(a),

@@ -59,6 +59,8 @@ CREATE TABLE store_upgrades (
 -- Series by parameter and time: the parameters by value, a job's samples by time.
 CREATE INDEX params_by_value ON params (name, value, job_id);
 CREATE INDEX samples_by_time ON samples (job_id, t);
+-- A campaign's jobs in its order, a page at a time (settle serve).
+CREATE INDEX memberships_by_seq ON memberships (campaign_id, seq);
 
 DROP VIEW series;
 CREATE VIEW series AS

@@ -102,7 +102,7 @@ fn label_part(h: &mut String, label: Option<&Labelled>) {
 }
 
 /// Charts of d(t), v_sed(t) and B(t).
-fn series_part(h: &mut String, recs: &[runner::SampleRecord]) -> Result<()> {
+pub(crate) fn series_part(h: &mut String, recs: &[runner::SampleRecord]) -> Result<()> {
     if !recs.is_empty() {
         h.push_str("<div class=\"shapes\">");
         let d: Vec<(f64, f64)> = recs.iter().filter_map(|r| Some((r.t, r.d?))).collect();
@@ -168,7 +168,7 @@ async fn shapes_part(
 }
 
 /// The attempts' table and the last attempt's provenance.
-fn attempts_part(h: &mut String, attempts: &[AttemptRow]) {
+pub(crate) fn attempts_part(h: &mut String, attempts: &[AttemptRow]) {
     h.push_str("<table><tr><th>attempt</th><th>host</th><th>pid</th><th>outcome</th><th>resumed from t</th><th>wall s</th><th>CPU s</th><th>steps</th><th>rejected</th><th>evaluations</th><th>error</th></tr>");
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_default();
     let opti = |v: Option<i64>| v.map(|x| x.to_string()).unwrap_or_default();

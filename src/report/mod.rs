@@ -17,7 +17,7 @@ use queue::{AttemptRow, JobBrief, JobState, Store};
 use crate::db::{open_read_only, runtime, write_atomic};
 use study::{fmt, CampaignView, GridKey, Labelled};
 
-mod job;
+pub(crate) mod job;
 use job::job_section;
 
 /// `settle report`.
@@ -50,7 +50,7 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
 }
 
 /// Escapes text for HTML.
-fn esc(s: &str) -> String {
+pub(crate) fn esc(s: &str) -> String {
     let mut o = String::with_capacity(s.len());
     for c in s.chars() {
         match c {
@@ -79,7 +79,7 @@ fn colour(p: Phase) -> String {
 }
 
 /// The swept parameters as `k = v, ...`.
-fn params_text(p: &queue::Params) -> String {
+pub(crate) fn params_text(p: &queue::Params) -> String {
     p.iter().map(|(k, v)| format!("{k} = {}", fmt(*v))).collect::<Vec<_>>().join(", ")
 }
 

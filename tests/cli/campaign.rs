@@ -232,9 +232,9 @@ fn a_killed_worker_s_job_is_taken_back_on_its_host_without_waiting_for_the_lease
     assert_eq!(query(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state"), "state,COUNT(*)\ndone,4\n");
     assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'"), "COUNT(*)\n1\n");
     assert_ne!(query(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t > 0"), "COUNT(*)\n0\n");
-    // `settle work` labels what it finished: no `settle classify` needed for the tables
+    // `settle work` labels each job as it finishes: no `settle classify` needed for the
+    // tables
     assert_eq!(query(&db, "SELECT COUNT(*) FROM labels"), "COUNT(*)\n4\n");
-    assert!(stderr(&o).contains("4 runs labelled (classifier version"), "{}", stderr(&o));
 }
 
 #[test]

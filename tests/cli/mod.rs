@@ -10,6 +10,7 @@ mod refine;
 mod report;
 mod secrets;
 mod sensitivity;
+mod serve;
 mod shards;
 mod simulate;
 mod slurm;

@@ -34,6 +34,7 @@
 #![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
 #![warn(unreachable_pub)]
 
+mod dash;
 mod error;
 mod lease;
 mod manage;
@@ -47,6 +48,7 @@ mod submit;
 mod typed;
 mod types;
 
+pub use dash::{CampaignProgress, Cell, JobDetail, JobLine, JobOrder};
 pub use error::QueueError;
 pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;

@@ -46,7 +46,11 @@ impl Store {
         rows.fetch_add(n as u64, Relaxed);
     }
 
-    fn parse<T: std::str::FromStr>(&self, what: &'static str, value: String) -> Result<T, QueueError> {
+    pub(crate) fn parse<T: std::str::FromStr>(
+        &self,
+        what: &'static str,
+        value: String,
+    ) -> Result<T, QueueError> {
         value.parse().map_err(|_| QueueError::Corrupt { path: self.path.clone(), what, value })
     }
 
@@ -100,6 +104,41 @@ impl Store {
                 })
             })
             .collect()
+    }
+
+    /// The result of one job, if it has one.
+    pub async fn result_row(&self, job: i64) -> Result<Option<ResultRow>, QueueError> {
+        let Some(r) = sqlx::query(
+            "SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached, r.summary
+             FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.job_id = $1",
+        )
+        .bind(job)
+        .fetch_optional(&self.reader)
+        .await
+        .map_err(self.db())?
+        else {
+            return Ok(None);
+        };
+        let params = sqlx::query("SELECT name, value FROM params WHERE job_id = $1")
+            .bind(job)
+            .fetch_all(&self.reader)
+            .await
+            .map_err(self.db())?
+            .into_iter()
+            .map(|p| (p.get(0), p.get(1)))
+            .collect();
+        Ok(Some(ResultRow {
+            job,
+            spec: r.get(1),
+            params,
+            result: JobResult {
+                status: self.parse::<ResultStatus>("result status", r.get(2))?,
+                kind: r.get(3),
+                reason: r.get(4),
+                t_reached: r.get(5),
+                summary: r.get(6),
+            },
+        }))
     }
 
     /// Every job of a campaign in its order (seq), with state, progress and swept

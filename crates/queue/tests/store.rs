@@ -331,6 +331,7 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
             "DROP TABLE store_upgrades",
             "DROP INDEX params_by_value",
             "DROP INDEX samples_by_time",
+            "DROP INDEX memberships_by_seq",
         ]
         .map(String::from)
         .to_vec();

@@ -106,3 +106,13 @@ pub async fn label_jobs(
     store.put_labels(&labels, now).await?;
     Ok(labels.len())
 }
+
+/// Labels one finished job (the worker does it as each job finishes, so that a live view
+/// sees the phase diagram fill in); nothing when the job has no result.
+pub async fn label_job(store: &Store, job: i64, now: f64) -> Result<bool, RunnerError> {
+    let Some(row) = store.result_row(job).await? else { return Ok(false) };
+    let samples = samples_of(store, job).await?;
+    let stored = StoredResult::from_json(&row.result.summary, job)?;
+    store.put_labels(&[new_label(job, &label_of(&row, &stored, &samples)?)], now).await?;
+    Ok(true)
+}

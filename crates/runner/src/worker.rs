@@ -263,6 +263,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
     };
     let wall_s = end.wall_s;
     let job_end = record(store, &claim, run, &end, signals.is_lost(), clock.now()).await?;
+    label_done(store, &job_end, claim.job, clock.now()).await;
     match &job_end {
         JobEnd::Done(status) => ctx.events.on(&Event::Finished { job: claim.job, status: *status, wall_s }),
         JobEnd::Released { t } => ctx.events.on(&Event::Released { job: claim.job, t: *t }),
@@ -271,6 +272,15 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
     }
     Ok(job_end)
+}
+
+/// A job that finished is labelled at once (a live view's diagram fills in); an error here
+/// leaves it unlabelled, and the labelling after the queue ran empty (or `settle
+/// classify`) reports it.
+async fn label_done(store: &Store, end: &JobEnd, job: i64, now: f64) {
+    if matches!(end, JobEnd::Done(_)) {
+        let _ = crate::label::label_job(store, job, now).await;
+    }
 }
 
 /// With `run.stop_when = "decided"` (a wall run): the samples stored before the resume
