@@ -80,6 +80,8 @@ enum What {
     /// Typed series at scale: a store filled with `--jobs` x `--samples` sample rows, and
     /// the series view queried by parameter and time (median of runs, the query plan).
     Series(crate::bench_series::SeriesArgs),
+    /// The dashboard's pages over a campaign of 10^5 jobs (half finished and labelled).
+    Serve(crate::bench_serve::ServeBenchArgs),
     /// Velocity kernels: reference vs fast, ns per pair and ms per evaluation.
     Kernels {
         /// Nodes per side of the test sheets.
@@ -142,6 +144,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         What::Kernels { n, seconds } => kernels(&n, seconds),
         What::Store(a) => crate::bench_store::run(a),
         What::Series(a) => crate::bench_series::run(a),
+        What::Serve(a) => crate::bench_serve::run(a),
         What::Runs { n, t_end, tol, window, reference_tol } => runs(n, t_end, tol, window, reference_tol),
         What::Integrators { n, t_end, tols, reference_tol, accuracy, dense } => {
             integrators(&n, t_end, &tols, reference_tol, accuracy, dense)

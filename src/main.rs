@@ -5,6 +5,7 @@
 mod atlas;
 mod bench;
 mod bench_series;
+mod bench_serve;
 mod bench_store;
 mod campaign;
 mod certify;

@@ -61,6 +61,9 @@ pub struct ServeArgs {
     poll_s: f64,
 }
 
+/// A campaign's job count when its cells were read, and the cells.
+pub(crate) type CachedCells = (i64, Arc<Vec<queue::Cell>>);
+
 /// What every handler shares.
 pub(crate) struct App {
     pub(crate) store: Store,
@@ -68,6 +71,9 @@ pub(crate) struct App {
     bind: SocketAddr,
     pub(crate) page_size: i64,
     poll: Duration,
+    /// Per campaign: its job count when read and its diagram cells (their parameters,
+    /// which never change; the labels are read again at each request).
+    pub(crate) cells: tokio::sync::Mutex<std::collections::HashMap<i64, CachedCells>>,
 }
 
 /// A handler's failure, answered as a page with its status.
@@ -159,6 +165,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
             bind,
             page_size: args.page_size,
             poll: Duration::from_secs_f64(args.poll_s),
+            cells: Default::default(),
         });
         println!("settle serve: http://{bind}/ (store {}, read-only; Ctrl-C stops)", app.store.path());
         let router = router(app.clone());
@@ -173,7 +180,19 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
     })
 }
 
-fn router(app: Arc<App>) -> Router {
+/// The shared state of a server over `store` (for `settle bench serve`).
+pub(crate) fn app(store: Store, bind: SocketAddr, page_size: i64) -> Arc<App> {
+    Arc::new(App {
+        store,
+        token: None,
+        bind,
+        page_size,
+        poll: Duration::from_secs(1),
+        cells: Default::default(),
+    })
+}
+
+pub(crate) fn router(app: Arc<App>) -> Router {
     Router::new()
         .route("/", get(index))
         .route("/live", get(index_live))

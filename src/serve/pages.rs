@@ -122,7 +122,7 @@ fn progress_block(h: &mut String, c: &CampaignProgress) {
 /// Every campaign with its progress.
 pub(crate) async fn index(app: &App) -> Result<String, Failure> {
     let mut h = String::from("<h1>Campaigns</h1>");
-    let all = app.store.progress().await?;
+    let all = app.store.progress(None).await?;
     if all.is_empty() {
         h.push_str("<p>No campaign in this store yet.</p>");
     }
@@ -135,7 +135,7 @@ pub(crate) async fn index(app: &App) -> Result<String, Failure> {
 
 async fn find(app: &App, id: i64) -> Result<CampaignProgress, Failure> {
     app.store
-        .progress()
+        .progress(Some(id))
         .await?
         .into_iter()
         .find(|c| c.id == id)
@@ -144,26 +144,38 @@ async fn find(app: &App, id: i64) -> Result<CampaignProgress, Failure> {
 
 /// A campaign's page: its live part, then the page of its jobs.
 pub(crate) async fn campaign(app: &App, id: i64, q: &PageQuery) -> Result<String, Failure> {
-    let live = campaign_live(app, id, q).await?;
-    let name = find(app, id).await?.name;
+    let (name, live) = live_of(app, id, q).await?;
     Ok(shell(&format!("settle: {name}"), &format!("<div data-live=\"/campaigns/{id}/live\">{live}</div>")))
 }
 
 /// What changes as workers write: progress, throughput, the phase diagram and the page of
 /// jobs the URL asks for.
 pub(crate) async fn campaign_live(app: &App, id: i64, q: &PageQuery) -> Result<String, Failure> {
-    let c = find(app, id).await?;
+    Ok(live_of(app, id, q).await?.1)
+}
+
+/// The campaign's name and live part, its reads made together (each on a connection of
+/// its own).
+async fn live_of(app: &App, id: i64, q: &PageQuery) -> Result<(String, String), Failure> {
+    let members = app.store.member_count(id).await?;
+    let order = q.order.unwrap_or(Order::Seq);
+    let pages = ((members + app.page_size - 1) / app.page_size).max(1);
+    let page = i64::from(q.page.unwrap_or(1)).clamp(1, pages);
+    let (c, counts, cells, jobs) = tokio::try_join!(
+        find(app, id),
+        async { Ok::<_, Failure>(app.store.throughput(id, 30).await?) },
+        cells_of(app, id),
+        async {
+            Ok::<_, Failure>(
+                app.store.job_page(id, order.queue(), (page - 1) * app.page_size, app.page_size).await?,
+            )
+        },
+    )?;
     let mut h = format!("<h1>{}</h1>", esc(&c.name));
     progress_block(&mut h, &c);
-    let times = app.store.finish_times(id).await?;
-    h.push_str(&super::svg::throughput(&times));
+    h.push_str(&super::svg::throughput(counts));
     h.push_str("<h2>Phase diagram</h2>");
-    let cells = app.store.cells(id).await?;
     h.push_str(&super::svg::diagram(&cells));
-    let order = q.order.unwrap_or(Order::Seq);
-    let pages = ((c.total() + app.page_size - 1) / app.page_size).max(1);
-    let page = i64::from(q.page.unwrap_or(1)).clamp(1, pages);
-    let jobs = app.store.job_page(id, order.queue(), (page - 1) * app.page_size, app.page_size).await?;
     let link = |p: i64, o: Order, text: &str| {
         format!("<a href=\"/campaigns/{id}?page={p}&amp;order={}\">{text}</a>", o.name())
     };
@@ -200,7 +212,33 @@ pub(crate) async fn campaign_live(app: &App, id: i64, q: &PageQuery) -> Result<S
     if jobs.is_empty() && order == Order::Worst {
         h.push_str("<p>No failed, numerical or undetermined job.</p>");
     }
-    Ok(h)
+    Ok((c.name, h))
+}
+
+/// A campaign's diagram cells with their newest labels: the parameters read once (again
+/// when the campaign's job count changed), the labels at every request.
+async fn cells_of(app: &App, id: i64) -> Result<Vec<queue::Cell>, Failure> {
+    let members = app.store.member_count(id).await?;
+    let base = {
+        let mut cache = app.cells.lock().await;
+        match cache.get(&id) {
+            Some((n, cells)) if *n == members => cells.clone(),
+            _ => {
+                let cells = std::sync::Arc::new(app.store.cells(id, &super::svg::AXES).await?);
+                cache.insert(id, (members, cells.clone()));
+                cells
+            }
+        }
+    };
+    let mut cells: Vec<queue::Cell> = base.as_ref().clone();
+    let at: std::collections::HashMap<i64, usize> =
+        cells.iter().enumerate().map(|(k, c)| (c.job, k)).collect();
+    for (job, label) in app.store.labels_of(id).await? {
+        if let Some(&k) = at.get(&job) {
+            cells[k].label = Some(label);
+        }
+    }
+    Ok(cells)
 }
 
 /// A job's page: parameters, label with its evidence, series, shapes, attempts.

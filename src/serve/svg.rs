@@ -10,21 +10,19 @@ use study::fmt;
 
 use crate::report::esc;
 
-/// Results stored per interval, from the first to the newest (30 bars).
-pub(crate) fn throughput(times: &[f64]) -> String {
-    let (Some(&t0), Some(&t1)) = (times.first(), times.last()) else {
+/// Results stored per interval, from the first to the newest (the bars the store
+/// counted).
+pub(crate) fn throughput(counts: Option<(f64, f64, Vec<i64>)>) -> String {
+    let Some((t0, t1, count)) = counts else {
         return "<p class=\"throughput\">No job finished yet.</p>".into();
     };
-    let bars = 30usize;
-    let span = (t1 - t0).max(1.0);
-    let mut count = vec![0usize; bars];
-    for t in times {
-        count[(((t - t0) / span * bars as f64) as usize).min(bars - 1)] += 1;
-    }
-    let top = *count.iter().max().unwrap_or(&1) as f64;
+    let bars = count.len().max(1);
+    let span = (t1 - t0).max(1e-3);
+    let total: i64 = count.iter().sum();
+    let top = (*count.iter().max().unwrap_or(&1)).max(1) as f64;
     let (w, h) = (600.0, 80.0);
     let bw = w / bars as f64;
-    let mut s = format!("<p class=\"throughput\">{} jobs finished over {}; per {} interval:</p><svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\">", times.len(), duration(span), duration(span / bars as f64));
+    let mut s = format!("<p class=\"throughput\">{total} jobs finished over {}; per {} interval:</p><svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\">", duration(span), duration(span / bars as f64));
     for (k, c) in count.iter().enumerate() {
         let bh = h * *c as f64 / top;
         let _ = write!(s, "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{bh:.1}\" fill=\"#2a8a3a\"><title>{c}</title></rect>", k as f64 * bw, h - bh, bw - 1.0);
@@ -52,13 +50,17 @@ fn colour(label: Option<&str>) -> String {
     }
 }
 
+/// The parameters the diagram reads, in the order `Store::cells` returns them.
+pub(crate) const AXES: [&str; 4] = ["e_g", "alpha_deg", "d0", "phi_deg"];
+
 /// The phase diagram of a campaign's cells: E_G across, alpha (or phi) down, a panel for
 /// each d0; a cell that holds several jobs (phi, seeds) takes its most frequent label,
 /// grey while none is labelled. Each cell links to its first job.
 pub(crate) fn diagram(cells: &[Cell]) -> String {
-    let key = |c: &Cell, names: &[&str]| names.iter().find_map(|n| c.params.get(*n).copied());
-    let has = |n: &str| cells.iter().any(|c| c.params.contains_key(n));
+    let at = |n: &str| AXES.iter().position(|a| *a == n).expect("an axis");
+    let has = |n: &str| cells.iter().any(|c| c.values[at(n)].is_some());
     let y_name = if has("alpha_deg") { "alpha_deg" } else { "phi_deg" };
+    let key = |c: &Cell, names: &[&str]| names.iter().find_map(|n| c.values[at(n)]);
     // (panel, y, x) -> jobs
     type Grid = BTreeMap<(u64, u64, u64), Vec<usize>>;
     let mut grid: Grid = BTreeMap::new();

@@ -81,85 +81,72 @@ pub enum JobOrder {
     Worst,
 }
 
-/// A job's label cell: parameters and newest label (None: not labelled yet).
+/// A job's label cell: the values of the parameters asked for (None: the job has no such
+/// parameter) and its newest label (None: not labelled yet).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
     /// Job id.
     pub job: i64,
-    /// Swept parameters.
-    pub params: Params,
+    /// The parameters' values, in the order asked for.
+    pub values: Vec<Option<f64>>,
     /// Its newest label.
     pub label: Option<String>,
 }
 
 impl Store {
-    /// Every campaign's progress, by name.
-    pub async fn progress(&self) -> Result<Vec<CampaignProgress>, QueueError> {
+    /// The progress of every campaign (`campaign` None) or of one, by name: its five
+    /// aggregates asked for together, each on a connection of its own.
+    pub async fn progress(&self, campaign: Option<i64>) -> Result<Vec<CampaignProgress>, QueueError> {
         let db = self.db();
+        let run = |sql: &'static str| sqlx::query(sql).bind(campaign).fetch_all(&self.reader);
+        let (names, states, cpu, failures, labelled) = futures_util::future::try_join5(
+            run("SELECT id, name FROM campaigns WHERE ($1 IS NULL OR id = $1) ORDER BY name"),
+            run("SELECT m.campaign_id, j.state, COUNT(*) FROM memberships m JOIN jobs j ON j.id = m.job_id
+                 WHERE ($1 IS NULL OR m.campaign_id = $1) GROUP BY m.campaign_id, j.state ORDER BY m.campaign_id, j.state"),
+            run("SELECT m.campaign_id, SUM(COALESCE(a.cpu_s, 0)),
+                        SUM(CASE WHEN j.state = 'done' THEN COALESCE(a.cpu_s, 0) ELSE 0 END),
+                        SUM(CASE WHEN a.outcome = 'lost' THEN 1 ELSE 0 END)
+                 FROM memberships m JOIN jobs j ON j.id = m.job_id JOIN attempts a ON a.job_id = m.job_id
+                 WHERE ($1 IS NULL OR m.campaign_id = $1) GROUP BY m.campaign_id"),
+            run("SELECT m.campaign_id, COALESCE(j.last_error, '(no error recorded)'), COUNT(*) FROM memberships m
+                 JOIN jobs j ON j.id = m.job_id WHERE j.state = 'failed' AND ($1 IS NULL OR m.campaign_id = $1)
+                 GROUP BY m.campaign_id, j.last_error ORDER BY COUNT(*) DESC"),
+            run("SELECT m.campaign_id, COUNT(DISTINCT l.job_id) FROM memberships m JOIN labels l ON l.job_id = m.job_id
+                 WHERE ($1 IS NULL OR m.campaign_id = $1) GROUP BY m.campaign_id"),
+        )
+        .await
+        .map_err(&db)?;
         let mut out: BTreeMap<i64, CampaignProgress> = BTreeMap::new();
-        for r in sqlx::query("SELECT id, name FROM campaigns ORDER BY name")
-            .fetch_all(&self.reader)
-            .await
-            .map_err(&db)?
-        {
+        for r in names {
             let id: i64 = r.get(0);
             out.insert(id, CampaignProgress { id, name: r.get(1), ..Default::default() });
         }
-        for r in sqlx::query(
-            "SELECT m.campaign_id, j.state, COUNT(*) FROM memberships m JOIN jobs j ON j.id = m.job_id
-             GROUP BY m.campaign_id, j.state ORDER BY m.campaign_id, j.state",
-        )
-        .fetch_all(&self.reader)
-        .await
-        .map_err(&db)?
-        {
+        for r in states {
             if let Some(c) = out.get_mut(&r.get::<i64, _>(0)) {
                 c.states.push((self.parse::<JobState>("job state", r.get(1))?, r.get(2)));
             }
         }
-        for r in sqlx::query(
-            "SELECT m.campaign_id, SUM(COALESCE(a.cpu_s, 0)),
-                    SUM(CASE WHEN j.state = 'done' THEN COALESCE(a.cpu_s, 0) ELSE 0 END),
-                    SUM(CASE WHEN a.outcome = 'lost' THEN 1 ELSE 0 END)
-             FROM memberships m JOIN jobs j ON j.id = m.job_id JOIN attempts a ON a.job_id = m.job_id
-             GROUP BY m.campaign_id",
-        )
-        .fetch_all(&self.reader)
-        .await
-        .map_err(&db)?
-        {
+        for r in cpu {
             if let Some(c) = out.get_mut(&r.get::<i64, _>(0)) {
                 c.cpu_s = r.try_get::<Option<f64>, _>(1).map_err(&db)?.unwrap_or(0.0);
                 c.done_cpu_s = r.try_get::<Option<f64>, _>(2).map_err(&db)?.unwrap_or(0.0);
                 c.lost = r.try_get::<Option<i64>, _>(3).map_err(&db)?.unwrap_or(0);
             }
         }
-        for r in sqlx::query(
-            "SELECT m.campaign_id, COALESCE(j.last_error, '(no error recorded)'), COUNT(*) FROM memberships m
-             JOIN jobs j ON j.id = m.job_id WHERE j.state = 'failed' GROUP BY m.campaign_id, j.last_error
-             ORDER BY COUNT(*) DESC",
-        )
-        .fetch_all(&self.reader)
-        .await
-        .map_err(&db)?
-        {
+        for r in failures {
             if let Some(c) = out.get_mut(&r.get::<i64, _>(0)) {
                 c.failures.push((r.get(1), r.get(2)));
             }
         }
-        for r in sqlx::query(
-            "SELECT m.campaign_id, COUNT(DISTINCT l.job_id) FROM memberships m JOIN labels l ON l.job_id = m.job_id
-             GROUP BY m.campaign_id",
-        )
-        .fetch_all(&self.reader)
-        .await
-        .map_err(&db)?
-        {
+        for r in labelled {
             if let Some(c) = out.get_mut(&r.get::<i64, _>(0)) {
                 c.labelled = r.get(1);
             }
         }
-        Ok(out.into_values().collect())
+        // sorted by name, as the campaigns' query
+        let mut v: Vec<CampaignProgress> = out.into_values().collect();
+        v.sort_by(|a, b| a.name.cmp(&b.name));
+        Ok(v)
     }
 
     /// A page of a campaign's jobs (`offset`, at most `limit`), in `order`.
@@ -171,32 +158,54 @@ impl Store {
         limit: i64,
     ) -> Result<Vec<JobLine>, QueueError> {
         let db = self.db();
-        let (filter, order_by) = match order {
-            JobOrder::Seq => ("", "m.seq"),
-            JobOrder::Slowest => ("", "cpu DESC, m.seq"),
-            JobOrder::Worst => (
-                "AND (j.state = 'failed' OR EXISTS (SELECT 1 FROM results r WHERE r.job_id = j.id AND r.status <> 'completed')
-                      OR EXISTS (SELECT 1 FROM labels l WHERE l.job_id = j.id AND l.label = 'undetermined'
-                                 AND l.classifier_version = (SELECT MAX(classifier_version) FROM labels x WHERE x.job_id = j.id)))",
-                "CASE WHEN j.state = 'failed' THEN 0 ELSE 1 END, cpu DESC, m.seq",
-            ),
+        // the page's jobs first, by an order the database computes over the campaign's
+        // attempts (or its membership order), then each one's line
+        let pick = match order {
+            JobOrder::Seq => "SELECT m.job_id FROM memberships m WHERE m.campaign_id = $1 ORDER BY m.seq LIMIT $2 OFFSET $3",
+            JobOrder::Slowest => {
+                "SELECT a.job_id FROM attempts a JOIN memberships m ON m.job_id = a.job_id AND m.campaign_id = $1
+                 GROUP BY a.job_id ORDER BY SUM(COALESCE(a.cpu_s, 0)) DESC, a.job_id LIMIT $2 OFFSET $3"
+            }
+            JobOrder::Worst => {
+                "SELECT w.job_id FROM (
+                     SELECT j.id AS job_id, 0 AS rank FROM jobs j JOIN memberships m ON m.job_id = j.id
+                         WHERE m.campaign_id = $1 AND j.state = 'failed'
+                     UNION SELECT r.job_id, 1 FROM results r JOIN memberships m ON m.job_id = r.job_id
+                         WHERE m.campaign_id = $1 AND r.status <> 'completed'
+                     UNION SELECT l.job_id, 1 FROM labels l JOIN memberships m ON m.job_id = l.job_id
+                         WHERE m.campaign_id = $1 AND l.label = 'undetermined'
+                           AND l.classifier_version = (SELECT MAX(x.classifier_version) FROM labels x WHERE x.job_id = l.job_id)
+                 ) w LEFT JOIN attempts a ON a.job_id = w.job_id
+                 GROUP BY w.job_id ORDER BY MIN(w.rank), SUM(COALESCE(a.cpu_s, 0)) DESC, w.job_id LIMIT $2 OFFSET $3"
+            }
         };
-        let sql = format!(
-            "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
-                    (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
-                    (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
-                    COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu
-             FROM memberships m JOIN jobs j ON j.id = m.job_id
-             WHERE m.campaign_id = $1 {filter}
-             ORDER BY {order_by} LIMIT $2 OFFSET $3"
-        );
-        let rows = sqlx::query(&sql)
+        let ids: Vec<i64> = sqlx::query_scalar(pick)
             .bind(campaign)
             .bind(limit)
             .bind(offset)
             .fetch_all(&self.reader)
             .await
             .map_err(&db)?;
+        if ids.is_empty() {
+            return Ok(Vec::new());
+        }
+        let marks: Vec<String> = (0..ids.len()).map(|i| format!("${}", i + 2)).collect();
+        let sql = format!(
+            "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
+                    (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
+                    (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
+                    COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu
+             FROM memberships m JOIN jobs j ON j.id = m.job_id
+             WHERE m.campaign_id = $1 AND j.id IN ({})",
+            marks.join(", ")
+        );
+        let mut q = sqlx::query(&sql).bind(campaign);
+        for id in &ids {
+            q = q.bind(id);
+        }
+        let mut rows = q.fetch_all(&self.reader).await.map_err(&db)?;
+        let rank: BTreeMap<i64, usize> = ids.iter().enumerate().map(|(k, id)| (*id, k)).collect();
+        rows.sort_by_key(|r| rank.get(&r.get::<i64, _>(0)).copied().unwrap_or(usize::MAX));
         let mut out = Vec::with_capacity(rows.len());
         for r in &rows {
             let label: Option<String> = r.try_get(7).map_err(&db)?;
@@ -243,51 +252,105 @@ impl Store {
         Ok(out)
     }
 
-    /// Every job of a campaign as a cell of its phase diagram: parameters and newest label.
-    pub async fn cells(&self, campaign: i64) -> Result<Vec<Cell>, QueueError> {
+    /// Every job of a campaign as a cell of its phase diagram, in campaign order: the
+    /// values of the parameters `names` (bound, never written into the SQL), the label left
+    /// None (the parameters do not change; the labels come from `labels_of`).
+    pub async fn cells(&self, campaign: i64, names: &[&str]) -> Result<Vec<Cell>, QueueError> {
         let db = self.db();
+        let cols: String = (0..names.len()).map(|k| format!(", p{k}.value")).collect();
+        let joins: String = (0..names.len())
+            .map(|k| format!(" LEFT JOIN params p{k} ON p{k}.job_id = m.job_id AND p{k}.name = ${}", k + 2))
+            .collect();
+        let sql = format!(
+            "SELECT m.job_id, NULL{cols} FROM memberships m{joins} WHERE m.campaign_id = $1 ORDER BY m.seq"
+        );
+        let mut q = sqlx::query(&sql).bind(campaign);
+        for n in names {
+            q = q.bind(*n);
+        }
+        let rows = q.fetch_all(&self.reader).await.map_err(&db)?;
+        rows.iter()
+            .map(|r| {
+                Ok(Cell {
+                    job: r.try_get(0)?,
+                    label: None,
+                    values: (0..names.len()).map(|k| r.try_get(2 + k)).collect::<Result<_, _>>()?,
+                })
+            })
+            .collect::<Result<Vec<_>, sqlx::Error>>()
+            .map_err(db)
+    }
+
+    /// How many jobs a campaign has.
+    pub async fn member_count(&self, campaign: i64) -> Result<i64, QueueError> {
+        sqlx::query_scalar("SELECT COUNT(*) FROM memberships WHERE campaign_id = $1")
+            .bind(campaign)
+            .fetch_one(&self.reader)
+            .await
+            .map_err(self.db())
+    }
+
+    /// The newest label of each labelled job of a campaign: (job, label).
+    pub async fn labels_of(&self, campaign: i64) -> Result<Vec<(i64, String)>, QueueError> {
         let rows = sqlx::query(
-            "SELECT m.job_id,
-                    (SELECT l.label FROM labels l WHERE l.job_id = m.job_id ORDER BY l.classifier_version DESC LIMIT 1)
-             FROM memberships m WHERE m.campaign_id = $1 ORDER BY m.seq",
+            "SELECT l.job_id, l.label, l.classifier_version FROM labels l JOIN memberships m ON m.job_id = l.job_id
+             WHERE m.campaign_id = $1 ORDER BY l.job_id, l.classifier_version",
         )
         .bind(campaign)
         .fetch_all(&self.reader)
         .await
-        .map_err(&db)?;
-        let mut params: BTreeMap<i64, Params> = BTreeMap::new();
-        for r in sqlx::query(
-            "SELECT p.job_id, p.name, p.value FROM params p JOIN memberships m ON m.job_id = p.job_id WHERE m.campaign_id = $1",
+        .map_err(self.db())?;
+        let mut out: Vec<(i64, String)> = Vec::with_capacity(rows.len());
+        for r in rows {
+            let job: i64 = r.get(0);
+            match out.last_mut() {
+                Some(last) if last.0 == job => last.1 = r.get(1),
+                _ => out.push((job, r.get(1))),
+            }
+        }
+        Ok(out)
+    }
+
+    /// A campaign's results over time: the first and the newest time one was stored
+    /// (seconds since the epoch) and how many were stored in each of `bars` equal intervals
+    /// between them (counted by the database).
+    pub async fn throughput(
+        &self,
+        campaign: i64,
+        bars: i64,
+    ) -> Result<Option<(f64, f64, Vec<i64>)>, QueueError> {
+        let db = self.db();
+        let r = sqlx::query(
+            "SELECT MIN(r.created_at), MAX(r.created_at) FROM results r JOIN memberships m ON m.job_id = r.job_id
+             WHERE m.campaign_id = $1",
         )
         .bind(campaign)
+        .fetch_one(&self.reader)
+        .await
+        .map_err(&db)?;
+        let (Some(t0), Some(t1)) =
+            (r.try_get::<Option<f64>, _>(0).map_err(&db)?, r.try_get::<Option<f64>, _>(1).map_err(&db)?)
+        else {
+            return Ok(None);
+        };
+        let width = ((t1 - t0) / bars as f64).max(1e-9);
+        let mut counts = vec![0i64; bars.max(1) as usize];
+        for r in sqlx::query(
+            "SELECT CAST((r.created_at - $2) / $3 AS BIGINT) AS k, COUNT(*) FROM results r
+             JOIN memberships m ON m.job_id = r.job_id WHERE m.campaign_id = $1 GROUP BY k",
+        )
+        .bind(campaign)
+        .bind(t0)
+        .bind(width)
         .fetch_all(&self.reader)
         .await
         .map_err(&db)?
         {
-            params.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
+            let k: i64 = r.get(0);
+            let last = counts.len() - 1;
+            counts[(k.max(0) as usize).min(last)] += r.get::<i64, _>(1);
         }
-        rows.iter()
-            .map(|r| {
-                let job: i64 = r.get(0);
-                Ok(Cell {
-                    job,
-                    params: params.remove(&job).unwrap_or_default(),
-                    label: r.try_get(1).map_err(&db)?,
-                })
-            })
-            .collect()
-    }
-
-    /// When each of a campaign's results was stored (seconds since the epoch), in order.
-    pub async fn finish_times(&self, campaign: i64) -> Result<Vec<f64>, QueueError> {
-        sqlx::query_scalar(
-            "SELECT r.created_at FROM results r JOIN memberships m ON m.job_id = r.job_id
-             WHERE m.campaign_id = $1 ORDER BY r.created_at",
-        )
-        .bind(campaign)
-        .fetch_all(&self.reader)
-        .await
-        .map_err(self.db())
+        Ok(Some((t0, t1, counts)))
     }
 
     /// A number that changes whenever a job changes state or progress, a result or a label

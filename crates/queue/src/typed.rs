@@ -247,6 +247,48 @@ impl Store {
         Ok(written)
     }
 
+    /// For benchmarks of a live view at scale: the first `n` queued jobs (by id) become
+    /// finished as a worker would leave them, written by the database itself: one attempt
+    /// each (done, CPU seconds varying by job), a completed result, a label of classifier
+    /// version `version` (cycling through `labels` by job id) and its value `d_s`. Returns
+    /// the jobs changed. Never called by a command that works a campaign.
+    pub async fn synthetic_finished(&self, n: i64, version: i64, labels: &[&str]) -> Result<u64, QueueError> {
+        let db = self.db();
+        let mut tx = self.begin().await?;
+        sqlx::query(&format!(
+            "CREATE TEMP TABLE synth AS SELECT id FROM jobs WHERE state = 'queued' ORDER BY id LIMIT {n}"
+        ))
+        .execute(&mut *tx)
+        .await
+        .map_err(&db)?;
+        let cases: String = labels
+            .iter()
+            .enumerate()
+            .map(|(k, l)| format!(" WHEN {k} THEN '{}'", l.replace('\'', "")))
+            .collect();
+        let k = labels.len().max(1);
+        for sql in [
+            "INSERT INTO attempts (job_id, token, worker, host, pid, started_at, heartbeat_at, ended_at, outcome, provenance, wall_s, cpu_s, steps, rejected, evals)
+             SELECT id, 1, 'synthetic', 'bench', 1, 1.7e9 + id, 1.7e9 + id + 10, 1.7e9 + id + 10, 'done', '{}', 10, 5 + (id % 97) * 0.5, 100, 0, 200 FROM synth".to_string(),
+            "INSERT INTO results (job_id, attempt_id, status, t_reached, summary, created_at)
+             SELECT s.id, a.id, 'completed', 300, '{\"final\":{\"d\":0.5}}', 1.7e9 + s.id + 10 FROM synth s JOIN attempts a ON a.job_id = s.id".to_string(),
+            "INSERT INTO result_values (job_id, name, value) SELECT id, 'final.d', 0.5 FROM synth".to_string(),
+            format!("INSERT INTO labels (job_id, classifier_version, label, metrics, created_at)
+             SELECT id, {version}, CASE id % {k}{cases} END, '{{\"d_s\":0.5}}', 1.7e9 + id + 10 FROM synth"),
+            format!("INSERT INTO label_values (job_id, classifier_version, name, value) SELECT id, {version}, 'd_s', 0.5 FROM synth"),
+            "UPDATE jobs SET state = 'done', attempts = 1, progress_t = t_end, lease_token = 1, updated_at = 1.7e9 + id + 10
+             WHERE id IN (SELECT id FROM synth)".to_string(),
+        ] {
+            sqlx::query(&sql).execute(&mut *tx).await.map_err(&db)?;
+        }
+        let changed: i64 =
+            sqlx::query_scalar("SELECT COUNT(*) FROM synth").fetch_one(&mut *tx).await.map_err(&db)?;
+        sqlx::query("DROP TABLE synth").execute(&mut *tx).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)?;
+        self.refresh_stats().await?;
+        Ok(changed as u64)
+    }
+
     /// Refreshes the planner's statistics where they are stale, so that a query of the
     /// series view by several parameters starts from the most selective one (without them
     /// SQLite joined by E_G and filtered by alpha afterwards: 467 ms instead of a few ms
