@@ -7,6 +7,7 @@ mod bench;
 mod bench_series;
 mod bench_serve;
 mod bench_store;
+mod build_info;
 mod campaign;
 mod certify;
 mod db;
@@ -28,6 +29,7 @@ mod simulate;
 mod slurm;
 mod studies;
 mod tables;
+mod verify;
 
 use std::process::ExitCode;
 
@@ -65,6 +67,9 @@ enum Command {
     /// A live dashboard of the store in a browser (read-only; loopback unless a token is
     /// given): campaigns with progress, the phase diagram filling in, every job's page.
     Serve(serve::ServeArgs),
+    /// Rerun a finished job and say whether its results are bit-identical (and if not,
+    /// which provenance differs). Exit status 4 when they differ.
+    Verify(verify::VerifyArgs),
     /// Studies: what accuracy costs in time.
     Study(studies::Args),
     /// Submit a campaign file and work its jobs (default database ./settle.db). Exit status:
@@ -135,6 +140,7 @@ fn run() -> Result<ExitCode> {
         Command::Continuum(a) => exact::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Serve(a) => serve::run(a),
+        Command::Verify(a) => verify::verify(a),
         Command::Study(a) => studies::run(a),
         Command::Run(a) => campaign::run(a),
         Command::Work(a) => campaign::work(a),

@@ -54,6 +54,15 @@ pub fn explain(args: SelectArgs) -> Result<ExitCode> {
                 e["hash_input"] = serde_json::from_str(spec).unwrap_or_default();
                 e["job"]["spec"] = serde_json::Value::Null;
             }
+            // each attempt's provenance (the code that ran it: commit, dirty tree, compiler,
+            // executable, the kernels' instruction set, threads) as an object, not a string
+            if let Some(list) = e["attempts"].as_array_mut() {
+                for a in list {
+                    if let Some(p) = a.get("provenance").and_then(|p| p.as_str()).and_then(|p| serde_json::from_str(p).ok()) {
+                        a["provenance"] = p;
+                    }
+                }
+            }
             e["why"] = why.into();
             println!("{}", serde_json::to_string_pretty(&e)?);
         }

@@ -307,7 +307,7 @@ mod tests {
                 clock,
                 events: Arc::new(Silent),
                 stop: Arc::new(AtomicBool::new(false)),
-                code_version: "test",
+                code: Default::default(),
             };
             assert_eq!(runner::work(context).await.unwrap().done, 4);
             let before = store.read_counts();

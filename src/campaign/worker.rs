@@ -211,7 +211,7 @@ pub(super) async fn work_queue(
         clock: Arc::new(runner::SystemClock),
         events: Arc::new(printer),
         stop,
-        code_version: env!("CARGO_PKG_VERSION"),
+        code: Arc::new(crate::build_info::code()),
     };
     Ok(runner::work(ctx).await?)
 }

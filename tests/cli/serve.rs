@@ -273,3 +273,51 @@ fn on_postgres_the_pages_answer_as_on_sqlite() {
     assert_eq!(get(server.1, "/jobs/1%3B%20DROP%20TABLE%20jobs", &[]).0, 400);
     assert_eq!(query(&db, "SELECT COUNT(*) AS n FROM jobs"), "n\n6\n");
 }
+
+/// Provenance (issue 26): each attempt records the code that ran it; `settle explain`
+/// shows it; `settle verify` reruns a job, says bit-identical, and after a stored value is
+/// changed by one unit in the last place names the value and exits 4.
+#[test]
+fn attempts_record_their_code_and_verify_reruns_a_job_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = worked(dir.path());
+    let o = settle(&["explain", "3", "--db", &db], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let p = &e["attempts"][0]["provenance"];
+    let exe = std::fs::read(env!("CARGO_BIN_EXE_settle")).unwrap();
+    assert_eq!(p["binary_sha256"].as_str().unwrap(), queue::checksum(&exe), "{p}");
+    let commit = p["commit"].as_str().unwrap();
+    assert!(
+        commit == "unknown" || (commit.len() == 40 && commit.chars().all(|c| c.is_ascii_hexdigit())),
+        "{p}"
+    );
+    assert!(p["dirty"].is_boolean() && p["rustc"].as_str().unwrap().starts_with("rustc "), "{p}");
+    assert!(["x86_64+avx512f+avx512dq", "x86_64+avx2+fma", "aarch64+neon", "generic"]
+        .contains(&p["cpu_features"].as_str().unwrap()));
+    assert_eq!(p["threads"], 1);
+    let o = settle(&["verify", "3", "--db", &db], None);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success()
+            && out.starts_with("job 3: bit-identical (41 samples of 23 values and 25 final positions"),
+        "{out}{}",
+        stderr(&o)
+    );
+    // one value one unit in the last place off, behind settle's back
+    let bumped = Command::new("python3")
+        .args(["-c", "import sqlite3, struct, sys; c = sqlite3.connect(sys.argv[1]); v = c.execute('SELECT d FROM samples WHERE job_id = 3 AND idx = 10').fetchone()[0]; b = struct.unpack('<q', struct.pack('<d', v))[0] + 1; c.execute('UPDATE samples SET d = ? WHERE job_id = 3 AND idx = 10', (struct.unpack('<d', struct.pack('<q', b))[0],)); c.commit()", &db])
+        .status()
+        .unwrap();
+    assert!(bumped.success());
+    let o = settle(&["verify", "3", "--db", &db], None);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(o.status.code(), Some(4), "{out}{}", stderr(&o));
+    assert!(
+        out.contains("differs from its stored results (1 values)") && out.contains("sample 10 d: stored"),
+        "{out}"
+    );
+    assert!(out.contains("the same provenance as this run"), "{out}");
+    let o = settle(&["verify", "99", "--db", &db], None);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+}

@@ -37,5 +37,6 @@ pub mod worker;
 pub use clock::{Clock, ManualClock, SharedClock, SystemClock};
 pub use error::RunnerError;
 pub use events::{Event, Events, SharedEvents, Silent};
+pub use provenance::CodeIdentity;
 pub use records::{Cost, ResultRecord, SampleRecord, SimulateSummary, StoredResult};
 pub use worker::{work, Context, WorkReport, WorkerConfig};

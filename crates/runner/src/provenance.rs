@@ -31,11 +31,37 @@ pub fn thread_cpu_seconds() -> f64 {
     cpu_seconds_of("/proc/thread-self/stat")
 }
 
+/// Which code runs: given by the binary (what the build and the executable say), kept
+/// with every attempt.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct CodeIdentity {
+    /// settle's version (the crate's).
+    pub version: String,
+    /// The git commit it was built from ("unknown" outside a git checkout).
+    pub commit: String,
+    /// Whether the checkout had changes not committed when it was built.
+    pub dirty: bool,
+    /// The compiler (`rustc --version`).
+    pub rustc: String,
+    /// SHA-256 of the executable that runs.
+    pub binary_sha256: String,
+}
+
 /// The provenance JSON of an attempt.
 #[derive(Debug, Clone, Serialize)]
 pub struct Provenance {
     /// settle's version.
-    pub code_version: &'static str,
+    pub code_version: String,
+    /// The git commit of the build.
+    pub commit: String,
+    /// Whether its checkout had uncommitted changes.
+    pub dirty: bool,
+    /// The compiler.
+    pub rustc: String,
+    /// SHA-256 of the executable.
+    pub binary_sha256: String,
+    /// The instruction set the kernels chose on this CPU (`sheet_core::kernel_target`).
+    pub cpu_features: &'static str,
     /// `MODEL_VERSION`.
     pub model_version: u32,
     /// Host.

@@ -86,8 +86,8 @@ pub struct Context {
     pub events: SharedEvents,
     /// Set to stop: workers stop claiming, checkpoint, release and return.
     pub stop: Arc<AtomicBool>,
-    /// The calling program's version, for provenance.
-    pub code_version: &'static str,
+    /// Which code runs (the calling program's build and executable), for provenance.
+    pub code: Arc<crate::provenance::CodeIdentity>,
 }
 
 /// Runs `config.workers` workers until no claimable work is left (or `stop` is set).
@@ -237,7 +237,12 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
     let cost = run.cost();
     let spec_run = &run.sim.scene().spec().run;
     let provenance = Provenance {
-        code_version: ctx.code_version,
+        code_version: ctx.code.version.clone(),
+        commit: ctx.code.commit.clone(),
+        dirty: ctx.code.dirty,
+        rustc: ctx.code.rustc.clone(),
+        binary_sha256: ctx.code.binary_sha256.clone(),
+        cpu_features: sheet_core::kernel_target(),
         model_version: sheet_core::MODEL_VERSION,
         host: host(),
         threads,

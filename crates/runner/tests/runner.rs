@@ -64,7 +64,7 @@ fn context(
         clock,
         events,
         stop,
-        code_version: "test",
+        code: Default::default(),
     }
 }
 

@@ -64,3 +64,27 @@ pub use mesh::Mesh;
 pub use observe::Sample;
 pub use scene::{Exec, Scene, SceneSpec, MODEL_VERSION};
 pub use sim::{FailureKind, Outcome, Simulation, Stability};
+
+/// The instruction set the kernels' `multiversion` clones run with on this CPU: the first of
+/// their targets (`x86_64+avx512f+avx512dq`, `x86_64+avx2+fma`, `aarch64+neon`) that it
+/// supports, else `generic`. The same list, in the same order, as every
+/// `#[multiversion(targets(...))]` of the crate; results may differ in their last bits
+/// between targets (fused multiply-adds), so an attempt records it.
+pub fn kernel_target() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+            return "x86_64+avx512f+avx512dq";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return "x86_64+avx2+fma";
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        if std::arch::is_aarch64_feature_detected!("neon") {
+            return "aarch64+neon";
+        }
+    }
+    "generic"
+}

@@ -55,7 +55,7 @@ fn a_view_reads_once_and_labels_from_the_results_it_holds() {
             clock,
             events: Arc::new(Silent),
             stop: Arc::new(AtomicBool::new(false)),
-            code_version: "test",
+            code: Default::default(),
         };
         assert_eq!(runner::work(context).await.unwrap().done, 2);
 

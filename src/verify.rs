@@ -1,0 +1,122 @@
+//! `settle verify JOB`: reruns a finished job from t = 0 with this binary and says whether
+//! every stored sample and the final shape are bit-identical; if not, the first values that
+//! differ and which parts of the provenance of the attempts that produced them differ from
+//! this run's (commit, dirty tree, compiler, executable, the kernels' instruction set,
+//! threads). The store is only read. Exit status 0 identical, 4 different, 1 an error.
+
+use std::process::ExitCode;
+
+use anyhow::{bail, Result};
+use queue::AttemptOutcome;
+use sheet_core::Scene;
+
+use crate::db::{one_job, open_read_only, runtime, DbArg};
+
+/// Arguments of `settle verify`.
+#[derive(clap::Args)]
+pub struct VerifyArgs {
+    /// The job: its id or a hash prefix (6+ hex digits).
+    pub job: String,
+    #[command(flatten)]
+    pub db: DbArg,
+    /// Threads of the rerun's velocity sums (results do not depend on it).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+/// The provenance fields a rerun is compared by, as this binary has them.
+fn this_run(threads: usize) -> Vec<(&'static str, serde_json::Value)> {
+    let code = crate::build_info::code();
+    vec![
+        ("code_version", code.version.into()),
+        ("commit", code.commit.into()),
+        ("dirty", code.dirty.into()),
+        ("rustc", code.rustc.into()),
+        ("binary_sha256", code.binary_sha256.into()),
+        ("cpu_features", sheet_core::kernel_target().into()),
+        ("model_version", sheet_core::MODEL_VERSION.into()),
+        ("threads", threads.into()),
+    ]
+}
+
+pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
+    let rt = runtime()?;
+    let (job, spec, stored, result, attempts) = rt.block_on(async {
+        let store = open_read_only(&args.db).await?;
+        let job = one_job(&store, &args.job).await?;
+        let Some(row) = store.result_row(job).await? else {
+            bail!("job {job} has no result to verify (not finished)");
+        };
+        let stored = runner::label::samples_of(&store, job).await?;
+        let result = runner::StoredResult::from_json(&row.result.summary, job)?;
+        let attempts = store.attempts(job).await?;
+        store.close().await;
+        Ok((job, row.spec, stored, result, attempts))
+    })?;
+    let spec = runner::records::spec_of(&spec)?;
+    let mut sim =
+        sheet_core::Simulation::new(Scene::new(spec, sheet_core::Exec::threads(args.threads.max(1)))?)?;
+    // as many samples as were stored (a run that ended early, decided, stopped there)
+    let want = stored.len();
+    let stop = crate::signals::stop_on_signals(None);
+    sim.run(&mut |sim, _| {
+        sim.samples_taken() < want as u64 && !stop.load(std::sync::atomic::Ordering::SeqCst)
+    });
+    let fresh: Vec<runner::SampleRecord> = sim.samples().iter().map(runner::SampleRecord::of).collect();
+    let mut differ = Vec::new();
+    if fresh.len() != want {
+        differ.push(format!("{} samples stored, {} now", want, fresh.len()));
+    }
+    for (k, (a, b)) in stored.iter().zip(&fresh).enumerate() {
+        for ((name, x), (_, y)) in a.columns().iter().zip(b.columns()) {
+            if x.to_bits() != y.to_bits() && !(x.is_nan() && y.is_nan()) {
+                differ.push(format!("sample {k} {name}: stored {x:e}, now {y:e}"));
+            }
+        }
+    }
+    let positions = sim.positions();
+    let moved = result
+        .final_positions
+        .iter()
+        .zip(positions)
+        .filter(|(a, b)| a.iter().zip(b.iter()).any(|(x, y)| x.to_bits() != y.to_bits()))
+        .count();
+    if moved > 0 || result.final_positions.len() != positions.len() {
+        differ.push(format!("{moved} of {} final node positions", positions.len()));
+    }
+    if differ.is_empty() {
+        println!(
+            "job {job}: bit-identical ({} samples of {} values and {} final positions, rerun to t = {})",
+            want,
+            fresh.first().map_or(0, |r| r.columns().len()),
+            positions.len(),
+            sim.time()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("job {job}: differs from its stored results ({} values):", differ.len());
+    for d in differ.iter().take(10) {
+        println!("  {d}");
+    }
+    // which of the producing attempts' provenance differs from this run's
+    let now = this_run(args.threads.max(1));
+    for a in attempts.iter().filter(|a| {
+        matches!(a.outcome, AttemptOutcome::Done | AttemptOutcome::Released | AttemptOutcome::Lost)
+    }) {
+        let p: serde_json::Value =
+            a.provenance.as_deref().and_then(|p| serde_json::from_str(p).ok()).unwrap_or_default();
+        let diffs: Vec<String> = now
+            .iter()
+            .filter(|(k, v)| p.get(*k) != Some(v))
+            .map(|(k, v)| {
+                format!("{k}: {} then, {v} now", p.get(*k).map_or("(not recorded)".into(), |x| x.to_string()))
+            })
+            .collect();
+        if diffs.is_empty() {
+            println!("  attempt {} ({}): the same provenance as this run", a.id, a.outcome);
+        } else {
+            println!("  attempt {} ({}): {}", a.id, a.outcome, diffs.join("; "));
+        }
+    }
+    Ok(ExitCode::from(4))
+}
