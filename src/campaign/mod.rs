@@ -303,6 +303,7 @@ mod tests {
                     lease_s: 600.0,
                     checkpoint_s: None,
                     batch_job: None,
+                    label_each: false,
                 },
                 clock,
                 events: Arc::new(Silent),

@@ -162,6 +162,7 @@ fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig
         lease_s: w.lease,
         checkpoint_s: w.checkpoint_interval,
         batch_job: batch_job(),
+        label_each: true,
     })
 }
 

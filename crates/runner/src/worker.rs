@@ -36,6 +36,9 @@ pub struct WorkerConfig {
     /// The batch system's id of this process (a SLURM job and array task), recorded in
     /// the worker name at claim and in the attempts' provenance.
     pub batch_job: Option<String>,
+    /// Label each job as it finishes (what `settle work` does, so that a live view's
+    /// diagram fills in); otherwise finished jobs wait for `label::label_jobs`.
+    pub label_each: bool,
 }
 
 /// What the workers of one call of [`work`] did.
@@ -235,8 +238,44 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
     drop(heartbeat);
     let run = joined?;
     let cost = run.cost();
+    let provenance =
+        provenance_of(ctx, &run, threads, resumed_from, (run.db_s + setup_db_s, claim.claim_s, start_s));
+    let end = AttemptEnd {
+        provenance: serde_json::to_string(&provenance).expect("provenance serialises"),
+        wall_s: started.elapsed().as_secs_f64(),
+        // one thread per job (the default): that thread's CPU time; more: the process's,
+        // which then includes the other jobs of this process
+        cpu_s: if threads == 1 { run.cpu_s } else { process_cpu_seconds() - cpu0 },
+        steps: cost.steps as i64,
+        rejected: cost.rejected as i64,
+        evals: cost.evals as i64,
+    };
+    let wall_s = end.wall_s;
+    let job_end = record(store, &claim, run, &end, signals.is_lost(), clock.now()).await?;
+    if cfg.label_each {
+        label_done(store, &job_end, claim.job, clock.now()).await;
+    }
+    match &job_end {
+        JobEnd::Done(status) => ctx.events.on(&Event::Finished { job: claim.job, status: *status, wall_s }),
+        JobEnd::Released { t } => ctx.events.on(&Event::Released { job: claim.job, t: *t }),
+        JobEnd::LeaseLost => ctx.events.on(&Event::LeaseLost { job: claim.job }),
+        JobEnd::Cancelled => ctx.events.on(&Event::Cancelled { job: claim.job }),
+        JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
+    }
+    Ok(job_end)
+}
+
+/// The provenance of an attempt: the code, the machine's choices, the run's settings and
+/// the store's share of its time (`(db_s, claim_s, start_s)`).
+fn provenance_of(
+    ctx: &Context,
+    run: &crate::attempt::AttemptRun,
+    threads: usize,
+    resumed_from_t: Option<f64>,
+    (db_s, claim_s, start_s): (f64, f64, f64),
+) -> Provenance {
     let spec_run = &run.sim.scene().spec().run;
-    let provenance = Provenance {
+    Provenance {
         code_version: ctx.code.version.clone(),
         commit: ctx.code.commit.clone(),
         dirty: ctx.code.dirty,
@@ -250,33 +289,12 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         tol: spec_run.tol,
         dt: run.sim.stability().dt,
         kernels: format!("{:?}", spec_run.kernels).to_lowercase(),
-        resumed_from_t: resumed_from,
-        db_s: run.db_s + setup_db_s,
-        claim_s: claim.claim_s,
+        resumed_from_t,
+        db_s,
+        claim_s,
         start_s,
-        batch_job: cfg.batch_job.clone(),
-    };
-    let end = AttemptEnd {
-        provenance: serde_json::to_string(&provenance).expect("provenance serialises"),
-        wall_s: started.elapsed().as_secs_f64(),
-        // one thread per job (the default): that thread's CPU time; more: the process's,
-        // which then includes the other jobs of this process
-        cpu_s: if threads == 1 { run.cpu_s } else { process_cpu_seconds() - cpu0 },
-        steps: cost.steps as i64,
-        rejected: cost.rejected as i64,
-        evals: cost.evals as i64,
-    };
-    let wall_s = end.wall_s;
-    let job_end = record(store, &claim, run, &end, signals.is_lost(), clock.now()).await?;
-    label_done(store, &job_end, claim.job, clock.now()).await;
-    match &job_end {
-        JobEnd::Done(status) => ctx.events.on(&Event::Finished { job: claim.job, status: *status, wall_s }),
-        JobEnd::Released { t } => ctx.events.on(&Event::Released { job: claim.job, t: *t }),
-        JobEnd::LeaseLost => ctx.events.on(&Event::LeaseLost { job: claim.job }),
-        JobEnd::Cancelled => ctx.events.on(&Event::Cancelled { job: claim.job }),
-        JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
+        batch_job: ctx.config.batch_job.clone(),
     }
-    Ok(job_end)
 }
 
 /// A job that finished is labelled at once (a live view's diagram fills in); an error here

@@ -60,6 +60,7 @@ fn context(
             // every third sample or so
             checkpoint_s: Some(2.5),
             batch_job: None,
+            label_each: false,
         },
         clock,
         events,

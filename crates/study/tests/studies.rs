@@ -48,6 +48,7 @@ fn a_view_reads_once_and_labels_from_the_results_it_holds() {
             lease_s: 600.0,
             checkpoint_s: None,
             batch_job: None,
+            label_each: false,
         };
         let context = Context {
             store: store.clone(),
