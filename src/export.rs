@@ -85,6 +85,9 @@ pub enum ExportWhat {
     /// A campaign's finished runs, time series, labels and attempts as Parquet files, the
     /// swept parameters as typed columns.
     Parquet(ParquetArgs),
+    /// A campaign as an RO-Crate: its file, jobs, results (Parquet), every attempt's
+    /// provenance and ro-crate-metadata.json describing them.
+    RoCrate(crate::rocrate::RoCrateArgs),
 }
 
 #[derive(clap::Args)]
@@ -258,6 +261,7 @@ pub fn write_series(
 pub fn run(args: ExportArgs) -> Result<ExitCode> {
     match args.what {
         ExportWhat::Parquet(a) => crate::parquet_out::run(&a.campaign, &a.db, &a.out),
+        ExportWhat::RoCrate(a) => crate::rocrate::run(a),
         ExportWhat::Vtk(a) => runtime()?.block_on(async {
             let store = open_read_only(&a.db).await?;
             let job = one_job(&store, &a.job).await?;

@@ -21,6 +21,7 @@ mod refine;
 mod render;
 mod report;
 mod rigid;
+mod rocrate;
 mod sensitivity;
 mod serve;
 mod shards;

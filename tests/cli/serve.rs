@@ -2,7 +2,9 @@
 //! every request, a non-loopback bind refused without one, a foreign Host refused, SQL in
 //! a URL harmless, nothing written), then in a real browser (headless Chromium over
 //! WebDriver) while a worker runs the campaign: the count and the phase diagram change
-//! without a reload, a job page's figures load, the pages of the job table follow.
+//! without a reload, a job page's figures load, the pages of the job table follow. And
+//! provenance (the same issue): what each attempt records, `settle verify`, and the
+//! RO-Crate export read back by ro-crate-py.
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -320,4 +322,55 @@ fn attempts_record_their_code_and_verify_reruns_a_job_bit_for_bit() {
     assert!(out.contains("the same provenance as this run"), "{out}");
     let o = settle(&["verify", "99", "--db", &db], None);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+}
+
+const CRATE_CHECK: &str = r##"
+import sys, json, hashlib, os
+from rocrate.rocrate import ROCrate
+d = sys.argv[1]
+c = ROCrate(d)
+assert c.root_dataset["name"] == "settle campaign live", c.root_dataset["name"]
+parts = sorted(e.id for e in c.data_entities)
+assert parts == sorted(["campaign.toml", "jobs.csv", "provenance.json", "results/finished.parquet", "results/series.parquet", "results/labels.parquet", "results/attempts.parquet"]), parts
+for e in c.data_entities:
+    b = open(os.path.join(d, e.id), "rb").read()
+    assert e["sha256"] == hashlib.sha256(b).hexdigest() and int(e["contentSize"]) == len(b), e.id
+run = c.dereference("#run")
+assert run.type == "CreateAction" and len(run["instrument"]) == 1, run.type
+assert run["instrument"][0]["identifier"] == sys.argv[2], run["instrument"][0]["identifier"]
+prov = json.load(open(os.path.join(d, "provenance.json")))
+assert len(prov) == 6 and all(p["provenance"]["binary_sha256"] == sys.argv[3] for p in prov)
+print("ok", len(parts))
+"##;
+
+/// `settle export ro-crate`: read back by ro-crate-py (an independent reader), every file's
+/// size and SHA-256 as its entity says, the run's instrument the commit that ran it.
+#[test]
+fn a_campaign_exports_as_an_ro_crate_that_ro_crate_py_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = worked(dir.path());
+    let out = dir.path().join("crate");
+    let o = settle(&["export", "ro-crate", "live", "--db", &db, "--out", out.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("RO-Crate: 6 jobs, 6 attempts, 1 code identities"));
+    let e = settle(&["export", "ro-crate", "live", "--db", &db, "--out", out.to_str().unwrap()], None);
+    assert!(!e.status.success() && stderr(&e).contains("not empty"), "{}", stderr(&e));
+    if !super::required(super::python_imports("rocrate"), "python3 with rocrate (ro-crate-py)") {
+        return;
+    }
+    let o = settle(&["explain", "1", "--db", &db], None);
+    let e: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let p = &e["attempts"][0]["provenance"];
+    let script = write(dir.path(), "check.py", CRATE_CHECK);
+    let o = Command::new("python3")
+        .args([
+            &script,
+            out.to_str().unwrap(),
+            p["commit"].as_str().unwrap(),
+            p["binary_sha256"].as_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "ok 7");
 }

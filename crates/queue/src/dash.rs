@@ -93,7 +93,39 @@ pub struct Cell {
     pub label: Option<String>,
 }
 
+/// A campaign as it was submitted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CampaignRecord {
+    /// Its id.
+    pub id: i64,
+    /// The campaign file's path at its last submission.
+    pub file: String,
+    /// The file's text.
+    pub definition: String,
+    /// First and last submission (seconds since the epoch).
+    pub created_at: f64,
+    /// Last change.
+    pub updated_at: f64,
+}
+
 impl Store {
+    /// The campaign `name`, if the store has it.
+    pub async fn campaign_record(&self, name: &str) -> Result<Option<CampaignRecord>, QueueError> {
+        let r =
+            sqlx::query("SELECT id, file, definition, created_at, updated_at FROM campaigns WHERE name = $1")
+                .bind(name)
+                .fetch_optional(&self.reader)
+                .await
+                .map_err(self.db())?;
+        Ok(r.map(|r| CampaignRecord {
+            id: r.get(0),
+            file: r.get(1),
+            definition: r.get(2),
+            created_at: r.get(3),
+            updated_at: r.get(4),
+        }))
+    }
+
     /// The progress of every campaign (`campaign` None) or of one, by name: its five
     /// aggregates asked for together, each on a connection of its own.
     pub async fn progress(&self, campaign: Option<i64>) -> Result<Vec<CampaignProgress>, QueueError> {

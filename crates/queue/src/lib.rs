@@ -48,7 +48,7 @@ mod submit;
 mod typed;
 mod types;
 
-pub use dash::{CampaignProgress, Cell, JobDetail, JobLine, JobOrder};
+pub use dash::{CampaignProgress, CampaignRecord, Cell, JobDetail, JobLine, JobOrder};
 pub use error::QueueError;
 pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;
