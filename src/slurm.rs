@@ -53,6 +53,10 @@ pub struct SlurmArgs {
     /// A task whose shard still has work when it leaves submits itself again.
     #[arg(long)]
     pub resubmit: bool,
+    /// At most this many tasks at once (`--array=0-K%N`; sites cap running tasks per
+    /// user).
+    #[arg(long)]
+    pub throttle: Option<usize>,
     /// Submit the script (sbatch) and print the job id.
     #[arg(long)]
     pub submit: bool,
@@ -111,8 +115,16 @@ pub fn run(args: SlurmArgs) -> Result<ExitCode> {
         anyhow::ensure!(ci.is_finite() && ci > 0.0, "--checkpoint-interval {ci} must be positive");
     }
     let interval = args.checkpoint_interval.unwrap_or(campaign.checkpoint_interval_s);
+    anyhow::ensure!(args.throttle != Some(0), "--throttle must be at least 1");
     let (target, k) = target(&args, &campaign, &text)?;
     anyhow::ensure!(k >= 1, "--array must be at least 1");
+    if let Some(max) = max_array_size() {
+        anyhow::ensure!(
+            k <= max,
+            "--array {k}: this cluster's MaxArraySize is {max} (scontrol show config), so task ids stop at {}; use at most {max} tasks (each works jobs until none is left) or shards of the campaign",
+            max - 1
+        );
+    }
     // the warning: a checkpoint interval and a minute before the end, at most half the time
     let lead = ((interval + 60.0).ceil() as u64).min(wall / 2).max(1);
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
@@ -197,6 +209,15 @@ fn target(args: &SlurmArgs, campaign: &sweep::Campaign, text: &str) -> Result<(T
     })
 }
 
+/// The cluster's MaxArraySize (`scontrol show config`), where scontrol answers.
+fn max_array_size() -> Option<usize> {
+    let o = std::process::Command::new("scontrol").args(["show", "config"]).output().ok()?;
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    text.lines()
+        .find(|l| l.trim_start().starts_with("MaxArraySize"))
+        .and_then(|l| l.split('=').nth(1)?.trim().parse().ok())
+}
+
 /// The sbatch script's text.
 fn script_text(
     args: &SlurmArgs,
@@ -227,7 +248,11 @@ fn script_text(
         ),
     };
     s.push_str(&format!("# written by settle slurm: campaign {name}, {k} array tasks; {what}\n"));
-    s.push_str(&format!("#SBATCH --job-name=settle-{name}\n#SBATCH --array=0-{}\n", k - 1));
+    let throttle = args.throttle.map(|n| format!("%{n}")).unwrap_or_default();
+    s.push_str(&format!("#SBATCH --job-name=settle-{name}\n#SBATCH --array=0-{}{throttle}\n", k - 1));
+    // settle resubmits and resumes its own work: SLURM must not requeue a task too (a
+    // preempted task would run twice), and a task run again appends to its log
+    s.push_str("#SBATCH --no-requeue\n#SBATCH --open-mode=append\n");
     s.push_str(&format!("#SBATCH --time={}\n#SBATCH --cpus-per-task={}\n", args.time, args.cpus_per_task));
     s.push_str(&format!("#SBATCH --signal=B:USR1@{lead}\n"));
     s.push_str(&format!("#SBATCH --output={}/{name}-%A_%a.log\n", out.display()));

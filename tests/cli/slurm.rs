@@ -83,6 +83,28 @@ fn array_tasks_work_their_shards_leave_on_usr1_and_resubmit_themselves() {
         .success());
     let e = settle(&["slurm", &file, "--shards", &shards, "--time", "soon"], None);
     assert!(!e.status.success() && stderr(&e).contains("--time soon"), "{}", stderr(&e));
+    // a site's MaxArraySize (a stand-in scontrol saying 1) refuses 2 tasks before
+    // anything is written; --throttle caps the tasks running at once
+    let fake = dir.path().join("fake");
+    std::fs::create_dir(&fake).unwrap();
+    write(&fake, "scontrol", "#!/bin/sh\necho 'MaxArraySize            = 1'\n");
+    Command::new("chmod").arg("+x").arg(fake.join("scontrol")).status().unwrap();
+    let fake_path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap());
+    let capped = |path: &str, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_settle"))
+            .args(["slurm", &file, "--shards", &shards, "--time", "00:10:00", "--out", &p("capped")])
+            .args(extra)
+            .env("PATH", path)
+            .output()
+            .unwrap()
+    };
+    let e = capped(&fake_path, &[]);
+    assert!(!e.status.success() && stderr(&e).contains("MaxArraySize is 1"), "{}", stderr(&e));
+    assert!(!dir.path().join("capped/arr.sbatch").exists());
+    let o = capped(&std::env::var("PATH").unwrap(), &["--throttle", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(dir.path().join("capped/arr.sbatch")).unwrap();
+    assert!(text.contains("#SBATCH --array=0-1%1"), "{text}");
     let out = p("slurm");
     let o = settle(
         &[
@@ -111,6 +133,8 @@ fn array_tasks_work_their_shards_leave_on_usr1_and_resubmit_themselves() {
         "#SBATCH --cpus-per-task=1",
         "#SBATCH --signal=B:USR1@120",
         "#SBATCH --partition=short",
+        "#SBATCH --no-requeue",
+        "#SBATCH --open-mode=append",
         "export SETTLE_DEADLINE=$(( $(date +%s) + 93600 ))",
     ] {
         assert!(text.contains(line), "{line} missing from\n{text}");
