@@ -51,7 +51,14 @@ tol = 1e-7
 /// (by checksum), and every result whole (a resumed job's result must equal an uninterrupted one's byte for byte;
 /// the cost of the work is with the attempts).
 pub(super) fn physics(db: &str) -> String {
-    let samples = query(db, "SELECT j.hash, s.idx, s.t, s.data FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx");
+    // every typed column of every sample (and the JSON of values without a column)
+    let cols: String =
+        runner::SampleRecord::NAMES.iter().filter(|n| **n != "t").map(|n| format!(", s.{n}")).collect();
+    let samples = query(
+        db,
+        &format!("SELECT j.hash, s.idx, s.t, s.data{cols} FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx"),
+    );
+    assert!(samples.lines().next().unwrap().contains(",min_self_gap"), "{samples:.200}");
     let results = query(
         db,
         "SELECT j.hash, r.status, r.kind, r.reason, r.t_reached, r.summary FROM results r JOIN jobs j ON j.id = r.job_id ORDER BY j.hash",

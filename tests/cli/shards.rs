@@ -25,12 +25,16 @@ snapshot_dt = 5.0
 
 /// Everything a merge must carry, keyed by identity (ids differ between databases).
 fn dump(db: &str) -> String {
+    // every typed column of every sample
+    let cols: String =
+        runner::SampleRecord::NAMES.iter().filter(|n| **n != "t").map(|n| format!(", s.{n}")).collect();
     [
-        "SELECT j.hash, j.state, r.status, r.t_reached, r.summary FROM jobs j LEFT JOIN results r ON r.job_id = j.id ORDER BY j.hash",
-        "SELECT j.hash, s.idx, s.t, s.data FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx",
-        "SELECT j.hash, f.idx, f.checksum, hex(f.data) FROM frames f JOIN jobs j ON j.id = f.job_id ORDER BY j.hash, f.idx",
+        "SELECT j.hash, j.state, r.status, r.t_reached, r.summary FROM jobs j LEFT JOIN results r ON r.job_id = j.id ORDER BY j.hash".to_string(),
+        format!("SELECT j.hash, s.idx, s.t, s.data{cols} FROM samples s JOIN jobs j ON j.id = s.job_id ORDER BY j.hash, s.idx"),
+        "SELECT j.hash, f.idx, f.checksum, hex(f.data) FROM frames f JOIN jobs j ON j.id = f.job_id ORDER BY j.hash, f.idx".to_string(),
+        "SELECT j.hash, v.name, v.value FROM result_values v JOIN jobs j ON j.id = v.job_id ORDER BY j.hash, v.name".to_string(),
     ]
-    .map(|q| query(db, q))
+    .map(|q| query(db, &q))
     .join("\n")
 }
 
