@@ -892,3 +892,69 @@ fn status_watch_ends_at_once_on_a_signal() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(String::from_utf8_lossy(&out.stdout).matches("jobs: 4 (queued 4)").count(), 1);
 }
+
+/// A worker frozen by SIGSTOP (as SLURM's suspend does) past its lease: another worker takes
+/// the job over; on SIGCONT the frozen one finds its lease gone before it writes, records
+/// nothing, and the job's results equal an uninterrupted run's bit for bit.
+#[test]
+fn a_worker_stopped_past_its_lease_writes_nothing_over_the_job_another_took() {
+    let dir = tempfile::tempdir().unwrap();
+    let one = KILLED
+        .replace("e_g = [1.0, 40.0]", "e_g = [40.0]")
+        .replace("alpha_deg = [0.0, 60.0]", "alpha_deg = [60.0]");
+    let file = write(dir.path(), "frozen.toml", &one);
+    let clean = db_arg(dir.path(), "clean.db");
+    assert!(settle(&["run", &file, "--db", &clean, "--progress", "never"], None).status.success());
+    let db = db_arg(dir.path(), "f.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let frozen = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args([
+            "work",
+            "--db",
+            &db,
+            "--workers",
+            "1",
+            "--checkpoint-interval",
+            "0.15",
+            "--lease",
+            "2",
+            "--progress",
+            "never",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = frozen.id().to_string();
+    let start = Instant::now();
+    while query(&db, "SELECT COUNT(*) FROM checkpoints") == "COUNT(*)\n0\n" {
+        assert!(start.elapsed() < Duration::from_secs(60), "no checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+    std::thread::sleep(Duration::from_millis(2500)); // past its 2 s lease
+    let taker = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["work", "--db", &db, "--workers", "1", "--checkpoint-interval", "0.15", "--progress", "never"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while query(&db, "SELECT COUNT(*) FROM attempts") == "COUNT(*)\n1\n" {
+        assert!(start.elapsed() < Duration::from_secs(60), "the second worker took no attempt");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
+    let a = frozen.wait_with_output().unwrap();
+    let b = taker.wait_with_output().unwrap();
+    let (ea, eb) = (stderr(&a), stderr(&b));
+    assert!(b.status.success(), "{eb}");
+    assert!(!ea.contains("panicked"), "{ea}");
+    assert!(
+        ea.contains("lease") && ea.contains("lost"),
+        "the frozen worker did not say it lost its lease: {ea}"
+    );
+    assert_eq!(query(&db, "SELECT outcome FROM attempts ORDER BY id"), "outcome\nlost\ndone\n", "{ea}");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM results"), "COUNT(*)\n1\n");
+    assert!(physics(&db) == physics(&clean), "the job taken over differs from the uninterrupted run");
+}
