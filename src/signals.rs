@@ -4,7 +4,15 @@
 //! none, so exiting then loses at most the work since the last checkpoint.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, LazyLock, OnceLock};
+
+/// Which signal stopped this process first, in words (the attempts it released record it).
+static CAUSE: LazyLock<Arc<OnceLock<&'static str>>> = LazyLock::new(Default::default);
+
+/// The cause of the stop, once a signal set it (shared with the workers' context).
+pub fn cause() -> Arc<OnceLock<&'static str>> {
+    CAUSE.clone()
+}
 
 /// A stop flag set by the first signal; `note` is printed on stderr when it is set. The
 /// handlers are registered before this returns (on a thread of their own, with a runtime of
@@ -29,11 +37,12 @@ pub fn stop_on_signals(note: Option<&'static str>) -> Arc<AtomicBool> {
         let (Ok(mut int), Ok(mut term), Ok(mut usr1)) = streams else { return };
         rt.block_on(async move {
             for count in 0.. {
-                tokio::select! {
-                    _ = int.recv() => {}
-                    _ = term.recv() => {}
-                    _ = usr1.recv() => {}
-                }
+                let why = tokio::select! {
+                    _ = int.recv() => "SIGINT (interrupted)",
+                    _ = term.recv() => "SIGTERM (preempted, cancelled or shut down)",
+                    _ = usr1.recv() => "SIGUSR1 (the batch system's warning before the walltime)",
+                };
+                let _ = CAUSE.set(why);
                 if count > 0 {
                     std::process::exit(130);
                 }

@@ -309,6 +309,7 @@ mod tests {
                 events: Arc::new(Silent),
                 stop: Arc::new(AtomicBool::new(false)),
                 code: Default::default(),
+                stop_cause: Default::default(),
             };
             assert_eq!(runner::work(context).await.unwrap().done, 4);
             let before = store.read_counts();

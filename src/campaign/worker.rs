@@ -213,6 +213,7 @@ pub(super) async fn work_queue(
         events: Arc::new(printer),
         stop,
         code: Arc::new(crate::build_info::code()),
+        stop_cause: crate::signals::cause(),
     };
     Ok(runner::work(ctx).await?)
 }

@@ -152,6 +152,11 @@ fn array_tasks_work_their_shards_leave_on_usr1_and_resubmit_themselves() {
     assert_eq!(query(&shard0, "SELECT COUNT(*) FROM checkpoints"), "1");
     assert!(query(&shard0, "SELECT worker FROM attempts").ends_with("(slurm 76_0)"));
     assert!(query(&shard0, "SELECT json_extract(provenance, '$.batch_job') FROM attempts") == "slurm 76_0");
+    // and how it ended: released at the batch system's warning before the walltime
+    assert_eq!(
+        query(&shard0, "SELECT json_extract(provenance, '$.stopped_by') FROM attempts"),
+        "SIGUSR1 (the batch system's warning before the walltime)"
+    );
     // work was left, so the task submitted itself again, after itself
     let recorded = std::fs::read_to_string(&calls).unwrap();
     assert_eq!(recorded.trim(), format!("--array=0 --dependency=afterany:77 {script}"));

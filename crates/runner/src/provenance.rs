@@ -88,4 +88,8 @@ pub struct Provenance {
     /// The batch system's id of the process (SLURM job and array task), if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub batch_job: Option<String>,
+    /// What stopped a released attempt: the signal, in words (the walltime warning,
+    /// SIGTERM of a preemption or cancel, an interrupt).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stopped_by: Option<&'static str>,
 }

@@ -91,6 +91,9 @@ pub struct Context {
     pub stop: Arc<AtomicBool>,
     /// Which code runs (the calling program's build and executable), for provenance.
     pub code: Arc<crate::provenance::CodeIdentity>,
+    /// Why `stop` was set, once known (the signal, in words): an attempt released after a
+    /// stop records it (walltime warning, preemption, interrupt).
+    pub stop_cause: Arc<std::sync::OnceLock<&'static str>>,
 }
 
 /// Runs `config.workers` workers until no claimable work is left (or `stop` is set).
@@ -294,6 +297,9 @@ fn provenance_of(
         claim_s,
         start_s,
         batch_job: ctx.config.batch_job.clone(),
+        stopped_by: matches!(run.outcome, sheet_core::Outcome::Stopped)
+            .then(|| ctx.stop_cause.get().copied())
+            .flatten(),
     }
 }
 

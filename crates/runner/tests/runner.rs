@@ -66,6 +66,7 @@ fn context(
         events,
         stop,
         code: Default::default(),
+        stop_cause: Default::default(),
     }
 }
 

@@ -57,6 +57,7 @@ fn a_view_reads_once_and_labels_from_the_results_it_holds() {
             events: Arc::new(Silent),
             stop: Arc::new(AtomicBool::new(false)),
             code: Default::default(),
+            stop_cause: Default::default(),
         };
         assert_eq!(runner::work(context).await.unwrap().done, 2);
 
