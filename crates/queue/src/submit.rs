@@ -51,9 +51,11 @@ impl Store {
             .map_err(&db)?;
         let mut added = 0;
         for (seq, job) in jobs.iter().enumerate() {
-            let inserted = sqlx::query(
+            // three statements a new job (its row with its id back, its parameters in one,
+            // its membership): round trips are what a submission costs on PostgreSQL
+            let new_id: Option<i64> = sqlx::query_scalar(
                 "INSERT INTO jobs (hash, spec, state, priority, max_attempts, attempts_allowed, t_end, created_at, updated_at)
-                 VALUES ($1, $2, 'queued', $3, $4, $4, $5, $6, $6) ON CONFLICT (hash) DO NOTHING",
+                 VALUES ($1, $2, 'queued', $3, $4, $4, $5, $6, $6) ON CONFLICT (hash) DO NOTHING RETURNING id",
             )
             .bind(&job.hash)
             .bind(&job.spec)
@@ -61,25 +63,29 @@ impl Store {
             .bind(c.max_attempts)
             .bind(job.t_end)
             .bind(now)
-            .execute(&mut *tx)
+            .fetch_optional(&mut *tx)
             .await
-            .map_err(&db)?
-            .rows_affected();
-            let id: i64 = sqlx::query_scalar("SELECT id FROM jobs WHERE hash = $1")
-                .bind(&job.hash)
-                .fetch_one(&mut *tx)
-                .await
-                .map_err(&db)?;
-            if inserted == 1 {
+            .map_err(&db)?;
+            let id: i64 = match new_id {
+                Some(id) => id,
+                None => sqlx::query_scalar("SELECT id FROM jobs WHERE hash = $1")
+                    .bind(&job.hash)
+                    .fetch_one(&mut *tx)
+                    .await
+                    .map_err(&db)?,
+            };
+            if new_id.is_some() {
                 added += 1;
-                for (k, v) in &job.params {
-                    sqlx::query("INSERT INTO params (job_id, name, value) VALUES ($1, $2, $3)")
-                        .bind(id)
-                        .bind(k)
-                        .bind(v)
-                        .execute(&mut *tx)
-                        .await
-                        .map_err(&db)?;
+                if !job.params.is_empty() {
+                    let rows: Vec<String> = (0..job.params.len())
+                        .map(|k| format!("($1, ${}, ${})", 2 * k + 2, 2 * k + 3))
+                        .collect();
+                    let sql = format!("INSERT INTO params (job_id, name, value) VALUES {}", rows.join(", "));
+                    let mut q = sqlx::query(&sql).bind(id);
+                    for (k, v) in &job.params {
+                        q = q.bind(k).bind(v);
+                    }
+                    q.execute(&mut *tx).await.map_err(&db)?;
                 }
             }
             sqlx::query(
