@@ -58,6 +58,37 @@ fn grid(jobs: usize) -> Vec<NewJob> {
         .collect()
 }
 
+/// A store for a benchmark that fills it: opened (created), refused unless empty.
+pub(crate) async fn open_empty(db: &std::path::Path) -> Result<Store> {
+    let store = Store::open(db).await?;
+    let (_, rows) = store.query("SELECT COUNT(*) FROM jobs").await?;
+    anyhow::ensure!(
+        rows.first().and_then(|r| r[0].as_i64()) == Some(0),
+        "{}: the benchmark needs an empty store",
+        store.path()
+    );
+    Ok(store)
+}
+
+/// The campaign a benchmark submits its synthetic jobs as (one attempt each).
+pub(crate) fn bench_campaign(
+    name: &'static str,
+    file: &'static str,
+    definition: &'static str,
+) -> NewCampaign<'static> {
+    NewCampaign {
+        name,
+        file,
+        definition,
+        checkpoint_interval_s: 60.0,
+        snapshot_dt: 0.0,
+        stop_when_decided: false,
+        priority: 0,
+        max_attempts: 1,
+        replace: false,
+    }
+}
+
 /// Median seconds and rows of `sql` through `settle query`'s path.
 async fn timed(store: &Store, sql: &str, repeat: usize) -> Result<(f64, usize)> {
     let mut times = Vec::with_capacity(repeat);
@@ -80,24 +111,8 @@ pub fn run(args: SeriesArgs) -> Result<ExitCode> {
     );
     anyhow::ensure!(args.samples >= 10, "--samples must be at least 10");
     runtime()?.block_on(async {
-        let store = Store::open(&args.db).await?;
-        let (_, rows) = store.query("SELECT COUNT(*) FROM jobs").await?;
-        anyhow::ensure!(
-            rows.first().and_then(|r| r[0].as_i64()) == Some(0),
-            "{}: the benchmark needs an empty store",
-            store.path()
-        );
-        let campaign = NewCampaign {
-            name: "series-bench",
-            file: "series-bench.toml",
-            definition: "(settle bench series)",
-            checkpoint_interval_s: 60.0,
-            snapshot_dt: 0.0,
-            stop_when_decided: false,
-            priority: 0,
-            max_attempts: 1,
-            replace: false,
-        };
+        let store = open_empty(&args.db).await?;
+        let campaign = bench_campaign("series-bench", "series-bench.toml", "(settle bench series)");
         let start = Instant::now();
         store.submit(&campaign, &grid(args.jobs), now()).await?;
         let submit_s = start.elapsed().as_secs_f64();

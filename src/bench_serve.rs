@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use queue::{NewCampaign, NewJob, Store};
+use queue::{NewJob, Store};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::db::{now, runtime};
@@ -81,20 +81,8 @@ pub fn run(args: ServeBenchArgs) -> Result<ExitCode> {
         "--jobs must be a positive multiple of 2000"
     );
     runtime()?.block_on(async {
-        let store = Store::open(&args.db).await?;
-        let (_, rows) = store.query("SELECT COUNT(*) FROM jobs").await?;
-        anyhow::ensure!(rows.first().and_then(|r| r[0].as_i64()) == Some(0), "{}: the benchmark needs an empty store", store.path());
-        let campaign = NewCampaign {
-            name: "serve-bench",
-            file: "serve-bench.toml",
-            definition: "(settle bench serve)",
-            checkpoint_interval_s: 60.0,
-            snapshot_dt: 0.0,
-            stop_when_decided: false,
-            priority: 0,
-            max_attempts: 1,
-            replace: false,
-        };
+        let store = crate::bench_series::open_empty(&args.db).await?;
+        let campaign = crate::bench_series::bench_campaign("serve-bench", "serve-bench.toml", "(settle bench serve)");
         let start = Instant::now();
         store.submit(&campaign, &grid(args.jobs), now()).await?;
         let submit_s = start.elapsed().as_secs_f64();

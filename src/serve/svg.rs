@@ -152,7 +152,13 @@ fn axes(
     y_name: &str,
 ) {
     let value = |b: u64| f64::from_bits(if b & (1 << 63) != 0 { b ^ (1 << 63) } else { b ^ u64::MAX });
-    for k in [0, xs.len() / 2, xs.len() - 1] {
+    // the first, middle and last, each once (two values have no middle of their own)
+    let ticks = |n: usize| {
+        let mut t = vec![0, n / 2, n - 1];
+        t.dedup();
+        t
+    };
+    for k in ticks(xs.len()) {
         let _ = write!(
             s,
             "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\">{}</text>",
@@ -161,7 +167,7 @@ fn axes(
             fmt(value(xs[k]))
         );
     }
-    for k in [0, ys.len() / 2, ys.len() - 1] {
+    for k in ticks(ys.len()) {
         let _ = write!(
             s,
             "<text x=\"4\" y=\"{:.1}\" font-size=\"11\">{}</text>",

@@ -267,7 +267,7 @@ impl Store {
     }
 
     /// The parameters of the jobs `ids`.
-    async fn params_of(&self, ids: &[i64]) -> Result<BTreeMap<i64, Params>, QueueError> {
+    pub(crate) async fn params_of(&self, ids: &[i64]) -> Result<BTreeMap<i64, Params>, QueueError> {
         let mut out: BTreeMap<i64, Params> = BTreeMap::new();
         for chunk in ids.chunks(200) {
             let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
@@ -294,7 +294,7 @@ impl Store {
             .map(|k| format!(" LEFT JOIN params p{k} ON p{k}.job_id = m.job_id AND p{k}.name = ${}", k + 2))
             .collect();
         let sql = format!(
-            "SELECT m.job_id, NULL{cols} FROM memberships m{joins} WHERE m.campaign_id = $1 ORDER BY m.seq"
+            "SELECT m.job_id{cols} FROM memberships m{joins} WHERE m.campaign_id = $1 ORDER BY m.seq"
         );
         let mut q = sqlx::query(&sql).bind(campaign);
         for n in names {
@@ -306,7 +306,7 @@ impl Store {
                 Ok(Cell {
                     job: r.try_get(0)?,
                     label: None,
-                    values: (0..names.len()).map(|k| r.try_get(2 + k)).collect::<Result<_, _>>()?,
+                    values: (0..names.len()).map(|k| r.try_get(1 + k)).collect::<Result<_, _>>()?,
                 })
             })
             .collect::<Result<Vec<_>, sqlx::Error>>()

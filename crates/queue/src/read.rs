@@ -90,20 +90,26 @@ impl Store {
         rows.into_iter()
             .map(|r| {
                 let job: i64 = r.get(0);
-                Ok(ResultRow {
-                    job,
-                    spec: r.get(1),
-                    params: params.remove(&job).unwrap_or_default(),
-                    result: JobResult {
-                        status: self.parse::<ResultStatus>("result status", r.get(2))?,
-                        kind: r.get(3),
-                        reason: r.get(4),
-                        t_reached: r.get(5),
-                        summary: r.get(6),
-                    },
-                })
+                self.result_of(&r, params.remove(&job).unwrap_or_default())
             })
             .collect()
+    }
+
+    /// A result row of `SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached,
+    /// r.summary`, with its job's parameters.
+    fn result_of(&self, r: &AnyRow, params: Params) -> Result<ResultRow, QueueError> {
+        Ok(ResultRow {
+            job: r.get(0),
+            spec: r.get(1),
+            params,
+            result: JobResult {
+                status: self.parse::<ResultStatus>("result status", r.get(2))?,
+                kind: r.get(3),
+                reason: r.get(4),
+                t_reached: r.get(5),
+                summary: r.get(6),
+            },
+        })
     }
 
     /// The result of one job, if it has one.
@@ -119,26 +125,8 @@ impl Store {
         else {
             return Ok(None);
         };
-        let params = sqlx::query("SELECT name, value FROM params WHERE job_id = $1")
-            .bind(job)
-            .fetch_all(&self.reader)
-            .await
-            .map_err(self.db())?
-            .into_iter()
-            .map(|p| (p.get(0), p.get(1)))
-            .collect();
-        Ok(Some(ResultRow {
-            job,
-            spec: r.get(1),
-            params,
-            result: JobResult {
-                status: self.parse::<ResultStatus>("result status", r.get(2))?,
-                kind: r.get(3),
-                reason: r.get(4),
-                t_reached: r.get(5),
-                summary: r.get(6),
-            },
-        }))
+        let params = self.params_of(&[job]).await?.remove(&job).unwrap_or_default();
+        Ok(Some(self.result_of(&r, params)?))
     }
 
     /// Every job of a campaign in its order (seq), with state, progress and swept
