@@ -12,6 +12,8 @@
 //! - [`rigid_limit`]: the discrete sheet as a rigid body beside a tilted wall, and its
 //!   glide states, to compare with the continuum plate's (`continuum::glide`).
 //! - [`table`]: the phase-diagram tables as text.
+//! - [`map`]: the phase boundaries of two axes by adaptive triangulation, in batches
+//!   of jobs through the store ([`rounds`], the loop it shares with [`refine`]).
 //! - [`refine`] and [`sensitivity`]: the bisection of label boundaries along an axis and
 //!   the comparison of a campaign with variants of one choice, as pure functions of
 //!   labels (the binary works the campaigns they ask for).
@@ -27,8 +29,10 @@ pub mod certify;
 mod error;
 pub mod grid;
 pub mod labels;
+pub mod map;
 pub mod refine;
 pub mod rigid_limit;
+pub mod rounds;
 pub mod sensitivity;
 pub mod table;
 pub mod view;

@@ -2,7 +2,6 @@
 //! midpoint of every interval of a line whose ends differ in label, as `[[points]]` of a
 //! derived campaign; the binary works each round's campaign.
 
-use std::collections::BTreeSet;
 use std::fmt::Write as _;
 
 use queue::Store;
@@ -11,14 +10,23 @@ use sweep::Campaign;
 use crate::error::StudyError;
 use crate::grid::{boundaries, coord_text, lines, Boundary, Coord, GridKey};
 use crate::labels::{fmt, Labelled};
+pub use crate::rounds::Round;
 
 /// The midpoint of `a < b`: geometric for E_G (swept on a log scale, as in the paper),
 /// arithmetic otherwise; rounded to 4 significant digits, `None` when that meets an end.
 pub fn midpoint(axis: &str, a: f64, b: f64) -> Option<f64> {
-    let m = if axis == sweep::axis::E_G && a > 0.0 { (a * b).sqrt() } else { 0.5 * (a + b) };
-    let scale = 10f64.powf(m.abs().log10().floor() - 3.0);
-    let m = (m / scale).round() * scale;
+    let m = round4(if axis == sweep::axis::E_G && a > 0.0 { (a * b).sqrt() } else { 0.5 * (a + b) });
     (m > a && m < b).then_some(m)
+}
+
+/// `m` rounded to 4 significant digits: the values the studies add are short enough to
+/// read in a campaign file and a table (0 stays 0).
+pub fn round4(m: f64) -> f64 {
+    if m == 0.0 || !m.is_finite() {
+        return m;
+    }
+    let scale = 10f64.powf(m.abs().log10().floor() - 3.0);
+    (m / scale).round() * scale
 }
 
 /// A refinement of one campaign along one of its axes.
@@ -33,20 +41,6 @@ pub struct Refine {
     pub axis_key: String,
     /// The derived campaign's name.
     pub name: String,
-}
-
-/// One round's campaign, for the binary to work.
-#[derive(Debug, Clone, Copy)]
-pub struct Round<'a> {
-    /// The campaign file it is stored under.
-    pub file: &'a str,
-    /// Its text.
-    pub text: &'a str,
-    /// Parsed.
-    pub campaign: &'a Campaign,
-    /// Whether the text is new (to be written to `file` before it is worked) rather than
-    /// the definition an earlier call stored.
-    pub new: bool,
 }
 
 /// What a refinement found.
@@ -65,14 +59,7 @@ pub struct Refined {
 impl Refine {
     /// A refinement of `base` along `axis` (a key as a campaign writes it).
     pub fn new(base: &Campaign, axis: &str) -> Result<Refine, StudyError> {
-        let mut axes = Vec::new();
-        for key in base.file.axes.keys() {
-            let path = sweep::resolve(key).map_err(StudyError::Study)?;
-            axes.push((key.clone(), path.rsplit('.').next().unwrap_or(path).to_string()));
-        }
-        if base.file.replicates.is_some() {
-            axes.push(("seed".into(), "seed".into()));
-        }
+        let axes = campaign_axes(base)?;
         let path = sweep::resolve(axis).map_err(|e| StudyError::Study(format!("--axis {axis}: {e}")))?;
         let along = path.rsplit('.').next().unwrap_or(path).to_string();
         let Some((axis_key, _)) = axes.iter().find(|(_, n)| *n == along) else {
@@ -92,21 +79,6 @@ impl Refine {
 
     fn others(&self) -> Vec<&str> {
         self.axes.iter().map(|(_, n)| n.as_str()).filter(|n| *n != self.along).collect()
-    }
-
-    /// The labels of `c`'s jobs only (the store's campaign may hold later rounds' points).
-    pub fn of_round(&self, c: &Campaign, labels: Vec<Labelled>) -> Vec<Labelled> {
-        let key = |p: &mut dyn Iterator<Item = (&str, f64)>| {
-            let mut k: Vec<(String, GridKey)> = p.map(|(n, v)| (n.to_string(), GridKey::of(v))).collect();
-            k.sort();
-            k
-        };
-        let mine: BTreeSet<Vec<(String, GridKey)>> =
-            c.jobs.iter().map(|j| key(&mut j.params.iter().map(|(k, v)| (k.as_str(), *v)))).collect();
-        labels
-            .into_iter()
-            .filter(|l| mine.contains(&key(&mut l.params.iter().map(|(k, v)| (k.as_str(), *v)))))
-            .collect()
     }
 
     /// The boundaries along the axis, line by line.
@@ -148,56 +120,21 @@ impl Refine {
     /// Runs the refinement: `depth` rounds at most, each round's campaign given to `work`
     /// (which submits and works it, and may stop the refinement with an error); `say` is
     /// told each round's number and its new points. A campaign of this name from an
-    /// earlier call is replayed from the store (labels are deterministic, so its rounds find
-    /// the same points) without resubmitting a subset of its jobs.
+    /// earlier call is replayed from the store ([`crate::rounds::run`]).
     pub async fn run<E: From<StudyError>>(
         &self,
         store: &Store,
         base_text: &str,
         file: &str,
         depth: usize,
-        mut work: impl AsyncFnMut(Round<'_>) -> Result<(), E>,
-        mut say: impl FnMut(usize, usize),
+        work: impl AsyncFnMut(Round<'_>) -> Result<(), E>,
+        say: impl FnMut(usize, usize),
     ) -> Result<Refined, E> {
-        let earlier = match store.campaign(&self.name).await.map_err(StudyError::from)? {
-            Some(s) => Campaign::parse(&s.file, &s.definition).ok().map(|c| (s, c)),
-            None => None,
+        let next = |round: usize, c: &Campaign, ls: &[Labelled]| {
+            Ok(if round == depth { Vec::new() } else { self.next_points(c, ls) })
         };
-        let mut worked_earlier = false;
-        let mut points: Vec<toml::Table> = Vec::new();
-        let mut rounds = 0;
-        loop {
-            let refined = sweep::edit::with_points(file, base_text, &self.name, &points)
-                .map_err(|e| StudyError::Study(e.to_string()))?;
-            let c = Campaign::parse(file, &refined).map_err(|e| StudyError::Study(e.to_string()))?;
-            let known = earlier
-                .as_ref()
-                .filter(|(_, e)| c.jobs.iter().all(|j| e.jobs.iter().any(|k| k.hash == j.hash)));
-            match known {
-                Some((s, e)) if !worked_earlier => {
-                    worked_earlier = true;
-                    work(Round { file: &s.file, text: &s.definition, campaign: e, new: false }).await?;
-                }
-                Some(_) => {}
-                None => work(Round { file, text: &refined, campaign: &c, new: true }).await?,
-            }
-            let all = crate::labels::decode_all(
-                store
-                    .labels(Some(&self.name), classify::CLASSIFIER_VERSION as i64)
-                    .await
-                    .map_err(StudyError::from)?,
-            )?;
-            let ls = self.of_round(&c, all);
-            let new = if rounds == depth { Vec::new() } else { self.next_points(&c, &ls) };
-            if rounds < depth {
-                rounds += 1;
-            }
-            if new.is_empty() {
-                return Ok(Refined { text: refined, labels: ls, rounds, points: points.len() });
-            }
-            say(rounds, new.len());
-            points.extend(new);
-        }
+        let r = crate::rounds::run(store, &self.name, base_text, file, next, work, say).await?;
+        Ok(Refined { text: r.text, labels: r.labels, rounds: r.rounds, points: r.points })
     }
 
     /// The boundaries as a Markdown report; `command` is the command line that made it.
@@ -233,9 +170,23 @@ impl Refine {
     }
 }
 
+/// A campaign's axes as written: (key, parameter name), the seed axis of `replicates`
+/// included.
+pub(crate) fn campaign_axes(base: &Campaign) -> Result<Vec<(String, String)>, StudyError> {
+    let mut axes = Vec::new();
+    for key in base.file.axes.keys() {
+        let path = sweep::resolve(key).map_err(StudyError::Study)?;
+        axes.push((key.clone(), path.rsplit('.').next().unwrap_or(path).to_string()));
+    }
+    if base.file.replicates.is_some() {
+        axes.push(("seed".into(), "seed".into()));
+    }
+    Ok(axes)
+}
+
 /// The value of a point's key: the axis's own value (strings and booleans are stored as
 /// their position or 0/1) from its stored number.
-fn point_value(c: &Campaign, name: &str, stored: f64) -> toml::Value {
+pub(crate) fn point_value(c: &Campaign, name: &str, stored: f64) -> toml::Value {
     if let Some(a) = c.extra_axes.iter().find(|a| a.name == name) {
         if let Some(i) = (0..a.values.len()).find(|&i| GridKey::of(a.stored(i)) == GridKey::of(stored)) {
             match &a.values[i] {

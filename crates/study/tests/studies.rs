@@ -110,6 +110,11 @@ sample_dt = 0.5
 
 /// Submits a round's campaign and labels its unlabelled jobs by the rule.
 async fn fake_work(store: &Store, r: Round<'_>) {
+    label_by(store, r, |p| if p["alpha_deg"] < 37.0 { Phase::Sliding } else { Phase::Depositing }).await
+}
+
+/// Submits a round's campaign and labels its unlabelled jobs by `rule` of their parameters.
+async fn label_by(store: &Store, r: Round<'_>, rule: impl Fn(&queue::Params) -> Phase) {
     runner::submit::submit(store, r.file, r.text, r.campaign, 1000.0, false).await.unwrap();
     let have: Vec<i64> = store
         .labels(Some(&r.campaign.file.name), CLASSIFIER_VERSION as i64)
@@ -123,7 +128,7 @@ async fn fake_work(store: &Store, r: Round<'_>) {
         if have.contains(&j.id) {
             continue;
         }
-        let phase = if j.params["alpha_deg"] < 37.0 { Phase::Sliding } else { Phase::Depositing };
+        let phase = rule(&j.params);
         new.push(NewLabel {
             job: j.id,
             version: CLASSIFIER_VERSION as i64,
@@ -305,4 +310,210 @@ fn the_rigid_discrete_sheets_lubrication_drag_falls_short_of_the_plates_near_the
         .map(|(i, j)| (r[i][j] - r[j][i]).abs() / r[i][i].abs().max(r[j][j].abs()))
         .fold(0.0, f64::max);
     assert!(worst > 5e-3 && worst < 1.5e-2, "{worst}");
+}
+
+/// A 6 x 5 grid over E_G (log-spaced, 1 to 100) and alpha (0 to 60) whose "runs" are
+/// labelled by [`three_phases`].
+const PLANE: &str = r#"
+name = "plane"
+[base.sheet]
+n = 5
+[base.wall]
+d0 = 1.5
+[axes]
+e_g = [1.0, 2.512, 6.31, 15.85, 39.81, 100.0]
+alpha_deg = [0.0, 15.0, 30.0, 45.0, 60.0]
+[run]
+t_end = 6.0
+sample_dt = 0.5
+"#;
+
+/// The known boundaries, in the map's scaled plane (grid spacing 1: 0.4 decades of E_G,
+/// 15 degrees): sliding below the line alpha = 12 + 12 log10 E_G, trapped inside the
+/// circle of radius 0.7 about (E_G 15.85, alpha 45), depositing elsewhere.
+fn three_phases(p: &queue::Params) -> Phase {
+    let (u, v) = (p["e_g"].log10() / 0.4, p["alpha_deg"] / 15.0);
+    if ((u - 3.0).powi(2) + (v - 3.0).powi(2)).sqrt() < 0.7 {
+        Phase::Trapped
+    } else if p["alpha_deg"] < 12.0 + 12.0 * p["e_g"].log10() {
+        Phase::Sliding
+    } else {
+        Phase::Depositing
+    }
+}
+
+/// The distance of a scaled point from the known boundary between `pair`.
+fn off_boundary(pair: (Phase, Phase), (u, v): (f64, f64)) -> f64 {
+    match pair {
+        (Phase::Depositing, Phase::Sliding) => {
+            // v = (12 + 4.8 u) / 15, as a line a u + b v + c = 0
+            let (a, b, c) = (4.8 / 15.0, -1.0, 12.0 / 15.0);
+            (a * u + b * v + c).abs() / (a * a + b * b).sqrt()
+        }
+        (Phase::Depositing, Phase::Trapped) => (((u - 3.0).powi(2) + (v - 3.0).powi(2)).sqrt() - 0.7).abs(),
+        other => panic!("no boundary between {other:?}"),
+    }
+}
+
+#[test]
+fn a_map_converges_on_known_boundaries_and_replays_from_the_store() {
+    use study::map::{Map, MapOptions, Stop};
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("m.db")).await.unwrap();
+        let base = Campaign::parse("plane.toml", PLANE).unwrap();
+        let opts = |w: f64| MapOptions { budget: 100_000, batch: 40, min_width: w, replicates: 1 };
+        let e = Map::new(&base, "e_g,d0", opts(1.0)).unwrap_err().to_string();
+        assert!(e.contains("does not sweep `d0`"), "{e}");
+        let file = "out/plane.map.toml";
+        let mut errors = Vec::new();
+        let mut jobs = Vec::new();
+        for w in [1.0, 0.5, 0.25, 0.125] {
+            let map = Map::new(&base, "e_g,alpha_deg", opts(w)).unwrap();
+            assert_eq!(map.name, "plane.map-e_g-alpha_deg");
+            let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+                label_by(&store, r, three_phases).await;
+                Ok(())
+            };
+            let m = map.run(&store, PLANE, file, work, |_, _| {}).await.unwrap();
+            assert_eq!(m.stop, Stop::Resolved);
+            assert_eq!((m.slices.len(), m.unlabelled), (1, 0));
+            let bs = map.boundaries(&m.slices[0]);
+            let pairs: std::collections::BTreeSet<_> = bs.iter().map(|b| b.pair).collect();
+            assert_eq!(pairs.len(), 2, "{pairs:?}");
+            // the circle is one closed polyline; every boundary triangle narrower than w
+            let circle: Vec<_> = bs.iter().filter(|b| b.pair.1 == Phase::Trapped).collect();
+            assert_eq!(circle.len(), 1);
+            assert_eq!(circle[0].nodes.first(), circle[0].nodes.last());
+            assert!(bs.iter().all(|b| b.width < w), "{w}");
+            let err =
+                bs.iter().flat_map(|b| b.uv.iter().map(|&p| off_boundary(b.pair, p))).fold(0.0, f64::max);
+            assert!(err < w, "w {w}: the boundary is {err} off");
+            errors.push(err);
+            jobs.push(m.jobs);
+        }
+        // first order: the error falls with the width (by 5.7x or more over 8x), while the
+        // jobs grow like the boundary's length over the width, not its area
+        eprintln!("map convergence, widths 1, 0.5, 0.25, 0.125: farthest point {errors:?}, jobs {jobs:?}");
+        assert!(errors[0] / errors[3] > 5.0, "{errors:?}");
+        let full_grid = (5 * 8 + 1) * (4 * 8 + 1);
+        assert!(jobs[3] * 3 < full_grid, "{jobs:?} jobs against {full_grid}");
+        assert!(jobs.windows(2).all(|w| w[1] > w[0] && w[1] < 2 * w[0] + 30), "{jobs:?}");
+
+        // the same call again computes nothing: the stored campaign is worked once, as
+        // stored, and every round is found in the store
+        let map = Map::new(&base, "e_g,alpha_deg", opts(0.125)).unwrap();
+        let mut calls = Vec::new();
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            calls.push((r.new, r.campaign.jobs.len()));
+            label_by(&store, r, three_phases).await;
+            Ok(())
+        };
+        let again = map.run(&store, PLANE, file, work, |_, _| {}).await.unwrap();
+        assert_eq!(calls, [(false, jobs[3])]);
+        assert_eq!(again.jobs, jobs[3]);
+        // the CSV holds every polyline point with its box; the report every boundary
+        let csv = map.csv(&again);
+        assert!(
+            csv.starts_with("from,to,line,k,e_g,alpha_deg,e_g_lo,e_g_hi,alpha_deg_lo,alpha_deg_hi,width\n")
+        );
+        assert!(csv.lines().any(|l| l.starts_with("depositing,trapped,")), "{csv}");
+        let md = map.markdown(&again, "settle map plane.toml --axes e_g,alpha_deg", 1.0, file);
+        assert!(md.contains("| depositing / sliding |") && md.contains("| depositing / trapped |"), "{md}");
+        assert!(
+            md.contains("Stopped because every boundary triangle is narrower than 0.125 grid spacings"),
+            "{md}"
+        );
+    });
+}
+
+#[test]
+fn a_map_spends_its_budget_in_batches_and_resumes_after_an_interruption() {
+    use study::map::{Map, MapOptions, Stop};
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let base = Campaign::parse("plane.toml", PLANE).unwrap();
+        let opts = MapOptions { budget: 90, batch: 12, min_width: 0.1, replicates: 1 };
+        let map = Map::new(&base, "alpha_deg,e_g", opts).unwrap();
+        let file = "out/plane.map.toml";
+        // uninterrupted
+        let whole = Store::open(&dir.path().join("whole.db")).await.unwrap();
+        let mut sizes = Vec::new();
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            sizes.push(r.campaign.jobs.len());
+            label_by(&whole, r, three_phases).await;
+            Ok(())
+        };
+        let m = map.run(&whole, PLANE, file, work, |_, _| {}).await.unwrap();
+        assert_eq!(m.stop, Stop::Budget);
+        assert!(m.jobs <= 90 && m.jobs > 90 - 12, "{}", m.jobs);
+        // batches of 12 at most after the grid's 30
+        assert_eq!(sizes[0], 30);
+        assert!(sizes.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] <= 12), "{sizes:?}");
+        // interrupted after the third round (its jobs submitted, not labelled), then again
+        let cut = Store::open(&dir.path().join("cut.db")).await.unwrap();
+        let mut n = 0;
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            n += 1;
+            if n == 3 {
+                runner::submit::submit(&cut, r.file, r.text, r.campaign, 1000.0, false).await.unwrap();
+                return Err(study::StudyError::Study("stopped".into()));
+            }
+            label_by(&cut, r, three_phases).await;
+            Ok(())
+        };
+        assert!(map.run(&cut, PLANE, file, work, |_, _| {}).await.is_err());
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            label_by(&cut, r, three_phases).await;
+            Ok(())
+        };
+        let resumed = map.run(&cut, PLANE, file, work, |_, _| {}).await.unwrap();
+        assert_eq!((resumed.text, resumed.jobs), (m.text, m.jobs));
+    });
+}
+
+#[test]
+fn a_map_runs_seeds_only_near_boundaries() {
+    use study::map::{Map, MapOptions};
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("r.db")).await.unwrap();
+        let base = Campaign::parse("plane.toml", PLANE).unwrap();
+        let opts = MapOptions { budget: 400, batch: 60, min_width: 0.5, replicates: 3 };
+        let map = Map::new(&base, "e_g,alpha_deg", opts).unwrap();
+        // seed 3 sees the circle larger: its points disagree there
+        let rule = |p: &queue::Params| {
+            let (u, v) = (p["e_g"].log10() / 0.4, p["alpha_deg"] / 15.0);
+            let r = ((u - 3.0).powi(2) + (v - 3.0).powi(2)).sqrt();
+            if p.get("seed") == Some(&3.0) && r < 1.0 {
+                Phase::Trapped
+            } else {
+                three_phases(p)
+            }
+        };
+        let work = async |r: Round<'_>| -> Result<(), study::StudyError> {
+            label_by(&store, r, rule).await;
+            Ok(())
+        };
+        let m = map.run(&store, PLANE, "out/plane.map.toml", work, |_, _| {}).await.unwrap();
+        let sl = &m.slices[0];
+        let near: std::collections::BTreeSet<usize> =
+            (0..sl.triangles.len()).filter(|&t| sl.on_boundary(t)).flat_map(|t| sl.triangles[t]).collect();
+        for (i, v) in sl.vertices.iter().enumerate() {
+            let seeds: Vec<f64> = v.runs.iter().map(|r| r.0).collect();
+            if near.contains(&i) {
+                assert_eq!(seeds, [1.0, 2.0, 3.0], "({}, {})", v.x, v.y);
+            }
+        }
+        // the far corner (E_G 1, alpha 60) ran one seed; the grid kept its identities
+        assert_eq!(sl.vertex_at(1.0, 60.0).unwrap().runs.len(), 1);
+        assert!(sl.vertices.iter().any(|v| v.fragile()));
+        let circle =
+            map.boundaries(sl).into_iter().filter(|b| b.pair.1 == Phase::Trapped).collect::<Vec<_>>();
+        // the seeds' disagreement (radius 0.7 against 1.0) widens the circle's uncertainty
+        assert!(circle.iter().any(|b| b.fragile > 3 && b.width > 0.5), "{circle:?}");
+        let plain = Campaign::parse("plane.toml", PLANE).unwrap();
+        let grid_in_store = store.campaign_jobs("plane.map-e_g-alpha_deg").await.unwrap();
+        assert!(plain.jobs.iter().all(|j| grid_in_store.iter().any(|s| s.hash == j.hash)));
+    });
 }
