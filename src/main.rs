@@ -13,6 +13,7 @@ mod certify;
 mod db;
 mod exact;
 mod export;
+mod map;
 mod parquet_out;
 mod plot;
 mod probe;
@@ -126,6 +127,10 @@ enum Command {
     /// Bisect the label boundaries of a campaign along one axis (adds points where
     /// neighbouring labels differ, runs them, repeats); reports each boundary's interval.
     Refine(refine::RefineArgs),
+    /// Map the phase boundaries over two axes (E_G x alpha, per value of the others):
+    /// adds points where a triangle's corners differ in label, widest first, in batches
+    /// of jobs, to a budget or a width; writes the boundaries (Markdown, CSV) and a figure.
+    Map(map::MapArgs),
 }
 
 fn run() -> Result<ExitCode> {
@@ -155,6 +160,7 @@ fn run() -> Result<ExitCode> {
         Command::Table(a) => tables::table(a),
         Command::Plot(a) => plot::plot(a),
         Command::Refine(a) => refine::run(a),
+        Command::Map(a) => map::run(a),
         Command::Export(a) => export::run(a),
         Command::Replay(a) => export::replay(a),
         Command::Render(a) => render::run(a),

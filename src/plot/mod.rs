@@ -17,7 +17,9 @@ use crate::db::{open_read_only, runtime};
 use study::fmt;
 
 mod figures;
+mod map;
 use figures::{d_of_t, free_space, phase_diagram};
+pub use map::map_svg;
 
 /// `settle plot`.
 #[derive(clap::Args)]

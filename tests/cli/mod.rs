@@ -4,6 +4,7 @@ mod campaign;
 mod classify;
 mod export;
 mod extend;
+mod map;
 mod postgres;
 mod probe;
 mod refine;

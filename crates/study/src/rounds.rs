@@ -62,7 +62,8 @@ pub fn of_round(c: &Campaign, labels: Vec<Labelled>) -> Vec<Labelled> {
 /// Runs the rounds of the campaign `name` derived from `base_text` (stored as `file`):
 /// `next` is given each round's number (0 for the grid), campaign and labels and returns
 /// the points to add (none ends the loop); `work` works a round's campaign (and may stop
-/// the loop with an error); `say` is told each round's number and its new points.
+/// the loop with an error); `say` is told the number and new points of each round that is
+/// worked as new (not of the rounds replayed from the store).
 pub async fn run<E: From<StudyError>>(
     store: &Store,
     name: &str,
@@ -79,6 +80,7 @@ pub async fn run<E: From<StudyError>>(
     let mut worked_earlier = false;
     let mut points: Vec<toml::Table> = Vec::new();
     let mut rounds = 0;
+    let mut added = 0;
     loop {
         let text = sweep::edit::with_points(file, base_text, name, &points)
             .map_err(|e| StudyError::Study(e.to_string()))?;
@@ -91,7 +93,12 @@ pub async fn run<E: From<StudyError>>(
                 work(Round { file: &s.file, text: &s.definition, campaign: e, new: false }).await?;
             }
             Some(_) => {}
-            None => work(Round { file, text: &text, campaign: &c, new: true }).await?,
+            None => {
+                if rounds > 0 {
+                    say(rounds, added);
+                }
+                work(Round { file, text: &text, campaign: &c, new: true }).await?
+            }
         }
         let all = crate::labels::decode_all(
             store.labels(Some(name), classify::CLASSIFIER_VERSION as i64).await.map_err(StudyError::from)?,
@@ -102,7 +109,7 @@ pub async fn run<E: From<StudyError>>(
             return Ok(Rounds { text, campaign: c, labels, rounds, points: points.len() });
         }
         rounds += 1;
-        say(rounds, new.len());
+        added = new.len();
         points.extend(new);
     }
 }

@@ -267,9 +267,16 @@ fn pair(a: Phase, b: Phase) -> (Phase, Phase) {
 
 /// `v` to 3 significant digits, for a table.
 fn round3(v: f64) -> f64 {
+    sig(v, 3).parse().unwrap_or(v)
+}
+
+/// `v` to `digits` significant digits, as short text (`1.414`, `45`, `0.0625`).
+fn sig(v: f64, digits: i32) -> String {
     if v == 0.0 || !v.is_finite() {
-        return v;
+        return fmt(v);
     }
-    let scale = 10f64.powf(v.abs().log10().floor() - 2.0);
-    (v / scale).round() * scale
+    let decimals = (digits - 1 - v.abs().log10().floor() as i32).max(0) as usize;
+    let t = format!("{v:.decimals$}");
+    let t = if t.contains('.') { t.trim_end_matches('0').trim_end_matches('.').to_string() } else { t };
+    t
 }
