@@ -98,6 +98,8 @@ pub struct Drawn {
     pub figures: Vec<crate::plot::Figure>,
     /// The atlas's SVG text and the number of shapes in it (none before any label).
     pub atlas: Option<(String, usize)>,
+    /// The phase boundaries' section, for a campaign of `settle map`.
+    pub map: Option<String>,
 }
 
 impl Drawn {
@@ -106,7 +108,16 @@ impl Drawn {
         let figures = crate::plot::figure_svgs(store, view).await?;
         let atlas =
             if view.labels().is_empty() { None } else { Some(crate::atlas::atlas_svg(store, view).await?) };
-        Ok(Drawn { figures, atlas })
+        let map = match (&view.name, &view.campaign) {
+            (Some(name), Some(c)) => {
+                match crate::map::stored_map(name, &c.file, &c.definition, view.labels()) {
+                    Some((map, slices)) => Some(crate::map::map_html(name, &map, &slices)?),
+                    None => None,
+                }
+            }
+            _ => None,
+        };
+        Ok(Drawn { figures, atlas, map })
     }
 }
 
@@ -161,6 +172,9 @@ pub async fn write(
     progress(&mut h, jobs, &attempts);
     h.push_str("<h2 id=\"phase-table\">Phase table</h2>");
     phase_table(&mut h, jobs, &by_job);
+    if let Some(map) = &drawn.map {
+        h.push_str(map);
+    }
     figures(&mut h, drawn)?;
     h.push_str("<h2 id=\"runs\">Runs</h2>");
     for j in jobs {

@@ -176,6 +176,9 @@ async fn live_of(app: &App, id: i64, q: &PageQuery) -> Result<(String, String), 
     h.push_str(&super::svg::throughput(counts));
     h.push_str("<h2>Phase diagram</h2>");
     h.push_str(&super::svg::diagram(&cells));
+    if c.name.contains(".map-") {
+        h.push_str(&map_of(app, &c.name).await?);
+    }
     let link = |p: i64, o: Order, text: &str| {
         format!("<a href=\"/campaigns/{id}?page={p}&amp;order={}\">{text}</a>", o.name())
     };
@@ -213,6 +216,17 @@ async fn live_of(app: &App, id: i64, q: &PageQuery) -> Result<(String, String), 
         h.push_str("<p>No failed, numerical or undetermined job.</p>");
     }
     Ok((c.name, h))
+}
+
+/// The phase boundaries of a campaign of `settle map`, from its labels so far.
+async fn map_of(app: &App, name: &str) -> Result<String, Failure> {
+    let Some(c) = app.store.campaign(name).await? else { return Ok(String::new()) };
+    let rows = app.store.labels(Some(name), classify::CLASSIFIER_VERSION as i64).await?;
+    let labels = study::labels::decode_all(rows).map_err(anyhow::Error::from)?;
+    match crate::map::stored_map(name, &c.file, &c.definition, &labels) {
+        Some((map, slices)) => Ok(crate::map::map_html(name, &map, &slices)?),
+        None => Ok(String::new()),
+    }
 }
 
 /// A campaign's diagram cells with their newest labels: the parameters read once (again

@@ -102,6 +102,31 @@ fn a_map_adds_points_at_boundaries_writes_its_files_and_a_rerun_computes_nothing
         "{md2}"
     );
 
+    // the report and the dashboard show the map's boundaries
+    let html = dir.path().join("map.html");
+    let o =
+        settle(&["report", "plane.map-e_g-alpha_deg", "--db", &db, "--out", html.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(
+        page.contains("<h2 id=\"map\">Phase boundaries</h2>")
+            && page.contains("<table class=\"boundaries\">")
+    );
+    assert!(page.matches("<tr><td>").count() >= rows.len());
+    let server = super::serve::serve(&db, &[]);
+    let (_, index) = super::serve::get(server.1, "/", &[]);
+    let id = index
+        .split("/campaigns/")
+        .find(|s| s.contains("plane.map-e_g-alpha_deg"))
+        .map(|s| s.split('"').next().unwrap().to_string());
+    let (status, body) = super::serve::get(
+        server.1,
+        &format!("/campaigns/{}", id.expect("the map's campaign on the index")),
+        &[],
+    );
+    assert_eq!(status, 200);
+    assert!(body.contains("Phase boundaries") && body.contains("<polyline"), "{body}");
+
     let e = settle(&["map", &file, "--axes", "e_g,d_lim", "--db", &db], None);
     assert!(!e.status.success() && stderr(&e).contains("does not sweep `d_lim`"), "{}", stderr(&e));
     let e = settle(

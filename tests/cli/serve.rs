@@ -32,7 +32,7 @@ snapshot_dt = 5.0
 "#;
 
 /// A running `settle serve` (killed when dropped) and the port it printed.
-struct Server(Child, u16);
+pub(super) struct Server(Child, pub(super) u16);
 
 impl Drop for Server {
     fn drop(&mut self) {
@@ -41,7 +41,7 @@ impl Drop for Server {
     }
 }
 
-fn serve(db: &str, extra: &[&str]) -> Server {
+pub(super) fn serve(db: &str, extra: &[&str]) -> Server {
     let mut child = Command::new(env!("CARGO_BIN_EXE_settle"))
         .args(["serve", "--db", db, "--bind", "127.0.0.1:0", "--poll-s", "0.2"])
         .args(extra)
@@ -68,7 +68,7 @@ fn serve(db: &str, extra: &[&str]) -> Server {
 }
 
 /// One GET over plain HTTP/1.1: (status, headers and body as text).
-fn get(port: u16, path: &str, headers: &[&str]) -> (u16, String) {
+pub(super) fn get(port: u16, path: &str, headers: &[&str]) -> (u16, String) {
     request(port, &format!("GET {path} HTTP/1.1"), headers)
 }
 

@@ -76,26 +76,11 @@ impl Map {
                 sl.vertices.len(),
                 sl.triangles.len()
             );
-            let _ = writeln!(md, "| boundary | points | {} from | to | {} from | to | width | triangles | points whose seeds disagree |", self.x.key, self.y.key);
-            let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-            let bs = self.boundaries(sl);
-            for b in &bs {
-                let (xl, xh) = b.xy.iter().fold((f64::MAX, f64::MIN), |m, p| (m.0.min(p.0), m.1.max(p.0)));
-                let (yl, yh) = b.xy.iter().fold((f64::MAX, f64::MIN), |m, p| (m.0.min(p.1), m.1.max(p.1)));
-                let _ = writeln!(
-                    md,
-                    "| {} / {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                    b.pair.0,
-                    b.pair.1,
-                    b.xy.len(),
-                    fmt(round3(xl)),
-                    fmt(round3(xh)),
-                    fmt(round3(yl)),
-                    fmt(round3(yh)),
-                    fmt(round3(b.width)),
-                    b.triangles,
-                    b.fragile
-                );
+            let _ = writeln!(md, "| {} |", self.row_header().join(" | "));
+            let _ = writeln!(md, "|{}", " --- |".repeat(9));
+            let bs = self.rows(sl);
+            for r in &bs {
+                let _ = writeln!(md, "| {} |", r.join(" | "));
             }
             if bs.is_empty() {
                 let _ = writeln!(md, "| none: one label throughout | | | | | | | | |");
@@ -103,6 +88,44 @@ impl Map {
             md.push('\n');
         }
         md
+    }
+
+    /// The columns of [`Map::rows`].
+    pub fn row_header(&self) -> [String; 9] {
+        [
+            "boundary".into(),
+            "points".into(),
+            format!("{} from", self.x.key),
+            "to".into(),
+            format!("{} from", self.y.key),
+            "to".into(),
+            "width".into(),
+            "triangles".into(),
+            "points whose seeds disagree".into(),
+        ]
+    }
+
+    /// A slice's boundaries as table rows: the labels, the polyline's points, its extent
+    /// along each axis, its width, the triangles it crosses, the points whose seeds disagree.
+    pub fn rows(&self, sl: &Slice) -> Vec<[String; 9]> {
+        self.boundaries(sl)
+            .iter()
+            .map(|b| {
+                let (xl, xh) = b.xy.iter().fold((f64::MAX, f64::MIN), |m, p| (m.0.min(p.0), m.1.max(p.0)));
+                let (yl, yh) = b.xy.iter().fold((f64::MAX, f64::MIN), |m, p| (m.0.min(p.1), m.1.max(p.1)));
+                [
+                    format!("{} / {}", b.pair.0, b.pair.1),
+                    b.xy.len().to_string(),
+                    fmt(round3(xl)),
+                    fmt(round3(xh)),
+                    fmt(round3(yl)),
+                    fmt(round3(yh)),
+                    fmt(round3(b.width)),
+                    b.triangles.to_string(),
+                    b.fragile.to_string(),
+                ]
+            })
+            .collect()
     }
 
     /// The boundaries as CSV: a row per polyline point, with the box the boundary lies in
