@@ -18,6 +18,7 @@ use crate::db::{open_read_only, runtime, write_atomic};
 use study::{fmt, CampaignView, GridKey, Labelled};
 
 pub(crate) mod job;
+pub(crate) mod map;
 use job::job_section;
 
 /// `settle report`.
@@ -109,12 +110,10 @@ impl Drawn {
         let atlas =
             if view.labels().is_empty() { None } else { Some(crate::atlas::atlas_svg(store, view).await?) };
         let map = match (&view.name, &view.campaign) {
-            (Some(name), Some(c)) => {
-                match crate::map::stored_map(name, &c.file, &c.definition, view.labels()) {
-                    Some((map, slices)) => Some(crate::map::map_html(name, &map, &slices)?),
-                    None => None,
-                }
-            }
+            (Some(name), Some(c)) => match map::stored_map(name, &c.file, &c.definition, view.labels()) {
+                Some((map, slices)) => Some(map::map_html(name, &map, &slices)?),
+                None => None,
+            },
             _ => None,
         };
         Ok(Drawn { figures, atlas, map })

@@ -223,8 +223,8 @@ async fn map_of(app: &App, name: &str) -> Result<String, Failure> {
     let Some(c) = app.store.campaign(name).await? else { return Ok(String::new()) };
     let rows = app.store.labels(Some(name), classify::CLASSIFIER_VERSION as i64).await?;
     let labels = study::labels::decode_all(rows).map_err(anyhow::Error::from)?;
-    match crate::map::stored_map(name, &c.file, &c.definition, &labels) {
-        Some((map, slices)) => Ok(crate::map::map_html(name, &map, &slices)?),
+    match crate::report::map::stored_map(name, &c.file, &c.definition, &labels) {
+        Some((map, slices)) => Ok(crate::report::map::map_html(name, &map, &slices)?),
         None => Ok(String::new()),
     }
 }
