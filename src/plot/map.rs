@@ -44,7 +44,7 @@ fn draw_slice<DB: DrawingBackend>(
         return Ok(());
     }
     let caption = if sl.coord.is_empty() { String::new() } else { study::grid::coord_text(&sl.coord) };
-    let tick = |a: &study::map::MapAxis, u: f64| fmt(study::refine::round4(a.from_u(u)));
+    let tick = |a: &study::map::MapAxis, u: f64| study::labels::sig(a.from_u(u), 3);
     let mut chart = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", 16))
         .margin(12)

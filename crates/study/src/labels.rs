@@ -101,3 +101,17 @@ pub fn fmt(v: f64) -> String {
         format!("{v}")
     }
 }
+
+/// `v` to `digits` significant digits, as short text (`1.414`, `45`, `0.0625`).
+pub fn sig(v: f64, digits: i32) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return fmt(v);
+    }
+    let decimals = (digits - 1 - v.abs().log10().floor() as i32).max(0) as usize;
+    let t = format!("{v:.decimals$}");
+    if t.contains('.') {
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        t
+    }
+}

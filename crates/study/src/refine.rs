@@ -133,7 +133,17 @@ impl Refine {
         let next = |round: usize, c: &Campaign, ls: &[Labelled]| {
             Ok(if round == depth { Vec::new() } else { self.next_points(c, ls) })
         };
-        let r = crate::rounds::run(store, &self.name, base_text, file, next, work, say).await?;
+        let r = crate::rounds::run(
+            store,
+            &self.name,
+            base_text,
+            file,
+            crate::rounds::Resume::Rounds,
+            next,
+            work,
+            say,
+        )
+        .await?;
         Ok(Refined { text: r.text, labels: r.labels, rounds: r.rounds, points: r.points })
     }
 

@@ -59,16 +59,29 @@ pub fn of_round(c: &Campaign, labels: Vec<Labelled>) -> Vec<Labelled> {
         .collect()
 }
 
+/// How a call goes on from a campaign of the same name that an earlier call stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resume {
+    /// Replay its rounds: each round's points are recomputed from the labels and found in
+    /// the store (refine: its depth counts the rounds).
+    Rounds,
+    /// Start from all its points (map: a call with other options, such as a smaller width
+    /// or a larger budget, goes on from every point already run).
+    Points,
+}
+
 /// Runs the rounds of the campaign `name` derived from `base_text` (stored as `file`):
 /// `next` is given each round's number (0 for the grid), campaign and labels and returns
 /// the points to add (none ends the loop); `work` works a round's campaign (and may stop
 /// the loop with an error); `say` is told the number and new points of each round that is
 /// worked as new (not of the rounds replayed from the store).
+#[allow(clippy::too_many_arguments)]
 pub async fn run<E: From<StudyError>>(
     store: &Store,
     name: &str,
     base_text: &str,
     file: &str,
+    resume: Resume,
     mut next: impl FnMut(usize, &Campaign, &[Labelled]) -> Result<Vec<toml::Table>, StudyError>,
     mut work: impl AsyncFnMut(Round<'_>) -> Result<(), E>,
     mut say: impl FnMut(usize, usize),
@@ -78,7 +91,10 @@ pub async fn run<E: From<StudyError>>(
         None => None,
     };
     let mut worked_earlier = false;
-    let mut points: Vec<toml::Table> = Vec::new();
+    let mut points: Vec<toml::Table> = match (&earlier, resume) {
+        (Some((s, _)), Resume::Points) => stored_points(s, name)?,
+        _ => Vec::new(),
+    };
     let mut rounds = 0;
     let mut added = 0;
     loop {
@@ -112,4 +128,15 @@ pub async fn run<E: From<StudyError>>(
         added = new.len();
         points.extend(new);
     }
+}
+
+/// The `[[points]]` of a stored campaign's definition.
+fn stored_points(s: &queue::StoredCampaign, name: &str) -> Result<Vec<toml::Table>, StudyError> {
+    let doc: toml::Table = toml::from_str(&s.definition).map_err(|e| {
+        StudyError::Study(format!("the stored campaign {name} ({}) does not parse: {e}", s.file))
+    })?;
+    Ok(match doc.get("points") {
+        Some(toml::Value::Array(a)) => a.iter().filter_map(|v| v.as_table().cloned()).collect(),
+        _ => Vec::new(),
+    })
 }

@@ -132,7 +132,6 @@ pub struct Mapped {
 struct Split {
     slice: usize,
     width: f64,
-    area: f64,
     x: f64,
     y: f64,
 }
@@ -274,16 +273,22 @@ impl Map {
                 }
                 let (pa, pb) = (&sl.vertices[a], &sl.vertices[b]);
                 let (x, y) = self.xy(0.5 * (pa.u + pb.u), 0.5 * (pa.v + pb.v));
-                out.push(Split { slice: s, width, area: sl.area(t), x: round4(x), y: round4(y) });
+                out.push(Split { slice: s, width, x: round4(x), y: round4(y) });
             }
         }
-        out.sort_by(|p, q| {
-            q.width
-                .total_cmp(&p.width)
-                .then(q.area.total_cmp(&p.area))
-                .then(p.slice.cmp(&q.slice))
-                .then(p.x.total_cmp(&q.x).then(p.y.total_cmp(&q.y)))
-        });
+        // widest first by quarter octaves of width; within one, in an order spread over the
+        // plane (a hash of the point), so that a budget ending inside a level leaves it
+        // refined evenly rather than from one side
+        let level = |s: &Split| -(s.width.log2() * 4.0).round() as i64;
+        let spread = |s: &Split| {
+            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+            for b in [s.slice as u64, s.x.to_bits(), s.y.to_bits()] {
+                h = (h ^ b).wrapping_mul(0x0000_0100_0000_01b3);
+                h ^= h >> 29;
+            }
+            h
+        };
+        out.sort_by_key(|s| (level(s), spread(s)));
         out
     }
 
@@ -366,8 +371,9 @@ impl Map {
 
     /// Runs the map: rounds of points, each round's campaign given to `work` (which
     /// submits and works it, and may stop the map with an error); `say` is told each
-    /// round's number and its new points. A map of this name from an earlier call is
-    /// replayed from the store and goes on from where it ended.
+    /// round's number and its new points. A map of this name from an earlier call goes on
+    /// from all its points (worked once as stored: an interrupted round is finished, a
+    /// finished map computes nothing), whatever options that call had.
     pub async fn run<E: From<StudyError>>(
         &self,
         store: &Store,
@@ -383,7 +389,17 @@ impl Map {
             Ok(new)
         };
         let text = self.base_text(file, base_text)?;
-        let r = crate::rounds::run(store, &self.name, &text, file, next, work, say).await?;
+        let r = crate::rounds::run(
+            store,
+            &self.name,
+            &text,
+            file,
+            crate::rounds::Resume::Points,
+            next,
+            work,
+            say,
+        )
+        .await?;
         let grid = Campaign::parse(file, &text).map_err(|e| StudyError::Study(e.to_string()))?.jobs.len();
         Ok(Mapped {
             slices: self.slices(&r.labels),
