@@ -38,6 +38,8 @@ pub struct Agreement {
     pub samples_unpaired: usize,
     /// The reference's cell in the map's scaled units (along each axis).
     pub cell: (f64, f64),
+    /// By pair of labels: the reference's crossings and how many are within one cell.
+    pub by_pair: Vec<((Phase, Phase), usize, usize)>,
 }
 
 impl Map {
@@ -229,6 +231,12 @@ impl Map {
             set.iter().filter(|q| q.0 == p.0).map(|q| d(p.1, q.1)).fold(f64::INFINITY, f64::min)
         };
         let from_ref: Vec<f64> = crossings.iter().map(|c| nearest(c, &samples)).collect();
+        let mut by_pair: BTreeMap<(usize, usize), ((Phase, Phase), usize, usize)> = BTreeMap::new();
+        for (c, d) in crossings.iter().zip(&from_ref) {
+            let e = by_pair.entry((rank(c.0 .0), rank(c.0 .1))).or_insert((c.0, 0, 0));
+            e.1 += 1;
+            e.2 += usize::from(*d <= 1.0);
+        }
         let paired = |s: &&Crossing| crossings.iter().any(|c| c.0 == s.0);
         let from_map: Vec<f64> = samples.iter().filter(paired).map(|s| nearest(s, &crossings)).collect();
         Agreement {
@@ -243,6 +251,7 @@ impl Map {
             samples_within_one: from_map.iter().filter(|&&x| x <= 1.0).count(),
             worst_map: from_map.iter().copied().fold(0.0, f64::max),
             cell,
+            by_pair: by_pair.into_values().collect(),
         }
     }
 
@@ -272,6 +281,16 @@ impl Map {
                 fmt(round3(g.worst_map)),
                 pct(g.samples_unpaired, g.samples + g.samples_unpaired),
             );
+        }
+        for g in a {
+            let _ = writeln!(
+                md,
+                "\nThe reference's crossings by pair of labels{}:\n\n| boundary | crossings | within one cell of the map's |\n| --- | --- | --- |",
+                if g.coord.is_empty() { String::new() } else { format!(" ({})", coord_text(&g.coord)) }
+            );
+            for (pair, n, within) in &g.by_pair {
+                let _ = writeln!(md, "| {} / {} | {n} | {within} |", pair.0, pair.1);
+            }
         }
         md
     }
