@@ -116,7 +116,7 @@ async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize)
     }
     println!("\n{}", study::table::phase_tables(view.labels(), false));
     // each figure and the atlas drawn once, for their files and the report alike
-    let drawn = crate::report::Drawn::of(store, &view).await?;
+    let drawn = crate::report::Drawn::of(store, &view, true).await?;
     let files = crate::plot::write_figures(&drawn.figures, dir)?;
     if let Some((svg, shapes)) = &drawn.atlas {
         let atlas = crate::atlas::write_atlas(svg, &dir.join("atlas.png"))?;
@@ -136,7 +136,7 @@ async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize)
             jobs,
         );
     } else {
-        let what = crate::report::write(store, &view, &drawn, &html, 5).await?;
+        let what = crate::report::write(store, &view, &drawn, &html, 5, crate::report::job::SECTIONS).await?;
         println!("report: {} ({what})", html.display());
     }
     Ok(())

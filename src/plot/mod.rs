@@ -130,6 +130,9 @@ pub fn write_png(svg: &str, png: &Path) -> Result<PathBuf> {
 /// A figure: its file stem and its SVG text.
 pub type Figure = (&'static str, String);
 
+/// The most runs d(t) draws.
+const D_OF_T_RUNS: usize = 300;
+
 /// The figures that a campaign's labels allow, as SVG text (nothing written); the wall
 /// runs' samples are read for d(t).
 pub async fn figure_svgs(store: &Store, view: &CampaignView) -> Result<Vec<Figure>> {
@@ -138,8 +141,11 @@ pub async fn figure_svgs(store: &Store, view: &CampaignView) -> Result<Vec<Figur
     let mut made = Vec::new();
     made.extend(phase_diagram(&wall, &under_resolved(&wall), "phase diagram beside a tilted wall")?);
     if !wall.is_empty() {
+        // d(t) of every run up to D_OF_T_RUNS, beyond that as many evenly through the
+        // labels' order (each run's samples are read: the figure's cost stays bounded)
+        let step = wall.len().div_ceil(D_OF_T_RUNS);
         let mut curves = Vec::new();
-        for l in &wall {
+        for l in wall.iter().step_by(step) {
             let xy: Vec<(f64, f64)> =
                 view.samples(store, l.job).await?.into_iter().filter_map(|r| Some((r.t, r.d?))).collect();
             curves.push((l.phase, l.param(sweep::axis::E_G).unwrap_or(f64::NAN), xy));

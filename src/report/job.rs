@@ -130,8 +130,9 @@ async fn shapes_part(
     let mut frames: Vec<(f64, Vec<[f64; 3]>)> =
         store.frames(j.id).await?.into_iter().map(|f| (f.t, f.positions)).collect();
     let mut note = "";
+    let result = view.result_of(store, j.id).await?;
     if frames.is_empty() {
-        if let Some(r) = view.result(j.id) {
+        if let Some(r) = &result {
             frames.push((j.progress_t, r.stored.final_positions.clone()));
             note = " (final; no frames stored)";
         }
@@ -139,7 +140,7 @@ async fn shapes_part(
     if frames.is_empty() {
         h.push_str("<p>No frames (snapshot_dt = 0, or the job has not run yet).</p>");
     } else if shapes > 0 {
-        let spec = match view.result(j.id) {
+        let spec = match &result {
             Some(r) => runner::records::spec_of(&r.row.spec)?,
             None => runner::records::spec_of(&store.job_spec(j.id).await?)?,
         };
@@ -204,4 +205,106 @@ pub(crate) fn attempts_part(h: &mut String, attempts: &[AttemptRow]) {
             esc(&pretty)
         );
     }
+}
+
+/// Jobs given a full section by default (`settle report --sections`).
+pub(crate) const SECTIONS: usize = 100;
+
+/// Every job's line (one query: state, label, CPU, last error) and the campaign's totals.
+pub(super) async fn lines(
+    store: &Store,
+    campaign: &str,
+) -> Result<(Vec<queue::JobLine>, Option<queue::CampaignProgress>)> {
+    let Some(c) = store.campaign_record(campaign).await? else { return Ok((Vec::new(), None)) };
+    let n = store.member_count(c.id).await?;
+    let lines = store.job_page(c.id, queue::JobOrder::Seq, 0, n.max(1)).await?;
+    let totals = store.progress(Some(c.id)).await?.into_iter().find(|p| p.id == c.id);
+    Ok((lines, totals))
+}
+
+/// The jobs given a full section: every job of a campaign of up to `n`; otherwise `n` of
+/// the most telling: the worst (failed, numerical outcomes, undetermined) up to half,
+/// then the slowest.
+pub(super) async fn chosen(
+    store: &Store,
+    campaign: &str,
+    jobs: usize,
+    n: usize,
+) -> Result<std::collections::BTreeSet<i64>> {
+    let Some(c) = store.campaign_record(campaign).await? else { return Ok(Default::default()) };
+    let all = n.max(jobs) as i64;
+    if jobs <= n {
+        return Ok(store
+            .job_page(c.id, queue::JobOrder::Seq, 0, all)
+            .await?
+            .into_iter()
+            .map(|j| j.id)
+            .collect());
+    }
+    let bad = |j: &queue::JobLine| {
+        j.state == queue::JobState::Failed
+            || j.last_error.is_some()
+            || j.label.as_ref().is_some_and(|l| l.0 == classify::Phase::Undetermined.as_str())
+    };
+    let mut out: std::collections::BTreeSet<i64> = store
+        .job_page(c.id, queue::JobOrder::Worst, 0, (n / 2) as i64)
+        .await?
+        .into_iter()
+        .filter(bad)
+        .map(|j| j.id)
+        .collect();
+    for j in store.job_page(c.id, queue::JobOrder::Slowest, 0, n as i64).await? {
+        if out.len() >= n {
+            break;
+        }
+        out.insert(j.id);
+    }
+    Ok(out)
+}
+
+/// The table of runs: a line per job (anchor `run-ID`), linking to its section when it has
+/// one.
+pub(super) fn runs_table(
+    h: &mut String,
+    lines: &[queue::JobLine],
+    labels: &std::collections::BTreeMap<i64, &Labelled>,
+    chosen: &std::collections::BTreeSet<i64>,
+    jobs: usize,
+) {
+    h.push_str("<h2 id=\"runs\">Runs</h2>");
+    if chosen.len() < jobs {
+        let _ = write!(
+            h,
+            "<p>A line per job; {} of the {jobs} jobs have a section below (the failed, numerical and undetermined ones first, then the slowest; <code>settle report --sections N</code> chooses how many, <code>settle serve</code> shows every job's page).</p>",
+            chosen.len()
+        );
+    }
+    h.push_str("<table class=\"runs\"><tr><th>job</th><th>parameters</th><th>state</th><th>t</th><th>attempts</th><th>CPU s</th><th>label</th><th>reason</th><th>error</th></tr>");
+    for j in lines {
+        let id = if chosen.contains(&j.id) {
+            format!("<a href=\"#job-{0}\">{0}</a>", j.id)
+        } else {
+            j.id.to_string()
+        };
+        let (label, reason) = match labels.get(&j.id) {
+            Some(l) => (
+                format!("<span style=\"color:{}\">{}</span>", colour(l.phase), l.phase),
+                esc(&l.short_reason()),
+            ),
+            None => (String::new(), String::new()),
+        };
+        let _ = write!(
+            h,
+            "<tr id=\"run-{}\"><td>{id}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{}</td><td>{:.1}</td><td>{label}</td><td class=\"reason\">{reason}</td><td>{}</td></tr>",
+            j.id,
+            esc(&params_text(&j.params)),
+            j.state,
+            fmt(j.progress_t),
+            fmt(j.t_end),
+            j.attempts,
+            j.cpu_s,
+            esc(j.last_error.as_deref().unwrap_or(""))
+        );
+    }
+    h.push_str("</table>");
 }

@@ -1,8 +1,11 @@
 //! `settle report`: one self-contained HTML file of a campaign, for any browser and offline
 //! (no script, no CDN, no server; figures inline as SVG, pictures as PNG data): progress and
 //! cost, the phase table whose cells link to the runs, the campaign's figures and atlas,
-//! and a section per job with its series, label and evidence, shapes over time, attempts
-//! and provenance. A campaign still running gives a report marked partial.
+//! a line per job, and a section per job (with its series, label and evidence, shapes
+//! over time, attempts and provenance) for every job of a campaign of up to `--sections`
+//! jobs, or for that many of the most telling ones of a larger campaign (failed,
+//! numerical, undetermined, then the slowest), so that the file stays readable at 10^5
+//! jobs. A campaign still running gives a report marked partial.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -12,7 +15,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use base64::Engine as _;
 use classify::Phase;
-use queue::{AttemptRow, JobBrief, JobState, Store};
+use queue::{JobBrief, JobState, Store};
 
 use crate::db::{open_read_only, runtime, write_atomic};
 use study::{fmt, CampaignView, GridKey, Labelled};
@@ -34,6 +37,11 @@ pub struct ReportArgs {
     /// Shapes over time shown per job (frames evenly spread, the last always among them).
     #[arg(long, default_value_t = 5)]
     pub shapes: usize,
+    /// Jobs given a full section: every job of a campaign of up to this many; otherwise
+    /// this many of the most telling (failed, numerical, undetermined first, then the
+    /// slowest). Every job keeps its line in the table of runs.
+    #[arg(long, default_value_t = job::SECTIONS)]
+    pub sections: usize,
 }
 
 pub fn run(args: ReportArgs) -> Result<ExitCode> {
@@ -41,9 +49,20 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, Some(&args.campaign)).await?;
         let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("report-{}.html", args.campaign)));
-        let view = CampaignView::load(&store, &args.campaign).await?;
-        let drawn = Drawn::of(&store, &view).await?;
-        let summary = write(&store, &view, &drawn, &out, args.shapes).await?;
+        // a campaign small enough for the atlas is read whole (the atlas draws every final
+        // shape); a larger one without its results, each section reading its own (the atlas
+        // is embedded up to ATLAS_CELLS shapes: 960 made an 18 MB picture)
+        let small = match store.campaign_record(&args.campaign).await? {
+            Some(c) => store.member_count(c.id).await? <= ATLAS_CELLS as i64,
+            None => true,
+        };
+        let view = if small {
+            CampaignView::load(&store, &args.campaign).await?
+        } else {
+            CampaignView::load_lean(&store, &args.campaign).await?
+        };
+        let drawn = Drawn::of(&store, &view, small).await?;
+        let summary = write(&store, &view, &drawn, &out, args.shapes, args.sections).await?;
         store.close().await;
         println!("{} ({summary})", out.display());
         Ok(ExitCode::SUCCESS)
@@ -104,11 +123,14 @@ pub struct Drawn {
 }
 
 impl Drawn {
-    /// Draws the figures and the atlas of a view.
-    pub async fn of(store: &Store, view: &CampaignView) -> Result<Drawn> {
+    /// Draws the figures and, when `atlas`, the atlas of a view.
+    pub async fn of(store: &Store, view: &CampaignView, atlas: bool) -> Result<Drawn> {
         let figures = crate::plot::figure_svgs(store, view).await?;
-        let atlas =
-            if view.labels().is_empty() { None } else { Some(crate::atlas::atlas_svg(store, view).await?) };
+        let atlas = if view.labels().is_empty() || !atlas {
+            None
+        } else {
+            Some(crate::atlas::atlas_svg(store, view).await?)
+        };
         let map = match (&view.name, &view.campaign) {
             (Some(name), Some(c)) => match map::stored_map(name, &c.file, &c.definition, view.labels()) {
                 Some((map, slices)) => Some(map::map_html(name, &map, &slices)?),
@@ -128,6 +150,7 @@ pub async fn write(
     drawn: &Drawn,
     out: &Path,
     shapes: usize,
+    sections: usize,
 ) -> Result<String> {
     let campaign = view.name.as_deref().unwrap_or("");
     if out.is_dir() {
@@ -144,10 +167,8 @@ pub async fn write(
     let labels = view.labels();
     let by_job: BTreeMap<i64, &Labelled> = labels.iter().map(|l| (l.job, l)).collect();
     let stored = &view.campaign;
-    let mut attempts: BTreeMap<i64, Vec<AttemptRow>> = BTreeMap::new();
-    for j in jobs {
-        attempts.insert(j.id, store.attempts(j.id).await?);
-    }
+    let (lines, progressed) = job::lines(store, campaign).await?;
+    let chosen = job::chosen(store, campaign, jobs.len(), sections).await?;
     let done = jobs.iter().filter(|j| finished(j.state)).count();
     let cancelled = jobs.iter().filter(|j| j.state == JobState::Cancelled).count();
     let partial = done + cancelled < jobs.len();
@@ -168,16 +189,17 @@ pub async fn write(
             jobs.len()
         );
     }
-    progress(&mut h, jobs, &attempts);
+    progress(&mut h, jobs, progressed.as_ref());
     h.push_str("<h2 id=\"phase-table\">Phase table</h2>");
-    phase_table(&mut h, jobs, &by_job);
+    phase_table(&mut h, jobs, &by_job, &chosen);
     if let Some(map) = &drawn.map {
         h.push_str(map);
     }
-    figures(&mut h, drawn)?;
-    h.push_str("<h2 id=\"runs\">Runs</h2>");
-    for j in jobs {
-        job_section(&mut h, store, view, j, by_job.get(&j.id).copied(), &attempts[&j.id], shapes).await?;
+    figures(&mut h, drawn, labels.len())?;
+    job::runs_table(&mut h, &lines, &by_job, &chosen, jobs.len());
+    for j in jobs.iter().filter(|j| chosen.contains(&j.id)) {
+        let attempts = store.attempts(j.id).await?;
+        job_section(&mut h, store, view, j, by_job.get(&j.id).copied(), &attempts, shapes).await?;
     }
     h.push_str("</body></html>\n");
     write_atomic(out, &h)?;
@@ -207,8 +229,9 @@ pre { background: #f6f6f6; padding: 6px; overflow-x: auto; font-size: 0.85em; }
 .reason { font-size: 0.9em; }
 </style>";
 
-/// States, CPU used, and an estimate of what remains.
-fn progress(h: &mut String, jobs: &[JobBrief], attempts: &BTreeMap<i64, Vec<AttemptRow>>) {
+/// States, CPU used, and an estimate of what remains (from the store's totals: no job's
+/// attempts are read for it).
+fn progress(h: &mut String, jobs: &[JobBrief], totals: Option<&queue::CampaignProgress>) {
     h.push_str("<h2 id=\"progress\">Progress</h2><table><tr><th>state</th><th>jobs</th></tr>");
     for s in [JobState::Done, JobState::Running, JobState::Queued, JobState::Failed, JobState::Cancelled] {
         let n = jobs.iter().filter(|j| j.state == s).count();
@@ -218,13 +241,12 @@ fn progress(h: &mut String, jobs: &[JobBrief], attempts: &BTreeMap<i64, Vec<Atte
     }
     h.push_str("</table>");
     // folds from +0.0: an empty f64 sum is -0.0, shown as "-0.000 CPU-hours"
-    let cpu = |j: &JobBrief| attempts[&j.id].iter().filter_map(|a| a.cpu_s).fold(0.0, |a, b| a + b);
-    let used: f64 = jobs.iter().map(cpu).fold(0.0, |a, b| a + b);
-    let n_att: usize = attempts.values().map(Vec::len).sum();
+    let (used, done_cpu) = totals.map_or((0.0, 0.0), |t| (t.cpu_s + 0.0, t.done_cpu_s + 0.0));
+    let n_att: i64 = jobs.iter().map(|j| j.attempts).sum();
     let done: Vec<&JobBrief> = jobs.iter().filter(|j| j.state == JobState::Done).collect();
     let _ = write!(h, "<p>CPU used: {:.3} CPU-hours in {n_att} attempts.", used / 3600.0);
     if !done.is_empty() {
-        let per_t = done.iter().map(|j| cpu(j)).sum::<f64>() / done.iter().map(|j| j.t_end).sum::<f64>();
+        let per_t = done_cpu / done.iter().map(|j| j.t_end).sum::<f64>();
         let left: f64 = jobs
             .iter()
             .filter(|j| matches!(j.state, JobState::Queued | JobState::Running))
@@ -247,7 +269,13 @@ fn progress(h: &mut String, jobs: &[JobBrief], attempts: &BTreeMap<i64, Vec<Atte
 
 /// The phase table: a row per E_G (largest first), a column per value of the other swept
 /// parameters; each cell links to its runs' sections.
-fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labelled>) {
+fn phase_table(
+    h: &mut String,
+    jobs: &[JobBrief],
+    labels: &BTreeMap<i64, &Labelled>,
+    chosen: &std::collections::BTreeSet<i64>,
+) {
+    let anchor = |id: i64| if chosen.contains(&id) { format!("job-{id}") } else { format!("run-{id}") };
     let key = GridKey::of;
     let e_g = |j: &JobBrief| j.params.get(sweep::axis::E_G).copied();
     let col_of = |j: &JobBrief| -> Vec<(String, GridKey)> {
@@ -288,25 +316,29 @@ fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labell
     h.push_str("</tr>");
     let rows: Vec<Option<GridKey>> =
         if rows.is_empty() { vec![None] } else { rows.into_iter().map(Some).collect() };
+    // each job's cell computed once (a filter per cell was cells x jobs: 107 s at 10^4 jobs)
+    let mut cells: BTreeMap<(Option<GridKey>, Vec<(String, GridKey)>), Vec<&JobBrief>> = BTreeMap::new();
+    for j in jobs {
+        cells.entry((e_g(j).map(key), col_of(j))).or_default().push(j);
+    }
     for r in &rows {
         let _ = write!(h, "<tr><th>{}</th>", r.map(|v| v.to_string()).unwrap_or_else(|| "-".into()));
         for c in &cols {
             h.push_str("<td>");
-            let cell: Vec<&JobBrief> =
-                jobs.iter().filter(|j| e_g(j).map(key) == *r && col_of(j) == *c).collect();
+            let cell: &[&JobBrief] = cells.get(&(*r, c.clone())).map_or(&[], Vec::as_slice);
             let links: Vec<String> = cell
                 .iter()
                 .map(|j| match labels.get(&j.id) {
                     Some(l) => format!(
-                        "<a class=\"label\" href=\"#job-{}\" style=\"color:{}\" title=\"job {}{}\">{}{}</a>",
-                        j.id,
+                        "<a class=\"label\" href=\"#{}\" style=\"color:{}\" title=\"job {}{}\">{}{}</a>",
+                        anchor(j.id),
                         colour(l.phase),
                         j.id,
                         if l.under_resolved() { ": under-resolved" } else { "" },
                         l.phase,
                         if l.under_resolved() { " ‡" } else { "" }
                     ),
-                    None => format!("<a href=\"#job-{}\" title=\"job {}\">({})</a>", j.id, j.id, j.state),
+                    None => format!("<a href=\"#{}\" title=\"job {}\">({})</a>", anchor(j.id), j.id, j.state),
                 })
                 .collect();
             h.push_str(&links.join(" "));
@@ -324,17 +356,27 @@ fn phase_table(h: &mut String, jobs: &[JobBrief], labels: &BTreeMap<i64, &Labell
     }
 }
 
+/// The most final shapes the report's atlas shows.
+pub(crate) const ATLAS_CELLS: usize = 240;
+
 /// The campaign's figures (`settle plot`'s, inline) and its atlas.
-fn figures(h: &mut String, d: &Drawn) -> Result<()> {
+fn figures(h: &mut String, d: &Drawn, labelled: usize) -> Result<()> {
     h.push_str("<h2 id=\"figures\">Figures</h2>");
-    let Some((atlas, drawn)) = &d.atlas else {
+    if labelled == 0 {
         h.push_str("<p>None yet: no run is labelled.</p>");
         return Ok(());
-    };
+    }
     for (_, svg) in &d.figures {
         let body = svg.find("<svg").map(|i| &svg[i..]).unwrap_or(svg);
         let _ = write!(h, "<figure>{body}</figure>");
     }
+    let Some((atlas, drawn)) = d.atlas.as_ref().filter(|a| a.1 <= ATLAS_CELLS) else {
+        let _ = write!(
+            h,
+            "<p id=\"atlas\">The atlas of final shapes is not embedded for {labelled} labelled runs (at most {ATLAS_CELLS}): <code>settle atlas</code> draws it as a file.</p>"
+        );
+        return Ok(());
+    };
     let _ = write!(
         h,
         "<h3 id=\"atlas\">Atlas ({drawn} final shapes)</h3>{}",

@@ -112,6 +112,23 @@ fn the_report_opens_in_a_browser_and_its_table_links_to_each_run() {
     // the store's attempt ids (job 4's is 4)
     assert!(text.contains("1 attempt(s) used"), "{text}");
     assert_eq!(text.matches("\">1</td>").count(), 4, "each job's one attempt is its attempt 1");
+    // a larger campaign than --sections: every job keeps its line, one has a section, the
+    // table links each cell to its section or else its line
+    let capped = dir.path().join("capped.html");
+    let o =
+        settle(&["report", "rep", "--db", &db, "--out", capped.to_str().unwrap(), "--sections", "1"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let small = std::fs::read_to_string(&capped).unwrap();
+    assert_eq!(small.matches("<section class=\"job\"").count(), 1);
+    assert_eq!(small.matches("<tr id=\"run-").count(), 4);
+    assert!(small.contains("1 of the 4 jobs have a section below"), "{small}");
+    let to_runs = small.matches("href=\"#run-").count();
+    let to_sections = small.matches("class=\"label\" href=\"#job-").count();
+    assert_eq!((to_runs, to_sections), (3, 1), "{small}");
+    for id in 1..=4 {
+        let linked = format!("href=\"#run-{id}\"");
+        assert!(!small.contains(&linked) || small.contains(&format!("<tr id=\"run-{id}\">")), "{id}");
+    }
     // bad input: a folder as --out, an unknown campaign; the good report stays as it was
     let e = settle(&["report", "rep", "--db", &db, "--out", dir.path().to_str().unwrap()], None);
     assert!(!e.status.success() && stderr(&e).contains("is a folder"), "{}", stderr(&e));

@@ -57,6 +57,33 @@ impl CampaignView {
         Ok(view)
     }
 
+    /// Reads the campaign's jobs and labels, not its results (read one at a time with
+    /// [`CampaignView::result_of`]): for readers of a large campaign that need few results
+    /// (the report's sections), so that memory does not grow with every job's summary.
+    pub async fn load_lean(store: &Store, campaign: &str) -> Result<CampaignView, StudyError> {
+        let labels = decode_all(store.labels(Some(campaign), CLASSIFIER_VERSION as i64).await?)?;
+        let mut view = CampaignView {
+            name: Some(campaign.to_string()),
+            campaign: store.campaign(campaign).await?,
+            jobs: store.campaign_jobs(campaign).await?,
+            results: BTreeMap::new(),
+            labels,
+            by_job: BTreeMap::new(),
+        };
+        view.index();
+        Ok(view)
+    }
+
+    /// A job's result: the one the view holds, or else read from the store and decoded.
+    pub async fn result_of(&self, store: &Store, job: i64) -> Result<Option<Finished>, StudyError> {
+        if let Some(f) = self.results.get(&job) {
+            return Ok(Some(f.clone()));
+        }
+        let Some(row) = store.result_row(job).await? else { return Ok(None) };
+        let stored = StoredResult::from_json(&row.result.summary, row.job)?;
+        Ok(Some(Finished { row, stored }))
+    }
+
     /// The labels of a campaign (or, with `None`, of the whole store) alone: no jobs and no
     /// results, for the tables and figures that need nothing else.
     pub async fn load_labels(store: &Store, campaign: Option<&str>) -> Result<CampaignView, StudyError> {
