@@ -39,7 +39,7 @@ pub struct Agreement {
     /// The reference's cell in the map's scaled units (along each axis).
     pub cell: (f64, f64),
     /// By pair of labels: the reference's crossings and how many are within one cell.
-    pub by_pair: Vec<((Phase, Phase), usize, usize)>,
+    pub by_pair: Vec<PairCount>,
 }
 
 impl Map {
@@ -231,7 +231,7 @@ impl Map {
             set.iter().filter(|q| q.0 == p.0).map(|q| d(p.1, q.1)).fold(f64::INFINITY, f64::min)
         };
         let from_ref: Vec<f64> = crossings.iter().map(|c| nearest(c, &samples)).collect();
-        let mut by_pair: BTreeMap<(usize, usize), ((Phase, Phase), usize, usize)> = BTreeMap::new();
+        let mut by_pair: BTreeMap<(usize, usize), PairCount> = BTreeMap::new();
         for (c, d) in crossings.iter().zip(&from_ref) {
             let e = by_pair.entry((rank(c.0 .0), rank(c.0 .1))).or_insert((c.0, 0, 0));
             e.1 += 1;
@@ -295,6 +295,10 @@ impl Map {
         md
     }
 }
+
+/// A pair of labels, the reference's crossings between them, and how many are within one
+/// cell of the map's boundary.
+pub type PairCount = ((Phase, Phase), usize, usize);
 
 /// A boundary point between two labels, scaled.
 type Crossing = ((Phase, Phase), (f64, f64));
