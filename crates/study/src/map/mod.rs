@@ -23,7 +23,7 @@ use crate::refine::{campaign_axes, point_value, round4};
 use crate::rounds::Round;
 
 pub use mesh::{Node, Polyline, Slice, Vertex};
-pub use report::Agreement;
+pub use report::{Agreement, PairCount};
 
 /// One of the two axes of a map, and its scaling.
 #[derive(Debug, Clone)]
