@@ -317,7 +317,7 @@ fn phase_table(
     let rows: Vec<Option<GridKey>> =
         if rows.is_empty() { vec![None] } else { rows.into_iter().map(Some).collect() };
     // each job's cell computed once (a filter per cell was cells x jobs: 107 s at 10^4 jobs)
-    let mut cells: BTreeMap<(Option<GridKey>, Vec<(String, GridKey)>), Vec<&JobBrief>> = BTreeMap::new();
+    let mut cells: BTreeMap<(Option<GridKey>, study::grid::Coord), Vec<&JobBrief>> = BTreeMap::new();
     for j in jobs {
         cells.entry((e_g(j).map(key), col_of(j))).or_default().push(j);
     }
