@@ -135,3 +135,39 @@ fn a_map_adds_points_at_boundaries_writes_its_files_and_a_rerun_computes_nothing
     );
     assert!(stderr(&e).contains("a batch holds at least one point's seeds"), "{}", stderr(&e));
 }
+
+#[test]
+fn on_postgres_a_map_finds_the_same_points_and_boundaries_as_on_sqlite() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(pg) = super::store_arg("postgres", dir.path(), "map") else { return };
+    let file = write(dir.path(), "plane.toml", PLANE);
+    let mut reports = Vec::new();
+    for (db, out) in [(db_arg(dir.path(), "m.db"), "sqlite"), (pg, "postgres")] {
+        let out = dir.path().join(out);
+        let args = [
+            "map",
+            &file,
+            "--axes",
+            "e_g,alpha_deg",
+            "--budget",
+            "13",
+            "--batch",
+            "2",
+            "--min-width",
+            "0.5",
+            "--db",
+            &db,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let o = settle(&args, None);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let toml = std::fs::read_to_string(out.join("plane.map-e_g-alpha_deg.toml")).unwrap();
+        reports
+            .push((steady(&String::from_utf8_lossy(&o.stdout)).replace(out.to_str().unwrap(), "OUT"), toml));
+        // rerun: nothing computed
+        let o = settle(&args, None);
+        assert!(!stderr(&o).contains("map round"), "{}", stderr(&o));
+    }
+    assert_eq!(reports[0], reports[1]);
+}
