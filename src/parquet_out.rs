@@ -46,7 +46,24 @@ impl Table {
 
     /// Writes the table as one row group.
     fn write(&self, name: &str, path: &Path) -> Result<()> {
-        let fields: Vec<String> = self
+        let mut w = RowGroups::create(self, name, path)?;
+        w.put(self)?;
+        w.finish()
+    }
+}
+
+/// A Parquet file written a row group at a time (through a temporary name), so that a
+/// table larger than memory streams through it; every group has the first's columns.
+struct RowGroups {
+    w: SerializedFileWriter<std::fs::File>,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+impl RowGroups {
+    /// A file of the columns (names and types) of `like`.
+    fn create(like: &Table, name: &str, path: &Path) -> Result<RowGroups> {
+        let fields: Vec<String> = like
             .columns
             .iter()
             .map(|(n, v)| match v {
@@ -58,11 +75,16 @@ impl Table {
         let schema = Arc::new(parse_message_type(&format!("message {name} {{ {} }}", fields.join(" ")))?);
         let tmp = crate::db::temp_beside(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        let mut w = SerializedFileWriter::new(file, schema, Arc::new(WriterProperties::builder().build()))?;
-        let mut rg = w.next_row_group()?;
+        let w = SerializedFileWriter::new(file, schema, Arc::new(WriterProperties::builder().build()))?;
+        Ok(RowGroups { w, tmp, path: path.to_path_buf() })
+    }
+
+    /// Writes `t` as the next row group.
+    fn put(&mut self, t: &Table) -> Result<()> {
+        let mut rg = self.w.next_row_group()?;
         let mut k = 0;
         while let Some(mut col) = rg.next_column()? {
-            let (_, values) = &self.columns[k];
+            let (_, values) = &t.columns[k];
             fn split<T: Clone>(v: &[Option<T>]) -> (Vec<T>, Vec<i16>) {
                 (v.iter().flatten().cloned().collect(), v.iter().map(|x| i16::from(x.is_some())).collect())
             }
@@ -86,9 +108,14 @@ impl Table {
             k += 1;
         }
         rg.close()?;
-        w.close()?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+        Ok(())
+    }
+
+    /// Closes the file and gives it its name.
+    fn finish(self) -> Result<()> {
+        self.w.close()?;
+        std::fs::rename(&self.tmp, &self.path)
+            .with_context(|| format!("cannot rename {} to {}", self.tmp.display(), self.path.display()))
     }
 }
 
@@ -139,36 +166,42 @@ fn finished(results: &[queue::ResultRow], out: &Path) -> Result<(PathBuf, usize)
     Ok((path, results.len()))
 }
 
-/// series.parquet: every sample of every finished job, every observable.
+/// Samples per row group of series.parquet: the export holds one group at a time.
+const SERIES_GROUP: usize = 100_000;
+
+/// series.parquet: every sample of every finished job, every observable (a column each,
+/// null where a run has none, such as d in free space), streamed a row group at a time.
 async fn series(store: &Store, results: &[queue::ResultRow], out: &Path) -> Result<(PathBuf, usize)> {
-    // (job, sample index, its observables)
-    type Row = (i64, i64, Vec<(&'static str, f64)>);
-    let mut rows: Vec<Row> = Vec::new();
+    let path = out.join("series.parquet");
+    // (job, sample index, the sample)
+    let group = |rows: &[(i64, i64, SampleRecord)]| {
+        let mut t = Table::new();
+        t.i64("job_id", rows.iter().map(|r| Some(r.0)).collect());
+        t.i64("idx", rows.iter().map(|r| Some(r.1)).collect());
+        let values: Vec<Vec<(&'static str, f64)>> = rows.iter().map(|r| r.2.columns()).collect();
+        for n in SampleRecord::NAMES {
+            t.f64(n, values.iter().map(|c| c.iter().find(|x| x.0 == *n).map(|x| x.1)).collect());
+        }
+        t
+    };
+    let mut w = RowGroups::create(&group(&[]), "series", &path)?;
+    let (mut rows, mut total) = (Vec::new(), 0);
     for r in results {
         for (idx, s) in runner::label::samples_of(store, r.job).await?.into_iter().enumerate() {
-            rows.push((r.job, idx as i64, s.columns()));
+            rows.push((r.job, idx as i64, s));
+        }
+        if rows.len() >= SERIES_GROUP {
+            w.put(&group(&rows))?;
+            total += rows.len();
+            rows.clear();
         }
     }
-    let names: Vec<&'static str> = {
-        let mut seen = Vec::new();
-        for (_, _, c) in &rows {
-            for (n, _) in c {
-                if !seen.contains(n) {
-                    seen.push(*n);
-                }
-            }
-        }
-        seen
-    };
-    let mut series = Table::new();
-    series.i64("job_id", rows.iter().map(|r| Some(r.0)).collect());
-    series.i64("idx", rows.iter().map(|r| Some(r.1)).collect());
-    for n in &names {
-        series.f64(n, rows.iter().map(|r| r.2.iter().find(|c| c.0 == *n).map(|c| c.1)).collect());
+    if !rows.is_empty() || total == 0 {
+        w.put(&group(&rows))?;
+        total += rows.len();
     }
-    let path = out.join("series.parquet");
-    series.write("series", &path)?;
-    Ok((path, rows.len()))
+    w.finish()?;
+    Ok((path, total))
 }
 
 /// labels.parquet: the metrics tables read most, and all of them as JSON.
