@@ -123,12 +123,6 @@ impl Slice {
             .fold((0, 0, -1.0), |m, e| if e.2 > m.2 { e } else { m })
     }
 
-    /// A triangle's area, scaled.
-    pub fn area(&self, t: usize) -> f64 {
-        let [a, b, c] = self.triangles[t].map(|i| self.uv(i));
-        0.5 * ((b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)).abs()
-    }
-
     /// Whether a boundary crosses the triangle: its corners' labels differ, or a corner's
     /// seeds disagree.
     pub fn on_boundary(&self, t: usize) -> bool {
