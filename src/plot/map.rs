@@ -27,6 +27,9 @@ pub fn map_svg(map: &Map, slices: &[Slice], caption: &str) -> Result<String> {
             seen.into_iter().map(|i| (Phase::ALL[i].to_string(), Glyph::Dot(color(Phase::ALL[i])))).collect();
         entries.push(("boundary".into(), Glyph::Line(BLACK)));
         entries.push(("point run".into(), Glyph::Dot(BLACK)));
+        if slices.iter().any(|s| s.vertices.iter().any(|v| v.fragile())) {
+            entries.push(("seeds disagree".into(), Glyph::Ring(Ring::Fragile)));
+        }
         legend(&side, "label", &entries)?;
         root.present().map_err(e)?;
     }
