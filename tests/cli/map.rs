@@ -127,6 +127,16 @@ fn a_map_adds_points_at_boundaries_writes_its_files_and_a_rerun_computes_nothing
     assert_eq!(status, 200);
     assert!(body.contains("Phase boundaries") && body.contains("<polyline"), "{body}");
 
+    // other options that change the points' keys (a seed axis) are refused with a reason
+    let mut seeded = args.to_vec();
+    seeded.extend(["--replicates", "2"]);
+    let e = settle(&seeded, None);
+    assert!(
+        !e.status.success() && stderr(&e).contains("was made with options that do not fit"),
+        "{}",
+        stderr(&e)
+    );
+
     let e = settle(&["map", &file, "--axes", "e_g,d_lim", "--db", &db], None);
     assert!(!e.status.success() && stderr(&e).contains("does not sweep `d_lim`"), "{}", stderr(&e));
     let e = settle(

@@ -95,6 +95,18 @@ pub async fn run<E: From<StudyError>>(
         (Some((s, _)), Resume::Points) => stored_points(s, name)?,
         _ => Vec::new(),
     };
+    if !points.is_empty() {
+        // the stored points must fit this call's base (a seed axis added or dropped by
+        // other options makes them refuse): say so rather than the parser's words alone
+        let text = sweep::edit::with_points(file, base_text, name, &points)
+            .map_err(|e| StudyError::Study(e.to_string()))?;
+        if let Err(e) = Campaign::parse(file, &text) {
+            return Err(StudyError::Study(format!(
+                "the store's campaign `{name}` was made with options that do not fit this call's (such as another --replicates): its points do not parse here ({e}); rerun with the options it was made with"
+            ))
+            .into());
+        }
+    }
     let mut rounds = 0;
     let mut added = 0;
     loop {
