@@ -12,7 +12,7 @@ use anyhow::{bail, Context, Result};
 use study::map::{Map, MapOptions};
 use study::rounds::Round;
 
-use crate::campaign::{load_campaign, stop_on_signals, work_campaign, WorkArgs};
+use crate::campaign::{load_campaign, stop_on_signals, WorkArgs};
 use crate::db::{open, runtime, write_atomic};
 
 /// `settle map`.
@@ -72,19 +72,7 @@ pub fn run(args: MapArgs) -> Result<ExitCode> {
         let started = std::time::Instant::now();
         let mut code = ExitCode::SUCCESS;
         let work = async |r: Round<'_>| -> Result<()> {
-            if r.new {
-                write_atomic(&file, r.text)?;
-            }
-            let more =
-                work_campaign(&store, &args.work, r.file, r.text, r.campaign, stop.clone(), args.force)
-                    .await?;
-            if more != ExitCode::SUCCESS {
-                code = more;
-            }
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                bail!("stopped; run the same command again to go on where it stopped");
-            }
-            Ok(())
+            crate::refine::work_round(&store, &args.work, &file, r, &stop, args.force, &mut code).await
         };
         let say = |round: usize, n: usize| eprintln!("map round {round}: {n} new jobs");
         let mapped = map.run(&store, &text, &shown, work, say).await?;

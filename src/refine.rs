@@ -38,6 +38,31 @@ pub struct RefineArgs {
     pub work: WorkArgs,
 }
 
+/// Works one round of an adaptive study (refine, map): writes a new round's campaign file to
+/// `file`, submits and works it (a worse exit status kept in `code`), and stops the study
+/// with an error when a signal asked the workers to stop.
+pub(crate) async fn work_round(
+    store: &queue::Store,
+    work: &WorkArgs,
+    file: &std::path::Path,
+    r: Round<'_>,
+    stop: &std::sync::Arc<std::sync::atomic::AtomicBool>,
+    force: bool,
+    code: &mut ExitCode,
+) -> Result<()> {
+    if r.new {
+        write_atomic(file, r.text)?;
+    }
+    let more = work_campaign(store, work, r.file, r.text, r.campaign, stop.clone(), force).await?;
+    if more != ExitCode::SUCCESS {
+        *code = more;
+    }
+    if stop.load(std::sync::atomic::Ordering::SeqCst) {
+        bail!("stopped; run the same command again to go on where it stopped");
+    }
+    Ok(())
+}
+
 pub fn run(args: RefineArgs) -> Result<ExitCode> {
     let (base, text) = load_campaign(&args.campaign)?;
     let refine = Refine::new(&base, &args.axis)?;
@@ -50,19 +75,7 @@ pub fn run(args: RefineArgs) -> Result<ExitCode> {
         let started = std::time::Instant::now();
         let mut code = ExitCode::SUCCESS;
         let work = async |r: Round<'_>| -> Result<()> {
-            if r.new {
-                write_atomic(&file, r.text)?;
-            }
-            let more =
-                work_campaign(&store, &args.work, r.file, r.text, r.campaign, stop.clone(), args.force)
-                    .await?;
-            if more != ExitCode::SUCCESS {
-                code = more;
-            }
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                bail!("stopped; run the same command again to go on where it stopped");
-            }
-            Ok(())
+            work_round(&store, &args.work, &file, r, &stop, args.force, &mut code).await
         };
         let say = |round: usize, n: usize| eprintln!("refine round {round}: {n} new points");
         let refined = refine.run(&store, &text, &shown, args.depth as usize, work, say).await?;

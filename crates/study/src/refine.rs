@@ -102,19 +102,7 @@ impl Refine {
     }
 
     fn point(&self, c: &Campaign, line: &Coord, m: f64) -> toml::Table {
-        let mut point = toml::Table::new();
-        for (key, pname) in &self.axes {
-            let v = if *pname == self.along {
-                toml::Value::Float(m)
-            } else {
-                let Some(stored) = line.iter().find(|(k, _)| k == pname).map(|(_, v)| v.value()) else {
-                    continue;
-                };
-                point_value(c, pname, stored)
-            };
-            point.insert(key.clone(), v);
-        }
-        point
+        point_at(&self.axes, c, line, &[(self.along.as_str(), toml::Value::Float(m))])
     }
 
     /// Runs the refinement: `depth` rounds at most, each round's campaign given to `work`
@@ -194,9 +182,33 @@ pub(crate) fn campaign_axes(base: &Campaign) -> Result<Vec<(String, String)>, St
     Ok(axes)
 }
 
+/// A `[[points]]` entry: for each axis as written, the value `set` gives its parameter,
+/// or else its coordinate on `line` (the other axes), as the axis writes it.
+pub(crate) fn point_at(
+    axes: &[(String, String)],
+    c: &Campaign,
+    line: &Coord,
+    set: &[(&str, toml::Value)],
+) -> toml::Table {
+    let mut point = toml::Table::new();
+    for (key, pname) in axes {
+        let v = match set.iter().find(|(n, _)| n == pname) {
+            Some((_, v)) => v.clone(),
+            None => {
+                let Some(stored) = line.iter().find(|(k, _)| k == pname).map(|(_, v)| v.value()) else {
+                    continue;
+                };
+                point_value(c, pname, stored)
+            }
+        };
+        point.insert(key.clone(), v);
+    }
+    point
+}
+
 /// The value of a point's key: the axis's own value (strings and booleans are stored as
 /// their position or 0/1) from its stored number.
-pub(crate) fn point_value(c: &Campaign, name: &str, stored: f64) -> toml::Value {
+fn point_value(c: &Campaign, name: &str, stored: f64) -> toml::Value {
     if let Some(a) = c.extra_axes.iter().find(|a| a.name == name) {
         if let Some(i) = (0..a.values.len()).find(|&i| GridKey::of(a.stored(i)) == GridKey::of(stored)) {
             match &a.values[i] {

@@ -19,7 +19,7 @@ use sweep::Campaign;
 use crate::error::StudyError;
 use crate::grid::{coord_of, Coord, GridKey};
 use crate::labels::Labelled;
-use crate::refine::{campaign_axes, point_value, round4};
+use crate::refine::{campaign_axes, point_at, round4};
 use crate::rounds::Round;
 
 pub use mesh::{Node, Polyline, Slice, Vertex};
@@ -350,23 +350,13 @@ impl Map {
     }
 
     fn point(&self, c: &Campaign, coord: &Coord, x: f64, y: f64, seed: f64) -> toml::Table {
-        let mut point = toml::Table::new();
-        for (key, pname) in &self.axes {
-            let v = if *pname == self.x.name {
-                toml::Value::Float(x)
-            } else if *pname == self.y.name {
-                toml::Value::Float(y)
-            } else if pname == "seed" {
-                toml::Value::Integer(seed as i64)
-            } else {
-                let Some(stored) = coord.iter().find(|(k, _)| k == pname).map(|(_, v)| v.value()) else {
-                    continue;
-                };
-                point_value(c, pname, stored)
-            };
-            point.insert(key.clone(), v);
-        }
-        point
+        use toml::Value::{Float, Integer};
+        let set = [
+            (self.x.name.as_str(), Float(x)),
+            (self.y.name.as_str(), Float(y)),
+            ("seed", Integer(seed as i64)),
+        ];
+        point_at(&self.axes, c, coord, &set)
     }
 
     /// Runs the map: rounds of points, each round's campaign given to `work` (which
