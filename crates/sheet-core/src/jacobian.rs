@@ -99,7 +99,9 @@ fn local_forces(terms: &mut Terms, x: &[V3], out: &mut [V3]) -> Result<(), RhsEr
     }
     terms.membrane.add_forces(x, out)?;
     terms.bending.add_forces(x, out)?;
-    if let Some(w) = &mut terms.wall_repulsion {
+    // (a repulsion of the centre of mass couples every node: not local, left out of H; the
+    // W-method stays consistent with any approximate Jacobian)
+    if let Some(w) = terms.wall_repulsion.as_mut().filter(|w| !w.on_the_centre()) {
         w.add_forces(x, out)?;
     }
     Ok(())

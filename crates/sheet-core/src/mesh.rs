@@ -1,5 +1,6 @@
 //! The rest mesh of the square sheet: n x n nodes on [-1, 1]^2 (lengths in units of the
-//! half-edge a), alternating ("checkerboard") diagonals, Voronoi nodal areas, interior
+//! half-edge a), alternating ("checkerboard", union-jack) diagonals or another pattern
+//! (`Diagonals`), Voronoi nodal areas, interior
 //! edges (hinges) with their two triangles, and the 3-ring neighbourhoods of every node.
 
 use std::collections::VecDeque;
@@ -71,7 +72,13 @@ impl Mesh {
         for j in 0..n - 1 {
             for i in 0..n - 1 {
                 let (p00, p10, p01, p11) = (id(i, j), id(i + 1, j), id(i, j + 1), id(i + 1, j + 1));
-                if diagonals == Diagonals::Uniform || (i + j) % 2 == 0 {
+                let from_lower_left = match diagonals {
+                    Diagonals::Alternating => (i + j) % 2 == 0,
+                    Diagonals::Uniform => true,
+                    Diagonals::Rows => j % 2 == 0,
+                    Diagonals::Columns => i % 2 == 0,
+                };
+                if from_lower_left {
                     triangles.push([p00, p10, p11]);
                     triangles.push([p00, p11, p01]);
                 } else {
@@ -220,6 +227,53 @@ mod tests {
         assert!(!has_edge(1, 3));
         assert!(has_edge(2, 4));
         assert!(!has_edge(1, 5));
+    }
+
+    /// Each pattern's diagonal per cell, read back from the triangles, and what every
+    /// pattern shares: the same areas (all right triangles), the same hinge count; and which
+    /// node degrees each pattern gives (union-jack: 8 and 4 alternating inside).
+    #[test]
+    fn every_pattern_puts_its_diagonals_where_it_says() {
+        let n = 7;
+        let diagonal_from_lower_left = |m: &Mesh, i: usize, j: usize| {
+            let (a, b) = (j * n + i, (j + 1) * n + i + 1);
+            m.triangles.iter().any(|t| t.contains(&a) && t.contains(&b))
+        };
+        let plain = Mesh::square(n).unwrap();
+        for (pattern, rule) in [
+            (Diagonals::Alternating, (|i, j| (i + j) % 2 == 0) as fn(usize, usize) -> bool),
+            (Diagonals::Uniform, |_, _| true),
+            (Diagonals::Rows, |_, j| j % 2 == 0),
+            (Diagonals::Columns, |i, _| i % 2 == 0),
+        ] {
+            let m = Mesh::with_diagonals(n, pattern).unwrap();
+            for j in 0..n - 1 {
+                for i in 0..n - 1 {
+                    assert_eq!(diagonal_from_lower_left(&m, i, j), rule(i, j), "{pattern:?} cell ({i}, {j})");
+                }
+            }
+            assert_eq!(m.triangles.len(), plain.triangles.len());
+            assert_eq!(m.hinges.len(), plain.hinges.len(), "{pattern:?}");
+            for (a, b) in m.areas.iter().zip(&plain.areas) {
+                assert!((a - b).abs() < 1e-15, "{pattern:?}: {a} vs {b}");
+            }
+        }
+        // the union-jack structure: interior nodes of even i + j have eight edges, odd four
+        let degree = |m: &Mesh, v: usize| {
+            let mut nb: Vec<usize> =
+                m.triangles.iter().filter(|t| t.contains(&v)).flatten().copied().collect();
+            nb.sort_unstable();
+            nb.dedup();
+            nb.len() - 1
+        };
+        assert_eq!((degree(&plain, 2 * n + 2), degree(&plain, 2 * n + 3)), (8, 4));
+        // row stripes: every interior node has six edges
+        let rows = Mesh::with_diagonals(n, Diagonals::Rows).unwrap();
+        assert_eq!((degree(&rows, 2 * n + 2), degree(&rows, 2 * n + 3), degree(&rows, 3 * n + 3)), (6, 6, 6));
+        // the serde names, the union-jack alias included
+        let parse = |s: &str| serde_json::from_str::<Diagonals>(&format!("\"{s}\"")).unwrap();
+        assert_eq!(parse("union-jack"), Diagonals::Alternating);
+        assert_eq!((parse("rows"), parse("columns")), (Diagonals::Rows, Diagonals::Columns));
     }
 
     #[test]

@@ -83,7 +83,8 @@ impl Scene {
         let (mesh, g_hat, e_perp, initial) = Self::geometry(&spec)?;
         let kappa = spec.sheet.kappa_lmin / mesh.l_min;
         let eta = spec.sheet.eta;
-        let kernel = match spec.wall {
+        let kernel = match &spec.wall {
+            Some(w) if w.blakelet == BlakeletForm::Printed => Kernel::BlakeletPrinted { kappa, eta },
             Some(_) => Kernel::Blakelet { kappa, eta },
             None => Kernel::Stokeslet { kappa, eta },
         };
@@ -95,11 +96,10 @@ impl Scene {
                 .repulsion
                 .enabled
                 .then(|| SelfRepulsion::new(spec.repulsion.sigma, spec.repulsion.phi0, mesh.ring3.clone())),
-            wall_repulsion: spec
-                .wall
-                .as_ref()
-                .filter(|w| w.repulsion)
-                .map(|w| WallRepulsion::new(w.d_lim, w.phi_w)),
+            wall_repulsion: spec.wall.as_ref().filter(|w| w.repulsion).map(|w| match w.repulsion_on {
+                RepulsionOn::Nodes => WallRepulsion::new(w.d_lim, w.phi_w),
+                RepulsionOn::Centre => WallRepulsion::on_centre(w.d_lim, w.phi_w, &mesh.areas),
+            }),
         };
         let nn = mesh.nodes();
         let threads = exec.threads.max(1);
@@ -205,8 +205,16 @@ impl Scene {
             .rest
             .iter()
             .map(|p| {
-                let bump = spec.start.perturbation * rng.symmetric();
-                add(add(centre, add(scale(p[0], t1), scale(p[1], t2))), scale(bump, normal))
+                let amp = spec.start.perturbation;
+                let bump = match spec.start.perturbation_mode {
+                    PerturbationMode::Normal => scale(amp * rng.symmetric(), normal),
+                    PerturbationMode::Random3d => {
+                        let x = amp * rng.symmetric();
+                        let y = amp * rng.symmetric();
+                        [x, y, amp * rng.symmetric()]
+                    }
+                };
+                add(add(centre, add(scale(p[0], t1), scale(p[1], t2))), bump)
             })
             .collect();
         if let Some(w) = &spec.wall {
@@ -262,7 +270,9 @@ impl Scene {
     /// Regularization parameter kappa.
     pub fn kappa(&self) -> f64 {
         match self.kernel {
-            Kernel::Stokeslet { kappa, .. } | Kernel::Blakelet { kappa, .. } => kappa,
+            Kernel::Stokeslet { kappa, .. }
+            | Kernel::Blakelet { kappa, .. }
+            | Kernel::BlakeletPrinted { kappa, .. } => kappa,
         }
     }
 
@@ -314,7 +324,14 @@ impl Scene {
             }
             let start = Instant::now();
             match &mut self.fast {
-                Some(engine) => engine.velocities(x, &forces, out),
+                Some(engine) => {
+                    engine.velocities(x, &forces, out);
+                    if let Kernel::BlakeletPrinted { kappa, eta } = self.kernel {
+                        // the engine sums the regularized Blakelet; the printed sign's
+                        // difference, pair by pair in a fixed order
+                        crate::kernels::add_printed_difference(kappa, eta, x, &forces, out);
+                    }
+                }
                 None => self.kernel.velocities(x, &forces, x, out),
             }
             self.timing.kernel_sums += start.elapsed();

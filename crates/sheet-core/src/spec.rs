@@ -33,11 +33,62 @@ fn yes() -> bool {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Diagonals {
-    /// Alternating ("checkerboard") diagonals: mirror-symmetric about both mid-lines.
+    /// Alternating ("checkerboard") diagonals, cell (i, j) split from its lower left corner
+    /// when i + j is even: the union-jack pattern (the diagonals of each 2 x 2 block meet
+    /// at its centre, every other node has eight edges), mirror-symmetric about both
+    /// mid-lines. `"union-jack"` is another name for it.
     #[default]
+    #[serde(alias = "union-jack", alias = "unionjack")]
     Alternating,
     /// Every cell split along the same diagonal (lower left to upper right).
     Uniform,
+    /// Row stripes: the diagonal's direction alternates from row to row (cell (i, j) from
+    /// its lower left corner when j is even), the same along a row.
+    Rows,
+    /// Column stripes: the direction alternates from column to column (i even), the same
+    /// along a column.
+    Columns,
+}
+
+/// The direction of each node's initial random displacement (`start.perturbation_mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PerturbationMode {
+    /// Along the sheet's normal, amplitude uniform in [-perturbation, perturbation] (one
+    /// draw per node).
+    #[default]
+    Normal,
+    /// In 3-D: each Cartesian component uniform in [-perturbation, perturbation] (three
+    /// draws per node, x, y, z), in-plane displacements included.
+    Random3d,
+}
+
+/// Where the wall repulsion acts (`wall.repulsion_on`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum RepulsionOn {
+    /// On every node within d_lim of the wall, each with the full potential (the paper's
+    /// reading).
+    #[default]
+    Nodes,
+    /// On the centre of mass: the potential of its height y_c (the area-weighted mean of
+    /// the nodes' heights), its force shared among the nodes by their area. Nodes may then
+    /// reach the wall (a wall penetration, recorded as the run's outcome).
+    Centre,
+}
+
+/// The Blakelet's image system (`wall.blakelet`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum BlakeletForm {
+    /// The regularized Blakelet with the paper's typos corrected (docs/FORMULAS.md 2.1):
+    /// no slip on the wall.
+    #[default]
+    Regularized,
+    /// The potential dipole with the sign the paper prints (FORMULA-NOTES typo T2): no slip
+    /// fails at every kappa. For comparing with the paper only: a campaign must say
+    /// `allow_printed_blakelet = true` to use it.
+    Printed,
 }
 
 /// What the initial orientation phi is measured against (the same for a vertical wall and
@@ -105,11 +156,27 @@ pub struct WallSpec {
     /// Include the wall repulsion at all (written only when off).
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     pub repulsion: bool,
+    /// Where the repulsion acts: `"nodes"` (default) or `"centre"` (written only when not
+    /// the default).
+    #[serde(skip_serializing_if = "is_default")]
+    pub repulsion_on: RepulsionOn,
+    /// The kernel's image system: `"regularized"` (default) or `"printed"` (written only
+    /// when not the default).
+    #[serde(skip_serializing_if = "is_default")]
+    pub blakelet: BlakeletForm,
 }
 
 impl Default for WallSpec {
     fn default() -> Self {
-        WallSpec { alpha_deg: 0.0, d0: 1.5, d_lim: 0.1, phi_w: 4e-6, repulsion: true }
+        WallSpec {
+            alpha_deg: 0.0,
+            d0: 1.5,
+            d_lim: 0.1,
+            phi_w: 4e-6,
+            repulsion: true,
+            repulsion_on: RepulsionOn::Nodes,
+            blakelet: BlakeletForm::Regularized,
+        }
     }
 }
 
@@ -127,11 +194,21 @@ pub struct StartSpec {
     /// default).
     #[serde(skip_serializing_if = "is_default")]
     pub phi_from: PhiFrom,
+    /// The perturbation's direction: `"normal"` (default) or `"random3d"` (written only
+    /// when not the default).
+    #[serde(skip_serializing_if = "is_default")]
+    pub perturbation_mode: PerturbationMode,
 }
 
 impl Default for StartSpec {
     fn default() -> Self {
-        StartSpec { phi_deg: 90.0, perturbation: 1e-4, seed: 1, phi_from: PhiFrom::Gravity }
+        StartSpec {
+            phi_deg: 90.0,
+            perturbation: 1e-4,
+            seed: 1,
+            phi_from: PhiFrom::Gravity,
+            perturbation_mode: PerturbationMode::Normal,
+        }
     }
 }
 
@@ -280,10 +357,13 @@ pub const SCENE_KEYS: &[&str] = &[
     "wall.d_lim",
     "wall.phi_w",
     "wall.repulsion",
+    "wall.repulsion_on",
+    "wall.blakelet",
     "start.phi_deg",
     "start.perturbation",
     "start.seed",
     "start.phi_from",
+    "start.perturbation_mode",
     "repulsion.enabled",
     "repulsion.sigma",
     "repulsion.phi0",

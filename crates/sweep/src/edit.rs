@@ -54,6 +54,10 @@ pub fn with_axis(
         )));
     }
     axes.insert(key.to_string(), toml::Value::Array(vec![value.clone()]));
+    if target == "wall.blakelet" && value.as_str() == Some("printed") {
+        // varied on purpose, for the comparison: the variant says so
+        doc.insert("allow_printed_blakelet".into(), toml::Value::Boolean(true));
+    }
     out(path, &doc)
 }
 

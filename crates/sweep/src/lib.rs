@@ -166,6 +166,10 @@ pub struct CampaignFile {
     /// Higher runs first.
     #[serde(default)]
     pub priority: i64,
+    /// Allow jobs with `wall.blakelet = "printed"` (the paper's printed sign, no slip
+    /// violated: for comparing with the paper only). Refused without it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_printed_blakelet: bool,
 }
 
 fn default_attempts() -> u32 {
@@ -410,6 +414,17 @@ impl Campaign {
             picks.push(point_pick(point, &axes).map_err(|m| err(format!("`points` entry {}: {m}", pi + 1)))?);
         }
         let jobs = expand(&base, &axes, &picks).map_err(err)?;
+        if !file.allow_printed_blakelet {
+            if let Some(job) = jobs.iter().find(|j| {
+                j.spec.wall.as_ref().is_some_and(|w| w.blakelet == sheet_core::scene::BlakeletForm::Printed)
+            }) {
+                return Err(err(format!(
+                    "`wall.blakelet` = \"printed\" (job {}, {}): the paper's printed sign of the potential dipole violates no slip on the wall; it is for comparing with the paper only: add `allow_printed_blakelet = true` at the top of the campaign to run it",
+                    job.index + 1,
+                    describe(&job.params)
+                )));
+            }
+        }
         let extra_axes = axes.into_iter().filter(|a| !CLASSIC.contains(&a.path)).collect();
         let stop_when = file.run.stop_when.unwrap_or_default();
         Ok(Campaign {
@@ -736,6 +751,15 @@ t_end = 1.0
                 s.run.preconditioner = sheet_core::scene::Preconditioner::Dense
             }),
             ("run.far_field", &|s: &mut SceneSpec| s.run.far_field = sheet_core::scene::FarField::Patches),
+            ("wall.repulsion_on", &|s: &mut SceneSpec| {
+                s.wall.as_mut().unwrap().repulsion_on = sheet_core::scene::RepulsionOn::Centre
+            }),
+            ("wall.blakelet", &|s: &mut SceneSpec| {
+                s.wall.as_mut().unwrap().blakelet = sheet_core::scene::BlakeletForm::Printed
+            }),
+            ("start.perturbation_mode", &|s: &mut SceneSpec| {
+                s.start.perturbation_mode = sheet_core::scene::PerturbationMode::Random3d
+            }),
             ("run.far_order", &|s: &mut SceneSpec| {
                 s.run.far_field = sheet_core::scene::FarField::Patches;
                 s.run.far_order = Some(6);
@@ -763,6 +787,9 @@ t_end = 1.0
                     "run.preconditioner",
                     "run.far_field",
                     "run.far_order",
+                    "wall.repulsion_on",
+                    "wall.blakelet",
+                    "start.perturbation_mode",
                 ]
                 .map(String::from),
             )
@@ -844,6 +871,49 @@ t_end = 1.0
         assert_eq!(last.spec.start.phi_from, sheet_core::scene::PhiFrom::Wall);
         let hashes: std::collections::HashSet<_> = c.jobs.iter().map(|j| &j.hash).collect();
         assert_eq!(hashes.len(), c.jobs.len(), "every value of every axis is its own job");
+    }
+
+    /// The hypotheses' keys as axes: their defaults keep the plain jobs' identities; the
+    /// printed Blakelet is refused unless the campaign allows it, and `with_axis` (what
+    /// `settle study sensitivity --vary blakelet=printed` writes) allows it.
+    #[test]
+    fn the_hypotheses_keys_sweep_and_the_printed_kernel_needs_its_permission() {
+        let plain = Campaign::parse("t.toml", DEMO).unwrap();
+        let text = DEMO.replace(
+            "d0 = [1.5, 3.0]",
+            "d0 = [1.5, 3.0]\ndiagonals = [\"union-jack\", \"rows\", \"columns\"]\nperturbation_mode = [\"normal\", \"random3d\"]\nrepulsion_on = [\"nodes\", \"centre\"]",
+        );
+        let c = Campaign::parse("t.toml", &text).unwrap();
+        assert_eq!(c.jobs.len(), plain.jobs.len() * 12);
+        let defaults: Vec<&String> =
+            c.jobs.iter().filter(|j| j.params[4..].iter().all(|p| p.1 == 0.0)).map(|j| &j.hash).collect();
+        assert_eq!(defaults, plain.jobs.iter().map(|j| &j.hash).collect::<Vec<_>>());
+        let printed =
+            DEMO.replace("d0 = [1.5, 3.0]", "d0 = [1.5, 3.0]\nblakelet = [\"regularized\", \"printed\"]");
+        let e = Campaign::parse("t.toml", &printed).unwrap_err().to_string();
+        assert!(
+            e.contains("t.toml")
+                && e.contains("wall.blakelet")
+                && e.contains("allow_printed_blakelet = true"),
+            "{e}"
+        );
+        let allowed = format!("allow_printed_blakelet = true\n{printed}");
+        let c = Campaign::parse("t.toml", &allowed).unwrap();
+        assert_eq!(c.jobs.len(), plain.jobs.len() * 2);
+        let variant = edit::with_axis(
+            "t.toml",
+            DEMO,
+            "demo.blakelet=printed",
+            "blakelet",
+            &toml::Value::from("printed"),
+        )
+        .unwrap();
+        let v = Campaign::parse("v.toml", &variant).unwrap();
+        assert!(v.file.allow_printed_blakelet);
+        assert!(v
+            .jobs
+            .iter()
+            .all(|j| j.spec.wall.as_ref().unwrap().blakelet == sheet_core::scene::BlakeletForm::Printed));
     }
 
     #[test]

@@ -182,17 +182,58 @@ impl ForceTerm for SelfRepulsion {
     }
 }
 
-/// Wall-normal repulsion from the wall y = 0.
+/// Wall-normal repulsion from the wall y = 0: on every node within d_lim (the paper's
+/// reading), or on the centre of mass (`wall.repulsion_on = "centre"`).
 #[derive(Debug, Clone)]
 pub struct WallRepulsion {
     d_lim: f64,
     phi_w: f64,
+    /// On the centre of mass: each node's share of the mass (its area over the total), in
+    /// node order; `None`: on every node.
+    centre: Option<Vec<f64>>,
 }
 
 impl WallRepulsion {
-    /// Repulsion acting within `d_lim` of the wall with strength `phi_w`.
+    /// Repulsion of every node within `d_lim` of the wall with strength `phi_w`.
     pub fn new(d_lim: f64, phi_w: f64) -> WallRepulsion {
-        WallRepulsion { d_lim, phi_w }
+        WallRepulsion { d_lim, phi_w, centre: None }
+    }
+
+    /// The same potential of the centre of mass's height y_c = sum w_i y_i (w_i = the
+    /// node's area over the sheet's), its force -W'(y_c) w_i on node i.
+    pub fn on_centre(d_lim: f64, phi_w: f64, areas: &[f64]) -> WallRepulsion {
+        let total: f64 = areas.iter().sum();
+        WallRepulsion { d_lim, phi_w, centre: Some(areas.iter().map(|a| a / total).collect()) }
+    }
+
+    /// Whether the term acts on the centre of mass (it then couples every node: the
+    /// approximate Jacobian leaves it out).
+    pub fn on_the_centre(&self) -> bool {
+        self.centre.is_some()
+    }
+
+    /// W(y) = 4 phi_w ((d_lim/y)^12 - (d_lim/y)^6) below d_lim, 0 above.
+    fn potential(&self, y: f64) -> f64 {
+        if y < self.d_lim {
+            let s6 = (self.d_lim / y).powi(6);
+            4.0 * self.phi_w * (s6 * s6 - s6)
+        } else {
+            0.0
+        }
+    }
+
+    /// -W'(y), the repulsion's push away from the wall at height y.
+    fn push(&self, y: f64) -> f64 {
+        if y < self.d_lim {
+            let s6 = (self.d_lim / y).powi(6);
+            4.0 * self.phi_w * (12.0 * s6 * s6 - 6.0 * s6) / y
+        } else {
+            0.0
+        }
+    }
+
+    fn centre_height(w: &[f64], x: &[V3]) -> f64 {
+        w.iter().zip(x).map(|(w, p)| w * p[1]).sum()
     }
 }
 
@@ -202,24 +243,34 @@ impl ForceTerm for WallRepulsion {
     }
 
     fn energy(&self, x: &[V3]) -> f64 {
-        x.iter()
-            .filter(|p| p[1] < self.d_lim)
-            .map(|p| {
-                let s6 = (self.d_lim / p[1]).powi(6);
-                4.0 * self.phi_w * (s6 * s6 - s6)
-            })
-            .sum()
+        match &self.centre {
+            None => x.iter().map(|p| self.potential(p[1])).sum(),
+            Some(w) => self.potential(Self::centre_height(w, x)),
+        }
     }
 
     fn add_forces(&mut self, x: &[V3], f: &mut [V3]) -> Result<(), RhsError> {
+        if let Some(w) = &self.centre {
+            let yc = Self::centre_height(w, x);
+            if !(yc > 0.0) {
+                let node = x.iter().position(|p| !(p[1] > 0.0)).unwrap_or(0);
+                return Err(RhsError::WallPenetration { node, y: x[node][1] });
+            }
+            let push = self.push(yc);
+            if push != 0.0 {
+                for (fi, wi) in f.iter_mut().zip(w) {
+                    fi[1] += push * wi;
+                }
+            }
+            return Ok(());
+        }
         for (node, (p, fi)) in x.iter().zip(f.iter_mut()).enumerate() {
             let y = p[1];
             if y < self.d_lim {
                 if !(y > 0.0) {
                     return Err(RhsError::WallPenetration { node, y });
                 }
-                let s6 = (self.d_lim / y).powi(6);
-                fi[1] += 4.0 * self.phi_w * (12.0 * s6 * s6 - 6.0 * s6) / y;
+                fi[1] += self.push(y);
             }
         }
         Ok(())

@@ -431,7 +431,11 @@ impl FastVelocity {
     pub fn new(kernel: Kernel, nodes: usize, threads: usize) -> FastVelocity {
         let (flavour, kappa, eta) = match kernel {
             Kernel::Stokeslet { kappa, eta } => (Flavour::Free, kappa, eta),
-            Kernel::Blakelet { kappa, eta } => (Flavour::Wall, kappa, eta),
+            // the printed form: the engine sums the regularized Blakelet, the scene adds the
+            // difference (kernels::add_printed_difference)
+            Kernel::Blakelet { kappa, eta } | Kernel::BlakeletPrinted { kappa, eta } => {
+                (Flavour::Wall, kappa, eta)
+            }
         };
         let threads = threads.clamp(1, nodes.div_ceil(LANES).max(1));
         // phase two in a few tasks per thread, whole lane groups each

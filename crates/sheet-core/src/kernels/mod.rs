@@ -135,6 +135,61 @@ pub fn stokeslet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
 /// B F = G(r)F - G(R)F - 2h D(R) M F + (h^2/eta) P(R) M F + (h/eta) w (F R_y - e_y R.F)
 #[inline]
 pub fn blakelet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
+    blakelet_signed(kappa, eta, x, x0, f, 1.0)
+}
+
+/// The Blakelet with the potential dipole's sign as the paper prints it (FORMULA-NOTES
+/// typo T2: `- (h^2/eta) P M F`): no slip fails on the wall at every kappa. For comparing
+/// with the paper only (`wall.blakelet = "printed"`).
+#[inline]
+pub fn blakelet_printed(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
+    blakelet_signed(kappa, eta, x, x0, f, -1.0)
+}
+
+/// The printed kernel minus the regularized one, for a source at `x0`: -2 (h^2/eta) P M F.
+#[inline]
+pub fn printed_difference(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
+    let h = x0[1];
+    if h == 0.0 {
+        return [0.0; 3];
+    }
+    let big_r = [x[0] - x0[0], x[1] + h, x[2] - x0[2]];
+    let im = radial(kappa, dot(big_r, big_r).sqrt());
+    scale(-2.0 * h * h / eta, potential_dipole(kappa, im, big_r, [f[0], -f[1], f[2]]))
+}
+
+/// Adds the printed kernel's difference from the regularized one (`printed_difference`) of
+/// every source at every target of `x`, parallel over targets, each target's sum over the
+/// sources in order on one thread (the same bits whatever the thread count).
+pub fn add_printed_difference(kappa: f64, eta: f64, x: &[V3], forces: &[V3], out: &mut [V3]) {
+    out.par_iter_mut().zip(x.par_iter()).with_min_len(8).for_each(|(u, xi)| {
+        let mut acc = [0.0; 3];
+        for (x0, f) in x.iter().zip(forces) {
+            let v = printed_difference(kappa, eta, *xi, *x0, *f);
+            acc[0] += v[0];
+            acc[1] += v[1];
+            acc[2] += v[2];
+        }
+        *u = add(*u, acc);
+    });
+}
+
+/// P(R) M F = p1 MF + p2 R (R.MF): the regularized potential dipole (prefactor +1/(4 pi)).
+#[inline]
+fn potential_dipole(kappa: f64, im: Radial, big_r: V3, fm: V3) -> V3 {
+    let k3 = kappa * kappa * kappa;
+    let k5 = k3 * kappa * kappa;
+    let pi32 = PI * PI.sqrt();
+    let p1 = im.c / (4.0 * PI) - k3 * im.e / pi32;
+    let p2 = k5 * q_tilde(im.s) / (4.0 * PI);
+    let bfm = dot(big_r, fm);
+    [p1 * fm[0] + p2 * big_r[0] * bfm, p1 * fm[1] + p2 * big_r[1] * bfm, p1 * fm[2] + p2 * big_r[2] * bfm]
+}
+
+/// The Blakelet with the potential dipole's term times `dipole` (1: the regularized
+/// kernel; -1: the paper's printed sign).
+#[inline]
+fn blakelet_signed(kappa: f64, eta: f64, x: V3, x0: V3, f: V3, dipole: f64) -> V3 {
     let h = x0[1];
     if h == 0.0 {
         // a source on the wall is its own image: B vanishes identically
@@ -168,15 +223,13 @@ pub fn blakelet(kappa: f64, eta: f64, x: V3, x0: V3, f: V3) -> V3 {
         k * (a1 * bfm + c1 * ry * big_r[1] * bfm + im.c * (fm[1] * ry + big_r[1] * fm[1])),
         k * (c1 * ry * big_r[2] * bfm + im.c * (fm[2] * ry + big_r[2] * fm[1])),
     ];
-    // P(R) M F = p1 MF + p2 R (R.MF)
+    let pm = potential_dipole(kappa, im, big_r, fm);
     let pi32 = PI * PI.sqrt();
-    let p1 = im.c / (4.0 * PI) - k3 * im.e / pi32;
-    let p2 = k5 * qt / (4.0 * PI);
     let w = k3 * im.e / pi32;
-    let hp = h * h / eta;
+    let hp = dipole * h * h / eta;
     let hw = h * w / eta;
     for i in 0..3 {
-        let pm = p1 * fm[i] + p2 * big_r[i] * bfm;
+        let pm = pm[i];
         let rot = f[i] * ry - if i == 1 { bf } else { 0.0 };
         u[i] += -2.0 * h * d[i] + hp * pm + hw * rot;
     }
@@ -200,6 +253,14 @@ pub enum Kernel {
         /// Viscosity.
         eta: f64,
     },
+    /// The Blakelet with the paper's printed sign of the potential dipole
+    /// (`blakelet_printed`): for comparison only.
+    BlakeletPrinted {
+        /// Regularization parameter kappa.
+        kappa: f64,
+        /// Viscosity.
+        eta: f64,
+    },
 }
 
 impl Kernel {
@@ -208,6 +269,7 @@ impl Kernel {
         match self {
             Kernel::Stokeslet { .. } => "stokeslet",
             Kernel::Blakelet { .. } => "blakelet",
+            Kernel::BlakeletPrinted { .. } => "blakelet_printed",
         }
     }
 
@@ -217,6 +279,7 @@ impl Kernel {
         match *self {
             Kernel::Stokeslet { kappa, eta } => stokeslet(kappa, eta, x, x0, f),
             Kernel::Blakelet { kappa, eta } => blakelet(kappa, eta, x, x0, f),
+            Kernel::BlakeletPrinted { kappa, eta } => blakelet_printed(kappa, eta, x, x0, f),
         }
     }
 

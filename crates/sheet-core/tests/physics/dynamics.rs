@@ -377,6 +377,76 @@ fn the_open_model_choices_change_what_they_say() {
     );
 }
 
+/// The hypotheses of issue 24 section 5 as scene keys: the perturbation in 3-D, the wall
+/// repulsion on the centre of mass, the printed Blakelet (the fast engine plus its
+/// difference equal to the reference sum of the printed kernel), the stripe triangulations.
+#[test]
+fn the_hypotheses_keys_build_what_they_name() {
+    use sheet_core::integrate::Rhs;
+    use sheet_core::scene::{BlakeletForm, Diagonals, KernelImpl, PerturbationMode, RepulsionOn};
+    let mut spec = SceneSpec::default();
+    spec.sheet.n = 9;
+    spec.start.perturbation = 1e-2;
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    let plain = Scene::new(spec.clone(), Exec::serial()).unwrap();
+    let normal = plain.g_hat();
+    // along the normal: every displacement from the flat sheet is parallel to it
+    let flat = {
+        let mut s = spec.clone();
+        s.start.perturbation = 0.0;
+        Scene::new(s, Exec::serial()).unwrap().initial().to_vec()
+    };
+    let along = |x: &[sheet_core::vec3::V3]| {
+        x.iter().zip(&flat).map(|(a, b)| sheet_core::vec3::sub(*a, *b)).collect::<Vec<_>>()
+    };
+    for d in along(plain.initial()) {
+        let n = sheet_core::vec3::norm(d);
+        assert!((dot(d, normal).abs() - n).abs() < 1e-12, "{d:?} not along {normal:?}");
+    }
+    spec.start.perturbation_mode = PerturbationMode::Random3d;
+    let random = Scene::new(spec.clone(), Exec::serial()).unwrap();
+    let d = along(random.initial());
+    let off_normal =
+        d.iter().filter(|d| (dot(**d, normal).abs() - sheet_core::vec3::norm(**d)).abs() > 1e-4).count();
+    assert!(off_normal > 70, "only {off_normal} of 81 displaced off the normal");
+    assert!(d.iter().all(|v| v.iter().all(|c| c.abs() <= 1e-2)), "each component within the amplitude");
+    spec.start.perturbation_mode = PerturbationMode::Normal;
+    // the centre's repulsion: the term is there, on the centre
+    let mut centre = spec.clone();
+    centre.wall.as_mut().unwrap().repulsion_on = RepulsionOn::Centre;
+    let s = Scene::new(centre, Exec::serial()).unwrap();
+    assert!(s.terms().wall_repulsion.as_ref().unwrap().on_the_centre());
+    assert!(!plain.terms().wall_repulsion.as_ref().unwrap().on_the_centre());
+    // the printed Blakelet: fast engine + difference = reference sum, to rounding; and it
+    // moves the sheet differently from the regularized kernel
+    let mut printed = spec.clone();
+    printed.wall.as_mut().unwrap().d0 = 1.0;
+    let regular = printed.clone();
+    printed.wall.as_mut().unwrap().blakelet = BlakeletForm::Printed;
+    let mut reference = printed.clone();
+    reference.run.kernels = KernelImpl::Reference;
+    let y: Vec<f64> = Scene::new(printed.clone(), Exec::serial()).unwrap().initial().as_flattened().to_vec();
+    let v = |spec: SceneSpec| {
+        let mut s = Scene::new(spec, Exec::threads(2)).unwrap();
+        let mut out = vec![0.0; y.len()];
+        s.eval(0.0, &y, &mut out).unwrap();
+        out
+    };
+    let (fast, slow, right) = (v(printed.clone()), v(reference), v(regular));
+    let big = slow.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let err = fast.iter().zip(&slow).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / big;
+    assert!(err < 1e-12, "fast + difference vs reference: {err:e}");
+    let moved = fast.iter().zip(&right).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / big;
+    assert!(moved > 1e-3, "the printed sign changed the velocities by only {moved:e}");
+    assert!(Scene::new(printed, Exec::serial()).unwrap().effects().contains(&"blakelet_printed"));
+    // the stripe triangulations build
+    for d in [Diagonals::Rows, Diagonals::Columns] {
+        let mut s = spec.clone();
+        s.sheet.diagonals = d;
+        assert_eq!(Scene::new(s, Exec::serial()).unwrap().mesh().triangles.len(), 128);
+    }
+}
+
 /// A 7 x 7 sheet beside a 30-degree wall, bent by an RKC run to t = 2, self-repulsion off:
 /// its spec and the run.
 fn bent_beside_the_wall() -> (SceneSpec, Simulation) {

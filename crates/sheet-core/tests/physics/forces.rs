@@ -185,6 +185,38 @@ fn wall_repulsion_forces_match_energy_differences() {
     assert_eq!(w.energy(&far), 0.0);
 }
 
+/// `wall.repulsion_on = "centre"`: the potential of the centre of mass's height, its force
+/// shared by area; against central differences of that energy, and its total equal to one
+/// node's push at the centre's height.
+#[test]
+fn wall_repulsion_on_the_centre_matches_energy_differences() {
+    let mesh = Mesh::square(7).unwrap();
+    let mut g = rng(7);
+    // a tilted sheet whose centre lies within d_lim: its lowest nodes below, the highest above
+    let x: Vec<V3> =
+        mesh.rest.iter().map(|p| [p[0], 0.06 + 0.02 * p[0] + uniform(&mut g, -0.005, 0.005), p[1]]).collect();
+    let mut w = WallRepulsion::on_centre(0.1, 4e-6, &mesh.areas);
+    assert!(w.on_the_centre());
+    let err = fd_error(&mut w, &x, 1e-8);
+    assert!(err < 1e-6, "{err:e}");
+    let mut f = vec![[0.0; 3]; x.len()];
+    w.add_forces(&x, &mut f).unwrap();
+    let yc: f64 = mesh.areas.iter().zip(&x).map(|(a, p)| a * p[1]).sum::<f64>() / 4.0;
+    let mut one = WallRepulsion::new(0.1, 4e-6);
+    let mut single = vec![[0.0; 3]];
+    one.add_forces(&[[0.0, yc, 0.0]], &mut single).unwrap();
+    let total: f64 = f.iter().map(|v| v[1]).sum();
+    assert!((total - single[0][1]).abs() < 1e-12 * total, "{total} vs {}", single[0][1]);
+    // by area: a corner node gets a quarter of an interior node's share
+    assert!((f[0][1] * 4.0 - f[8][1]).abs() < 1e-12 * f[8][1]);
+    // the centre above d_lim: nothing, even with nodes below it
+    let high: Vec<V3> = mesh.rest.iter().map(|p| [p[0], 0.15 + 0.1 * p[0], p[1]]).collect();
+    assert_eq!(w.energy(&high), 0.0);
+    let mut f = vec![[0.0; 3]; x.len()];
+    w.add_forces(&high, &mut f).unwrap();
+    assert!(f.iter().all(|v| *v == [0.0; 3]));
+}
+
 fn rotate(x: &[V3], axis: V3, angle: f64, shift: V3) -> Vec<V3> {
     let k = scale(1.0 / norm(axis), axis);
     let (s, c) = angle.sin_cos();

@@ -177,6 +177,41 @@ fn blakelet_has_no_slip_on_the_wall() {
     assert_eq!(u, [0.0; 3]);
 }
 
+/// `wall.blakelet = "printed"`: the potential dipole with the paper's printed sign. It
+/// differs from the regularized kernel by exactly twice that term, and it violates no slip
+/// on the wall (FORMULA-NOTES T2: at kappa = 26.21, h = 0.2, the wall point (0.1, 0, 0.05),
+/// F = e_x, u = (-0.227, 0.605, 0.151) in units of the node's self-velocity ... here its
+/// size: far above any rounding).
+#[test]
+fn the_printed_blakelet_differs_by_twice_the_potential_dipole_and_slips_on_the_wall() {
+    use sheet_core::kernels::{blakelet_printed, printed_difference};
+    let mut g = rng(11);
+    for _ in 0..100 {
+        let kappa = 10f64.powf(uniform(&mut g, -0.5, 1.5));
+        let x0 = [g.symmetric(), uniform(&mut g, 0.02, 1.0), g.symmetric()];
+        let x = [x0[0] + g.symmetric(), uniform(&mut g, 0.0, 1.0), x0[2] + g.symmetric()];
+        let f = rand_v3(&mut g, 1.0);
+        let (b, p, d) = (
+            blakelet(kappa, 1.3, x, x0, f),
+            blakelet_printed(kappa, 1.3, x, x0, f),
+            printed_difference(kappa, 1.3, x, x0, f),
+        );
+        let scale = norm(b).max(norm(p)).max(1e-300);
+        let err = norm(sub(sub(p, b), d)) / scale;
+        assert!(err < 1e-12, "printed - regularized - difference = {err:e} of the velocity");
+    }
+    // on the wall: the regularized kernel is still, the printed one moves the fluid
+    let (kappa, x0, x, f) = (26.21, [0.0, 0.2, 0.0], [0.1, 0.0, 0.05], [1.0, 0.0, 0.0]);
+    let self_speed = norm(blakelet(kappa, 1.0, x0, x0, f));
+    let slip = norm(blakelet_printed(kappa, 1.0, x, x0, f));
+    assert!(norm(blakelet(kappa, 1.0, x, x0, f)) < 1e-13 * self_speed);
+    assert!(slip > 0.01 * self_speed, "printed kernel's wall velocity {slip:e}, self {self_speed:e}");
+    // the kernel enum agrees with the function
+    let k = Kernel::BlakeletPrinted { kappa, eta: 1.0 };
+    assert_eq!(k.apply(x, x0, f), blakelet_printed(kappa, 1.0, x, x0, f));
+    assert_eq!(k.name(), "blakelet_printed");
+}
+
 #[test]
 fn blakelet_self_mobility_vanishes_on_the_wall() {
     // docs/FORMULAS.md 4.3: mu_par/mu0 = 0.0389, mu_perp/mu0 = 1.6e-4 at kappa h = 0.1
