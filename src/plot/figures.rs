@@ -59,12 +59,22 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
             .y_desc("E_G")
             .draw()
             .map_err(e)?;
+        // a guide line and a label at each swept tilt, thinned where they would crowd (a
+        // dense axis of 100 tilts): labels at least a label's width apart, guides 4 px
         let guide = BLACK.mix(0.15);
-        for &a in &alphas {
-            chart.draw_series(LineSeries::new([(a, lo), (a, hi)], guide.stroke_width(1))).map_err(e)?;
-            let (x, y) = chart.backend_coord(&(a, lo));
-            let style = ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
-            root.draw(&Text::new(fmt(a), (x, y + 6), style)).map_err(e)?;
+        let xs: Vec<f64> = alphas.iter().map(|a| f64::from(chart.backend_coord(&(*a, lo)).0)).collect();
+        let labelled = super::spaced(&xs, 44.0);
+        let guided = super::spaced(&xs, 4.0);
+        for (i, &a) in alphas.iter().enumerate() {
+            if guided.contains(&i) {
+                chart.draw_series(LineSeries::new([(a, lo), (a, hi)], guide.stroke_width(1))).map_err(e)?;
+            }
+            if labelled.contains(&i) {
+                let (x, y) = chart.backend_coord(&(a, lo));
+                let style =
+                    ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+                root.draw(&Text::new(fmt(a), (x, y + 6), style)).map_err(e)?;
+            }
         }
         // E_G labelled at the swept values when they are few
         for &g in e_gs.iter().flatten() {

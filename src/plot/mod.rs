@@ -316,6 +316,25 @@ fn few_values(v: impl IntoIterator<Item = f64>) -> Option<Vec<f64>> {
     (set.len() <= 16).then(|| set.into_iter().map(GridKey::value).collect())
 }
 
+/// Which of the positions `px` (increasing, in pixels) to mark so that marks are at least
+/// `gap` apart: the first, then each one far enough from the last kept; the last position
+/// replaces the one before it when that is too close, so both ends of the axis show.
+fn spaced(px: &[f64], gap: f64) -> Vec<usize> {
+    let mut kept: Vec<usize> = Vec::new();
+    for (i, x) in px.iter().enumerate() {
+        if kept.last().is_none_or(|&k| x - px[k] >= gap) {
+            kept.push(i);
+        }
+    }
+    if let (Some(&last), Some(end)) = (kept.last(), px.len().checked_sub(1)) {
+        if last != end && kept.len() > 1 {
+            kept.pop();
+            kept.push(end);
+        }
+    }
+    kept
+}
+
 /// A tick label of a log axis: 1, 2, 5, 10, 20, ... as written, others left out (the
 /// default labels every minor tick, which crowds the axis with "10.0"-style labels).
 fn log_tick(v: &f64) -> String {
@@ -342,4 +361,25 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::spaced;
+
+    /// 100 tilts across 600 px (6 px apart): labels 44 px apart, both ends kept; few tilts:
+    /// every one.
+    #[test]
+    fn tick_labels_of_a_dense_axis_are_thinned_to_a_label_width() {
+        let dense: Vec<f64> = (0..100).map(|i| 80.0 + 6.0 * f64::from(i)).collect();
+        let kept = spaced(&dense, 44.0);
+        assert_eq!(kept.first(), Some(&0));
+        assert_eq!(kept.last(), Some(&99));
+        assert!(kept.windows(2).all(|w| dense[w[1]] - dense[w[0]] >= 44.0), "{kept:?}");
+        assert!(kept.len() >= 12 && kept.len() <= 14, "{} labels", kept.len());
+        let few = [100.0, 250.0, 400.0, 550.0];
+        assert_eq!(spaced(&few, 44.0), vec![0, 1, 2, 3]);
+        assert_eq!(spaced(&[], 44.0), Vec::<usize>::new());
+        assert_eq!(spaced(&[5.0], 44.0), vec![0]);
+    }
 }

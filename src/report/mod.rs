@@ -180,7 +180,7 @@ pub async fn write(
     h.push_str("</head><body>");
     let _ = write!(h, "<h1>Campaign <code>{}</code></h1>", esc(campaign));
     if let Some(c) = &stored {
-        let _ = write!(h, "<p>From <code>{}</code>; settle {}.</p>", esc(&c.file), env!("CARGO_PKG_VERSION"));
+        campaign_header(&mut h, c);
     }
     if partial {
         let _ = write!(
@@ -210,6 +210,69 @@ pub async fn write(
         labels.len(),
         if partial { "; partial" } else { "" }
     ))
+}
+
+/// The campaign itself, at the top: its file and description, the base scene's mesh,
+/// Ca, kappa l_min, t_end, tol and integrator, what it sweeps, and which code wrote the
+/// report (each attempt's own code is in its job's section).
+fn campaign_header(h: &mut String, c: &queue::StoredCampaign) {
+    let code = crate::build_info::code();
+    let _ = write!(
+        h,
+        "<p id=\"campaign\">From <code>{}</code>. Report by settle {} (commit <code>{}</code>{}).</p>",
+        esc(&c.file),
+        code.version,
+        esc(&code.commit),
+        if code.dirty { ", with uncommitted changes" } else { "" }
+    );
+    let Ok(file) = toml::from_str::<sweep::CampaignFile>(&c.definition) else {
+        return;
+    };
+    if !file.description.is_empty() {
+        let _ = write!(h, "<p><i>{}</i></p>", esc(&file.description));
+    }
+    if let Ok(base) = file.base_scene() {
+        let wall = match &base.wall {
+            Some(w) => format!(
+                "a wall (alpha = {} deg, d0 = {}, d_lim = {})",
+                fmt(w.alpha_deg),
+                fmt(w.d0),
+                fmt(w.d_lim)
+            ),
+            None => "free space".into(),
+        };
+        let _ = write!(
+            h,
+            "<p>Base scene: n = {} nodes a side, E_G = {}, Ca = {}, kappa l_min = {}, {wall}; t_end = {}, integrator {}, tol = {}.</p>",
+            base.sheet.n,
+            fmt(base.sheet.e_g),
+            fmt(base.sheet.ca),
+            fmt(base.sheet.kappa_lmin),
+            fmt(base.run.t_end),
+            base.run.integrator.name(),
+            fmt(base.run.tol),
+        );
+    }
+    let swept: Vec<String> = file
+        .axes
+        .iter()
+        .map(|(k, v)| match v.as_array() {
+            Some(a) => format!("{k} ({} values)", a.len()),
+            None => format!("{k} (a range)"),
+        })
+        .collect();
+    if !swept.is_empty() {
+        let _ = write!(
+            h,
+            "<p>Swept: {}{}.</p>",
+            esc(&swept.join(", ")),
+            if file.points.is_empty() {
+                String::new()
+            } else {
+                format!("; and {} single points", file.points.len())
+            }
+        );
+    }
 }
 
 const STYLE: &str = "<style>
@@ -330,13 +393,14 @@ fn phase_table(
                 .iter()
                 .map(|j| match labels.get(&j.id) {
                     Some(l) => format!(
-                        "<a class=\"label\" href=\"#{}\" style=\"color:{}\" title=\"job {}{}\">{}{}</a>",
+                        "<a class=\"label\" href=\"#{}\" style=\"color:{}\" title=\"job {}{}\">{}{}</a>{}",
                         anchor(j.id),
                         colour(l.phase),
                         j.id,
                         if l.under_resolved() { ": under-resolved" } else { "" },
                         l.phase,
-                        if l.under_resolved() { " ‡" } else { "" }
+                        if l.under_resolved() { " ‡" } else { "" },
+                        cell_metric(l)
                     ),
                     None => format!("<a href=\"#{}\" title=\"job {}\">({})</a>", anchor(j.id), j.id, j.state),
                 })
@@ -354,6 +418,23 @@ fn phase_table(
             study::fmt(classify::threshold::RESOLVED_GAP_LMIN)
         );
     }
+}
+
+/// A label's number in its phase-table cell: d_s of a slide, d of a trapped run, k of an
+/// escape (over the final window; over t = 100..300 too where the run covers it).
+fn cell_metric(l: &Labelled) -> String {
+    use classify::metric;
+    let v = |name| l.metric(name).map(|v| study::labels::sig(v, 3));
+    let text = match l.phase {
+        Phase::Sliding => v(metric::D_S).map(|d| format!("d_s = {d}")),
+        Phase::Trapped => v(metric::D_TRAP).map(|d| format!("d = {d}")),
+        Phase::Escaping => v(metric::K).map(|k| match v(metric::K_100_300) {
+            Some(k2) => format!("k = {k} (final window), {k2} (t = 100..300)"),
+            None => format!("k = {k} (final window)"),
+        }),
+        _ => None,
+    };
+    text.map(|t| format!(" <small>({})</small>", esc(&t))).unwrap_or_default()
 }
 
 /// The most final shapes the report's atlas shows.
@@ -383,4 +464,37 @@ fn figures(h: &mut String, d: &Drawn, labelled: usize) -> Result<()> {
         img(&crate::plot::png_bytes(atlas.as_bytes())?, "atlas of final shapes", "atlas")
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cell_metric;
+    use classify::Phase;
+
+    fn label(phase: Phase, metrics: serde_json::Value) -> study::Labelled {
+        study::Labelled { job: 1, params: Default::default(), phase, metrics }
+    }
+
+    /// The phase table's numbers: d_s of a slide, d of a trap, k of an escape with its
+    /// window named; nothing for the others.
+    #[test]
+    fn a_phase_cell_shows_its_label_s_number_and_says_which_k() {
+        assert_eq!(
+            cell_metric(&label(Phase::Sliding, serde_json::json!({"d_s": 0.47361}))),
+            " <small>(d_s = 0.474)</small>"
+        );
+        assert_eq!(
+            cell_metric(&label(Phase::Trapped, serde_json::json!({"d_trap": 1.2}))),
+            " <small>(d = 1.2)</small>"
+        );
+        assert_eq!(
+            cell_metric(&label(Phase::Escaping, serde_json::json!({"k": 0.558, "k_100_300": 0.87}))),
+            " <small>(k = 0.558 (final window), 0.87 (t = 100..300))</small>"
+        );
+        assert_eq!(
+            cell_metric(&label(Phase::Escaping, serde_json::json!({"k": 0.5}))),
+            " <small>(k = 0.5 (final window))</small>"
+        );
+        assert_eq!(cell_metric(&label(Phase::Depositing, serde_json::json!({"d_s": 0.1}))), "");
+    }
 }

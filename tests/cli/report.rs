@@ -7,6 +7,7 @@ use super::{db_arg, settle, stderr, write};
 
 const TWO: &str = r#"
 name = "rep"
+description = "two stiffnesses beside two walls"
 [base.sheet]
 n = 5
 [base.wall]
@@ -108,6 +109,16 @@ fn the_report_opens_in_a_browser_and_its_table_links_to_each_run() {
     assert_eq!(text.matches("<img class=\"shape\"").count(), 20, "five shapes for each of the four jobs");
     assert!(text.contains("Nothing remains") && text.contains("<td>done</td><td>4</td>"));
     assert!(text.contains("In every run: d0 = 1.5"), "the fixed parameters said once");
+    // the campaign itself at the top: description, base scene, sweep, the code's commit
+    for said in [
+        "From <code>",
+        "<i>two stiffnesses beside two walls</i>",
+        "Base scene: n = 5 nodes a side, E_G = 8, Ca = 0.01, kappa l_min = 2.1842, a wall (alpha = 0 deg, d0 = 1.5, d_lim = 0.1); t_end = 20, integrator rkc, tol = 0.0001.",
+        "Swept: alpha_deg (2 values), e_g (2 values).",
+        &format!("(commit <code>{}</code>", env!("SETTLE_GIT_COMMIT")),
+    ] {
+        assert!(text.contains(said), "the report does not say {said:?}");
+    }
     // attempts numbered within their job, as "1 attempt(s) used" counts them, whatever
     // the store's attempt ids (job 4's is 4)
     assert!(text.contains("1 attempt(s) used"), "{text}");

@@ -136,6 +136,17 @@ fn shards_worked_apart_merge_into_the_results_of_one_database() {
     assert_eq!(out.matches("2 jobs merged, 0 already here, 0 not finished").count(), 3, "{out}");
     // the same bits as the database that ran everything itself, one attempt per job
     assert_eq!(dump(&main), dump(&whole));
+    // export-shards and backup in their own words: nothing queued to shard, a folder that
+    // cannot be made, a backup over an existing file
+    let e = settle(&["export-shards", "shards", "--db", &main, "--into", &p("again"), "--shards", "2"], None);
+    let text = stderr(&e);
+    assert!(!e.status.success() && text.contains("has no queued jobs to put in shards"), "{text}");
+    let e = settle(&["export-shards", "nope", "--db", &main, "--into", &p("again"), "--shards", "2"], None);
+    assert!(!e.status.success() && stderr(&e).contains("no campaign `nope`"), "{}", stderr(&e));
+    let e = settle(&["backup", "--db", &main, &shard(0)], None);
+    let text = stderr(&e);
+    assert!(!e.status.success() && text.contains("the backup file exists already"), "{text}");
+    assert!(!text.contains("query refused or failed") && !text.contains("settle run"), "{text}");
     assert_eq!(query(&main, "SELECT COUNT(*) FROM attempts"), "COUNT(*)\n6\n");
     assert!(settle(&["classify", "--db", &main], None).status.success());
     assert_eq!(query(&main, "SELECT COUNT(*) FROM labels"), query(&whole, "SELECT COUNT(*) FROM labels"));

@@ -439,6 +439,14 @@ impl Campaign {
     }
 }
 
+impl CampaignFile {
+    /// The base scene with the `[run]` section applied (what every job starts from before
+    /// its axes' values), validated; the error names the key.
+    pub fn base_scene(&self) -> Result<SceneSpec, String> {
+        validated(self).map(|(base, _, _)| base)
+    }
+}
+
 /// The classic axes' paths, outermost first: E_G, alpha, d0, phi.
 const CLASSIC: [&str; 4] = ["sheet.e_g", "wall.alpha_deg", "wall.d0", "start.phi_deg"];
 
