@@ -60,9 +60,10 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
             eprintln!("campaign {name}: no {what} run ends before {to}; nothing to extend");
         } else if args.decided {
             eprintln!(
-                "campaign {name}: continuing {} runs that ended decided (jobs {}) to {to}, each from its last checkpoint",
+                "campaign {name}: continuing {} runs that ended decided (jobs {}) to {to}, {}",
                 done.len(),
                 done.iter().map(|d| d.job.to_string()).collect::<Vec<_>>().join(", "),
+                resumes(&done)
             );
         } else {
             let mut froms: Vec<f64> = done.iter().map(|d| d.from).collect();
@@ -70,10 +71,11 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
             froms.dedup();
             let froms: Vec<String> = froms.into_iter().map(study::fmt).collect();
             eprintln!(
-                "campaign {name}: extending {} {what} runs (jobs {}) from t = {} to {to}, each from its last checkpoint",
+                "campaign {name}: extending {} {what} runs (jobs {}) from t = {} to {to}, {}",
                 done.len(),
                 done.iter().map(|d| d.job.to_string()).collect::<Vec<_>>().join(", "),
                 froms.join(", "),
+                resumes(&done)
             );
         }
         store.close().await;
@@ -86,4 +88,33 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
         force: false,
         figures: args.figures,
     })
+}
+
+/// Where the extended runs start again, exactly: from their end (a checkpoint at it), from
+/// an earlier checkpoint, or from t = 0 (no checkpoint: runs of an earlier version that
+/// finished within one checkpoint interval).
+fn resumes(done: &[runner::extend::Extended]) -> String {
+    let at_end = done.iter().filter(|d| d.resumes_at == Some(d.from)).count();
+    let earlier: Vec<&runner::extend::Extended> =
+        done.iter().filter(|d| d.resumes_at.is_some_and(|t| t != d.from)).collect();
+    let fresh: Vec<String> =
+        done.iter().filter(|d| d.resumes_at.is_none()).map(|d| d.job.to_string()).collect();
+    let mut parts = Vec::new();
+    if at_end == done.len() {
+        return "each from its checkpoint at its end".into();
+    }
+    if at_end > 0 {
+        parts.push(format!("{at_end} from a checkpoint at their end"));
+    }
+    if !earlier.is_empty() {
+        let list: Vec<String> = earlier
+            .iter()
+            .map(|d| format!("job {} from t = {}", d.job, study::fmt(d.resumes_at.unwrap_or(0.0))))
+            .collect();
+        parts.push(format!("{} from an earlier checkpoint ({})", earlier.len(), list.join(", ")));
+    }
+    if !fresh.is_empty() {
+        parts.push(format!("{} from t = 0, having no checkpoint (jobs {})", fresh.len(), fresh.join(", ")));
+    }
+    parts.join("; ")
 }

@@ -38,6 +38,10 @@ fn undetermined_runs_are_extended_from_their_checkpoints_and_keep_their_identity
         settle(&["extend", &file, "--t-end", "60", "--db", &db, "--figures", figs.to_str().unwrap()], None);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("extending 2 undetermined runs"), "{}", stderr(&o));
+    // the runs ended within one checkpoint interval, with a checkpoint at their end: said
+    // exactly (it said "each from its last checkpoint" and reran them from t = 0)
+    assert!(stderr(&o).contains("each from its checkpoint at its end"), "{}", stderr(&o));
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM attempts WHERE resumed_from_t = 4"), "2");
     assert_eq!(count(&db, "SELECT COUNT(*) FROM results WHERE t_reached = 60"), "2");
     assert_eq!(count(&db, "SELECT COUNT(*) FROM jobs WHERE extended_from = 4"), "2");
     assert_eq!(count(&db, "SELECT COUNT(*) FROM samples"), "122", "61 samples per run, none twice");
@@ -47,7 +51,25 @@ fn undetermined_runs_are_extended_from_their_checkpoints_and_keep_their_identity
     let o = settle(&["run", &file, "--db", &db, "--figures", figs.to_str().unwrap()], None);
     assert!(o.status.success() && stderr(&o).contains("(0 new, 2 already"), "{}", stderr(&o));
     assert_eq!(count(&db, "SELECT COUNT(*) FROM results WHERE t_reached = 60"), "2");
+    // a run without any checkpoint (as runs of earlier versions that ended within one
+    // interval were) starts again from t = 0, and the message says which
+    let o = std::process::Command::new("python3")
+        .args(["-c", "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute('DELETE FROM checkpoints WHERE job_id = 1'); c.commit()", &db])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = settle(
+        &["extend", &file, "--t-end", "62", "--all", "--db", &db, "--figures", figs.to_str().unwrap()],
+        None,
+    );
+    let text = stderr(&o);
+    assert!(o.status.success(), "{text}");
+    assert!(
+        text.contains("1 from a checkpoint at their end; 1 from t = 0, having no checkpoint (jobs 1)"),
+        "{text}"
+    );
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM results WHERE t_reached = 62"), "2");
     // an end time off the sample grid is refused, naming it
-    let e = settle(&["extend", &file, "--t-end", "60.5", "--all", "--db", &db], None);
-    assert!(!e.status.success() && stderr(&e).contains("--t-end 60.5"), "{}", stderr(&e));
+    let e = settle(&["extend", &file, "--t-end", "62.5", "--all", "--db", &db], None);
+    assert!(!e.status.success() && stderr(&e).contains("--t-end 62.5"), "{}", stderr(&e));
 }

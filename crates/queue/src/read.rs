@@ -166,6 +166,16 @@ impl Store {
             .map_err(self.db())
     }
 
+    /// The simulated time of a job's newest checkpoint (`None`: it has none, a resumed
+    /// attempt starts from t = 0). The checksum is checked when the checkpoint is read.
+    pub async fn newest_checkpoint_t(&self, job: i64) -> Result<Option<f64>, QueueError> {
+        sqlx::query_scalar("SELECT t FROM checkpoints WHERE job_id = $1 ORDER BY id DESC LIMIT 1")
+            .bind(job)
+            .fetch_optional(&self.reader)
+            .await
+            .map_err(self.db())
+    }
+
     /// The stored samples of a job, in order.
     pub async fn samples(&self, job: i64) -> Result<Vec<SampleRow>, QueueError> {
         self.read_samples(job).await

@@ -31,6 +31,10 @@ pub struct Extended {
     pub job: i64,
     /// The t_end it had.
     pub from: f64,
+    /// Where its next attempt starts: its newest checkpoint's t (its t_end for a run that
+    /// ended with one), or `None` from t = 0 (a run of an earlier version that finished
+    /// before its first checkpoint).
+    pub resumes_at: Option<f64>,
 }
 
 /// Extends the chosen finished jobs of `campaign` to `t_end` (queued again; the caller
@@ -102,7 +106,8 @@ async fn apply(
     let mut out = Vec::new();
     for (job, from, spec, t_end) in plan {
         if store.extend(job, &spec, t_end, now).await? {
-            out.push(Extended { job, from });
+            let resumes_at = store.newest_checkpoint_t(job).await?;
+            out.push(Extended { job, from, resumes_at });
         }
     }
     Ok(out)

@@ -90,9 +90,10 @@ pub async fn record(
         let released = give_back(store, claim, end, now, &cause).await;
         return Err(RunnerError::Unwritable { job: claim.job, released, cause });
     }
-    if run.decided.is_some() {
-        // ended early: a checkpoint at the end first, from which `settle extend --decided`
-        // continues the run
+    if run.decided.is_some() || run.outcome == Outcome::Completed {
+        // a checkpoint at the end first, from which `settle extend` continues the run (a
+        // run that reached t_end, or ended early once decided), whenever it ended: without
+        // it a run shorter than one checkpoint interval would start again from t = 0
         match store_checkpoint(store, claim, &run.sim, &mut run.pending, now).await {
             Ok(()) => {}
             Err(QueueError::LeaseLost { .. }) => return lease_lost(store, claim, end).await,

@@ -257,12 +257,16 @@ fn an_extended_job_equals_the_job_submitted_with_the_later_t_end() {
         let done = extend(&store, "unit", 9.0, Which::All, clock.now()).await.unwrap();
         assert_eq!(done.len(), 1);
         assert_eq!(done[0].from, 6.0);
+        // every completed run ends with a checkpoint at its t_end: the extension computes
+        // only t = 6..9
+        assert_eq!(done[0].resumes_at, Some(6.0));
         assert!(store.results(None, None).await.unwrap().is_empty(), "the shorter result stays");
         assert_eq!(runner::work(quiet(&store, &clock)).await.unwrap().done, 1);
         let attempts = store.attempts(done[0].job).await.unwrap();
-        assert!(
-            attempts.last().unwrap().resumed_from_t.is_some_and(|t| t > 0.0),
-            "started over: {attempts:?}"
+        assert_eq!(
+            attempts.last().unwrap().resumed_from_t,
+            Some(6.0),
+            "not resumed from t_end: {attempts:?}"
         );
         assert_eq!(
             physics(&store).await,
