@@ -118,6 +118,13 @@ impl Events for Printer {
                 "warning: lost the lease on job {job} (it expired and another worker claimed the job); nothing recorded"
             )),
             Event::Cancelled { job } => self.say(format!("job {job} was cancelled; its run stopped")),
+            Event::GivenBack { job, released: true, .. } => {
+                self.say(format!("job {job} given back to the queue after the store error (resumes from its last checkpoint)"))
+            }
+            Event::GivenBack { job, released: false, error } => self.say(format!(
+                "job {job} could not be given back either ({}): its lease expires and a worker resumes it then",
+                error.as_deref().unwrap_or("no reason given")
+            )),
             Event::HolderGone { job, pid } => self.say(format!(
                 "job {job}: its worker (pid {pid} on this host) is gone; taking it back without waiting for its lease"
             )),

@@ -388,6 +388,42 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n10001\n");
 }
 
+/// Two workers, a disk that fills: the worker that meets the full disk stops the other,
+/// which checkpoints and gives its job back (no attempt used) instead of running on and
+/// leaving it leased; the first worker's job gets a second release once both have ended.
+/// Before, both jobs stayed leased ("running") when the process exited.
+#[test]
+fn a_full_disk_stops_every_worker_and_gives_back_what_it_can() {
+    let dir = tempfile::tempdir().unwrap();
+    let mnt = dir.path().join("small");
+    std::fs::create_dir(&mnt).unwrap();
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=800k", "tmpfs"]).arg(&mnt).status();
+    if !mounted.is_ok_and(|s| s.success()) && super::skip_unmountable("mount a tmpfs") {
+        return;
+    }
+    let _guard = super::Unmount(mnt.clone());
+    let file = write(
+        dir.path(),
+        "big.toml",
+        "name = \"big\"\n[base.sheet]\nn = 5\n[axes]\ne_g = [1.0, 2.0]\n[run]\nt_end = 100.0\nsample_dt = 0.01\nintegrator = \"rkc\"\n",
+    );
+    let db = db_arg(&mnt, "s.db");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let o = settle(&["work", "--db", &db, "--workers", "2", "--checkpoint-interval", "0.05"], None);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("disk is full"), "{err}");
+    let released = query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'released'");
+    assert!(released != "COUNT(*)\n0\n", "nothing was given back:\n{err}");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'"), "COUNT(*)\n0\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM results"), "COUNT(*)\n0\n");
+    // a released job used no attempt
+    assert_eq!(
+        query(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'queued' AND attempts > 0"),
+        "COUNT(*)\n0\n"
+    );
+}
+
 #[test]
 fn failed_jobs_are_listed_and_give_their_own_exit_status() {
     let dir = tempfile::tempdir().unwrap();

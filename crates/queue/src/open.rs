@@ -154,6 +154,16 @@ async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx:
     AnyPoolOptions::new()
         .max_connections(max)
         .acquire_timeout(Duration::from_secs(60))
+        // a connection whose COMMIT failed (a full disk) can come back with its transaction
+        // still open, its rollback not yet done: closed instead of reused (closing rolls
+        // back), so the next write (a release after the error) does not fail with "begin
+        // at non-zero transaction depth"
+        .before_acquire(|conn, _| {
+            Box::pin(async move {
+                use sqlx::Connection;
+                Ok(!conn.is_in_transaction())
+            })
+        })
         .after_connect(move |conn, _| {
             Box::pin(async move {
                 use sqlx::Executor;

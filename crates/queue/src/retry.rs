@@ -224,6 +224,21 @@ impl Store {
         .await
     }
 
+    /// `release` once more after a write failed (a full disk): on SQLite the write-ahead
+    /// log is first moved into the database file as far as it goes, so that the release's
+    /// few pages can reuse the log's space instead of growing it.
+    pub async fn release_after_error(
+        &self,
+        claim: &Claim,
+        end: &AttemptEnd,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        if self.backend == Backend::Sqlite {
+            let _ = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&self.writer).await;
+        }
+        self.release(claim, end, now).await
+    }
+
     /// Gives the job back after a graceful stop: queued again, and the attempt does not
     /// count against max_attempts.
     pub async fn release(&self, claim: &Claim, end: &AttemptEnd, now: f64) -> Result<(), QueueError> {

@@ -48,6 +48,17 @@ pub enum Event {
         /// Simulated time reached (it resumes from there).
         t: f64,
     },
+    /// After a store error stopped this process's workers, the release of a job whose own
+    /// release had failed was tried once more (`released`: whether it went back to the
+    /// queue; if not, its lease expires and another worker resumes it).
+    GivenBack {
+        /// Job id.
+        job: i64,
+        /// Whether the release was written.
+        released: bool,
+        /// Why not, when it was not.
+        error: Option<String>,
+    },
     /// The lease was lost: it expired and another worker claimed the job.
     LeaseLost {
         /// Job id.

@@ -97,18 +97,34 @@ pub struct Context {
 }
 
 /// Runs `config.workers` workers until no claimable work is left (or `stop` is set).
+///
+/// A worker that meets an error it cannot handle (the store unwritable: a full disk, the
+/// server gone past the retry budget) stops the others too: they checkpoint and give their
+/// jobs back rather than run on into the same wall. A job whose release failed then is
+/// released once more after every worker has ended (a full SQLite disk often takes a small
+/// write once the other connections' transactions are gone), so that what this process
+/// holds goes back to the queue on every exit path it controls.
 pub async fn work(ctx: Context) -> Result<WorkReport, RunnerError> {
     let mut handles = Vec::new();
     for w in 0..ctx.config.workers {
         let ctx = ctx.clone();
-        handles.push(tokio::spawn(async move { worker_loop(w, &ctx).await }));
+        handles.push(tokio::spawn(async move {
+            let out = worker_loop(w, &ctx).await;
+            if out.is_err() {
+                let _ = ctx.stop_cause.set("an error in another worker of this process");
+                ctx.stop.store(true, Ordering::SeqCst);
+            }
+            out
+        }));
     }
     let mut report = WorkReport::default();
     let mut first_err = None;
+    let mut held = Vec::new();
     for h in handles {
         match h.await {
             Ok(Ok(r)) => report.merge(&r),
-            Ok(Err(e)) => {
+            Ok(Err((e, claim))) => {
+                held.extend(claim);
                 first_err.get_or_insert(e);
             }
             Err(e) => {
@@ -118,6 +134,20 @@ pub async fn work(ctx: Context) -> Result<WorkReport, RunnerError> {
                 });
             }
         }
+    }
+    for claim in &held {
+        let tried = ctx.store.release_after_error(claim, &AttemptEnd::default(), ctx.clock.now()).await;
+        let released = tried.is_ok();
+        if let Some(RunnerError::Unwritable { job, released: r, .. }) = first_err.as_mut() {
+            if *job == claim.job && released {
+                *r = true;
+            }
+        }
+        ctx.events.on(&Event::GivenBack {
+            job: claim.job,
+            released,
+            error: tried.err().map(|e| e.to_string()),
+        });
     }
     match first_err {
         Some(e) => Err(e),
@@ -133,7 +163,20 @@ async fn runnable(store: &Store, campaign: Option<&str>, prefix: &str) -> Result
     Ok((st.count(JobState::Queued) + st.count(JobState::Running) > 0, others))
 }
 
-async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError> {
+/// A worker's loop; its error comes with the claim it still held when a store error kept
+/// its job from being given back (`RunnerError::Unwritable` with `released: false`).
+async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, (RunnerError, Option<Claim>)> {
+    let mut report = WorkReport::default();
+    worker_steps(w, ctx, &mut report).await?;
+    Ok(report)
+}
+
+async fn worker_steps(
+    w: usize,
+    ctx: &Context,
+    report: &mut WorkReport,
+) -> Result<(), (RunnerError, Option<Claim>)> {
+    let plain = |e: RunnerError| (e, None);
     let (host, pid) = (host(), std::process::id());
     let name = match &ctx.config.batch_job {
         Some(b) => format!("{host}:{pid}:{w} ({b})"),
@@ -141,23 +184,33 @@ async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError>
     };
     let who = Claimant { worker: &name, host: &host, pid };
     let cfg = &ctx.config;
-    let mut report = WorkReport::default();
     while !ctx.stop.load(Ordering::SeqCst) {
-        match ctx.store.claim(&who, cfg.campaign.as_deref(), ctx.clock.now(), cfg.lease_s).await? {
+        match ctx
+            .store
+            .claim(&who, cfg.campaign.as_deref(), ctx.clock.now(), cfg.lease_s)
+            .await
+            .map_err(|e| plain(e.into()))?
+        {
             Some(claim) => {
                 ctx.events.on(&Event::Claimed { worker: w, job: claim.job, attempt_no: claim.attempt_no });
-                let end = run_job(ctx, claim).await?;
+                let held = claim.clone();
+                let end = run_job(ctx, claim).await.map_err(|e| match e {
+                    RunnerError::Unwritable { released: false, .. } => (e, Some(held)),
+                    e => (e, None),
+                })?;
                 report.add(&end);
             }
             None => {
-                let (left, others) =
-                    runnable(&ctx.store, cfg.campaign.as_deref(), &format!("{host}:{pid}:")).await?;
+                let (left, others) = runnable(&ctx.store, cfg.campaign.as_deref(), &format!("{host}:{pid}:"))
+                    .await
+                    .map_err(plain)?;
                 if !left {
                     break;
                 }
                 // a holder on this host that no longer exists gives its jobs back at once
                 if crate::reclaim::reclaim_local(&ctx.store, &host, pid, ctx.clock.now(), ctx.events.as_ref())
-                    .await?
+                    .await
+                    .map_err(plain)?
                     > 0
                 {
                     continue;
@@ -169,7 +222,7 @@ async fn worker_loop(w: usize, ctx: &Context) -> Result<WorkReport, RunnerError>
             }
         }
     }
-    Ok(report)
+    Ok(())
 }
 
 fn checked_spec(claim: &Claim) -> Result<SceneSpec, String> {
