@@ -87,6 +87,8 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
         submit_only: false,
         force: false,
         figures: args.figures,
+        // the campaign was submitted before (extend needs it in the store)
+        yes: true,
     })
 }
 

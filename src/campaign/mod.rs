@@ -13,6 +13,7 @@ use sweep::Campaign;
 use crate::db::{now, open, open_existing, runtime};
 
 mod extend;
+mod large;
 mod manage;
 mod query;
 mod status;
@@ -83,6 +84,10 @@ pub struct RunArgs {
     /// Where the campaign's figures go (in a folder named after it).
     #[arg(long, default_value = "figures")]
     pub figures: PathBuf,
+    /// Submit a campaign of more than 100,000 jobs (refused without it, saying how many
+    /// and the estimated CPU-hours).
+    #[arg(long)]
+    pub yes: bool,
 }
 
 /// Loads, validates and expands a campaign file; returns it with the file's text.
@@ -144,12 +149,16 @@ async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize)
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let max = run_report_max()?;
-    let (campaign, text) = load_campaign(&args.campaign)?;
+    let (text, count) = large::checked(&args.campaign, args.yes)?;
+    let campaign = large::expand(&args.campaign, &text, count, args.work.progress)?;
     let rt = runtime()?;
     rt.block_on(async {
         let store = open(&args.work.db).await?;
         let file = args.campaign.display().to_string();
-        let sub = runner::submit::submit(&store, &file, &text, &campaign, now(), args.force).await?;
+        let progress = large::submit_progress(count, args.work.progress);
+        let sub =
+            runner::submit::submit_reporting(&store, &file, &text, &campaign, now(), args.force, &progress)
+                .await?;
         if sub.dropped > 0 {
             eprintln!(
                 "campaign {} redefined: {} jobs left it (kept in the database; queued ones cancelled)",

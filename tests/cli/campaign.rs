@@ -287,6 +287,47 @@ fn worker_processes_share_one_store(backend: &str) {
     assert_eq!(query(&db, "SELECT COUNT(*) AS n FROM attempts"), "n\n4\n");
 }
 
+/// A grid of a million points is refused at once without `--yes`, naming the file, the
+/// count and the CPU-hours, before anything is expanded or written; a large one that is
+/// submitted says what it does while it expands and submits (it was minutes of silence).
+#[test]
+fn a_huge_grid_asks_for_yes_and_a_large_one_shows_its_progress() {
+    let dir = tempfile::tempdir().unwrap();
+    let huge = write(
+        dir.path(),
+        "huge.toml",
+        "name = \"huge\"\n[base.sheet]\nn = 25\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = { from = 1, to = 100, steps = 1000, scale = \"log\" }\nalpha_deg = { from = 0, to = 60, steps = 1000 }\n[run]\nt_end = 600.0\nintegrator = \"rosw\"\n",
+    );
+    let db = db_arg(dir.path(), "h.db");
+    let t = Instant::now();
+    let e = settle(&["run", &huge, "--db", &db, "--submit-only"], None);
+    let err = stderr(&e);
+    assert!(!e.status.success(), "{err}");
+    assert!(t.elapsed() < Duration::from_secs(5), "{:?}: it expanded before refusing", t.elapsed());
+    for said in ["huge.toml", "1000000 jobs", "about 6660 CPU-hours", "n = 25", "--yes"] {
+        assert!(err.contains(said), "{said:?} missing: {err}");
+    }
+    assert!(!Path::new(&db).exists(), "a refused campaign created the database");
+    // 10,100 jobs: progress lines while expanding and submitting
+    let large = write(
+        dir.path(),
+        "large.toml",
+        "name = \"large\"\n[base.sheet]\nn = 5\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = { from = 1, to = 100, steps = 101, scale = \"log\" }\nalpha_deg = { from = 0, to = 60, steps = 100 }\n[run]\nt_end = 1.0\n",
+    );
+    let o = settle(&["run", &large, "--db", &db, "--submit-only"], None);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    for said in [
+        "expanding 10100 jobs of",
+        "expanded in",
+        "submitted 10000 of 10100 jobs",
+        "submitted 10100 of 10100 jobs",
+    ] {
+        assert!(err.contains(said), "{said:?} missing: {err}");
+    }
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n10100\n");
+}
+
 #[test]
 fn malformed_campaign_files_name_file_line_and_key() {
     let dir = tempfile::tempdir().unwrap();
@@ -385,7 +426,7 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     let o = settle(&["work", "--db", &db, "--workers", "1", "--lease", "0.5"], None);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(query(&db, "SELECT state FROM jobs"), "state\ndone\n");
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n10001\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n10100\n");
 }
 
 /// Two workers, a disk that fills: the worker that meets the full disk stops the other,

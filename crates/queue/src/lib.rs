@@ -53,4 +53,5 @@ pub use error::QueueError;
 pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;
 pub use sql::QueryEnd;
+pub use submit::SUBMIT_PROGRESS_EVERY;
 pub use types::*;

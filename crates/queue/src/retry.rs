@@ -286,6 +286,19 @@ impl Store {
         jobs: &[NewJob],
         now: f64,
     ) -> Result<Submitted, QueueError> {
-        self.retrying(|_| self.submit_once(c, jobs, now)).await
+        self.submit_reporting(c, jobs, now, &|_| {}).await
+    }
+
+    /// `submit`, calling `progress` with the number of jobs written so far every
+    /// `SUBMIT_PROGRESS_EVERY` jobs and at the end (before the one commit: nothing is
+    /// visible until every job is written). A retried submission starts its count again.
+    pub async fn submit_reporting(
+        &self,
+        c: &NewCampaign<'_>,
+        jobs: &[NewJob],
+        now: f64,
+        progress: &(dyn Fn(usize) + Send + Sync),
+    ) -> Result<Submitted, QueueError> {
+        self.retrying(|_| self.submit_once(c, jobs, now, progress)).await
     }
 }

@@ -5,6 +5,9 @@ use crate::error::QueueError;
 use crate::open::Store;
 use crate::types::{NewCampaign, NewJob, StoredCampaign, Submitted};
 
+/// A submission reports its progress every this many jobs (`Store::submit_reporting`).
+pub const SUBMIT_PROGRESS_EVERY: usize = 10_000;
+
 impl Store {
     /// The stored definition of campaign `name`, if there is one.
     pub async fn campaign(&self, name: &str) -> Result<Option<StoredCampaign>, QueueError> {
@@ -23,6 +26,7 @@ impl Store {
         c: &NewCampaign<'_>,
         jobs: &[NewJob],
         now: f64,
+        progress: &(dyn Fn(usize) + Send + Sync),
     ) -> Result<Submitted, QueueError> {
         let mut tx = self.begin().await?;
         let db = self.db();
@@ -51,6 +55,9 @@ impl Store {
             .map_err(&db)?;
         let mut added = 0;
         for (seq, job) in jobs.iter().enumerate() {
+            if seq > 0 && seq % SUBMIT_PROGRESS_EVERY == 0 {
+                progress(seq);
+            }
             // three statements a new job (its row with its id back, its parameters in one,
             // its membership): round trips are what a submission costs on PostgreSQL
             let new_id: Option<i64> = sqlx::query_scalar(
@@ -100,6 +107,7 @@ impl Store {
             .map_err(&db)?;
         }
         let dropped = if c.replace { self.drop_others(&mut tx, campaign, jobs, now).await? } else { 0 };
+        progress(jobs.len());
         tx.commit().await.map_err(&db)?;
         if added > 0 {
             self.refresh_stats().await?;

@@ -60,6 +60,20 @@ pub async fn submit(
     now: f64,
     force: bool,
 ) -> Result<Submitted, RunnerError> {
+    submit_reporting(store, file, text, campaign, now, force, &|_| {}).await
+}
+
+/// `submit`, telling `progress` how many jobs are written so far
+/// (`queue::Store::submit_reporting`).
+pub async fn submit_reporting(
+    store: &Store,
+    file: &str,
+    text: &str,
+    campaign: &Campaign,
+    now: f64,
+    force: bool,
+    progress: &(dyn Fn(usize) + Send + Sync),
+) -> Result<Submitted, RunnerError> {
     let name = &campaign.file.name;
     let mut replace = false;
     if let Some(stored) = store.campaign(name).await? {
@@ -113,5 +127,5 @@ pub async fn submit(
         max_attempts: campaign.file.max_attempts as i64,
         replace,
     };
-    Ok(store.submit(&c, &jobs, now).await?)
+    Ok(store.submit_reporting(&c, &jobs, now, progress).await?)
 }

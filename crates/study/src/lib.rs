@@ -26,6 +26,7 @@
 
 pub mod accuracy;
 pub mod certify;
+pub mod cost;
 mod error;
 pub mod grid;
 pub mod labels;

@@ -447,6 +447,20 @@ impl CampaignFile {
     }
 }
 
+impl Campaign {
+    /// How many jobs the campaign file's text expands to (the axes' product and the single
+    /// points), and its base scene, without expanding it: what `settle run` checks before
+    /// a large expansion. The errors are `parse`'s.
+    pub fn count(path: &str, text: &str) -> Result<(usize, SceneSpec), CampaignError> {
+        let err = |message: String| CampaignError { file: path.to_string(), message };
+        let file: CampaignFile = toml::from_str(text).map_err(|e| err(did_you_mean(&e.to_string())))?;
+        let (base, _, _) = validated(&file).map_err(err)?;
+        let axes = swept_axes(&file, text, &base).map_err(err)?;
+        let grid = axes.iter().try_fold(1usize, |n, a| n.checked_mul(a.values.len())).unwrap_or(usize::MAX);
+        Ok((grid.saturating_add(file.points.len()), base))
+    }
+}
+
 /// The classic axes' paths, outermost first: E_G, alpha, d0, phi.
 const CLASSIC: [&str; 4] = ["sheet.e_g", "wall.alpha_deg", "wall.d0", "start.phi_deg"];
 
