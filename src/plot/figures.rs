@@ -10,15 +10,7 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
     let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
         return Ok(None);
     };
-    let values = |name: &str| -> Vec<f64> {
-        let set: BTreeSet<GridKey> = wall.iter().filter_map(|l| l.param(name)).map(GridKey::of).collect();
-        set.into_iter().map(GridKey::value).collect()
-    };
-    let (alphas, d0s) = (values(sweep::axis::ALPHA_DEG), values(sweep::axis::D0));
-    // the tilts' smallest spacing sets the room for the d0 offsets
-    let gap = alphas.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
-    let gap = if gap.is_finite() { gap } else { 10.0 };
-    let step = if d0s.len() > 1 { 0.4 * gap / (d0s.len() - 1) as f64 } else { 0.0 };
+    let (alphas, d0s, gap, step) = tilt_layout(wall);
     let offset = |d0: Option<f64>| {
         let i =
             d0.and_then(|d| d0s.iter().position(|x| GridKey::of(*x) == GridKey::of(d))).unwrap_or(0) as f64;
@@ -112,6 +104,21 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
         root.present().map_err(e)?;
     }
     Ok(Some(("phase-diagram", svg)))
+}
+
+/// The phase diagram's tilts and d0 values (distinct, in order), the tilts' smallest
+/// spacing (10 with one tilt) and the offset between the d0 values of a cell.
+fn tilt_layout(wall: &[&Labelled]) -> (Vec<f64>, Vec<f64>, f64, f64) {
+    let values = |name: &str| -> Vec<f64> {
+        let set: BTreeSet<GridKey> = wall.iter().filter_map(|l| l.param(name)).map(GridKey::of).collect();
+        set.into_iter().map(GridKey::value).collect()
+    };
+    let (alphas, d0s) = (values(sweep::axis::ALPHA_DEG), values(sweep::axis::D0));
+    // the tilts' smallest spacing sets the room for the d0 offsets
+    let gap = alphas.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
+    let gap = if gap.is_finite() { gap } else { 10.0 };
+    let step = if d0s.len() > 1 { 0.4 * gap / (d0s.len() - 1) as f64 } else { 0.0 };
+    (alphas, d0s, gap, step)
 }
 
 /// Draws the rings of `rings` around their labels' markers (placed by `at`); returns a

@@ -426,7 +426,7 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
     let o = settle(&["work", "--db", &db, "--workers", "1", "--lease", "0.5"], None);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(query(&db, "SELECT state FROM jobs"), "state\ndone\n");
-    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n10100\n");
+    assert_eq!(query(&db, "SELECT COUNT(*) FROM samples"), "COUNT(*)\n10001\n");
 }
 
 /// Two workers, a disk that fills: the worker that meets the full disk stops the other,

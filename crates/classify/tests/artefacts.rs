@@ -89,3 +89,35 @@ fn a_clean_slide_off_the_repulsion_but_within_two_d_lim_is_sliding() {
     assert!((l.metrics[metric::D_S] - 0.4751).abs() < 1e-4, "{:?}", l.metrics);
     assert!((l.metrics[metric::GAP_MIN] - 0.199).abs() < 2e-3, "{:?}", l.metrics);
 }
+
+// The three escape artefacts as version 2 gave them, on the series of the runs that showed
+// them: campaigns/paper-claims.toml (n = 13, rkc, t = 400) and its `wall.phi_w = 4e-5`
+// variant. Version 2's code (commit 2fd9cdc, built on its own) labels all three ESCAPING:
+// "d grew by 0.045 over the window, k = 0.0002" (alpha = 15, B oscillating by 5 %), "d grew
+// by 0.022, k = 0.0000" (k = 4.2e-6, the sheet on the wall at gap 0.083), "d grew by 0.030,
+// k = 0.0000" (k = 9.4e-6, phi_w = 4e-5). Version 3 gives none of them an escape.
+
+#[test]
+fn failing_before_an_oscillating_sheet_beside_a_15_degree_wall_does_not_escape() {
+    let l = classify_wall(&series(include_str!("fixtures/wall-n13-rkc-eg100-a15-d1.5.csv")), &info(15.0));
+    assert_ne!(l.label, Phase::Escaping, "{l:?}");
+    assert!(!l.metrics.contains_key(metric::K), "no dipole law beside a tilted wall: {:?}", l.metrics);
+}
+
+#[test]
+fn failing_before_a_sheet_on_the_wall_whose_tiny_d_rises_does_not_escape() {
+    let l = classify_wall(&series(include_str!("fixtures/wall-n13-rkc-eg100-a30-d1.5.csv")), &info(30.0));
+    assert_ne!(l.label, Phase::Escaping, "{l:?}");
+    assert!(!l.metrics.contains_key(metric::K), "{:?}", l.metrics);
+    // it lies within d_lim of the wall, half a node spacing: under-resolved
+    assert!(l.metrics[metric::GAP_MIN] < 0.1, "{:?}", l.metrics);
+    assert!(classify::under_resolved(Some(l.metrics[metric::GAP_MIN_LMIN])).unwrap());
+}
+
+#[test]
+fn failing_before_an_escape_rate_of_1e_5_is_no_escape() {
+    let l =
+        classify_wall(&series(include_str!("fixtures/wall-n13-rkc-eg100-a30-d3-phiw4e-5.csv")), &info(30.0));
+    assert_ne!(l.label, Phase::Escaping, "{l:?}");
+    assert!(!l.metrics.contains_key(metric::K), "{:?}", l.metrics);
+}
