@@ -392,18 +392,26 @@ fn sigterm_checkpoints_releases_and_resumes_bit_identically() {
     assert!(physics(&db) == physics(&clean), "stopped and resumed run differs from the uninterrupted one");
 }
 
-#[test]
-fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
-    // an 800 kB tmpfs for the database (needs root, as CI and the development machines
-    // have): a new database's migrations take about 400 kB of write-ahead log
+/// A temporary folder with an 800 kB tmpfs mounted at `small` in it (needs root, as CI and
+/// the development machines have), unmounted when the guard drops; `None` where it cannot
+/// be mounted and the test may be skipped.
+fn small_disk() -> Option<(tempfile::TempDir, std::path::PathBuf, super::Unmount)> {
     let dir = tempfile::tempdir().unwrap();
     let mnt = dir.path().join("small");
     std::fs::create_dir(&mnt).unwrap();
     let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=800k", "tmpfs"]).arg(&mnt).status();
     if !mounted.is_ok_and(|s| s.success()) && super::skip_unmountable("mount a tmpfs") {
-        return;
+        return None;
     }
-    let _guard = super::Unmount(mnt.clone());
+    let guard = super::Unmount(mnt.clone());
+    Some((dir, mnt, guard))
+}
+
+#[test]
+fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
+    // an 800 kB tmpfs for the database (needs root, as CI and the development machines
+    // have): a new database's migrations take about 400 kB of write-ahead log
+    let Some((dir, mnt, _guard)) = small_disk() else { return };
     // one job whose time series (10,001 samples, ~0.2 kB each) cannot fit
     let file = write(
         dir.path(),
@@ -436,14 +444,7 @@ fn a_full_disk_stops_the_worker_cleanly_and_loses_nothing() {
 /// left leased without a word.
 #[test]
 fn a_full_disk_stops_every_worker_and_gives_back_what_it_can() {
-    let dir = tempfile::tempdir().unwrap();
-    let mnt = dir.path().join("small");
-    std::fs::create_dir(&mnt).unwrap();
-    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=800k", "tmpfs"]).arg(&mnt).status();
-    if !mounted.is_ok_and(|s| s.success()) && super::skip_unmountable("mount a tmpfs") {
-        return;
-    }
-    let _guard = super::Unmount(mnt.clone());
+    let Some((dir, mnt, _guard)) = small_disk() else { return };
     let file = write(
         dir.path(),
         "big.toml",
