@@ -1,4 +1,5 @@
-//! `settle verify JOB`: reruns a finished job from t = 0 with this binary and says whether
+//! `settle verify JOB`: checks the job's stored samples, result, checkpoints and frames
+//! against their checksums, then reruns it from t = 0 with this binary and says whether
 //! every stored sample and the final shape are bit-identical; if not, the first values that
 //! differ and which parts of the provenance of the attempts that produced them differ from
 //! this run's (commit, dirty tree, compiler, executable, the kernels' instruction set,
@@ -39,20 +40,43 @@ fn this_run(threads: usize) -> Vec<(&'static str, serde_json::Value)> {
     ]
 }
 
+/// Says what the check of a job's stored rows against their checksums found: a damaged
+/// row is said as such, not only as a value the rerun does not reproduce.
+fn say_rows(job: i64, rows: &queue::RowCheck) {
+    let unchecked = if rows.unchecked > 0 {
+        format!("; {} stored before checksums, not checked", rows.unchecked)
+    } else {
+        String::new()
+    };
+    if rows.damaged.is_empty() {
+        println!("job {job}: {} stored rows match their checksums{unchecked}", rows.checked);
+        return;
+    }
+    println!(
+        "job {job}: {} stored rows do not match their checksums (changed after they were written){unchecked}:",
+        rows.damaged.len()
+    );
+    for d in rows.damaged.iter().take(10) {
+        println!("  {d}");
+    }
+}
+
 pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
     let rt = runtime()?;
-    let (job, spec, stored, result, attempts) = rt.block_on(async {
+    let (job, spec, stored, result, attempts, rows) = rt.block_on(async {
         let store = open_read_only(&args.db).await?;
         let job = one_job(&store, &args.job).await?;
         let Some(row) = store.result_row(job).await? else {
             bail!("job {job} has no result to verify (not finished)");
         };
+        let rows = store.check_rows(job).await?;
         let stored = runner::label::samples_of(&store, job).await?;
         let result = runner::StoredResult::from_json(&row.result.summary, job)?;
         let attempts = store.attempts(job).await?;
         store.close().await;
-        Ok((job, row.spec, stored, result, attempts))
+        Ok((job, row.spec, stored, result, attempts, rows))
     })?;
+    say_rows(job, &rows);
     let spec = runner::records::spec_of(&spec)?;
     let mut sim =
         sheet_core::Simulation::new(Scene::new(spec, sheet_core::Exec::threads(args.threads.max(1)))?)?;
@@ -84,7 +108,7 @@ pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
     if moved > 0 || result.final_positions.len() != positions.len() {
         differ.push(format!("{moved} of {} final node positions", positions.len()));
     }
-    if differ.is_empty() {
+    if differ.is_empty() && rows.damaged.is_empty() {
         println!(
             "job {job}: bit-identical ({} samples of {} values and {} final positions, rerun to t = {})",
             want,
@@ -94,12 +118,21 @@ pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
         );
         return Ok(ExitCode::SUCCESS);
     }
+    if differ.is_empty() {
+        println!("job {job}: the rerun reproduces the stored values, but stored rows are damaged");
+        return Ok(ExitCode::from(4));
+    }
     println!("job {job}: differs from its stored results ({} values):", differ.len());
     for d in differ.iter().take(10) {
         println!("  {d}");
     }
-    // which of the producing attempts' provenance differs from this run's
-    let now = this_run(args.threads.max(1));
+    say_provenance(&attempts, args.threads.max(1));
+    Ok(ExitCode::from(4))
+}
+
+/// Which of the producing attempts' provenance differs from this run's.
+fn say_provenance(attempts: &[queue::AttemptRow], threads: usize) {
+    let now = this_run(threads);
     for a in attempts.iter().filter(|a| {
         matches!(a.outcome, AttemptOutcome::Done | AttemptOutcome::Released | AttemptOutcome::Lost)
     }) {
@@ -118,5 +151,4 @@ pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
             println!("  attempt {} ({}): {}", a.id, a.outcome, diffs.join("; "));
         }
     }
-    Ok(ExitCode::from(4))
 }

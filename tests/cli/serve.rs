@@ -277,8 +277,9 @@ fn on_postgres_the_pages_answer_as_on_sqlite() {
 }
 
 /// Provenance (issue 26): each attempt records the code that ran it; `settle explain`
-/// shows it; `settle verify` reruns a job, says bit-identical, and after a stored value is
-/// changed by one unit in the last place names the value and exits 4.
+/// shows it; `settle verify` checks the stored rows against their checksums, reruns a job,
+/// says bit-identical, and after a stored value is changed by one unit in the last place
+/// names the damaged row and the value and exits 4 (issue 22, item 4).
 #[test]
 fn attempts_record_their_code_and_verify_reruns_a_job_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
@@ -302,10 +303,14 @@ fn attempts_record_their_code_and_verify_reruns_a_job_bit_for_bit() {
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
         o.status.success()
-            && out.starts_with("job 3: bit-identical (41 samples of 23 values and 25 final positions"),
+            && out.contains("\njob 3: bit-identical (41 samples of 23 values and 25 final positions"),
         "{out}{}",
         stderr(&o)
     );
+    // every stored row checked against its checksum first (41 samples, the result, its
+    // checkpoints and frames), none of them stored before checksums
+    assert!(out.starts_with("job 3: ") && out.contains(" stored rows match their checksums\n"), "{out}");
+    assert!(!out.contains("not checked"), "{out}");
     // one value one unit in the last place off, behind settle's back
     let bumped = Command::new("python3")
         .args(["-c", "import sqlite3, struct, sys; c = sqlite3.connect(sys.argv[1]); v = c.execute('SELECT d FROM samples WHERE job_id = 3 AND idx = 10').fetchone()[0]; b = struct.unpack('<q', struct.pack('<d', v))[0] + 1; c.execute('UPDATE samples SET d = ? WHERE job_id = 3 AND idx = 10', (struct.unpack('<d', struct.pack('<q', b))[0],)); c.commit()", &db])
@@ -320,6 +325,12 @@ fn attempts_record_their_code_and_verify_reruns_a_job_bit_for_bit() {
         "{out}"
     );
     assert!(out.contains("the same provenance as this run"), "{out}");
+    // and the changed row is named as damaged, not only as a value the rerun differs from
+    assert!(
+        out.contains("job 3: 1 stored rows do not match their checksums")
+            && out.contains("  job 3 sample 10\n"),
+        "{out}"
+    );
     let o = settle(&["verify", "99", "--db", &db], None);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
 }

@@ -92,6 +92,33 @@ fn shards_worked_apart_merge_into_the_results_of_one_database() {
         &[&tampered],
     );
     assert!(o.status.success(), "{}", stderr(&o));
+    // a changed result, and a sample with one digit changed (d 0.137 -> 0.937 in the
+    // issue): SQLite's integrity check passes both; their checksums do not (issue 22, item 4)
+    let e = settle(&["merge", &main, &tampered], None);
+    let text = stderr(&e);
+    assert!(
+        !e.status.success() && text.contains("do not match their checksums") && text.contains(" result"),
+        "{text}"
+    );
+    assert!(text.contains("nothing was merged"), "{text}");
+    let digit = p("digit.db");
+    std::fs::copy(shard(1), &digit).unwrap();
+    let o = python(SAMPLE_DIGIT, &[&digit]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let changed = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    let e = settle(&["merge", &main, &digit], None);
+    let text = stderr(&e);
+    assert!(
+        !e.status.success()
+            && text.contains("1 of its rows do not match their checksums")
+            && text.contains(" sample 5")
+            && text.contains("nothing was merged"),
+        "d changed {changed}: {text}"
+    );
+    // the result's checksum made to match its new content, as another machine's honest
+    // result would: the conflict check still refuses it (below, once the good copy is here)
+    let o = python(RESULT_RESUM, &[&tampered]);
+    assert!(o.status.success(), "{}", stderr(&o));
     // the tampered shard's jobs are finished here too (merged from the good copy below),
     // so its results conflict
     let foreign = p("foreign.db");
@@ -167,3 +194,35 @@ fn shards_worked_apart_merge_into_the_results_of_one_database() {
     let w = settle(&["table", "phase-diagram", "--db", &whole, "--campaign", "shards"], None);
     assert!(o.status.success() && o.stdout == w.stdout, "{}", stderr(&o));
 }
+
+/// Changes the first decimal digit of `d` in sample 5 of the first finished job (0.137 ->
+/// 0.937, or any digit to the next), printing the old and new value.
+const SAMPLE_DIGIT: &str = r#"
+import sqlite3, sys
+c = sqlite3.connect(sys.argv[1])
+job, d = c.execute("SELECT job_id, d FROM samples WHERE idx = 5 AND d IS NOT NULL ORDER BY job_id LIMIT 1").fetchone()
+s = repr(d)
+k = s.index('.') + 1
+new = float(s[:k] + str((int(s[k]) + 8) % 10) + s[k + 1:])
+c.execute("UPDATE samples SET d = ? WHERE job_id = ? AND idx = 5", (new, job))
+c.commit()
+print(d, new)
+"#;
+
+/// Recomputes every result's checksum from its content, as settle computes it
+/// (crates/queue/src/integrity.rs: SHA-256 of a tag and the length-prefixed fields): an
+/// independent reading of the documented encoding.
+const RESULT_RESUM: &str = r#"
+import sqlite3, sys, struct, hashlib
+c = sqlite3.connect(sys.argv[1])
+def text(s):
+    if s is None:
+        return b"\x00"
+    b = s.encode()
+    return b"\x01" + struct.pack("<Q", len(b)) + b
+for job, status, kind, reason, t, summary in c.execute("SELECT job_id, status, kind, reason, t_reached, summary FROM results").fetchall():
+    t = 0.0 if t == 0 else float(t)
+    h = hashlib.sha256(b"settle result\x00" + text(status) + text(kind) + text(reason) + struct.pack("<d", t) + text(summary))
+    c.execute("UPDATE results SET checksum = ? WHERE job_id = ?", (h.hexdigest(), job))
+c.commit()
+"#;

@@ -27,7 +27,8 @@
 //! worker uses, tried again on PostgreSQL), `submit`, `lease` (claims and the fence),
 //! `record` (what a lease holder writes), `manage` (select, retry, cancel), `read` (typed
 //! reads, status, explain, `settle query`), `typed` (typed sample columns, result and label
-//! values, and the upgrade of rows stored before them), `shard` (shards out, merge back), `types`,
+//! values, and the upgrade of rows stored before them), `shard` (shards out, merge back), `integrity` (checksums of samples and
+//! results, and the check of a job's or a shard's rows), `types`,
 //! `error`.
 
 // A library never prints: the binary does (ENGINEERING: only the binary prints).
@@ -36,6 +37,7 @@
 
 mod dash;
 mod error;
+mod integrity;
 mod lease;
 mod manage;
 mod open;
@@ -50,6 +52,7 @@ mod types;
 
 pub use dash::{CampaignProgress, CampaignRecord, Cell, JobDetail, JobLine, JobOrder};
 pub use error::QueueError;
+pub use integrity::RowCheck;
 pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;
 pub use sql::QueryEnd;

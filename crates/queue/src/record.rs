@@ -6,6 +6,7 @@
 use sqlx::{Any, Row, Transaction};
 
 use crate::error::QueueError;
+use crate::integrity::{result_checksum, sample_checksum};
 use crate::lease::JobChange;
 use crate::open::{checksum, Store};
 use crate::typed::{put_result_values, stored};
@@ -31,9 +32,11 @@ async fn put_samples(
                 columns.names.len()
             )));
         }
-        let mut q = sqlx::query(&columns.insert).bind(job).bind(s.idx).bind(s.t).bind(&s.extra);
-        for v in &s.values {
-            q = q.bind(v.and_then(stored));
+        let values: Vec<Option<f64>> = s.values.iter().map(|v| v.and_then(stored)).collect();
+        let sum = sample_checksum(s.idx, s.t, &s.extra, &values);
+        let mut q = sqlx::query(&columns.insert).bind(job).bind(s.idx).bind(s.t).bind(&s.extra).bind(sum);
+        for v in values {
+            q = q.bind(v);
         }
         q.execute(&mut **tx).await?;
         if let Some(frame) = &s.frame {
@@ -192,8 +195,8 @@ impl Store {
         let (mut tx, now) = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
         put_samples(&mut tx, &self.columns, claim.job, samples).await.map_err(&db)?;
         sqlx::query(
-            "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+            "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at, checksum)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
         )
         .bind(claim.job)
         .bind(claim.attempt)
@@ -203,6 +206,13 @@ impl Store {
         .bind(result.t_reached)
         .bind(&result.summary)
         .bind(now)
+        .bind(result_checksum(
+            result.status.as_str(),
+            result.kind.as_deref(),
+            result.reason.as_deref(),
+            result.t_reached,
+            &result.summary,
+        ))
         .execute(&mut *tx)
         .await
         .map_err(&db)?;

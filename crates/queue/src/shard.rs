@@ -5,7 +5,8 @@
 //! by identity (hash): their attempts, checkpoints, samples, frames, results and labels,
 //! in one transaction. A shard whose jobs the database does not hold (another database,
 //! or another model version, whose identities differ), a job finished here with other
-//! bits, a damaged or truncated file: refused with the reason, the database untouched.
+//! bits, a damaged or truncated file, a row of the jobs it brings that does not match its
+//! checksum (`integrity`): refused with the reason, the database untouched.
 //! Merging a shard twice changes nothing.
 
 use std::path::{Path, PathBuf};
@@ -220,6 +221,23 @@ async fn merge_attached(
         sqlx::query_scalar("SELECT COUNT(*) FROM shard.jobs WHERE state NOT IN ('done', 'failed')")
             .fetch_one(&mut *conn)
             .await?;
+    // every row it brings checked against its checksum: a changed digit in a sample or a
+    // result passes SQLite's own integrity check
+    let ids: std::collections::HashMap<i64, i64> = sqlx::query("SELECT sid, tid FROM m")
+        .fetch_all(&mut *conn)
+        .await?
+        .iter()
+        .map(|r| (r.get(0), r.get(1)))
+        .collect();
+    let name = |sid: i64| format!("job {} (job {sid} in the shard)", ids.get(&sid).copied().unwrap_or(sid));
+    let check =
+        crate::integrity::check_rows(&mut *conn, "shard.", "SELECT sid FROM m", columns, &name).await?;
+    if let Some(first) = check.damaged.first() {
+        return Err(MergeError::Refused(format!(
+            "{} of its rows do not match their checksums (changed after they were written), the first: {first}",
+            check.damaged.len()
+        )));
+    }
     // a result here that differs from the shard's: refused, naming the job
     let conflict = sqlx::query(
         "SELECT m.tid FROM m JOIN main.results tr ON tr.job_id = m.tid JOIN shard.results sr ON sr.job_id = m.sid
@@ -290,7 +308,7 @@ async fn copy_rows(conn: &mut sqlx::AnyConnection, columns: &[String]) -> Result
     let list: String = columns.iter().map(|c| format!(", {c}")).collect();
     let x_list: String = columns.iter().map(|c| format!(", x.{c}")).collect();
     sqlx::query(&format!(
-        "INSERT INTO main.samples (job_id, idx, t, data{list}) SELECT m.tid, x.idx, x.t, x.data{x_list}
+        "INSERT INTO main.samples (job_id, idx, t, data, checksum{list}) SELECT m.tid, x.idx, x.t, x.data, x.checksum{x_list}
          FROM shard.samples x JOIN m ON m.sid = x.job_id"
     ))
     .execute(&mut *conn)
@@ -302,8 +320,8 @@ async fn copy_rows(conn: &mut sqlx::AnyConnection, columns: &[String]) -> Result
     .execute(&mut *conn)
     .await?;
     sqlx::query(
-        "INSERT INTO main.results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at)
-         SELECT m.tid, am.taid, r.status, r.kind, r.reason, r.t_reached, r.summary, r.created_at
+        "INSERT INTO main.results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at, checksum)
+         SELECT m.tid, am.taid, r.status, r.kind, r.reason, r.t_reached, r.summary, r.created_at, r.checksum
          FROM shard.results r JOIN m ON m.sid = r.job_id JOIN am ON am.said = r.attempt_id",
     )
     .execute(&mut *conn)

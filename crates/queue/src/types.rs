@@ -466,13 +466,13 @@ impl SampleColumns {
     pub(crate) fn new(names: Vec<String>) -> SampleColumns {
         let n = names.len();
         let list = names.join(", ");
-        let params: Vec<String> = (5..5 + n).map(|i| format!("${i}")).collect();
+        let params: Vec<String> = (6..6 + n).map(|i| format!("${i}")).collect();
         let updates: Vec<String> = names.iter().map(|c| format!(", {c} = excluded.{c}")).collect();
         let comma = if n == 0 { "" } else { ", " };
         SampleColumns {
             insert: format!(
-                "INSERT INTO samples (job_id, idx, t, data{comma}{list}) VALUES ($1, $2, $3, $4{comma}{})
-                 ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, data = excluded.data{}",
+                "INSERT INTO samples (job_id, idx, t, data, checksum{comma}{list}) VALUES ($1, $2, $3, $4, $5{comma}{})
+                 ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, data = excluded.data, checksum = excluded.checksum{}",
                 params.join(", "),
                 updates.concat()
             ),

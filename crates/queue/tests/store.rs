@@ -321,9 +321,12 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
-        // migration 9 (typed values): its tables, indexes and columns, and the views it
-        // replaced (stand-ins: the migration drops them)
+        // migration 10 (row checksums): its two columns; migration 9 (typed values): its
+        // tables, indexes and columns, and the views it replaced (stand-ins: the migration
+        // drops them)
         let mut undo: Vec<String> = [
+            "ALTER TABLE samples DROP COLUMN checksum",
+            "ALTER TABLE results DROP COLUMN checksum",
             "DROP VIEW finished",
             "DROP VIEW series",
             "DROP TABLE result_values",
@@ -747,5 +750,42 @@ both! {
             assert!(rows[0][0].as_str().is_some_and(|t| t.starts_with("20")), "{rows:?}");
             assert_eq!(rows[0][2].as_f64(), Some(1.5));
         }
+    }
+}
+
+both! {
+    /// Issue 22, item 4: every sample and result is written with its checksum, a job's rows
+    /// check clean, and one digit changed behind the store's back (d 0.137 -> 0.937) is
+    /// named as damaged; a -0.0 (read back by SQLite as 0.0) and a NULL are not.
+    fn samples_and_results_carry_checksums_that_find_a_changed_digit(f) {
+        let s = &f.s;
+        submit(s, "c", &jobs(1, "a"), 3).await;
+        let a = s.claim(&who("A", 1), None, 0.0, 10.0).await.unwrap().unwrap();
+        let cols = s.sample_columns().to_vec();
+        let d = cols.iter().position(|c| c == "d").unwrap();
+        let rows: Vec<SampleRow> = (0..4)
+            .map(|i| {
+                let mut values = vec![None; cols.len()];
+                values[d] = Some(0.137 + i as f64);
+                values[0] = Some(-0.0);
+                values[1] = Some(f64::NAN);
+                SampleRow { idx: i, t: i as f64 * 0.5, values, extra: "{}".into(), frame: None }
+            })
+            .collect();
+        s.checkpoint(&a, &rows[..2], &ck(0.5, 2, b"state"), 1.0).await.unwrap();
+        s.complete(&a, &rows[2..], &result(), &end(), 2.0).await.unwrap();
+        let clean = s.check_rows(a.job).await.unwrap();
+        // 4 samples, 1 result, 1 checkpoint
+        assert_eq!(clean, queue::RowCheck { checked: 6, unchecked: 0, damaged: vec![] });
+        let raw = f.raw().await;
+        sqlx::query("UPDATE samples SET d = 0.937 WHERE idx = 0").execute(&raw).await.unwrap();
+        sqlx::query("UPDATE results SET reason = 'edited'").execute(&raw).await.unwrap();
+        // a row without a checksum (as stored before them) is unchecked, not damaged
+        sqlx::query("UPDATE samples SET checksum = NULL WHERE idx = 3").execute(&raw).await.unwrap();
+        raw.close().await;
+        let found = s.check_rows(a.job).await.unwrap();
+        assert_eq!(found.checked, 3, "{found:?}");
+        assert_eq!(found.unchecked, 1, "{found:?}");
+        assert_eq!(found.damaged, [format!("job {} sample 0", a.job), format!("job {} result", a.job)]);
     }
 }
