@@ -36,7 +36,14 @@ use threshold as T;
 /// wall (`gap_min` in units of l_min and of the blob size) and says when it is below
 /// `RESOLVED_GAP_LMIN`; the escape rate over the fixed span t = 100..300 is stored beside
 /// the final window's.
-pub const CLASSIFIER_VERSION: u32 = 3;
+/// 4: free-space conformations from the whole final shape, not only its height: a taco
+/// folded more than once (its lines along the fold axis not straight, `COMPLEX_RULING`)
+/// is complex, and a taco whose wings curl in (`CONCAVE_TIP_RATIO`) is concave; until 3
+/// a concave taco was one whose edges lead the centre, which no sedimenting sheet showed.
+/// A shape still changing over the final window (`SHAPE_CHANGE`) is undetermined, saying
+/// what it is so far: a conformation is decided on the terminal state.
+/// Wall labels are decided as in version 3.
+pub const CLASSIFIER_VERSION: u32 = 4;
 /// Smallest R^2 of the fit d^3 = 3 k t + c for a slow escape.
 pub const ESCAPE_SLOW_R2: f64 = 0.99;
 /// Shortest run that can be classified (simulated time).
@@ -113,6 +120,14 @@ pub mod metric {
     pub const K2: &str = "k2";
     /// RMS residual of the quadratic fit over the displacement's range (free space).
     pub const FIT_RESIDUAL: &str = "fit_residual";
+    /// Median over the sheet's middle half of each line along the fold axis's RMS distance
+    /// from a straight line, over the sheet's side (free space, tacos).
+    pub const RULING_DEV: &str = "ruling_dev";
+    /// B's change over the final window over its final value (free space).
+    pub const B_CHANGE: &str = "b_change";
+    /// The separation of the wing tips of the middle cross-section across the fold over
+    /// its widest extent (1: an open U; toward 0: the wings curl in; free space, tacos).
+    pub const TIP_RATIO: &str = "tip_ratio";
 
     /// Every metric name (a label's metrics are among these, tested).
     pub const ALL: &[&str] = &[
@@ -148,6 +163,9 @@ pub mod metric {
         K1,
         K2,
         FIT_RESIDUAL,
+        RULING_DEV,
+        TIP_RATIO,
+        B_CHANGE,
     ];
 }
 
@@ -209,6 +227,16 @@ pub mod threshold {
     pub const COMPLEX_RESIDUAL: f64 = 0.2;
     /// CONFORM: a taco when |k2| < this times |k1|.
     pub const TACO_RATIO: f64 = 0.5;
+    /// CONFORM: a taco whose lines along the fold axis stray from straight lines by more
+    /// than this share of the side (`RULING_DEV`) is folded more than once: complex.
+    pub const COMPLEX_RULING: f64 = 0.025;
+    /// CONFORM: a taco whose middle cross-section has its wing tips closer than this share
+    /// of its widest extent (`TIP_RATIO`) is concave (the wings curl in).
+    pub const CONCAVE_TIP_RATIO: f64 = 0.75;
+    /// CONFORM: a shape whose B changes by more than this share over the final window is
+    /// still changing, not terminal (undetermined, saying so). The complex shapes of
+    /// E_G = 150, 198 at t = 400 keep changing by 2-3 % (they tumble as they drift).
+    pub const SHAPE_CHANGE: f64 = 0.05;
 }
 
 /// A run's label: a wall phase, a free-space conformation, or undetermined.
@@ -868,81 +896,9 @@ impl WallWindow {
     }
 }
 
-/// The free-space conformation of a final shape: `rest` are the rest coordinates (X, Y)
-/// of the nodes and `along` each node's displacement along gravity relative to the centre
-/// of mass. Criteria (`CONFORM`): flat if B < 0.01; else fit along = a X^2 + b Y^2 + c XY
-/// plus linear terms; if the fit leaves more than 20 % of the displacement's range
-/// unexplained, complex; else with principal curvatures k1, k2 of the quadratic form
-/// (|k1| >= |k2|): a taco when |k2| < 0.5 |k1| (convex when the edges trail the centre,
-/// k1 < 0; concave when they lead), else a bowl.
-pub fn conformation(rest: &[[f64; 2]], along: &[f64], b_final: f64) -> (Phase, BTreeMap<String, f64>) {
-    let mut m = BTreeMap::new();
-    m.insert(metric::B_FINAL.into(), b_final);
-    if b_final < T::FLAT_B {
-        return (Phase::Flat, m);
-    }
-    // least squares on [X^2, Y^2, XY, X, Y, 1] by normal equations
-    let rows: Vec<[f64; 6]> =
-        rest.iter().map(|p| [p[0] * p[0], p[1] * p[1], p[0] * p[1], p[0], p[1], 1.0]).collect();
-    let mut a = [[0.0; 7]; 6];
-    for (r, w) in rows.iter().zip(along) {
-        for i in 0..6 {
-            for j in 0..6 {
-                a[i][j] += r[i] * r[j];
-            }
-            a[i][6] += r[i] * w;
-        }
-    }
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap_or(col);
-        a.swap(col, piv);
-        if a[col][col].abs() < 1e-300 {
-            return (Phase::Complex, m);
-        }
-        for r in 0..6 {
-            if r != col {
-                let f = a[r][col] / a[col][col];
-                for c in col..7 {
-                    a[r][c] -= f * a[col][c];
-                }
-            }
-        }
-    }
-    let coef: Vec<f64> = (0..6).map(|i| a[i][6] / a[i][i]).collect();
-    let resid: f64 = rows
-        .iter()
-        .zip(along)
-        .map(|(r, w)| (w - r.iter().zip(&coef).map(|(x, c)| x * c).sum::<f64>()).powi(2))
-        .sum::<f64>()
-        / rows.len() as f64;
-    let range =
-        along.iter().cloned().fold(f64::MIN, f64::max) - along.iter().cloned().fold(f64::MAX, f64::min);
-    // principal curvatures: eigenvalues of [[2a, c], [c, 2b]]
-    let (p, q, r) = (2.0 * coef[0], 2.0 * coef[1], coef[2]);
-    let mid = 0.5 * (p + q);
-    let rad = (0.25 * (p - q).powi(2) + r * r).sqrt();
-    let (e1, e2) = (mid + rad, mid - rad);
-    let (k1, k2) = if e1.abs() >= e2.abs() { (e1, e2) } else { (e2, e1) };
-    m.insert(metric::K1.into(), k1);
-    m.insert(metric::K2.into(), k2);
-    m.insert(metric::FIT_RESIDUAL.into(), resid.sqrt() / range.max(1e-300));
-    let shape = if resid.sqrt() > T::COMPLEX_RESIDUAL * range {
-        Phase::Complex
-    } else if k2.abs() < T::TACO_RATIO * k1.abs() {
-        if k1 < 0.0 {
-            Phase::ConvexTaco
-        } else {
-            Phase::ConcaveTaco
-        }
-    } else {
-        Phase::Bowl
-    };
-    (shape, m)
-}
-
 /// Labels a free-space run: conformation of the final shape (see `conformation`), terminal
 /// settling velocity (mean over the final window), final B and largest lateral drift.
-pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64]) -> Label {
+pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], shape: &FinalShape) -> Label {
     let mut m = BTreeMap::new();
     if let Some((kind, reason)) = &info.numerical {
         return label(Phase::Undetermined, format!("numerical outcome {kind}: {reason}"), m);
@@ -952,14 +908,33 @@ pub fn classify_free(s: &Series, info: &RunInfo, rest: &[[f64; 2]], along: &[f64
         Err(why) => return label(Phase::Undetermined, why, m),
     };
     let b_final = s.b[s.b.len() - 1];
-    let (shape, mut cm) = conformation(rest, along, b_final);
+    let (shape, mut cm) = conformation(rest, shape, b_final);
     m.append(&mut cm);
     let v = &s.v_sed[start..];
     m.insert(metric::V_TERMINAL.into(), mean(v));
     m.insert(metric::V_REL_STD.into(), std(v) / mean(v).abs().max(1e-12));
     m.insert(metric::MAX_DRIFT.into(), s.drift.iter().cloned().fold(0.0, f64::max));
-    label(shape, format!("CONFORM: {shape}"), m)
+    // the terminal state: a shape still changing over the final window is not one yet
+    let b_start = s.b[start];
+    let change = (b_final - b_start).abs() / b_final.abs().max(1e-12);
+    m.insert(metric::B_CHANGE.into(), change);
+    if shape != Phase::Flat && change > T::SHAPE_CHANGE {
+        let why = format!(
+            "CONFORM: the shape is still changing: B from {b_start:.4} to {b_final:.4} over the final window (t = {:.0}..{:.0}), {:.1} % > {} %; {} so far; run on to a later t_end (settle extend)",
+            s.t[start],
+            s.t[s.t.len() - 1],
+            100.0 * change,
+            100.0 * T::SHAPE_CHANGE,
+            shape
+        );
+        return label(Phase::Undetermined, why, m);
+    }
+    let why = conform::evidence(shape, &m);
+    label(shape, why, m)
 }
+
+mod conform;
+pub use conform::{conformation, FinalShape};
 
 #[cfg(test)]
 mod tests;

@@ -124,35 +124,94 @@ fn grid() -> Vec<[f64; 2]> {
     g
 }
 
+/// A sheet bent about the rest line `t` (the fold axis) into a circular arc of curvature
+/// `kappa` across it (`u`, arc length kept), gravity along +x: an open U while kappa |u|
+/// stays below pi / 2, wings curling in beyond. `wave` bends the lines along the fold
+/// sideways (a second fold).
+fn bent(g: &[[f64; 2]], across: [f64; 2], kappa: f64, wave: f64) -> Vec<[f64; 3]> {
+    g.iter()
+        .map(|p| {
+            let u = p[0] * across[0] + p[1] * across[1];
+            let t = -p[0] * across[1] + p[1] * across[0];
+            let a = kappa * u;
+            [-(1.0 - a.cos()) / kappa, a.sin() / kappa + wave * (3.0 * t).sin(), t]
+        })
+        .collect()
+}
+
 #[test]
 fn conformations() {
     let g = grid();
-    let shape = |f: &dyn Fn(f64, f64) -> f64| g.iter().map(|p| f(p[0], p[1])).collect::<Vec<f64>>();
-    assert_eq!(conformation(&g, &shape(&|_, _| 0.0), 0.001).0, "flat");
-    // edges trail the centre along gravity: convex taco (folded about the Y axis)
-    assert_eq!(conformation(&g, &shape(&|x, _| -0.3 * x * x), 0.5).0, "convex taco");
-    assert_eq!(conformation(&g, &shape(&|x, _| 0.3 * x * x), 0.5).0, "concave taco");
-    assert_eq!(conformation(&g, &shape(&|x, y| -0.3 * (x * x + y * y)), 0.5).0, "bowl");
-    let crumpled = shape(&|x, y| 0.2 * (7.0 * x).sin() * (5.0 * y).cos());
-    assert_eq!(conformation(&g, &crumpled, 3.0).0, "complex");
-    // a diagonal fold is a taco too
-    assert_eq!(conformation(&g, &shape(&|x, y| -0.2 * (x + y) * (x + y)), 0.5).0, "convex taco");
+    let on =
+        |x: &[[f64; 3]], b: f64| conformation(&g, &FinalShape { positions: x, gravity: [1.0, 0.0, 0.0] }, b);
+    let height =
+        |f: &dyn Fn(f64, f64) -> f64| g.iter().map(|p| [f(p[0], p[1]), p[0], p[1]]).collect::<Vec<_>>();
+    assert_eq!(on(&height(&|_, _| 0.0), 0.001).0, "flat");
+    // an open U, its edges trailing the centre along gravity: convex taco (folded about Y)
+    let (shape, m) = on(&bent(&g, [1.0, 0.0], 1.0, 0.0), 0.5);
+    assert_eq!(shape, "convex taco", "{m:?}");
+    assert!((m["tip_ratio"] - 1.0).abs() < 1e-9 && m["ruling_dev"] < 1e-9, "{m:?}");
+    // the wings curl in (kappa = 2.5: the tips at sin(2.5) / 2.5 = 0.239 from the middle
+    // line, the widest nodes at u = 0.75, sin(1.875) / 2.5 = 0.382): concave taco, tip
+    // ratio 0.627
+    let (shape, m) = on(&bent(&g, [1.0, 0.0], 2.5, 0.0), 0.5);
+    assert_eq!(shape, "concave taco", "{m:?}");
+    assert!((m["tip_ratio"] - (2.5f64).sin() / (1.875f64).sin()).abs() < 1e-9, "{m:?}");
+    // the same fold pointing down (edges leading) is an open U too
+    assert_eq!(on(&height(&|x, _| 0.3 * x * x), 0.5).0, "convex taco");
+    assert_eq!(on(&height(&|x, y| -0.3 * (x * x + y * y)), 0.5).0, "bowl");
+    let crumpled = height(&|x, y| 0.2 * (7.0 * x).sin() * (5.0 * y).cos());
+    assert_eq!(on(&crumpled, 3.0).0, "complex");
+    // a taco's heights, but its lines along the fold bent sideways by a second fold:
+    // complex, though the quadratic fit of the heights alone says taco
+    let (shape, m) = on(&bent(&g, [1.0, 0.0], 1.0, 0.2), 3.0);
+    assert_eq!(shape, "complex", "{m:?}");
+    assert!(m["fit_residual"] < 0.2 && m["ruling_dev"] > 0.025, "{m:?}");
+    // a diagonal fold is a taco too, open or curled
+    let diagonal = [std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2];
+    assert_eq!(on(&bent(&g, diagonal, 0.8, 0.0), 0.5).0, "convex taco");
+    assert_eq!(on(&bent(&g, diagonal, 2.0, 0.0), 0.5).0, "concave taco");
 }
 
 #[test]
 fn free_runs_report_velocity_b_and_drift() {
     let s = series(200, 100.0, |_| (0.0, 0.0, 0.4, ACROSS));
     let g = grid();
-    let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
+    let x = bent(&g, [1.0, 0.0], 1.0, 0.0);
     let l = classify_free(
         &s,
         &RunInfo { d_lim: None, alpha_deg: None, numerical: None, l_min: None, blob: None },
         &g,
-        &along,
+        &FinalShape { positions: &x, gravity: [1.0, 0.0, 0.0] },
     );
     assert_eq!(l.label, "convex taco");
     assert!((l.metrics["v_terminal"] - 0.1).abs() < 1e-12);
     assert!((l.metrics["max_drift"] - 1.0).abs() < 1e-12);
+}
+
+/// A conformation is decided on the terminal state: B still rising by 10 % over the final
+/// window gives no shape label, but says what it is so far and what to do.
+#[test]
+fn a_free_shape_still_changing_is_not_yet_a_conformation() {
+    let g = grid();
+    let x = bent(&g, [1.0, 0.0], 1.0, 0.0);
+    let info = RunInfo { d_lim: None, alpha_deg: None, numerical: None, l_min: None, blob: None };
+    let rising = series(201, 100.0, |t| (0.0, 0.0, 0.5 + 0.004 * t, ACROSS));
+    let l = classify_free(&rising, &info, &g, &FinalShape { positions: &x, gravity: [1.0, 0.0, 0.0] });
+    assert_eq!(l.label, Phase::Undetermined, "{}", l.reason);
+    assert!((l.metrics["b_change"] - 0.1 / 0.9).abs() < 1e-9, "{:?}", l.metrics);
+    assert!(
+        l.reason.contains("still changing")
+            && l.reason.contains("convex taco so far")
+            && l.reason.contains("settle extend"),
+        "{}",
+        l.reason
+    );
+    // 4 % over the window: terminal enough
+    let settling =
+        series(201, 100.0, |t| (0.0, 0.0, 0.5 + 0.04 * 0.5 / 0.96 * (t - 75.0).max(0.0) / 25.0, ACROSS));
+    let l = classify_free(&settling, &info, &g, &FinalShape { positions: &x, gravity: [1.0, 0.0, 0.0] });
+    assert_eq!(l.label, Phase::ConvexTaco, "{}", l.reason);
 }
 
 #[test]
@@ -232,14 +291,14 @@ fn every_metric_a_label_stores_is_named() {
         classify_wall(&series(200, 100.0, |t| (2.0 - 0.004 * t, 1.5, 0.2, ACROSS)), &wall()),
     ];
     let g = grid();
-    let along: Vec<f64> = g.iter().map(|p| -0.3 * p[0] * p[0]).collect();
+    let x = bent(&g, [1.0, 0.0], 1.0, 0.0);
     let mut free = series(200, 100.0, |_| (0.0, 0.0, 0.3, ACROSS));
     free.d.clear();
     labels.push(classify_free(
         &free,
         &RunInfo { d_lim: None, alpha_deg: None, numerical: None, l_min: None, blob: None },
         &g,
-        &along,
+        &FinalShape { positions: &x, gravity: [1.0, 0.0, 0.0] },
     ));
     let phases: Vec<Phase> = labels.iter().map(|l| l.label).collect();
     assert_eq!(

@@ -69,10 +69,9 @@ pub fn label_of(
             version: CLASSIFIER_VERSION,
         });
     }
-    let com = sheet_core::observe::centre_of_mass(&mesh.areas, x);
     // free space: gravity along +x
-    let along: Vec<f64> = x.iter().map(|p| p[0] - com[0]).collect();
-    Ok(classify_free(&series, &info, &mesh.rest, &along))
+    let shape = classify::FinalShape { positions: x, gravity: [1.0, 0.0, 0.0] };
+    Ok(classify_free(&series, &info, &mesh.rest, &shape))
 }
 
 /// The row the store keeps for job `job`'s label `l` (its metrics as `metrics_json`).
