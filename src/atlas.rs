@@ -62,9 +62,12 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     // columns that vary: their names head the columns
     let varying = grid.varying();
     let (cw, ch, left, top) = (170.0, 160.0, 80.0, 70.0);
-    let (w, h) = (left + cw * cols.len() as f64 + 10.0, top + ch * rows.len() as f64 + 10.0);
+    let title = format!("{campaign}: final shapes and labels");
+    // wide enough for the title (about 11 px a character at 20 px), even for one column
+    let w = (left + cw * cols.len() as f64 + 10.0).max(20.0 + 11.0 * title.chars().count() as f64);
+    let h = top + ch * rows.len() as f64 + 10.0;
     let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
-    let _ = write!(svg, "<text x=\"10\" y=\"26\" font-family=\"sans-serif\" font-size=\"20\">{campaign}: final shapes and labels</text>");
+    let _ = write!(svg, "<text x=\"10\" y=\"26\" font-family=\"sans-serif\" font-size=\"20\">{title}</text>");
     for (c, col) in cols.iter().enumerate() {
         let head: Vec<String> =
             col.iter().filter(|(k, _)| varying.contains(k)).map(|(k, v)| format!("{k} = {v}")).collect();
