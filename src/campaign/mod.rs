@@ -56,10 +56,16 @@ pub struct WorkArgs {
     /// A line per job event on stderr.
     #[arg(long)]
     pub verbose: bool,
-    /// Campaign progress on stderr: a bar with ETA on a terminal, a line per finished job
-    /// otherwise (auto), always a bar, or nothing.
+    /// Campaign progress on stderr: a bar with the running jobs' t / t_end and an ETA on a
+    /// terminal, a line per finished job and every `--progress-every` seconds a line of the
+    /// running jobs otherwise (auto), always a bar, or nothing.
     #[arg(long, value_enum, default_value = "auto")]
     pub progress: crate::progress::When,
+    /// Seconds between the plain lines naming the running jobs' simulated time t / t_end
+    /// (progress `auto` when stderr is not a terminal, and `--verbose`); the bar on a
+    /// terminal shows them as they change.
+    #[arg(long, default_value_t = 60.0)]
+    pub progress_every: f64,
     /// Leave by this time (seconds since the Unix epoch), as before a batch system's
     /// walltime: one checkpoint interval before it the workers stop claiming, checkpoint,
     /// give their jobs back without using an attempt, and the process exits 0.

@@ -15,8 +15,10 @@ use runner::{Event, Events};
 
 use super::{WorkArgs, EXIT_JOBS_FAILED};
 
-/// Prints the workers' events on stderr: warnings always; finished jobs as a campaign bar
-/// (terminal) or a line each with the count and an ETA; job lines with `--verbose`.
+/// Prints the workers' events on stderr: warnings always; progress as a campaign bar
+/// (terminal) with the running jobs' simulated time and an ETA from their progress, or
+/// else a line per finished job and every `--progress-every` seconds a line of the running
+/// jobs; job lines with `--verbose`.
 struct Printer {
     verbose: bool,
     bar: Option<indicatif::ProgressBar>,
@@ -26,6 +28,9 @@ struct Printer {
     done_here: std::sync::atomic::AtomicUsize,
     started: std::time::Instant,
     last_wait: std::sync::Mutex<Option<std::time::Instant>>,
+    running: std::sync::Mutex<crate::progress::Running>,
+    every: f64,
+    last_line: std::sync::Mutex<std::time::Instant>,
 }
 
 impl Printer {
@@ -38,11 +43,9 @@ impl Printer {
                 indicatif::ProgressDrawTarget::stderr_with_hz(4),
             );
             b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "campaign [{bar:40}] {pos}/{len} jobs done, elapsed {elapsed}, eta {eta}",
-                )
-                .expect("a valid template")
-                .progress_chars("=> "),
+                indicatif::ProgressStyle::with_template("campaign [{bar:30}] {pos}/{len} jobs done, {msg}")
+                    .expect("a valid template")
+                    .progress_chars("=> "),
             );
             b.set_position(done as u64);
             b
@@ -56,7 +59,51 @@ impl Printer {
             done_here: 0.into(),
             started: std::time::Instant::now(),
             last_wait: std::sync::Mutex::new(None),
+            running: Default::default(),
+            every: args.progress_every,
+            last_line: std::sync::Mutex::new(std::time::Instant::now()),
         }
+    }
+
+    /// The ETA of the campaign, from finished and running jobs' progress.
+    fn eta(&self, running: &crate::progress::Running) -> String {
+        use std::sync::atomic::Ordering;
+        let (done, here) = (self.done.load(Ordering::SeqCst), self.done_here.load(Ordering::SeqCst));
+        let eta = running.eta(done, here, self.total, self.started.elapsed().as_secs_f64());
+        eta.map_or("?".into(), crate::progress::span)
+    }
+
+    /// Shows the running jobs: on the bar at once; as a plain line at most every
+    /// `--progress-every` seconds.
+    fn show_running(&self) {
+        let running = self.running.lock().unwrap_or_else(|e| e.into_inner());
+        let now = std::time::Instant::now();
+        let elapsed = crate::progress::span(self.started.elapsed().as_secs_f64());
+        if let Some(b) = &self.bar {
+            b.set_message(format!("{}; elapsed {elapsed}, eta {}", running.summary(now), self.eta(&running)));
+        } else if self.lines || self.verbose {
+            let mut last = self.last_line.lock().unwrap_or_else(|e| e.into_inner());
+            if last.elapsed().as_secs_f64() >= self.every {
+                *last = now;
+                let done = self.done.load(std::sync::atomic::Ordering::SeqCst);
+                self.say(format!(
+                    "{}; {done}/{} done, elapsed {elapsed}, ETA {}",
+                    running.summary(now),
+                    self.total,
+                    self.eta(&running)
+                ));
+            }
+        }
+    }
+
+    /// Job `job` no longer runs here.
+    fn ended(&self, job: i64) {
+        self.running.lock().unwrap_or_else(|e| e.into_inner()).end(job);
+    }
+
+    fn ended_saying(&self, job: i64, line: String) {
+        self.ended(job);
+        self.say(line);
     }
 
     fn say(&self, line: String) {
@@ -82,20 +129,27 @@ impl Events for Printer {
             Event::Claimed { worker, job, attempt_no } if self.verbose => {
                 self.say(format!("worker {worker}: job {job} attempt {attempt_no}"))
             }
+            Event::Progress { job, t, t_end } => {
+                self.running.lock().unwrap_or_else(|e| e.into_inner()).update(
+                    *job,
+                    *t,
+                    *t_end,
+                    std::time::Instant::now(),
+                );
+                self.show_running();
+            }
             Event::Finished { job, status, wall_s } => {
+                self.ended(*job);
                 let done = self.done.fetch_add(1, Ordering::SeqCst) + 1;
-                let here = self.done_here.fetch_add(1, Ordering::SeqCst) + 1;
+                self.done_here.fetch_add(1, Ordering::SeqCst);
                 if let Some(b) = &self.bar {
                     b.set_position(done as u64);
+                    self.show_running();
                 }
                 if self.lines || self.verbose {
-                    let left = self.total.saturating_sub(done);
-                    let eta = self.started.elapsed().as_secs_f64() / here as f64 * left as f64;
+                    let eta = self.eta(&self.running.lock().unwrap_or_else(|e| e.into_inner()));
                     let status = if *status == ResultStatus::Completed { String::new() } else { format!(" ({status})") };
-                    self.say(format!(
-                        "job {job} done{status} in {wall_s:.1} s; {done}/{} done, ETA {eta:.0} s",
-                        self.total
-                    ));
+                    self.say(format!("job {job} done{status} in {wall_s:.1} s; {done}/{} done, ETA {eta}", self.total));
                 }
             }
             // this process's own workers holding the last jobs is no news
@@ -112,16 +166,17 @@ impl Events for Printer {
             }
             Event::CheckpointSkipped { job, why } => self.say(format!("warning: job {job}: {why}; skipped")),
             Event::Released { job, t } => {
+                self.ended(*job);
                 self.say(format!("job {job} stopped at t = {t:.3} and released; it resumes from there"))
             }
-            Event::LeaseLost { job } => self.say(format!(
+            Event::LeaseLost { job } => self.ended_saying(*job, format!(
                 "warning: lost the lease on job {job} (it expired and another worker claimed the job); nothing recorded"
             )),
-            Event::Cancelled { job } => self.say(format!("job {job} was cancelled; its run stopped")),
+            Event::Cancelled { job } => self.ended_saying(*job, format!("job {job} was cancelled; its run stopped")),
             Event::GivenBack { job, released: true, .. } => {
-                self.say(format!("job {job} given back to the queue after the store error (resumes from its last checkpoint)"))
+                self.ended_saying(*job, format!("job {job} given back to the queue after the store error (resumes from its last checkpoint)"))
             }
-            Event::GivenBack { job, released: false, error } => self.say(format!(
+            Event::GivenBack { job, released: false, error } => self.ended_saying(*job, format!(
                 "job {job} could not be given back either ({}): its lease expires and a worker resumes it then",
                 error.as_deref().unwrap_or("no reason given")
             )),
@@ -129,7 +184,7 @@ impl Events for Printer {
                 "job {job}: its worker (pid {pid} on this host) is gone; taking it back without waiting for its lease"
             )),
             Event::HeartbeatFailed { job, error } => self.say(format!("warning: heartbeat of job {job} failed: {error}")),
-            Event::Failed { job, error } => self.say(format!("job {job} failed: {error}")),
+            Event::Failed { job, error } => self.ended_saying(*job, format!("job {job} failed: {error}")),
             _ => {}
         }
     }
@@ -159,6 +214,11 @@ fn config(w: &WorkArgs, campaign: Option<String>) -> Result<runner::WorkerConfig
     let workers = w.workers.unwrap_or(cores);
     let threads = w.threads_per_job.unwrap_or((cores / workers).max(1));
     anyhow::ensure!(w.lease.is_finite() && w.lease >= 0.3, "--lease {} must be at least 0.3 s", w.lease);
+    anyhow::ensure!(
+        w.progress_every.is_finite() && w.progress_every > 0.0,
+        "--progress-every {} must be a positive number of seconds",
+        w.progress_every
+    );
     if let Some(c) = w.checkpoint_interval {
         anyhow::ensure!(c.is_finite() && c > 0.0, "--checkpoint-interval {c} must be positive");
     }

@@ -157,6 +157,7 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
             Some(d)
         });
         let mut decided = None;
+        let mut shown: Option<Instant> = None;
         let outcome = sim.run(&mut |sim, p| {
             if let Some(s) = sim.samples().last() {
                 let k = sim.samples_taken() - 1;
@@ -170,6 +171,11 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
                 }
             }
             signals.set_progress(p.t);
+            // for the eyes only (wall time never reaches the results)
+            if shown.is_none_or(|i| i.elapsed().as_secs_f64() >= 1.0) {
+                shown = Some(Instant::now());
+                events.on(&Event::Progress { job: claim.job, t: p.t, t_end: p.t_end });
+            }
             if stop.load(Ordering::SeqCst) || signals.is_lost() {
                 return false;
             }

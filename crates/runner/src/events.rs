@@ -32,6 +32,17 @@ pub enum Event {
         /// Simulated time of the checkpoint.
         t: f64,
     },
+    /// A running job reached simulated time `t` of its `t_end` (at most one a second of
+    /// wall time per job, and once as the run starts or resumes). Sent from the simulation
+    /// thread.
+    Progress {
+        /// Job id.
+        job: i64,
+        /// Simulated time reached.
+        t: f64,
+        /// The run's end.
+        t_end: f64,
+    },
     /// The job's result is recorded.
     Finished {
         /// Job id.
