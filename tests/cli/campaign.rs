@@ -328,6 +328,41 @@ fn a_huge_grid_asks_for_yes_and_a_large_one_shows_its_progress() {
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n10100\n");
 }
 
+/// Issue 22, item 13: before any job ends, the progress names each running job's simulated
+/// time t / t_end and how long it has run, with an ETA from that progress (it said
+/// "0/N jobs done, eta 0s" until the first job ended); without a terminal as a line every
+/// `--progress-every` seconds.
+#[test]
+fn progress_names_the_running_jobs_simulated_time_before_any_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(
+        dir.path(),
+        "one.toml",
+        "name = \"one\"\n[base.sheet]\nn = 13\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = 400.0\nsample_dt = 1.0\nintegrator = \"rkc\"\ntol = 1e-5\n",
+    );
+    let db = db_arg(dir.path(), "p.db");
+    let bad = settle(&["run", &file, "--db", &db, "--progress-every", "0"], None);
+    assert!(
+        !bad.status.success() && stderr(&bad).contains("--progress-every 0 must be a positive"),
+        "{}",
+        stderr(&bad)
+    );
+    let o = settle(&["run", &file, "--db", &db, "--workers", "1", "--progress-every", "1"], None);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let before_first_end: Vec<&str> = err.lines().take_while(|l| !l.starts_with("job 1 done")).collect();
+    let running: Vec<&str> =
+        before_first_end.iter().copied().filter(|l| l.starts_with("running job 1 t = ")).collect();
+    assert!(!running.is_empty(), "no progress before the first job ended:\n{err}");
+    for l in &running {
+        assert!(l.contains("/400 (") && l.contains("; 0/2 done, elapsed ") && l.contains(", ETA "), "{l}");
+    }
+    // the ETA is a span of time, not "?" once the job has moved
+    assert!(!running.last().unwrap().ends_with("ETA ?"), "{err}");
+    // the second job's progress is named after the first ended
+    assert!(err.lines().any(|l| l.starts_with("running job 2 t = ") && l.contains("1/2 done")), "{err}");
+}
+
 #[test]
 fn malformed_campaign_files_name_file_line_and_key() {
     let dir = tempfile::tempdir().unwrap();
