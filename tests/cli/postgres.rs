@@ -106,6 +106,37 @@ fn a_postgres_server_that_goes_away_loses_nothing_and_bad_urls_are_named() {
     );
     assert!(physics(&db) == physics(&clean), "the run that waited for its server differs");
 
+    // 1b. away for longer than the lease (issue 22, item 7): with a lease of 2 s and the
+    // server gone for 8 s every lease has expired when it returns, and idle workers (six
+    // workers, four jobs) reach it as soon as the holders; the first claim after the
+    // outage extends each expired lease once instead of taking the job, so the holders,
+    // which computed on, renew: nothing is lost, no attempt charged, whoever came back first
+    let db = fresh("outage");
+    assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
+    let w1 = Command::new(env!("CARGO_BIN_EXE_settle"))
+        .args(["work", "--db", &db, "--workers", "6", "--lease", "2", "--checkpoint-interval", "0.1"])
+        .env("SETTLE_PG_RETRY_S", "120")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_checkpoint(&db);
+    script("pg-down.sh", dir.path());
+    std::thread::sleep(Duration::from_secs(8));
+    script("pg-up.sh", dir.path());
+    let (ok, err) = wait_exit(w1, Duration::from_secs(180));
+    assert!(ok, "{err}");
+    assert_eq!(query(&db, "SELECT state, COUNT(*) AS n FROM jobs GROUP BY state"), "state,n\ndone,4\n");
+    assert_eq!(
+        query(&db, "SELECT outcome, COUNT(*) AS n FROM attempts GROUP BY outcome"),
+        "outcome,n\ndone,4\n",
+        "an attempt was lost to the outage: {err}"
+    );
+    // the grace was given (the running attempts' leases had expired) and is on record
+    let graced = query(&db, "SELECT COUNT(*) AS n FROM attempts WHERE grace_at IS NOT NULL");
+    assert_ne!(graced, "n\n0\n", "no lease had expired: the outage was too short to test anything");
+    assert!(physics(&db) == physics(&clean), "the run that outlived its leases differs");
+
     // 2. away for longer than the budget: the worker exits non-zero naming the server;
     // a later worker on this host takes the jobs back and finishes the campaign
     let db = fresh("gone");

@@ -129,7 +129,10 @@ impl Store {
         // none has, the bookkeeping is skipped, and so are expired jobs by this claim).
         let (now, housekeeping) = self.claim_clock(&mut tx, now).await?;
         if housekeeping {
-            self.record_expired(&mut tx, now).await?;
+            // a holder retrying through the outage tries again within MAX_BACKOFF_S of
+            // the server's return: the grace covers that twice over, beside the lease
+            let grace = self.came_back(lease_s).then_some(lease_s + 2.0 * crate::retry::MAX_BACKOFF_S);
+            self.record_expired(&mut tx, now, grace).await?;
         }
         let skip_locked = match self.backend {
             Backend::Sqlite => "",
@@ -231,18 +234,76 @@ impl Store {
         })
     }
 
-    /// Expired leases: the attempt is lost, and a job out of attempts fails.
-    async fn record_expired(&self, tx: &mut Transaction<'static, Any>, now: f64) -> Result<(), QueueError> {
+    /// Records that the server could not be reached just now (`retry` calls it).
+    pub(crate) fn note_unreachable(&self) {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        self.unreachable_at.store(now.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Whether this store found the server unreachable within the last two leases (and
+    /// 10 s): a claim now is one of the first after an outage, when every holder that
+    /// computed on through it is still reconnecting.
+    fn came_back(&self, lease_s: f64) -> bool {
+        let at = f64::from_bits(self.unreachable_at.load(std::sync::atomic::Ordering::Relaxed));
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        at > 0.0 && now - at <= 2.0 * lease_s + 10.0
+    }
+
+    /// Expired leases. After an outage (`grace`: the claimer has just found the server
+    /// unreachable, and gives this many seconds: its lease and twice the longest wait
+    /// between two tries of a holder retrying through the outage) each lease that expired meanwhile and has
+    /// had no grace yet is extended once, by `grace` from now, and kept: its holder
+    /// computed on while it could not renew, and renews when it is back (the fence by
+    /// token makes that safe), whichever worker reached the server first. Otherwise the
+    /// attempt is lost, and a job out of attempts fails.
+    async fn record_expired(
+        &self,
+        tx: &mut Transaction<'static, Any>,
+        now: f64,
+        grace: Option<f64>,
+    ) -> Result<(), QueueError> {
         let db = self.db();
+        if let Some(grace_s) = grace {
+            let graced: Vec<(i64, i64)> = sqlx::query_as(
+                "SELECT j.id, a.id FROM jobs j JOIN attempts a ON a.job_id = j.id AND a.token = j.lease_token
+                 WHERE j.state = 'running' AND j.lease_expires < $1 AND a.outcome = 'running' AND a.grace_at IS NULL",
+            )
+            .bind(now)
+            .fetch_all(&mut **tx)
+            .await
+            .map_err(&db)?;
+            for (job, attempt) in graced {
+                sqlx::query("UPDATE jobs SET lease_expires = $2 + $3 WHERE id = $1")
+                    .bind(job)
+                    .bind(now)
+                    .bind(grace_s)
+                    .execute(&mut **tx)
+                    .await
+                    .map_err(&db)?;
+                sqlx::query("UPDATE attempts SET grace_at = $2 WHERE id = $1")
+                    .bind(attempt)
+                    .bind(now)
+                    .execute(&mut **tx)
+                    .await
+                    .map_err(&db)?;
+            }
+        }
         // expired leases: the attempt is lost. One that made progress (stored a checkpoint)
         // died of its host (a kill, an out-of-memory kill, a lost node), not of its job:
-        // it does not count against max_attempts. One that died without progress counts,
-        // so a job that crashes its worker is caught.
+        // it does not count against max_attempts; nor does one lost after an outage's
+        // grace (the store's outage cost it). One that died without progress counts, so a
+        // job that crashes its worker is caught.
         sqlx::query(
             "UPDATE jobs SET attempts = attempts - 1
-             WHERE state = 'running' AND lease_expires < $1 AND EXISTS
+             WHERE state = 'running' AND lease_expires < $1 AND (EXISTS
                (SELECT 1 FROM checkpoints c JOIN attempts a ON a.id = c.attempt_id
-                WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')",
+                WHERE c.job_id = jobs.id AND a.token = jobs.lease_token AND a.outcome = 'running')
+               OR EXISTS (SELECT 1 FROM attempts a WHERE a.job_id = jobs.id AND a.token = jobs.lease_token
+                          AND a.outcome = 'running' AND a.grace_at IS NOT NULL))",
         )
         .bind(now)
         .execute(&mut **tx)
@@ -250,7 +311,9 @@ impl Store {
         .map_err(&db)?;
         sqlx::query(
             "UPDATE attempts SET outcome = 'lost', ended_at = $1,
-                 error = CASE WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
+                 error = CASE WHEN grace_at IS NOT NULL
+                              THEN 'lease expired after the store''s outage and a grace of one lease (not counted against max_attempts)'
+                              WHEN EXISTS (SELECT 1 FROM checkpoints c WHERE c.attempt_id = attempts.id)
                               THEN 'lease expired after progress (not counted against max_attempts)'
                               ELSE 'lease expired' END
              WHERE outcome = 'running' AND job_id IN
@@ -321,5 +384,63 @@ impl Store {
         .map_err(self.db())?
         .rows_affected();
         Ok(n == 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::types::{Claimant, NewCampaign, NewJob};
+    use crate::Store;
+
+    /// Issue 22, item 7: after the store was unreachable, a claim gives each lease that
+    /// expired meanwhile one grace instead of taking the job; its holder renews through the
+    /// fence; a lease that expires again after its grace is lost without charging an
+    /// attempt, even before any checkpoint. (The outage is what `retry` notes on
+    /// PostgreSQL; here it is noted by hand, on SQLite, with the caller's clock.)
+    #[test]
+    fn an_outage_gives_expired_leases_one_grace_and_charges_no_attempt() {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(async {
+            let dir = tempfile::tempdir().unwrap();
+            let s = Store::open(&dir.path().join("q.db")).await.unwrap();
+            let c = NewCampaign {
+                name: "c",
+                file: "c.toml",
+                definition: "text",
+                checkpoint_interval_s: 60.0,
+                snapshot_dt: 0.0,
+                stop_when_decided: false,
+                priority: 0,
+                max_attempts: 1,
+                replace: false,
+            };
+            let job = NewJob { hash: "aa00".into(), spec: "{}".into(), params: vec![], t_end: 10.0 };
+            s.submit(&c, &[job], 0.0).await.unwrap();
+            let who = |w| Claimant { worker: w, host: "h", pid: 1 };
+            let a = s.claim(&who("A"), None, 0.0, 10.0).await.unwrap().unwrap();
+            // the lease ran out at t = 10 while nobody could reach the store
+            s.note_unreachable();
+            assert!(
+                s.claim(&who("B"), None, 11.0, 10.0).await.unwrap().is_none(),
+                "taken despite the outage"
+            );
+            // its holder is back: the fence lets it renew (to 22), and nobody took it
+            s.heartbeat(&a, 12.0, 10.0, 1.0).await.unwrap();
+            assert!(s.claim(&who("B"), None, 21.0, 10.0).await.unwrap().is_none());
+            // gone for good: its grace was given once, so it is lost at the next expiry;
+            // with max_attempts = 1 and no checkpoint, the job would have failed
+            let b = s.claim(&who("B"), None, 23.0, 10.0).await.unwrap().expect("the job, after its grace");
+            assert_eq!((b.job, b.attempt_no), (a.job, 1), "the attempt lost to the outage was charged");
+            let rows = s.attempts(a.job).await.unwrap();
+            assert_eq!(rows[0].outcome.as_str(), "lost");
+            assert!(rows[0].error.as_deref().unwrap_or("").contains("outage"), "{:?}", rows[0].error);
+            // without an outage noted (another process's store), an expired lease is lost
+            // at once, as before, and an attempt without progress is charged: the job has
+            // used its one attempt and fails
+            let fresh = Store::open(&dir.path().join("q.db")).await.unwrap();
+            assert!(fresh.claim(&who("C"), None, 40.0, 10.0).await.unwrap().is_none());
+            let (_, state) = fresh.query("SELECT state FROM jobs").await.unwrap();
+            assert_eq!(state, [[serde_json::json!("failed")]]);
+        });
     }
 }

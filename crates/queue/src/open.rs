@@ -47,6 +47,10 @@ pub struct Store {
     pub(crate) reads: std::sync::Arc<ReadCounter>,
     /// The observable columns of `samples` and their statements (read at open).
     pub(crate) columns: std::sync::Arc<crate::types::SampleColumns>,
+    /// PostgreSQL only: when this store (and its clones) last found the server unreachable
+    /// (seconds since the Unix epoch as f64 bits; 0: never): a claim soon after gives the
+    /// leases that expired meanwhile one grace (`lease::record_expired`).
+    pub(crate) unreachable_at: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// Counts of the reads a campaign's readers are judged by (results and labels), shared
@@ -383,6 +387,7 @@ impl Store {
             immutable: !writable,
             reads: Default::default(),
             columns: Default::default(),
+            unreachable_at: Default::default(),
         };
         store.read_ready().await
     }
@@ -486,6 +491,7 @@ impl Store {
             immutable: false,
             reads: Default::default(),
             columns: Default::default(),
+            unreachable_at: Default::default(),
         };
         store.load_columns().await?;
         if !store.typed_done().await? {
@@ -511,6 +517,7 @@ impl Store {
             immutable: false,
             reads: Default::default(),
             columns: Default::default(),
+            unreachable_at: Default::default(),
         }
     }
 

@@ -22,6 +22,9 @@ use crate::types::{
     StoredCheckpoint, Submitted,
 };
 
+/// The longest wait between two tries while the server is away.
+pub(crate) const MAX_BACKOFF_S: f64 = 5.0;
+
 fn retry_budget() -> Duration {
     let s = std::env::var("SETTLE_PG_RETRY_S").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(300.0);
     Duration::from_secs_f64(s.clamp(0.0, 86_400.0))
@@ -54,6 +57,7 @@ impl Store {
                     k += 1;
                 }
                 Err(QueueError::Db { path, cause }) if transient(&cause) => {
+                    self.note_unreachable();
                     if start.elapsed() + Duration::from_secs_f64(wait) > budget {
                         return Err(QueueError::Unreachable {
                             path,
@@ -62,7 +66,7 @@ impl Store {
                         });
                     }
                     tokio::time::sleep(Duration::from_secs_f64(wait)).await;
-                    wait = (wait * 2.0).min(5.0);
+                    wait = (wait * 2.0).min(MAX_BACKOFF_S);
                     k += 1;
                 }
                 other => return other,
