@@ -22,6 +22,7 @@ mod refine;
 mod render;
 mod report;
 mod rigid;
+mod rigid_glide;
 mod rocrate;
 mod sensitivity;
 mod serve;

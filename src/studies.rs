@@ -47,6 +47,9 @@ enum What {
     /// regularizations, each label marked certified, fragile, under-resolved or
     /// undetermined.
     Certify(crate::certify::CertifyArgs),
+    /// The discrete sheet in its rigid limit beside a tilted wall against the exact plate:
+    /// its glide state for each mesh and regularization, from the plate's.
+    RigidGlide(crate::rigid_glide::RigidGlideArgs),
     /// Redraw the error-against-cost plot from a study's CSV (no runs).
     Replot {
         /// The study's accuracy.csv.
@@ -64,6 +67,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         }
         What::Sensitivity(a) => crate::sensitivity::run(a),
         What::Certify(a) => crate::certify::run(a),
+        What::RigidGlide(a) => crate::rigid_glide::run(a),
         What::Replot { csv, out } => {
             let rows = read_csv(&csv)?;
             plot(&out, &rows)?;

@@ -98,6 +98,48 @@ fn the_continuum_plate_glides_beside_a_tilted_wall() {
     assert!(!o.status.success() && stderr(&o).contains("--alpha 95: give 0 to 90 degrees"), "{}", stderr(&o));
 }
 
+/// `settle study rigid-glide`: the rigid discrete sheet's glide beside a 30-degree wall,
+/// from the plate's own state, as docs/VALIDATION.md's table has it (n = 13: d 0.6849 at
+/// kappa l_min = 1.5, 0.5622 at the paper's 2.1842; none near at n = 9 with the paper's
+/// blobs); bad arguments refused.
+#[test]
+fn the_rigid_discrete_sheet_glides_as_the_validation_says() {
+    let args = ["study", "rigid-glide", "--alpha", "30", "--n", "9,13", "--kappa-lmin", "1.5,2.1842"];
+    let o = settle(&[&args[..], &["--panels", "6", "--format", "json"]].concat(), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!((v["continuum"]["state"]["d"].as_f64().unwrap() - 0.7605).abs() < 1e-3, "{v}");
+    let sheets = v["sheets"].as_array().unwrap();
+    let d = |k: usize| sheets[k]["glide"]["d"].as_f64();
+    assert_eq!(sheets.len(), 4, "{v}");
+    assert!((d(0).unwrap() - 0.6663).abs() < 1e-3 && d(1).is_none(), "{v}");
+    assert!((d(2).unwrap() - 0.6849).abs() < 1e-3 && (d(3).unwrap() - 0.5622).abs() < 1e-3, "{v}");
+    assert!((sheets[3]["glide"]["tilt_deg"].as_f64().unwrap() + 15.22).abs() < 0.02, "{v}");
+    assert_eq!(sheets[3]["glide"]["stable"], true);
+    // a start of its own (a negative tilt, as glides have)
+    let o = settle(
+        &["study", "rigid-glide", "--alpha", "30", "--d", "0.6", "--tilt", "-15", "--panels", "6"],
+        None,
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success()
+            && out.contains("from (d, tilt) = (0.6000, -15.00)")
+            && out.contains("| 13 | 2.1842 | 0.5622 |"),
+        "{out}{}",
+        stderr(&o)
+    );
+    for (bad, said) in [
+        (&["--alpha", "90"][..], "--alpha 90: give 0 to 90 degrees"),
+        (&["--alpha", "30", "--n", "2"][..], "--n 2: give 3 to 129"),
+        (&["--alpha", "30", "--kappa-lmin", "-1"][..], "--kappa-lmin -1: give a positive number"),
+        (&["--alpha", "30", "--d", "0.7"][..], "--tilt"),
+    ] {
+        let o = settle(&[&["study", "rigid-glide"][..], bad].concat(), None);
+        assert!(!o.status.success() && stderr(&o).contains(said), "{}", stderr(&o));
+    }
+}
+
 /// `settle continuum trajectory`: from the paper's start (perpendicular to gravity,
 /// tilt -60 degrees beside a 30-degree wall) the rigid plate turns toward its glide state
 /// and keeps off the wall.

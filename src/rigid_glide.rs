@@ -1,0 +1,138 @@
+//! `settle study rigid-glide`: the discrete sheet in its rigid limit against the exact
+//! plate beside a tilted wall (docs/VALIDATION.md, section 3). For each mesh and
+//! regularization, settle's flat sheet of regularized Blakelets moving rigidly under its
+//! weight (`study::rigid_limit::RigidSheet`) is put at a start and Newton's method looks
+//! for its glide state (wall-normal velocity and rotation both zero) near it; the start
+//! is, unless given, the continuum plate's own glide state, so each row says whether the
+//! discrete model has the plate's glide and where.
+
+use std::process::ExitCode;
+
+use anyhow::{bail, Result};
+
+/// Arguments of `settle study rigid-glide`.
+#[derive(clap::Args)]
+pub struct RigidGlideArgs {
+    /// The wall's tilt from vertical, degrees (gravity tilted toward the wall).
+    #[arg(long)]
+    alpha: f64,
+    /// Nodes per side of the sheets.
+    #[arg(long, value_delimiter = ',', default_value = "13")]
+    n: Vec<usize>,
+    /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
+    #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
+    kappa_lmin: Vec<f64>,
+    /// The start's centre height (default: the continuum plate's glide state).
+    #[arg(long, requires = "tilt")]
+    d: Option<f64>,
+    /// The start's tilt from the wall plane, degrees.
+    #[arg(long, requires = "d", allow_negative_numbers = true)]
+    tilt: Option<f64>,
+    /// Panels per side of the continuum plate whose glide is the reference and the start.
+    #[arg(long, default_value_t = 8)]
+    panels: usize,
+    /// `text` (a Markdown table) or `json`.
+    #[arg(long, default_value = "text", value_parser = ["text", "json"])]
+    format: String,
+}
+
+/// One row: a sheet and what Newton found from the start.
+struct Row {
+    n: usize,
+    kappa_lmin: f64,
+    glide: Option<continuum::glide::Glide>,
+    seconds: f64,
+}
+
+fn state_json(g: &continuum::glide::Glide) -> serde_json::Value {
+    serde_json::json!({"d": g.d, "gap": g.gap, "tilt_deg": g.tilt_deg, "u_along": g.u_along,
+        "eigenvalues": g.eigenvalues, "stable": g.stable})
+}
+
+fn state_cells(g: &continuum::glide::Glide) -> String {
+    format!(
+        "{:.4} | {:.4} | {:.2} | {:.4} | {:.4}, {:.4} | {}",
+        g.d,
+        g.gap,
+        g.tilt_deg,
+        g.u_along,
+        g.eigenvalues[0].0,
+        g.eigenvalues[1].0,
+        if g.stable { "yes" } else { "no" }
+    )
+}
+
+pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
+    if !(a.alpha.is_finite() && (0.0..90.0).contains(&a.alpha)) {
+        bail!("--alpha {}: give 0 to 90 degrees (not 90)", a.alpha);
+    }
+    if let Some(&n) = a.n.iter().find(|&&n| !(3..=129).contains(&n)) {
+        bail!("--n {n}: give 3 to 129 nodes per side");
+    }
+    if let Some(k) = a.kappa_lmin.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
+        bail!("--kappa-lmin {k}: give a positive number");
+    }
+    // the reference: the continuum plate's glide state nearest the start asked for (or
+    // the first found)
+    let found =
+        continuum::glide::glides(a.alpha, a.panels, &[0.3, 0.8, 1.5], &[-30.0, -15.0, 0.0, 15.0, 30.0])?;
+    let reference = match (a.d, a.tilt) {
+        (Some(d), Some(t)) => found
+            .iter()
+            .min_by(|x, y| {
+                ((x.d - d).abs() + (x.tilt_deg - t).abs() / 30.0)
+                    .total_cmp(&((y.d - d).abs() + (y.tilt_deg - t).abs() / 30.0))
+            })
+            .cloned(),
+        _ => found.first().cloned(),
+    };
+    let (d0, t0) = match (a.d, a.tilt, &reference) {
+        (Some(d), Some(t), _) => (d, t),
+        (_, _, Some(g)) => (g.d, g.tilt_deg),
+        _ => bail!(
+            "alpha = {}: the continuum plate ({} x {} panels) has no glide state to start from; give --d and --tilt",
+            a.alpha,
+            a.panels,
+            a.panels
+        ),
+    };
+    if !(d0.is_finite() && t0.is_finite() && d0 > 0.0) {
+        bail!("--d {d0} --tilt {t0}: give a height above the wall and a tilt in degrees");
+    }
+    let mut rows = Vec::new();
+    for &n in &a.n {
+        for &k in &a.kappa_lmin {
+            let t = std::time::Instant::now();
+            let sheet = study::rigid_limit::RigidSheet::new(n, k)?;
+            let glide = sheet.glide(a.alpha, d0, t0);
+            rows.push(Row { n, kappa_lmin: k, glide, seconds: t.elapsed().as_secs_f64() });
+        }
+    }
+    if a.format == "json" {
+        let out = serde_json::json!({
+            "alpha_deg": a.alpha,
+            "start": {"d": d0, "tilt_deg": t0},
+            "continuum": reference.as_ref().map(|g| serde_json::json!({"panels": a.panels, "state": state_json(g)})),
+            "sheets": rows.iter().map(|r| serde_json::json!({
+                "n": r.n, "kappa_lmin": r.kappa_lmin, "seconds": r.seconds,
+                "glide": r.glide.as_ref().map(state_json),
+            })).collect::<Vec<_>>(),
+        });
+        println!("{out}");
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("alpha = {}: the rigid discrete sheet's glide from (d, tilt) = ({d0:.4}, {t0:.2})", a.alpha);
+    println!("| n | kappa l_min | d | gap | tilt deg | u along | eigenvalues | stable | time |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        match &r.glide {
+            Some(g) => println!("| {} | {} | {} | {:.0} s |", r.n, r.kappa_lmin, state_cells(g), r.seconds),
+            None => println!("| {} | {} | none near | | | | | | {:.0} s |", r.n, r.kappa_lmin, r.seconds),
+        }
+    }
+    match &reference {
+        Some(g) => println!("| continuum ({} panels) | | {} | |", a.panels, state_cells(g)),
+        None => println!("| continuum ({} panels) | | no glide state | | | | | | |", a.panels),
+    }
+    Ok(ExitCode::SUCCESS)
+}
