@@ -47,6 +47,16 @@ integrator = "rkc"
 tol = 1e-7
 "#;
 
+/// The first line where two dumps differ, both versions (shortened), for a failure that
+/// must say what differed.
+pub(super) fn first_difference(a: &str, b: &str) -> String {
+    let short = |l: &str| l.chars().take(300).collect::<String>();
+    match a.lines().zip(b.lines()).enumerate().find(|(_, (x, y))| x != y) {
+        Some((k, (x, y))) => format!("line {k}:\n  got  {}\n  want {}", short(x), short(y)),
+        None => format!("{} lines against {}", a.lines().count(), b.lines().count()),
+    }
+}
+
 /// Everything physical the database holds, in a canonical order: every sample, every frame
 /// (by checksum), and every result whole (a resumed job's result must equal an uninterrupted one's byte for byte;
 /// the cost of the work is with the attempts).
@@ -194,14 +204,18 @@ fn killed_at_random_moments(backend: &str, campaign: &str, min_kills: usize) {
     assert_ne!(resumed, "n\n0\n", "no attempt resumed from a checkpoint");
     let killed = physics(&db);
     if let Some(c) = &clean_pg {
+        let want = physics(c);
         assert!(
-            killed == physics(c),
-            "killed and resumed run differs from the uninterrupted one ({backend})"
+            killed == want,
+            "killed and resumed run differs from the uninterrupted one ({backend}): {}",
+            first_difference(&killed, &want)
         );
     }
+    let want = physics(&clean);
     assert!(
-        killed == physics(&clean),
-        "killed and resumed run ({backend}) differs from the uninterrupted one"
+        killed == want,
+        "killed and resumed run ({backend}) differs from the uninterrupted one: {}",
+        first_difference(&killed, &want)
     );
     eprintln!("{backend}: {kills} kills, the same bits");
 }
@@ -326,6 +340,34 @@ fn a_huge_grid_asks_for_yes_and_a_large_one_shows_its_progress() {
         assert!(err.contains(said), "{said:?} missing: {err}");
     }
     assert_eq!(query(&db, "SELECT COUNT(*) FROM jobs"), "COUNT(*)\n10100\n");
+}
+
+/// A worker killed after the checkpoint every run writes at its end but before its result
+/// (a window the kill test met under load): the next attempt resumes at t_end, takes no
+/// sample, and its result must still equal the uninterrupted run's byte for byte (it had
+/// no last sample: `"final": null`).
+#[test]
+fn a_run_resumed_from_its_final_checkpoint_records_the_uninterrupted_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "killed.toml", KILLED);
+    let clean = db_arg(dir.path(), "clean.db");
+    let fig = dir.path().join("fig").to_string_lossy().into_owned();
+    assert!(settle(&["run", &file, "--db", &clean, "--figures", &fig], None).status.success());
+    let db = db_arg(dir.path(), "cut.db");
+    assert!(settle(&["run", &file, "--db", &db, "--figures", &fig], None).status.success());
+    // the state a kill between the final checkpoint and the result leaves: the samples and
+    // the checkpoint at t_end stored, no result, the lease gone
+    let cut = std::process::Command::new("python3")
+        .arg("-c")
+        .arg("import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); [c.execute(f'DELETE FROM {t}') for t in ('label_values', 'labels', 'result_values', 'results')]; c.execute(\"UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_expires = NULL\"); c.commit()")
+        .arg(&db)
+        .status()
+        .unwrap();
+    assert!(cut.success());
+    let o = settle(&["work", "--db", &db], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(query(&db, "SELECT COUNT(*) AS n FROM attempts WHERE resumed_from_t = 100"), "n\n4\n");
+    assert!(physics(&db) == physics(&clean), "the run resumed at its end recorded another result");
 }
 
 /// Issue 22, item 13: before any job ends, the progress names each running job's simulated
@@ -497,7 +539,10 @@ fn a_full_disk_stops_every_worker_and_gives_back_what_it_can() {
     // every job still leased is named, with why its release failed too (on a disk with no
     // room at all both may stay leased; before, the second was not stopped nor named)
     let running = query(&db, "SELECT group_concat(id) FROM jobs WHERE state = 'running'");
-    for id in running.lines().nth(1).unwrap_or_default().split(',').filter(|s| !s.is_empty()) {
+    // (the CSV quotes "1,2")
+    for id in
+        running.lines().nth(1).unwrap_or_default().trim_matches('"').split(',').filter(|s| !s.is_empty())
+    {
         assert!(
             err.contains(&format!("job {id} could not be given back either"))
                 || err.contains(&format!("job {id} keeps its lease")),

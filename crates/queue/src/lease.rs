@@ -131,7 +131,7 @@ impl Store {
         if housekeeping {
             // a holder retrying through the outage tries again within MAX_BACKOFF_S of
             // the server's return: the grace covers that twice over, beside the lease
-            let grace = self.came_back(lease_s).then_some(lease_s + 2.0 * crate::retry::MAX_BACKOFF_S);
+            let grace = self.came_back(lease_s).then_some(lease_s + 2.0 * crate::open::MAX_BACKOFF_S);
             self.record_expired(&mut tx, now, grace).await?;
         }
         let skip_locked = match self.backend {

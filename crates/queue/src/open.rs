@@ -53,6 +53,10 @@ pub struct Store {
     pub(crate) unreachable_at: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
+/// On PostgreSQL, the longest wait between two tries of an operation while the server is
+/// away (`retry`; the grace after an outage covers it, `lease`).
+pub(crate) const MAX_BACKOFF_S: f64 = 5.0;
+
 /// Counts of the reads a campaign's readers are judged by (results and labels), shared
 /// by a store's clones.
 #[derive(Debug, Default)]

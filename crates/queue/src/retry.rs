@@ -16,14 +16,11 @@ use sqlx::Row;
 
 use crate::error::QueueError;
 use crate::lease::job_settings;
-use crate::open::{transient, Backend, Store};
+use crate::open::{transient, Backend, Store, MAX_BACKOFF_S};
 use crate::types::{
     AttemptEnd, Claim, Claimant, JobResult, NewCampaign, NewCheckpoint, NewJob, NewLabel, SampleRow, Status,
     StoredCheckpoint, Submitted,
 };
-
-/// The longest wait between two tries while the server is away.
-pub(crate) const MAX_BACKOFF_S: f64 = 5.0;
 
 fn retry_budget() -> Duration {
     let s = std::env::var("SETTLE_PG_RETRY_S").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(300.0);

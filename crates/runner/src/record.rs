@@ -6,7 +6,7 @@ use sheet_core::Outcome;
 
 use crate::attempt::{store_checkpoint, AttemptRun};
 use crate::error::RunnerError;
-use crate::records::{ResultRecord, StoredResult};
+use crate::records::{ResultRecord, SampleRecord, StoredResult};
 
 /// The result kind of a run that ended early, its label decided (`run.stop_when =
 /// "decided"`; status completed, t_reached the time it ended).
@@ -36,7 +36,16 @@ pub enum JobEnd {
 /// The result the store keeps for a run that ended (completed, decided early, or
 /// numerical).
 pub fn job_result(run: &AttemptRun) -> JobResult {
-    let record = ResultRecord::of(&run.sim, &run.outcome);
+    job_result_ending(run, None)
+}
+
+/// As [`job_result`], with the run's last sample given where the attempt took none (one
+/// resumed from a checkpoint at its very end: its last sample is already in the store).
+fn job_result_ending(run: &AttemptRun, stored_last: Option<SampleRecord>) -> JobResult {
+    let mut record = ResultRecord::of(&run.sim, &run.outcome);
+    if record.final_sample.is_none() {
+        record.final_sample = stored_last;
+    }
     let summary = StoredResult { result: record, final_positions: run.sim.positions().to_vec() }.to_json();
     if let Some(why) = &run.decided {
         return JobResult {
@@ -128,7 +137,23 @@ async fn complete(
     end: &AttemptEnd,
     now: f64,
 ) -> Result<JobEnd, RunnerError> {
-    let result = job_result(run);
+    // an attempt resumed from the checkpoint written at the run's end (the worker was
+    // killed between that checkpoint and the result) takes no sample: the result's last
+    // sample is the stored one, so that it equals the uninterrupted run's byte for byte
+    let stored_last = if run.sim.samples().is_empty() {
+        match crate::label::samples_of(store, claim.job).await {
+            Ok(mut s) => s.pop(),
+            Err(e) => {
+                let cause =
+                    QueueError::Query(format!("cannot read the stored samples of job {}: {e}", claim.job));
+                let released = give_back(store, claim, end, now, &cause).await;
+                return Err(RunnerError::Unwritable { job: claim.job, released, cause });
+            }
+        }
+    } else {
+        None
+    };
+    let result = job_result_ending(run, stored_last);
     match store.complete(claim, &run.pending, &result, end, now).await {
         Ok(()) => Ok(JobEnd::Done(result.status)),
         Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
