@@ -343,31 +343,46 @@ fn a_huge_grid_asks_for_yes_and_a_large_one_shows_its_progress() {
 }
 
 /// A worker killed after the checkpoint every run writes at its end but before its result
-/// (a window the kill test met under load): the next attempt resumes at t_end, takes no
-/// sample, and its result must still equal the uninterrupted run's byte for byte (it had
-/// no last sample: `"final": null`).
+/// (a window the kill test met under load): the next attempt resumes there, and its result
+/// must still equal the uninterrupted run's byte for byte. A run that reached t_end took
+/// no sample in that attempt (its result had `"final": null`); one that stopped once
+/// decided (`stop_when = "decided"`) was decided again one sample later (t_reached 124
+/// instead of 120).
 #[test]
 fn a_run_resumed_from_its_final_checkpoint_records_the_uninterrupted_result() {
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "killed.toml", KILLED);
-    let clean = db_arg(dir.path(), "clean.db");
-    let fig = dir.path().join("fig").to_string_lossy().into_owned();
-    assert!(settle(&["run", &file, "--db", &clean, "--figures", &fig], None).status.success());
-    let db = db_arg(dir.path(), "cut.db");
-    assert!(settle(&["run", &file, "--db", &db, "--figures", &fig], None).status.success());
-    // the state a kill between the final checkpoint and the result leaves: the samples and
-    // the checkpoint at t_end stored, no result, the lease gone
-    let cut = std::process::Command::new("python3")
-        .arg("-c")
-        .arg("import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); [c.execute(f'DELETE FROM {t}') for t in ('label_values', 'labels', 'result_values', 'results')]; c.execute(\"UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_expires = NULL\"); c.commit()")
-        .arg(&db)
-        .status()
-        .unwrap();
-    assert!(cut.success());
-    let o = settle(&["work", "--db", &db], None);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(query(&db, "SELECT COUNT(*) AS n FROM attempts WHERE resumed_from_t = 100"), "n\n4\n");
-    assert!(physics(&db) == physics(&clean), "the run resumed at its end recorded another result");
+    let decided = KILLED
+        .replace("t_end = 100.0", "t_end = 400.0\nstop_when = \"decided\"")
+        .replace("\"killed\"", "\"decided\"");
+    for (name, text, resumed_at) in
+        [("killed", KILLED.to_string(), "t_end"), ("decided", decided, "its decision")]
+    {
+        let file = write(dir.path(), &format!("{name}.toml"), &text);
+        let fig = dir.path().join("fig").to_string_lossy().into_owned();
+        let clean = db_arg(dir.path(), &format!("{name}-clean.db"));
+        assert!(settle(&["run", &file, "--db", &clean, "--figures", &fig], None).status.success());
+        let db = db_arg(dir.path(), &format!("{name}-cut.db"));
+        assert!(settle(&["run", &file, "--db", &db, "--figures", &fig], None).status.success());
+        // the state a kill between the final checkpoint and the result leaves: the samples
+        // and the checkpoint at the end stored, no result, the lease gone
+        let cut = std::process::Command::new("python3")
+            .arg("-c")
+            .arg("import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); [c.execute(f'DELETE FROM {t}') for t in ('label_values', 'labels', 'result_values', 'results')]; c.execute(\"UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_expires = NULL\"); c.commit()")
+            .arg(&db)
+            .status()
+            .unwrap();
+        assert!(cut.success());
+        let o = settle(&["work", "--db", &db], None);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let resumed = query(&db, "SELECT COUNT(*) AS n FROM attempts WHERE resumed_from_t > 0");
+        assert_eq!(resumed, "n\n4\n", "{name}: not resumed at {resumed_at}");
+        let (got, want) = (physics(&db), physics(&clean));
+        assert!(
+            got == want,
+            "{name}: the run resumed at {resumed_at} recorded another result: {}",
+            first_difference(&got, &want)
+        );
+    }
 }
 
 /// Issue 22, item 13: before any job ends, the progress names each running job's simulated

@@ -151,12 +151,27 @@ pub fn run_attempt(env: &AttemptEnv<'_>, plan: AttemptPlan) -> Result<AttemptRun
         let total = sim.total_samples();
         // the decision replayed over the stored samples, so that it falls where an
         // uninterrupted run's would
+        let mut decided_before = None;
         let mut decider = plan.decide_from.and_then(|prior| {
             let mut d = Decider::new(sim.scene().spec(), total)?;
-            prior.into_iter().for_each(|r| _ = d.push(r));
+            prior.into_iter().for_each(|r| decided_before = d.push(r));
             Some(d)
         });
         let mut decided = None;
+        // resumed from the checkpoint written where the run was decided (killed before its
+        // result): decided there, as the uninterrupted run was, not one sample later
+        if let Some(why) = decided_before.filter(|_| sim.time() < t_end) {
+            return Ok(AttemptRun {
+                outcome: sheet_core::Outcome::Stopped,
+                sim,
+                pending,
+                store_error: None,
+                db_s: 0.0,
+                cpu_s: thread_cpu_seconds() - cpu0,
+                start,
+                decided: Some(why),
+            });
+        }
         let mut shown: Option<Instant> = None;
         let outcome = sim.run(&mut |sim, p| {
             if let Some(s) = sim.samples().last() {
