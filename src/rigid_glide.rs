@@ -1,5 +1,5 @@
-//! `settle study rigid-glide`: the discrete sheet in its rigid limit against the exact
-//! plate beside a tilted wall (docs/VALIDATION.md, section 3). For each mesh and
+//! `settle study rigid-glide` and `rigid-resistance`: the discrete sheet in its rigid limit
+//! against the exact plate beside the wall (docs/VALIDATION.md, sections 3 and 4). For each mesh and
 //! regularization, settle's flat sheet of regularized Blakelets moving rigidly under its
 //! weight (`study::rigid_limit::RigidSheet`) is put at a start and Newton's method looks
 //! for its glide state (wall-normal velocity and rotation both zero) near it; the start
@@ -66,12 +66,7 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
     if !(a.alpha.is_finite() && (0.0..90.0).contains(&a.alpha)) {
         bail!("--alpha {}: give 0 to 90 degrees (not 90)", a.alpha);
     }
-    if let Some(&n) = a.n.iter().find(|&&n| !(3..=129).contains(&n)) {
-        bail!("--n {n}: give 3 to 129 nodes per side");
-    }
-    if let Some(k) = a.kappa_lmin.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
-        bail!("--kappa-lmin {k}: give a positive number");
-    }
+    check_sheets(&a.n, &a.kappa_lmin)?;
     // the reference: the continuum plate's glide state nearest the start asked for (or
     // the first found)
     let found =
@@ -133,6 +128,93 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
     match &reference {
         Some(g) => println!("| continuum ({} panels) | | {} | |", a.panels, state_cells(g)),
         None => println!("| continuum ({} panels) | | no glide state | | | | | | |", a.panels),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Arguments of `settle study rigid-resistance`.
+#[derive(clap::Args)]
+pub struct RigidResistanceArgs {
+    /// The centre's height above the wall.
+    #[arg(long)]
+    d: f64,
+    /// The tilt from the wall plane, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    tilt: f64,
+    /// Nodes per side of the sheets.
+    #[arg(long, value_delimiter = ',', default_value = "13")]
+    n: Vec<usize>,
+    /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
+    #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
+    kappa_lmin: Vec<f64>,
+    /// Panels per side of the continuum plate.
+    #[arg(long, default_value_t = 16)]
+    panels: usize,
+    /// `text` (a Markdown table) or `json`.
+    #[arg(long, default_value = "text", value_parser = ["text", "json"])]
+    format: String,
+}
+
+/// The names of the resistance matrix's diagonal, in its order.
+const DIAGONAL: [&str; 6] = ["R_xx", "R_yy", "R_zz", "R_rx", "R_ry", "R_rz"];
+
+fn check_sheets(n: &[usize], kappa_lmin: &[f64]) -> Result<()> {
+    if let Some(&n) = n.iter().find(|&&n| !(3..=129).contains(&n)) {
+        bail!("--n {n}: give 3 to 129 nodes per side");
+    }
+    if let Some(k) = kappa_lmin.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
+        bail!("--kappa-lmin {k}: give a positive number");
+    }
+    Ok(())
+}
+
+/// `settle study rigid-resistance`: the 6 x 6 resistance of the rigid discrete sheet at a
+/// height and tilt beside the wall against the exact plate's (its diagonal, and each
+/// discrete entry's difference from the plate's; the whole matrices as JSON).
+pub fn resistance(a: RigidResistanceArgs) -> Result<ExitCode> {
+    check_sheets(&a.n, &a.kappa_lmin)?;
+    let lowest = a.d - a.tilt.to_radians().sin().abs();
+    if !(a.d.is_finite() && a.tilt.is_finite() && lowest > 0.0) {
+        bail!("--d {} --tilt {}: the plate's lowest point ({lowest:.4}) must be above the wall", a.d, a.tilt);
+    }
+    let plate = continuum::Plate::beside_wall(a.d, a.tilt)?;
+    let exact = continuum::resistance(&plate, continuum::Fluid::Wall, a.panels)?.matrix;
+    let mut rows = Vec::new();
+    for &n in &a.n {
+        for &k in &a.kappa_lmin {
+            let sheet = study::rigid_limit::RigidSheet::new(n, k)?;
+            let Some(r) = sheet.resistance(a.d, a.tilt) else {
+                bail!("n = {n}, kappa l_min = {k}: the sheet at d = {} and tilt {} is not above the wall, or its mobility is singular", a.d, a.tilt);
+            };
+            rows.push((n, k, r));
+        }
+    }
+    if a.format == "json" {
+        let sheets: Vec<serde_json::Value> =
+            rows.iter().map(|(n, k, r)| serde_json::json!({"n": n, "kappa_lmin": k, "matrix": r})).collect();
+        let out = serde_json::json!({"d": a.d, "tilt_deg": a.tilt, "gap": lowest,
+            "continuum": {"panels": a.panels, "matrix": exact}, "sheets": sheets});
+        println!("{out}");
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("d = {}, tilt {} degrees (gap {lowest:.4}): the diagonal of the resistance matrix", a.d, a.tilt);
+    println!("| sheet | {} |", DIAGONAL.join(" | "));
+    println!("|---|{}", "---|".repeat(6));
+    let cells = |r: &[[f64; 6]; 6], rel: bool| -> String {
+        (0..6)
+            .map(|i| {
+                if rel {
+                    format!("{:.4} ({:+.1} %)", r[i][i], 100.0 * (r[i][i] / exact[i][i] - 1.0))
+                } else {
+                    format!("{:.4}", r[i][i])
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
+    println!("| continuum ({} panels) | {} |", a.panels, cells(&exact, false));
+    for (n, k, r) in &rows {
+        println!("| n = {n}, kappa l_min = {k} | {} |", cells(r, true));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -50,6 +50,9 @@ enum What {
     /// The discrete sheet in its rigid limit beside a tilted wall against the exact plate:
     /// its glide state for each mesh and regularization, from the plate's.
     RigidGlide(crate::rigid_glide::RigidGlideArgs),
+    /// The rigid discrete sheet's 6 x 6 resistance at a height and tilt beside the wall
+    /// against the exact plate's.
+    RigidResistance(crate::rigid_glide::RigidResistanceArgs),
     /// Redraw the error-against-cost plot from a study's CSV (no runs).
     Replot {
         /// The study's accuracy.csv.
@@ -68,6 +71,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         What::Sensitivity(a) => crate::sensitivity::run(a),
         What::Certify(a) => crate::certify::run(a),
         What::RigidGlide(a) => crate::rigid_glide::run(a),
+        What::RigidResistance(a) => crate::rigid_glide::resistance(a),
         What::Replot { csv, out } => {
             let rows = read_csv(&csv)?;
             plot(&out, &rows)?;

@@ -140,6 +140,32 @@ fn the_rigid_discrete_sheet_glides_as_the_validation_says() {
     }
 }
 
+/// `settle study rigid-resistance`: the rigid discrete sheet's resistance beside the wall
+/// against the plate's, as docs/VALIDATION.md section 4 has it (gap 0.3, parallel, n = 13
+/// at the paper's kappa l_min, 8 panels: R_yy 320.6 against 519.9, -38.3 %; R_xx 32.2
+/// against 28.12); a plate through the wall refused.
+#[test]
+fn the_rigid_discrete_sheets_resistance_is_the_validations() {
+    let o = settle(
+        &["study", "rigid-resistance", "--d", "0.3", "--n", "13", "--panels", "8", "--format", "json"],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let entry = |m: &serde_json::Value, i: usize| m[i][i].as_f64().unwrap();
+    let (plate, sheet) = (&v["continuum"]["matrix"], &v["sheets"][0]["matrix"]);
+    assert!((entry(plate, 1) - 519.94).abs() < 0.05 && (entry(sheet, 1) - 320.57).abs() < 0.05, "{v}");
+    assert!((entry(plate, 0) - 28.117).abs() < 0.005 && (entry(sheet, 0) - 32.244).abs() < 0.005, "{v}");
+    let o = settle(&["study", "rigid-resistance", "--d", "0.3", "--n", "13", "--panels", "8"], None);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("| n = 13, kappa l_min = 2.1842 | 32.2441 (+14.7 %) | 320.5714 (-38.3 %) |"),
+        "{out}"
+    );
+    let o = settle(&["study", "rigid-resistance", "--d", "0.3", "--tilt", "30"], None);
+    assert!(!o.status.success() && stderr(&o).contains("must be above the wall"), "{}", stderr(&o));
+}
+
 /// `settle continuum trajectory`: from the paper's start (perpendicular to gravity,
 /// tilt -60 degrees beside a 30-degree wall) the rigid plate turns toward its glide state
 /// and keeps off the wall.
