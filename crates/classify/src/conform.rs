@@ -14,8 +14,8 @@
 //! extent = 1); where the wings curl in, the tips come closer than `CONCAVE_TIP_RATIO` of
 //! the widest extent: a concave taco. At n = 25, t = 400 (free-space-terminal.toml) the
 //! tip ratio falls from 1.00 (E_G = 8, 13) through 0.86, 0.53, 0.35, 0.18 to 0.03
-//! (E_G = 18, 28, 40, 60, 100), and the ruling deviation is at most 0.004 of the side
-//! up to E_G = 100 and 0.05, 0.07 at E_G = 150, 198.
+//! (E_G = 18, 28, 40, 60, 100), and the ruling deviation is at most 0.0035 of the side
+//! up to E_G = 100 and 0.098, 0.104 at E_G = 150, 198.
 
 use std::collections::BTreeMap;
 
@@ -76,10 +76,14 @@ fn covariance(pts: &[[f64; 3]]) -> ([f64; 3], [[f64; 3]; 3]) {
 /// across it from the strip's middle), each coordinate apart, by Gram-Schmidt (columns that
 /// vanish, as du does on a strip of one grid line, left out). A strip of a surface bent
 /// about lines along it fits to the curvature's third order; a line bent sideways does not.
-fn off_straight(strip: &[(f64, f64, [f64; 3])]) -> f64 {
+fn off_straight(strip: &[(f64, f64, [f64; 3])], spacing: f64) -> f64 {
     let cols: [fn(f64, f64) -> f64; 4] = [|_, _| 1.0, |_, t| t, |du, _| du, |du, _| du * du];
+    // du only where the strip has width: on a strip of one grid line du is rounding (or a
+    // fold direction a hair off the grid's, du proportional to t), and a du^2 column
+    // would then fit the bend along the strip that this is to see
+    let wide = strip.iter().map(|s| s.0.abs()).fold(0.0, f64::max) > 1e-3 * spacing;
     let mut basis: Vec<Vec<f64>> = Vec::new();
-    for f in cols {
+    for f in cols.into_iter().take(if wide { 4 } else { 2 }) {
         let mut v: Vec<f64> = strip.iter().map(|(du, t, _)| f(*du, *t)).collect();
         let scale = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         for b in &basis {
@@ -93,7 +97,10 @@ fn off_straight(strip: &[(f64, f64, [f64; 3])]) -> f64 {
     }
     let mut sum = 0.0;
     for k in 0..3 {
-        let mut r: Vec<f64> = strip.iter().map(|s| s.2[k]).collect();
+        // about the strip's mean first: far from the origin the basis's small loss of
+        // orthogonality would otherwise leak the offset into the residual
+        let mean = strip.iter().map(|s| s.2[k]).sum::<f64>() / strip.len().max(1) as f64;
+        let mut r: Vec<f64> = strip.iter().map(|s| s.2[k] - mean).collect();
         for b in &basis {
             let c: f64 = r.iter().zip(b).map(|(x, y)| x * y).sum();
             r.iter_mut().zip(b).for_each(|(x, y)| *x -= c * y);
@@ -175,13 +182,16 @@ impl Fold {
         let mid = 0.5 * (lo + hi);
         let mut strips: BTreeMap<i64, Vec<(f64, f64, [f64; 3])>> = BTreeMap::new();
         for (k, &u) in self.u.iter().enumerate() {
-            if (u - mid).abs() <= 0.25 * (hi - lo) {
-                let bin = ((u - lo) / self.spacing).round();
-                let du = u - (lo + bin * self.spacing);
-                strips.entry(bin as i64).or_default().push((du, self.t[k], x[k]));
+            // a strip is in by its centre (with a margin for rounding), so that a grid
+            // line lying on the middle half's edge is never in by one bit and out by another
+            let bin = ((u - lo) / self.spacing).round();
+            let centre = lo + bin * self.spacing;
+            if (centre - mid).abs() <= 0.25 * (hi - lo) + 1e-6 * self.spacing {
+                strips.entry(bin as i64).or_default().push((u - centre, self.t[k], x[k]));
             }
         }
-        let mut devs: Vec<f64> = strips.values().filter(|l| l.len() >= 6).map(|l| off_straight(l)).collect();
+        let mut devs: Vec<f64> =
+            strips.values().filter(|l| l.len() >= 6).map(|l| off_straight(l, self.spacing)).collect();
         if devs.is_empty() {
             return 0.0;
         }
@@ -227,7 +237,9 @@ pub fn conformation(rest: &[[f64; 2]], shape: &FinalShape, b_final: f64) -> (Pha
         return (Phase::Flat, m);
     }
     let g = shape.gravity;
-    let along: Vec<f64> = shape.positions.iter().map(|p| dot(*p, g)).collect();
+    // heights about their mean: a sheet that has fallen far (x ~ 1000) keeps its digits
+    let mean = shape.positions.iter().map(|p| dot(*p, g)).sum::<f64>() / shape.positions.len().max(1) as f64;
+    let along: Vec<f64> = shape.positions.iter().map(|p| dot(*p, g) - mean).collect();
     let Some((coef, resid)) = quadratic_fit(rest, &along) else {
         return (Phase::Complex, m);
     };

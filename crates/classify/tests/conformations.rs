@@ -48,3 +48,18 @@ fn a_sheet_folded_twice_is_complex() {
     assert!(m["fit_residual"] < 0.2 && m["k2"].abs() < 0.5 * m["k1"].abs(), "{m:?}");
     assert!(m["ruling_dev"] > 0.04, "{m:?}");
 }
+
+/// The same shape 5000 further down and moved sideways: the same label and metrics (the
+/// heights are taken about their mean, each strip about its own).
+#[test]
+fn a_shape_that_has_fallen_far_is_judged_the_same() {
+    let (rest, x) = shape(include_str!("fixtures/free-n25-eg40-t400-final.csv"));
+    let far: Vec<[f64; 3]> = x.iter().map(|p| [p[0] + 5000.0, p[1] - 300.0, p[2] + 70.0]).collect();
+    let g = [1.0, 0.0, 0.0];
+    let (p, m) = conformation(&rest, &FinalShape { positions: &x, gravity: g }, 8.7421);
+    let (q, n) = conformation(&rest, &FinalShape { positions: &far, gravity: g }, 8.7421);
+    assert_eq!(p, q);
+    for k in ["tip_ratio", "ruling_dev", "k1", "k2", "fit_residual"] {
+        assert!((m[k] - n[k]).abs() < 1e-6 * m[k].abs().max(1e-3), "{k}: {} against {}", m[k], n[k]);
+    }
+}
