@@ -30,22 +30,18 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
             .y_label_area_size(60)
             .build_cartesian_2d(xlo..xhi, (lo..hi).log_scale())
             .map_err(e)?;
-        let desc = if d0s.len() > 1 {
-            format!(
-                "wall tilt alpha [deg] (side by side, left to right: d0 = {})",
-                d0s.iter().map(|d| fmt(*d)).collect::<Vec<_>>().join(", ")
-            )
-        } else {
-            "wall tilt alpha [deg]".to_string()
-        };
+        let desc = tilt_desc(&d0s);
         // tick labels only at the swept tilts (drawn below), and no light mesh: on a log
         // axis its minor lines crowd into a grey band near each decade
+        // with few E_G values, ticks and guides only at them (drawn below): the log
+        // axis's own decade ticks would stand unlabelled between them
         chart
             .configure_mesh()
             .light_line_style(TRANSPARENT)
             .bold_line_style(BLACK.mix(0.08))
             .disable_x_mesh()
             .x_labels(0)
+            .y_labels(if e_gs.is_some() { 0 } else { 10 })
             .y_label_formatter(&|v| if e_gs.is_some() { String::new() } else { log_tick(v) })
             .x_desc(desc)
             .y_desc("E_G")
@@ -68,9 +64,13 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
                 root.draw(&Text::new(fmt(a), (x, y + 6), style)).map_err(e)?;
             }
         }
-        // E_G labelled at the swept values when they are few
+        // E_G labelled at the swept values when they are few, each with a guide and a tick
         for &g in e_gs.iter().flatten() {
+            chart
+                .draw_series(LineSeries::new([(xlo, g), (xhi, g)], BLACK.mix(0.08).stroke_width(1)))
+                .map_err(e)?;
             let (x, y) = chart.backend_coord(&(xlo, g));
+            root.draw(&PathElement::new(vec![(x - 4, y), (x, y)], BLACK.stroke_width(1))).map_err(e)?;
             let style = ("sans-serif", 14).into_font().color(&BLACK).pos(Pos::new(HPos::Right, VPos::Center));
             root.draw(&Text::new(fmt(g), (x - 6, y), style)).map_err(e)?;
         }
@@ -104,6 +104,18 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
         root.present().map_err(e)?;
     }
     Ok(Some(("phase-diagram", svg)))
+}
+
+/// The x axis's description: the tilt, and the order of the d0 values side by side.
+fn tilt_desc(d0s: &[f64]) -> String {
+    if d0s.len() > 1 {
+        format!(
+            "wall tilt alpha [deg] (side by side, left to right: d0 = {})",
+            d0s.iter().map(|d| fmt(*d)).collect::<Vec<_>>().join(", ")
+        )
+    } else {
+        "wall tilt alpha [deg]".to_string()
+    }
 }
 
 /// The phase diagram's tilts and d0 values (distinct, in order), the tilts' smallest
