@@ -395,7 +395,7 @@ fn progress_names_the_running_jobs_simulated_time_before_any_ends() {
     let file = write(
         dir.path(),
         "one.toml",
-        "name = \"one\"\n[base.sheet]\nn = 13\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = 400.0\nsample_dt = 1.0\nintegrator = \"rkc\"\ntol = 1e-5\n",
+        "name = \"one\"\n[base.sheet]\nn = 13\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = 800.0\nsample_dt = 1.0\nintegrator = \"rkc\"\ntol = 1e-5\n",
     );
     let db = db_arg(dir.path(), "p.db");
     let bad = settle(&["run", &file, "--db", &db, "--progress-every", "0"], None);
@@ -412,7 +412,7 @@ fn progress_names_the_running_jobs_simulated_time_before_any_ends() {
         before_first_end.iter().copied().filter(|l| l.starts_with("running job 1 t = ")).collect();
     assert!(!running.is_empty(), "no progress before the first job ended:\n{err}");
     for l in &running {
-        assert!(l.contains("/400 (") && l.contains("; 0/2 done, elapsed ") && l.contains(", ETA "), "{l}");
+        assert!(l.contains("/800 (") && l.contains("; 0/2 done, elapsed ") && l.contains(", ETA "), "{l}");
     }
     // the ETA is a span of time, not "?" once the job has moved
     assert!(!running.last().unwrap().ends_with("ETA ?"), "{err}");

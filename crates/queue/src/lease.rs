@@ -236,10 +236,7 @@ impl Store {
 
     /// Records that the server could not be reached just now (`retry` calls it).
     pub(crate) fn note_unreachable(&self) {
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64());
-        self.unreachable_at.store(now.to_bits(), std::sync::atomic::Ordering::Relaxed);
+        self.unreachable_at.store(crate::open::wall_now().to_bits(), std::sync::atomic::Ordering::Relaxed);
     }
 
     /// Whether this store found the server unreachable within the last two leases (and
@@ -247,10 +244,7 @@ impl Store {
     /// computed on through it is still reconnecting.
     fn came_back(&self, lease_s: f64) -> bool {
         let at = f64::from_bits(self.unreachable_at.load(std::sync::atomic::Ordering::Relaxed));
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64());
-        at > 0.0 && now - at <= 2.0 * lease_s + 10.0
+        at > 0.0 && crate::open::wall_now() - at <= 2.0 * lease_s + 10.0
     }
 
     /// Expired leases. After an outage (`grace`: the claimer has just found the server

@@ -53,6 +53,12 @@ pub struct Store {
     pub(crate) unreachable_at: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
+/// This process's wall clock, in seconds since the Unix epoch (for what the store keeps
+/// about itself, never for a job's times, which come from the caller or the server).
+pub(crate) fn wall_now() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
 /// On PostgreSQL, the longest wait between two tries of an operation while the server is
 /// away (`retry`; the grace after an outage covers it, `lease`).
 pub(crate) const MAX_BACKOFF_S: f64 = 5.0;

@@ -171,9 +171,7 @@ impl Store {
             }
             tx.commit().await.map_err(&db)?;
         }
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64());
+        let now = crate::open::wall_now();
         sqlx::query(
             "INSERT INTO store_upgrades (name, done_at) VALUES ($1, $2) ON CONFLICT (name) DO NOTHING",
         )
