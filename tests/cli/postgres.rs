@@ -32,9 +32,11 @@ impl Drop for Server<'_> {
     }
 }
 
-fn worker(db: &str, retry_s: &str) -> Child {
+/// A `settle work` process with `workers` workers checkpointing every 0.1 s, and `flags`.
+fn worker(db: &str, retry_s: &str, workers: &str, flags: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_settle"))
-        .args(["work", "--db", db, "--workers", "2", "--checkpoint-interval", "0.1"])
+        .args(["work", "--db", db, "--workers", workers, "--checkpoint-interval", "0.1"])
+        .args(flags)
         .env("SETTLE_PG_RETRY_S", retry_s)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -89,7 +91,7 @@ fn a_postgres_server_that_goes_away_loses_nothing_and_bad_urls_are_named() {
     // 1. the server stops mid-campaign for 3 s and comes back: the workers wait
     let db = fresh("away");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
-    let mut w = worker(&db, "120");
+    let mut w = worker(&db, "120", "2", &[]);
     wait_for_checkpoint(&db);
     script("pg-down.sh", dir.path());
     std::thread::sleep(Duration::from_secs(3));
@@ -113,13 +115,7 @@ fn a_postgres_server_that_goes_away_loses_nothing_and_bad_urls_are_named() {
     // which computed on, renew: nothing is lost, no attempt charged, whoever came back first
     let db = fresh("outage");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
-    let w1 = Command::new(env!("CARGO_BIN_EXE_settle"))
-        .args(["work", "--db", &db, "--workers", "6", "--lease", "2", "--checkpoint-interval", "0.1"])
-        .env("SETTLE_PG_RETRY_S", "120")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let w1 = worker(&db, "120", "6", &["--lease", "2"]);
     wait_for_checkpoint(&db);
     script("pg-down.sh", dir.path());
     std::thread::sleep(Duration::from_secs(8));
@@ -141,7 +137,7 @@ fn a_postgres_server_that_goes_away_loses_nothing_and_bad_urls_are_named() {
     // a later worker on this host takes the jobs back and finishes the campaign
     let db = fresh("gone");
     assert!(settle(&["run", &file, "--db", &db, "--submit-only"], None).status.success());
-    w = worker(&db, "2");
+    w = worker(&db, "2", "2", &[]);
     wait_for_checkpoint(&db);
     script("pg-down.sh", dir.path());
     let start = Instant::now();
