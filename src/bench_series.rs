@@ -15,6 +15,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use queue::{NewCampaign, NewJob, Store};
+use sweep::axis;
 
 use crate::db::{now, runtime};
 
@@ -47,10 +48,10 @@ fn grid(jobs: usize) -> Vec<NewJob> {
                 hash: format!("series-bench-{i:08}"),
                 spec: format!("{{\"bench\": {i}}}"),
                 params: vec![
-                    ("e_g".into(), e_g),
-                    ("alpha_deg".into(), alpha),
-                    ("d0".into(), d0),
-                    ("phi_deg".into(), phi),
+                    (axis::E_G.into(), e_g),
+                    (axis::ALPHA_DEG.into(), alpha),
+                    (axis::D0.into(), d0),
+                    (axis::PHI_DEG.into(), phi),
                 ],
                 t_end: 300.0,
             }

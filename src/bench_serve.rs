@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use queue::{NewJob, Store};
+use sweep::axis;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::db::{now, runtime};
@@ -37,10 +38,10 @@ fn grid(jobs: usize) -> Vec<NewJob> {
             hash: format!("serve-bench-{i:08}"),
             spec: format!("{{\"bench\": {i}}}"),
             params: vec![
-                ("e_g".into(), (1 + i % 50) as f64),
-                ("alpha_deg".into(), (3 * ((i / 50) % 20)) as f64),
-                ("d0".into(), if (i / 1000) % 2 == 0 { 1.5 } else { 3.0 }),
-                ("phi_deg".into(), 90.0 - (i / 2000) as f64),
+                (axis::E_G.into(), (1 + i % 50) as f64),
+                (axis::ALPHA_DEG.into(), (3 * ((i / 50) % 20)) as f64),
+                (axis::D0.into(), if (i / 1000) % 2 == 0 { 1.5 } else { 3.0 }),
+                (axis::PHI_DEG.into(), 90.0 - (i / 2000) as f64),
             ],
             t_end: 300.0,
         })

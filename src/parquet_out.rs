@@ -15,7 +15,8 @@ use parquet::file::properties::WriterProperties;
 use parquet::file::writer::SerializedFileWriter;
 use parquet::schema::parser::parse_message_type;
 use queue::Store;
-use runner::{SampleRecord, StoredResult};
+use runner::SampleRecord;
+use study::{CampaignView, Finished, Labelled};
 
 use crate::db::{open_read_only, runtime};
 
@@ -130,32 +131,30 @@ fn params(t: &mut Table, rows: &[&queue::Params]) {
 /// Writes the four files of `campaign` into `out`; returns their paths and row counts.
 pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(PathBuf, usize)>> {
     crate::db::out_dir(out)?;
-    let results = store.results(Some(campaign), None).await?;
+    let view = CampaignView::load(store, campaign).await?;
+    let results: Vec<&Finished> = view.results().collect();
     Ok(vec![
         finished(&results, out)?,
         series(store, &results, out).await?,
-        labels(store, campaign, out).await?,
-        attempts(store, campaign, out).await?,
+        labels(&view, out)?,
+        attempts(store, &view, out).await?,
     ])
 }
 
 /// finished.parquet: one row per result.
-fn finished(results: &[queue::ResultRow], out: &Path) -> Result<(PathBuf, usize)> {
+fn finished(results: &[&Finished], out: &Path) -> Result<(PathBuf, usize)> {
     let mut finished = Table::new();
-    let decoded: Vec<StoredResult> = results
-        .iter()
-        .map(|r| StoredResult::from_json(&r.result.summary, r.job))
-        .collect::<Result<_, _>>()?;
-    finished.i64("job_id", results.iter().map(|r| Some(r.job)).collect());
-    params(&mut finished, &results.iter().map(|r| &r.params).collect::<Vec<_>>());
-    finished.str("status", results.iter().map(|r| Some(r.result.status.as_str().to_string())).collect());
-    finished.str("kind", results.iter().map(|r| r.result.kind.clone()).collect());
-    finished.str("reason", results.iter().map(|r| r.result.reason.clone()).collect());
-    finished.f64("t_reached", results.iter().map(|r| Some(r.result.t_reached)).collect());
+    let rows: Vec<&queue::ResultRow> = results.iter().map(|r| &r.row).collect();
+    finished.i64("job_id", rows.iter().map(|r| Some(r.job)).collect());
+    params(&mut finished, &rows.iter().map(|r| &r.params).collect::<Vec<_>>());
+    finished.str("status", rows.iter().map(|r| Some(r.result.status.as_str().to_string())).collect());
+    finished.str("kind", rows.iter().map(|r| r.result.kind.clone()).collect());
+    finished.str("reason", rows.iter().map(|r| r.result.reason.clone()).collect());
+    finished.f64("t_reached", rows.iter().map(|r| Some(r.result.t_reached)).collect());
     // the final sample's fields, read from the record (a renamed field is a compile error,
     // never an all-null column)
     let last = |field: fn(&SampleRecord) -> Option<f64>| -> Vec<Option<f64>> {
-        decoded.iter().map(|d| d.result.final_sample.as_ref().and_then(field)).collect()
+        results.iter().map(|d| d.stored.result.final_sample.as_ref().and_then(field)).collect()
     };
     finished.f64("d_end", last(|s| s.d));
     finished.f64("v_sed_end", last(|s| Some(s.v_sed)));
@@ -171,7 +170,7 @@ const SERIES_GROUP: usize = 100_000;
 
 /// series.parquet: every sample of every finished job, every observable (a column each,
 /// null where a run has none, such as d in free space), streamed a row group at a time.
-async fn series(store: &Store, results: &[queue::ResultRow], out: &Path) -> Result<(PathBuf, usize)> {
+async fn series(store: &Store, results: &[&Finished], out: &Path) -> Result<(PathBuf, usize)> {
     let path = out.join("series.parquet");
     // (job, sample index, the sample)
     let group = |rows: &[(i64, i64, SampleRecord)]| {
@@ -187,8 +186,9 @@ async fn series(store: &Store, results: &[queue::ResultRow], out: &Path) -> Resu
     let mut w = RowGroups::create(&group(&[]), "series", &path)?;
     let (mut rows, mut total) = (Vec::new(), 0);
     for r in results {
-        for (idx, s) in runner::label::samples_of(store, r.job).await?.into_iter().enumerate() {
-            rows.push((r.job, idx as i64, s));
+        let job = r.row.job;
+        for (idx, s) in runner::label::samples_of(store, job).await?.into_iter().enumerate() {
+            rows.push((job, idx as i64, s));
         }
         if rows.len() >= SERIES_GROUP {
             w.put(&group(&rows))?;
@@ -204,44 +204,38 @@ async fn series(store: &Store, results: &[queue::ResultRow], out: &Path) -> Resu
     Ok((path, total))
 }
 
-/// labels.parquet: the metrics tables read most, and all of them as JSON.
-async fn labels(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
-    let labels = store.labels(Some(campaign), i64::from(classify::CLASSIFIER_VERSION)).await?;
+/// labels.parquet: the metrics tables read most, and all of them as JSON; in job order.
+fn labels(view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
+    let mut labels: Vec<&Labelled> = view.labels().iter().collect();
+    labels.sort_by_key(|l| l.job);
     let mut lt = Table::new();
     lt.i64("job_id", labels.iter().map(|l| Some(l.job)).collect());
     params(&mut lt, &labels.iter().map(|l| &l.params).collect::<Vec<_>>());
-    lt.str("label", labels.iter().map(|l| Some(l.label.clone())).collect());
+    lt.str("label", labels.iter().map(|l| Some(l.phase.as_str().to_string())).collect());
     lt.i64(
         "classifier_version",
         labels.iter().map(|_| Some(i64::from(classify::CLASSIFIER_VERSION))).collect(),
     );
     let metric = |name: &str| -> Vec<Option<f64>> {
-        labels
-            .iter()
-            .map(|l| {
-                serde_json::from_str::<serde_json::Value>(&l.metrics)
-                    .ok()
-                    .and_then(|m| m.get(name).and_then(|v| v.as_f64()))
-            })
-            .collect()
+        labels.iter().map(|l| l.metrics.get(name).and_then(|v| v.as_f64())).collect()
     };
     for m in
         [classify::metric::D_S, classify::metric::K, classify::metric::V_TERMINAL, classify::metric::B_FINAL]
     {
         lt.f64(m, metric(m));
     }
-    lt.str("metrics", labels.iter().map(|l| Some(l.metrics.clone())).collect());
+    lt.str("metrics", labels.iter().map(|l| Some(l.metrics.to_string())).collect());
     let path = out.join("labels.parquet");
     lt.write("labels", &path)?;
     Ok((path, labels.len()))
 }
 
 /// attempts.parquet: every attempt of every job of the campaign.
-async fn attempts(store: &Store, campaign: &str, out: &Path) -> Result<(PathBuf, usize)> {
+async fn attempts(store: &Store, view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
     let mut attempts = Vec::new();
-    for job in store.select(campaign).await? {
-        for a in store.attempts(job).await? {
-            attempts.push((job, a));
+    for job in &view.jobs {
+        for a in store.attempts(job.id).await? {
+            attempts.push((job.id, a));
         }
     }
     let mut at = Table::new();

@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use serde_json::json;
 use sheet_core::observe::centre_of_mass;
 use sheet_core::rigid::rigid_motion;
 use sheet_core::vec3::dot;
@@ -30,15 +29,25 @@ pub fn run(args: Args) -> Result<ExitCode> {
     scene.forces(&x, &mut f).context("cannot evaluate the forces of the initial sheet")?;
     let c = centre_of_mass(&scene.mesh().areas, &x);
     let (u, w) = rigid_motion(&scene.kernel(), &x, &f, c)?;
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&json!({
-            "kernel": scene.kernel().name(),
-            "nodes": x.len(),
-            "velocity": u,
-            "angular_velocity": w,
-            "v_sed": dot(u, scene.g_hat()),
-        }))?
-    );
+    let out = RigidMotion {
+        kernel: scene.kernel().name(),
+        nodes: x.len(),
+        velocity: u,
+        angular_velocity: w,
+        v_sed: dot(u, scene.g_hat()),
+    };
+    println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(ExitCode::SUCCESS)
+}
+
+/// `settle rigid`'s output, a field per key (the keys in the alphabetical order the
+/// output has always had).
+#[derive(serde::Serialize)]
+struct RigidMotion {
+    angular_velocity: [f64; 3],
+    kernel: &'static str,
+    nodes: usize,
+    /// The settling velocity, the sample observable's name.
+    v_sed: f64,
+    velocity: [f64; 3],
 }

@@ -188,3 +188,45 @@ fn every_avx2_clone_has_fma() {
     assert!(clones >= 4, "the multiversioned loops were not found ({clones})");
     assert!(bad.is_empty(), "AVX2 clones without FMA: {bad:#?}");
 }
+
+/// A metric or observable key is spelled as a string literal in at most two source files
+/// outside sheet-core and the tests, and only in the modules that own the names:
+/// `classify::metric` (a label's metrics), `runner::records` (the sample record, whose
+/// keys are its field names) and `sweep::axis` (`phi_deg` is both a swept parameter and
+/// an observable). Every other reader uses their constants or the record's fields, so a
+/// renamed key is a compile error, not an empty column. The one-letter keys (`t`, `d`,
+/// `b`, `k`) are left out: they are also plain axis labels and other quantities' output
+/// fields (the plate's glide height `d`), which a text search cannot tell apart.
+#[test]
+fn a_metric_or_observable_key_is_spelled_only_where_it_is_owned() {
+    const OWNERS: [&str; 3] =
+        ["crates/classify/src/lib.rs", "crates/runner/src/records.rs", "crates/sweep/src/lib.rs"];
+    let keys: BTreeSet<&str> = classify::metric::ALL
+        .iter()
+        .chain(runner::SampleRecord::NAMES)
+        .copied()
+        .filter(|k| k.len() > 1)
+        .collect();
+    assert!(keys.len() > 40 && keys.contains("v_sed") && keys.contains("d_s"), "{keys:?}");
+    let mut spelled: BTreeMap<&str, Vec<String>> = BTreeMap::new();
+    for r in roots().into_iter().filter(|r| !r.starts_with(root().join("crates/sheet-core"))) {
+        let mut files = Vec::new();
+        rust_files(&r, &mut files);
+        for f in files.iter().filter(|f| !f.ends_with("tests.rs")) {
+            let text = code(f);
+            let name = f.strip_prefix(root()).unwrap().display().to_string();
+            for k in &keys {
+                if text.contains(&format!("\"{k}\"")) {
+                    spelled.entry(k).or_default().push(name.clone());
+                }
+            }
+        }
+    }
+    let bad: Vec<String> = spelled
+        .iter()
+        .filter(|(_, files)| files.len() > 2 || files.iter().any(|f| !OWNERS.contains(&f.as_str())))
+        .map(|(k, files)| format!("{k}: {files:?}"))
+        .collect();
+    assert!(spelled.contains_key("d_s"), "the metric module was not read: {spelled:?}");
+    assert!(bad.is_empty(), "keys spelled outside their owners: {bad:#?}");
+}

@@ -266,7 +266,7 @@ pub(super) fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
                 .bold_line_style(BLACK.mix(0.08))
                 .x_label_formatter(&|v| if e_gs.is_some() { String::new() } else { log_tick(v) })
                 .x_desc("E_G")
-                .y_desc(if k == 0 { "v_sed" } else { "B" })
+                .y_desc(if k == 0 { classify::metric::V_SED } else { "B" })
                 .draw()
                 .map_err(e)?;
             for p in &pts {

@@ -93,9 +93,9 @@ fn draw_slice<DB: DrawingBackend>(
 
 fn axis_desc(a: &study::map::MapAxis) -> String {
     match a.name.as_str() {
-        "e_g" => "E_G (log scale)".into(),
-        "alpha_deg" => "wall tilt alpha [deg]".into(),
-        "phi_deg" => "initial orientation phi [deg]".into(),
+        sweep::axis::E_G => "E_G (log scale)".into(),
+        sweep::axis::ALPHA_DEG => "wall tilt alpha [deg]".into(),
+        sweep::axis::PHI_DEG => "initial orientation phi [deg]".into(),
         other => other.to_string(),
     }
 }

@@ -51,7 +51,7 @@ fn colour(label: Option<&str>) -> String {
 }
 
 /// The parameters the diagram reads, in the order `Store::cells` returns them.
-pub(crate) const AXES: [&str; 4] = ["e_g", "alpha_deg", "d0", "phi_deg"];
+pub(crate) const AXES: [&str; 4] = sweep::axis::ALL;
 
 /// The phase diagram of a campaign's cells: E_G across, alpha (or phi) down, a panel for
 /// each d0; a cell that holds several jobs (phi, seeds) takes its most frequent label,
@@ -59,7 +59,7 @@ pub(crate) const AXES: [&str; 4] = ["e_g", "alpha_deg", "d0", "phi_deg"];
 pub(crate) fn diagram(cells: &[Cell]) -> String {
     let at = |n: &str| AXES.iter().position(|a| *a == n).expect("an axis");
     let has = |n: &str| cells.iter().any(|c| c.values[at(n)].is_some());
-    let y_name = if has("alpha_deg") { "alpha_deg" } else { "phi_deg" };
+    let y_name = if has(sweep::axis::ALPHA_DEG) { sweep::axis::ALPHA_DEG } else { sweep::axis::PHI_DEG };
     let key = |c: &Cell, names: &[&str]| names.iter().find_map(|n| c.values[at(n)]);
     // (panel, y, x) -> jobs
     type Grid = BTreeMap<(u64, u64, u64), Vec<usize>>;

@@ -21,7 +21,7 @@ snapshot_dt = 5.0
 "#;
 
 const CHECK: &str = r#"
-import sys, sqlite3, xml.etree.ElementTree as ET
+import sys, json, sqlite3, xml.etree.ElementTree as ET
 import numpy as np, meshio, pyarrow.parquet as pq
 db, out, parquet = sys.argv[1], sys.argv[2], sys.argv[3]
 con = sqlite3.connect(db)
@@ -34,6 +34,8 @@ assert series.schema.field("d").type == "double" and series.schema.field("job_id
 assert series.column("t").to_pylist() == [float(k) for k in range(21)]
 labels = pq.read_table(parquet + "/labels.parquet").to_pylist()
 assert [l["label"] for l in labels] == [r[0] for r in con.execute("SELECT label FROM labels ORDER BY job_id")]
+assert [json.loads(l["metrics"]) for l in labels] == [json.loads(r[0]) for r in con.execute("SELECT metrics FROM labels ORDER BY job_id")]
+assert labels[0]["d_s"] == json.loads(labels[0]["metrics"]).get("d_s"), labels[0]
 att = pq.read_table(parquet + "/attempts.parquet").to_pylist()
 assert len(att) == 1 and att[0]["outcome"] == "done" and att[0]["evals"] > 0
 rows = sqlite3.connect(db).execute("SELECT idx, t, nodes, data FROM frames WHERE job_id = 1 ORDER BY idx").fetchall()

@@ -2,7 +2,6 @@
 
 use crate::green::image;
 use crate::panel::{edges, rectangle, GAUSS4};
-use faer::linalg::solvers::Solve;
 
 use crate::{cross, V3};
 
@@ -220,9 +219,7 @@ pub fn resistance(plate: &Plate, fluid: Fluid, n: usize) -> Result<Resistance, C
             }
         }
     }
-    // sequential, so that the bits do not depend on the machine's cores
-    faer::set_global_parallelism(faer::Par::Seq);
-    let f = a.partial_piv_lu().solve(&rhs);
+    let f = solve_sequential(a, rhs);
     let mut matrix = [[0.0; 6]; 6];
     for col in 0..6 {
         let (mut force, mut torque) = ([0.0; 3], [0.0; 3]);
@@ -244,4 +241,34 @@ pub fn resistance(plate: &Plate, fluid: Fluid, n: usize) -> Result<Resistance, C
         return Err(ContinuumError::Singular);
     }
     Ok(Resistance { matrix, panels: n })
+}
+
+/// A^-1 b by faer's LU with partial pivoting, called with its parallelism explicit and
+/// sequential, so that the bits do not depend on the machine's cores (faer's solver types
+/// read a process-wide setting instead; this is the same algorithm, the same factors).
+fn solve_sequential(mut a: faer::Mat<f64>, mut b: faer::Mat<f64>) -> faer::Mat<f64> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::lu::partial_pivoting::{factor, solve};
+    let (n, par) = (a.nrows(), faer::Par::Seq);
+    let (mut fwd, mut bwd) = (vec![0usize; n], vec![0usize; n]);
+    let mut buf = MemBuffer::new(factor::lu_in_place_scratch::<usize, f64>(n, n, par, Default::default()));
+    factor::lu_in_place(a.as_mut(), &mut fwd, &mut bwd, par, MemStack::new(&mut buf), Default::default());
+    let l = faer::Mat::from_fn(n, n, |i, j| match i.cmp(&j) {
+        std::cmp::Ordering::Greater => a[(i, j)],
+        std::cmp::Ordering::Equal => 1.0,
+        std::cmp::Ordering::Less => 0.0,
+    });
+    let u = faer::Mat::from_fn(n, n, |i, j| if i <= j { a[(i, j)] } else { 0.0 });
+    let mut buf = MemBuffer::new(solve::solve_in_place_scratch::<usize, f64>(n, b.ncols(), par));
+    let perm = faer::perm::PermRef::new_checked(&fwd, &bwd, n);
+    solve::solve_in_place_with_conj(
+        l.as_ref(),
+        u.as_ref(),
+        perm,
+        faer::Conj::No,
+        b.as_mut(),
+        par,
+        MemStack::new(&mut buf),
+    );
+    b
 }

@@ -19,12 +19,12 @@ pub fn series_of(samples: &[SampleRecord], wall: bool, job: i64) -> Result<Serie
         s.drift.push(r.drift);
         s.normal.push(r.normal());
         if wall {
-            let missing = |key: &str| RunnerError::Record {
+            let (d, gap) = r.wall().map_err(|key| RunnerError::Record {
                 what: format!("a sample of job {job} at t = {}", r.t),
                 cause: format!("a wall run's sample has no `{key}`"),
-            };
-            s.d.push(r.d.ok_or_else(|| missing("d"))?);
-            s.min_wall_gap.push(r.min_wall_gap.ok_or_else(|| missing("min_wall_gap"))?);
+            })?;
+            s.d.push(d);
+            s.min_wall_gap.push(gap);
         }
     }
     Ok(s)

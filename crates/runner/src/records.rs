@@ -129,6 +129,12 @@ sample_record! {
 }
 
 impl SampleRecord {
+    /// A wall run's d and smallest node-to-wall gap; the name of the column that is
+    /// absent if either is.
+    pub fn wall(&self) -> Result<(f64, f64), &'static str> {
+        Ok((self.d.ok_or("d")?, self.min_wall_gap.ok_or("min_wall_gap")?))
+    }
+
     /// The record of a sample. Every value gets `+ 0.0`, so a stored -0.0 reads +0.0
     /// (the bits the store has always kept).
     pub fn of(s: &Sample) -> SampleRecord {

@@ -64,8 +64,7 @@ fn dense_timings(spec: &SceneSpec) {
     let t = Instant::now();
     let a =
         faer::Mat::<f64>::from_fn(dim, dim, |i, j| if i == j { 1.0 } else { 0.0 } - 0.1 * jac[j * dim + i]);
-    faer::set_global_parallelism(faer::Par::Seq);
-    let _lu = a.partial_piv_lu();
+    let _lu = sheet_core::lu::DenseLu::new(a, faer::Par::Seq);
     println!("factorisation: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
 }
 

@@ -46,6 +46,7 @@ pub mod forces;
 pub mod integrate;
 pub mod jacobian;
 pub mod kernels;
+pub mod lu;
 pub mod mesh;
 pub mod observe;
 pub mod rigid;

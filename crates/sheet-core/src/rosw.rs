@@ -25,7 +25,7 @@
 //! for, is [`RoswState`]: a restored integrator rebuilds W and its factors from it with
 //! the same bits and goes on exactly as an uninterrupted one.
 
-use faer::linalg::solvers::Solve;
+use crate::lu::{DenseLu, SparseLu, SparseSymbolic};
 use serde::{Deserialize, Serialize};
 
 use crate::error::RhsError;
@@ -159,6 +159,10 @@ pub struct RoswState {
     pub krylov_evals: u64,
 }
 
+/// The factorisations' and solves' parallelism: sequential, so that their bits do not
+/// depend on the thread count (passed to faer explicitly; its global setting is not read).
+const LU_PAR: faer::Par = faer::Par::Seq;
+
 /// ROS34PW2 with error control (an absolute tolerance on the RMS of the local error, as
 /// for the explicit methods) and dense output.
 pub struct Rosw {
@@ -174,12 +178,12 @@ pub struct Rosw {
     w_valid: bool,
     /// The preconditioner's factors, in single precision: it only needs to be close, and
     /// its solves, which read the whole matrix, take half the memory traffic.
-    lu: Option<faer::linalg::solvers::PartialPivLu<f32>>,
+    lu: Option<DenseLu<f32>>,
     /// The sparse preconditioner: W's triplets (empty: dense), the symbolic and the
     /// numeric factorisation.
     sw: Vec<(usize, usize, f64)>,
-    ssym: Option<faer::sparse::linalg::solvers::SymbolicLu<usize>>,
-    slu: Option<faer::sparse::linalg::solvers::Lu<usize, f32>>,
+    ssym: Option<SparseSymbolic>,
+    slu: Option<SparseLu<f32>>,
     u: [Vec<f64>; 4],
     stage: Vec<f64>,
     fs: Vec<f64>,
@@ -337,16 +341,14 @@ impl Rosw {
         }
         // sequential: a parallel factorisation's bits depend on the thread count (and on
         // two threads here it was slower, 4.8 s against 4.1 for the reference case)
-        faer::set_global_parallelism(faer::Par::Seq);
-        self.lu = Some(a.partial_piv_lu());
+        self.lu = Some(DenseLu::new(a, LU_PAR));
         self.state.h_factored = h;
         self.state.factorisations += 1;
     }
 
     /// The sparse LU (single precision, like the dense one) of I - hg W from W's triplets;
     /// None when the matrix cannot be factorised.
-    fn factor_sparse(&mut self, hg: f64) -> Option<faer::sparse::linalg::solvers::Lu<usize, f32>> {
-        use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+    fn factor_sparse(&mut self, hg: f64) -> Option<SparseLu<f32>> {
         use faer::sparse::{SparseColMat, Triplet};
         let n = self.state.y.len();
         let entries: Vec<Triplet<usize, usize, f32>> = self
@@ -355,32 +357,31 @@ impl Rosw {
             .map(|&(r, c, v)| Triplet::new(r, c, (if r == c { 1.0 } else { 0.0 } - hg * v) as f32))
             .collect();
         let a = SparseColMat::<usize, f32>::try_new_from_triplets(n, n, &entries).ok()?;
-        faer::set_global_parallelism(faer::Par::Seq);
         if self.ssym.is_none() {
-            self.ssym = Some(SymbolicLu::try_new(a.symbolic()).ok()?);
+            self.ssym = Some(SparseSymbolic::new(a.symbolic())?);
         }
-        let lu = Lu::try_new_with_symbolic(self.ssym.clone()?, a.as_ref()).ok()?;
+        let lu = SparseLu::new(self.ssym.as_ref()?, a.as_ref(), LU_PAR)?;
         // a factorisation that overflowed in single precision is no preconditioner
         let mut probe = faer::Mat::<f32>::from_fn(n, 1, |_, _| 1.0);
-        lu.solve_in_place(probe.as_mut());
+        lu.solve_in_place(probe.as_mut(), LU_PAR);
         (0..n).all(|i| probe[(i, 0)].is_finite()).then_some(lu)
     }
 
     /// Applies the preconditioner, the factorisation of I - h_p gamma W_p, in place.
     fn precondition(&mut self, v: &mut [f64]) {
         /// v = P^-1 v through single precision.
-        fn solve_f32(p: &impl Solve<f32>, col: &mut faer::Mat<f32>, v: &mut [f64]) {
+        fn solve_f32(solve: impl Fn(faer::MatMut<'_, f32>), col: &mut faer::Mat<f32>, v: &mut [f64]) {
             for (i, x) in v.iter().enumerate() {
                 col[(i, 0)] = *x as f32;
             }
-            p.solve_in_place(col.as_mut());
+            solve(col.as_mut());
             for (i, x) in v.iter_mut().enumerate() {
                 *x = f64::from(col[(i, 0)]);
             }
         }
         match (&self.slu, &self.lu) {
-            (Some(slu), _) => solve_f32(slu, &mut self.rhs_col, v),
-            (None, Some(lu)) => solve_f32(lu, &mut self.rhs_col, v),
+            (Some(slu), _) => solve_f32(|c| slu.solve_in_place(c, LU_PAR), &mut self.rhs_col, v),
+            (None, Some(lu)) => solve_f32(|c| lu.solve_in_place(c, LU_PAR), &mut self.rhs_col, v),
             (None, None) => panic!("factored before solving"),
         }
     }

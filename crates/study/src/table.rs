@@ -126,7 +126,7 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
             out.push_str("\nFree space (conformation, terminal settling velocity, final B, largest lateral drift):\n\n");
         }
         out.push_str(&line(
-            ["E_G", "phi", "conformation", "v_sed", "B", "max drift"].map(String::from).to_vec(),
+            ["E_G", "phi", "conformation", metric::V_SED, "B", "max drift"].map(String::from).to_vec(),
         ));
         out.push('\n');
         if !csv {
