@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use sheet_core::observe::centre_of_mass;
-use sheet_core::rigid::rigid_motion;
+use sheet_core::rigid::rigid_motion_of;
 use sheet_core::vec3::dot;
 use sheet_core::Scene;
 
@@ -28,7 +28,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let mut f = vec![[0.0; 3]; x.len()];
     scene.forces(&x, &mut f).context("cannot evaluate the forces of the initial sheet")?;
     let c = centre_of_mass(&scene.mesh().areas, &x);
-    let (u, w) = rigid_motion(&scene.kernel(), &x, &f, c)?;
+    let (u, w) = rigid_motion_of(scene.mobility_matrix(&x), &x, &f, c)?;
     let out = RigidMotion {
         kernel: scene.kernel().name(),
         nodes: x.len(),

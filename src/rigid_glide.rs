@@ -22,6 +22,10 @@ pub struct RigidGlideArgs {
     /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
     #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
     kappa_lmin: Vec<f64>,
+    /// The fluid's quadrature refined this many times (`sheet.quadrature`: forces on the
+    /// nodes, blobs on the grid refined r times; 1: the paper's model).
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    quadrature: Vec<usize>,
     /// The start's centre height (default: the continuum plate's glide state).
     #[arg(long, requires = "tilt")]
     d: Option<f64>,
@@ -40,6 +44,7 @@ pub struct RigidGlideArgs {
 struct Row {
     n: usize,
     kappa_lmin: f64,
+    quadrature: usize,
     glide: Option<continuum::glide::Glide>,
     seconds: f64,
 }
@@ -66,7 +71,7 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
     if !(a.alpha.is_finite() && (0.0..90.0).contains(&a.alpha)) {
         bail!("--alpha {}: give 0 to 90 degrees (not 90)", a.alpha);
     }
-    check_sheets(&a.n, &a.kappa_lmin)?;
+    check_sheets(&a.n, &a.kappa_lmin, &a.quadrature)?;
     // the reference: the continuum plate's glide state nearest the start asked for (or
     // the first found)
     let found =
@@ -97,10 +102,12 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
     let mut rows = Vec::new();
     for &n in &a.n {
         for &k in &a.kappa_lmin {
-            let t = std::time::Instant::now();
-            let sheet = study::rigid_limit::RigidSheet::new(n, k)?;
-            let glide = sheet.glide(a.alpha, d0, t0);
-            rows.push(Row { n, kappa_lmin: k, glide, seconds: t.elapsed().as_secs_f64() });
+            for &q in &a.quadrature {
+                let t = std::time::Instant::now();
+                let sheet = study::rigid_limit::RigidSheet::new(n, k)?.with_quadrature(q);
+                let glide = sheet.glide(a.alpha, d0, t0);
+                rows.push(Row { n, kappa_lmin: k, quadrature: q, glide, seconds: t.elapsed().as_secs_f64() });
+            }
         }
     }
     if a.format == "json" {
@@ -109,7 +116,7 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
             "start": {"d": d0, "tilt_deg": t0},
             "continuum": reference.as_ref().map(|g| serde_json::json!({"panels": a.panels, "state": state_json(g)})),
             "sheets": rows.iter().map(|r| serde_json::json!({
-                "n": r.n, "kappa_lmin": r.kappa_lmin, "seconds": r.seconds,
+                "n": r.n, "kappa_lmin": r.kappa_lmin, "quadrature": r.quadrature, "seconds": r.seconds,
                 "glide": r.glide.as_ref().map(state_json),
             })).collect::<Vec<_>>(),
         });
@@ -117,17 +124,18 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     println!("alpha = {}: the rigid discrete sheet's glide from (d, tilt) = ({d0:.4}, {t0:.2})", a.alpha);
-    println!("| n | kappa l_min | d | gap | tilt deg | u along | eigenvalues | stable | time |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("| n | kappa l_min | quadrature | d | gap | tilt deg | u along | eigenvalues | stable | time |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
+        let (n, k, q) = (r.n, r.kappa_lmin, r.quadrature);
         match &r.glide {
-            Some(g) => println!("| {} | {} | {} | {:.0} s |", r.n, r.kappa_lmin, state_cells(g), r.seconds),
-            None => println!("| {} | {} | none near | | | | | | {:.0} s |", r.n, r.kappa_lmin, r.seconds),
+            Some(g) => println!("| {n} | {k} | {q} | {} | {:.0} s |", state_cells(g), r.seconds),
+            None => println!("| {n} | {k} | {q} | none near | | | | | | {:.0} s |", r.seconds),
         }
     }
     match &reference {
-        Some(g) => println!("| continuum ({} panels) | | {} | |", a.panels, state_cells(g)),
-        None => println!("| continuum ({} panels) | | no glide state | | | | | | |", a.panels),
+        Some(g) => println!("| continuum ({} panels) | | | {} | |", a.panels, state_cells(g)),
+        None => println!("| continuum ({} panels) | | | no glide state | | | | | | |", a.panels),
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -147,6 +155,10 @@ pub struct RigidResistanceArgs {
     /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
     #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
     kappa_lmin: Vec<f64>,
+    /// The fluid's quadrature refined this many times (`sheet.quadrature`: forces on the
+    /// nodes, blobs on the grid refined r times; 1: the paper's model).
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    quadrature: Vec<usize>,
     /// Panels per side of the continuum plate.
     #[arg(long, default_value_t = 16)]
     panels: usize,
@@ -158,9 +170,12 @@ pub struct RigidResistanceArgs {
 /// The names of the resistance matrix's diagonal, in its order.
 const DIAGONAL: [&str; 6] = ["R_xx", "R_yy", "R_zz", "R_rx", "R_ry", "R_rz"];
 
-fn check_sheets(n: &[usize], kappa_lmin: &[f64]) -> Result<()> {
+fn check_sheets(n: &[usize], kappa_lmin: &[f64], quadrature: &[usize]) -> Result<()> {
     if let Some(&n) = n.iter().find(|&&n| !(3..=129).contains(&n)) {
         bail!("--n {n}: give 3 to 129 nodes per side");
+    }
+    if let Some(&q) = quadrature.iter().find(|&&q| !(1..=sheet_core::spec::MAX_QUADRATURE).contains(&q)) {
+        bail!("--quadrature {q}: give 1 to {} (1: the paper's model)", sheet_core::spec::MAX_QUADRATURE);
     }
     if let Some(k) = kappa_lmin.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
         bail!("--kappa-lmin {k}: give a positive number");
@@ -172,7 +187,7 @@ fn check_sheets(n: &[usize], kappa_lmin: &[f64]) -> Result<()> {
 /// height and tilt beside the wall against the exact plate's (its diagonal, and each
 /// discrete entry's difference from the plate's; the whole matrices as JSON).
 pub fn resistance(a: RigidResistanceArgs) -> Result<ExitCode> {
-    check_sheets(&a.n, &a.kappa_lmin)?;
+    check_sheets(&a.n, &a.kappa_lmin, &a.quadrature)?;
     let lowest = a.d - a.tilt.to_radians().sin().abs();
     if !(a.d.is_finite() && a.tilt.is_finite() && lowest > 0.0) {
         bail!("--d {} --tilt {}: the plate's lowest point ({lowest:.4}) must be above the wall", a.d, a.tilt);
@@ -182,16 +197,20 @@ pub fn resistance(a: RigidResistanceArgs) -> Result<ExitCode> {
     let mut rows = Vec::new();
     for &n in &a.n {
         for &k in &a.kappa_lmin {
-            let sheet = study::rigid_limit::RigidSheet::new(n, k)?;
-            let Some(r) = sheet.resistance(a.d, a.tilt) else {
-                bail!("n = {n}, kappa l_min = {k}: the sheet at d = {} and tilt {} is not above the wall, or its mobility is singular", a.d, a.tilt);
-            };
-            rows.push((n, k, r));
+            for &q in &a.quadrature {
+                let sheet = study::rigid_limit::RigidSheet::new(n, k)?.with_quadrature(q);
+                let Some(r) = sheet.resistance(a.d, a.tilt) else {
+                    bail!("n = {n}, kappa l_min = {k}, quadrature {q}: the sheet at d = {} and tilt {} is not above the wall, or its mobility is singular", a.d, a.tilt);
+                };
+                rows.push((n, k, q, r));
+            }
         }
     }
     if a.format == "json" {
-        let sheets: Vec<serde_json::Value> =
-            rows.iter().map(|(n, k, r)| serde_json::json!({"n": n, "kappa_lmin": k, "matrix": r})).collect();
+        let sheets: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(n, k, q, r)| serde_json::json!({"n": n, "kappa_lmin": k, "quadrature": q, "matrix": r}))
+            .collect();
         let out = serde_json::json!({"d": a.d, "tilt_deg": a.tilt, "gap": lowest,
             "continuum": {"panels": a.panels, "matrix": exact}, "sheets": sheets});
         println!("{out}");
@@ -213,8 +232,9 @@ pub fn resistance(a: RigidResistanceArgs) -> Result<ExitCode> {
             .join(" | ")
     };
     println!("| continuum ({} panels) | {} |", a.panels, cells(&exact, false));
-    for (n, k, r) in &rows {
-        println!("| n = {n}, kappa l_min = {k} | {} |", cells(r, true));
+    for (n, k, q, r) in &rows {
+        let quad = if *q > 1 { format!(", quadrature {q}") } else { String::new() };
+        println!("| n = {n}, kappa l_min = {k}{quad} | {} |", cells(r, true));
     }
     Ok(ExitCode::SUCCESS)
 }

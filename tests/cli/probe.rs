@@ -125,7 +125,7 @@ fn the_rigid_discrete_sheet_glides_as_the_validation_says() {
     assert!(
         o.status.success()
             && out.contains("from (d, tilt) = (0.6000, -15.00)")
-            && out.contains("| 13 | 2.1842 | 0.5622 |"),
+            && out.contains("| 13 | 2.1842 | 1 | 0.5622 |"),
         "{out}{}",
         stderr(&o)
     );
@@ -164,6 +164,48 @@ fn the_rigid_discrete_sheets_resistance_is_the_validations() {
     );
     let o = settle(&["study", "rigid-resistance", "--d", "0.3", "--tilt", "30"], None);
     assert!(!o.status.success() && stderr(&o).contains("must be above the wall"), "{}", stderr(&o));
+}
+
+/// The refined quadrature (`--quadrature`, the scene key `sheet.quadrature`) closes the
+/// film the paper's sheet leaks through (docs/VALIDATION.md section 5): at gap 0.3 the
+/// n = 13 sheet's R_yy rises from 320.6 to 398.3, 441.2 and 468.9 with r = 2, 3, 4,
+/// toward the plate's 519.9 (8 panels); and beside the 45-degree wall the sheet that finds no glide at r = 1 glides at r = 4
+/// (d 0.2486, tilt -6.68; the plate's 0.3396 and -8.45 at 8 panels).
+#[test]
+fn a_refined_quadrature_brings_the_rigid_sheet_to_the_plate() {
+    let args = ["study", "rigid-resistance", "--d", "0.3", "--n", "13", "--panels", "8", "--format", "json"];
+    let o = settle(&[&args[..], &["--quadrature", "1,2,3,4"]].concat(), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r_yy: Vec<f64> = (0..4).map(|k| v["sheets"][k]["matrix"][1][1].as_f64().unwrap()).collect();
+    for (got, want) in r_yy.iter().zip([320.57, 398.29, 441.18, 468.93]) {
+        assert!((got - want).abs() < 0.05, "{r_yy:?}");
+    }
+    let q: Vec<u64> = (0..4).map(|k| v["sheets"][k]["quadrature"].as_u64().unwrap()).collect();
+    assert_eq!(q, [1, 2, 3, 4]);
+    let o = settle(
+        &[
+            "study",
+            "rigid-glide",
+            "--alpha",
+            "45",
+            "--n",
+            "13",
+            "--quadrature",
+            "1,4",
+            "--d",
+            "0.3443",
+            "--tilt",
+            "-8.46",
+        ],
+        None,
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.contains("| 13 | 2.1842 | 1 | none near |"), "{out}");
+    assert!(out.contains("| 13 | 2.1842 | 4 | 0.2486 | 0.1322 | -6.68 |"), "{out}");
+    let o = settle(&["study", "rigid-resistance", "--d", "0.3", "--quadrature", "9"], None);
+    assert!(!o.status.success() && stderr(&o).contains("--quadrature 9: give 1 to 8"), "{}", stderr(&o));
 }
 
 /// `settle continuum trajectory`: from the paper's start (perpendicular to gravity,

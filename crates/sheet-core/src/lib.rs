@@ -49,6 +49,7 @@ pub mod kernels;
 pub mod lu;
 pub mod mesh;
 pub mod observe;
+pub mod quadrature;
 pub mod rigid;
 pub mod rng;
 pub mod rosw;

@@ -34,8 +34,15 @@ pub fn mobility_matrix(kernel: &Kernel, x: &[V3]) -> DMatrix<f64> {
 /// Resistance matrix R with [F; T] = R [U; Omega] for rigid motion about `centre`, F the
 /// total force and T the total torque the points exert on the fluid.
 pub fn resistance(kernel: &Kernel, x: &[V3], centre: V3) -> Result<Matrix6<f64>, RigidError> {
+    resistance_of(mobility_matrix(kernel, x), x, centre)
+}
+
+/// The resistance matrix (as [`resistance`]) of the points at `x` with the mobility `m`
+/// (u = M F, 3N x 3N), such as a finer quadrature's (`Quadrature::mobility_matrix`).
+pub fn resistance_of(m: DMatrix<f64>, x: &[V3], centre: V3) -> Result<Matrix6<f64>, RigidError> {
     let n = x.len();
-    let lu = mobility_matrix(kernel, x).lu();
+    assert_eq!(m.nrows(), 3 * n, "a 3N x 3N mobility");
+    let lu = m.lu();
     let mut r = Matrix6::zeros();
     for k in 0..6 {
         let mut u = DVector::zeros(3 * n);
@@ -73,7 +80,12 @@ pub fn resistance(kernel: &Kernel, x: &[V3], centre: V3) -> Result<Matrix6<f64>,
 /// Rigid settling: translational velocity U and angular velocity Omega of the points
 /// moving rigidly under nodal forces `f` (about `centre`).
 pub fn rigid_motion(kernel: &Kernel, x: &[V3], f: &[V3], centre: V3) -> Result<(V3, V3), RigidError> {
-    let r = resistance(kernel, x, centre)?;
+    rigid_motion_of(mobility_matrix(kernel, x), x, f, centre)
+}
+
+/// Rigid settling (as [`rigid_motion`]) with the mobility `m` of the points at `x`.
+pub fn rigid_motion_of(m: DMatrix<f64>, x: &[V3], f: &[V3], centre: V3) -> Result<(V3, V3), RigidError> {
+    let r = resistance_of(m, x, centre)?;
     let mut ft = Vector6::zeros();
     for (p, fa) in x.iter().zip(f) {
         let ta = cross(sub(*p, centre), *fa);

@@ -14,11 +14,20 @@ use crate::forces::{Bending, Gravity, LocalForces, Membrane, SelfRepulsion, Wall
 use crate::integrate::Rhs;
 use crate::kernels::{FastVelocity, Kernel};
 use crate::mesh::Mesh;
+use crate::quadrature::{fine_kernel, Quadrature};
 use crate::rng::SplitMix64;
 use crate::vec3::{add, cross, dot, norm, scale, V3};
 
 pub use crate::forces::Terms;
 pub use crate::spec::*;
+
+/// Runs `f` on `pool` (or, without one, on the caller's).
+fn in_pool<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
+}
 
 /// A built scene: mesh, initial state, force terms, fluid kernel.
 pub struct Scene {
@@ -39,10 +48,19 @@ pub struct Scene {
     pub(crate) terms: Terms,
     /// The fast engine, when the scene uses it.
     fast: Option<FastVelocity>,
+    /// The finer quadrature of the fluid and its kernel (`sheet.quadrature` > 1).
+    quadrature: Option<(Quadrature, Kernel)>,
+    /// The threads of the direct sums outside the fast engine (the reference kernels, the
+    /// refined quadrature, the printed Blakelet's difference): `exec.threads` of them, so
+    /// that no sum runs on the process-wide pool. Each target's sum runs in order on one
+    /// thread, so the bits do not depend on the count.
+    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     /// Initial node positions.
     pub(crate) initial: Vec<V3>,
     forces: Vec<V3>,
     velocities: Vec<V3>,
+    /// The refined quadrature's velocities (scratch of its evaluations).
+    fine_velocities: Vec<V3>,
     evals: u64,
     /// Wall time in the forces, the kernel sums and whole velocity evaluations so far (a
     /// statistic for `eval_split`; no result reads it).
@@ -103,11 +121,23 @@ impl Scene {
         };
         let nn = mesh.nodes();
         let threads = exec.threads.max(1);
+        let quadrature = (spec.sheet.quadrature > 1).then(|| {
+            (
+                Quadrature::new(spec.sheet.n, spec.sheet.quadrature),
+                fine_kernel(&kernel, spec.sheet.quadrature),
+            )
+        });
+        // the fluid's points: the nodes, or the refined quadrature's (a grid numbered like
+        // the nodes, every node one of them)
+        let (fluid_kernel, fluid_points, fluid_side) = match &quadrature {
+            Some((q, fine)) => (*fine, q.len(), q.side()),
+            None => (kernel, nn, spec.sheet.n),
+        };
         let fast = (spec.run.kernels == KernelImpl::Fast).then(|| {
-            let mut engine = FastVelocity::new(kernel, nn, threads);
+            let mut engine = FastVelocity::new(fluid_kernel, fluid_points, threads);
             if spec.run.far_field == FarField::Patches {
-                // validated: the sheet is large enough
-                let fitted = engine.use_patches(spec.sheet.n, spec.run.far_order());
+                // validated: the sheet is large enough (a refined grid is larger still)
+                let fitted = engine.use_patches(fluid_side, spec.run.far_order());
                 debug_assert!(fitted);
             }
             if threads > 1 {
@@ -123,8 +153,16 @@ impl Scene {
             }
             engine
         });
+        let direct = fast.is_none() || matches!(kernel, Kernel::BlakeletPrinted { .. });
+        let pool = direct
+            .then(|| {
+                rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok().map(std::sync::Arc::new)
+            })
+            .flatten();
         Ok(Scene {
             fast,
+            quadrature,
+            pool,
             spec,
             mesh,
             g_hat,
@@ -134,6 +172,7 @@ impl Scene {
             initial,
             forces: vec![[0.0; 3]; nn],
             velocities: vec![[0.0; 3]; nn],
+            fine_velocities: Vec::new(),
             evals: 0,
             timing: EvalTiming::default(),
             plan: None,
@@ -160,9 +199,19 @@ impl Scene {
         self.e_perp
     }
 
-    /// The fluid kernel.
+    /// The fluid kernel (of the nodes; with `sheet.quadrature` > 1 the fluid sees the
+    /// finer quadrature's: [`Scene::mobility_matrix`]).
     pub fn kernel(&self) -> Kernel {
         self.kernel
+    }
+
+    /// The dense 3N x 3N mobility u = M F of the nodes at `x`, through the finer quadrature
+    /// where the scene has one.
+    pub fn mobility_matrix(&self, x: &[V3]) -> nalgebra::DMatrix<f64> {
+        match &self.quadrature {
+            Some((q, fine)) => q.mobility_matrix(fine, x),
+            None => crate::rigid::mobility_matrix(&self.kernel, x),
+        }
     }
 
     /// The force terms (read only: a changed term would not reach the fast engine's
@@ -247,6 +296,9 @@ impl Scene {
             v.push("wall_repulsion");
         }
         v.push(self.kernel.name());
+        if self.quadrature.is_some() {
+            v.push("refined_quadrature");
+        }
         v
     }
 
@@ -324,15 +376,34 @@ impl Scene {
             }
             let start = Instant::now();
             match &mut self.fast {
+                Some(engine) if self.quadrature.is_some() => {
+                    // the engine sums every fine point's velocity; the nodes' are at theirs
+                    let q = &self.quadrature.as_ref().expect("a quadrature").0;
+                    let (xq, fq) = (q.positions(x), q.forces(&forces));
+                    let mut uq = std::mem::take(&mut self.fine_velocities);
+                    uq.resize(q.len(), [0.0; 3]);
+                    engine.velocities(&xq, &fq, &mut uq);
+                    for (i, u) in out.iter_mut().enumerate() {
+                        *u = uq[q.node_point(i)];
+                    }
+                    self.fine_velocities = uq;
+                }
                 Some(engine) => {
                     engine.velocities(x, &forces, out);
                     if let Kernel::BlakeletPrinted { kappa, eta } = self.kernel {
                         // the engine sums the regularized Blakelet; the printed sign's
                         // difference, pair by pair in a fixed order
-                        crate::kernels::add_printed_difference(kappa, eta, x, &forces, out);
+                        let add = || crate::kernels::add_printed_difference(kappa, eta, x, &forces, out);
+                        in_pool(self.pool.as_deref(), add);
                     }
                 }
-                None => self.kernel.velocities(x, &forces, x, out),
+                None => {
+                    let (kernel, quadrature) = (&self.kernel, &self.quadrature);
+                    in_pool(self.pool.as_deref(), || match quadrature {
+                        Some((q, fine)) => q.velocities(fine, x, &forces, out),
+                        None => kernel.velocities(x, &forces, x, out),
+                    })
+                }
             }
             self.timing.kernel_sums += start.elapsed();
             if let Some(node) = out.iter().position(|p| !p.iter().all(|c| c.is_finite())) {

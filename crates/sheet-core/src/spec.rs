@@ -25,6 +25,10 @@ fn is_true(v: &bool) -> bool {
     *v
 }
 
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+
 fn yes() -> bool {
     true
 }
@@ -125,7 +129,16 @@ pub struct SheetSpec {
     /// identities of jobs from before this key existed do not change).
     #[serde(skip_serializing_if = "is_default")]
     pub diagonals: Diagonals,
+    /// The fluid's quadrature, the mesh refined this many times (`crate::quadrature`):
+    /// 1 (the default, the paper's model) makes each node one blob; r > 1 spreads the
+    /// nodes' forces over the grid refined r times with blobs r times smaller. Written only
+    /// when not 1, so the identities of jobs from before this key do not change.
+    #[serde(skip_serializing_if = "is_one")]
+    pub quadrature: usize,
 }
+
+/// The largest `sheet.quadrature`.
+pub const MAX_QUADRATURE: usize = 8;
 
 impl Default for SheetSpec {
     fn default() -> Self {
@@ -137,6 +150,7 @@ impl Default for SheetSpec {
             kappa_lmin: 2.1842,
             eta: 1.0,
             diagonals: Diagonals::Alternating,
+            quadrature: 1,
         }
     }
 }
@@ -352,6 +366,7 @@ pub const SCENE_KEYS: &[&str] = &[
     "sheet.kappa_lmin",
     "sheet.eta",
     "sheet.diagonals",
+    "sheet.quadrature",
     "wall.alpha_deg",
     "wall.d0",
     "wall.d_lim",
@@ -427,6 +442,20 @@ impl SceneSpec {
         positive("sheet.kb_ratio", s.kb_ratio)?;
         positive("sheet.kappa_lmin", s.kappa_lmin)?;
         positive("sheet.eta", s.eta)?;
+        if !(1..=MAX_QUADRATURE).contains(&s.quadrature) {
+            return Err(SceneError::invalid(
+                "sheet.quadrature",
+                s.quadrature as f64,
+                &format!("must be 1 to {MAX_QUADRATURE} (1: each node one blob, the paper's model)"),
+            ));
+        }
+        if s.quadrature > 1 && self.wall.as_ref().is_some_and(|w| w.blakelet == BlakeletForm::Printed) {
+            return Err(SceneError::invalid(
+                "sheet.quadrature",
+                s.quadrature as f64,
+                "is for the regularized kernels: wall.blakelet = \"printed\" is a comparison of the paper's nodes only",
+            ));
+        }
         if let Some(w) = &self.wall {
             if !(w.alpha_deg.is_finite() && (0.0..90.0).contains(&w.alpha_deg)) {
                 return Err(SceneError::invalid("wall.alpha_deg", w.alpha_deg, "must lie in [0, 90)"));

@@ -7,7 +7,8 @@
 use continuum::glide::{characterise, fixed_point, Glide};
 use sheet_core::kernels::Kernel;
 use sheet_core::mesh::Mesh;
-use sheet_core::rigid::rigid_motion;
+use sheet_core::quadrature::{fine_kernel, Quadrature};
+use sheet_core::rigid::{mobility_matrix, resistance_of, rigid_motion_of};
 use sheet_core::spec::SheetSpec;
 
 use crate::error::StudyError;
@@ -17,6 +18,8 @@ use crate::error::StudyError;
 pub struct RigidSheet {
     mesh: Mesh,
     kernel: Kernel,
+    /// The finer quadrature of the fluid (`sheet.quadrature` > 1) and its kernel.
+    quadrature: Option<(Quadrature, Kernel)>,
 }
 
 impl RigidSheet {
@@ -26,7 +29,22 @@ impl RigidSheet {
         let spec = SheetSpec { n, kappa_lmin, ..SheetSpec::default() };
         let mesh = Mesh::of(&spec)?;
         let kernel = Kernel::Blakelet { kappa: kappa_lmin / mesh.l_min, eta: spec.eta };
-        Ok(RigidSheet { mesh, kernel })
+        Ok(RigidSheet { mesh, kernel, quadrature: None })
+    }
+
+    /// The same sheet whose fluid sees its forces through the quadrature refined `r` times
+    /// (the scene key `sheet.quadrature`; 1: the paper's model, each node one blob).
+    pub fn with_quadrature(mut self, r: usize) -> RigidSheet {
+        self.quadrature = (r > 1).then(|| (Quadrature::new(self.mesh.n, r), fine_kernel(&self.kernel, r)));
+        self
+    }
+
+    /// The nodes' mobility at `x`.
+    fn mobility(&self, x: &[[f64; 3]]) -> nalgebra::DMatrix<f64> {
+        match &self.quadrature {
+            Some((q, fine)) => q.mobility_matrix(fine, x),
+            None => mobility_matrix(&self.kernel, x),
+        }
     }
 
     /// (d', theta' in degrees) of the rigid sheet with its centre at height `d`, tilted by
@@ -56,7 +74,7 @@ impl RigidSheet {
         let a = alpha_deg.to_radians();
         let x = self.positions(d, tilt_deg)?;
         let f: Vec<[f64; 3]> = self.mesh.areas.iter().map(|w| [w * a.cos(), -w * a.sin(), 0.0]).collect();
-        rigid_motion(&self.kernel, &x, &f, [0.0, d, 0.0]).ok()
+        rigid_motion_of(self.mobility(&x), &x, &f, [0.0, d, 0.0]).ok()
     }
 
     /// The 6 x 6 resistance matrix about the centre at a state, in the continuum's layout
@@ -64,7 +82,7 @@ impl RigidSheet {
     /// node is not above the wall or the mobility is singular.
     pub fn resistance(&self, d: f64, tilt_deg: f64) -> Option<[[f64; 6]; 6]> {
         let x = self.positions(d, tilt_deg)?;
-        let r = sheet_core::rigid::resistance(&self.kernel, &x, [0.0, d, 0.0]).ok()?;
+        let r = resistance_of(self.mobility(&x), &x, [0.0, d, 0.0]).ok()?;
         Some(std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)])))
     }
 

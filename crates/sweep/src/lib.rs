@@ -768,6 +768,7 @@ t_end = 1.0
                     as &dyn Fn(&mut SceneSpec),
             ),
             ("wall.repulsion", &|s: &mut SceneSpec| s.wall.as_mut().unwrap().repulsion = false),
+            ("sheet.quadrature", &|s: &mut SceneSpec| s.sheet.quadrature = 2),
             ("start.phi_from", &|s: &mut SceneSpec| s.start.phi_from = sheet_core::scene::PhiFrom::Wall),
             ("run.preconditioner", &|s: &mut SceneSpec| {
                 s.run.preconditioner = sheet_core::scene::Preconditioner::Dense
@@ -804,6 +805,7 @@ t_end = 1.0
             .chain(
                 [
                     "sheet.diagonals",
+                    "sheet.quadrature",
                     "wall.repulsion",
                     "start.phi_from",
                     "run.preconditioner",
