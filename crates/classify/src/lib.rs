@@ -84,7 +84,8 @@ pub mod metric {
     pub const GAP_END: &str = "gap_end";
     /// Smallest node-to-wall gap over the final window.
     pub const GAP_MIN: &str = "gap_min";
-    /// `GAP_MIN` in units of the node spacing l_min (the resolution near the wall).
+    /// `GAP_MIN` in units of the node spacing l_min (the resolution near the wall; with the
+    /// fluid's quadrature refined r times, of l_min / r, the spacing the fluid sees).
     pub const GAP_MIN_LMIN: &str = "gap_min_lmin";
     /// `GAP_MIN` in units of the blob size 1/kappa.
     pub const GAP_MIN_BLOB: &str = "gap_min_blob";
@@ -372,10 +373,12 @@ pub struct RunInfo {
     pub d_lim: Option<f64>,
     /// Wall tilt from vertical, degrees, for wall runs (0: a vertical wall).
     pub alpha_deg: Option<f64>,
-    /// The mesh's node spacing l_min, when known (the resolution near the wall is
-    /// measured in it).
+    /// The spacing of the points the fluid sees, when known (the resolution near the wall
+    /// is measured in it): the mesh's node spacing l_min, or l_min / r when the scene
+    /// refines the fluid's quadrature r times (`sheet.quadrature`).
     pub l_min: Option<f64>,
-    /// The regularization's blob size 1/kappa, when known.
+    /// The blob size the fluid sees (1/kappa, or 1/(r kappa) with a refined quadrature),
+    /// when known.
     pub blob: Option<f64>,
     /// The run ended on numerical trouble: its kind and reason.
     pub numerical: Option<(String, String)>,

@@ -17,7 +17,7 @@
 use classify::{classify_wall, Phase, RunInfo, MIN_T_END};
 use sheet_core::SceneSpec;
 
-use crate::label::series_of;
+use crate::label::{run_info, series_of};
 use crate::records::SampleRecord;
 
 /// Checks per run (about).
@@ -40,14 +40,8 @@ pub struct Decider {
 impl Decider {
     /// A decider for a wall run of `spec` with `total` samples, or None (free space).
     pub fn new(spec: &SceneSpec, total: u64) -> Option<Decider> {
-        let wall = spec.wall.as_ref()?;
-        let info = RunInfo {
-            d_lim: Some(wall.d_lim),
-            alpha_deg: Some(wall.alpha_deg),
-            numerical: None,
-            l_min: Some(spec.sheet.l_min()),
-            blob: Some(spec.sheet.blob()),
-        };
+        spec.wall.as_ref()?;
+        let info = run_info(spec, None);
         Some(Decider {
             info,
             every: (total / CHECKS).max(1),
@@ -131,5 +125,22 @@ mod tests {
         assert!(why.contains("trapped"), "{why}");
         // free space is not ended early
         assert!(Decider::new(&SceneSpec::default(), 601).is_none());
+    }
+
+    /// The film under a sheet is measured in the spacing the fluid sees: the 0.109 film of
+    /// the 45-degree, E_G = 1 run of campaigns/near-wall-quadrature.toml is 0.66 node
+    /// spacings of the 13 x 13 mesh (under-resolved) but 2.6 spacings of its quadrature
+    /// refined four times (resolved).
+    #[test]
+    fn the_resolution_near_the_wall_is_in_the_spacing_the_fluid_sees() {
+        let mut spec = SceneSpec { wall: Some(Default::default()), ..Default::default() };
+        spec.sheet.n = 13;
+        let plain = run_info(&spec, None);
+        spec.sheet.quadrature = 4;
+        let refined = run_info(&spec, None);
+        assert_eq!((plain.l_min, refined.l_min), (Some(2.0 / 12.0), Some(2.0 / 48.0)));
+        assert!((refined.blob.unwrap() - plain.blob.unwrap() / 4.0).abs() < 1e-15);
+        assert_eq!(classify::under_resolved(Some(0.109 / plain.l_min.unwrap())), Some(true));
+        assert_eq!(classify::under_resolved(Some(0.109 / refined.l_min.unwrap())), Some(false));
     }
 }

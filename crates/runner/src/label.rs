@@ -30,6 +30,19 @@ pub fn series_of(samples: &[SampleRecord], wall: bool, job: i64) -> Result<Serie
     Ok(s)
 }
 
+/// What the classifier is told of a run of `spec`: the wall's repulsion range and tilt, the
+/// resolution near the wall (the spacing of the points the fluid sees and their blob size,
+/// refined with `sheet.quadrature`) and the numerical trouble it ended on, if any.
+pub fn run_info(spec: &sheet_core::SceneSpec, numerical: Option<(String, String)>) -> RunInfo {
+    RunInfo {
+        d_lim: spec.wall.as_ref().map(|w| w.d_lim),
+        alpha_deg: spec.wall.as_ref().map(|w| w.alpha_deg),
+        numerical,
+        l_min: Some(spec.sheet.fluid_spacing()),
+        blob: Some(spec.sheet.fluid_blob()),
+    }
+}
+
 /// A job's stored samples, decoded, in order.
 pub async fn samples_of(store: &Store, job: i64) -> Result<Vec<SampleRecord>, RunnerError> {
     let columns = store.sample_columns();
@@ -49,13 +62,7 @@ pub fn label_of(
     let numerical = (row.result.status == ResultStatus::Numerical).then(|| {
         (row.result.kind.clone().unwrap_or_default(), row.result.reason.clone().unwrap_or_default())
     });
-    let info = RunInfo {
-        d_lim: spec.wall.as_ref().map(|w| w.d_lim),
-        alpha_deg: spec.wall.as_ref().map(|w| w.alpha_deg),
-        numerical,
-        l_min: Some(spec.sheet.l_min()),
-        blob: Some(spec.sheet.blob()),
-    };
+    let info = run_info(&spec, numerical);
     if wall {
         return Ok(classify_wall(&series, &info));
     }

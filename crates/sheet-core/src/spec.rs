@@ -548,4 +548,16 @@ impl SheetSpec {
     pub fn blob(&self) -> f64 {
         self.l_min() / self.kappa_lmin
     }
+
+    /// The spacing of the points the fluid sees: l_min, or l_min / r with the quadrature
+    /// refined r times (`quadrature`): the resolution near the wall (docs/VALIDATION.md
+    /// section 6: the sheet's lubrication drag depends on the gap in these spacings).
+    pub fn fluid_spacing(&self) -> f64 {
+        self.l_min() / self.quadrature as f64
+    }
+
+    /// The blobs the fluid sees: 1/kappa, or 1/(r kappa) with the quadrature refined r times.
+    pub fn fluid_blob(&self) -> f64 {
+        self.blob() / self.quadrature as f64
+    }
 }
