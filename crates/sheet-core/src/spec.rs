@@ -428,8 +428,8 @@ fn non_negative(key: &str, v: f64) -> Result<(), SceneError> {
 }
 
 impl SceneSpec {
-    /// Checks every value; the error names the key and the value.
-    pub fn validate(&self) -> Result<(), SceneError> {
+    /// The sheet's keys (and the quadrature's compatibility with the wall's kernel).
+    fn validate_sheet(&self) -> Result<(), SceneError> {
         let s = &self.sheet;
         if s.n < 3 {
             return Err(SceneError::invalid("sheet.n", s.n as f64, "must be at least 3"));
@@ -456,6 +456,12 @@ impl SceneSpec {
                 "is for the regularized kernels: wall.blakelet = \"printed\" is a comparison of the paper's nodes only",
             ));
         }
+        Ok(())
+    }
+
+    /// Checks every value; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        self.validate_sheet()?;
         if let Some(w) = &self.wall {
             if !(w.alpha_deg.is_finite() && (0.0..90.0).contains(&w.alpha_deg)) {
                 return Err(SceneError::invalid("wall.alpha_deg", w.alpha_deg, "must lie in [0, 90)"));
@@ -521,11 +527,12 @@ impl SceneSpec {
                 ));
             }
             let p = self.run.far_order();
-            if crate::kernels::patches::PatchPlan::patches_per_side(s.n, p).is_none() {
+            let n = self.sheet.n;
+            if crate::kernels::patches::PatchPlan::patches_per_side(n, p).is_none() {
                 return Err(SceneError::invalid_str(
                     "run.far_field",
                     "patches",
-                    &format!("needs sheet.n at least {} at run.far_order = {p} (3 patches of p + 1 nodes a side); sheet.n is {}", 3 * (p + 1), s.n),
+                    &format!("needs sheet.n at least {} at run.far_order = {p} (3 patches of p + 1 nodes a side); sheet.n is {}", 3 * (p + 1), n),
                 ));
             }
         }
