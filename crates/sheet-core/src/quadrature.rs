@@ -26,6 +26,9 @@ use crate::vec3::V3;
 pub struct Quadrature {
     /// The refinement r (at least 2).
     r: usize,
+    /// Nodes per side n and fine points per side m = r (n - 1) + 1.
+    n: usize,
+    m: usize,
     /// For each fine point, its four corner nodes and their bilinear weights.
     points: Vec<[(usize, f64); 4]>,
     /// For each node, 1 / c_j.
@@ -58,7 +61,7 @@ impl Quadrature {
                 share[j] += w;
             }
         }
-        Quadrature { r, points, inv_share: share.iter().map(|c| 1.0 / c).collect() }
+        Quadrature { r, n, m, points, inv_share: share.iter().map(|c| 1.0 / c).collect() }
     }
 
     /// The refinement r.
@@ -68,14 +71,12 @@ impl Quadrature {
 
     /// Fine points per side, r (n - 1) + 1 (they are numbered like the nodes: row by row).
     pub fn side(&self) -> usize {
-        (self.points.len() as f64).sqrt().round() as usize
+        self.m
     }
 
     /// The fine point at node `node` (every node is one: fine (i r, j r) for node (i, j)).
     pub fn node_point(&self, node: usize) -> usize {
-        let m = self.side();
-        let n = (m - 1) / self.r + 1;
-        (node / n) * self.r * m + (node % n) * self.r
+        (node / self.n) * self.r * self.m + (node % self.n) * self.r
     }
 
     /// How many fine points.
