@@ -16,16 +16,8 @@ pub struct RigidGlideArgs {
     /// The wall's tilt from vertical, degrees (gravity tilted toward the wall).
     #[arg(long)]
     alpha: f64,
-    /// Nodes per side of the sheets.
-    #[arg(long, value_delimiter = ',', default_value = "13")]
-    n: Vec<usize>,
-    /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
-    #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
-    kappa_lmin: Vec<f64>,
-    /// The fluid's quadrature refined this many times (`sheet.quadrature`: forces on the
-    /// nodes, blobs on the grid refined r times; 1: the paper's model).
-    #[arg(long, value_delimiter = ',', default_value = "1")]
-    quadrature: Vec<usize>,
+    #[command(flatten)]
+    sheets: Sheets,
     /// The start's centre height (default: the continuum plate's glide state).
     #[arg(long, requires = "tilt")]
     d: Option<f64>,
@@ -38,6 +30,49 @@ pub struct RigidGlideArgs {
     /// `text` (a Markdown table) or `json`.
     #[arg(long, default_value = "text", value_parser = ["text", "json"])]
     format: String,
+}
+
+/// The discrete sheets of both commands: every mesh x blob size x quadrature asked for.
+#[derive(clap::Args)]
+struct Sheets {
+    /// Nodes per side of the sheets.
+    #[arg(long, value_delimiter = ',', default_value = "13")]
+    n: Vec<usize>,
+    /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
+    #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
+    kappa_lmin: Vec<f64>,
+    /// The fluid's quadrature refined this many times (`sheet.quadrature`: forces on the
+    /// nodes, blobs on the grid refined r times; 1: the paper's model).
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    quadrature: Vec<usize>,
+}
+
+impl Sheets {
+    /// Each sheet (n, kappa l_min, quadrature) in order, after checking every value.
+    fn each(&self) -> Result<Vec<(usize, f64, usize)>> {
+        if let Some(&n) = self.n.iter().find(|&&n| !(3..=129).contains(&n)) {
+            bail!("--n {n}: give 3 to 129 nodes per side");
+        }
+        if let Some(k) = self.kappa_lmin.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
+            bail!("--kappa-lmin {k}: give a positive number");
+        }
+        let max = sheet_core::spec::MAX_QUADRATURE;
+        if let Some(&q) = self.quadrature.iter().find(|&&q| !(1..=max).contains(&q)) {
+            bail!("--quadrature {q}: give 1 to {max} (1: the paper's model)");
+        }
+        let mut out = Vec::new();
+        for &n in &self.n {
+            for &k in &self.kappa_lmin {
+                out.extend(self.quadrature.iter().map(|&q| (n, k, q)));
+            }
+        }
+        Ok(out)
+    }
+
+    /// The sheet (n, kappa l_min, quadrature) of the rigid limit.
+    fn sheet((n, k, q): (usize, f64, usize)) -> Result<study::rigid_limit::RigidSheet> {
+        Ok(study::rigid_limit::RigidSheet::new(n, k)?.with_quadrature(q))
+    }
 }
 
 /// One row: a sheet and what Newton found from the start.
@@ -71,7 +106,7 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
     if !(a.alpha.is_finite() && (0.0..90.0).contains(&a.alpha)) {
         bail!("--alpha {}: give 0 to 90 degrees (not 90)", a.alpha);
     }
-    check_sheets(&a.n, &a.kappa_lmin, &a.quadrature)?;
+    let sheets = a.sheets.each()?;
     // the reference: the continuum plate's glide state nearest the start asked for (or
     // the first found)
     let found =
@@ -100,15 +135,10 @@ pub fn run(a: RigidGlideArgs) -> Result<ExitCode> {
         bail!("--d {d0} --tilt {t0}: give a height above the wall and a tilt in degrees");
     }
     let mut rows = Vec::new();
-    for &n in &a.n {
-        for &k in &a.kappa_lmin {
-            for &q in &a.quadrature {
-                let t = std::time::Instant::now();
-                let sheet = study::rigid_limit::RigidSheet::new(n, k)?.with_quadrature(q);
-                let glide = sheet.glide(a.alpha, d0, t0);
-                rows.push(Row { n, kappa_lmin: k, quadrature: q, glide, seconds: t.elapsed().as_secs_f64() });
-            }
-        }
+    for (n, k, q) in sheets {
+        let t = std::time::Instant::now();
+        let glide = Sheets::sheet((n, k, q))?.glide(a.alpha, d0, t0);
+        rows.push(Row { n, kappa_lmin: k, quadrature: q, glide, seconds: t.elapsed().as_secs_f64() });
     }
     if a.format == "json" {
         let out = serde_json::json!({
@@ -149,16 +179,8 @@ pub struct RigidResistanceArgs {
     /// The tilt from the wall plane, degrees.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     tilt: f64,
-    /// Nodes per side of the sheets.
-    #[arg(long, value_delimiter = ',', default_value = "13")]
-    n: Vec<usize>,
-    /// Blob sizes against the node spacing (kappa l_min; the paper's is 2.1842).
-    #[arg(long, value_delimiter = ',', default_value = "2.1842", allow_negative_numbers = true)]
-    kappa_lmin: Vec<f64>,
-    /// The fluid's quadrature refined this many times (`sheet.quadrature`: forces on the
-    /// nodes, blobs on the grid refined r times; 1: the paper's model).
-    #[arg(long, value_delimiter = ',', default_value = "1")]
-    quadrature: Vec<usize>,
+    #[command(flatten)]
+    sheets: Sheets,
     /// Panels per side of the continuum plate.
     #[arg(long, default_value_t = 16)]
     panels: usize,
@@ -170,24 +192,11 @@ pub struct RigidResistanceArgs {
 /// The names of the resistance matrix's diagonal, in its order.
 const DIAGONAL: [&str; 6] = ["R_xx", "R_yy", "R_zz", "R_rx", "R_ry", "R_rz"];
 
-fn check_sheets(n: &[usize], kappa_lmin: &[f64], quadrature: &[usize]) -> Result<()> {
-    if let Some(&n) = n.iter().find(|&&n| !(3..=129).contains(&n)) {
-        bail!("--n {n}: give 3 to 129 nodes per side");
-    }
-    if let Some(&q) = quadrature.iter().find(|&&q| !(1..=sheet_core::spec::MAX_QUADRATURE).contains(&q)) {
-        bail!("--quadrature {q}: give 1 to {} (1: the paper's model)", sheet_core::spec::MAX_QUADRATURE);
-    }
-    if let Some(k) = kappa_lmin.iter().find(|k| !(k.is_finite() && **k > 0.0)) {
-        bail!("--kappa-lmin {k}: give a positive number");
-    }
-    Ok(())
-}
-
 /// `settle study rigid-resistance`: the 6 x 6 resistance of the rigid discrete sheet at a
 /// height and tilt beside the wall against the exact plate's (its diagonal, and each
 /// discrete entry's difference from the plate's; the whole matrices as JSON).
 pub fn resistance(a: RigidResistanceArgs) -> Result<ExitCode> {
-    check_sheets(&a.n, &a.kappa_lmin, &a.quadrature)?;
+    let sheets = a.sheets.each()?;
     let lowest = a.d - a.tilt.to_radians().sin().abs();
     if !(a.d.is_finite() && a.tilt.is_finite() && lowest > 0.0) {
         bail!("--d {} --tilt {}: the plate's lowest point ({lowest:.4}) must be above the wall", a.d, a.tilt);
@@ -195,16 +204,11 @@ pub fn resistance(a: RigidResistanceArgs) -> Result<ExitCode> {
     let plate = continuum::Plate::beside_wall(a.d, a.tilt)?;
     let exact = continuum::resistance(&plate, continuum::Fluid::Wall, a.panels)?.matrix;
     let mut rows = Vec::new();
-    for &n in &a.n {
-        for &k in &a.kappa_lmin {
-            for &q in &a.quadrature {
-                let sheet = study::rigid_limit::RigidSheet::new(n, k)?.with_quadrature(q);
-                let Some(r) = sheet.resistance(a.d, a.tilt) else {
-                    bail!("n = {n}, kappa l_min = {k}, quadrature {q}: the sheet at d = {} and tilt {} is not above the wall, or its mobility is singular", a.d, a.tilt);
-                };
-                rows.push((n, k, q, r));
-            }
-        }
+    for (n, k, q) in sheets {
+        let Some(r) = Sheets::sheet((n, k, q))?.resistance(a.d, a.tilt) else {
+            bail!("n = {n}, kappa l_min = {k}, quadrature {q}: the sheet at d = {} and tilt {} is not above the wall, or its mobility is singular", a.d, a.tilt);
+        };
+        rows.push((n, k, q, r));
     }
     if a.format == "json" {
         let sheets: Vec<serde_json::Value> = rows

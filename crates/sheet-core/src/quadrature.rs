@@ -21,11 +21,13 @@ use nalgebra::DMatrix;
 use crate::kernels::Kernel;
 use crate::vec3::V3;
 
-/// The refined quadrature of an n x n sheet.
+/// The refined quadrature of an n x n sheet and the kernel of its finer blobs.
 #[derive(Debug, Clone)]
 pub struct Quadrature {
     /// The refinement r (at least 2).
     r: usize,
+    /// The nodes' kernel with kappa times r.
+    fine: Kernel,
     /// Nodes per side n and fine points per side m = r (n - 1) + 1.
     n: usize,
     m: usize,
@@ -36,8 +38,9 @@ pub struct Quadrature {
 }
 
 impl Quadrature {
-    /// The quadrature of the n x n sheet refined `r` times (`r` >= 2, `n` >= 2).
-    pub fn new(n: usize, r: usize) -> Quadrature {
+    /// The quadrature of the n x n sheet whose nodes' kernel is `kernel`, refined `r` times
+    /// (`r` >= 2, `n` >= 2); its blobs are the kernel's, r times smaller.
+    pub fn new(n: usize, r: usize, kernel: &Kernel) -> Quadrature {
         assert!(r >= 2 && n >= 2, "a refinement of at least 2 of a sheet of at least 2 x 2 nodes");
         let m = r * (n - 1) + 1;
         let id = |i: usize, j: usize| j * n + i;
@@ -61,12 +64,19 @@ impl Quadrature {
                 share[j] += w;
             }
         }
-        Quadrature { r, n, m, points, inv_share: share.iter().map(|c| 1.0 / c).collect() }
+        Quadrature {
+            r,
+            fine: fine_kernel(kernel, r),
+            n,
+            m,
+            points,
+            inv_share: share.iter().map(|c| 1.0 / c).collect(),
+        }
     }
 
-    /// The refinement r.
-    pub fn refinement(&self) -> usize {
-        self.r
+    /// The kernel of the finer blobs: the nodes', its kappa times r.
+    pub fn kernel(&self) -> Kernel {
+        self.fine
     }
 
     /// Fine points per side, r (n - 1) + 1 (they are numbered like the nodes: row by row).
@@ -91,24 +101,42 @@ impl Quadrature {
 
     /// The fine points' positions for node positions `x`.
     pub fn positions(&self, x: &[V3]) -> Vec<V3> {
-        self.points.iter().map(|p| interpolate(p, |j| x[j])).collect()
+        let mut out = Vec::new();
+        self.positions_into(x, &mut out);
+        out
+    }
+
+    /// [`Quadrature::positions`] into `out` (its buffer kept: no allocation per evaluation).
+    pub fn positions_into(&self, x: &[V3], out: &mut Vec<V3>) {
+        out.clear();
+        out.extend(self.points.iter().map(|p| interpolate(p, |j| x[j])));
     }
 
     /// The fine points' forces for node forces `f` (their total is the nodes' total).
     pub fn forces(&self, f: &[V3]) -> Vec<V3> {
-        self.points.iter().map(|p| interpolate(p, |j| crate::vec3::scale(self.inv_share[j], f[j]))).collect()
+        let mut out = Vec::new();
+        self.forces_into(f, &mut out);
+        out
     }
 
-    /// The node velocities: the fine points' forces at their positions, through `fine`
-    /// (the kernel of the finer blobs), collocated at the nodes `x`; each node's sum over
-    /// the fine points in order (the same bits whatever the thread count).
-    pub fn velocities(&self, fine: &Kernel, x: &[V3], f: &[V3], out: &mut [V3]) {
-        fine.velocities(&self.positions(x), &self.forces(f), x, out);
+    /// [`Quadrature::forces`] into `out`.
+    pub fn forces_into(&self, f: &[V3], out: &mut Vec<V3>) {
+        out.clear();
+        out.extend(
+            self.points.iter().map(|p| interpolate(p, |j| crate::vec3::scale(self.inv_share[j], f[j]))),
+        );
+    }
+
+    /// The node velocities: the fine points' forces at their positions, through the finer
+    /// blobs' kernel, collocated at the nodes `x`; each node's sum over the fine points in
+    /// order (the same bits whatever the thread count).
+    pub fn velocities(&self, x: &[V3], f: &[V3], out: &mut [V3]) {
+        self.fine.velocities(&self.positions(x), &self.forces(f), x, out);
     }
 
     /// The dense 3N x 3N mobility u = M F of the nodes at `x` through the fine quadrature.
-    pub fn mobility_matrix(&self, fine: &Kernel, x: &[V3]) -> DMatrix<f64> {
-        let n = x.len();
+    pub fn mobility_matrix(&self, x: &[V3]) -> DMatrix<f64> {
+        let (n, fine) = (x.len(), &self.fine);
         let xq = self.positions(x);
         let mut m = DMatrix::zeros(3 * n, 3 * n);
         for (a, xa) in x.iter().enumerate() {
@@ -143,8 +171,17 @@ fn interpolate(p: &[(usize, f64); 4], v: impl Fn(usize) -> V3) -> V3 {
     out
 }
 
-/// The kernel of the finer blobs: the scene's, its kappa times r.
-pub fn fine_kernel(kernel: &Kernel, r: usize) -> Kernel {
+/// The dense 3N x 3N mobility of the nodes at `x`: through `quadrature` where there is
+/// one, else the nodes' own `kernel` (the scene's and the rigid limit's one choice).
+pub fn nodes_mobility(kernel: &Kernel, quadrature: Option<&Quadrature>, x: &[V3]) -> DMatrix<f64> {
+    match quadrature {
+        Some(q) => q.mobility_matrix(x),
+        None => crate::rigid::mobility_matrix(kernel, x),
+    }
+}
+
+/// The kernel of the finer blobs: the nodes', its kappa times r.
+fn fine_kernel(kernel: &Kernel, r: usize) -> Kernel {
     let r = r as f64;
     match *kernel {
         Kernel::Stokeslet { kappa, eta } => Kernel::Stokeslet { kappa: kappa * r, eta },
@@ -172,7 +209,7 @@ mod tests {
     #[test]
     fn the_fine_points_refine_the_grid_and_carry_the_nodes_total_force() {
         let (n, r) = (5, 3);
-        let q = Quadrature::new(n, r);
+        let q = Quadrature::new(n, r, &Kernel::Stokeslet { kappa: 1.0, eta: 1.0 });
         assert_eq!(q.len(), 13 * 13);
         let x = sheet(n);
         let xq = q.positions(&x);
@@ -206,14 +243,13 @@ mod tests {
     #[test]
     fn the_velocities_are_the_mobility_matrix_times_the_forces() {
         let (n, r) = (4, 2);
-        let q = Quadrature::new(n, r);
+        let q = Quadrature::new(n, r, &Kernel::Blakelet { kappa: 2.1842 * 1.5, eta: 1.0 });
         let x = sheet(n);
-        let fine = fine_kernel(&Kernel::Blakelet { kappa: 2.1842 * 1.5, eta: 1.0 }, r);
-        assert_eq!(fine, Kernel::Blakelet { kappa: 2.1842 * 3.0, eta: 1.0 });
+        assert_eq!(q.kernel(), Kernel::Blakelet { kappa: 2.1842 * 3.0, eta: 1.0 });
         let f: Vec<V3> = (0..n * n).map(|k| [0.1 * k as f64, -1.0, (k as f64).cos()]).collect();
         let mut u = vec![[0.0; 3]; n * n];
-        q.velocities(&fine, &x, &f, &mut u);
-        let m = q.mobility_matrix(&fine, &x);
+        q.velocities(&x, &f, &mut u);
+        let m = q.mobility_matrix(&x);
         let fv = nalgebra::DVector::from_iterator(3 * n * n, f.iter().flatten().copied());
         let mu = &m * fv;
         for a in 0..n * n {
@@ -240,11 +276,11 @@ mod tests {
         let (mut f, mut u) = (vec![[0.0; 3]; x.len()], vec![[0.0; 3]; x.len()]);
         s.forces(&x, &mut f).unwrap();
         s.velocity(&x, &mut u).unwrap();
-        let q = Quadrature::new(5, 3);
+        let q = Quadrature::new(5, 3, &s.kernel());
         assert_eq!((q.side(), q.node_point(0), q.node_point(6), q.node_point(24)), (13, 0, 13 * 3 + 3, 168));
         // the fast engine's sum over the fine points against the direct one
         let mut expect = vec![[0.0; 3]; x.len()];
-        q.velocities(&fine_kernel(&s.kernel(), 3), &x, &f, &mut expect);
+        q.velocities(&x, &f, &mut expect);
         let err = u
             .iter()
             .zip(&expect)

@@ -14,7 +14,7 @@ use crate::forces::{Bending, Gravity, LocalForces, Membrane, SelfRepulsion, Wall
 use crate::integrate::Rhs;
 use crate::kernels::{FastVelocity, Kernel};
 use crate::mesh::Mesh;
-use crate::quadrature::{fine_kernel, Quadrature};
+use crate::quadrature::Quadrature;
 use crate::rng::SplitMix64;
 use crate::vec3::{add, cross, dot, norm, scale, V3};
 
@@ -48,8 +48,8 @@ pub struct Scene {
     pub(crate) terms: Terms,
     /// The fast engine, when the scene uses it.
     fast: Option<FastVelocity>,
-    /// The finer quadrature of the fluid and its kernel (`sheet.quadrature` > 1).
-    quadrature: Option<(Quadrature, Kernel)>,
+    /// The finer quadrature of the fluid (`sheet.quadrature` > 1).
+    quadrature: Option<Quadrature>,
     /// The threads of the direct sums outside the fast engine (the reference kernels, the
     /// refined quadrature, the printed Blakelet's difference): `exec.threads` of them, so
     /// that no sum runs on the process-wide pool. Each target's sum runs in order on one
@@ -59,8 +59,9 @@ pub struct Scene {
     pub(crate) initial: Vec<V3>,
     forces: Vec<V3>,
     velocities: Vec<V3>,
-    /// The refined quadrature's velocities (scratch of its evaluations).
-    fine_velocities: Vec<V3>,
+    /// The refined quadrature's positions, forces and velocities (scratch of its
+    /// evaluations, kept so that none allocates).
+    fine: [Vec<V3>; 3],
     evals: u64,
     /// Wall time in the forces, the kernel sums and whole velocity evaluations so far (a
     /// statistic for `eval_split`; no result reads it).
@@ -121,16 +122,12 @@ impl Scene {
         };
         let nn = mesh.nodes();
         let threads = exec.threads.max(1);
-        let quadrature = (spec.sheet.quadrature > 1).then(|| {
-            (
-                Quadrature::new(spec.sheet.n, spec.sheet.quadrature),
-                fine_kernel(&kernel, spec.sheet.quadrature),
-            )
-        });
+        let quadrature = (spec.sheet.quadrature > 1)
+            .then(|| Quadrature::new(spec.sheet.n, spec.sheet.quadrature, &kernel));
         // the fluid's points: the nodes, or the refined quadrature's (a grid numbered like
         // the nodes, every node one of them)
         let (fluid_kernel, fluid_points, fluid_side) = match &quadrature {
-            Some((q, fine)) => (*fine, q.len(), q.side()),
+            Some(q) => (q.kernel(), q.len(), q.side()),
             None => (kernel, nn, spec.sheet.n),
         };
         let fast = (spec.run.kernels == KernelImpl::Fast).then(|| {
@@ -172,7 +169,7 @@ impl Scene {
             initial,
             forces: vec![[0.0; 3]; nn],
             velocities: vec![[0.0; 3]; nn],
-            fine_velocities: Vec::new(),
+            fine: Default::default(),
             evals: 0,
             timing: EvalTiming::default(),
             plan: None,
@@ -208,10 +205,7 @@ impl Scene {
     /// The dense 3N x 3N mobility u = M F of the nodes at `x`, through the finer quadrature
     /// where the scene has one.
     pub fn mobility_matrix(&self, x: &[V3]) -> nalgebra::DMatrix<f64> {
-        match &self.quadrature {
-            Some((q, fine)) => q.mobility_matrix(fine, x),
-            None => crate::rigid::mobility_matrix(&self.kernel, x),
-        }
+        crate::quadrature::nodes_mobility(&self.kernel, self.quadrature.as_ref(), x)
     }
 
     /// The force terms (read only: a changed term would not reach the fast engine's
@@ -375,20 +369,19 @@ impl Scene {
                 return Err(RhsError::NonFinite { what: "force", node });
             }
             let start = Instant::now();
-            match &mut self.fast {
-                Some(engine) if self.quadrature.is_some() => {
+            match (&mut self.fast, &self.quadrature) {
+                (Some(engine), Some(q)) => {
                     // the engine sums every fine point's velocity; the nodes' are at theirs
-                    let q = &self.quadrature.as_ref().expect("a quadrature").0;
-                    let (xq, fq) = (q.positions(x), q.forces(&forces));
-                    let mut uq = std::mem::take(&mut self.fine_velocities);
+                    let [xq, fq, uq] = &mut self.fine;
+                    q.positions_into(x, xq);
+                    q.forces_into(&forces, fq);
                     uq.resize(q.len(), [0.0; 3]);
-                    engine.velocities(&xq, &fq, &mut uq);
+                    engine.velocities(xq, fq, uq);
                     for (i, u) in out.iter_mut().enumerate() {
                         *u = uq[q.node_point(i)];
                     }
-                    self.fine_velocities = uq;
                 }
-                Some(engine) => {
+                (Some(engine), None) => {
                     engine.velocities(x, &forces, out);
                     if let Kernel::BlakeletPrinted { kappa, eta } = self.kernel {
                         // the engine sums the regularized Blakelet; the printed sign's
@@ -397,10 +390,10 @@ impl Scene {
                         in_pool(self.pool.as_deref(), add);
                     }
                 }
-                None => {
-                    let (kernel, quadrature) = (&self.kernel, &self.quadrature);
+                (None, quadrature) => {
+                    let kernel = &self.kernel;
                     in_pool(self.pool.as_deref(), || match quadrature {
-                        Some((q, fine)) => q.velocities(fine, x, &forces, out),
+                        Some(q) => q.velocities(x, &forces, out),
                         None => kernel.velocities(x, &forces, x, out),
                     })
                 }

@@ -7,8 +7,8 @@
 use continuum::glide::{characterise, fixed_point, Glide};
 use sheet_core::kernels::Kernel;
 use sheet_core::mesh::Mesh;
-use sheet_core::quadrature::{fine_kernel, Quadrature};
-use sheet_core::rigid::{mobility_matrix, resistance_of, rigid_motion_of};
+use sheet_core::quadrature::{nodes_mobility, Quadrature};
+use sheet_core::rigid::{resistance_of, rigid_motion_of};
 use sheet_core::spec::SheetSpec;
 
 use crate::error::StudyError;
@@ -18,8 +18,8 @@ use crate::error::StudyError;
 pub struct RigidSheet {
     mesh: Mesh,
     kernel: Kernel,
-    /// The finer quadrature of the fluid (`sheet.quadrature` > 1) and its kernel.
-    quadrature: Option<(Quadrature, Kernel)>,
+    /// The finer quadrature of the fluid (`sheet.quadrature` > 1).
+    quadrature: Option<Quadrature>,
 }
 
 impl RigidSheet {
@@ -35,16 +35,13 @@ impl RigidSheet {
     /// The same sheet whose fluid sees its forces through the quadrature refined `r` times
     /// (the scene key `sheet.quadrature`; 1: the paper's model, each node one blob).
     pub fn with_quadrature(mut self, r: usize) -> RigidSheet {
-        self.quadrature = (r > 1).then(|| (Quadrature::new(self.mesh.n, r), fine_kernel(&self.kernel, r)));
+        self.quadrature = (r > 1).then(|| Quadrature::new(self.mesh.n, r, &self.kernel));
         self
     }
 
     /// The nodes' mobility at `x`.
     fn mobility(&self, x: &[[f64; 3]]) -> nalgebra::DMatrix<f64> {
-        match &self.quadrature {
-            Some((q, fine)) => q.mobility_matrix(fine, x),
-            None => mobility_matrix(&self.kernel, x),
-        }
+        nodes_mobility(&self.kernel, self.quadrature.as_ref(), x)
     }
 
     /// (d', theta' in degrees) of the rigid sheet with its centre at height `d`, tilted by
