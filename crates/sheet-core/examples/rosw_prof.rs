@@ -1,10 +1,10 @@
 //! Where the linearly implicit integrator's time goes at n = 25 beside the wall:
-//! `cargo run --release -p sheet-core --example rosw_prof [n] [t_end] [tol] [rkc|rosw] [free|wall] [run|all] [p] [E_G] [alpha]`
+//! `cargo run --release -p sheet-core --example rosw_prof [n] [t_end] [tol] [rkc|rosw] [free|wall] [run|all] [p] [E_G] [alpha] [sparse|dense] [gmres|gcro]`
 //! (one sample at the end, as in `settle bench integrators`; `free`: the same sheet in free
 //! space; `run`: the run alone, without the dense Jacobian, factorisation and evaluation
 //! timings first, so that a peak-memory reading is the run's own; p: the far field by
 //! patches at order p, `run.far_field = "patches"`, 0 or left out: direct; E_G, default 8,
-//! and the wall's tilt alpha in degrees, default 0).
+//! and the wall's tilt alpha in degrees, default 0; the preconditioner, default sparse; the Krylov solver, default gmres).
 
 use std::time::Instant;
 
@@ -35,6 +35,12 @@ fn main() {
     if let Some(p) = args.get(7).map(|s| s.parse::<u32>().unwrap()).filter(|&p| p > 0) {
         spec.run.far_field = sheet_core::scene::FarField::Patches;
         spec.run.far_order = Some(p);
+    }
+    if args.get(10).map(String::as_str) == Some("dense") {
+        spec.run.preconditioner = sheet_core::spec::Preconditioner::Dense;
+    }
+    if args.get(11).map(String::as_str) == Some("gcro") {
+        spec.run.krylov = sheet_core::spec::Krylov::Gcro;
     }
     if args.get(6).map(String::as_str) != Some("run") {
         dense_timings(&spec);
@@ -87,11 +93,12 @@ fn run(spec: SceneSpec, method: Method, t_end: f64) {
     }
     let st = sim.rosw_state().unwrap();
     println!(
-        "run to t = {t_end}: {:?} in {:.2} s, {} steps, {} rejected, {} evaluations ({} in GMRES, {} iterations), {} W, {} factorisations, d = {:.9}",
+        "run to t = {t_end}: {:?} in {:.2} s, {} steps, {} rejected ({} by GMRES failures), {} evaluations ({} in GMRES, {} iterations), {} W, {} factorisations, d = {:.9}",
         out,
         t.elapsed().as_secs_f64(),
         st.stats.steps,
         st.stats.rejected_error + st.stats.rejected_failure,
+        st.stats.rejected_failure,
         st.stats.evals,
         st.krylov_evals,
         st.krylov_iterations,

@@ -93,6 +93,10 @@ impl Tableau {
 
 /// The most GMRES iterations of one stage solve.
 const KRYLOV_MAX: usize = 40;
+/// The same for the augmented solver (`run.krylov = "gcro"`): on fine meshes its stages
+/// need more than KRYLOV_MAX (n = 97: 14 steps of 43 rejected for it), and a solve that
+/// goes on costs less than a step done again.
+const KRYLOV_MAX_AUGMENTED: usize = 100;
 /// GMRES stops at this residual relative to the right-hand side, or at KRYLOV_ETA times
 /// the integrator's tolerance (RMS), whichever is larger, but never above a tenth of the
 /// right-hand side. A residual r of a stage system gives its solution an error of at most
@@ -169,6 +173,9 @@ pub struct Rosw {
     tol: f64,
     /// Whether to ask the right-hand side for a sparse W (`Rhs::jacobian_sparse`).
     sparse: bool,
+    /// Whether GMRES is augmented with the directions the step's earlier stage solves
+    /// found (GCRO, `run.krylov = "gcro"`) rather than only started outside their span.
+    augmented: bool,
     h_max: f64,
     tab: Tableau,
     state: RoswState,
@@ -218,6 +225,7 @@ impl Rosw {
         Rosw {
             tol,
             sparse,
+            augmented: false,
             h_max,
             tab: Tableau::new(),
             state: RoswState::default(),
@@ -242,6 +250,24 @@ impl Rosw {
             w_v: v(),
             rest: v(),
             zsum: v(),
+        }
+    }
+
+    /// With `on`, each stage's GMRES is augmented with the directions the step's earlier
+    /// stage solves found (GCRO: the Krylov space built outside their span, the residual
+    /// minimised over both); without, it only starts outside their span (the default,
+    /// `run.krylov = "gmres"`). No state is carried between steps either way.
+    pub fn augmented(mut self, on: bool) -> Rosw {
+        self.augmented = on;
+        self
+    }
+
+    /// The most GMRES iterations of one stage solve.
+    fn krylov_max(&self) -> usize {
+        if self.augmented {
+            KRYLOV_MAX_AUGMENTED
+        } else {
+            KRYLOV_MAX
         }
     }
 
@@ -457,6 +483,7 @@ impl Rosw {
         let bn = rest.iter().map(|x| x * x).sum::<f64>().sqrt();
         let mut hess: Vec<Vec<f64>> = Vec::new();
         let mut arnoldi: Vec<Vec<f64>> = Vec::new();
+        let mut coupling: Vec<Vec<f64>> = Vec::new();
         let mut g = vec![bn];
         let mut done = if bn <= stop { Some(0) } else { None };
         let mut result = Ok(());
@@ -466,13 +493,24 @@ impl Rosw {
                 *q = v / bn;
             }
             let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
-            for k in 0..KRYLOV_MAX {
+            for k in 0..self.krylov_max() {
                 z.copy_from_slice(&basis[k]);
                 self.precondition(&mut z);
                 if let Err(e) = self.apply(rhs, t, hg, &z, &mut w) {
                     result = Err(e);
                     break;
                 }
+                // augmented (GCRO): the image's part in the found directions' span is
+                // theirs (their preimages are known), so the Krylov space is built outside
+                // it and the solution minimises over both
+                let mut bcol = vec![0.0; if self.augmented { self.n_found } else { 0 }];
+                for ((q, _), b) in self.found[..self.n_found].iter().zip(bcol.iter_mut()) {
+                    *b = dot(&w, q);
+                    for (wk, qk) in w.iter_mut().zip(q) {
+                        *wk -= *b * qk;
+                    }
+                }
+                coupling.push(bcol);
                 let mut col = vec![0.0; k + 2];
                 for (i, q) in basis[..=k].iter().enumerate() {
                     col[i] = dot(&w, q);
@@ -509,10 +547,12 @@ impl Rosw {
             return Err(e);
         }
         let m = hess.len();
-        // x = P^-1 (zsum + V y), y = H^-1 g (upper triangular)
-        combine(&hess, &g, &basis, &zsum, r);
+        // x = P^-1 (zsum + V y - S B y), y = H^-1 g (upper triangular), B the images'
+        // parts in the found directions
+        let found = if self.augmented { &self.found[..self.n_found] } else { &[] };
+        combine(&hess, &g, (&basis, &coupling), (found, &zsum), r);
         if done.is_some() {
-            self.keep_directions(&arnoldi, &basis);
+            self.keep_directions(&arnoldi, &coupling, &basis);
         }
         self.basis = basis;
         (self.rest, self.zsum) = (rest, zsum);
@@ -522,9 +562,12 @@ impl Rosw {
     }
 
     /// Keeps the directions a converged solve found for the step's later stages: A P^-1
-    /// v_k = sum_j H_jk v_j (the Arnoldi relation), orthonormalised against the found ones.
-    fn keep_directions(&mut self, arnoldi: &[Vec<f64>], basis: &[Vec<f64>]) {
+    /// v_k = sum_j B_jk q_j + sum_j H_jk v_j (the Arnoldi relation outside the found
+    /// directions q_j = A P^-1 s_j), so A P^-1 (v_k - sum_j B_jk s_j) = sum_j H_jk v_j,
+    /// orthonormalised against the found ones.
+    fn keep_directions(&mut self, arnoldi: &[Vec<f64>], coupling: &[Vec<f64>], basis: &[Vec<f64>]) {
         let n = self.state.y.len();
+        let n0 = self.n_found;
         let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
         for (k, col) in arnoldi.iter().enumerate() {
             if self.n_found == self.found.len() {
@@ -539,6 +582,11 @@ impl Rosw {
                 }
             }
             sv.copy_from_slice(&basis[k]);
+            for ((_, sq), b) in done_pairs[..n0].iter().zip(&coupling[k]) {
+                for (y, sk) in sv.iter_mut().zip(sq) {
+                    *y -= b * sk;
+                }
+            }
             for (q, sq) in done_pairs.iter() {
                 let a = dot(q, c);
                 for ((x, qk), (y, sk)) in c.iter_mut().zip(q).zip(sv.iter_mut().zip(sq)) {
@@ -674,7 +722,7 @@ impl Rosw {
                 // GMRES did not converge: with a fresh preconditioner the same step again,
                 // with a fresh one already, a shorter step
                 self.state.stats.rejected_failure += 1;
-                let why = format!("GMRES did not converge in {KRYLOV_MAX} iterations");
+                let why = format!("GMRES did not converge in {} iterations", self.krylov_max());
                 self.state.stats.last_failure = Some(why.clone());
                 if self.state.w_age == 0 && self.state.h_factored == h {
                     self.reject(h / 2.0, &why)?;
@@ -811,9 +859,16 @@ fn rotate(col: &mut [f64], (cs, sn): (&mut Vec<f64>, &mut Vec<f64>), g: &mut Vec
     g[k] *= c;
 }
 
-/// `r = zsum + V y` with `y = H^-1 g`, H upper triangular (stored by columns, as GMRES
-/// made it) and V the Krylov basis.
-fn combine(hess: &[Vec<f64>], g: &[f64], basis: &[Vec<f64>], zsum: &[f64], r: &mut [f64]) {
+/// `r = zsum + V y - S B y` with `y = H^-1 g`, H upper triangular (stored by columns, as
+/// GMRES made it), V the Krylov basis, S the found directions' preimages and B the Krylov
+/// images' parts in their span (by columns).
+fn combine(
+    hess: &[Vec<f64>],
+    g: &[f64],
+    (basis, coupling): (&[Vec<f64>], &[Vec<f64>]),
+    (found, zsum): (&[(Vec<f64>, Vec<f64>)], &[f64]),
+    r: &mut [f64],
+) {
     let m = hess.len();
     let mut yk = vec![0.0; m];
     for i in (0..m).rev() {
@@ -827,6 +882,12 @@ fn combine(hess: &[Vec<f64>], g: &[f64], basis: &[Vec<f64>], zsum: &[f64], r: &m
     for (q, c) in basis.iter().zip(&yk) {
         for (x, v) in r.iter_mut().zip(q) {
             *x += c * v;
+        }
+    }
+    for (j, (_, sv)) in found.iter().enumerate() {
+        let a: f64 = coupling.iter().zip(&yk).map(|(b, y)| b[j] * y).sum();
+        for (x, v) in r.iter_mut().zip(sv) {
+            *x -= a * v;
         }
     }
 }
@@ -916,10 +977,12 @@ mod tests {
         }
     }
 
-    /// `Spectrum` with a sparse W: its diagonal, or NaN (a W that cannot be factorised).
+    /// `Spectrum` with a sparse W: its diagonal times `scale`, or NaN (a W that cannot be
+    /// factorised).
     struct Sparse {
         inner: Spectrum,
         broken: bool,
+        scale: f64,
     }
     impl Rhs for Sparse {
         fn dim(&self) -> usize {
@@ -936,7 +999,11 @@ mod tests {
         ) -> Result<bool, RhsError> {
             out.clear();
             out.extend(
-                self.inner.0.iter().enumerate().map(|(i, l)| (i, i, if self.broken { f64::NAN } else { -l })),
+                self.inner
+                    .0
+                    .iter()
+                    .enumerate()
+                    .map(|(i, l)| (i, i, if self.broken { f64::NAN } else { -l * self.scale })),
             );
             Ok(true)
         }
@@ -947,7 +1014,7 @@ mod tests {
         let lambdas: Vec<f64> = (0..30).map(|i| 10f64.powf(5.0 * i as f64 / 29.0)).collect();
         let run = |broken: bool, sparse: bool, stop_at: Option<usize>| {
             let mut r = Rosw::new(1e-6, 10.0, 30, sparse);
-            let mut rhs = Sparse { inner: Spectrum(lambdas.clone()), broken };
+            let mut rhs = Sparse { inner: Spectrum(lambdas.clone()), broken, scale: 1.0 };
             let mut y = vec![2.0; 30];
             for k in 1..=12 {
                 if stop_at == Some(k) {
@@ -969,6 +1036,52 @@ mod tests {
         // after the fallback exactly the dense run's steps, and a restore keeps to them
         assert_eq!(broken.0, dense.0);
         assert_eq!(run(true, true, Some(5)), broken);
+    }
+
+    #[test]
+    fn augmented_gmres_meets_the_stage_tolerance_in_fewer_iterations() {
+        // four right-hand sides against one operator, as a step's stages: a preconditioner
+        // far from J (a fifth of its diagonal), so that GMRES needs many iterations; each
+        // solution's true residual (one more product) within the stop, and the augmented
+        // solves reuse what the earlier ones found
+        let lambdas: Vec<f64> = (0..30).map(|i| 10f64.powf(5.0 * i as f64 / 29.0)).collect();
+        let solve_all = |augmented: bool| {
+            let mut r = Rosw::new(1e-6, 10.0, 30, true).augmented(augmented);
+            let mut rhs = Sparse { inner: Spectrum(lambdas.clone()), broken: false, scale: 0.2 };
+            let y: Vec<f64> = (0..30).map(|i| 2.0 + 0.1 * i as f64).collect();
+            r.start(&mut rhs, 0.0, &y).unwrap();
+            r.y_norm = y.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let h = 0.05;
+            let hg = h * r.tab.gamma;
+            r.new_w(&mut rhs).unwrap();
+            r.factor(h);
+            r.n_found = 0;
+            let mut iterations = 0;
+            let mut solutions = Vec::new();
+            for stage in 0..4 {
+                let b: Vec<f64> = (0..30).map(|i| (0.7 * (i * (stage + 1)) as f64).sin() + 0.2).collect();
+                let mut x = b.clone();
+                iterations += r.solve(&mut rhs, 0.0, hg, &mut x).unwrap().expect("converged");
+                let b_norm = b.iter().map(|v| (hg * v).powi(2)).sum::<f64>().sqrt();
+                let stop = (KRYLOV_TOL * b_norm).max((KRYLOV_ETA * 1e-6 * 30f64.sqrt()).min(0.1 * b_norm));
+                let mut ax = vec![0.0; 30];
+                r.apply(&mut rhs, 0.0, hg, &x, &mut ax).unwrap();
+                let residual = ax.iter().zip(&b).map(|(a, v)| (a - hg * v).powi(2)).sum::<f64>().sqrt();
+                solutions.push((x, residual / stop));
+            }
+            (iterations, solutions)
+        };
+        let (plain, augmented) = (solve_all(false), solve_all(true));
+        // measured: 30 against 34 iterations; true residuals 0.42, 0.25, 0.58, 0.17 of the
+        // stop augmented, 0.42, 0.67, 0.95, 1.59 plain (whose last stage took no iteration:
+        // its start from the found directions alone looked converged)
+        assert!(augmented.0 < plain.0, "GMRES iterations: {} augmented, {} plain", augmented.0, plain.0);
+        assert_eq!(plain.1[0], augmented.1[0], "the first stage has nothing to reuse");
+        for (stage, (_, ratio)) in augmented.1.iter().enumerate() {
+            assert!(*ratio <= 1.0, "stage {stage}: the true residual is {ratio} times the stop");
+        }
+        let worst = |v: &[(Vec<f64>, f64)]| v.iter().map(|p| p.1).fold(0.0, f64::max);
+        assert!(worst(&augmented.1) < worst(&plain.1));
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::integrate::{
 };
 use crate::observe::{centre_of_mass, Sample};
 use crate::rosw::{Rosw, RoswState};
-use crate::scene::{Preconditioner, Scene, StepRule, StepSize, MODEL_VERSION};
+use crate::scene::{Krylov, Preconditioner, Scene, StepRule, StepSize, MODEL_VERSION};
 use crate::vec3::V3;
 
 /// What kind of numerical trouble ended a run.
@@ -196,12 +196,15 @@ impl Simulation {
                 // error controller limits them
                 let h_max = scene.spec.run.h_max.unwrap_or(scene.spec.run.t_end);
                 (
-                    Stepper::Rosw(Box::new(Rosw::new(
-                        scene.spec.run.tol,
-                        h_max,
-                        dim,
-                        scene.spec.run.preconditioner == Preconditioner::Sparse,
-                    ))),
+                    Stepper::Rosw(Box::new(
+                        Rosw::new(
+                            scene.spec.run.tol,
+                            h_max,
+                            dim,
+                            scene.spec.run.preconditioner == Preconditioner::Sparse,
+                        )
+                        .augmented(scene.spec.run.krylov == Krylov::Gcro),
+                    )),
                     f64::NAN,
                 )
             }

@@ -290,6 +290,20 @@ pub enum Preconditioner {
     Dense,
 }
 
+/// The linearly implicit integrator's Krylov solver (`run.krylov`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Krylov {
+    /// GMRES started outside the span of the directions the step's earlier stage solves
+    /// found (their part of the right-hand side solved at once).
+    #[default]
+    Gmres,
+    /// GMRES augmented with those directions (GCRO, de Sturler 1996): its Krylov space
+    /// built outside their span and the residual minimised over both; fewer iterations on
+    /// fine meshes (docs/BENCH.md), the same solution to the stage tolerance.
+    Gcro,
+}
+
 /// How the far field of the velocity sums is summed (`run.far_field`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -325,6 +339,9 @@ pub struct RunSpec {
     /// `"dense"`.
     #[serde(skip_serializing_if = "is_default")]
     pub preconditioner: Preconditioner,
+    /// The linearly implicit integrator's Krylov solver: `"gmres"` (default) or `"gcro"`.
+    #[serde(skip_serializing_if = "is_default")]
+    pub krylov: Krylov,
     /// The far field: `"direct"` (default) or `"patches"`.
     #[serde(skip_serializing_if = "is_default")]
     pub far_field: FarField,
@@ -351,6 +368,7 @@ impl Default for RunSpec {
             tol: 1e-5,
             h_max: None,
             preconditioner: Preconditioner::Sparse,
+            krylov: Krylov::Gmres,
             far_field: FarField::Direct,
             far_order: None,
         }
@@ -390,6 +408,7 @@ pub const SCENE_KEYS: &[&str] = &[
     "run.tol",
     "run.h_max",
     "run.preconditioner",
+    "run.krylov",
     "run.far_field",
     "run.far_order",
 ];
@@ -505,6 +524,13 @@ impl SceneSpec {
         positive("run.tol", self.run.tol)?;
         if let Some(h) = self.run.h_max {
             positive("run.h_max", h)?;
+        }
+        if self.run.krylov != Krylov::Gmres && self.run.integrator != Method::Rosw {
+            return Err(SceneError::invalid_str(
+                "run.krylov",
+                "gcro",
+                "applies only with run.integrator = \"rosw\" (the other integrators solve nothing)",
+            ));
         }
         if let Some(p) = self.run.far_order {
             if self.run.far_field != FarField::Patches {

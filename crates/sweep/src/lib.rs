@@ -774,6 +774,7 @@ t_end = 1.0
                 s.run.preconditioner = sheet_core::scene::Preconditioner::Dense
             }),
             ("run.far_field", &|s: &mut SceneSpec| s.run.far_field = sheet_core::scene::FarField::Patches),
+            ("run.krylov", &|s: &mut SceneSpec| s.run.krylov = sheet_core::scene::Krylov::Gcro),
             ("wall.repulsion_on", &|s: &mut SceneSpec| {
                 s.wall.as_mut().unwrap().repulsion_on = sheet_core::scene::RepulsionOn::Centre
             }),
@@ -809,6 +810,7 @@ t_end = 1.0
                     "wall.repulsion",
                     "start.phi_from",
                     "run.preconditioner",
+                    "run.krylov",
                     "run.far_field",
                     "run.far_order",
                     "wall.repulsion_on",

@@ -249,6 +249,33 @@ fn both_preconditioners_of_the_linearly_implicit_integrator_agree() {
 }
 
 #[test]
+fn the_augmented_krylov_solver_converges_to_the_same_run_in_fewer_iterations() {
+    // run.krylov = "gcro" changes how each stage's GMRES converges (its Krylov space built
+    // outside the directions the step's earlier stages found), not what it converges to
+    let mut spec = free(17, 8.0, 40.0);
+    spec.run.sample_dt = 1.0;
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    spec.run.integrator = Method::Rosw;
+    spec.run.tol = 1e-3;
+    let plain = run(spec.clone());
+    spec.run.krylov = sheet_core::scene::Krylov::Gcro;
+    let gcro = run(spec);
+    let (a, b) = (plain.samples(), gcro.samples());
+    assert_eq!(a.len(), b.len());
+    for (p, q) in a.iter().zip(b) {
+        let (dp, dq) = (p.d.unwrap(), q.d.unwrap());
+        assert!((dp - dq).abs() < 1e-3 * dp, "d at t = {}: {dp} (gmres) vs {dq} (gcro)", p.t);
+    }
+    let (s, g) = (plain.rosw_state().unwrap(), gcro.rosw_state().unwrap());
+    assert!(
+        g.krylov_iterations < s.krylov_iterations,
+        "GMRES iterations: {} with gcro, {} without",
+        g.krylov_iterations,
+        s.krylov_iterations
+    );
+}
+
+#[test]
 fn scenes_build_only_what_they_call_for() {
     let free_scene = Scene::new(free(5, 8.0, 1.0), Exec::available()).unwrap();
     assert_eq!(free_scene.effects(), ["membrane", "bending", "gravity", "self_repulsion", "stokeslet"]);
@@ -293,6 +320,8 @@ fn bad_scenes_are_refused_naming_key_and_value() {
         // the patch far field: a 9 x 9 sheet is too small for 3 patches of 6 nodes a side
         (Box::new(|s| s.run.far_field = FarField::Patches), "run.far_field"),
         (Box::new(|s| s.run.far_order = Some(4)), "run.far_order"),
+        // the augmented Krylov solver belongs to rosw (the default integrator is Euler)
+        (Box::new(|s| s.run.krylov = sheet_core::scene::Krylov::Gcro), "run.krylov"),
         (
             Box::new(|s| {
                 s.sheet.n = 33;
