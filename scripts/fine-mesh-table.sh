@@ -17,6 +17,7 @@ cargo build --release -p sheet-core --example rosw_prof >&2
 bin=$(mktemp /tmp/rosw_prof.XXXXXX)
 trap 'rm -f "$bin"' EXIT
 cp target/release/examples/rosw_prof "$bin"
+chmod +x "$bin"
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(25 33 49 65 97)
 

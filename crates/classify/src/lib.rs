@@ -43,7 +43,13 @@ use threshold as T;
 /// A shape still changing over the final window (`SHAPE_CHANGE`) is undetermined, saying
 /// what it is so far: a conformation is decided on the terminal state.
 /// Wall labels are decided as in version 3.
-pub const CLASSIFIER_VERSION: u32 = 4;
+/// 5: a deposit rests on the wall repulsion, a slide is off it: the deposit's gap ends
+/// within d_lim (the repulsion's range) and a slide's stays above d_lim, where both used
+/// 1.5 d_lim. The band between took sheets gliding on a fluid film of 0.12-0.15 that the
+/// repulsion never touched (zero repulsion energy) for deposits
+/// (campaigns/near-wall-quadrature.toml and -8: E_G = 28 and 8 at 45 degrees, still
+/// approaching their film; tests/artefacts.rs).
+pub const CLASSIFIER_VERSION: u32 = 5;
 /// Smallest R^2 of the fit d^3 = 3 k t + c for a slow escape.
 pub const ESCAPE_SLOW_R2: f64 = 0.99;
 /// Shortest run that can be classified (simulated time).
@@ -179,8 +185,11 @@ pub mod threshold {
     pub const ROLL_CROSSINGS: usize = 4;
     /// ROLL: peak-to-peak amplitude of d above this.
     pub const ROLL_AMPLITUDE: f64 = 0.05;
-    /// DEPOSIT: the gap ends within this many d_lim.
-    pub const DEPOSIT_GAP_D_LIM: f64 = 1.5;
+    /// DEPOSIT: the gap ends within this many d_lim: some node within the wall
+    /// repulsion's range, the wall carrying the sheet (1.5 until version 4, a band that took
+    /// sheets borne by a fluid film of 0.12-0.15, the repulsion never touching them, for
+    /// deposits).
+    pub const DEPOSIT_GAP_D_LIM: f64 = 1.0;
     /// DEPOSIT: the mean normal within this many degrees of the wall normal.
     pub const DEPOSIT_TILT_DEG: f64 = 15.0;
     /// DEPOSIT: d changes by less than this over the window.
@@ -213,9 +222,9 @@ pub mod threshold {
     pub const CLEAR_D_LIM: f64 = 2.0;
     /// SLIDE: d changes by less than this share of its mean.
     pub const SLIDE_D_CHANGE: f64 = 0.01;
-    /// SLIDE: the gap stays above this many d_lim throughout (off the repulsion: the
-    /// deposit's range, `DEPOSIT_GAP_D_LIM`).
-    pub const SLIDE_GAP_D_LIM: f64 = 1.5;
+    /// SLIDE: the gap stays above this many d_lim throughout (off the repulsion, whose
+    /// range is d_lim: borne by the fluid alone; 1.5 until version 4).
+    pub const SLIDE_GAP_D_LIM: f64 = 1.0;
     /// SLIDE: B's relative standard deviation below this; TRAP: at least this.
     pub const STEADY_B_REL_STD: f64 = 0.01;
     /// SLIDE: the sheet moves along the wall faster than this.
@@ -448,7 +457,8 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   unwrapped, turns by at least 1.5 pi, and d minus its linear trend crosses zero at
 ///   least 4 times (two periods) with peak-to-peak amplitude above 0.05. Reports period and
 ///   amplitude.
-/// - **depositing** (`DEPOSIT`): the smallest node-to-wall gap ends within 1.5 d_lim, the
+/// - **depositing** (`DEPOSIT`): the smallest node-to-wall gap ends within d_lim (a node
+///   on the wall repulsion, which acts only within d_lim: the wall carries the sheet), the
 ///   mean normal is within 15 degrees of the wall normal (|n_y| >= cos 15), and d changes by
 ///   less than 0.02 over the window.
 /// - **escaping** (`ESCAPE`): d grows throughout the window (slope > 0 and an increase of
@@ -466,8 +476,8 @@ fn window(s: &Series) -> Result<usize, String> {
 ///   than 1 % of its mean, the same conditions hold and the fit has R^2 >= `ESCAPE_SLOW_R2`.
 /// - **sliding** (`SLIDE`), beside a tilted wall only (alpha > 0, where gravity presses the
 ///   sheet toward the wall and a steady distance is a balance against it): d changes by
-///   less than 1 % of its mean, the gap stays above 1.5 d_lim (off the repulsion, outside
-///   the deposit's range; 2 d_lim before version 3), B varies by less than 1 %
+///   less than 1 % of its mean, the gap stays above d_lim (off the repulsion, borne by the
+///   fluid alone; 2 d_lim before version 3, 1.5 d_lim before 5), B varies by less than 1 %
 ///   (relative std), and the sheet moves along the wall (v_sed > 1e-3). Reports d_s, the
 ///   mean d. **Still approaching** (`APPROACH`, undetermined; beside a tilted wall, tried
 ///   before SLIDE and TRAP when d changes by less than 5 %): when the means of the

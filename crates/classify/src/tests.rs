@@ -79,9 +79,15 @@ fn trapped_keeps_oscillating_in_shape() {
 
 #[test]
 fn borderline_cases_fall_on_the_documented_side() {
-    // still settling onto the wall at the end: gap outside 1.5 d_lim -> not depositing
+    // still settling onto the wall at the end: gap outside d_lim -> not depositing
     let s = series(200, 100.0, |_| (0.3, 0.16, 0.003, ALONG_WALL));
     assert_ne!(classify_wall(&s, &wall()).label, "depositing");
+    // flat and steady on a film of 0.12, above the repulsion's range (d_lim = 0.1): the
+    // wall does not carry it, no deposit (version 4's 1.5 d_lim band called it one); at
+    // 0.09, on the repulsion, it deposits
+    let film = |gap: f64| series(200, 100.0, move |_| (0.2, gap, 0.003, ALONG_WALL));
+    assert_ne!(classify_wall(&film(0.12), &wall()).label, "depositing");
+    assert_eq!(classify_wall(&film(0.09), &wall()).label, "depositing");
     // a slow drift of 0.5 % of d over the window is still sliding; 2 % is not
     let slide = |rate: f64| series(200, 100.0, move |t| (1.0 + rate * t / 25.0, 0.5, 0.2, ACROSS));
     assert_eq!(classify_wall(&slide(0.005), &wall()).label, "sliding");

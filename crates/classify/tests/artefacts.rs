@@ -121,3 +121,36 @@ fn failing_before_an_escape_rate_of_1e_5_is_no_escape() {
     assert_ne!(l.label, Phase::Escaping, "{l:?}");
     assert!(!l.metrics.contains_key(metric::K), "{:?}", l.metrics);
 }
+
+/// The run's info with the fluid's quadrature refined r times (`sheet.quadrature`): the
+/// points the fluid sees l_min / r apart, its blobs r times smaller.
+fn refined(alpha: f64, r: f64) -> RunInfo {
+    let l_min = 2.0 / 12.0 / r;
+    RunInfo { l_min: Some(l_min), blob: Some(l_min / 2.1842), ..info(alpha) }
+}
+
+#[test]
+fn a_sheet_on_a_fluid_film_above_the_repulsion_is_no_deposit() {
+    // campaigns/near-wall-quadrature.toml (quadrature 4, E_G = 28, t = 400) and -8.toml
+    // (quadrature 8, E_G = 8, t = 800) at 45 degrees: flat (|n_y| 0.986 and 0.995), d
+    // steady to 2 % and the gap ending at 0.122 and 0.138, inside version 4's 1.5 d_lim
+    // band, which called both deposits; but above d_lim = 0.1, the repulsion's range (the
+    // store's repulsion energy is zero over both windows): the fluid carries them, and d
+    // still falls, by 2.2 and 2.9 % over the window, toward a film the runs have not reached
+    for (csv, r, gap, limit) in [
+        (include_str!("fixtures/wall-n13-q4-eg28-a45-d1.5.csv"), 4.0, 0.1224, 0.271),
+        (include_str!("fixtures/wall-n13-q8-eg8-a45-d1.5.csv"), 8.0, 0.1383, 0.255),
+    ] {
+        let l = classify_wall(&series(csv), &refined(45.0, r));
+        let m = &l.metrics;
+        // what version 4 weighed: within 1.5 d_lim, flat to 15 degrees, d changing < 0.02
+        assert!(m[metric::GAP_END] < 0.15 && m[metric::NORMAL_Y] > 15f64.to_radians().cos(), "{m:?}");
+        assert!(m[metric::D_CHANGE].abs() < 0.02, "{m:?}");
+        assert!((m[metric::GAP_MIN] - gap).abs() < 1e-4, "{m:?}");
+        assert_eq!(l.label, Phase::Undetermined, "{l:?}");
+        assert!(l.reason.starts_with("APPROACH"), "{}", l.reason);
+        assert!((m[metric::D_LIMIT] - limit).abs() < 0.01, "{m:?}");
+        // resolved in the points the fluid sees (more than 2 of their spacings)
+        assert!(!classify::under_resolved(Some(m[metric::GAP_MIN_LMIN])).unwrap(), "{m:?}");
+    }
+}
