@@ -57,8 +57,8 @@ fn stiff_sheets_escape_a_vertical_wall_and_deposit_on_a_steep_one() {
     ]);
     assert!(k.ends_with("\n1\n"), "{k}");
     // already labelled: nothing to do; forced: relabelled from the stored series, no run
-    assert_eq!(out(&["classify", "--db", &db]), "0 jobs labelled (classifier version 4)\n");
-    assert_eq!(out(&["classify", "--db", &db, "--force"]), "2 jobs labelled (classifier version 4)\n");
+    assert_eq!(out(&["classify", "--db", &db]), "0 jobs labelled (classifier version 5)\n");
+    assert_eq!(out(&["classify", "--db", &db, "--force"]), "2 jobs labelled (classifier version 5)\n");
     assert_eq!(out(&["table", "phase-diagram", "--db", &db]), table);
     let attempts = out(&["query", "SELECT COUNT(*) FROM attempts", "--db", &db, "--format", "csv"]);
     assert_eq!(attempts, "COUNT(*)\n2\n");

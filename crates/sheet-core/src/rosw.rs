@@ -167,6 +167,9 @@ pub struct RoswState {
 /// depend on the thread count (passed to faer explicitly; its global setting is not read).
 const LU_PAR: faer::Par = faer::Par::Seq;
 
+/// A direction a stage solve found: (q, s) with (I - hg J) P^-1 s = q.
+type Direction = (Vec<f64>, Vec<f64>);
+
 /// ROS34PW2 with error control (an absolute tolerance on the RMS of the local error, as
 /// for the explicit methods) and dense output.
 pub struct Rosw {
@@ -207,7 +210,7 @@ pub struct Rosw {
     /// (q, s) with (I - hg J) P^-1 s = q and the q orthonormal, so that a later stage's
     /// right-hand side starts from its part outside their span (none at a step's start;
     /// the vectors are kept for the next step).
-    found: Vec<(Vec<f64>, Vec<f64>)>,
+    found: Vec<Direction>,
     n_found: usize,
     z: Vec<f64>,
     w_v: Vec<f64>,
@@ -454,7 +457,6 @@ impl Rosw {
         r: &mut [f64],
     ) -> Result<Option<usize>, RhsError> {
         let n = r.len();
-        let dot = |a: &[f64], c: &[f64]| a.iter().zip(c).map(|(x, y)| x * y).sum::<f64>();
         let b_norm = r.iter().map(|x| (hg * x) * (hg * x)).sum::<f64>().sqrt();
         if b_norm == 0.0 {
             r.fill(0.0);
@@ -473,13 +475,7 @@ impl Rosw {
         rest.extend(r.iter().map(|x| hg * x));
         zsum.clear();
         zsum.resize(n, 0.0);
-        for (q, sv) in &self.found[..self.n_found] {
-            let a = dot(q, &rest);
-            for ((x, qk), (zk, sk)) in rest.iter_mut().zip(q).zip(zsum.iter_mut().zip(sv)) {
-                *x -= a * qk;
-                *zk += a * sk;
-            }
-        }
+        project_out(&self.found[..self.n_found], &mut rest, &mut zsum);
         let bn = rest.iter().map(|x| x * x).sum::<f64>().sqrt();
         let mut hess: Vec<Vec<f64>> = Vec::new();
         let mut arnoldi: Vec<Vec<f64>> = Vec::new();
@@ -504,20 +500,10 @@ impl Rosw {
                 // theirs (their preimages are known), so the Krylov space is built outside
                 // it and the solution minimises over both
                 let mut bcol = vec![0.0; if self.augmented { self.n_found } else { 0 }];
-                for ((q, _), b) in self.found[..self.n_found].iter().zip(bcol.iter_mut()) {
-                    *b = dot(&w, q);
-                    for (wk, qk) in w.iter_mut().zip(q) {
-                        *wk -= *b * qk;
-                    }
-                }
+                orthogonalise(&mut w, self.found[..self.n_found].iter().map(|p| &p.0), &mut bcol);
                 coupling.push(bcol);
                 let mut col = vec![0.0; k + 2];
-                for (i, q) in basis[..=k].iter().enumerate() {
-                    col[i] = dot(&w, q);
-                    for (wk, qk) in w.iter_mut().zip(q) {
-                        *wk -= col[i] * qk;
-                    }
-                }
+                orthogonalise(&mut w, basis[..=k].iter(), &mut col[..=k]);
                 let wn = w.iter().map(|x| x * x).sum::<f64>().sqrt();
                 col[k + 1] = wn;
                 arnoldi.push(col.clone());
@@ -840,6 +826,29 @@ impl Rosw {
     }
 }
 
+/// `rest` less its projections on the found directions' q (one after another), their
+/// coefficients times the directions' s added to `zsum`.
+fn project_out(found: &[Direction], rest: &mut [f64], zsum: &mut [f64]) {
+    for (q, sv) in found {
+        let a: f64 = q.iter().zip(rest.iter()).map(|(x, y)| x * y).sum();
+        for ((x, qk), (zk, sk)) in rest.iter_mut().zip(q).zip(zsum.iter_mut().zip(sv)) {
+            *x -= a * qk;
+            *zk += a * sk;
+        }
+    }
+}
+
+/// Modified Gram-Schmidt: `w` less its part along each of `against` in turn, the
+/// coefficients into `coefs` (as many as it holds: the rest of `against` is not used).
+fn orthogonalise<'a>(w: &mut [f64], against: impl Iterator<Item = &'a Vec<f64>>, coefs: &mut [f64]) {
+    for (q, c) in against.zip(coefs.iter_mut()) {
+        *c = w.iter().zip(q).map(|(x, y)| x * y).sum();
+        for (wk, qk) in w.iter_mut().zip(q) {
+            *wk -= *c * qk;
+        }
+    }
+}
+
 /// GMRES's Givens rotations on column `k` of the Hessenberg matrix: the earlier rotations
 /// applied, a new one (kept in `cs`, `sn`) that zeroes its subdiagonal entry, and the same
 /// rotation applied to the residual vector `g`.
@@ -866,7 +875,7 @@ fn combine(
     hess: &[Vec<f64>],
     g: &[f64],
     (basis, coupling): (&[Vec<f64>], &[Vec<f64>]),
-    (found, zsum): (&[(Vec<f64>, Vec<f64>)], &[f64]),
+    (found, zsum): (&[Direction], &[f64]),
     r: &mut [f64],
 ) {
     let m = hess.len();
