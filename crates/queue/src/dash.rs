@@ -12,6 +12,9 @@ use crate::error::QueueError;
 use crate::open::Store;
 use crate::types::{JobState, Params};
 
+/// Ids bound in one statement of `job_page` (SQLite allows 32,766 parameters).
+const LINE_CHUNK: usize = 1000;
+
 /// A campaign's progress.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct CampaignProgress {
@@ -181,7 +184,8 @@ impl Store {
         Ok(v)
     }
 
-    /// A page of a campaign's jobs (`offset`, at most `limit`), in `order`.
+    /// A page of a campaign's jobs (`offset`, at most `limit`, which may be all of them), in
+    /// `order`.
     pub async fn job_page(
         &self,
         campaign: i64,
@@ -221,21 +225,26 @@ impl Store {
         if ids.is_empty() {
             return Ok(Vec::new());
         }
-        let marks: Vec<String> = (0..ids.len()).map(|i| format!("${}", i + 2)).collect();
-        let sql = format!(
-            "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
-                    (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
-                    (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
-                    COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu
-             FROM memberships m JOIN jobs j ON j.id = m.job_id
-             WHERE m.campaign_id = $1 AND j.id IN ({})",
-            marks.join(", ")
-        );
-        let mut q = sqlx::query(&sql).bind(campaign);
-        for id in &ids {
-            q = q.bind(id);
+        // the lines in chunks of bound ids (SQLite allows 32,766 parameters a statement: a
+        // report of a 10^5-job campaign asks for every line)
+        let mut rows = Vec::with_capacity(ids.len());
+        for chunk in ids.chunks(LINE_CHUNK) {
+            let marks: Vec<String> = (0..chunk.len()).map(|i| format!("${}", i + 2)).collect();
+            let sql = format!(
+                "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
+                        (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
+                        (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
+                        COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu
+                 FROM memberships m JOIN jobs j ON j.id = m.job_id
+                 WHERE m.campaign_id = $1 AND j.id IN ({})",
+                marks.join(", ")
+            );
+            let mut q = sqlx::query(&sql).bind(campaign);
+            for id in chunk {
+                q = q.bind(id);
+            }
+            rows.extend(q.fetch_all(&self.reader).await.map_err(&db)?);
         }
-        let mut rows = q.fetch_all(&self.reader).await.map_err(&db)?;
         let rank: BTreeMap<i64, usize> = ids.iter().enumerate().map(|(k, id)| (*id, k)).collect();
         rows.sort_by_key(|r| rank.get(&r.get::<i64, _>(0)).copied().unwrap_or(usize::MAX));
         let mut out = Vec::with_capacity(rows.len());

@@ -791,3 +791,17 @@ both! {
         assert_eq!(found.damaged, [format!("job {} sample 0", a.job), format!("job {} result", a.job)]);
     }
 }
+
+both! {
+    /// A page as long as the campaign (the report asks for every line) of more jobs than
+    /// SQLite binds in one statement (32,766): every line, in campaign order.
+    fn a_page_of_every_job_of_a_large_campaign_is_read_in_chunks(f) {
+        let n = 33_000;
+        submit(&f.s, "big", &jobs(n, "big"), 1).await;
+        let id = f.s.campaign_record("big").await.unwrap().unwrap().id;
+        let page = f.s.job_page(id, queue::JobOrder::Seq, 0, i64::MAX).await.unwrap();
+        assert_eq!(page.len(), n);
+        assert!(page.windows(2).all(|w| w[0].seq < w[1].seq));
+        assert_eq!(page[n - 1].params.get("e_g"), Some(&((n - 1) as f64)));
+    }
+}
