@@ -226,24 +226,36 @@ fn stopped_and_resumed(spec: &SceneSpec, stop_after: usize) -> (Vec<sheet_core::
     (all, resumed)
 }
 
+/// The same rosw run beside a 30-degree wall (n, t_end, sample_dt, tol) as given and
+/// with `change`: both, after checking that d agrees at every sample within `rel` of d.
+fn rosw_pair(
+    (n, t_end, sample_dt, tol): (usize, f64, f64, f64),
+    change: impl Fn(&mut SceneSpec),
+    rel: f64,
+) -> (Simulation, Simulation) {
+    let mut spec = free(n, 8.0, t_end);
+    spec.run.sample_dt = sample_dt;
+    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
+    spec.run.integrator = Method::Rosw;
+    spec.run.tol = tol;
+    let base = run(spec.clone());
+    change(&mut spec);
+    let other = run(spec);
+    let (a, b) = (base.samples(), other.samples());
+    assert_eq!(a.len(), b.len());
+    for (p, q) in a.iter().zip(b) {
+        let (dp, dq) = (p.d.unwrap(), q.d.unwrap());
+        assert!((dp - dq).abs() < rel * dp, "d at t = {}: {dp} (default) vs {dq} (changed)", p.t);
+    }
+    (base, other)
+}
+
 #[test]
 fn both_preconditioners_of_the_linearly_implicit_integrator_agree() {
     // the same n = 9 wall run with the sparse D H and the dense M H preconditioner: they
     // change only how GMRES converges, not what it converges to (to the tolerance)
-    let mut spec = free(9, 8.0, 20.0);
-    spec.run.sample_dt = 0.5;
-    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
-    spec.run.integrator = Method::Rosw;
-    spec.run.tol = 1e-4;
-    let sparse = run(spec.clone());
-    spec.run.preconditioner = sheet_core::scene::Preconditioner::Dense;
-    let dense = run(spec);
-    let (a, b) = (sparse.samples(), dense.samples());
-    assert_eq!(a.len(), b.len());
-    for (p, q) in a.iter().zip(b) {
-        let (dp, dq) = (p.d.unwrap(), q.d.unwrap());
-        assert!((dp - dq).abs() < 5e-4 * dp, "d at t = {}: {dp} (sparse) vs {dq} (dense)", p.t);
-    }
+    let dense = |s: &mut SceneSpec| s.run.preconditioner = sheet_core::scene::Preconditioner::Dense;
+    let (sparse, dense) = rosw_pair((9, 20.0, 0.5, 1e-4), dense, 5e-4);
     let (s, d) = (sparse.rosw_state().unwrap(), dense.rosw_state().unwrap());
     assert!(!s.dense_fallback && s.jacobians > 0 && d.jacobians > 0);
 }
@@ -252,20 +264,8 @@ fn both_preconditioners_of_the_linearly_implicit_integrator_agree() {
 fn the_augmented_krylov_solver_converges_to_the_same_run_in_fewer_iterations() {
     // run.krylov = "gcro" changes how each stage's GMRES converges (its Krylov space built
     // outside the directions the step's earlier stages found), not what it converges to
-    let mut spec = free(17, 8.0, 40.0);
-    spec.run.sample_dt = 1.0;
-    spec.wall = Some(WallSpec { alpha_deg: 30.0, d0: 1.5, ..WallSpec::default() });
-    spec.run.integrator = Method::Rosw;
-    spec.run.tol = 1e-3;
-    let plain = run(spec.clone());
-    spec.run.krylov = sheet_core::scene::Krylov::Gcro;
-    let gcro = run(spec);
-    let (a, b) = (plain.samples(), gcro.samples());
-    assert_eq!(a.len(), b.len());
-    for (p, q) in a.iter().zip(b) {
-        let (dp, dq) = (p.d.unwrap(), q.d.unwrap());
-        assert!((dp - dq).abs() < 1e-3 * dp, "d at t = {}: {dp} (gmres) vs {dq} (gcro)", p.t);
-    }
+    let gcro = |s: &mut SceneSpec| s.run.krylov = sheet_core::scene::Krylov::Gcro;
+    let (plain, gcro) = rosw_pair((17, 40.0, 1.0, 1e-3), gcro, 1e-3);
     let (s, g) = (plain.rosw_state().unwrap(), gcro.rosw_state().unwrap());
     assert!(
         g.krylov_iterations < s.krylov_iterations,
