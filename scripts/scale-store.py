@@ -2,17 +2,20 @@
 """Clone a finished campaign of an SQLite store K times into a new campaign, for
 benchmarks of readers at scale (settle report, table, export) on real rows.
 
-    scripts/scale-store.py STORE.db CAMPAIGN K NEW_NAME
+    scripts/scale-store.py STORE.db CAMPAIGN K NEW_NAME [SAMPLE_EVERY]
 
 Every job of CAMPAIGN (with its parameters, attempts, result, typed values, label and
 samples) is copied K times; copy k gets the hash `HASH-k` and the parameter
 `replica = k`, so each is its own job of NEW_NAME. Frames and checkpoints are not copied
-(a copied job's section shows no shapes). The store is written in place: use a copy.
+(a copied job's section shows no shapes). The store is written in place: use a copy. With SAMPLE_EVERY = m (default 1) only the
+samples at whole times t divisible by m are copied (m = 10 keeps 61 of a t_end = 600 run's
+601), so that 10^5 jobs fit a store of a few GB.
 """
 import sqlite3
 import sys
 
 db, campaign, k, new = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+every = int(sys.argv[5]) if len(sys.argv) > 5 else 1
 c = sqlite3.connect(db)
 c.execute("PRAGMA journal_mode=WAL")
 (cid, file, definition, ci, sd) = c.execute(
@@ -25,7 +28,15 @@ c.execute(
 )
 nid = c.execute("SELECT id FROM campaigns WHERE name = ?", (new,)).fetchone()[0]
 jobs = [r[0] for r in c.execute("SELECT job_id FROM memberships WHERE campaign_id = ? ORDER BY seq", (cid,))]
-cols = lambda t: [r[1] for r in c.execute(f"PRAGMA table_info({t})")]
+_cols = {}
+
+
+def cols(t):
+    if t not in _cols:
+        _cols[t] = [r[1] for r in c.execute(f"PRAGMA table_info({t})")]
+    return _cols[t]
+
+
 seq = 0
 for rep in range(1, k + 1):
     for j in jobs:
@@ -56,7 +67,8 @@ for rep in range(1, k + 1):
             )
         for t in ("result_values", "labels", "label_values", "samples"):
             tc = [x for x in cols(t) if x != "job_id"]
-            c.execute(f"INSERT INTO {t} (job_id, {', '.join(tc)}) SELECT ?, {', '.join(tc)} FROM {t} WHERE job_id = ?", (n, j))
+            thin = f" AND CAST(t AS INTEGER) % {every} = 0 AND t = CAST(t AS INTEGER)" if t == "samples" and every > 1 else ""
+            c.execute(f"INSERT INTO {t} (job_id, {', '.join(tc)}) SELECT ?, {', '.join(tc)} FROM {t} WHERE job_id = ?{thin}", (n, j))
     c.commit()
 c.commit()
 print(f"{new}: {seq} jobs")

@@ -99,6 +99,10 @@ pub struct ParquetArgs {
     /// Output folder (finished.parquet, series.parquet, labels.parquet, attempts.parquet).
     #[arg(long, default_value = "parquet")]
     pub out: PathBuf,
+    /// Jobs read from the store at a time, each chunk a row group of the files (memory
+    /// holds one chunk, whatever the campaign's size).
+    #[arg(long, default_value_t = crate::parquet_out::CHUNK, value_parser = clap::value_parser!(u64).range(1..))]
+    pub chunk: u64,
 }
 
 #[derive(clap::Args)]
@@ -260,7 +264,7 @@ pub fn write_series(
 
 pub fn run(args: ExportArgs) -> Result<ExitCode> {
     match args.what {
-        ExportWhat::Parquet(a) => crate::parquet_out::run(&a.campaign, &a.db, &a.out),
+        ExportWhat::Parquet(a) => crate::parquet_out::run(&a.campaign, &a.db, &a.out, a.chunk as usize),
         ExportWhat::RoCrate(a) => crate::rocrate::run(a),
         ExportWhat::Vtk(a) => runtime()?.block_on(async {
             let store = open_read_only(&a.db).await?;

@@ -2,9 +2,9 @@
 //! `labels` and `attempts` as Parquet files, the swept parameters as typed columns (one
 //! DOUBLE column per parameter, a string axis by its position in the axis's list, as the
 //! store keeps it). Written with the `parquet` crate's column writer (no Arrow), each file
-//! through a temporary name and a rename.
+//! through a temporary name and a rename, a chunk of jobs at a time (memory does not grow with
+//! the campaign).
 
-use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -16,7 +16,7 @@ use parquet::file::writer::SerializedFileWriter;
 use parquet::schema::parser::parse_message_type;
 use queue::Store;
 use runner::SampleRecord;
-use study::{CampaignView, Finished, Labelled};
+use study::{Finished, Labelled};
 
 use crate::db::{open_read_only, runtime};
 
@@ -45,11 +45,14 @@ impl Table {
         self.columns.push((name.into(), Values::Str(v)));
     }
 
-    /// Writes the table as one row group.
-    fn write(&self, name: &str, path: &Path) -> Result<()> {
-        let mut w = RowGroups::create(self, name, path)?;
-        w.put(self)?;
-        w.finish()
+    /// Its rows (the first column's length).
+    fn rows(&self) -> usize {
+        match self.columns.first().map(|c| &c.1) {
+            Some(Values::F64(v)) => v.len(),
+            Some(Values::I64(v)) => v.len(),
+            Some(Values::Str(v)) => v.len(),
+            None => 0,
+        }
     }
 }
 
@@ -120,33 +123,142 @@ impl RowGroups {
     }
 }
 
-/// The swept parameters of `rows` as one DOUBLE column each.
-fn params(t: &mut Table, rows: &[&queue::Params]) {
-    let names: BTreeSet<&String> = rows.iter().flat_map(|p| p.keys()).collect();
+/// The swept parameters `names` of `rows` as one DOUBLE column each (null where a row has
+/// none): the same columns in every row group.
+fn params(t: &mut Table, names: &[String], rows: &[&queue::Params]) {
     for n in names {
         t.f64(n, rows.iter().map(|p| p.get(n).copied()).collect());
     }
 }
 
-/// Writes the four files of `campaign` into `out`; returns their paths and row counts.
-pub async fn export(store: &Store, campaign: &str, out: &Path) -> Result<Vec<(PathBuf, usize)>> {
+/// Jobs read from the store at a time: the export holds one chunk's results, labels and
+/// attempts (and up to [`SERIES_GROUP`] samples), never the campaign's.
+pub const CHUNK: u64 = 1000;
+
+/// Samples per row group of series.parquet: the export holds one group at a time.
+const SERIES_GROUP: usize = 100_000;
+
+/// Writes the four files of `campaign` into `out`; returns their paths and row counts. One
+/// pass over the campaign's jobs in id order, a chunk at a time, each file a row group a
+/// chunk (series.parquet a group per [`SERIES_GROUP`] samples).
+pub async fn export(
+    store: &Store,
+    campaign: &str,
+    out: &Path,
+    chunk: usize,
+) -> Result<Vec<(PathBuf, usize)>> {
     crate::db::out_dir(out)?;
-    let view = CampaignView::load(store, campaign).await?;
-    let results: Vec<&Finished> = view.results().collect();
-    Ok(vec![
-        finished(&results, out)?,
-        series(store, &results, out).await?,
-        labels(&view, out)?,
-        attempts(store, &view, out).await?,
-    ])
+    let (mut ids, names) = match store.campaign_record(campaign).await? {
+        Some(c) => (
+            store.cells(c.id, &[]).await?.into_iter().map(|c| c.job).collect::<Vec<i64>>(),
+            store.param_names(c.id).await?,
+        ),
+        None => (Vec::new(), Vec::new()),
+    };
+    ids.sort_unstable();
+    let mut files = Files::create(&names, out)?;
+    for chunk in ids.chunks(chunk.max(1)) {
+        files.add(store, chunk).await?;
+    }
+    files.finish()
 }
 
-/// finished.parquet: one row per result.
-fn finished(results: &[&Finished], out: &Path) -> Result<(PathBuf, usize)> {
+/// The four files being written, and their row counts.
+struct Files {
+    names: Vec<String>,
+    finished: (RowGroups, usize),
+    series: (RowGroups, usize),
+    labels: (RowGroups, usize),
+    attempts: (RowGroups, usize),
+    samples: Vec<(i64, i64, SampleRecord)>,
+    paths: [PathBuf; 4],
+}
+
+impl Files {
+    fn create(names: &[String], out: &Path) -> Result<Files> {
+        let paths = ["finished", "series", "labels", "attempts"].map(|f| out.join(format!("{f}.parquet")));
+        Ok(Files {
+            names: names.to_vec(),
+            finished: (RowGroups::create(&finished(names, &[]), "finished", &paths[0])?, 0),
+            series: (RowGroups::create(&series(&[]), "series", &paths[1])?, 0),
+            labels: (RowGroups::create(&labels(names, &[]), "labels", &paths[2])?, 0),
+            attempts: (RowGroups::create(&attempts(&[]), "attempts", &paths[3])?, 0),
+            samples: Vec::new(),
+            paths,
+        })
+    }
+
+    /// The jobs `chunk`: their results, samples, labels and attempts.
+    async fn add(&mut self, store: &Store, chunk: &[i64]) -> Result<()> {
+        let mut results = Vec::new();
+        for row in store.results_of_jobs(chunk).await? {
+            let stored = runner::StoredResult::from_json(&row.result.summary, row.job)?;
+            results.push(Finished { row, stored });
+        }
+        put(&mut self.finished, &finished(&self.names, &results))?;
+        for r in &results {
+            let job = r.row.job;
+            for (idx, s) in runner::label::samples_of(store, job).await?.into_iter().enumerate() {
+                self.samples.push((job, idx as i64, s));
+            }
+            if self.samples.len() >= SERIES_GROUP {
+                put(&mut self.series, &series(&self.samples))?;
+                self.samples.clear();
+            }
+        }
+        let decoded = study::labels::decode_all(
+            store.labels_of_jobs(chunk, classify::CLASSIFIER_VERSION as i64).await?,
+        )?;
+        let mut l: Vec<&Labelled> = decoded.iter().collect();
+        l.sort_by_key(|l| l.job);
+        put(&mut self.labels, &labels(&self.names, &l))?;
+        let mut att = Vec::new();
+        for &job in chunk {
+            for a in store.attempts(job).await? {
+                att.push((job, a));
+            }
+        }
+        put(&mut self.attempts, &attempts(&att))
+    }
+
+    /// The last samples, and every file closed and renamed (a file of no rows has one empty
+    /// row group).
+    fn finish(mut self) -> Result<Vec<(PathBuf, usize)>> {
+        if !self.samples.is_empty() {
+            put(&mut self.series, &series(&self.samples))?;
+        }
+        let mut out = Vec::new();
+        let empty = [finished(&self.names, &[]), series(&[]), labels(&self.names, &[]), attempts(&[])];
+        for ((mut w, n), (path, none)) in [self.finished, self.series, self.labels, self.attempts]
+            .into_iter()
+            .zip(self.paths.into_iter().zip(empty))
+        {
+            if n == 0 {
+                w.put(&none)?;
+            }
+            w.finish()?;
+            out.push((path, n));
+        }
+        Ok(out)
+    }
+}
+
+/// Writes a table of rows as the file's next row group (none for no rows).
+fn put(file: &mut (RowGroups, usize), t: &Table) -> Result<()> {
+    let rows = t.rows();
+    if rows > 0 {
+        file.0.put(t)?;
+        file.1 += rows;
+    }
+    Ok(())
+}
+
+/// finished.parquet's rows: one per result.
+fn finished(names: &[String], results: &[Finished]) -> Table {
     let mut finished = Table::new();
     let rows: Vec<&queue::ResultRow> = results.iter().map(|r| &r.row).collect();
     finished.i64("job_id", rows.iter().map(|r| Some(r.job)).collect());
-    params(&mut finished, &rows.iter().map(|r| &r.params).collect::<Vec<_>>());
+    params(&mut finished, names, &rows.iter().map(|r| &r.params).collect::<Vec<_>>());
     finished.str("status", rows.iter().map(|r| Some(r.result.status.as_str().to_string())).collect());
     finished.str("kind", rows.iter().map(|r| r.result.kind.clone()).collect());
     finished.str("reason", rows.iter().map(|r| r.result.reason.clone()).collect());
@@ -160,84 +272,44 @@ fn finished(results: &[&Finished], out: &Path) -> Result<(PathBuf, usize)> {
     finished.f64("v_sed_end", last(|s| Some(s.v_sed)));
     finished.f64("b_end", last(|s| Some(s.b)));
     finished.f64("drift_end", last(|s| Some(s.drift)));
-    let path = out.join("finished.parquet");
-    finished.write("finished", &path)?;
-    Ok((path, results.len()))
+    finished
 }
 
-/// Samples per row group of series.parquet: the export holds one group at a time.
-const SERIES_GROUP: usize = 100_000;
-
-/// series.parquet: every sample of every finished job, every observable (a column each,
-/// null where a run has none, such as d in free space), streamed a row group at a time.
-async fn series(store: &Store, results: &[&Finished], out: &Path) -> Result<(PathBuf, usize)> {
-    let path = out.join("series.parquet");
-    // (job, sample index, the sample)
-    let group = |rows: &[(i64, i64, SampleRecord)]| {
-        let mut t = Table::new();
-        t.i64("job_id", rows.iter().map(|r| Some(r.0)).collect());
-        t.i64("idx", rows.iter().map(|r| Some(r.1)).collect());
-        let values: Vec<Vec<(&'static str, f64)>> = rows.iter().map(|r| r.2.columns()).collect();
-        for n in SampleRecord::NAMES {
-            t.f64(n, values.iter().map(|c| c.iter().find(|x| x.0 == *n).map(|x| x.1)).collect());
-        }
-        t
-    };
-    let mut w = RowGroups::create(&group(&[]), "series", &path)?;
-    let (mut rows, mut total) = (Vec::new(), 0);
-    for r in results {
-        let job = r.row.job;
-        for (idx, s) in runner::label::samples_of(store, job).await?.into_iter().enumerate() {
-            rows.push((job, idx as i64, s));
-        }
-        if rows.len() >= SERIES_GROUP {
-            w.put(&group(&rows))?;
-            total += rows.len();
-            rows.clear();
-        }
+/// series.parquet's rows, (job, sample index, the sample): every observable a column (null
+/// where a run has none, such as d in free space).
+fn series(rows: &[(i64, i64, SampleRecord)]) -> Table {
+    let mut t = Table::new();
+    t.i64("job_id", rows.iter().map(|r| Some(r.0)).collect());
+    t.i64("idx", rows.iter().map(|r| Some(r.1)).collect());
+    let values: Vec<Vec<(&'static str, f64)>> = rows.iter().map(|r| r.2.columns()).collect();
+    for n in SampleRecord::NAMES {
+        t.f64(n, values.iter().map(|c| c.iter().find(|x| x.0 == *n).map(|x| x.1)).collect());
     }
-    if !rows.is_empty() || total == 0 {
-        w.put(&group(&rows))?;
-        total += rows.len();
-    }
-    w.finish()?;
-    Ok((path, total))
+    t
 }
 
-/// labels.parquet: the metrics tables read most, and all of them as JSON; in job order.
-fn labels(view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
-    let mut labels: Vec<&Labelled> = view.labels().iter().collect();
-    labels.sort_by_key(|l| l.job);
+/// labels.parquet's rows: the metrics tables read most, and all of them as JSON.
+fn labels(names: &[String], labels: &[&Labelled]) -> Table {
     let mut lt = Table::new();
     lt.i64("job_id", labels.iter().map(|l| Some(l.job)).collect());
-    params(&mut lt, &labels.iter().map(|l| &l.params).collect::<Vec<_>>());
+    params(&mut lt, names, &labels.iter().map(|l| &l.params).collect::<Vec<_>>());
     lt.str("label", labels.iter().map(|l| Some(l.phase.as_str().to_string())).collect());
     lt.i64(
         "classifier_version",
         labels.iter().map(|_| Some(i64::from(classify::CLASSIFIER_VERSION))).collect(),
     );
-    let metric = |name: &str| -> Vec<Option<f64>> {
-        labels.iter().map(|l| l.metrics.get(name).and_then(|v| v.as_f64())).collect()
-    };
+    let metric = |name: &str| -> Vec<Option<f64>> { labels.iter().map(|l| l.metrics.get(name)).collect() };
     for m in
         [classify::metric::D_S, classify::metric::K, classify::metric::V_TERMINAL, classify::metric::B_FINAL]
     {
         lt.f64(m, metric(m));
     }
     lt.str("metrics", labels.iter().map(|l| Some(l.metrics.to_string())).collect());
-    let path = out.join("labels.parquet");
-    lt.write("labels", &path)?;
-    Ok((path, labels.len()))
+    lt
 }
 
-/// attempts.parquet: every attempt of every job of the campaign.
-async fn attempts(store: &Store, view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
-    let mut attempts = Vec::new();
-    for job in &view.jobs {
-        for a in store.attempts(job.id).await? {
-            attempts.push((job.id, a));
-        }
-    }
+/// attempts.parquet's rows: (job, attempt).
+fn attempts(attempts: &[(i64, queue::AttemptRow)]) -> Table {
     let mut at = Table::new();
     at.i64("job_id", attempts.iter().map(|a| Some(a.0)).collect());
     at.i64("attempt_id", attempts.iter().map(|a| Some(a.1.id)).collect());
@@ -254,16 +326,14 @@ async fn attempts(store: &Store, view: &CampaignView, out: &Path) -> Result<(Pat
     at.i64("steps", attempts.iter().map(|a| a.1.steps).collect());
     at.i64("rejected", attempts.iter().map(|a| a.1.rejected).collect());
     at.i64("evals", attempts.iter().map(|a| a.1.evals).collect());
-    let path = out.join("attempts.parquet");
-    at.write("attempts", &path)?;
-    Ok((path, attempts.len()))
+    at
 }
 
-pub fn run(campaign: &str, db: &Path, out: &Path) -> Result<ExitCode> {
+pub fn run(campaign: &str, db: &Path, out: &Path, chunk: usize) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(db).await?;
         crate::db::known_campaign(&store, Some(campaign)).await?;
-        for (p, n) in export(&store, campaign, out).await? {
+        for (p, n) in export(&store, campaign, out, chunk).await? {
             println!("{} ({n} rows)", p.display());
         }
         store.close().await;

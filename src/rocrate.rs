@@ -84,7 +84,8 @@ pub fn run(args: RoCrateArgs) -> Result<ExitCode> {
             csv.push('\n');
         }
         std::fs::write(out.join("jobs.csv"), csv)?;
-        let parquet = crate::parquet_out::export(&store, &args.campaign, &out.join("results")).await?;
+        let parquet = crate::parquet_out::export(&store, &args.campaign, &out.join("results"), crate::parquet_out::CHUNK as usize)
+            .await?;
         // every attempt's provenance; the distinct code identities among them
         let mut attempts = Vec::new();
         let mut codes: BTreeSet<(String, String, bool, String, String)> = BTreeSet::new();

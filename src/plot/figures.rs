@@ -87,8 +87,10 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
                 })
                 .collect();
             if !pts.is_empty() {
-                for p in &pts {
-                    draw_marker(chart.plotting_area(), phase, *p)?;
+                // a marker per place: the replicas of a cell (10^5 runs on 60 places) drew
+                // one on another, a 12 MB picture
+                for p in distinct(&pts) {
+                    draw_marker(chart.plotting_area(), phase, p)?;
                 }
                 entries.push((format!("{phase} ({})", pts.len()), Glyph::Marker(phase)));
             }
@@ -133,6 +135,12 @@ fn tilt_layout(wall: &[&Labelled]) -> (Vec<f64>, Vec<f64>, f64, f64) {
     (alphas, d0s, gap, step)
 }
 
+/// The distinct points of `pts`, in their first order (equal as grid keys).
+fn distinct(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut seen = BTreeSet::new();
+    pts.iter().copied().filter(|p| seen.insert((GridKey::of(p.0), GridKey::of(p.1)))).collect()
+}
+
 /// Draws the rings of `rings` around their labels' markers (placed by `at`); returns a
 /// legend entry per kind of ring drawn.
 fn draw_rings<DB: DrawingBackend, CT: CoordTranslate<From = (f64, f64)>>(
@@ -145,8 +153,8 @@ fn draw_rings<DB: DrawingBackend, CT: CoordTranslate<From = (f64, f64)>>(
     for ring in [Ring::Fragile, Ring::UnderResolved] {
         let pts: Vec<(f64, f64)> =
             wall.iter().filter(|l| rings.get(&l.job) == Some(&ring)).filter_map(|l| at(l)).collect();
-        for p in &pts {
-            draw_ring(area, ring, *p)?;
+        for p in distinct(&pts) {
+            draw_ring(area, ring, p)?;
         }
         if !pts.is_empty() {
             entries.push((format!("{} ({})", ring.word(), pts.len()), Glyph::Ring(ring)));

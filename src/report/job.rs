@@ -79,7 +79,7 @@ pub(super) async fn job_section(
 /// The label, its reason and its metrics.
 fn label_part(h: &mut String, label: Option<&Labelled>) {
     if let Some(l) = label {
-        let reason = l.metrics.get("reason").and_then(|r| r.as_str()).unwrap_or("");
+        let reason = l.reason();
         let _ = write!(
             h,
             "<p>Label: <b style=\"color:{}\">{}</b> (classifier version {}). <span class=\"reason\">Why: {}</span></p>",
@@ -88,7 +88,7 @@ fn label_part(h: &mut String, label: Option<&Labelled>) {
             classify::CLASSIFIER_VERSION,
             esc(reason)
         );
-        if let Some(m) = l.metrics.as_object() {
+        if let serde_json::Value::Object(m) = l.metrics.to_value() {
             h.push_str("<table><tr><th>metric</th><th>value</th></tr>");
             for (k, v) in m.iter().filter(|(k, _)| k.as_str() != "reason") {
                 let v = v.as_f64().map(|x| format!("{x:.6}")).unwrap_or_else(|| v.to_string());
@@ -279,16 +279,30 @@ pub(super) fn runs_table(
             chosen.len()
         );
     }
+    runs_rows(h, lines, labels, &|id| chosen.contains(&id).then(|| format!("#job-{id}")));
+}
+
+/// The lines of `lines` as a table, each job's id linked to `section(id)` where it has one.
+pub(super) fn runs_rows(
+    h: &mut String,
+    lines: &[queue::JobLine],
+    labels: &std::collections::BTreeMap<i64, &Labelled>,
+    section: &dyn Fn(i64) -> Option<String>,
+) {
     h.push_str("<table class=\"runs\"><tr><th>job</th><th>parameters</th><th>state</th><th>t</th><th>attempts</th><th>CPU s</th><th>label</th><th>reason</th><th>error</th></tr>");
     for j in lines {
-        let id = if chosen.contains(&j.id) {
-            format!("<a href=\"#job-{0}\">{0}</a>", j.id)
-        } else {
-            j.id.to_string()
+        let id = match section(j.id) {
+            Some(href) => format!("<a href=\"{}\">{}</a>", esc(&href), j.id),
+            None => j.id.to_string(),
         };
         let (label, reason) = match labels.get(&j.id) {
             Some(l) => (
-                format!("<span style=\"color:{}\">{}</span>", colour(l.phase), l.phase),
+                format!(
+                    "<span style=\"color:{}\">{}</span>{}",
+                    colour(l.phase),
+                    l.phase,
+                    if l.under_resolved() { " ‡" } else { "" }
+                ),
                 esc(&l.short_reason()),
             ),
             None => (String::new(), String::new()),

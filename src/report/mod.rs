@@ -22,6 +22,7 @@ use study::{fmt, CampaignView, Labelled};
 
 pub(crate) mod job;
 pub(crate) mod map;
+pub(crate) mod paged;
 mod table;
 use job::job_section;
 
@@ -32,9 +33,15 @@ pub struct ReportArgs {
     pub campaign: String,
     #[command(flatten)]
     pub db: crate::db::DbArg,
-    /// The HTML file to write (default: report-CAMPAIGN.html).
+    /// The HTML file to write (default: report-CAMPAIGN.html); for a paged report the
+    /// folder (default: report-CAMPAIGN/).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the paged report (a folder: index.html, a page per cell of the phase table,
+    /// the sections ten a page) whatever the campaign's size; campaigns of 10,000 jobs or
+    /// more always get it.
+    #[arg(long)]
+    pub paged: bool,
     /// Shapes over time shown per job (frames evenly spread, the last always among them).
     #[arg(long, default_value_t = 5)]
     pub shapes: usize,
@@ -49,6 +56,32 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, Some(&args.campaign)).await?;
+        let record = store.campaign_record(&args.campaign).await?;
+        let members = match &record {
+            Some(c) => store.member_count(c.id).await?,
+            None => 0,
+        };
+        if let Some(c) = record.filter(|_| args.paged || members >= paged::PAGED_JOBS) {
+            // the labels alone for the figures (no jobs, no results), let go before the cells
+            let drawn = {
+                let view = CampaignView::load_labels(&store, Some(&args.campaign)).await?;
+                Drawn::of(&store, &view, false).await?
+            };
+            let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("report-{}", args.campaign)));
+            let summary = paged::write_paged(
+                &store,
+                &args.campaign,
+                c.id,
+                members as usize,
+                &drawn,
+                &out,
+                (args.shapes, args.sections),
+            )
+            .await?;
+            store.close().await;
+            println!("{} ({summary})", out.join("index.html").display());
+            return Ok(ExitCode::SUCCESS);
+        }
         let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("report-{}.html", args.campaign)));
         // a campaign small enough for the atlas is read whole (the atlas draws every final
         // shape); a larger one without its results, each section reading its own (the atlas
@@ -213,7 +246,7 @@ pub async fn write(
     ))
 }
 
-const STYLE: &str = "<style>
+pub(crate) const STYLE: &str = "<style>
 body { font-family: sans-serif; margin: 1.5em 2.5em; color: #222; max-width: 1400px; }
 h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
 table { border-collapse: collapse; margin: 0.6em 0; }
@@ -272,7 +305,7 @@ fn progress(h: &mut String, jobs: &[JobBrief], totals: Option<&queue::CampaignPr
 pub(crate) const ATLAS_CELLS: usize = 240;
 
 /// The campaign's figures (`settle plot`'s, inline) and its atlas.
-fn figures(h: &mut String, d: &Drawn, labelled: usize) -> Result<()> {
+pub(crate) fn figures(h: &mut String, d: &Drawn, labelled: usize) -> Result<()> {
     h.push_str("<h2 id=\"figures\">Figures</h2>");
     if labelled == 0 {
         h.push_str("<p>None yet: no run is labelled.</p>");

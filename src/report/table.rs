@@ -187,7 +187,7 @@ mod tests {
     use classify::Phase;
 
     fn label(phase: Phase, metrics: serde_json::Value) -> study::Labelled {
-        study::Labelled { job: 1, params: Default::default(), phase, metrics }
+        study::Labelled { job: 1, params: Default::default(), phase, metrics: metrics.into() }
     }
 
     /// The phase table's numbers: d_s of a slide, d of a trap, k of an escape with its

@@ -5,6 +5,7 @@ mod classify;
 mod export;
 mod extend;
 mod map;
+mod paged;
 mod postgres;
 mod probe;
 mod refine;

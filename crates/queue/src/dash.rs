@@ -71,6 +71,8 @@ pub struct JobLine {
     pub last_error: Option<String>,
     /// Swept parameters.
     pub params: Params,
+    /// Its identity.
+    pub hash: String,
 }
 
 /// The order of a page of jobs.
@@ -222,6 +224,13 @@ impl Store {
             .fetch_all(&self.reader)
             .await
             .map_err(&db)?;
+        self.job_lines(campaign, &ids).await
+    }
+
+    /// The lines of the jobs `ids` of a campaign, in the order of `ids` (ids not in the
+    /// campaign are left out): what a paged reader asks for, a cell or a page at a time.
+    pub async fn job_lines(&self, campaign: i64, ids: &[i64]) -> Result<Vec<JobLine>, QueueError> {
+        let db = self.db();
         if ids.is_empty() {
             return Ok(Vec::new());
         }
@@ -234,7 +243,8 @@ impl Store {
                 "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
                         (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
                         (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
-                        COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu
+                        COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu,
+                        j.hash
                  FROM memberships m JOIN jobs j ON j.id = m.job_id
                  WHERE m.campaign_id = $1 AND j.id IN ({})",
                 marks.join(", ")
@@ -265,6 +275,7 @@ impl Store {
                     .or_else(|_| r.try_get::<i64, _>(9).map(|v| v as f64))
                     .map_err(&db)?,
                 params: Params::new(),
+                hash: r.get(10),
             });
         }
         let ids: Vec<i64> = out.iter().map(|j| j.id).collect();

@@ -95,6 +95,49 @@ impl Store {
             .collect()
     }
 
+    /// The results of the jobs `ids` (those that have one), in job order, read in chunks of
+    /// bound ids: a streaming reader's results, a chunk of a large campaign at a time.
+    pub async fn results_of_jobs(&self, ids: &[i64]) -> Result<Vec<ResultRow>, QueueError> {
+        let mut rows = Vec::new();
+        for chunk in ids.chunks(500) {
+            let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
+            let sql = format!(
+                "SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached, r.summary
+                 FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.job_id IN ({}) ORDER BY r.job_id",
+                marks.join(", ")
+            );
+            let mut q = sqlx::query(&sql);
+            for id in chunk {
+                q = q.bind(id);
+            }
+            rows.extend(q.fetch_all(&self.reader).await.map_err(self.db())?);
+        }
+        let ids: Vec<i64> = rows.iter().map(|r| r.get(0)).collect();
+        let mut params = self.params_of(&ids).await?;
+        self.count_reads(&self.reads.results, &self.reads.result_rows, rows.len());
+        let mut out = rows
+            .iter()
+            .map(|r| {
+                let job: i64 = r.get(0);
+                self.result_of(r, params.remove(&job).unwrap_or_default())
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        out.sort_by_key(|r| r.job);
+        Ok(out)
+    }
+
+    /// The names of the swept parameters of a campaign's jobs, sorted.
+    pub async fn param_names(&self, campaign: i64) -> Result<Vec<String>, QueueError> {
+        sqlx::query_scalar(
+            "SELECT DISTINCT p.name FROM params p JOIN memberships m ON m.job_id = p.job_id
+             WHERE m.campaign_id = $1 ORDER BY p.name",
+        )
+        .bind(campaign)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())
+    }
+
     /// A result row of `SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached,
     /// r.summary`, with its job's parameters.
     fn result_of(&self, r: &AnyRow, params: Params) -> Result<ResultRow, QueueError> {
@@ -240,6 +283,41 @@ impl Store {
                 }
             })
             .collect())
+    }
+
+    /// Labels of classifier version `version` of the jobs `ids` (those that have one), in
+    /// job order, read in chunks of bound ids: a paged reader's labels, a cell at a time.
+    pub async fn labels_of_jobs(&self, ids: &[i64], version: i64) -> Result<Vec<LabelRow>, QueueError> {
+        let mut rows = Vec::new();
+        for chunk in ids.chunks(500) {
+            let marks: Vec<String> = (0..chunk.len()).map(|i| format!("${}", i + 2)).collect();
+            let sql = format!(
+                "SELECT l.job_id, l.label, l.metrics FROM labels l WHERE l.classifier_version = $1 AND l.job_id IN ({}) ORDER BY l.job_id",
+                marks.join(", ")
+            );
+            let mut q = sqlx::query(&sql).bind(version);
+            for id in chunk {
+                q = q.bind(id);
+            }
+            rows.extend(q.fetch_all(&self.reader).await.map_err(self.db())?);
+        }
+        let ids: Vec<i64> = rows.iter().map(|r| r.get(0)).collect();
+        let mut params = self.params_of(&ids).await?;
+        self.count_reads(&self.reads.labels, &self.reads.label_rows, rows.len());
+        let mut out: Vec<LabelRow> = rows
+            .into_iter()
+            .map(|r| {
+                let job: i64 = r.get(0);
+                LabelRow {
+                    job,
+                    params: params.remove(&job).unwrap_or_default(),
+                    label: r.get(1),
+                    metrics: r.get(2),
+                }
+            })
+            .collect();
+        out.sort_by_key(|l| l.job);
+        Ok(out)
     }
 
     /// One try of `put_labels` (documented with the public operation, in `retry`).

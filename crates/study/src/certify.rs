@@ -319,7 +319,7 @@ mod tests {
                 .into_iter()
                 .collect(),
             phase,
-            metrics: m,
+            metrics: m.into(),
         }
     }
 

@@ -213,7 +213,7 @@ mod tests {
     fn run(job: i64, eg: f64, alpha: f64, phase: Phase) -> Labelled {
         let params =
             [("e_g", eg), ("alpha_deg", alpha)].into_iter().map(|(k, v)| (k.to_string(), v)).collect();
-        Labelled { job, params, phase, metrics: serde_json::json!({}) }
+        Labelled { job, params, phase, metrics: serde_json::json!({}).into() }
     }
 
     #[test]

@@ -40,5 +40,5 @@ pub mod view;
 
 pub use error::StudyError;
 pub use grid::{Grid, GridKey};
-pub use labels::{by_params, fmt, Labelled};
+pub use labels::{by_params, fmt, Labelled, Metrics};
 pub use view::{CampaignView, Finished};

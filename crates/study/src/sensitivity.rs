@@ -336,7 +336,7 @@ mod tests {
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect();
-        Labelled { job: 0, params, phase, metrics: serde_json::json!({ "d_s": d_s }) }
+        Labelled { job: 0, params, phase, metrics: serde_json::json!({ "d_s": d_s }).into() }
     }
 
     #[test]

@@ -165,7 +165,7 @@ mod tests {
             Some(d) => serde_json::json!({ "d_s": d }),
             None => serde_json::json!({}),
         };
-        Labelled { job: 0, params, phase, metrics }
+        Labelled { job: 0, params, phase, metrics: metrics.into() }
     }
 
     #[test]

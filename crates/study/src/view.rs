@@ -34,6 +34,30 @@ pub struct CampaignView {
     by_job: BTreeMap<i64, usize>,
 }
 
+/// Labels of a campaign read a chunk of jobs at a time and decoded as they come, so that
+/// the rows as read and the labels decoded are never all in memory together (10^5 labels:
+/// 458 MB for `settle table` read at once); the whole store's (`None`) in one read.
+async fn labels_in_chunks(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelled>, StudyError> {
+    let version = CLASSIFIER_VERSION as i64;
+    let record = match campaign {
+        Some(name) => store.campaign_record(name).await?,
+        None => None,
+    };
+    let Some(c) = record else { return decode_all(store.labels(campaign, version).await?) };
+    let ids: Vec<i64> = store.cells(c.id, &[]).await?.into_iter().map(|c| c.job).collect();
+    let mut out = Vec::new();
+    for chunk in ids.chunks(LABEL_CHUNK) {
+        for row in store.labels_of_jobs(chunk, version).await? {
+            out.push(Labelled::decode(row)?);
+        }
+    }
+    out.sort_by(|a, b| crate::labels::by_params(&a.params, &b.params).then(a.job.cmp(&b.job)));
+    Ok(out)
+}
+
+/// Jobs whose labels are read in one statement by a view.
+const LABEL_CHUNK: usize = 5000;
+
 impl CampaignView {
     /// Reads the campaign: jobs, results and labels, one read of each.
     pub async fn load(store: &Store, campaign: &str) -> Result<CampaignView, StudyError> {
@@ -44,7 +68,7 @@ impl CampaignView {
             let decoded = StoredResult::from_json(&row.result.summary, row.job)?;
             results.insert(row.job, Finished { row, stored: decoded });
         }
-        let labels = decode_all(store.labels(Some(campaign), CLASSIFIER_VERSION as i64).await?)?;
+        let labels = labels_in_chunks(store, Some(campaign)).await?;
         let mut view = CampaignView {
             name: Some(campaign.to_string()),
             campaign: stored,
@@ -61,7 +85,7 @@ impl CampaignView {
     /// [`CampaignView::result_of`]): for readers of a large campaign that need few results
     /// (the report's sections), so that memory does not grow with every job's summary.
     pub async fn load_lean(store: &Store, campaign: &str) -> Result<CampaignView, StudyError> {
-        let labels = decode_all(store.labels(Some(campaign), CLASSIFIER_VERSION as i64).await?)?;
+        let labels = labels_in_chunks(store, Some(campaign)).await?;
         let mut view = CampaignView {
             name: Some(campaign.to_string()),
             campaign: store.campaign(campaign).await?,
@@ -72,6 +96,20 @@ impl CampaignView {
         };
         view.index();
         Ok(view)
+    }
+
+    /// A view of a campaign's name and file alone, with no jobs, results or labels: for a
+    /// reader that streams them from the store a page at a time (the paged report's
+    /// sections read each job's own).
+    pub fn shell(campaign: &str, stored: Option<StoredCampaign>) -> CampaignView {
+        CampaignView {
+            name: Some(campaign.to_string()),
+            campaign: stored,
+            jobs: Vec::new(),
+            results: BTreeMap::new(),
+            labels: Vec::new(),
+            by_job: BTreeMap::new(),
+        }
     }
 
     /// A job's result: the one the view holds, or else read from the store and decoded.
@@ -87,7 +125,7 @@ impl CampaignView {
     /// The labels of a campaign (or, with `None`, of the whole store) alone: no jobs and no
     /// results, for the tables and figures that need nothing else.
     pub async fn load_labels(store: &Store, campaign: Option<&str>) -> Result<CampaignView, StudyError> {
-        let labels = decode_all(store.labels(campaign, CLASSIFIER_VERSION as i64).await?)?;
+        let labels = labels_in_chunks(store, campaign).await?;
         let mut view = CampaignView {
             name: campaign.map(str::to_string),
             campaign: None,
