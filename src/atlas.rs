@@ -56,7 +56,24 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     if labels.is_empty() {
         bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
     }
-    let grid = Grid::new(labels, sweep::axis::E_G, Columns::Rest);
+    // a column per point of the other parameters; past ATLAS_MAX_SHAPES runs (replicas, or
+    // an axis beyond the sweep's own) a column per point of the sweep's axes, each cell one
+    // run of those it holds (10^5 runs drew a picture of 10^5 shapes, 15 GB and growing)
+    let mut grid = Grid::new(labels, sweep::axis::E_G, Columns::Rest);
+    let axes: Vec<&str> = [sweep::axis::ALPHA_DEG, sweep::axis::D0, sweep::axis::PHI_DEG]
+        .into_iter()
+        .filter(|a| labels.iter().any(|l| l.param(a).is_some()))
+        .collect();
+    if labels.len() > ATLAS_MAX_SHAPES {
+        grid = Grid::new(labels, sweep::axis::E_G, Columns::Axes(&axes));
+    }
+    let cells = grid.rows.len() * grid.cols.len();
+    if cells > ATLAS_MAX_SHAPES {
+        bail!(
+            "campaign {campaign}: an atlas of {} labelled runs on {cells} cells is more than the {ATLAS_MAX_SHAPES} shapes one picture shows: `settle render` draws single runs",
+            labels.len()
+        );
+    }
     let rows: Vec<GridKey> = grid.rows.iter().rev().copied().collect();
     let cols = &grid.cols;
     // columns that vary: their names head the columns
@@ -84,10 +101,12 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     let mut drawn = 0;
     for (r, row) in rows.iter().enumerate() {
         for (c, col) in cols.iter().enumerate() {
-            for l in grid.cell(*row, col) {
-                drawn +=
-                    cell(&mut svg, store, view, l, (left + cw * c as f64, top + ch * r as f64), (cw, ch))
-                        .await?;
+            let runs = grid.cell(*row, col);
+            let shown = if labels.len() > ATLAS_MAX_SHAPES { &runs[..runs.len().min(1)] } else { runs };
+            let of = if shown.len() < runs.len() { runs.len() } else { 1 };
+            for l in shown {
+                let at = (left + cw * c as f64, top + ch * r as f64);
+                drawn += cell(&mut svg, store, view, (l, of), at, (cw, ch)).await?;
             }
         }
     }
@@ -95,12 +114,16 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     Ok((svg, drawn))
 }
 
-/// Draws one run's cell of the atlas at `(ox, oy)`; 1 when a shape was drawn.
+/// The most shapes an atlas draws: more runs get one shape per cell of the sweep's axes.
+pub const ATLAS_MAX_SHAPES: usize = 600;
+
+/// Draws one run's cell of the atlas at `(ox, oy)`, the run `l` standing for `of` runs of
+/// its cell; 1 when a shape was drawn.
 async fn cell(
     svg: &mut String,
     store: &Store,
     view: &CampaignView,
-    l: &Labelled,
+    (l, of): (&Labelled, usize),
     (ox, oy): (f64, f64),
     (cw, ch): (f64, f64),
 ) -> Result<usize> {
@@ -109,7 +132,8 @@ async fn cell(
         "<rect x=\"{ox}\" y=\"{oy}\" width=\"{cw}\" height=\"{ch}\" fill=\"none\" stroke=\"#dddddd\"/>"
     );
     // the last frame, or (for runs recorded without frames) the final positions
-    let result = view.result(l.job);
+    let result = view.result_of(store, l.job).await?;
+    let result = result.as_ref();
     let last = match store.frames(l.job).await?.pop() {
         Some(f) => Some(f.positions),
         None => result.map(|r| r.stored.final_positions.clone()),
@@ -133,6 +157,9 @@ async fn cell(
         let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"11\" fill=\"#888888\" text-anchor=\"middle\">no frames</text>", ox + cw / 2.0, oy + ch / 2.0);
     }
     let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" text-anchor=\"middle\">{}{d}</text>", ox + cw / 2.0, oy + ch - 6.0, l.phase);
+    if of > 1 {
+        let _ = write!(svg, "<text x=\"{:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"10\" fill=\"#555555\" text-anchor=\"middle\">job {} of the cell's {of} runs</text>", ox + cw / 2.0, oy + 12.0, l.job);
+    }
     Ok(drawn)
 }
 
@@ -141,7 +168,8 @@ pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, Some(&args.campaign)).await?;
         let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("atlas-{}.png", args.campaign)));
-        let view = CampaignView::load(&store, &args.campaign).await?;
+        // the labels and jobs; each drawn run's result read as it is drawn
+        let view = CampaignView::load_lean(&store, &args.campaign).await?;
         let (png, n) = atlas(&store, &view, &out).await?;
         println!("{} ({n} shapes)", png.display());
         store.close().await;
