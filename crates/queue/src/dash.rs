@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use sqlx::Row;
 
 use crate::error::QueueError;
-use crate::open::Store;
+use crate::open::{Backend, Store};
 use crate::types::{JobState, Params};
 
 /// Ids bound in one statement of `job_page` (SQLite allows 32,766 parameters).
@@ -372,10 +372,17 @@ impl Store {
         bars: i64,
     ) -> Result<Option<(f64, f64, Vec<i64>)>, QueueError> {
         let db = self.db();
-        let r = sqlx::query(
-            "SELECT MIN(r.created_at), MAX(r.created_at) FROM results r JOIN memberships m ON m.job_id = r.job_id
-             WHERE m.campaign_id = $1",
-        )
+        // SQLite looks a result up by its rowid, reading the row and its summary's overflow
+        // pages (every final position) to reach created_at: 1 s a query at 10^5 jobs; the
+        // covering index answers in 45 ms. PostgreSQL keeps summaries out of line (TOAST).
+        let by_time = match self.backend {
+            Backend::Sqlite => " INDEXED BY results_by_time",
+            Backend::Postgres => "",
+        };
+        let r = sqlx::query(&format!(
+            "SELECT MIN(r.created_at), MAX(r.created_at) FROM results r{by_time} JOIN memberships m ON m.job_id = r.job_id
+             WHERE m.campaign_id = $1"
+        ))
         .bind(campaign)
         .fetch_one(&self.reader)
         .await
@@ -387,10 +394,10 @@ impl Store {
         };
         let width = ((t1 - t0) / bars as f64).max(1e-9);
         let mut counts = vec![0i64; bars.max(1) as usize];
-        for r in sqlx::query(
-            "SELECT CAST((r.created_at - $2) / $3 AS BIGINT) AS k, COUNT(*) FROM results r
-             JOIN memberships m ON m.job_id = r.job_id WHERE m.campaign_id = $1 GROUP BY k",
-        )
+        for r in sqlx::query(&format!(
+            "SELECT CAST((r.created_at - $2) / $3 AS BIGINT) AS k, COUNT(*) FROM results r{by_time}
+             JOIN memberships m ON m.job_id = r.job_id WHERE m.campaign_id = $1 GROUP BY k"
+        ))
         .bind(campaign)
         .bind(t0)
         .bind(width)
