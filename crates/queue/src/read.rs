@@ -285,6 +285,56 @@ impl Store {
             .collect())
     }
 
+    /// Labels of classifier version `version` of a campaign's jobs with ids in `lo..hi`,
+    /// in job order: a campaign read a range of jobs at a time, two statements a range (no
+    /// list of bound ids).
+    pub async fn labels_in_range(
+        &self,
+        campaign: i64,
+        (lo, hi): (i64, i64),
+        version: i64,
+    ) -> Result<Vec<LabelRow>, QueueError> {
+        let rows = sqlx::query(
+            "SELECT l.job_id, l.label, l.metrics FROM labels l JOIN memberships m ON m.job_id = l.job_id
+             WHERE m.campaign_id = $1 AND l.classifier_version = $2 AND l.job_id >= $3 AND l.job_id < $4
+             ORDER BY l.job_id",
+        )
+        .bind(campaign)
+        .bind(version)
+        .bind(lo)
+        .bind(hi)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?;
+        let mut params: HashMap<i64, Params> = HashMap::new();
+        for r in sqlx::query(
+            "SELECT p.job_id, p.name, p.value FROM params p JOIN memberships m ON m.job_id = p.job_id
+             WHERE m.campaign_id = $1 AND p.job_id >= $2 AND p.job_id < $3",
+        )
+        .bind(campaign)
+        .bind(lo)
+        .bind(hi)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?
+        {
+            params.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
+        }
+        self.count_reads(&self.reads.labels, &self.reads.label_rows, rows.len());
+        Ok(rows
+            .into_iter()
+            .map(|r| {
+                let job: i64 = r.get(0);
+                LabelRow {
+                    job,
+                    params: params.remove(&job).unwrap_or_default(),
+                    label: r.get(1),
+                    metrics: r.get(2),
+                }
+            })
+            .collect())
+    }
+
     /// Labels of classifier version `version` of the jobs `ids` (those that have one), in
     /// job order, read in chunks of bound ids: a paged reader's labels, a cell at a time.
     pub async fn labels_of_jobs(&self, ids: &[i64], version: i64) -> Result<Vec<LabelRow>, QueueError> {

@@ -186,19 +186,38 @@ impl Labelled {
 /// Decodes stored labels and orders them by their swept parameters (then job).
 pub fn decode_all(rows: Vec<LabelRow>) -> Result<Vec<Labelled>, StudyError> {
     let mut out = rows.into_iter().map(Labelled::decode).collect::<Result<Vec<_>, _>>()?;
-    out.sort_by(|a, b| by_params(&a.params, &b.params).then(a.job.cmp(&b.job)));
+    sort_by_params(&mut out);
     Ok(out)
+}
+
+/// Orders labels as tables do (by [`by_params`], then job), each label's key computed once:
+/// a comparison that looked its parameters up by name was most of `settle table`'s time at
+/// 10^5 labels.
+pub fn sort_by_params(labels: &mut Vec<Labelled>) {
+    let mut keyed: Vec<(ParamsKey, Labelled)> =
+        labels.drain(..).map(|l| (params_key(&l.params), l)).collect();
+    keyed.sort_by(|a, b| cmp_keys(&a.0, &b.0).then(a.1.job.cmp(&b.1.job)));
+    labels.extend(keyed.into_iter().map(|(_, l)| l));
+}
+
+/// The swept axes' values of a run, in the order of tables (a missing one as -inf).
+type ParamsKey = [f64; sweep::axis::ALL.len()];
+
+fn params_key(p: &queue::Params) -> ParamsKey {
+    sweep::axis::ALL.map(|k| p.get(k).copied().unwrap_or(f64::NEG_INFINITY))
+}
+
+fn cmp_keys(a: &ParamsKey, b: &ParamsKey) -> std::cmp::Ordering {
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| x.total_cmp(y))
+        .find(|o| o.is_ne())
+        .unwrap_or(std::cmp::Ordering::Equal)
 }
 
 /// The order of tables: E_G, then alpha, d0, phi (a missing parameter first).
 pub fn by_params(a: &queue::Params, b: &queue::Params) -> std::cmp::Ordering {
-    let key = |p: &queue::Params| sweep::axis::ALL.map(|k| p.get(k).copied().unwrap_or(f64::NEG_INFINITY));
-    key(a)
-        .iter()
-        .zip(key(b).iter())
-        .map(|(x, y)| x.total_cmp(y))
-        .find(|o| o.is_ne())
-        .unwrap_or(std::cmp::Ordering::Equal)
+    cmp_keys(&params_key(a), &params_key(b))
 }
 
 /// A number as a table shows it: integers without a decimal point.

@@ -44,14 +44,16 @@ async fn labels_in_chunks(store: &Store, campaign: Option<&str>) -> Result<Vec<L
         None => None,
     };
     let Some(c) = record else { return decode_all(store.labels(campaign, version).await?) };
-    let ids: Vec<i64> = store.cells(c.id, &[]).await?.into_iter().map(|c| c.job).collect();
+    let mut ids: Vec<i64> = store.cells(c.id, &[]).await?.into_iter().map(|c| c.job).collect();
+    ids.sort_unstable();
     let mut out = Vec::new();
     for chunk in ids.chunks(LABEL_CHUNK) {
-        for row in store.labels_of_jobs(chunk, version).await? {
+        let range = (chunk[0], chunk[chunk.len() - 1] + 1);
+        for row in store.labels_in_range(c.id, range, version).await? {
             out.push(Labelled::decode(row)?);
         }
     }
-    out.sort_by(|a, b| crate::labels::by_params(&a.params, &b.params).then(a.job.cmp(&b.job)));
+    crate::labels::sort_by_params(&mut out);
     Ok(out)
 }
 
@@ -165,7 +167,7 @@ impl CampaignView {
         }
         store.put_labels(&new, now).await?;
         self.labels.extend(decoded);
-        self.labels.sort_by(|a, b| crate::labels::by_params(&a.params, &b.params).then(a.job.cmp(&b.job)));
+        crate::labels::sort_by_params(&mut self.labels);
         self.index();
         Ok(new.len())
     }
