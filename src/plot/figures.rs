@@ -87,8 +87,7 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
                 })
                 .collect();
             if !pts.is_empty() {
-                // a marker per place: the replicas of a cell (10^5 runs on 60 places) drew
-                // one on another, a 12 MB picture
+                // a marker per place (10^5 replicas drawn one on another made 12 MB)
                 for p in distinct(&pts) {
                     draw_marker(chart.plotting_area(), phase, p)?;
                 }

@@ -141,43 +141,16 @@ pub async fn write_paged(
         _ => String::new(),
     };
     for (key, ids) in &grid {
-        let (ri, ci) = (
+        let at = (
             rows.iter().position(|r| *r == key.0).unwrap_or(0),
             cols.iter().position(|c| *c == key.1).unwrap_or(0),
         );
-        let file = format!("r{ri}-c{ci}.html");
         let title = [axis_text(&row, key.0), axis_text(&col, key.1)]
             .into_iter()
             .filter(|s| !s.is_empty())
             .collect::<Vec<_>>()
             .join(", ");
-        let mut h = page_head(&format!("{campaign}: {title}"));
-        let _ = write!(
-            h,
-            "<p><a href=\"../index.html#phase-table\">back to the index</a></p><h1>Campaign <code>{}</code>: {}</h1><p>{} jobs.</p>",
-            esc(campaign),
-            esc(&title),
-            ids.len()
-        );
-        let mut t = Tally { file: file.clone(), ..Tally::default() };
-        for chunk in ids.chunks(CHUNK) {
-            let lines = store.job_lines(cid, chunk).await?;
-            let labels = study::labels::decode_all(
-                store.labels_of_jobs(chunk, classify::CLASSIFIER_VERSION as i64).await?,
-            )?;
-            let by_job: BTreeMap<i64, &Labelled> = labels.iter().map(|l| (l.job, l)).collect();
-            for j in &lines {
-                totals.add(j);
-            }
-            t.jobs += lines.len();
-            for l in &labels {
-                *t.phases.entry(l.phase).or_default() += 1;
-                t.under_resolved += usize::from(l.under_resolved());
-            }
-            runs_rows(&mut h, &lines, &by_job, &href);
-        }
-        h.push_str("</body></html>\n");
-        write_atomic(&dir.join("cells").join(&file), &h)?;
+        let t = write_cell(store, (campaign, cid), (at, &title), ids, &mut totals, &href, dir).await?;
         tallies.insert(*key, t);
     }
     let pages = write_sections(store, campaign, cid, stored.clone(), &chosen, dir, shapes).await?;
@@ -203,6 +176,48 @@ pub async fn write_paged(
         tallies.len(),
         if totals.finished < totals.jobs { "; partial" } else { "" }
     ))
+}
+
+/// Writes the page of the cell at (row, column) `at`, titled `title`, with the lines of its
+/// jobs `ids` read a chunk at a time; adds them to `totals`; returns the cell's tally.
+async fn write_cell(
+    store: &Store,
+    (campaign, cid): (&str, i64),
+    (at, title): ((usize, usize), &str),
+    ids: &[i64],
+    totals: &mut Totals,
+    href: &dyn Fn(i64) -> Option<String>,
+    dir: &Path,
+) -> Result<Tally> {
+    let file = format!("r{}-c{}.html", at.0, at.1);
+    let mut h = page_head(&format!("{campaign}: {title}"));
+    let _ = write!(
+        h,
+        "<p><a href=\"../index.html#phase-table\">back to the index</a></p><h1>Campaign <code>{}</code>: {}</h1><p>{} jobs.</p>",
+        esc(campaign),
+        esc(title),
+        ids.len()
+    );
+    let mut t = Tally { file: file.clone(), ..Tally::default() };
+    for chunk in ids.chunks(CHUNK) {
+        let lines = store.job_lines(cid, chunk).await?;
+        let labels = study::labels::decode_all(
+            store.labels_of_jobs(chunk, classify::CLASSIFIER_VERSION as i64).await?,
+        )?;
+        let by_job: BTreeMap<i64, &Labelled> = labels.iter().map(|l| (l.job, l)).collect();
+        for j in &lines {
+            totals.add(j);
+        }
+        t.jobs += lines.len();
+        for l in &labels {
+            *t.phases.entry(l.phase).or_default() += 1;
+            t.under_resolved += usize::from(l.under_resolved());
+        }
+        runs_rows(&mut h, &lines, &by_job, href);
+    }
+    h.push_str("</body></html>\n");
+    write_atomic(&dir.join("cells").join(&file), &h)?;
+    Ok(t)
 }
 
 /// The head of a page, with the report's style.
