@@ -45,7 +45,7 @@ fn chart(title: &str, xy: &[(f64, f64)]) -> Result<String> {
 }
 
 /// One job's section: its identity, label and evidence, series, shapes over time,
-/// attempts and provenance.
+/// attempts and provenance; `table` is the link back to the phase table.
 pub(super) async fn job_section(
     h: &mut String,
     store: &Store,
@@ -53,11 +53,11 @@ pub(super) async fn job_section(
     j: &JobBrief,
     label: Option<&Labelled>,
     attempts: &[AttemptRow],
-    shapes: usize,
+    (shapes, table): (usize, &str),
 ) -> Result<()> {
     let _ = write!(
         h,
-        "<section class=\"job\" id=\"job-{}\"><h3>Job {}: {}</h3><p>hash <code>{}</code>; {}, t = {} of {}, {} attempt(s) used. <a href=\"#phase-table\">back to the table</a></p>",
+        "<section class=\"job\" id=\"job-{}\"><h3>Job {}: {}</h3><p>hash <code>{}</code>; {}, t = {} of {}, {} attempt(s) used. <a href=\"{table}\">back to the table</a></p>",
         j.id,
         j.id,
         esc(&params_text(&j.params)),

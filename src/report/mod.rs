@@ -233,7 +233,8 @@ pub async fn write(
     job::runs_table(&mut h, &lines, &by_job, &chosen, jobs.len());
     for j in jobs.iter().filter(|j| chosen.contains(&j.id)) {
         let attempts = store.attempts(j.id).await?;
-        job_section(&mut h, store, view, j, by_job.get(&j.id).copied(), &attempts, shapes).await?;
+        job_section(&mut h, store, view, j, by_job.get(&j.id).copied(), &attempts, (shapes, "#phase-table"))
+            .await?;
     }
     h.push_str("</body></html>\n");
     write_atomic(out, &h)?;

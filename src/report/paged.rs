@@ -256,8 +256,8 @@ async fn write_sections(
         );
         for j in &lines {
             let attempts = store.attempts(j.id).await?;
-            job_section(&mut h, store, &view, &brief(j), by_job.get(&j.id).copied(), &attempts, shapes)
-                .await?;
+            let back = (shapes, "../index.html#phase-table");
+            job_section(&mut h, store, &view, &brief(j), by_job.get(&j.id).copied(), &attempts, back).await?;
         }
         h.push_str("</body></html>\n");
         write_atomic(&dir.join("sections").join(format!("{p}.html")), &h)?;

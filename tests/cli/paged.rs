@@ -107,6 +107,12 @@ fn paged_report(dir: &std::path::Path, db: &str, backend: &str) {
     }
     let sections = read("sections/0.html");
     assert_eq!(sections.matches("<section class=\"job\"").count(), 3, "{backend}");
+    assert_eq!(
+        sections.matches("href=\"../index.html#phase-table\">back to the table").count(),
+        3,
+        "{backend}"
+    );
+    assert!(index.contains("id=\"phase-table\""), "{backend}: the sections link back to it");
     for bad in ["src=\"http", "href=\"http", "<script", "@import"] {
         assert!(!index.contains(bad) && !sections.contains(bad), "{backend}: outside the folder: {bad}");
     }
