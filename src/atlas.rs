@@ -56,24 +56,7 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     if labels.is_empty() {
         bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
     }
-    // a column per point of the other parameters; past ATLAS_MAX_SHAPES runs (replicas, or
-    // an axis beyond the sweep's own) a column per point of the sweep's axes, each cell one
-    // run of those it holds (10^5 runs drew a picture of 10^5 shapes, 15 GB and growing)
-    let mut grid = Grid::new(labels, sweep::axis::E_G, Columns::Rest);
-    let axes: Vec<&str> = [sweep::axis::ALPHA_DEG, sweep::axis::D0, sweep::axis::PHI_DEG]
-        .into_iter()
-        .filter(|a| labels.iter().any(|l| l.param(a).is_some()))
-        .collect();
-    if labels.len() > ATLAS_MAX_SHAPES {
-        grid = Grid::new(labels, sweep::axis::E_G, Columns::Axes(&axes));
-    }
-    let cells = grid.rows.len() * grid.cols.len();
-    if cells > ATLAS_MAX_SHAPES {
-        bail!(
-            "campaign {campaign}: an atlas of {} labelled runs on {cells} cells is more than the {ATLAS_MAX_SHAPES} shapes one picture shows: `settle render` draws single runs",
-            labels.len()
-        );
-    }
+    let (grid, one_a_cell) = layout(campaign, labels)?;
     let rows: Vec<GridKey> = grid.rows.iter().rev().copied().collect();
     let cols = &grid.cols;
     // columns that vary: their names head the columns
@@ -102,7 +85,7 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     for (r, row) in rows.iter().enumerate() {
         for (c, col) in cols.iter().enumerate() {
             let runs = grid.cell(*row, col);
-            let shown = if labels.len() > ATLAS_MAX_SHAPES { &runs[..runs.len().min(1)] } else { runs };
+            let shown = if one_a_cell { &runs[..runs.len().min(1)] } else { runs };
             let of = if shown.len() < runs.len() { runs.len() } else { 1 };
             for l in shown {
                 let at = (left + cw * c as f64, top + ch * r as f64);
@@ -116,6 +99,31 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
 
 /// The most shapes an atlas draws: more runs get one shape per cell of the sweep's axes.
 pub const ATLAS_MAX_SHAPES: usize = 600;
+
+/// The atlas's grid, and whether each cell shows one run of those it holds: a column per
+/// point of the other parameters; past [`ATLAS_MAX_SHAPES`] runs (replicas, or an axis
+/// beyond the sweep's own) a column per point of the sweep's axes, one run a cell (10^5
+/// runs drew a picture of 10^5 shapes, 15 GB and growing); refused past that many cells.
+fn layout<'a>(campaign: &str, labels: &'a [Labelled]) -> Result<(Grid<'a>, bool)> {
+    let one_a_cell = labels.len() > ATLAS_MAX_SHAPES;
+    let grid = if one_a_cell {
+        let axes: Vec<&str> = [sweep::axis::ALPHA_DEG, sweep::axis::D0, sweep::axis::PHI_DEG]
+            .into_iter()
+            .filter(|a| labels.iter().any(|l| l.param(a).is_some()))
+            .collect();
+        Grid::new(labels, sweep::axis::E_G, Columns::Axes(&axes))
+    } else {
+        Grid::new(labels, sweep::axis::E_G, Columns::Rest)
+    };
+    let cells = grid.rows.len() * grid.cols.len();
+    if cells > ATLAS_MAX_SHAPES {
+        bail!(
+            "campaign {campaign}: an atlas of {} labelled runs on {cells} cells is more than the {ATLAS_MAX_SHAPES} shapes one picture shows: `settle render` draws single runs",
+            labels.len()
+        );
+    }
+    Ok((grid, one_a_cell))
+}
 
 /// Draws one run's cell of the atlas at `(ox, oy)`, the run `l` standing for `of` runs of
 /// its cell; 1 when a shape was drawn.
@@ -182,6 +190,45 @@ mod tests {
     use super::*;
     use crate::db::centre_of;
     use sheet_core::SceneSpec;
+
+    /// Labels of `egs` x `alphas` x `replicas` runs.
+    fn runs(egs: usize, alphas: usize, replicas: usize) -> Vec<Labelled> {
+        let mut out = Vec::new();
+        for (e, a, r) in
+            (0..egs).flat_map(|e| (0..alphas).flat_map(move |a| (0..replicas).map(move |r| (e, a, r))))
+        {
+            let params = [("e_g", 1.0 + e as f64), ("alpha_deg", 5.0 * a as f64), ("replica", r as f64)]
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect();
+            let metrics = serde_json::json!({}).into();
+            out.push(Labelled {
+                job: out.len() as i64 + 1,
+                params,
+                phase: classify::Phase::Sliding,
+                metrics,
+            });
+        }
+        out
+    }
+
+    /// Up to 600 runs each get a column (a replica its own); past that one run per cell of
+    /// the sweep's axes; a grid of more cells than that is refused with the counts.
+    #[test]
+    fn a_large_campaign_s_atlas_draws_one_run_a_cell_and_a_huge_one_is_refused() {
+        let few = runs(12, 5, 10);
+        let (grid, one) = layout("c", &few).unwrap();
+        assert!(!one);
+        assert_eq!((grid.rows.len(), grid.cols.len()), (12, 50));
+        let many = runs(12, 5, 11);
+        let (grid, one) = layout("c", &many).unwrap();
+        assert!(one);
+        assert_eq!((grid.rows.len(), grid.cols.len()), (12, 5));
+        assert_eq!(grid.cell(grid.rows[0], &grid.cols[0]).len(), 11, "a cell holds its replicas");
+        let huge = runs(30, 21, 1);
+        let e = layout("c", &huge).unwrap_err().to_string();
+        assert!(e.contains("630 labelled runs on 630 cells"), "{e}");
+    }
 
     #[test]
     fn the_atlas_distance_is_the_samples_d() {

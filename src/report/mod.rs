@@ -86,10 +86,7 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
         // a campaign small enough for the atlas is read whole (the atlas draws every final
         // shape); a larger one without its results, each section reading its own (the atlas
         // is embedded up to ATLAS_CELLS shapes: 960 made an 18 MB picture)
-        let small = match store.campaign_record(&args.campaign).await? {
-            Some(c) => store.member_count(c.id).await? <= ATLAS_CELLS as i64,
-            None => true,
-        };
+        let small = members <= ATLAS_CELLS as i64;
         let view = if small {
             CampaignView::load(&store, &args.campaign).await?
         } else {

@@ -27,12 +27,12 @@ snapshot_dt = 6.0
 /// The same file as pyarrow reads it, for any chunk size; the row groups a chunk each.
 const SAME: &str = r#"
 import sys, json, pyarrow.parquet as pq
-a, b, chunk, n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+a, b, chunk, n, samples = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
 for f in ("finished", "series", "labels", "attempts"):
     ta, tb = pq.read_table(f"{a}/{f}.parquet"), pq.read_table(f"{b}/{f}.parquet")
     assert ta.schema == tb.schema, f
     assert ta.to_pylist() == tb.to_pylist(), f
-    assert ta.num_rows == (n if f != "series" else ta.num_rows) and ta.num_rows > 0, (f, ta.num_rows)
+    assert ta.num_rows == (samples if f == "series" else n), (f, ta.num_rows)
     groups = pq.ParquetFile(f"{b}/{f}.parquet").metadata.num_row_groups
     if f != "series":
         assert groups == -(-n // chunk), (f, groups)
@@ -139,9 +139,12 @@ fn chunked_export(dir: &std::path::Path, db: &str, backend: &str) {
     if !super::required(super::python_imports("pyarrow"), "python3 with pyarrow") {
         return;
     }
+    let q = settle(&["query", "--db", db, "--format", "csv", "SELECT COUNT(*) FROM samples"], None);
+    let samples = String::from_utf8_lossy(&q.stdout).lines().last().unwrap().trim().to_string();
+    assert_eq!(samples.parse::<u64>().unwrap(), 12 * 13, "{backend}: every job's 13 samples");
     let script = write(dir, "same.py", SAME);
     let o = std::process::Command::new("python3")
-        .args([&script, whole.to_str().unwrap(), per_job.to_str().unwrap(), "1", "12"])
+        .args([&script, whole.to_str().unwrap(), per_job.to_str().unwrap(), "1", "12", &samples])
         .output()
         .unwrap();
     assert!(o.status.success(), "{backend}: {}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));

@@ -236,25 +236,19 @@ impl Store {
         }
         // the lines in chunks of bound ids (SQLite allows 32,766 parameters a statement: a
         // report of a 10^5-job campaign asks for every line)
-        let mut rows = Vec::with_capacity(ids.len());
-        for chunk in ids.chunks(LINE_CHUNK) {
-            let marks: Vec<String> = (0..chunk.len()).map(|i| format!("${}", i + 2)).collect();
-            let sql = format!(
-                "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
-                        (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
-                        (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
-                        COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu,
-                        j.hash
-                 FROM memberships m JOIN jobs j ON j.id = m.job_id
-                 WHERE m.campaign_id = $1 AND j.id IN ({})",
-                marks.join(", ")
-            );
-            let mut q = sqlx::query(&sql).bind(campaign);
-            for id in chunk {
-                q = q.bind(id);
-            }
-            rows.extend(q.fetch_all(&self.reader).await.map_err(&db)?);
-        }
+        let mut rows = self
+            .rows_by_ids(ids, LINE_CHUNK, Some(campaign), |marks| {
+                format!(
+                    "SELECT j.id, m.seq, j.state, j.progress_t, j.t_end, j.attempts, j.last_error,
+                            (SELECT l.label FROM labels l WHERE l.job_id = j.id ORDER BY l.classifier_version DESC LIMIT 1),
+                            (SELECT MAX(l.classifier_version) FROM labels l WHERE l.job_id = j.id),
+                            COALESCE((SELECT SUM(a.cpu_s) FROM attempts a WHERE a.job_id = j.id), 0) AS cpu,
+                            j.hash
+                     FROM memberships m JOIN jobs j ON j.id = m.job_id
+                     WHERE m.campaign_id = $1 AND j.id IN ({marks})"
+                )
+            })
+            .await?;
         let rank: BTreeMap<i64, usize> = ids.iter().enumerate().map(|(k, id)| (*id, k)).collect();
         rows.sort_by_key(|r| rank.get(&r.get::<i64, _>(0)).copied().unwrap_or(usize::MAX));
         let mut out = Vec::with_capacity(rows.len());
@@ -289,17 +283,13 @@ impl Store {
     /// The parameters of the jobs `ids`.
     pub(crate) async fn params_of(&self, ids: &[i64]) -> Result<BTreeMap<i64, Params>, QueueError> {
         let mut out: BTreeMap<i64, Params> = BTreeMap::new();
-        for chunk in ids.chunks(200) {
-            let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
-            let sql =
-                format!("SELECT job_id, name, value FROM params WHERE job_id IN ({})", marks.join(", "));
-            let mut q = sqlx::query(&sql);
-            for id in chunk {
-                q = q.bind(id);
-            }
-            for r in q.fetch_all(&self.reader).await.map_err(self.db())? {
-                out.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
-            }
+        let rows = self
+            .rows_by_ids(ids, 200, None, |marks| {
+                format!("SELECT job_id, name, value FROM params WHERE job_id IN ({marks})")
+            })
+            .await?;
+        for r in rows {
+            out.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
         }
         Ok(out)
     }

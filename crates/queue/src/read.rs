@@ -22,6 +22,11 @@ fn in_campaign(col: &str) -> String {
     )
 }
 
+/// A label row of `SELECT l.job_id, l.label, l.metrics`, with its job's parameters.
+fn label_row(r: &AnyRow, params: Params) -> LabelRow {
+    LabelRow { job: r.get(0), params, label: r.get(1), metrics: r.get(2) }
+}
+
 impl Store {
     /// How many times results and labels were read through this store and its clones, and
     /// how many rows each read returned in all: what a test of "read once" counts.
@@ -95,23 +100,45 @@ impl Store {
             .collect()
     }
 
-    /// The results of the jobs `ids` (those that have one), in job order, read in chunks of
-    /// bound ids: a streaming reader's results, a chunk of a large campaign at a time.
-    pub async fn results_of_jobs(&self, ids: &[i64]) -> Result<Vec<ResultRow>, QueueError> {
+    /// The rows of the statement `sql(marks)` for the ids `ids`, `chunk` ids a statement
+    /// (SQLite allows 32,766 bound parameters: a reader of a 10^5-job campaign asks for
+    /// every job): `marks` are the ids' placeholders, after `$1` when `first` is given (bound
+    /// there). The rows in the chunks' order; each statement orders its own.
+    pub(crate) async fn rows_by_ids(
+        &self,
+        ids: &[i64],
+        chunk: usize,
+        first: Option<i64>,
+        sql: impl Fn(&str) -> String,
+    ) -> Result<Vec<AnyRow>, QueueError> {
+        let from = 1 + usize::from(first.is_some());
         let mut rows = Vec::new();
-        for chunk in ids.chunks(500) {
-            let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("${i}")).collect();
-            let sql = format!(
-                "SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached, r.summary
-                 FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.job_id IN ({}) ORDER BY r.job_id",
-                marks.join(", ")
-            );
-            let mut q = sqlx::query(&sql);
-            for id in chunk {
+        for part in ids.chunks(chunk.max(1)) {
+            let marks: Vec<String> = (0..part.len()).map(|i| format!("${}", i + from)).collect();
+            let text = sql(&marks.join(", "));
+            let mut q = sqlx::query(&text);
+            if let Some(v) = first {
+                q = q.bind(v);
+            }
+            for id in part {
                 q = q.bind(id);
             }
             rows.extend(q.fetch_all(&self.reader).await.map_err(self.db())?);
         }
+        Ok(rows)
+    }
+
+    /// The results of the jobs `ids` (those that have one), in job order, read in chunks of
+    /// bound ids: a streaming reader's results, a chunk of a large campaign at a time.
+    pub async fn results_of_jobs(&self, ids: &[i64]) -> Result<Vec<ResultRow>, QueueError> {
+        let rows = self
+            .rows_by_ids(ids, 500, None, |marks| {
+                format!(
+                    "SELECT r.job_id, j.spec, r.status, r.kind, r.reason, r.t_reached, r.summary
+                     FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.job_id IN ({marks})"
+                )
+            })
+            .await?;
         let ids: Vec<i64> = rows.iter().map(|r| r.get(0)).collect();
         let mut params = self.params_of(&ids).await?;
         self.count_reads(&self.reads.results, &self.reads.result_rows, rows.len());
@@ -275,12 +302,7 @@ impl Store {
             .into_iter()
             .map(|r| {
                 let job: i64 = r.get(0);
-                LabelRow {
-                    job,
-                    params: params.remove(&job).unwrap_or_default(),
-                    label: r.get(1),
-                    metrics: r.get(2),
-                }
+                label_row(&r, params.remove(&job).unwrap_or_default())
             })
             .collect())
     }
@@ -325,12 +347,7 @@ impl Store {
             .into_iter()
             .map(|r| {
                 let job: i64 = r.get(0);
-                LabelRow {
-                    job,
-                    params: params.remove(&job).unwrap_or_default(),
-                    label: r.get(1),
-                    metrics: r.get(2),
-                }
+                label_row(&r, params.remove(&job).unwrap_or_default())
             })
             .collect())
     }
@@ -338,19 +355,11 @@ impl Store {
     /// Labels of classifier version `version` of the jobs `ids` (those that have one), in
     /// job order, read in chunks of bound ids: a paged reader's labels, a cell at a time.
     pub async fn labels_of_jobs(&self, ids: &[i64], version: i64) -> Result<Vec<LabelRow>, QueueError> {
-        let mut rows = Vec::new();
-        for chunk in ids.chunks(500) {
-            let marks: Vec<String> = (0..chunk.len()).map(|i| format!("${}", i + 2)).collect();
-            let sql = format!(
-                "SELECT l.job_id, l.label, l.metrics FROM labels l WHERE l.classifier_version = $1 AND l.job_id IN ({}) ORDER BY l.job_id",
-                marks.join(", ")
-            );
-            let mut q = sqlx::query(&sql).bind(version);
-            for id in chunk {
-                q = q.bind(id);
-            }
-            rows.extend(q.fetch_all(&self.reader).await.map_err(self.db())?);
-        }
+        let rows = self
+            .rows_by_ids(ids, 500, Some(version), |marks| {
+                format!("SELECT l.job_id, l.label, l.metrics FROM labels l WHERE l.classifier_version = $1 AND l.job_id IN ({marks})")
+            })
+            .await?;
         let ids: Vec<i64> = rows.iter().map(|r| r.get(0)).collect();
         let mut params = self.params_of(&ids).await?;
         self.count_reads(&self.reads.labels, &self.reads.label_rows, rows.len());
@@ -358,12 +367,7 @@ impl Store {
             .into_iter()
             .map(|r| {
                 let job: i64 = r.get(0);
-                LabelRow {
-                    job,
-                    params: params.remove(&job).unwrap_or_default(),
-                    label: r.get(1),
-                    metrics: r.get(2),
-                }
+                label_row(&r, params.remove(&job).unwrap_or_default())
             })
             .collect();
         out.sort_by_key(|l| l.job);
