@@ -53,8 +53,8 @@ pub fn table(args: TableArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
-        let view = study::CampaignView::load_labels(&store, args.campaign.as_deref()).await?;
-        print!("{}", study::table::phase_tables(view.labels(), args.format == "csv"));
+        let csv = args.format == "csv";
+        print!("{}", study::table::phase_tables_of(&store, args.campaign.as_deref(), csv).await?);
         store.close().await;
         Ok(ExitCode::SUCCESS)
     })

@@ -74,6 +74,9 @@ pub(crate) struct App {
     /// Per campaign: its job count when read and its diagram cells (their parameters,
     /// which never change; the labels are read again at each request).
     pub(crate) cells: tokio::sync::Mutex<std::collections::HashMap<i64, CachedCells>>,
+    /// Per campaign: its labels as last read (those stored since are added at each
+    /// request; see [`pages::LabelCache`]).
+    pub(crate) labels: tokio::sync::Mutex<std::collections::HashMap<i64, pages::LabelCache>>,
 }
 
 /// A handler's failure, answered as a page with its status.
@@ -166,6 +169,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
             page_size: args.page_size,
             poll: Duration::from_secs_f64(args.poll_s),
             cells: Default::default(),
+            labels: Default::default(),
         });
         println!("settle serve: http://{bind}/ (store {}, read-only; Ctrl-C stops)", app.store.path());
         let router = router(app.clone());
@@ -189,6 +193,7 @@ pub(crate) fn app(store: Store, bind: SocketAddr, page_size: i64) -> Arc<App> {
         page_size,
         poll: Duration::from_secs(1),
         cells: Default::default(),
+        labels: Default::default(),
     })
 }
 

@@ -230,7 +230,7 @@ async fn map_of(app: &App, name: &str) -> Result<String, Failure> {
 }
 
 /// A campaign's diagram cells with their newest labels: the parameters read once (again
-/// when the campaign's job count changed), the labels at every request.
+/// when the campaign's job count changed), the labels from [`LabelCache`].
 async fn cells_of(app: &App, id: i64) -> Result<Vec<queue::Cell>, Failure> {
     let members = app.store.member_count(id).await?;
     let base = {
@@ -245,14 +245,77 @@ async fn cells_of(app: &App, id: i64) -> Result<Vec<queue::Cell>, Failure> {
         }
     };
     let mut cells: Vec<queue::Cell> = base.as_ref().clone();
-    let at: std::collections::HashMap<i64, usize> =
-        cells.iter().enumerate().map(|(k, c)| (c.job, k)).collect();
-    for (job, label) in app.store.labels_of(id).await? {
-        if let Some(&k) = at.get(&job) {
-            cells[k].label = Some(label);
+    let mut labels = app.labels.lock().await;
+    let known = match labels.remove(&id) {
+        Some(c) => c.refreshed(&app.store, id).await?,
+        None => LabelCache::read(&app.store, id).await?,
+    };
+    for c in &mut cells {
+        c.label = known.by_job.get(&c.job).map(|(_, l)| l.clone());
+    }
+    labels.insert(id, known);
+    Ok(cells)
+}
+
+/// A campaign's labels as the dashboard last read them: each labelled job's newest
+/// (classifier version, label), the newest time a label was stored, and when they were
+/// last read whole. A request reads only the labels stored since (10^5 labels a request
+/// took 0.4 s of a campaign page on SQLite), from [`LABEL_OVERLAP_S`] before the newest
+/// seen (a writer whose clock is behind); and reads them whole again when the campaign's
+/// count of labelled jobs, read in the same snapshot, is not the count it holds (a label
+/// removed by `settle retry`, or one stored further back), and every [`LABELS_WHOLE_S`].
+#[derive(Debug, Clone)]
+pub(crate) struct LabelCache {
+    by_job: std::collections::HashMap<i64, (i64, String)>,
+    newest: f64,
+    whole_at: std::time::Instant,
+}
+
+/// How far before the newest label seen a request looks again, seconds.
+const LABEL_OVERLAP_S: f64 = 300.0;
+
+/// How often a campaign's labels are read whole, whatever the counts say.
+const LABELS_WHOLE_S: std::time::Duration = std::time::Duration::from_secs(60);
+
+impl LabelCache {
+    /// Every label of the campaign.
+    async fn read(store: &queue::Store, id: i64) -> Result<LabelCache, Failure> {
+        let (stamps, _) = store.labels_of(id, None).await?;
+        let mut c = LabelCache {
+            by_job: Default::default(),
+            newest: f64::NEG_INFINITY,
+            whole_at: std::time::Instant::now(),
+        };
+        c.add(stamps);
+        Ok(c)
+    }
+
+    /// The labels stored since the newest seen added, or all read again (see above).
+    async fn refreshed(mut self, store: &queue::Store, id: i64) -> Result<LabelCache, Failure> {
+        if self.whole_at.elapsed() >= LABELS_WHOLE_S {
+            return Self::read(store, id).await;
+        }
+        let (stamps, labelled) = store.labels_of(id, Some(self.newest - LABEL_OVERLAP_S)).await?;
+        self.add(stamps);
+        if self.by_job.len() as i64 != labelled {
+            return Self::read(store, id).await;
+        }
+        Ok(self)
+    }
+
+    /// Keeps each job's label of the highest classifier version (the later of two of one
+    /// version: stamps come in job and version order, a stored label replaced in place).
+    fn add(&mut self, stamps: Vec<queue::LabelStamp>) {
+        for s in stamps {
+            self.newest = self.newest.max(s.stored_at);
+            match self.by_job.get(&s.job) {
+                Some((v, _)) if *v > s.version => {}
+                _ => {
+                    self.by_job.insert(s.job, (s.version, s.label));
+                }
+            }
         }
     }
-    Ok(cells)
 }
 
 /// A job's page: parameters, label with its evidence, series, shapes, attempts.

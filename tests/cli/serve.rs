@@ -385,3 +385,32 @@ fn a_campaign_exports_as_an_ro_crate_that_ro_crate_py_reads() {
     assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "ok 7");
 }
+
+/// The diagram's labels are kept between requests and only those stored since are read
+/// (issue 26): a label replaced behind the server's back shows at the next request, a
+/// label removed (as `settle retry` removes a rerun job's) is gone at the next request.
+#[test]
+fn the_diagram_follows_labels_replaced_and_removed_between_requests() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = worked(dir.path());
+    let server = serve(&db, &[]);
+    let cells = |label: &str| {
+        let (code, text) = get(server.1, "/campaigns/1/live", &[]);
+        assert_eq!(code, 200, "{text}");
+        text.matches(&format!("class=\"cell\" data-label=\"{label}\"")).count()
+    };
+    assert_eq!((cells("none"), cells("rolling")), (0, 0));
+    let write = |sql: &str| {
+        let o = Command::new("python3")
+            .args(["-c", "import sqlite3, sys, time; c = sqlite3.connect(sys.argv[1]); c.execute(sys.argv[2].replace('NOW', repr(time.time()))); c.commit()", &db, sql])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
+    write("UPDATE labels SET label = 'rolling', created_at = NOW WHERE job_id = 2");
+    assert_eq!(cells("rolling"), 1, "job 2's label replaced");
+    write("DELETE FROM label_values WHERE job_id = 3");
+    write("DELETE FROM labels WHERE job_id = 3");
+    assert_eq!(cells("none"), 1, "job 3's label removed");
+    assert_eq!(cells("rolling"), 1);
+}

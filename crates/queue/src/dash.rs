@@ -98,6 +98,19 @@ pub struct Cell {
     pub label: Option<String>,
 }
 
+/// A stored label as a live reader keeps it ([`Store::labels_of`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelStamp {
+    /// Job id.
+    pub job: i64,
+    /// The label.
+    pub label: String,
+    /// Its classifier version.
+    pub version: i64,
+    /// When it was stored (seconds since the epoch, the writer's clock or the server's).
+    pub stored_at: f64,
+}
+
 /// A campaign as it was submitted.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CampaignRecord {
@@ -332,25 +345,45 @@ impl Store {
             .map_err(self.db())
     }
 
-    /// The newest label of each labelled job of a campaign: (job, label).
-    pub async fn labels_of(&self, campaign: i64) -> Result<Vec<(i64, String)>, QueueError> {
+    /// A campaign's labels (every classifier version's, in job and version order), those
+    /// stored at or after `since` when it is given, and how many of its jobs have a label:
+    /// both read in one transaction (one snapshot), so that a reader that keeps the labels
+    /// it read and adds those stored since can tell by the count whether it holds them all.
+    pub async fn labels_of(
+        &self,
+        campaign: i64,
+        since: Option<f64>,
+    ) -> Result<(Vec<LabelStamp>, i64), QueueError> {
+        let db = self.db();
+        let mut tx = self.reader.begin().await.map_err(&db)?;
+        if self.backend == Backend::Postgres {
+            sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ")
+                .execute(&mut *tx)
+                .await
+                .map_err(&db)?;
+        }
         let rows = sqlx::query(
-            "SELECT l.job_id, l.label, l.classifier_version FROM labels l JOIN memberships m ON m.job_id = l.job_id
-             WHERE m.campaign_id = $1 ORDER BY l.job_id, l.classifier_version",
+            "SELECT l.job_id, l.label, l.classifier_version, l.created_at FROM labels l JOIN memberships m ON m.job_id = l.job_id
+             WHERE m.campaign_id = $1 AND ($2 IS NULL OR l.created_at >= $2) ORDER BY l.job_id, l.classifier_version",
         )
         .bind(campaign)
-        .fetch_all(&self.reader)
+        .bind(since)
+        .fetch_all(&mut *tx)
         .await
-        .map_err(self.db())?;
-        let mut out: Vec<(i64, String)> = Vec::with_capacity(rows.len());
-        for r in rows {
-            let job: i64 = r.get(0);
-            match out.last_mut() {
-                Some(last) if last.0 == job => last.1 = r.get(1),
-                _ => out.push((job, r.get(1))),
-            }
-        }
-        Ok(out)
+        .map_err(&db)?;
+        let labelled: i64 = sqlx::query_scalar(
+            "SELECT COUNT(DISTINCT l.job_id) FROM labels l JOIN memberships m ON m.job_id = l.job_id WHERE m.campaign_id = $1",
+        )
+        .bind(campaign)
+        .fetch_one(&mut *tx)
+        .await
+        .map_err(&db)?;
+        tx.commit().await.map_err(&db)?;
+        let stamps = rows
+            .iter()
+            .map(|r| LabelStamp { job: r.get(0), label: r.get(1), version: r.get(2), stored_at: r.get(3) })
+            .collect();
+        Ok((stamps, labelled))
     }
 
     /// A campaign's results over time: the first and the newest time one was stored

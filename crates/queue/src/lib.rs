@@ -47,14 +47,16 @@ mod retry;
 mod shard;
 mod sql;
 mod submit;
+mod tally;
 mod typed;
 mod types;
 
-pub use dash::{CampaignProgress, CampaignRecord, Cell, JobDetail, JobLine, JobOrder};
+pub use dash::{CampaignProgress, CampaignRecord, Cell, JobDetail, JobLine, JobOrder, LabelStamp};
 pub use error::QueueError;
 pub use integrity::RowCheck;
 pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;
 pub use sql::QueryEnd;
 pub use submit::SUBMIT_PROGRESS_EVERY;
+pub use tally::LabelGroup;
 pub use types::*;

@@ -23,7 +23,7 @@ fn in_campaign(col: &str) -> String {
 }
 
 /// A label row of `SELECT l.job_id, l.label, l.metrics`, with its job's parameters.
-fn label_row(r: &AnyRow, params: Params) -> LabelRow {
+pub(crate) fn label_row(r: &AnyRow, params: Params) -> LabelRow {
     LabelRow { job: r.get(0), params, label: r.get(1), metrics: r.get(2) }
 }
 
@@ -40,7 +40,7 @@ impl Store {
         }
     }
 
-    fn count_reads(
+    pub(crate) fn count_reads(
         &self,
         calls: &std::sync::atomic::AtomicU64,
         rows: &std::sync::atomic::AtomicU64,

@@ -806,3 +806,107 @@ both! {
         assert_eq!(page[n - 1].params.get("e_g"), Some(&((n - 1) as f64)));
     }
 }
+
+both! {
+    /// Labels counted by the database: grouped by the parameters asked for (a parameter a
+    /// job lacks is a null of its own group), each group's size, the sum and count of a
+    /// typed value (a null or absent one left out), the count below a bound; the whole
+    /// store's or one campaign's; a label's whole rows by what it says.
+    fn labels_are_counted_in_groups_by_the_database(f) {
+        let mk = |i: usize, e_g: f64, alpha: Option<f64>| NewJob {
+            hash: format!("grp{i:04}aaaaaa"),
+            spec: format!("{{\"job\": {i}}}"),
+            params: std::iter::once(("e_g".to_string(), e_g))
+                .chain(alpha.map(|a| ("alpha_deg".to_string(), a)))
+                .collect(),
+            t_end: 10.0,
+        };
+        let js = vec![mk(0, 1.0, Some(30.0)), mk(1, 1.0, Some(30.0)), mk(2, 1.0, Some(30.0)), mk(3, 8.0, None)];
+        submit(&f.s, "grp", &js, 1).await;
+        submit(&f.s, "other", &[mk(4, 1.0, Some(30.0))], 1).await;
+        let ids: Vec<i64> = f.s.campaign_jobs("grp").await.unwrap().iter().map(|j| j.id).collect();
+        let other = f.s.campaign_jobs("other").await.unwrap()[0].id;
+        let label = |job: i64, label: &str, metrics: &str| queue::NewLabel {
+            job,
+            version: 5,
+            label: label.into(),
+            metrics: metrics.into(),
+        };
+        f.s.put_labels(
+            &[
+                label(ids[0], "sliding", r#"{"d_s": 0.25, "gap": 0.5}"#),
+                label(ids[1], "sliding", r#"{"d_s": 0.5, "gap": 3.0}"#),
+                label(ids[2], "undetermined", r#"{"d_s": null, "gap": 1.0, "reason": "still"}"#),
+                label(ids[3], "escaping", r#"{"k": 2.0}"#),
+                label(other, "sliding", r#"{"d_s": 4.0, "gap": 0.1}"#),
+                // another classifier version: not counted
+                queue::NewLabel { version: 4, ..label(ids[0], "depositing", r#"{"d_s": 9.0}"#) },
+            ],
+            0.0,
+        )
+        .await
+        .unwrap();
+        let id = f.s.campaign_record("grp").await.unwrap().unwrap().id;
+        let mut groups = f.s.label_groups(Some(id), 5, &["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]).await.unwrap();
+        groups.sort_by(|a, b| a.label.cmp(&b.label));
+        let g = |params: Vec<Option<f64>>, label: &str, count, sums, below| queue::LabelGroup {
+            params,
+            label: label.into(),
+            count,
+            sums,
+            below,
+        };
+        assert_eq!(
+            groups,
+            vec![
+                g(vec![Some(8.0), None], "escaping", 1, vec![(0.0, 0)], vec![0]),
+                g(vec![Some(1.0), Some(30.0)], "sliding", 2, vec![(0.75, 2)], vec![1]),
+                g(vec![Some(1.0), Some(30.0)], "undetermined", 1, vec![(0.0, 0)], vec![1]),
+            ]
+        );
+        // the whole store: the other campaign's label joins the sliding group
+        let all = f.s.label_groups(None, 5, &["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]).await.unwrap();
+        let sliding = all.iter().find(|g| g.label == "sliding").unwrap();
+        assert_eq!((sliding.count, sliding.sums[0], sliding.below[0]), (3, (4.75, 3), 2));
+        let saying = f.s.labels_saying(Some(id), 5, "undetermined").await.unwrap();
+        assert_eq!(saying.len(), 1);
+        assert_eq!((saying[0].job, saying[0].params.get("alpha_deg")), (ids[2], Some(&30.0)));
+        assert!(saying[0].metrics.contains("still"), "{}", saying[0].metrics);
+        assert!(f.s.labels_saying(Some(id), 5, "trapped").await.unwrap().is_empty());
+        assert_eq!(f.s.labels_saying(None, 5, "sliding").await.unwrap().len(), 3);
+    }
+}
+
+both! {
+    /// A live reader's labels: all of a campaign's (every version, in job and version
+    /// order), or those stored since a time, with the count of labelled jobs beside them.
+    fn a_campaign_s_labels_are_read_whole_or_since_a_time_with_their_count(f) {
+        submit(&f.s, "live", &jobs(3, "live"), 1).await;
+        submit(&f.s, "else", &jobs(1, "else"), 1).await;
+        let ids: Vec<i64> = f.s.campaign_jobs("live").await.unwrap().iter().map(|j| j.id).collect();
+        let other = f.s.campaign_jobs("else").await.unwrap()[0].id;
+        let label = |job: i64, version: i64, label: &str| queue::NewLabel {
+            job,
+            version,
+            label: label.into(),
+            metrics: "{}".into(),
+        };
+        f.s.put_labels(&[label(ids[0], 5, "sliding"), label(ids[0], 4, "depositing"), label(other, 5, "trapped")], 100.0)
+            .await
+            .unwrap();
+        f.s.put_labels(&[label(ids[2], 5, "escaping")], 200.0).await.unwrap();
+        let id = f.s.campaign_record("live").await.unwrap().unwrap().id;
+        let (all, labelled) = f.s.labels_of(id, None).await.unwrap();
+        let seen: Vec<(i64, i64, &str, f64)> =
+            all.iter().map(|s| (s.job, s.version, s.label.as_str(), s.stored_at)).collect();
+        assert_eq!(
+            seen,
+            [(ids[0], 4, "depositing", 100.0), (ids[0], 5, "sliding", 100.0), (ids[2], 5, "escaping", 200.0)]
+        );
+        assert_eq!(labelled, 2);
+        let (since, labelled) = f.s.labels_of(id, Some(150.0)).await.unwrap();
+        assert_eq!((since.len(), since[0].job, labelled), (1, ids[2], 2));
+        let (none, labelled) = f.s.labels_of(id, Some(250.0)).await.unwrap();
+        assert!(none.is_empty() && labelled == 2);
+    }
+}

@@ -517,3 +517,102 @@ fn a_map_runs_seeds_only_near_boundaries() {
         assert!(plain.jobs.iter().all(|j| grid_in_store.iter().any(|s| s.hash == j.hash)));
     });
 }
+
+/// A wall campaign whose cells have several tilts (one written as a sum), two d0, three
+/// seeds, and labels of every kind, with d_s (some null), gaps on both sides of the
+/// resolution bound and several reasons; and a free-space campaign beside it.
+const MIXED: &str = r#"
+name = "mixed"
+replicates = 3
+[base.sheet]
+n = 5
+[base.wall]
+d0 = 1.5
+[axes]
+e_g = [1.0, 8.0, 40.0]
+alpha_deg = [0.0, 0.30000000000000004, 0.3, 45.0]
+d0 = [1.5, 3.0]
+[run]
+t_end = 6.0
+sample_dt = 0.5
+"#;
+
+const FREE: &str = r#"
+name = "free"
+[base.sheet]
+n = 5
+[axes]
+e_g = [1.0, 8.0]
+[run]
+t_end = 6.0
+sample_dt = 0.5
+"#;
+
+/// Labels every job of `name` by a fixed scramble of its id: a phase, d_s, gap and reason.
+async fn scrambled_labels(store: &Store, name: &str) {
+    use classify::metric;
+    let mut new = Vec::new();
+    for j in store.campaign_jobs(name).await.unwrap() {
+        let h = (j.id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
+        let p = |k: &str| j.params.get(k).copied().unwrap_or(0.0);
+        // a phase a cell (E_G, tilt, d0), the third seed of some cells another
+        let cell = (p("e_g") * 7.0 + p("alpha_deg").round() * 3.0 + p("d0") * 22.0) as u64;
+        let k = if p("seed") == 3.0 && cell % 3 == 0 { cell + 1 } else { cell };
+        let phase = [Phase::Sliding, Phase::Sliding, Phase::Depositing, Phase::Undetermined, Phase::Trapped]
+            [(k % 5) as usize];
+        let d_s = match phase {
+            Phase::Sliding if h % 7 != 0 => serde_json::json!(0.1 + (h % 1000) as f64 * 1e-3),
+            _ => serde_json::Value::Null,
+        };
+        let reason = ["APPROACH: d still falling", "no criterion met", "too short: t = 5"][(h % 3) as usize];
+        let metrics: serde_json::Map<String, serde_json::Value> = [
+            (metric::D_S, d_s),
+            (metric::GAP_MIN_LMIN, serde_json::json!(0.5 + (h % 8) as f64 * 0.5)),
+            (metric::V_TERMINAL, serde_json::json!(0.01 * (h % 10) as f64)),
+            ("reason", serde_json::json!(reason)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let metrics = serde_json::Value::Object(metrics);
+        new.push(NewLabel {
+            job: j.id,
+            version: CLASSIFIER_VERSION as i64,
+            label: phase.as_str().into(),
+            metrics: metrics.to_string(),
+        });
+    }
+    store.put_labels(&new, 1000.0).await.unwrap();
+}
+
+#[test]
+fn the_table_the_database_counts_is_the_table_of_the_labels_read_whole() {
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+        for (file, text) in [("mixed.toml", MIXED), ("free.toml", FREE)] {
+            let c = Campaign::parse(file, text).unwrap();
+            runner::submit::submit(&store, file, text, &c, 1000.0, false).await.unwrap();
+            scrambled_labels(&store, &c.file.name).await;
+        }
+        let mut texts = Vec::new();
+        for campaign in [Some("mixed"), Some("free"), None] {
+            let view = CampaignView::load_labels(&store, campaign).await.unwrap();
+            for csv in [false, true] {
+                let whole = study::table::phase_tables(view.labels(), csv);
+                let counted = study::table::phase_tables_of(&store, campaign, csv).await.unwrap();
+                assert_eq!(counted, whole, "{campaign:?} csv {csv}");
+                texts.push(counted);
+            }
+        }
+        // the mixed table has every kind of cell: a tilt written as a sum is one column,
+        // d0 groups side by side, shares of seeds, reasons, partly under-resolved groups
+        let md = &texts[0];
+        assert!(md.contains("| E_G | alpha = 0 | alpha = 0.3 | alpha = 45 |"), "{md}");
+        for part in [" / ", "/6", "/3", " ‡ ", "(d_s = 0.", "still approaching", "the labels at d0 = 1.5, 3"]
+        {
+            assert!(md.contains(part), "{part}: {md}");
+        }
+        assert!(texts[2].contains("Free space") && texts[4].contains("Free space"), "{}", texts[4]);
+    });
+}
