@@ -7,14 +7,18 @@
 # STORE is an SQLite file or a postgres:// URL holding CAMPAIGN (scripts/scale-store.py and
 # scripts/sqlite-to-pg.py make one of real rows). Prints a Markdown table: status, table,
 # plot, atlas, report, export parquet, and settle serve's pages (the server's peak memory
-# after them). Outputs go under WORKDIR.
+# after them). Outputs go under WORKDIR. ONLY="table serve" (any of status, table, plot,
+# atlas, report, export, serve) runs only those. Serve's pages: the median of three
+# fetches, and the first (the server's first look at the campaign) beside it.
 set -euo pipefail
 settle=$1 store=$2 campaign=$3 work=$4
 mkdir -p "$work"
 echo "| command | s | peak MB | output |"
 echo "| --- | ---: | ---: | --- |"
+want() { [ -z "${ONLY:-}" ] || [[ " $ONLY " == *" $1 "* ]]; }
 run() {
     local name=$1
+    want "${name%% *}" || return 0
     shift
     /usr/bin/time -f "%e %M" "$settle" "$@" > "$work/out.txt" 2> "$work/err.txt" || true
     local t
@@ -32,6 +36,7 @@ rm -rf "$work/report"
 run "report (paged)" report "$campaign" --db "$store" --out "$work/report"
 rm -rf "$work/parquet"
 run "export parquet" export parquet "$campaign" --db "$store" --out "$work/parquet"
+want serve || exit 0
 
 # settle serve's pages, each fetched three times (the median), then the server's peak memory
 port=$(( 20000 + RANDOM % 20000 ))
@@ -52,6 +57,6 @@ for path in "/" "/campaigns/$cid" "/campaigns/$cid?page=$(( pages / 2 ))" "/camp
         times+=("$(curl -s -o "$work/page.html" -w "%{time_total} %{http_code} %{size_download}" "http://127.0.0.1:$port$path")")
     done
     median=$(printf "%s\n" "${times[@]}" | sort -n | sed -n 2p)
-    echo "| serve \`$path\` | $(echo "$median" | cut -d' ' -f1) | | HTTP $(echo "$median" | cut -d' ' -f2), $(( $(echo "$median" | cut -d' ' -f3) / 1024 )) KB |"
+    echo "| serve \`$path\` | $(echo "$median" | cut -d' ' -f1) | | HTTP $(echo "$median" | cut -d' ' -f2), $(( $(echo "$median" | cut -d' ' -f3) / 1024 )) KB; first $(echo "${times[0]}" | cut -d' ' -f1) s |"
 done
 echo "| serve (the server, after its pages) | | $(( $(grep VmHWM /proc/$server/status | awk '{print $2}') / 1024 )) | |"

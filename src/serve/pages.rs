@@ -271,8 +271,10 @@ pub(crate) struct LabelCache {
     whole_at: std::time::Instant,
 }
 
-/// How far before the newest label seen a request looks again, seconds.
-const LABEL_OVERLAP_S: f64 = 300.0;
+/// How far before the newest label seen a request looks again, seconds: a label's time is
+/// taken before its transaction waits for the write lock (SQLite's busy timeout is 30 s) or
+/// at its start (PostgreSQL's now()), so one stored later may carry an earlier time.
+const LABEL_OVERLAP_S: f64 = 30.0;
 
 /// How often a campaign's labels are read whole, whatever the counts say.
 const LABELS_WHOLE_S: std::time::Duration = std::time::Duration::from_secs(60);

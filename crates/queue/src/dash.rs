@@ -362,14 +362,27 @@ impl Store {
                 .await
                 .map_err(&db)?;
         }
-        let rows = sqlx::query(
-            "SELECT l.job_id, l.label, l.classifier_version, l.created_at FROM labels l JOIN memberships m ON m.job_id = l.job_id
-             WHERE m.campaign_id = $1 AND ($2 IS NULL OR l.created_at >= $2) ORDER BY l.job_id, l.classifier_version",
-        )
-        .bind(campaign)
-        .bind(since)
-        .fetch_all(&mut *tx)
-        .await
+        // those stored since a time found by the time (SQLite told to: it has no statistics
+        // to choose it by), never reading the labels' rows with their metrics
+        let by_time = match self.backend {
+            Backend::Sqlite => " INDEXED BY labels_by_time",
+            Backend::Postgres => "",
+        };
+        let select = "SELECT l.job_id, l.label, l.classifier_version, l.created_at FROM labels l";
+        let member = "JOIN memberships m ON m.job_id = l.job_id WHERE m.campaign_id = $1";
+        let order = "ORDER BY l.job_id, l.classifier_version";
+        let rows = match since {
+            Some(t) => {
+                sqlx::query(&format!("{select}{by_time} {member} AND l.created_at >= $2 {order}"))
+                    .bind(campaign)
+                    .bind(t)
+                    .fetch_all(&mut *tx)
+                    .await
+            }
+            None => {
+                sqlx::query(&format!("{select} {member} {order}")).bind(campaign).fetch_all(&mut *tx).await
+            }
+        }
         .map_err(&db)?;
         let labelled: i64 = sqlx::query_scalar(
             "SELECT COUNT(DISTINCT l.job_id) FROM labels l JOIN memberships m ON m.job_id = l.job_id WHERE m.campaign_id = $1",

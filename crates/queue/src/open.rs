@@ -163,7 +163,8 @@ fn sqlite_url(path: &Path, mode: &str, immutable: bool) -> Result<String, QueueE
 }
 
 /// A SQLite pool: `busy_timeout` 30 s, `synchronous = FULL`, foreign keys on; the writer
-/// also asks for the WAL journal (persistent in the file once set).
+/// also asks for the WAL journal (persistent in the file once set), a reader for a page
+/// cache of up to 64 MiB.
 async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx::Error> {
     AnyPoolOptions::new()
         .max_connections(max)
@@ -186,6 +187,13 @@ async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx:
                 if writer {
                     conn.execute("PRAGMA journal_mode = WAL").await?;
                     conn.execute("PRAGMA synchronous = FULL").await?;
+                } else {
+                    // a reader's pages cached up to 64 MiB (allocated as read; SQLite's
+                    // default is 2 MiB): a dashboard's aggregates over a 10^5-job campaign
+                    // touch 5-50 MB each, and a query that ran on a connection whose cache
+                    // could not hold them read every page again from the file, 0.15-0.25 s
+                    // against 0.03-0.06 s
+                    conn.execute("PRAGMA cache_size = -65536").await?;
                 }
                 Ok(())
             })

@@ -321,11 +321,14 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
-        // migration 12 (results by time): its index; migration 11 (outage grace): its
+        // migration 13 (live reads): its two indexes; migration 12 (results by time): its
+        // index; migration 11 (outage grace): its
         // column; migration 10 (row checksums): its two columns; migration 9 (typed values): its
         // tables, indexes and columns, and the views it replaced (stand-ins: the migration
         // drops them)
         let mut undo: Vec<String> = [
+            "DROP INDEX labels_by_time",
+            "DROP INDEX attempts_cpu",
             "DROP INDEX results_by_time",
             "ALTER TABLE attempts DROP COLUMN grace_at",
             "ALTER TABLE samples DROP COLUMN checksum",
