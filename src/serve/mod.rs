@@ -172,6 +172,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
             labels: Default::default(),
         });
         println!("settle serve: http://{bind}/ (store {}, read-only; Ctrl-C stops)", app.store.path());
+        tokio::spawn(pages::warm(app.clone()));
         let router = router(app.clone());
         axum::serve(listener, router)
             .with_graceful_shutdown(async {

@@ -229,6 +229,18 @@ async fn map_of(app: &App, name: &str) -> Result<String, Failure> {
     }
 }
 
+/// Reads every campaign's diagram cells and labels once, in the background as the server
+/// starts, so that a campaign's first page does not have to (1.3 s at 10^5 jobs against
+/// 0.5-0.7 s for the pages after it); a failure is left to the pages, which read again.
+pub(crate) async fn warm(app: std::sync::Arc<App>) {
+    let Ok(all) = app.store.progress(None).await else { return };
+    for c in all {
+        if cells_of(&app, c.id).await.is_err() {
+            return;
+        }
+    }
+}
+
 /// A campaign's diagram cells with their newest labels: the parameters read once (again
 /// when the campaign's job count changed), the labels from [`LabelCache`].
 async fn cells_of(app: &App, id: i64) -> Result<Vec<queue::Cell>, Failure> {
