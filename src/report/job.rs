@@ -298,9 +298,10 @@ pub(super) fn runs_rows(
         let (label, reason) = match labels.get(&j.id) {
             Some(l) => (
                 format!(
-                    "<span style=\"color:{}\">{}</span>{}",
+                    "<span style=\"color:{}\">{}</span>{}{}",
                     colour(l.phase),
                     l.phase,
+                    l.metric(classify::metric::D_S).map_or(String::new(), |d| format!(" (d_s = {d:.3})")),
                     if l.under_resolved() { " ‡" } else { "" }
                 ),
                 esc(&l.short_reason()),
@@ -321,4 +322,46 @@ pub(super) fn runs_rows(
         );
     }
     h.push_str("</table>");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use classify::Phase;
+
+    fn line(id: i64) -> queue::JobLine {
+        queue::JobLine {
+            id,
+            seq: id,
+            state: queue::JobState::Done,
+            progress_t: 600.0,
+            t_end: 600.0,
+            attempts: 1,
+            label: None,
+            cpu_s: 2.0,
+            last_error: None,
+            params: [("e_g".to_string(), 1.0)].into_iter().collect(),
+            hash: String::new(),
+        }
+    }
+
+    /// A run's line names its label, its d_s when it has one, and "‡" when under-resolved.
+    #[test]
+    fn a_run_s_line_says_its_label_and_its_d_s() {
+        let label = |job, phase, metrics: serde_json::Value| Labelled {
+            job,
+            params: Default::default(),
+            phase,
+            metrics: metrics.into(),
+        };
+        let sliding = label(1, Phase::Sliding, serde_json::json!({ "d_s": 0.6866, "gap_min_lmin": 3.0 }));
+        let deposit = label(2, Phase::Depositing, serde_json::json!({ "gap_min_lmin": 1.07 }));
+        let labels: std::collections::BTreeMap<i64, &Labelled> = [(1, &sliding), (2, &deposit)].into();
+        let mut h = String::new();
+        runs_rows(&mut h, &[line(1), line(2), line(3)], &labels, &|_| None);
+        let rows: Vec<&str> = h.split("<tr id=\"run-").skip(1).collect();
+        assert!(rows[0].contains(">sliding</span> (d_s = 0.687)</td>"), "{}", rows[0]);
+        assert!(rows[1].contains(">depositing</span> ‡</td>") && !rows[1].contains("d_s"), "{}", rows[1]);
+        assert!(rows[2].contains("<td></td><td class=\"reason\"></td>"), "{}", rows[2]);
+    }
 }
