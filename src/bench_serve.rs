@@ -98,7 +98,7 @@ pub fn run(args: ServeBenchArgs) -> Result<ExitCode> {
             args.jobs
         );
         store.close().await;
-        let reader = Store::open_read_only(&args.db).await?;
+        let reader = Store::open_read_only_cached(&args.db, Some(crate::serve::SERVE_CACHE_MIB)).await?;
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
         let addr = listener.local_addr()?;
         let app = crate::serve::app(reader, addr, 100);

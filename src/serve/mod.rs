@@ -61,6 +61,10 @@ pub struct ServeArgs {
     poll_s: f64,
 }
 
+/// The page cache of each of the server's SQLite connections, MiB (see
+/// `Store::open_read_only_cached`).
+pub(crate) const SERVE_CACHE_MIB: u32 = 64;
+
 /// A campaign's job count when its cells were read, and the cells.
 pub(crate) type CachedCells = (i64, Arc<Vec<queue::Cell>>);
 
@@ -157,7 +161,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
     }
     let token = token_of(&args)?;
     runtime()?.block_on(async move {
-        let store = Store::open_read_only(&args.db).await?;
+        let store = Store::open_read_only_cached(&args.db, Some(SERVE_CACHE_MIB)).await?;
         let listener = tokio::net::TcpListener::bind(args.bind)
             .await
             .with_context(|| format!("cannot listen on {}", args.bind))?;

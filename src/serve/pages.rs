@@ -288,8 +288,10 @@ pub(crate) struct LabelCache {
 /// at its start (PostgreSQL's now()), so one stored later may carry an earlier time.
 const LABEL_OVERLAP_S: f64 = 30.0;
 
-/// How often a campaign's labels are read whole, whatever the counts say.
-const LABELS_WHOLE_S: std::time::Duration = std::time::Duration::from_secs(60);
+/// How often a campaign's labels are read whole, whatever the counts say (a whole read costs
+/// a page about 0.3-0.5 s at 10^5 labels; what it guards against is a label stored with a
+/// time more than [`LABEL_OVERLAP_S`] before the newest and no change in the count).
+const LABELS_WHOLE_S: std::time::Duration = std::time::Duration::from_secs(300);
 
 impl LabelCache {
     /// Every label of the campaign.

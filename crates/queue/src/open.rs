@@ -163,9 +163,14 @@ fn sqlite_url(path: &Path, mode: &str, immutable: bool) -> Result<String, QueueE
 }
 
 /// A SQLite pool: `busy_timeout` 30 s, `synchronous = FULL`, foreign keys on; the writer
-/// also asks for the WAL journal (persistent in the file once set), a reader for a page
-/// cache of up to 64 MiB.
-async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx::Error> {
+/// also asks for the WAL journal (persistent in the file once set); `cache_mib`, a page
+/// cache of that size for each connection (else SQLite's 2 MiB).
+async fn sqlite_pool(
+    url: &str,
+    max: u32,
+    writer: bool,
+    cache_mib: Option<u32>,
+) -> Result<AnyPool, sqlx::Error> {
     AnyPoolOptions::new()
         .max_connections(max)
         .acquire_timeout(Duration::from_secs(60))
@@ -187,13 +192,10 @@ async fn sqlite_pool(url: &str, max: u32, writer: bool) -> Result<AnyPool, sqlx:
                 if writer {
                     conn.execute("PRAGMA journal_mode = WAL").await?;
                     conn.execute("PRAGMA synchronous = FULL").await?;
-                } else {
-                    // a reader's pages cached up to 64 MiB (allocated as read; SQLite's
-                    // default is 2 MiB): a dashboard's aggregates over a 10^5-job campaign
-                    // touch 5-50 MB each, and a query that ran on a connection whose cache
-                    // could not hold them read every page again from the file, 0.15-0.25 s
-                    // against 0.03-0.06 s
-                    conn.execute("PRAGMA cache_size = -65536").await?;
+                }
+                if let Some(mib) = cache_mib {
+                    // negative: KiB, allocated as pages are read
+                    conn.execute(format!("PRAGMA cache_size = -{}", u64::from(mib) * 1024).as_str()).await?;
                 }
                 Ok(())
             })
@@ -373,6 +375,17 @@ impl Store {
     /// in). On PostgreSQL every read runs as the server's connections do; `settle query`
     /// runs in a read-only transaction.
     pub async fn open_read_only(path: &Path) -> Result<Store, QueueError> {
+        Self::open_read_only_cached(path, None).await
+    }
+
+    /// [`Store::open_read_only`] for a long-lived reader (`settle serve`): on SQLite each
+    /// of its connections caches up to `cache_mib` MiB of pages (SQLite's default is 2 MiB).
+    /// A dashboard's aggregates over a 10^5-job campaign touch 5-50 MB each, and a query
+    /// that ran on a connection whose cache could not hold them read every page again from
+    /// the file: 0.15-0.25 s against 0.03-0.06 s. One-shot readers keep the default: they
+    /// read most pages once, and four 64 MiB caches raised a paged report's peak memory
+    /// from 184 to 481 MB at no gain in time.
+    pub async fn open_read_only_cached(path: &Path, cache_mib: Option<u32>) -> Result<Store, QueueError> {
         sqlx::any::install_default_drivers();
         if is_postgres(path) {
             let url = path.to_str().expect("a URL is UTF-8");
@@ -391,7 +404,8 @@ impl Store {
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let writable = tempfile_probe(dir);
         let db = |source| QueueError::Db { path: shown.clone(), cause: source };
-        let reader = sqlite_pool(&sqlite_url(path, "ro", !writable)?, 4, false).await.map_err(db)?;
+        let reader =
+            sqlite_pool(&sqlite_url(path, "ro", !writable)?, 4, false, cache_mib).await.map_err(db)?;
         let found = Self::schema_version(&reader, &shown).await?;
         let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
         Self::check_version(&shown, found, known)?;
@@ -460,7 +474,7 @@ impl Store {
                 dir.display()
             )));
         }
-        let writer = sqlite_pool(&sqlite_url(path, "rwc", false)?, 1, true).await.map_err(db)?;
+        let writer = sqlite_pool(&sqlite_url(path, "rwc", false)?, 1, true, None).await.map_err(db)?;
         let known = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
         let newest = || async {
             sqlx::query_scalar::<_, Option<i64>>(
@@ -498,7 +512,7 @@ impl Store {
                 .map_err(|source| QueueError::Migrate { path: shown.clone(), cause: source })?;
             drop(guard);
         }
-        let reader = sqlite_pool(&sqlite_url(path, "ro", false)?, 4, false).await.map_err(db)?;
+        let reader = sqlite_pool(&sqlite_url(path, "ro", false)?, 4, false, None).await.map_err(db)?;
         let mut store = Store {
             path: shown.clone(),
             writer,
