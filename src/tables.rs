@@ -42,7 +42,7 @@ pub fn classify(args: ClassifyArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
-        let n = runner::label::label_jobs(&store, args.campaign.as_deref(), args.force, now()).await?;
+        let n = runner::label::label_jobs(&store, args.campaign.as_deref(), args.force, now).await?;
         println!("{n} jobs labelled (classifier version {CLASSIFIER_VERSION})");
         store.close().await;
         Ok(ExitCode::SUCCESS)

@@ -43,7 +43,7 @@ pub fn extend(args: ExtendArgs) -> Result<ExitCode> {
         let store = open_existing(&args.work.db).await?;
         crate::db::known_campaign(&store, Some(&name)).await?;
         // labels first, so that "undetermined" is this classifier's verdict on every run
-        runner::label::label_jobs(&store, Some(&name), false, now()).await?;
+        runner::label::label_jobs(&store, Some(&name), false, now).await?;
         let done = match (args.decided, args.t_end) {
             (true, t_end) => runner::extend::extend_decided(&store, &name, t_end, now()).await,
             (false, Some(t_end)) => runner::extend::extend(&store, &name, t_end, which, now()).await,

@@ -218,7 +218,7 @@ pub async fn work_campaign(
         sub.existing
     );
     work_queue(store, args, Some(name.to_string()), stop).await?;
-    runner::label::label_jobs(store, Some(name), false, now()).await?;
+    runner::label::label_jobs(store, Some(name), false, now).await?;
     report_failures(store, Some(name)).await
 }
 

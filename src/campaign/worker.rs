@@ -290,7 +290,7 @@ pub(super) async fn work_queue(
 /// one, so the tables, the report and the exports see them without a `settle classify`; a
 /// labelling error is a warning, the work being stored either way.
 pub(super) async fn label_finished(store: &Store, campaign: Option<&str>) {
-    match runner::label::label_jobs(store, campaign, false, now()).await {
+    match runner::label::label_jobs(store, campaign, false, now).await {
         Ok(0) => {}
         Ok(n) => eprintln!("{n} runs labelled (classifier version {})", classify::CLASSIFIER_VERSION),
         Err(e) => eprintln!("warning: the finished runs were not labelled ({e}); run `settle classify`"),

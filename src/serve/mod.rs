@@ -65,6 +65,9 @@ pub struct ServeArgs {
 /// `Store::open_read_only_cached`).
 pub(crate) const SERVE_CACHE_MIB: u32 = 64;
 
+/// A campaign's labels as last read, locked while they are read again.
+pub(crate) type LabelSlot = Arc<tokio::sync::Mutex<Option<pages::LabelCache>>>;
+
 /// A campaign's job count when its cells were read, and the cells.
 pub(crate) type CachedCells = (i64, Arc<Vec<queue::Cell>>);
 
@@ -76,11 +79,11 @@ pub(crate) struct App {
     pub(crate) page_size: i64,
     poll: Duration,
     /// Per campaign: its job count when read and its diagram cells (their parameters,
-    /// which never change; the labels are read again at each request).
+    /// which never change; their labels come from `labels`).
     pub(crate) cells: tokio::sync::Mutex<std::collections::HashMap<i64, CachedCells>>,
-    /// Per campaign: its labels as last read (those stored since are added at each
-    /// request; see [`pages::LabelCache`]).
-    pub(crate) labels: tokio::sync::Mutex<std::collections::HashMap<i64, pages::LabelCache>>,
+    /// Per campaign: its labels as last read, each campaign's behind a lock of its own
+    /// (those stored since are added at each request; see [`pages::LabelCache`]).
+    pub(crate) labels: tokio::sync::Mutex<std::collections::HashMap<i64, LabelSlot>>,
 }
 
 /// A handler's failure, answered as a page with its status.

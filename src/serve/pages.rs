@@ -257,15 +257,18 @@ async fn cells_of(app: &App, id: i64) -> Result<Vec<queue::Cell>, Failure> {
         }
     };
     let mut cells: Vec<queue::Cell> = base.as_ref().clone();
-    let mut labels = app.labels.lock().await;
-    let known = match labels.remove(&id) {
+    // the campaign's own slot, locked while its labels are read (the map of slots only to
+    // find it: other campaigns' pages do not wait); a failed read leaves it empty
+    let slot = app.labels.lock().await.entry(id).or_default().clone();
+    let mut held = slot.lock().await;
+    let known = match held.take() {
         Some(c) => c.refreshed(&app.store, id).await?,
         None => LabelCache::read(&app.store, id).await?,
     };
     for c in &mut cells {
         c.label = known.by_job.get(&c.job).map(|(_, l)| l.clone());
     }
-    labels.insert(id, known);
+    *held = Some(known);
     Ok(cells)
 }
 
@@ -285,7 +288,11 @@ pub(crate) struct LabelCache {
 
 /// How far before the newest label seen a request looks again, seconds: a label's time is
 /// taken before its transaction waits for the write lock (SQLite's busy timeout is 30 s) or
-/// at its start (PostgreSQL's now()), so one stored later may carry an earlier time.
+/// at its start (PostgreSQL's now()), so one stored later may carry an earlier time. A label
+/// stored with a time further back that replaces one (a merge of shards keeps the shard's
+/// times; a writer whose clock is behind) changes no count and is seen at the next whole
+/// read, [`LABELS_WHOLE_S`] at most; a writer whose clock is ahead makes every request that
+/// finds new labels read them whole (correct, as slow as before the cache).
 const LABEL_OVERLAP_S: f64 = 30.0;
 
 /// How often a campaign's labels are read whole, whatever the counts say (a whole read costs

@@ -94,12 +94,14 @@ pub fn metrics_json(l: &Label) -> String {
 }
 
 /// Labels every finished job (of a campaign) that has no label of this classifier version
-/// (every one with `force`); returns how many.
+/// (every one with `force`); returns how many. The labels are stored with the time `now`
+/// gives when they are stored, after the pass (a live reader finds labels by the time they
+/// were stored: a pass of minutes stamped with its start would hide them).
 pub async fn label_jobs(
     store: &Store,
     campaign: Option<&str>,
     force: bool,
-    now: f64,
+    now: impl Fn() -> f64,
 ) -> Result<usize, RunnerError> {
     let unlabelled = (!force).then_some(CLASSIFIER_VERSION as i64);
     let rows = store.results(campaign, unlabelled).await?;
@@ -109,7 +111,7 @@ pub async fn label_jobs(
         let stored = StoredResult::from_json(&row.result.summary, row.job)?;
         labels.push(new_label(row.job, &label_of(row, &stored, &samples)?));
     }
-    store.put_labels(&labels, now).await?;
+    store.put_labels(&labels, now()).await?;
     Ok(labels.len())
 }
 

@@ -246,7 +246,10 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
 /// whole store), the wall runs counted by the database a group of (E_G, tilt, d0, label)
 /// at a time and only the undetermined labels read whole (for their reasons): the same
 /// text as the tables of the labels read one by one, whose rows a 10^5-job campaign has
-/// 6 x 10^5 of. A campaign with free-space runs (listed a line a run) is read whole.
+/// 6 x 10^5 of (d_s's mean summed in the database's order, not the labels': its two
+/// decimals can differ only at a rounding tie). A campaign with free-space runs (listed a
+/// line a run) is read whole. The groups and the undetermined labels' reasons are two
+/// reads: on a store being relabelled a group can lose its reasons between them.
 pub async fn phase_tables_of(store: &Store, campaign: Option<&str>, csv: bool) -> Result<String, StudyError> {
     let version = CLASSIFIER_VERSION as i64;
     let id = match campaign {
@@ -272,8 +275,9 @@ pub async fn phase_tables_of(store: &Store, campaign: Option<&str>, csv: bool) -
     let mut cells = WallCells::new();
     for g in &groups {
         let (Some(eg), Some(alpha)) = (g.params[0], g.params[1]) else { continue };
-        let phase =
-            g.label.parse::<Phase>().map_err(|e| StudyError::Study(format!("a stored label: {e}")))?;
+        let phase = g.label.parse::<Phase>().map_err(|e| {
+            StudyError::Study(format!("a stored label of the jobs at E_G = {eg}, alpha = {alpha}: {e}"))
+        })?;
         let at = (GridKey::of(eg), vec![(axis::ALPHA_DEG.to_string(), GridKey::of(alpha))]);
         cells.entry(at).or_default().entry(g.params[2].map(GridKey::of)).or_default().add_group(phase, g);
     }

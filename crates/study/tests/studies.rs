@@ -80,7 +80,7 @@ fn a_view_reads_once_and_labels_from_the_results_it_holds() {
                 .collect::<Vec<_>>()
         };
         assert_eq!(key(&view), key(&fresh));
-        assert_eq!(runner::label::label_jobs(&store, Some("short"), true, 3000.0).await.unwrap(), 2);
+        assert_eq!(runner::label::label_jobs(&store, Some("short"), true, || 3000.0).await.unwrap(), 2);
         assert_eq!(key(&CampaignView::load(&store, "short").await.unwrap()), key(&view));
         // ordered by E_G; results decoded with their final positions (25 nodes)
         let egs: Vec<f64> = view.labels().iter().map(|l| l.param("e_g").unwrap()).collect();
@@ -590,21 +590,25 @@ fn the_table_the_database_counts_is_the_table_of_the_labels_read_whole() {
     rt().block_on(async {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("t.db")).await.unwrap();
-        for (file, text) in [("mixed.toml", MIXED), ("free.toml", FREE)] {
+        let mut texts = Vec::new();
+        // the whole store of wall runs alone (counted by the database), then with
+        // free-space runs beside them (read whole)
+        let rounds = [(("mixed.toml", MIXED), Some("mixed")), (("free.toml", FREE), Some("free"))];
+        for ((file, text), name) in rounds {
             let c = Campaign::parse(file, text).unwrap();
             runner::submit::submit(&store, file, text, &c, 1000.0, false).await.unwrap();
             scrambled_labels(&store, &c.file.name).await;
-        }
-        let mut texts = Vec::new();
-        for campaign in [Some("mixed"), Some("free"), None] {
-            let view = CampaignView::load_labels(&store, campaign).await.unwrap();
-            for csv in [false, true] {
-                let whole = study::table::phase_tables(view.labels(), csv);
-                let counted = study::table::phase_tables_of(&store, campaign, csv).await.unwrap();
-                assert_eq!(counted, whole, "{campaign:?} csv {csv}");
-                texts.push(counted);
+            for campaign in [name, None] {
+                let view = CampaignView::load_labels(&store, campaign).await.unwrap();
+                for csv in [false, true] {
+                    let whole = study::table::phase_tables(view.labels(), csv);
+                    let counted = study::table::phase_tables_of(&store, campaign, csv).await.unwrap();
+                    assert_eq!(counted, whole, "{campaign:?} csv {csv}");
+                    texts.push(counted);
+                }
             }
         }
+        assert_eq!(texts[0], texts[2], "a store of one wall campaign: the campaign's table");
         // the mixed table has every kind of cell: a tilt written as a sum is one column,
         // d0 groups side by side, shares of seeds, reasons, partly under-resolved groups
         let md = &texts[0];
@@ -613,6 +617,6 @@ fn the_table_the_database_counts_is_the_table_of_the_labels_read_whole() {
         {
             assert!(md.contains(part), "{part}: {md}");
         }
-        assert!(texts[2].contains("Free space") && texts[4].contains("Free space"), "{}", texts[4]);
+        assert!(texts[4].contains("Free space") && texts[6].contains("Free space"), "{}", texts[6]);
     });
 }
