@@ -13,6 +13,7 @@
 //! a token only requests whose Host is this machine's loopback name are answered, so that
 //! another site cannot reach the dashboard through a name it points at 127.0.0.1.
 
+mod labels;
 mod pages;
 mod svg;
 
@@ -66,7 +67,7 @@ pub struct ServeArgs {
 pub(crate) const SERVE_CACHE_MIB: u32 = 64;
 
 /// A campaign's labels as last read, locked while they are read again.
-pub(crate) type LabelSlot = Arc<tokio::sync::Mutex<Option<pages::LabelCache>>>;
+pub(crate) type LabelSlot = Arc<tokio::sync::Mutex<Option<labels::LabelCache>>>;
 
 /// A campaign's job count when its cells were read, and the cells.
 pub(crate) type CachedCells = (i64, Arc<Vec<queue::Cell>>);
@@ -82,7 +83,7 @@ pub(crate) struct App {
     /// which never change; their labels come from `labels`).
     pub(crate) cells: tokio::sync::Mutex<std::collections::HashMap<i64, CachedCells>>,
     /// Per campaign: its labels as last read, each campaign's behind a lock of its own
-    /// (those stored since are added at each request; see [`pages::LabelCache`]).
+    /// (those stored since are added at each request; see [`labels::LabelCache`]).
     pub(crate) labels: tokio::sync::Mutex<std::collections::HashMap<i64, LabelSlot>>,
 }
 
@@ -179,7 +180,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
             labels: Default::default(),
         });
         println!("settle serve: http://{bind}/ (store {}, read-only; Ctrl-C stops)", app.store.path());
-        tokio::spawn(pages::warm(app.clone()));
+        tokio::spawn(labels::warm(app.clone()));
         let router = router(app.clone());
         axum::serve(listener, router)
             .with_graceful_shutdown(async {
