@@ -4,10 +4,12 @@
 //! (sqlx hands over about 3 µs a row on this machine's SQLite: 10^5 labels and their 5 x
 //! 10^5 parameter rows took 2 s of `settle table`'s 3 s).
 
+use sqlx::any::AnyRow;
+use sqlx::AnyConnection;
 use sqlx::Row;
 
 use crate::error::QueueError;
-use crate::open::Store;
+use crate::open::{Backend, Store};
 use crate::types::LabelRow;
 
 /// One group of labels of one classifier version ([`Store::label_groups`]): the labels
@@ -50,6 +52,39 @@ impl Store {
         params: &[&str],
         sums: &[&str],
         below: &[(&str, f64)],
+    ) -> Result<Vec<LabelGroup>, QueueError> {
+        let mut conn = self.reader.acquire().await.map_err(self.db())?;
+        self.groups_on(&mut conn, (campaign, version), Asked { params, sums, below }).await
+    }
+
+    /// [`Store::label_groups`] and [`Store::labels_saying`] read in one transaction (one
+    /// snapshot, REPEATABLE READ on PostgreSQL): a group and the labels it says, as one
+    /// state of a store that may be relabelled meanwhile.
+    pub async fn label_table(
+        &self,
+        (campaign, version): (Option<i64>, i64),
+        (params, sums, below): (&[&str], &[&str], &[(&str, f64)]),
+        saying: &str,
+    ) -> Result<(Vec<LabelGroup>, Vec<LabelRow>), QueueError> {
+        let db = self.db();
+        let mut tx = self.reader.begin().await.map_err(&db)?;
+        if self.backend == Backend::Postgres {
+            sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ")
+                .execute(&mut *tx)
+                .await
+                .map_err(&db)?;
+        }
+        let groups = self.groups_on(&mut tx, (campaign, version), Asked { params, sums, below }).await?;
+        let rows = saying_on(&mut tx, (campaign, version), saying).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)?;
+        Ok((groups, self.with_params(rows).await?))
+    }
+
+    async fn groups_on(
+        &self,
+        conn: &mut AnyConnection,
+        (campaign, version): (Option<i64>, i64),
+        Asked { params, sums, below }: Asked<'_>,
     ) -> Result<Vec<LabelGroup>, QueueError> {
         let db = self.db();
         let mut marks = Marks(0);
@@ -104,7 +139,7 @@ impl Store {
         for (n, bound) in below {
             q = q.bind(*n).bind(*bound);
         }
-        let rows = q.fetch_all(&self.reader).await.map_err(&db)?;
+        let rows = q.fetch_all(&mut *conn).await.map_err(&db)?;
         let np = params.len();
         rows.iter()
             .map(|r| {
@@ -138,17 +173,13 @@ impl Store {
         version: i64,
         label: &str,
     ) -> Result<Vec<LabelRow>, QueueError> {
-        let db = self.db();
-        let sql = "SELECT l.job_id, l.label, l.metrics FROM labels l
-                   WHERE ($1 IS NULL OR EXISTS (SELECT 1 FROM memberships m WHERE m.job_id = l.job_id AND m.campaign_id = $1))
-                     AND l.classifier_version = $2 AND l.label = $3 ORDER BY l.job_id";
-        let rows = sqlx::query(sql)
-            .bind(campaign)
-            .bind(version)
-            .bind(label)
-            .fetch_all(&self.reader)
-            .await
-            .map_err(&db)?;
+        let mut conn = self.reader.acquire().await.map_err(self.db())?;
+        let rows = saying_on(&mut conn, (campaign, version), label).await.map_err(self.db())?;
+        self.with_params(rows).await
+    }
+
+    /// Label rows of `SELECT l.job_id, l.label, l.metrics` with their jobs' parameters.
+    async fn with_params(&self, rows: Vec<AnyRow>) -> Result<Vec<LabelRow>, QueueError> {
         let ids: Vec<i64> = rows.iter().map(|r| r.get(0)).collect();
         let mut params = self.params_of(&ids).await?;
         self.count_reads(&self.reads.labels, &self.reads.label_rows, rows.len());
@@ -160,4 +191,23 @@ impl Store {
             })
             .collect())
     }
+}
+
+/// What [`Store::label_groups`] is asked to group by, sum and count below a bound.
+struct Asked<'a> {
+    params: &'a [&'a str],
+    sums: &'a [&'a str],
+    below: &'a [(&'a str, f64)],
+}
+
+/// The labels of a version that say `label`, in job order, on a connection.
+async fn saying_on(
+    conn: &mut AnyConnection,
+    (campaign, version): (Option<i64>, i64),
+    label: &str,
+) -> Result<Vec<AnyRow>, sqlx::Error> {
+    let sql = "SELECT l.job_id, l.label, l.metrics FROM labels l
+               WHERE ($1 IS NULL OR EXISTS (SELECT 1 FROM memberships m WHERE m.job_id = l.job_id AND m.campaign_id = $1))
+                 AND l.classifier_version = $2 AND l.label = $3 ORDER BY l.job_id";
+    sqlx::query(sql).bind(campaign).bind(version).bind(label).fetch_all(&mut *conn).await
 }

@@ -877,6 +877,14 @@ both! {
         assert!(saying[0].metrics.contains("still"), "{}", saying[0].metrics);
         assert!(f.s.labels_saying(Some(id), 5, "trapped").await.unwrap().is_empty());
         assert_eq!(f.s.labels_saying(None, 5, "sliding").await.unwrap().len(), 3);
+        // both in one snapshot: the same groups and the same labels
+        let (mut together, said) = f
+            .s
+            .label_table((Some(id), 5), (&["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]), "undetermined")
+            .await
+            .unwrap();
+        together.sort_by(|a, b| a.label.cmp(&b.label));
+        assert_eq!((together, said), (groups, saying));
     }
 }
 

@@ -248,8 +248,8 @@ pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
 /// text as the tables of the labels read one by one, whose rows a 10^5-job campaign has
 /// 6 x 10^5 of (d_s's mean summed in the database's order, not the labels': its two
 /// decimals can differ only at a rounding tie). A campaign with free-space runs (listed a
-/// line a run) is read whole. The groups and the undetermined labels' reasons are two
-/// reads: on a store being relabelled a group can lose its reasons between them.
+/// line a run) is read whole. The groups and the undetermined labels' reasons are read in
+/// one transaction (`Store::label_table`), one state of a store being relabelled.
 pub async fn phase_tables_of(store: &Store, campaign: Option<&str>, csv: bool) -> Result<String, StudyError> {
     let version = CLASSIFIER_VERSION as i64;
     let id = match campaign {
@@ -259,13 +259,15 @@ pub async fn phase_tables_of(store: &Store, campaign: Option<&str>, csv: bool) -
         },
         None => None,
     };
-    let groups = store
-        .label_groups(
-            id,
-            version,
-            &[axis::E_G, axis::ALPHA_DEG, axis::D0],
-            &[metric::D_S],
-            &[(metric::GAP_MIN_LMIN, classify::threshold::RESOLVED_GAP_LMIN)],
+    let (groups, undetermined) = store
+        .label_table(
+            (id, version),
+            (
+                &[axis::E_G, axis::ALPHA_DEG, axis::D0],
+                &[metric::D_S],
+                &[(metric::GAP_MIN_LMIN, classify::threshold::RESOLVED_GAP_LMIN)],
+            ),
+            Phase::Undetermined.as_str(),
         )
         .await?;
     if groups.iter().any(|g| g.params[0].is_some() && g.params[1].is_none()) {
@@ -281,7 +283,7 @@ pub async fn phase_tables_of(store: &Store, campaign: Option<&str>, csv: bool) -
         let at = (GridKey::of(eg), vec![(axis::ALPHA_DEG.to_string(), GridKey::of(alpha))]);
         cells.entry(at).or_default().entry(g.params[2].map(GridKey::of)).or_default().add_group(phase, g);
     }
-    for row in store.labels_saying(id, version, &Phase::Undetermined.to_string()).await? {
+    for row in undetermined {
         let l = Labelled::decode(row)?;
         let (Some(eg), true) = (l.param(axis::E_G), l.is_wall()) else { continue };
         let at = (GridKey::of(eg), coord_of(&l, &[axis::ALPHA_DEG]));
