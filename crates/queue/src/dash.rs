@@ -355,13 +355,7 @@ impl Store {
         since: Option<f64>,
     ) -> Result<(Vec<LabelStamp>, i64), QueueError> {
         let db = self.db();
-        let mut tx = self.reader.begin().await.map_err(&db)?;
-        if self.backend == Backend::Postgres {
-            sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ")
-                .execute(&mut *tx)
-                .await
-                .map_err(&db)?;
-        }
+        let mut tx = self.snapshot().await?;
         // those stored since a time found by the time (SQLite told to: it has no statistics
         // to choose it by), never reading the labels' rows with their metrics
         let by_time = match self.backend {

@@ -598,6 +598,20 @@ impl Store {
         }
     }
 
+    /// A read transaction that sees one state of the store: on SQLite a deferred one on a
+    /// read-only connection (its first read takes the snapshot); on PostgreSQL REPEATABLE
+    /// READ, READ ONLY (READ COMMITTED takes a snapshot a statement).
+    pub(crate) async fn snapshot(&self) -> Result<Transaction<'static, Any>, QueueError> {
+        match self.backend {
+            Backend::Sqlite => self.reader.begin().await.map_err(self.db()),
+            Backend::Postgres => self
+                .reader
+                .begin_with("BEGIN TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
+                .await
+                .map_err(self.db()),
+        }
+    }
+
     /// Closes the pools, first moving the write-ahead log into the database file
     /// (`wal_checkpoint(TRUNCATE)`), so that a copy of the closed file alone is complete.
     /// (Another process still writing keeps its own -wal; the checkpoint then does what it

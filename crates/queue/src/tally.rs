@@ -9,10 +9,10 @@ use sqlx::AnyConnection;
 use sqlx::Row;
 
 use crate::error::QueueError;
-use crate::open::{Backend, Store};
+use crate::open::Store;
 use crate::types::LabelRow;
 
-/// One group of labels of one classifier version ([`Store::label_groups`]): the labels
+/// One group of labels of one classifier version ([`Store::label_table`]): the labels
 /// whose jobs have these values of the parameters asked for, and this label.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LabelGroup {
@@ -42,24 +42,12 @@ impl Marks {
 impl Store {
     /// The labels of classifier version `version` (of campaign `campaign`, or of the whole
     /// store) grouped by their jobs' values of the parameters `params` and by label, counted
-    /// by the database: for each group its size, the sum and count of each label value named
-    /// in `sums`, and how many labels have each value of `below` under its bound. Names and
-    /// bounds are bound, never written into the SQL. Groups in no particular order.
-    pub async fn label_groups(
-        &self,
-        campaign: Option<i64>,
-        version: i64,
-        params: &[&str],
-        sums: &[&str],
-        below: &[(&str, f64)],
-    ) -> Result<Vec<LabelGroup>, QueueError> {
-        let mut conn = self.reader.acquire().await.map_err(self.db())?;
-        self.groups_on(&mut conn, (campaign, version), Asked { params, sums, below }).await
-    }
-
-    /// [`Store::label_groups`] and [`Store::labels_saying`] read in one transaction (one
-    /// snapshot, REPEATABLE READ on PostgreSQL): a group and the labels it says, as one
-    /// state of a store that may be relabelled meanwhile.
+    /// by the database (for each group its size, the sum and count of each label value named
+    /// in `sums`, and how many labels have each value of `below` under its bound; groups in
+    /// no particular order), and the labels that say `saying` whole with their jobs'
+    /// parameters, in job order (the few a reader needs whole: an undetermined label's
+    /// reason). Both read in one snapshot ([`Store::snapshot`]): one state of a store that
+    /// may be relabelled meanwhile. Names and bounds are bound, never written into the SQL.
     pub async fn label_table(
         &self,
         (campaign, version): (Option<i64>, i64),
@@ -67,13 +55,7 @@ impl Store {
         saying: &str,
     ) -> Result<(Vec<LabelGroup>, Vec<LabelRow>), QueueError> {
         let db = self.db();
-        let mut tx = self.reader.begin().await.map_err(&db)?;
-        if self.backend == Backend::Postgres {
-            sqlx::query("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ")
-                .execute(&mut *tx)
-                .await
-                .map_err(&db)?;
-        }
+        let mut tx = self.snapshot().await?;
         let groups = self.groups_on(&mut tx, (campaign, version), Asked { params, sums, below }).await?;
         let rows = saying_on(&mut tx, (campaign, version), saying).await.map_err(&db)?;
         tx.commit().await.map_err(&db)?;
@@ -164,20 +146,6 @@ impl Store {
             .map_err(db)
     }
 
-    /// The labels of classifier version `version` that say `label` (of campaign `campaign`,
-    /// or of the whole store), with their jobs' parameters, in job order: the few labels a
-    /// reader of [`Store::label_groups`] needs whole (an undetermined label's reason).
-    pub async fn labels_saying(
-        &self,
-        campaign: Option<i64>,
-        version: i64,
-        label: &str,
-    ) -> Result<Vec<LabelRow>, QueueError> {
-        let mut conn = self.reader.acquire().await.map_err(self.db())?;
-        let rows = saying_on(&mut conn, (campaign, version), label).await.map_err(self.db())?;
-        self.with_params(rows).await
-    }
-
     /// Label rows of `SELECT l.job_id, l.label, l.metrics` with their jobs' parameters.
     async fn with_params(&self, rows: Vec<AnyRow>) -> Result<Vec<LabelRow>, QueueError> {
         let ids: Vec<i64> = rows.iter().map(|r| r.get(0)).collect();
@@ -193,7 +161,7 @@ impl Store {
     }
 }
 
-/// What [`Store::label_groups`] is asked to group by, sum and count below a bound.
+/// What [`Store::label_table`] is asked to group by, sum and count below a bound.
 struct Asked<'a> {
     params: &'a [&'a str],
     sums: &'a [&'a str],

@@ -850,7 +850,8 @@ both! {
         .await
         .unwrap();
         let id = f.s.campaign_record("grp").await.unwrap().unwrap().id;
-        let mut groups = f.s.label_groups(Some(id), 5, &["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]).await.unwrap();
+        let asked: (&[&str], &[&str], &[(&str, f64)]) = (&["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]);
+        let (mut groups, saying) = f.s.label_table((Some(id), 5), asked, "undetermined").await.unwrap();
         groups.sort_by(|a, b| a.label.cmp(&b.label));
         let g = |params: Vec<Option<f64>>, label: &str, count, sums, below| queue::LabelGroup {
             params,
@@ -867,24 +868,15 @@ both! {
                 g(vec![Some(1.0), Some(30.0)], "undetermined", 1, vec![(0.0, 0)], vec![1]),
             ]
         );
-        // the whole store: the other campaign's label joins the sliding group
-        let all = f.s.label_groups(None, 5, &["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]).await.unwrap();
-        let sliding = all.iter().find(|g| g.label == "sliding").unwrap();
-        assert_eq!((sliding.count, sliding.sums[0], sliding.below[0]), (3, (4.75, 3), 2));
-        let saying = f.s.labels_saying(Some(id), 5, "undetermined").await.unwrap();
         assert_eq!(saying.len(), 1);
         assert_eq!((saying[0].job, saying[0].params.get("alpha_deg")), (ids[2], Some(&30.0)));
         assert!(saying[0].metrics.contains("still"), "{}", saying[0].metrics);
-        assert!(f.s.labels_saying(Some(id), 5, "trapped").await.unwrap().is_empty());
-        assert_eq!(f.s.labels_saying(None, 5, "sliding").await.unwrap().len(), 3);
-        // both in one snapshot: the same groups and the same labels
-        let (mut together, said) = f
-            .s
-            .label_table((Some(id), 5), (&["e_g", "alpha_deg"], &["d_s"], &[("gap", 2.0)]), "undetermined")
-            .await
-            .unwrap();
-        together.sort_by(|a, b| a.label.cmp(&b.label));
-        assert_eq!((together, said), (groups, saying));
+        assert!(f.s.label_table((Some(id), 5), asked, "trapped").await.unwrap().1.is_empty());
+        // the whole store: the other campaign's label joins the sliding group
+        let (all, sliding_rows) = f.s.label_table((None, 5), asked, "sliding").await.unwrap();
+        let sliding = all.iter().find(|g| g.label == "sliding").unwrap();
+        assert_eq!((sliding.count, sliding.sums[0], sliding.below[0]), (3, (4.75, 3), 2));
+        assert_eq!(sliding_rows.len(), 3);
     }
 }
 

@@ -217,6 +217,13 @@ fn free_table(free: &[&Labelled], lines: &Lines) -> String {
     out
 }
 
+/// A wall run's cell of the table (E_G, tilt) and its d0 group; None for a run without a
+/// tilt or an E_G.
+fn wall_cell(l: &Labelled) -> Option<((GridKey, Coord), Option<GridKey>)> {
+    let eg = l.param(axis::E_G).filter(|_| l.is_wall())?;
+    Some(((GridKey::of(eg), coord_of(l, &[axis::ALPHA_DEG])), l.param(axis::D0).map(GridKey::of)))
+}
+
 /// What a table says when it has no run.
 const NO_RUNS: &str = "no labelled runs (run `settle classify` after the campaign finishes)\n";
 
@@ -225,10 +232,9 @@ const NO_RUNS: &str = "no labelled runs (run `settle classify` after the campaig
 pub fn phase_tables(labels: &[Labelled], csv: bool) -> String {
     let lines = Lines { csv };
     let mut cells = WallCells::new();
-    for l in labels.iter().filter(|l| l.is_wall()) {
-        let Some(eg) = l.param(axis::E_G) else { continue };
-        let at = (GridKey::of(eg), coord_of(l, &[axis::ALPHA_DEG]));
-        cells.entry(at).or_default().entry(l.param(axis::D0).map(GridKey::of)).or_default().add(l);
+    for l in labels {
+        let Some((at, d0)) = wall_cell(l) else { continue };
+        cells.entry(at).or_default().entry(d0).or_default().add(l);
     }
     let mut out = wall_table(&cells, &lines);
     let free: Vec<&Labelled> =
@@ -285,9 +291,8 @@ pub async fn phase_tables_of(store: &Store, campaign: Option<&str>, csv: bool) -
     }
     for row in undetermined {
         let l = Labelled::decode(row)?;
-        let (Some(eg), true) = (l.param(axis::E_G), l.is_wall()) else { continue };
-        let at = (GridKey::of(eg), coord_of(&l, &[axis::ALPHA_DEG]));
-        if let Some(t) = cells.get_mut(&at).and_then(|c| c.get_mut(&l.param(axis::D0).map(GridKey::of))) {
+        let Some((at, d0)) = wall_cell(&l) else { continue };
+        if let Some(t) = cells.get_mut(&at).and_then(|c| c.get_mut(&d0)) {
             t.reasons.insert(l.short_reason());
         }
     }
