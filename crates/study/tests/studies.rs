@@ -557,11 +557,11 @@ async fn scrambled_labels(store: &Store, name: &str) {
         let p = |k: &str| j.params.get(k).copied().unwrap_or(0.0);
         // a phase a cell (E_G, tilt, d0), the third seed of some cells another
         let cell = (p("e_g") * 7.0 + p("alpha_deg").round() * 3.0 + p("d0") * 22.0) as u64;
-        let k = if p("seed") == 3.0 && cell % 3 == 0 { cell + 1 } else { cell };
+        let k = if p("seed") == 3.0 && cell.is_multiple_of(3) { cell + 1 } else { cell };
         let phase = [Phase::Sliding, Phase::Sliding, Phase::Depositing, Phase::Undetermined, Phase::Trapped]
             [(k % 5) as usize];
         let d_s = match phase {
-            Phase::Sliding if h % 7 != 0 => serde_json::json!(0.1 + (h % 1000) as f64 * 1e-3),
+            Phase::Sliding if !h.is_multiple_of(7) => serde_json::json!(0.1 + (h % 1000) as f64 * 1e-3),
             _ => serde_json::Value::Null,
         };
         let reason = ["APPROACH: d still falling", "no criterion met", "too short: t = 5"][(h % 3) as usize];
