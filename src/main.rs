@@ -13,6 +13,7 @@ mod certify;
 mod db;
 mod exact;
 mod export;
+mod frames;
 mod map;
 mod parquet_out;
 mod plot;
@@ -123,6 +124,9 @@ enum Command {
     /// Rerun a job and write frames every --dt as a VTK series (equal bit for bit to the
     /// stored frames at the same samples).
     Replay(export::ReplayArgs),
+    /// Where the store's frames live: in the database, or in content-addressed NumPy files
+    /// in a folder beside it (`--to files`, `--to database`; `--gc` removes unnamed files).
+    Frames(frames::FramesArgs),
     /// Export stored results for other tools: `settle export vtk JOB` (ParaView series).
     Export(export::ExportArgs),
     /// Bisect the label boundaries of a campaign along one axis (adds points where
@@ -163,6 +167,7 @@ fn run() -> Result<ExitCode> {
         Command::Refine(a) => refine::run(a),
         Command::Map(a) => map::run(a),
         Command::Export(a) => export::run(a),
+        Command::Frames(a) => frames::run(a),
         Command::Replay(a) => export::replay(a),
         Command::Render(a) => render::run(a),
         Command::Atlas(a) => atlas::run_atlas(a),

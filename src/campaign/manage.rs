@@ -75,8 +75,15 @@ pub fn backup(args: BackupArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
         store.backup(&args.out).await?;
+        let frames = store.frames_home().await?;
         store.close().await;
         println!("{} copied to {}", args.db.display(), args.out.display());
+        if let (Some(dir), (n, files)) = (&frames.dir, frames.in_files) {
+            println!(
+                "its {n} frames in files ({files} files in {}) are not in the copy: copy that folder too (its files never change: `rsync -a` copies only new ones)",
+                dir.display()
+            );
+        }
         Ok(ExitCode::SUCCESS)
     })
 }

@@ -4,6 +4,7 @@ mod campaign;
 mod classify;
 mod export;
 mod extend;
+mod frames;
 mod map;
 mod paged;
 mod postgres;

@@ -191,6 +191,10 @@ def labelled():
     return drv.execute_script("return Array.from(document.querySelectorAll('rect.cell')).filter(c => c.getAttribute('data-label') !== 'none').length")
 def text(css):
     return drv.execute_script("var e = document.querySelector(arguments[0]); return e ? e.textContent : ''", css)
+def ids():
+    return drv.execute_script("return Array.from(document.querySelectorAll('table.jobs td a')).map(a => a.textContent)")
+def click(link):
+    assert drv.execute_script("var a = Array.from(document.querySelectorAll('a')).find(a => a.textContent === arguments[0]); if (a) a.click(); return !!a", link), link
 try:
     drv.get(base + "/campaigns/1")
     assert text(".labelled") == "0 labelled", text(".labelled")
@@ -209,17 +213,16 @@ try:
     assert drv.execute_script("return window.notReloaded") == 1, "the page was reloaded"
     assert text(".labelled") == "6 labelled" and text(".state-done") == "done 6", (text(".labelled"), text(".state-done"))
     print("live", first, "then 6")
-    # pagination: two jobs a page (settle serve --page-size 2)
-    assert drv.find_element(By.CSS_SELECTOR, ".pager").text.startswith("page 1 of 3")
-    ids = [a.text for a in drv.find_elements(By.CSS_SELECTOR, "table.jobs td a")]
-    assert ids == ["1", "2"], ids
-    drv.find_element(By.LINK_TEXT, "next").click()
-    wait("page 2", lambda: drv.find_element(By.CSS_SELECTOR, ".pager .page").text == "2")
-    ids = [a.text for a in drv.find_elements(By.CSS_SELECTOR, "table.jobs td a")]
-    assert ids == ["3", "4"], ids
+    # pagination: two jobs a page (settle serve --page-size 2); the live updates go on
+    # replacing the page's parts, so each look and click is one script
+    assert text(".pager").strip().startswith("page 1 of 3"), text(".pager")
+    assert ids() == ["1", "2"], ids()
+    click("next")
+    wait("page 2", lambda: text(".pager .page") == "2")
+    assert ids() == ["3", "4"], ids()
     # a job page's figures: three series charts and the shapes at its frames
-    drv.find_element(By.LINK_TEXT, "3").click()
-    wait("job 3", lambda: drv.find_element(By.TAG_NAME, "h1").text == "Job 3")
+    click("3")
+    wait("job 3", lambda: text("h1") == "Job 3")
     charts = drv.find_elements(By.CSS_SELECTOR, ".shapes > svg")
     frames = drv.find_elements(By.CSS_SELECTOR, "figure.frame svg polygon, figure.frame svg path")
     assert len(charts) == 3, len(charts)

@@ -49,6 +49,14 @@ pub enum QueueError {
         /// What is wrong.
         why: String,
     },
+    /// A frame's file (in the store's frames folder) could not be written or read.
+    #[error("frame file {path}: {why}")]
+    FrameFile {
+        /// The file or folder.
+        path: String,
+        /// What failed.
+        why: String,
+    },
     /// No such job or campaign.
     #[error("no {what} matches `{selector}`")]
     NotFound {

@@ -11,6 +11,8 @@
 //! reason, time reached and summary. Zero is hashed without its sign: SQLite stores a REAL
 //! with no fractional part as an integer, so a -0.0 reads back as 0.0.
 
+use std::path::Path;
+
 use futures_util::TryStreamExt;
 use sha2::{Digest, Sha256};
 use sqlx::Row;
@@ -100,13 +102,15 @@ impl RowCheck {
 
 /// Checks the rows of the jobs `jobs` (an SQL expression of job ids: a subquery, or a
 /// literal list) in the tables of `schema` (`""` or `"shard."`), on `conn`. `columns` are
-/// the sample columns; `name(job)` says how a job is named in the findings.
+/// the sample columns; `name(job)` says how a job is named in the findings; a frame in a
+/// file is read from `frames_dir` (queue::frames).
 pub(crate) async fn check_rows(
     conn: &mut sqlx::AnyConnection,
     schema: &str,
     jobs: &str,
     columns: &[String],
     name: &(dyn Fn(i64) -> String + Sync),
+    frames_dir: Option<&Path>,
 ) -> Result<RowCheck, sqlx::Error> {
     let mut c = RowCheck::default();
     let list: String = columns.iter().map(|c| format!(", {c}")).collect();
@@ -138,16 +142,35 @@ pub(crate) async fn check_rows(
         c.see(|| format!("{} result", name(job)), r.get(6), &sum);
     }
     drop(rows);
-    for (table, key) in [("checkpoints", "id"), ("frames", "idx")] {
+    for (table, key, in_file) in [("checkpoints", "id", "0"), ("frames", "idx", "in_file")] {
         let sql = format!(
-            "SELECT job_id, {key}, checksum, data FROM {schema}{table} WHERE job_id IN ({jobs}) ORDER BY job_id, {key}"
+            "SELECT job_id, {key}, checksum, data, {in_file} FROM {schema}{table} WHERE job_id IN ({jobs}) ORDER BY job_id, {key}"
         );
         let mut rows = sqlx::query(&sql).fetch(&mut *conn);
         let what = if table == "frames" { "frame" } else { "checkpoint" };
         while let Some(r) = rows.try_next().await? {
-            let (job, key): (i64, i64) = (r.get(0), r.get(1));
-            let sum = crate::open::checksum(&r.get::<Vec<u8>, _>(3));
-            c.see(|| format!("{} {what} {key}", name(job)), r.get(2), &sum);
+            let (job, key, stored): (i64, i64, Option<String>) = (r.get(0), r.get(1), r.get(2));
+            let sum = if r.get::<i64, _>(4) == 0 {
+                crate::open::checksum(&r.get::<Vec<u8>, _>(3))
+            } else {
+                // a frame in a file of the frames folder: the file's numbers checked
+                let read = |dir: &Path| crate::frames::read(dir, stored.as_deref().unwrap_or_default());
+                match frames_dir.map(read) {
+                    Some(Ok(_)) => stored.clone().unwrap_or_default(),
+                    Some(Err(why)) => {
+                        c.damaged.push(format!("{} {what} {key} ({why})", name(job)));
+                        continue;
+                    }
+                    None => {
+                        c.damaged.push(format!(
+                            "{} {what} {key} (in a file, and no frames folder named)",
+                            name(job)
+                        ));
+                        continue;
+                    }
+                }
+            };
+            c.see(|| format!("{} {what} {key}", name(job)), stored, &sum);
         }
     }
     Ok(c)
@@ -158,9 +181,17 @@ impl Store {
     /// checksums (what `settle verify` does before it reruns the job).
     pub async fn check_rows(&self, job: i64) -> Result<RowCheck, QueueError> {
         let db = self.db();
+        let dir = self.frames_dir().await?;
         let mut conn = self.reader.acquire().await.map_err(&db)?;
-        check_rows(&mut conn, "", &job.to_string(), &self.columns.names, &|j| format!("job {j}"))
-            .await
-            .map_err(&db)
+        check_rows(
+            &mut conn,
+            "",
+            &job.to_string(),
+            &self.columns.names,
+            &|j| format!("job {j}"),
+            dir.as_deref(),
+        )
+        .await
+        .map_err(&db)
     }
 }

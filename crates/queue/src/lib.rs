@@ -27,7 +27,8 @@
 //! worker uses, tried again on PostgreSQL), `submit`, `lease` (claims and the fence),
 //! `record` (what a lease holder writes), `manage` (select, retry, cancel), `read` (typed
 //! reads, status, explain, `settle query`), `typed` (typed sample columns, result and label
-//! values, and the upgrade of rows stored before them), `shard` (shards out, merge back), `integrity` (checksums of samples and
+//! values, and the upgrade of rows stored before them), `shard` (shards out, merge back), `frames` (frames in
+//! content-addressed NumPy files beside the store, moved there and back), `integrity` (checksums of samples and
 //! results, and the check of a job's or a shard's rows), `types`,
 //! `error`.
 
@@ -37,6 +38,7 @@
 
 mod dash;
 mod error;
+mod frames;
 mod integrity;
 mod lease;
 mod manage;
@@ -53,6 +55,7 @@ mod types;
 
 pub use dash::{CampaignProgress, CampaignRecord, Cell, JobDetail, JobLine, JobOrder, LabelStamp};
 pub use error::QueueError;
+pub use frames::{frame_path, FramesCollected, FramesHome, FramesMoved, GC_AGE_S};
 pub use integrity::RowCheck;
 pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
 pub use shard::Merged;

@@ -254,17 +254,25 @@ impl Store {
     /// A job's frames in time order, each checked against its checksum (a corrupted one is
     /// an error naming it, never a wrong picture).
     pub async fn frames(&self, job: i64) -> Result<Vec<FrameRow>, QueueError> {
-        let rows =
-            sqlx::query("SELECT idx, t, nodes, checksum, data FROM frames WHERE job_id = $1 ORDER BY idx")
-                .bind(job)
-                .fetch_all(&self.reader)
-                .await
-                .map_err(self.db())?;
+        let rows = sqlx::query(
+            "SELECT idx, t, nodes, checksum, data, in_file FROM frames WHERE job_id = $1 ORDER BY idx",
+        )
+        .bind(job)
+        .fetch_all(&self.reader)
+        .await
+        .map_err(self.db())?;
+        let dir = if rows.iter().any(|r| r.get::<i64, _>(5) != 0) { self.frames_dir().await? } else { None };
         let mut out = Vec::with_capacity(rows.len());
         for r in rows {
-            let (idx, t, nodes, sum, data): (i64, f64, i64, String, Vec<u8>) =
+            let (idx, t, nodes, sum, mut data): (i64, f64, i64, String, Vec<u8>) =
                 (r.get(0), r.get(1), r.get(2), r.get(3), r.get(4));
             let bad = |why: &str| QueueError::CorruptFrame { idx, job, why: why.into() };
+            if r.get::<i64, _>(5) != 0 {
+                let Some(dir) = &dir else {
+                    return Err(bad("its numbers are in a file, and the store names no frames folder"));
+                };
+                data = crate::frames::read(dir, &sum).map_err(|why| bad(&why))?;
+            }
             if checksum(&data) != sum {
                 return Err(bad("checksum mismatch"));
             }

@@ -17,11 +17,14 @@ use crate::types::{
 /// Checkpoints kept per job (older ones are superseded state).
 const KEEP_CHECKPOINTS: i64 = 3;
 
+/// Inserts `samples` and their frames; with `in_files` a frame's numbers are in its file
+/// (written by `Store::write_frame_files` before this transaction) and its row has none.
 async fn put_samples(
     tx: &mut Transaction<'static, Any>,
     columns: &SampleColumns,
     job: i64,
     samples: &[SampleRow],
+    in_files: bool,
 ) -> Result<(), sqlx::Error> {
     for s in samples {
         if s.values.len() != columns.names.len() {
@@ -40,17 +43,19 @@ async fn put_samples(
         }
         q.execute(&mut **tx).await?;
         if let Some(frame) = &s.frame {
+            let (data, in_file) = if in_files { (&[][..], 1i64) } else { (&frame[..], 0) };
             sqlx::query(
-                "INSERT INTO frames (job_id, idx, t, nodes, checksum, data) VALUES ($1, $2, $3, $4, $5, $6)
+                "INSERT INTO frames (job_id, idx, t, nodes, checksum, data, in_file) VALUES ($1, $2, $3, $4, $5, $6, $7)
                  ON CONFLICT (job_id, idx) DO UPDATE SET t = excluded.t, nodes = excluded.nodes,
-                     checksum = excluded.checksum, data = excluded.data",
+                     checksum = excluded.checksum, data = excluded.data, in_file = excluded.in_file",
             )
             .bind(job)
             .bind(s.idx)
             .bind(s.t)
             .bind((frame.len() / 24) as i64)
             .bind(checksum(frame))
-            .bind(frame)
+            .bind(data)
+            .bind(in_file)
             .execute(&mut **tx)
             .await?;
         }
@@ -102,8 +107,9 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
+        let in_files = self.write_frame_files(samples).await?;
         let (mut tx, now) = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
-        put_samples(&mut tx, &self.columns, claim.job, samples).await.map_err(&db)?;
+        put_samples(&mut tx, &self.columns, claim.job, samples, in_files).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data) VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
@@ -192,8 +198,9 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
+        let in_files = self.write_frame_files(samples).await?;
         let (mut tx, now) = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
-        put_samples(&mut tx, &self.columns, claim.job, samples).await.map_err(&db)?;
+        put_samples(&mut tx, &self.columns, claim.job, samples, in_files).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at, checksum)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",

@@ -7,7 +7,9 @@
 //! or another model version, whose identities differ), a job finished here with other
 //! bits, a damaged or truncated file, a row of the jobs it brings that does not match its
 //! checksum (`integrity`): refused with the reason, the database untouched.
-//! Merging a shard twice changes nothing.
+//! Merging a shard twice changes nothing. A shard keeps its frames in its file (queue::frames:
+//! those of a store that keeps them in files are brought in at export, and a merge into
+//! such a store moves them out again).
 
 use std::path::{Path, PathBuf};
 
@@ -131,6 +133,20 @@ impl Store {
                 .map_err(&db)?;
             sqlx::query("DROP TABLE keep").execute(&mut *tx).await.map_err(&db)?;
             tx.commit().await.map_err(&db)?;
+            // a shard is worked where this store's frames folder may not be: its jobs'
+            // frames in files come into the shard's file, and it names no folder
+            if let Some(frames) = shard.frames_dir().await? {
+                let moved = shard.move_frames_to_database(&frames).await?;
+                if let Some(first) = moved.damaged.first() {
+                    return Err(QueueError::Query(format!(
+                        "{}: {} frames of its jobs could not be read from {}, the first: {first}",
+                        path.display(),
+                        moved.damaged.len(),
+                        frames.display()
+                    )));
+                }
+                shard.set_frames_dir(None).await?;
+            }
             sqlx::query("VACUUM").execute(&shard.writer).await.map_err(&db)?;
             shard.close().await;
             std::fs::rename(&tmp, path)
@@ -162,9 +178,24 @@ impl Store {
             .fetch_one(&s.reader)
             .await
             .map_err(|e| refuse(shard, e))?;
+        let in_files: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM frames WHERE in_file = 1")
+            .fetch_one(&s.reader)
+            .await
+            .map_err(|e| refuse(shard, e))?;
+        let frames = s.frames_dir().await.map_err(|e| refuse(shard, e))?;
         s.close().await;
         if check != "ok" {
             return Err(refuse(shard, format!("the file is damaged ({check})")));
+        }
+        if in_files > 0 {
+            let dir = frames.map_or("no folder named".into(), |d| d.display().to_string());
+            return Err(refuse(
+                shard,
+                format!(
+                    "{in_files} of its frames are in files ({dir}), not in the shard's file: `settle frames --db {} --to database` brings them in",
+                    shard.display()
+                ),
+            ));
         }
         let name = shard.to_str().ok_or_else(|| refuse(shard, "not a UTF-8 path"))?;
         let db = self.db();
@@ -177,10 +208,16 @@ impl Store {
         let _ = sqlx::query("DROP TABLE IF EXISTS temp.m").execute(&mut *conn).await;
         let _ = sqlx::query("DROP TABLE IF EXISTS temp.am").execute(&mut *conn).await;
         sqlx::query("DETACH DATABASE shard").execute(&mut *conn).await.map_err(&db)?;
-        result.map_err(|e| match e {
+        drop(conn);
+        let merged = result.map_err(|e| match e {
             MergeError::Refused(why) => refuse(shard, why),
             MergeError::Db(e) => QueueError::Db { path: self.path.clone(), cause: e },
-        })
+        })?;
+        // a store that keeps its frames in files keeps the merged ones there too
+        if let Some(frames) = self.frames_dir().await? {
+            self.move_frames_to_files(&frames).await?;
+        }
+        Ok(merged)
     }
 }
 
@@ -231,7 +268,7 @@ async fn merge_attached(
         .collect();
     let name = |sid: i64| format!("job {} (job {sid} in the shard)", ids.get(&sid).copied().unwrap_or(sid));
     let check =
-        crate::integrity::check_rows(&mut *conn, "shard.", "SELECT sid FROM m", columns, &name).await?;
+        crate::integrity::check_rows(&mut *conn, "shard.", "SELECT sid FROM m", columns, &name, None).await?;
     if let Some(first) = check.damaged.first() {
         return Err(MergeError::Refused(format!(
             "{} of its rows do not match their checksums (changed after they were written), the first: {first}",

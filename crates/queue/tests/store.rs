@@ -321,12 +321,14 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
-        // migration 13 (live reads): its two indexes; migration 12 (results by time): its
+        // migration 14 (frame files): its table (its column and index go with frames,
+        // below); migration 13 (live reads): its two indexes; migration 12 (results by time): its
         // index; migration 11 (outage grace): its
         // column; migration 10 (row checksums): its two columns; migration 9 (typed values): its
         // tables, indexes and columns, and the views it replaced (stand-ins: the migration
         // drops them)
         let mut undo: Vec<String> = [
+            "DROP TABLE store_settings",
             "DROP INDEX labels_by_time",
             "DROP INDEX attempts_cpu",
             "DROP INDEX results_by_time",
@@ -911,5 +913,113 @@ both! {
         assert_eq!((since.len(), since[0].job, labelled), (1, ids[2], 2));
         let (none, labelled) = f.s.labels_of(id, Some(250.0)).await.unwrap();
         assert!(none.is_empty() && labelled == 2);
+    }
+}
+
+/// Three frames of three nodes, each a different bit pattern (a -0.0, a subnormal): the
+/// first shared by every job (content addressing makes it one file).
+fn frames_of(job: u64) -> Vec<Vec<u8>> {
+    (0..3u64)
+        .map(|k| {
+            let base = if k == 0 { 0.0 } else { (job * 10 + k) as f64 };
+            let v = [base + 0.1, -0.0, f64::MIN_POSITIVE / 4.0, 1.0 / 3.0, base, 2.5e-300, 7.0, -base, 1e300];
+            v.iter().flat_map(|x| x.to_le_bytes()).collect()
+        })
+        .collect()
+}
+
+/// Works job `job`'s claim through a checkpoint and its completion, its samples carrying
+/// `frames`.
+async fn work_with_frames(s: &Store, c: &Claim, frames: &[Vec<u8>], t: f64) {
+    let rows: Vec<SampleRow> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| SampleRow {
+            idx: i as i64,
+            t: i as f64,
+            values: vec![None; s.sample_columns().len()],
+            extra: "{}".into(),
+            frame: Some(f.clone()),
+        })
+        .collect();
+    s.checkpoint(c, &rows[..2], &ck(1.0, 2, b"state"), t).await.unwrap();
+    s.complete(c, &rows[2..], &result(), &end(), t + 1.0).await.unwrap();
+}
+
+both! {
+    /// Frames in files beside the store (queue::frames): a store that names a folder
+    /// writes each frame to the NumPy file of its checksum and keeps an empty row; reads
+    /// give the bits written, whether the numbers are in the database or a file; moved
+    /// to files and back nothing changes; a changed or missing file is named by reads
+    /// and by the check and left where it is by a move; files no row names are removed
+    /// only once old enough.
+    fn frames_in_files_come_back_bit_for_bit_and_move_both_ways(f) {
+        let s = &f.s;
+        submit(s, "c", &jobs(2, "a"), 3).await;
+        let a = s.claim(&who("A", 1), None, 0.0, 100.0).await.unwrap().unwrap();
+        work_with_frames(s, &a, &frames_of(1), 1.0).await;
+        let in_db = s.frames(a.job).await.unwrap();
+        assert_eq!(in_db.len(), 3);
+        assert_eq!(in_db[1].positions[0][1].to_bits(), (-0.0f64).to_bits());
+        let dir = f._dir.path().join("frames");
+        assert!(s.set_frames_dir(Some(std::path::Path::new("relative/frames"))).await.is_err(), "a relative folder");
+        s.set_frames_dir(Some(&dir)).await.unwrap();
+        assert_eq!(s.frames_dir().await.unwrap().as_deref(), Some(dir.as_path()));
+        let b = s.claim(&who("B", 2), None, 3.0, 100.0).await.unwrap().unwrap();
+        work_with_frames(s, &b, &frames_of(2), 4.0).await;
+        assert_eq!(count(s, "SELECT COUNT(*) FROM frames WHERE in_file = 1 AND LENGTH(data) = 0").await, 3);
+        let file = |data: &[u8]| queue::frame_path(&dir, &queue::checksum(data));
+        for fr in frames_of(2) {
+            let bytes = std::fs::read(file(&fr)).unwrap();
+            assert_eq!(&bytes[..6], b"\x93NUMPY");
+            assert_eq!(&bytes[bytes.len() - fr.len()..], &fr[..], "the numbers as written, after the header");
+        }
+        let b_frames = s.frames(b.job).await.unwrap();
+        for (x, y) in b_frames.iter().zip(frames_of(2)) {
+            let bits: Vec<u8> = x.positions.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+            assert_eq!(bits, y);
+        }
+        // job a's frames moved out: its first frame is b's first, one file
+        let m = s.move_frames_to_files(&dir).await.unwrap();
+        assert_eq!((m.moved, m.left, m.damaged.len()), (3, 0, 0));
+        assert_eq!(s.frames(a.job).await.unwrap(), in_db);
+        let home = s.frames_home().await.unwrap();
+        assert_eq!((home.in_database, home.in_files), ((0, 0), (6, 5)));
+        assert_eq!(s.check_rows(a.job).await.unwrap().damaged, Vec::<String>::new());
+        // a changed file: named by the read and by the check, and left in its file by a move
+        let changed = file(&frames_of(1)[1]);
+        let good = std::fs::read(&changed).unwrap();
+        let mut bad = good.clone();
+        *bad.last_mut().unwrap() ^= 1;
+        std::fs::write(&changed, &bad).unwrap();
+        let err = s.frames(a.job).await.unwrap_err();
+        assert!(matches!(err, QueueError::CorruptFrame { idx: 1, .. }), "{err}");
+        assert!(err.to_string().contains(&changed.display().to_string()) && err.to_string().contains("checksum mismatch"), "{err}");
+        let found = s.check_rows(a.job).await.unwrap().damaged;
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(found[0].starts_with(&format!("job {} frame 1 (its file", a.job)), "{found:?}");
+        let m = s.move_frames_to_database(&dir).await.unwrap();
+        assert_eq!((m.moved, m.damaged.len()), (5, 1), "{m:?}");
+        // mended, every frame back in the database as it was
+        std::fs::write(&changed, &good).unwrap();
+        let m = s.move_frames_to_database(&dir).await.unwrap();
+        assert_eq!((m.moved, m.left, m.damaged.len()), (1, 0, 0));
+        assert_eq!(count(s, "SELECT COUNT(*) FROM frames WHERE in_file = 0 AND LENGTH(data) = 72").await, 6);
+        assert_eq!(s.frames(a.job).await.unwrap(), in_db);
+        assert_eq!(s.frames(b.job).await.unwrap(), b_frames);
+        // the five files no row names now: kept while young, removed once old enough
+        let gc = s.collect_frame_files(&dir, queue::GC_AGE_S).await.unwrap();
+        assert_eq!((gc.removed.0, gc.kept), (0, 5));
+        let gc = s.collect_frame_files(&dir, 0.0).await.unwrap();
+        assert_eq!((gc.removed.0, gc.kept), (5, 0));
+        // a missing file: named
+        s.move_frames_to_files(&dir).await.unwrap();
+        std::fs::remove_file(file(&frames_of(2)[2])).unwrap();
+        let err = s.frames(b.job).await.unwrap_err().to_string();
+        assert!(err.contains(&file(&frames_of(2)[2]).display().to_string()), "{err}");
+        // a store whose folder is forgotten cannot read what is in files, and says so
+        s.set_frames_dir(None).await.unwrap();
+        let err = s.frames(a.job).await.unwrap_err().to_string();
+        assert!(err.contains("names no frames folder"), "{err}");
     }
 }

@@ -133,6 +133,10 @@ fn a_graceful_stop_releases_and_the_resumed_job_is_bit_identical() {
         let clean = uninterrupted(&dir).await;
         let clock = Arc::new(ManualClock::new(1000.0, 1.0));
         let store = fresh(&dir, "stopped.db", clock.as_ref()).await;
+        // this store keeps its frames in files (queue::frames): the resumed attempt
+        // rewrites the frames after its checkpoint, the same files
+        let frames = dir.path().join("frames");
+        store.set_frames_dir(Some(&frames)).await.unwrap();
         let stop = Arc::new(AtomicBool::new(false));
         let events = Arc::new(StopAt {
             k: 2,
@@ -162,6 +166,8 @@ fn a_graceful_stop_releases_and_the_resumed_job_is_bit_identical() {
         let attempts = store.attempts(job).await.unwrap();
         assert_eq!(attempts[1].resumed_from_t, Some(stopped_at));
         assert_eq!(physics(&store).await, clean, "stopped and resumed differs from uninterrupted");
+        let home = store.frames_home().await.unwrap();
+        assert_eq!((home.in_database.0, home.in_files), (0, (4, 4)), "{home:?}");
         // the cost is with the attempts: both did part of the work
         assert!(
             attempts.iter().all(|a| a.steps.unwrap_or(0) > 0 && a.evals.unwrap_or(0) > 0),
