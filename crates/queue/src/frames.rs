@@ -313,11 +313,7 @@ impl Store {
 
     /// The passes of a move: rows of home `from` (in files or not) turned into the other
     /// by `turn` (their new data, or why not), until a pass moves nothing.
-    async fn move_frames(
-        &self,
-        from: bool,
-        turn: &Turn<'_>,
-    ) -> Result<FramesMoved, QueueError> {
+    async fn move_frames(&self, from: bool, turn: &Turn<'_>) -> Result<FramesMoved, QueueError> {
         let db = self.db();
         let mut out = FramesMoved::default();
         let mut damaged = std::collections::BTreeSet::new();
