@@ -30,7 +30,8 @@ pub struct FramesArgs {
     #[arg(long, value_enum)]
     pub to: Option<Home>,
     /// The frames folder of `--to files`, at a path every worker of the store reaches
-    /// (default: beside an SQLite store, its file's name with `.frames`).
+    /// (default: beside an SQLite store, its file's name with `.frames`); with `--gc`
+    /// alone, a folder to collect that the store no longer names.
     #[arg(long)]
     pub dir: Option<PathBuf>,
     /// Remove the files of the frames folder that no frame names (left by retried or
@@ -40,8 +41,8 @@ pub struct FramesArgs {
 }
 
 pub fn run(args: FramesArgs) -> Result<ExitCode> {
-    if args.dir.is_some() && args.to != Some(Home::Files) {
-        bail!("--dir names the folder of `--to files`");
+    if args.dir.is_some() && args.to != Some(Home::Files) && !args.gc {
+        bail!("--dir names the folder of `--to files` or of `--gc`");
     }
     runtime()?.block_on(async {
         let store = open_existing(&args.db).await?;
@@ -69,8 +70,10 @@ pub fn run(args: FramesArgs) -> Result<ExitCode> {
             None => {}
         }
         if args.gc {
-            let Some(dir) = store.frames_dir().await? else {
-                bail!("the store keeps its frames in the database: no files to collect");
+            // the folder named, or one given (a folder the store named before)
+            let named = store.frames_dir().await?;
+            let Some(dir) = args.dir.clone().or(named) else {
+                bail!("the store names no frames folder: give the folder to collect with --dir");
             };
             let gc = store.collect_frame_files(&dir, queue::GC_AGE_S).await?;
             println!(

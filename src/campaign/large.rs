@@ -50,6 +50,44 @@ pub fn estimate(jobs: usize, base: &sheet_core::scene::SceneSpec) -> String {
     }
 }
 
+/// From this many bytes of frames a campaign keeping them in the store file is told of
+/// `settle frames --to files`.
+pub const FRAMES_IN_FILES_FROM: f64 = 2e9;
+
+/// The bytes of frames a campaign's jobs will store: 24 bytes a node at every
+/// `snapshot_dt` of simulated time and at the end.
+pub fn frame_bytes(campaign: &Campaign) -> f64 {
+    if campaign.snapshot_dt <= 0.0 {
+        return 0.0;
+    }
+    campaign
+        .jobs
+        .iter()
+        .map(|j| {
+            let spaced = (j.spec.run.t_end / campaign.snapshot_dt).floor();
+            let last = if spaced * campaign.snapshot_dt < j.spec.run.t_end { 1.0 } else { 0.0 };
+            let frames = spaced + 1.0 + last;
+            frames * 24.0 * (j.spec.sheet.n * j.spec.sheet.n) as f64
+        })
+        .sum()
+}
+
+/// A note when a campaign's frames would make the store file large while the store keeps
+/// them in it (queue::frames), or None.
+pub async fn frames_note(store: &queue::Store, campaign: &Campaign) -> Result<Option<String>> {
+    let bytes = frame_bytes(campaign);
+    if bytes < FRAMES_IN_FILES_FROM || store.frames_dir().await?.is_some() {
+        return Ok(None);
+    }
+    Ok(Some(format!(
+        "note: the frames of campaign {} will take about {:.0} GB in the store file {}; `settle frames --db {} --to files` keeps them in files beside it (docs/store-and-clusters.md)",
+        campaign.file.name,
+        bytes / 1e9,
+        store.path(),
+        store.path()
+    )))
+}
+
 /// Expands the campaign text, with a line before and after when it is large.
 pub fn expand(path: &Path, text: &str, jobs: usize, when: When) -> Result<Campaign> {
     let talk = jobs >= TALKATIVE && when != When::Never;
@@ -73,5 +111,23 @@ pub fn submit_progress(jobs: usize, when: When) -> impl Fn(usize) + Send + Sync 
         if talk {
             eprintln!("submitted {done} of {jobs} jobs ({:.0} s)", start.elapsed().as_secs_f64());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 61 frames of 625 nodes a job at t_end = 600 and snapshot_dt = 10 (t = 0, 10, ...,
+    /// 600), one more where t_end is not a multiple, none without frames.
+    #[test]
+    fn a_campaign_s_frames_are_counted_as_its_runs_store_them() {
+        let text = |t_end: f64, dt: f64| {
+            format!("name = \"f\"\n[base.sheet]\nn = 25\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = {t_end}\nsnapshot_dt = {dt}\n")
+        };
+        let bytes = |t_end, dt| frame_bytes(&Campaign::parse("f.toml", &text(t_end, dt)).unwrap());
+        assert_eq!(bytes(600.0, 10.0), 2.0 * 61.0 * 24.0 * 625.0);
+        assert_eq!(bytes(605.0, 10.0), 2.0 * 62.0 * 24.0 * 625.0);
+        assert_eq!(bytes(600.0, 0.0), 0.0);
     }
 }

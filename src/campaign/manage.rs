@@ -78,10 +78,10 @@ pub fn backup(args: BackupArgs) -> Result<ExitCode> {
         let frames = store.frames_home().await?;
         store.close().await;
         println!("{} copied to {}", args.db.display(), args.out.display());
-        if let (Some(dir), (n, files)) = (&frames.dir, frames.in_files) {
+        if let (n @ 1.., files) = frames.in_files {
+            let dir = frames.dir.map_or("a folder the store no longer names".into(), |d| d.display().to_string());
             println!(
-                "its {n} frames in files ({files} files in {}) are not in the copy: copy that folder too (its files never change: `rsync -a` copies only new ones)",
-                dir.display()
+                "its {n} frames in files ({files} files in {dir}) are not in the copy: copy that folder too (its files never change: `rsync -a` copies only new ones)"
             );
         }
         Ok(ExitCode::SUCCESS)

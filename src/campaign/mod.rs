@@ -179,6 +179,9 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             sub.existing,
             store.path()
         );
+        if let Some(note) = large::frames_note(&store, &campaign).await? {
+            eprintln!("{note}");
+        }
         if args.submit_only {
             store.close().await;
             return Ok(ExitCode::SUCCESS);

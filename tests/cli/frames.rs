@@ -155,7 +155,30 @@ fn frames_kept_in_files_are_the_bits_of_an_ordinary_store_and_move_with_their_jo
         "every frame of the first campaign (and the header) as in the ordinary store"
     );
     assert_eq!(value(&files, "SELECT COUNT(*) FROM store_settings"), "0");
-    // the files no frame names now: young, so kept
+    // the files no frame names now: the folder is no longer the store's, so it is named;
+    // its files are young (under an hour), so kept
     let o = settle(&["frames", "--db", &files, "--gc"], None);
-    assert!(!o.status.success() && stderr(&o).contains("no files to collect"), "{}", stderr(&o));
+    assert!(
+        !o.status.success() && stderr(&o).contains("give the folder to collect with --dir"),
+        "{}",
+        stderr(&o)
+    );
+    let on_disk = walk(std::path::Path::new(&folder));
+    let o = settle(&["frames", "--db", &files, "--gc", "--dir", &folder], None);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success()
+            && out.contains(&format!("0 files no frame names removed (0.0 MB), {on_disk} kept")),
+        "{out}{}",
+        stderr(&o)
+    );
+}
+
+/// The files under a folder, counted.
+fn walk(dir: &std::path::Path) -> usize {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| if p.is_dir() { walk(&p) } else { 1 })
+        .sum()
 }

@@ -45,6 +45,7 @@ pub fn frame_path(dir: &Path, sum: &str) -> PathBuf {
 
 /// The NumPy file of a frame's numbers (little-endian f64, 3 a node).
 pub(crate) fn npy(data: &[u8]) -> Vec<u8> {
+    debug_assert!(data.len().is_multiple_of(24), "3 f64 a node");
     let nodes = data.len() / 24;
     let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({nodes}, 3), }}");
     // magic, version and length (10 bytes), then the header padded with spaces and ended
@@ -105,12 +106,26 @@ pub(crate) fn write(dir: &Path, sum: &str, data: &[u8]) -> Result<(), QueueError
             .append(true)
             .open(&path)
             .and_then(|f| f.set_modified(std::time::SystemTime::now()));
-        return touched.map_err(|e| io_error(&path, "touch", e));
+        match touched {
+            Ok(()) => return Ok(()),
+            // removed meanwhile (by a collection of unnamed files): written again below
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io_error(&path, "touch", e)),
+        }
     }
     let folder = path.parent().expect("a frame's path has a folder");
-    std::fs::create_dir_all(folder).map_err(|e| io_error(folder, "create the folder", e))?;
+    if !folder.is_dir() {
+        std::fs::create_dir_all(folder).map_err(|e| io_error(folder, "create the folder", e))?;
+        // the new subfolder's entry in the frames folder, durable before any file in it
+        std::fs::File::open(dir)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| io_error(dir, "sync the folder", e))?;
+    }
     let k = NEXT.fetch_add(1, Ordering::Relaxed);
-    let tmp = folder.join(format!(".{sum}.{}.{k}.tmp", std::process::id()));
+    // unique among the hosts that share the folder: the process, a counter, the clock
+    let nanos =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let tmp = folder.join(format!(".{sum}.{}.{k}.{nanos}.tmp", std::process::id()));
     let written = std::fs::File::create(&tmp).and_then(|mut f| {
         f.write_all(&bytes)?;
         f.sync_all()
@@ -142,6 +157,14 @@ pub(crate) fn files_in(dir: &Path, sub: &str, now: std::time::SystemTime) -> Vec
     for e in entries.flatten() {
         let path = e.path();
         let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
+        // a file a collection that died had renamed aside: put back, then judged afresh
+        if let Some(sum) = name.strip_suffix(".npy.collecting") {
+            let back = path.with_file_name(format!("{sum}.npy"));
+            if !back.exists() && std::fs::rename(&path, &back).is_ok() {
+                out.push((sum.to_string(), back, 0.0));
+            }
+            continue;
+        }
         // a frame's file, or the temporary file of a write that died (named by no row)
         let sum = match name.strip_suffix(".npy") {
             Some(sum) => sum,
@@ -191,6 +214,12 @@ pub struct FramesCollected {
     pub kept: u64,
 }
 
+/// The age in seconds of the file at `path` (its last write or touch), if it is there.
+fn age_of(path: &Path) -> Option<f64> {
+    let modified = std::fs::metadata(path).and_then(|m| m.modified()).ok()?;
+    Some(std::time::SystemTime::now().duration_since(modified).map_or(0.0, |d| d.as_secs_f64()))
+}
+
 /// What a move does to one frame: its new data (from its checksum and old data), or why not.
 type Turn<'a> = dyn Fn(&str, Vec<u8>) -> Result<Vec<u8>, String> + Sync + 'a;
 
@@ -198,6 +227,23 @@ type Turn<'a> = dyn Fn(&str, Vec<u8>) -> Result<Vec<u8>, String> + Sync + 'a;
 type FramePage = Vec<(i64, i64, String, Vec<u8>)>;
 
 const SETTING: &str = "frames_dir";
+
+/// The frames folder the store names, read in the write transaction `tx` (on PostgreSQL
+/// with a share lock on the setting's row: a change of the setting waits for the
+/// transaction, so a row stored without its numbers is never left naming a folder the
+/// store no longer names; on SQLite the write transaction excludes the change anyway).
+pub(crate) async fn frames_dir_in(
+    tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+    backend: crate::open::Backend,
+) -> Result<Option<PathBuf>, sqlx::Error> {
+    let lock = if backend == crate::open::Backend::Postgres { " FOR SHARE" } else { "" };
+    let row: Option<(String,)> =
+        sqlx::query_as(&format!("SELECT value FROM store_settings WHERE key = $1{lock}"))
+            .bind(SETTING)
+            .fetch_optional(&mut **tx)
+            .await?;
+    Ok(row.map(|(v,)| PathBuf::from(v)))
+}
 
 impl Store {
     /// The frames folder this store writes new frames to, if it names one.
@@ -224,6 +270,19 @@ impl Store {
                         dir.display()
                     )));
                 };
+                if let Some(old) = self.frames_dir().await?.filter(|old| old != dir) {
+                    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM frames WHERE in_file = 1")
+                        .fetch_one(&self.reader)
+                        .await
+                        .map_err(&db)?;
+                    if n > 0 {
+                        return Err(QueueError::Query(format!(
+                            "{}: the store keeps {n} frames in files in {}; bring them into the database first (`settle frames --to database`), or name that folder",
+                            dir.display(),
+                            old.display()
+                        )));
+                    }
+                }
                 std::fs::create_dir_all(dir).map_err(|e| io_error(dir, "create the folder", e))?;
                 sqlx::query(
                     "INSERT INTO store_settings (key, value) VALUES ($1, $2)
@@ -247,16 +306,21 @@ impl Store {
     }
 
     /// Writes the files of `samples`' frames when the store names a frames folder (before
-    /// the transaction that stores their rows), and says whether it did.
-    pub(crate) async fn write_frame_files(&self, samples: &[SampleRow]) -> Result<bool, QueueError> {
+    /// the transaction that stores their rows), and returns that folder: the transaction
+    /// then stores the rows without their numbers only if the store still names it
+    /// ([`frames_dir_in`]).
+    pub(crate) async fn write_frame_files(
+        &self,
+        samples: &[SampleRow],
+    ) -> Result<Option<PathBuf>, QueueError> {
         if samples.iter().all(|s| s.frame.is_none()) {
-            return Ok(false);
+            return Ok(None);
         }
-        let Some(dir) = self.frames_dir().await? else { return Ok(false) };
+        let Some(dir) = self.frames_dir().await? else { return Ok(None) };
         for frame in samples.iter().filter_map(|s| s.frame.as_ref()) {
             write(&dir, &checksum(frame), frame)?;
         }
-        Ok(true)
+        Ok(Some(dir))
     }
 
     /// Where this store's frames are, counted.
@@ -282,7 +346,7 @@ impl Store {
     async fn frame_page(&self, in_file: bool, after: (i64, i64)) -> Result<FramePage, QueueError> {
         let sql = format!(
             "SELECT job_id, idx, checksum, data FROM frames WHERE in_file = {}
-             AND (job_id > $1 OR (job_id = $1 AND idx > $2)) ORDER BY job_id, idx LIMIT 256",
+             AND job_id >= $1 AND (job_id > $1 OR idx > $2) ORDER BY job_id, idx LIMIT 256",
             i64::from(in_file)
         );
         let rows =
@@ -316,7 +380,7 @@ impl Store {
     async fn move_frames(&self, from: bool, turn: &Turn<'_>) -> Result<FramesMoved, QueueError> {
         let db = self.db();
         let mut out = FramesMoved::default();
-        let mut damaged = std::collections::BTreeSet::new();
+        let mut damaged = std::collections::BTreeMap::new();
         for _pass in 0..3 {
             let mut moved = 0;
             let mut after = (i64::MIN, i64::MIN);
@@ -329,7 +393,7 @@ impl Store {
                     match turn(&sum, data) {
                         Ok(new) => turned.push((job, idx, sum, new)),
                         Err(why) => {
-                            damaged.insert(format!("job {job} frame {idx} ({why})"));
+                            damaged.insert((job, idx), format!("job {job} frame {idx} ({why})"));
                         }
                     }
                 }
@@ -356,8 +420,43 @@ impl Store {
                 .await
                 .map_err(&db)?;
         out.left = left - damaged.len() as i64;
-        out.damaged = damaged.into_iter().collect();
+        out.damaged = damaged.into_values().collect();
         Ok(out)
+    }
+
+    /// Removes one file found unnamed and old: first renamed out of its name (a writer that
+    /// looks for it now writes it again), then its age and the rows naming it checked
+    /// again (a writer may have touched it, or stored a row naming it, between the first
+    /// look and the rename), and removed, or put back. Its bytes when removed.
+    async fn collect_one(&self, sum: &str, path: &Path, min_age_s: f64) -> Result<Option<u64>, QueueError> {
+        if sum.is_empty() {
+            // the temporary file of a write that died
+            let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
+            std::fs::remove_file(path).map_err(|e| io_error(path, "remove", e))?;
+            return Ok(Some(bytes));
+        }
+        let aside = path.with_extension("npy.collecting");
+        if std::fs::rename(path, &aside).is_err() {
+            return Ok(None);
+        }
+        let (named,): (i64,) =
+            sqlx::query_as("SELECT COUNT(*) FROM frames WHERE in_file = 1 AND checksum = $1")
+                .bind(sum)
+                .fetch_one(&self.reader)
+                .await
+                .map_err(self.db())?;
+        if named > 0 || age_of(&aside).is_none_or(|age| age < min_age_s) {
+            // put back, unless a writer wrote it again meanwhile (the same bytes)
+            if !path.exists() {
+                std::fs::rename(&aside, path).map_err(|e| io_error(path, "put back", e))?;
+            } else {
+                let _ = std::fs::remove_file(&aside);
+            }
+            return Ok(None);
+        }
+        let bytes = std::fs::metadata(&aside).map_or(0, |m| m.len());
+        std::fs::remove_file(&aside).map_err(|e| io_error(&aside, "remove", e))?;
+        Ok(Some(bytes))
     }
 
     /// Removes the files of `dir` that no frame of this store names and that were last
@@ -394,10 +493,13 @@ impl Store {
                     out.kept += 1;
                     continue;
                 }
-                let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
-                std::fs::remove_file(&path).map_err(|e| io_error(&path, "remove", e))?;
-                out.removed.0 += 1;
-                out.removed.1 += bytes;
+                match self.collect_one(&sum, &path, min_age_s).await? {
+                    Some(bytes) => {
+                        out.removed.0 += 1;
+                        out.removed.1 += bytes;
+                    }
+                    None => out.kept += 1,
+                }
             }
         }
         Ok(out)

@@ -98,6 +98,18 @@ async fn end_attempt(
 }
 
 impl Store {
+    /// Whether the frames folder the files were `written` to is still the one the store
+    /// names, read in the write transaction (else the rows keep their numbers).
+    async fn still_named(
+        &self,
+        tx: &mut Transaction<'static, Any>,
+        written: Option<std::path::PathBuf>,
+    ) -> Result<bool, QueueError> {
+        let Some(dir) = written else { return Ok(false) };
+        let now = crate::frames::frames_dir_in(tx, self.backend).await.map_err(self.db())?;
+        Ok(now.as_deref() == Some(dir.as_path()))
+    }
+
     /// One try of `checkpoint` (documented with the public operation, in `retry`).
     pub(crate) async fn checkpoint_once(
         &self,
@@ -107,8 +119,9 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
-        let in_files = self.write_frame_files(samples).await?;
+        let written = self.write_frame_files(samples).await?;
         let (mut tx, now) = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
+        let in_files = self.still_named(&mut tx, written).await?;
         put_samples(&mut tx, &self.columns, claim.job, samples, in_files).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO checkpoints (job_id, attempt_id, t, samples, created_at, checksum, data) VALUES ($1, $2, $3, $4, $5, $6, $7)",
@@ -198,8 +211,9 @@ impl Store {
         now: f64,
     ) -> Result<(), QueueError> {
         let db = self.db();
-        let in_files = self.write_frame_files(samples).await?;
+        let written = self.write_frame_files(samples).await?;
         let (mut tx, now) = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
+        let in_files = self.still_named(&mut tx, written).await?;
         put_samples(&mut tx, &self.columns, claim.job, samples, in_files).await.map_err(&db)?;
         sqlx::query(
             "INSERT INTO results (job_id, attempt_id, status, kind, reason, t_reached, summary, created_at, checksum)

@@ -133,20 +133,7 @@ impl Store {
                 .map_err(&db)?;
             sqlx::query("DROP TABLE keep").execute(&mut *tx).await.map_err(&db)?;
             tx.commit().await.map_err(&db)?;
-            // a shard is worked where this store's frames folder may not be: its jobs'
-            // frames in files come into the shard's file, and it names no folder
-            if let Some(frames) = shard.frames_dir().await? {
-                let moved = shard.move_frames_to_database(&frames).await?;
-                if let Some(first) = moved.damaged.first() {
-                    return Err(QueueError::Query(format!(
-                        "{}: {} frames of its jobs could not be read from {}, the first: {first}",
-                        path.display(),
-                        moved.damaged.len(),
-                        frames.display()
-                    )));
-                }
-                shard.set_frames_dir(None).await?;
-            }
+            frames_into_the_shard(&shard, path).await?;
             sqlx::query("VACUUM").execute(&shard.writer).await.map_err(&db)?;
             shard.close().await;
             std::fs::rename(&tmp, path)
@@ -215,10 +202,40 @@ impl Store {
         })?;
         // a store that keeps its frames in files keeps the merged ones there too
         if let Some(frames) = self.frames_dir().await? {
-            self.move_frames_to_files(&frames).await?;
+            let moved = self.move_frames_to_files(&frames).await.map_err(|e| {
+                QueueError::Query(format!(
+                    "shard {}: {} jobs merged, but their frames stay in the database ({e}); `settle frames --to files` moves them",
+                    shard.display(),
+                    merged.merged
+                ))
+            })?;
+            if let Some(first) = moved.damaged.first() {
+                return Err(QueueError::Query(format!(
+                    "shard {}: {} jobs merged; {} frames of this store stay in the database, damaged, the first: {first}",
+                    shard.display(),
+                    merged.merged,
+                    moved.damaged.len()
+                )));
+            }
         }
         Ok(merged)
     }
+}
+
+/// A shard is worked where its store's frames folder may not be: its jobs' frames in
+/// files come into the shard's own file, and the shard names no folder.
+async fn frames_into_the_shard(shard: &Store, path: &Path) -> Result<(), QueueError> {
+    let Some(frames) = shard.frames_dir().await? else { return Ok(()) };
+    let moved = shard.move_frames_to_database(&frames).await?;
+    if let Some(first) = moved.damaged.first() {
+        return Err(QueueError::Query(format!(
+            "{}: {} frames of its jobs could not be read from {}, the first: {first}",
+            path.display(),
+            moved.damaged.len(),
+            frames.display()
+        )));
+    }
+    shard.set_frames_dir(None).await
 }
 
 enum MergeError {

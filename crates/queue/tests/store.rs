@@ -1012,8 +1012,17 @@ both! {
         assert_eq!((gc.removed.0, gc.kept), (0, 5));
         let gc = s.collect_frame_files(&dir, 0.0).await.unwrap();
         assert_eq!((gc.removed.0, gc.kept), (5, 0));
-        // a missing file: named
+        // in files again: a collection removes none of the files rows name, whatever their
+        // age, and another folder is refused while these frames are in this one
         s.move_frames_to_files(&dir).await.unwrap();
+        let gc = s.collect_frame_files(&dir, 0.0).await.unwrap();
+        assert_eq!((gc.removed.0, gc.kept), (0, 5));
+        assert_eq!(s.frames(a.job).await.unwrap(), in_db);
+        let other = f._dir.path().join("elsewhere");
+        let err = s.set_frames_dir(Some(&other)).await.unwrap_err().to_string();
+        assert!(err.contains("keeps 6 frames in files in"), "{err}");
+        assert_eq!(s.frames_dir().await.unwrap().as_deref(), Some(dir.as_path()));
+        // a missing file: named
         std::fs::remove_file(file(&frames_of(2)[2])).unwrap();
         let err = s.frames(b.job).await.unwrap_err().to_string();
         assert!(err.contains(&file(&frames_of(2)[2]).display().to_string()), "{err}");
