@@ -72,8 +72,15 @@ pub fn run(args: FramesArgs) -> Result<ExitCode> {
         if args.gc {
             // the folder named, or one given (a folder the store named before)
             let named = store.frames_dir().await?;
-            let Some(dir) = args.dir.clone().or(named) else {
-                bail!("the store names no frames folder: give the folder to collect with --dir");
+            let dir = match (args.dir.clone(), named) {
+                (Some(given), Some(named)) if std::fs::canonicalize(&given).ok() != Some(named.clone()) => bail!(
+                    "--dir {}: the store names another frames folder ({}); collecting a folder the store does not own would remove another store's files",
+                    given.display(),
+                    named.display()
+                ),
+                (_, Some(named)) => named,
+                (Some(given), None) => given,
+                (None, None) => bail!("the store names no frames folder: give the folder to collect with --dir"),
             };
             let gc = store.collect_frame_files(&dir, queue::GC_AGE_S).await?;
             println!(
@@ -107,9 +114,17 @@ pub fn run(args: FramesArgs) -> Result<ExitCode> {
 async fn to_database(store: &Store, dir: &Path) -> Result<Vec<String>> {
     let mut moved = store.move_frames_to_database(dir).await?;
     if moved.damaged.is_empty() {
-        store.set_frames_dir(None).await?;
-        let again = store.move_frames_to_database(dir).await?;
-        moved = FramesMoved { moved: moved.moved + again.moved, ..again };
+        // the folder forgotten once no frame is in it (refused while a worker that had
+        // not seen this yet stored some there: moved, and tried again)
+        let mut tries = 0;
+        while let Err(e) = store.set_frames_dir(None).await {
+            tries += 1;
+            if tries == 5 {
+                return Err(e.into());
+            }
+            let again = store.move_frames_to_database(dir).await?;
+            moved = FramesMoved { moved: moved.moved + again.moved, ..again };
+        }
     } else {
         println!(
             "the store still names {} (new frames go there) while {} frames cannot be read from their files",

@@ -64,9 +64,12 @@ pub fn frame_bytes(campaign: &Campaign) -> f64 {
         .jobs
         .iter()
         .map(|j| {
-            let spaced = (j.spec.run.t_end / campaign.snapshot_dt).floor();
-            let last = if spaced * campaign.snapshot_dt < j.spec.run.t_end { 1.0 } else { 0.0 };
-            let frames = spaced + 1.0 + last;
+            // every snapshot_dt from t = 0 and the last sample, at most one a sample
+            let count = |dt: f64| {
+                let spaced = (j.spec.run.t_end / dt).floor();
+                spaced + 1.0 + if spaced * dt < j.spec.run.t_end { 1.0 } else { 0.0 }
+            };
+            let frames = count(campaign.snapshot_dt).min(count(j.spec.run.sample_dt));
             frames * 24.0 * (j.spec.sheet.n * j.spec.sheet.n) as f64
         })
         .sum()
@@ -79,12 +82,19 @@ pub async fn frames_note(store: &queue::Store, campaign: &Campaign) -> Result<Op
     if bytes < FRAMES_IN_FILES_FROM || store.frames_dir().await?.is_some() {
         return Ok(None);
     }
+    let (what, how) = match store.backend() {
+        queue::Backend::Sqlite => {
+            ("the store file", format!("`settle frames --db {} --to files`", store.path()))
+        }
+        queue::Backend::Postgres => (
+            "the database",
+            "`settle frames --db URL --to files --dir DIR` (a folder every worker reaches)".to_string(),
+        ),
+    };
     Ok(Some(format!(
-        "note: the frames of campaign {} will take about {:.0} GB in the store file {}; `settle frames --db {} --to files` keeps them in files beside it (docs/store-and-clusters.md)",
+        "note: the frames of campaign {} will take about {:.0} GB in {what}; {how} keeps them in files beside it (docs/store-and-clusters.md)",
         campaign.file.name,
         bytes / 1e9,
-        store.path(),
-        store.path()
     )))
 }
 
@@ -123,11 +133,13 @@ mod tests {
     #[test]
     fn a_campaign_s_frames_are_counted_as_its_runs_store_them() {
         let text = |t_end: f64, dt: f64| {
-            format!("name = \"f\"\n[base.sheet]\nn = 25\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = {t_end}\nsnapshot_dt = {dt}\n")
+            format!("name = \"f\"\n[base.sheet]\nn = 25\n[base.wall]\nd0 = 1.5\n[axes]\ne_g = [1.0, 8.0]\n[run]\nt_end = {t_end}\nsample_dt = 1.0\nsnapshot_dt = {dt}\n")
         };
         let bytes = |t_end, dt| frame_bytes(&Campaign::parse("f.toml", &text(t_end, dt)).unwrap());
         assert_eq!(bytes(600.0, 10.0), 2.0 * 61.0 * 24.0 * 625.0);
         assert_eq!(bytes(605.0, 10.0), 2.0 * 62.0 * 24.0 * 625.0);
         assert_eq!(bytes(600.0, 0.0), 0.0);
+        // snapshots closer than the samples: one a sample (601 at sample_dt = 1)
+        assert_eq!(bytes(600.0, 0.5), 2.0 * 601.0 * 24.0 * 625.0);
     }
 }

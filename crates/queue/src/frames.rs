@@ -102,14 +102,11 @@ pub(crate) fn write(dir: &Path, sum: &str, data: &[u8]) -> Result<(), QueueError
     let path = frame_path(dir, sum);
     let bytes = npy(data);
     if std::fs::read(&path).is_ok_and(|old| old == bytes) {
-        let touched = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .and_then(|f| f.set_modified(std::time::SystemTime::now()));
-        match touched {
-            Ok(()) => return Ok(()),
-            // removed meanwhile (by a collection of unnamed files): written again below
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        match touch(&path) {
+            Ok(true) => return Ok(()),
+            // renamed aside or removed meanwhile (by a collection of unnamed files): the
+            // name no longer holds the file touched, so it is written again below
+            Ok(false) => {}
             Err(e) => return Err(io_error(&path, "touch", e)),
         }
     }
@@ -137,6 +134,38 @@ pub(crate) fn write(dir: &Path, sum: &str, data: &[u8]) -> Result<(), QueueError
     std::fs::File::open(folder).and_then(|f| f.sync_all()).map_err(|e| io_error(folder, "sync the folder", e))
 }
 
+/// Creates a frames folder and its 256 subfolders, each made durable in its parent, so that
+/// a file written into one survives a crash with its folder.
+fn prepare_folder(dir: &Path) -> Result<(), QueueError> {
+    let sync = |d: &Path| {
+        std::fs::File::open(d).and_then(|f| f.sync_all()).map_err(|e| io_error(d, "sync the folder", e))
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io_error(dir, "create the folder", e))?;
+    for b in 0..=255u32 {
+        let sub = dir.join(format!("{b:02x}"));
+        std::fs::create_dir_all(&sub).map_err(|e| io_error(&sub, "create the folder", e))?;
+    }
+    sync(dir)?;
+    if let Some(parent) = dir.parent() {
+        sync(parent)?;
+    }
+    Ok(())
+}
+
+/// Sets the time of the file at `path` to now, and says whether the name still holds the
+/// file touched afterwards (false: it was gone, or renamed aside, meanwhile).
+fn touch(path: &Path) -> std::io::Result<bool> {
+    use std::os::unix::fs::MetadataExt;
+    let f = match std::fs::OpenOptions::new().append(true).open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => return Err(e),
+    };
+    f.set_modified(std::time::SystemTime::now())?;
+    let touched = f.metadata()?;
+    Ok(std::fs::metadata(path).is_ok_and(|now| now.dev() == touched.dev() && now.ino() == touched.ino()))
+}
+
 /// The numbers of the frame of checksum `sum` under `dir`, checked against it; the error
 /// says what is wrong with the file.
 pub(crate) fn read(dir: &Path, sum: &str) -> Result<Vec<u8>, String> {
@@ -162,6 +191,9 @@ pub(crate) fn files_in(dir: &Path, sub: &str, now: std::time::SystemTime) -> Vec
             let back = path.with_file_name(format!("{sum}.npy"));
             if !back.exists() && std::fs::rename(&path, &back).is_ok() {
                 out.push((sum.to_string(), back, 0.0));
+            } else if back.exists() {
+                // written again meanwhile: the copy aside is a leftover, removed when old
+                out.push((String::new(), path.clone(), age_of(&path).unwrap_or(0.0)));
             }
             continue;
         }
@@ -262,47 +294,54 @@ impl Store {
     /// [`Store::move_frames_to_files`] and [`Store::move_frames_to_database`].
     pub async fn set_frames_dir(&self, dir: Option<&Path>) -> Result<(), QueueError> {
         let db = self.db();
-        match dir {
-            Some(dir) => {
-                let Some(text) = dir.to_str().filter(|_| dir.is_absolute()) else {
-                    return Err(QueueError::Query(format!(
-                        "{}: the frames folder must be an absolute UTF-8 path (every worker of the store finds it by it)",
-                        dir.display()
-                    )));
-                };
-                if let Some(old) = self.frames_dir().await?.filter(|old| old != dir) {
-                    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM frames WHERE in_file = 1")
-                        .fetch_one(&self.reader)
-                        .await
-                        .map_err(&db)?;
-                    if n > 0 {
-                        return Err(QueueError::Query(format!(
-                            "{}: the store keeps {n} frames in files in {}; bring them into the database first (`settle frames --to database`), or name that folder",
-                            dir.display(),
-                            old.display()
-                        )));
-                    }
-                }
-                std::fs::create_dir_all(dir).map_err(|e| io_error(dir, "create the folder", e))?;
-                sqlx::query(
-                    "INSERT INTO store_settings (key, value) VALUES ($1, $2)
-                     ON CONFLICT (key) DO UPDATE SET value = excluded.value",
-                )
+        let text = match dir {
+            Some(d) => Some(d.to_str().filter(|_| d.is_absolute()).ok_or_else(|| {
+                QueueError::Query(format!(
+                    "{}: the frames folder must be an absolute UTF-8 path (every worker of the store finds it by it)",
+                    d.display()
+                ))
+            })?),
+            None => None,
+        };
+        if let Some(d) = dir {
+            prepare_folder(d)?;
+        }
+        // the check and the change in one write transaction (PostgreSQL: the setting's
+        // row locked first, so workers storing rows under the old folder finish before the
+        // count, and later ones see the new folder)
+        let mut tx = self.begin().await?;
+        let lock = if self.backend == crate::open::Backend::Postgres { " FOR UPDATE" } else { "" };
+        let old: Option<(String,)> =
+            sqlx::query_as(&format!("SELECT value FROM store_settings WHERE key = $1{lock}"))
                 .bind(SETTING)
-                .bind(text)
-                .execute(&self.writer)
+                .fetch_optional(&mut *tx)
                 .await
                 .map_err(&db)?;
-            }
-            None => {
-                sqlx::query("DELETE FROM store_settings WHERE key = $1")
-                    .bind(SETTING)
-                    .execute(&self.writer)
-                    .await
-                    .map_err(&db)?;
+        let old = old.map(|(v,)| PathBuf::from(v));
+        if let Some(old) = old.as_ref().filter(|o| Some(o.as_path()) != dir) {
+            let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM frames WHERE in_file = 1")
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(&db)?;
+            if n > 0 {
+                return Err(QueueError::Query(format!(
+                    "the store keeps {n} frames in files in {}; bring them into the database first (`settle frames --to database`){}",
+                    old.display(),
+                    if dir.is_some() { ", or name that folder" } else { "" }
+                )));
             }
         }
-        Ok(())
+        let q = match text {
+            Some(v) => sqlx::query(
+                "INSERT INTO store_settings (key, value) VALUES ($1, $2)
+                 ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+            )
+            .bind(SETTING)
+            .bind(v),
+            None => sqlx::query("DELETE FROM store_settings WHERE key = $1").bind(SETTING),
+        };
+        q.execute(&mut *tx).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)
     }
 
     /// Writes the files of `samples`' frames when the store names a frames folder (before
@@ -359,7 +398,7 @@ impl Store {
     /// if it still holds what was read), while workers may write. A frame whose data does
     /// not match its checksum stays, named in the answer.
     pub async fn move_frames_to_files(&self, dir: &Path) -> Result<FramesMoved, QueueError> {
-        self.move_frames(false, &|sum, data: Vec<u8>| {
+        self.move_frames(Some(dir), &|sum, data: Vec<u8>| {
             if checksum(&data) != sum {
                 return Err("checksum mismatch".into());
             }
@@ -372,12 +411,14 @@ impl Store {
     /// Moves the frames whose numbers are in files of `dir` back into the database. A
     /// file missing or damaged leaves its frame where it is, named in the answer.
     pub async fn move_frames_to_database(&self, dir: &Path) -> Result<FramesMoved, QueueError> {
-        self.move_frames(true, &|sum, _| read(dir, sum)).await
+        self.move_frames(None, &|sum, _| read(dir, sum)).await
     }
 
-    /// The passes of a move: rows of home `from` (in files or not) turned into the other
-    /// by `turn` (their new data, or why not), until a pass moves nothing.
-    async fn move_frames(&self, from: bool, turn: &Turn<'_>) -> Result<FramesMoved, QueueError> {
+    /// The passes of a move: rows turned by `turn` (their new data, or why not) into files
+    /// of the folder `into`, which each page's transaction checks the store still names,
+    /// or (None) out of files into the database; until a pass moves nothing.
+    async fn move_frames(&self, into: Option<&Path>, turn: &Turn<'_>) -> Result<FramesMoved, QueueError> {
+        let from = into.is_none();
         let db = self.db();
         let mut out = FramesMoved::default();
         let mut damaged = std::collections::BTreeMap::new();
@@ -398,6 +439,15 @@ impl Store {
                     }
                 }
                 let mut tx = self.begin().await?;
+                if let Some(dir) = into {
+                    if frames_dir_in(&mut tx, self.backend).await.map_err(&db)?.as_deref() != Some(dir) {
+                        return Err(QueueError::Query(format!(
+                            "{}: the store no longer names this frames folder; the move stopped ({} frames moved)",
+                            dir.display(),
+                            out.moved + moved
+                        )));
+                    }
+                }
                 let sql = format!(
                     "UPDATE frames SET in_file = {}, data = $4 WHERE job_id = $1 AND idx = $2 AND checksum = $3 AND in_file = {}",
                     i64::from(!from),
@@ -429,11 +479,15 @@ impl Store {
     /// again (a writer may have touched it, or stored a row naming it, between the first
     /// look and the rename), and removed, or put back. Its bytes when removed.
     async fn collect_one(&self, sum: &str, path: &Path, min_age_s: f64) -> Result<Option<u64>, QueueError> {
+        let gone = |e: &std::io::Error| e.kind() == std::io::ErrorKind::NotFound;
         if sum.is_empty() {
-            // the temporary file of a write that died
+            // the temporary file of a write that died (or another collection's leftover)
             let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
-            std::fs::remove_file(path).map_err(|e| io_error(path, "remove", e))?;
-            return Ok(Some(bytes));
+            return match std::fs::remove_file(path) {
+                Ok(()) => Ok(Some(bytes)),
+                Err(e) if gone(&e) => Ok(None),
+                Err(e) => Err(io_error(path, "remove", e)),
+            };
         }
         let aside = path.with_extension("npy.collecting");
         if std::fs::rename(path, &aside).is_err() {
@@ -448,15 +502,22 @@ impl Store {
         if named > 0 || age_of(&aside).is_none_or(|age| age < min_age_s) {
             // put back, unless a writer wrote it again meanwhile (the same bytes)
             if !path.exists() {
-                std::fs::rename(&aside, path).map_err(|e| io_error(path, "put back", e))?;
+                match std::fs::rename(&aside, path) {
+                    Err(e) if !gone(&e) => return Err(io_error(path, "put back", e)),
+                    _ => {}
+                }
             } else {
                 let _ = std::fs::remove_file(&aside);
             }
             return Ok(None);
         }
         let bytes = std::fs::metadata(&aside).map_or(0, |m| m.len());
-        std::fs::remove_file(&aside).map_err(|e| io_error(&aside, "remove", e))?;
-        Ok(Some(bytes))
+        match std::fs::remove_file(&aside) {
+            Ok(()) => Ok(Some(bytes)),
+            // another collection's (it put the file back, or removed it)
+            Err(e) if gone(&e) => Ok(None),
+            Err(e) => Err(io_error(&aside, "remove", e)),
+        }
     }
 
     /// Removes the files of `dir` that no frame of this store names and that were last

@@ -1000,6 +1000,10 @@ both! {
         assert!(found[0].starts_with(&format!("job {} frame 1 (its file", a.job)), "{found:?}");
         let m = s.move_frames_to_database(&dir).await.unwrap();
         assert_eq!((m.moved, m.damaged.len()), (5, 1), "{m:?}");
+        // a move into a folder the store does not name is refused at its first page
+        let other = f._dir.path().join("elsewhere");
+        let err = s.move_frames_to_files(&other).await.unwrap_err().to_string();
+        assert!(err.contains("no longer names this frames folder"), "{err}");
         // mended, every frame back in the database as it was
         std::fs::write(&changed, &good).unwrap();
         let m = s.move_frames_to_database(&dir).await.unwrap();
@@ -1018,7 +1022,6 @@ both! {
         let gc = s.collect_frame_files(&dir, 0.0).await.unwrap();
         assert_eq!((gc.removed.0, gc.kept), (0, 5));
         assert_eq!(s.frames(a.job).await.unwrap(), in_db);
-        let other = f._dir.path().join("elsewhere");
         let err = s.set_frames_dir(Some(&other)).await.unwrap_err().to_string();
         assert!(err.contains("keeps 6 frames in files in"), "{err}");
         assert_eq!(s.frames_dir().await.unwrap().as_deref(), Some(dir.as_path()));
@@ -1026,8 +1029,13 @@ both! {
         std::fs::remove_file(file(&frames_of(2)[2])).unwrap();
         let err = s.frames(b.job).await.unwrap_err().to_string();
         assert!(err.contains(&file(&frames_of(2)[2]).display().to_string()), "{err}");
-        // a store whose folder is forgotten cannot read what is in files, and says so
-        s.set_frames_dir(None).await.unwrap();
+        // the folder cannot be forgotten while frames are in it; a store whose folder was
+        // forgotten behind its back cannot read what is in files, and says so
+        let err = s.set_frames_dir(None).await.unwrap_err().to_string();
+        assert!(err.contains("keeps 6 frames in files in"), "{err}");
+        let raw = f.raw().await;
+        sqlx::query("DELETE FROM store_settings").execute(&raw).await.unwrap();
+        raw.close().await;
         let err = s.frames(a.job).await.unwrap_err().to_string();
         assert!(err.contains("names no frames folder"), "{err}");
     }
