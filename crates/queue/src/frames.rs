@@ -180,7 +180,7 @@ pub(crate) fn read(dir: &Path, sum: &str) -> Result<Vec<u8>, String> {
 
 /// The files under a frames folder's subfolder `sub` (two hex digits), with their
 /// checksums (empty for a temporary file) and the age of their last write in seconds.
-pub(crate) fn files_in(dir: &Path, sub: &str, now: std::time::SystemTime) -> Vec<(String, PathBuf, f64)> {
+pub(crate) fn files_in(dir: &Path, sub: &str) -> Vec<(String, PathBuf, f64)> {
     let Ok(entries) = std::fs::read_dir(dir.join(sub)) else { return Vec::new() };
     let mut out = Vec::new();
     for e in entries.flatten() {
@@ -203,13 +203,8 @@ pub(crate) fn files_in(dir: &Path, sub: &str, now: std::time::SystemTime) -> Vec
             None if name.starts_with('.') && name.ends_with(".tmp") => "",
             None => continue,
         };
-        let age = e
-            .metadata()
-            .and_then(|m| m.modified())
-            .ok()
-            .and_then(|m| now.duration_since(m).ok())
-            .map_or(0.0, |d| d.as_secs_f64());
-        out.push((sum.to_string(), path.clone(), age));
+        let age = age_of(&path).unwrap_or(0.0);
+        out.push((sum.to_string(), path, age));
     }
     out
 }
@@ -260,32 +255,38 @@ type FramePage = Vec<(i64, i64, String, Vec<u8>)>;
 
 const SETTING: &str = "frames_dir";
 
+/// The frames folder the store names, read on `on` (a pool, or a transaction), with
+/// `lock` after the query on PostgreSQL (`FOR SHARE`, `FOR UPDATE`; SQLite's write
+/// transaction excludes a change of the setting anyway).
+async fn setting_on<'e>(
+    on: impl sqlx::Executor<'e, Database = sqlx::Any>,
+    backend: crate::open::Backend,
+    lock: &str,
+) -> Result<Option<PathBuf>, sqlx::Error> {
+    let lock = if backend == crate::open::Backend::Postgres { lock } else { "" };
+    let row: Option<(String,)> =
+        sqlx::query_as(&format!("SELECT value FROM store_settings WHERE key = $1 {lock}"))
+            .bind(SETTING)
+            .fetch_optional(on)
+            .await?;
+    Ok(row.map(|(v,)| PathBuf::from(v)))
+}
+
 /// The frames folder the store names, read in the write transaction `tx` (on PostgreSQL
 /// with a share lock on the setting's row: a change of the setting waits for the
 /// transaction, so a row stored without its numbers is never left naming a folder the
-/// store no longer names; on SQLite the write transaction excludes the change anyway).
+/// store no longer names).
 pub(crate) async fn frames_dir_in(
     tx: &mut sqlx::Transaction<'static, sqlx::Any>,
     backend: crate::open::Backend,
 ) -> Result<Option<PathBuf>, sqlx::Error> {
-    let lock = if backend == crate::open::Backend::Postgres { " FOR SHARE" } else { "" };
-    let row: Option<(String,)> =
-        sqlx::query_as(&format!("SELECT value FROM store_settings WHERE key = $1{lock}"))
-            .bind(SETTING)
-            .fetch_optional(&mut **tx)
-            .await?;
-    Ok(row.map(|(v,)| PathBuf::from(v)))
+    setting_on(&mut **tx, backend, "FOR SHARE").await
 }
 
 impl Store {
     /// The frames folder this store writes new frames to, if it names one.
     pub async fn frames_dir(&self) -> Result<Option<PathBuf>, QueueError> {
-        let row: Option<(String,)> = sqlx::query_as("SELECT value FROM store_settings WHERE key = $1")
-            .bind(SETTING)
-            .fetch_optional(&self.reader)
-            .await
-            .map_err(self.db())?;
-        Ok(row.map(|(v,)| PathBuf::from(v)))
+        setting_on(&self.reader, self.backend, "").await.map_err(self.db())
     }
 
     /// Names the folder new frames are written to (created if needed; an absolute path,
@@ -310,14 +311,7 @@ impl Store {
         // row locked first, so workers storing rows under the old folder finish before the
         // count, and later ones see the new folder)
         let mut tx = self.begin().await?;
-        let lock = if self.backend == crate::open::Backend::Postgres { " FOR UPDATE" } else { "" };
-        let old: Option<(String,)> =
-            sqlx::query_as(&format!("SELECT value FROM store_settings WHERE key = $1{lock}"))
-                .bind(SETTING)
-                .fetch_optional(&mut *tx)
-                .await
-                .map_err(&db)?;
-        let old = old.map(|(v,)| PathBuf::from(v));
+        let old = setting_on(&mut *tx, self.backend, "FOR UPDATE").await.map_err(&db)?;
         if let Some(old) = old.as_ref().filter(|o| Some(o.as_path()) != dir) {
             let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM frames WHERE in_file = 1")
                 .fetch_one(&mut *tx)
@@ -529,11 +523,10 @@ impl Store {
         dir: &Path,
         min_age_s: f64,
     ) -> Result<FramesCollected, QueueError> {
-        let now = std::time::SystemTime::now();
         let mut out = FramesCollected::default();
         for b in 0..=255u32 {
             let sub = format!("{b:02x}");
-            let files = files_in(dir, &sub, now);
+            let files = files_in(dir, &sub);
             if files.is_empty() {
                 continue;
             }

@@ -271,9 +271,9 @@ impl Store {
                 let Some(dir) = &dir else {
                     return Err(bad("its numbers are in a file, and the store names no frames folder"));
                 };
+                // checked against the checksum as it is read
                 data = crate::frames::read(dir, &sum).map_err(|why| bad(&why))?;
-            }
-            if checksum(&data) != sum {
+            } else if checksum(&data) != sum {
                 return Err(bad("checksum mismatch"));
             }
             if data.len() != 24 * nodes as usize {
