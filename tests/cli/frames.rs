@@ -6,24 +6,8 @@
 //! data is what an ordinary run stored; a missing file is named; the backup says the
 //! folder is not in it.
 
+use super::shards::SIX;
 use super::{query, settle, stderr, value, write};
-
-const FOUR: &str = r#"
-name = "frames"
-[base.sheet]
-n = 5
-[base.wall]
-d0 = 1.5
-[axes]
-e_g = [1.0, 8.0]
-alpha_deg = [0.0, 60.0]
-[run]
-t_end = 10.0
-sample_dt = 1.0
-integrator = "rkc"
-tol = 1e-4
-snapshot_dt = 5.0
-"#;
 
 /// Every frame of a store by job identity: index, time, node count, checksum.
 fn frames(db: &str) -> String {
@@ -59,7 +43,7 @@ fn frames_kept_in_files_are_the_bits_of_an_ordinary_store_and_move_with_their_jo
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "four.toml", FOUR);
+    let file = write(dir.path(), "six.toml", SIX);
     let p = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
     let (whole, files) = (p("whole.db"), p("files.db"));
     let o = settle(&["run", &file, "--db", &whole, "--figures", &p("fig")], None);
@@ -78,11 +62,11 @@ fn frames_kept_in_files_are_the_bits_of_an_ordinary_store_and_move_with_their_jo
     let o = settle(&["work", "--db", &files, "--progress", "never"], None);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(frames(&files), frames(&whole));
-    assert_eq!(value(&files, "SELECT COUNT(*) FROM frames"), "12");
+    assert_eq!(value(&files, "SELECT COUNT(*) FROM frames"), "18");
     let o =
         std::process::Command::new("python3").args(["-c", NUMPY, &whole, &files, &folder]).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "12 frames");
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "18 frames");
     // the pictures read from files: the same VTK series
     for (db, out) in [(&whole, p("vtk-whole")), (&files, p("vtk-files"))] {
         let o = settle(&["export", "vtk", "1", "--db", db, "--out", &out], None);
@@ -103,12 +87,12 @@ fn frames_kept_in_files_are_the_bits_of_an_ordinary_store_and_move_with_their_jo
     // the backup says the folder is not in it
     let o = settle(&["backup", "--db", &files, &p("copy.db")], None);
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(o.status.success() && out.contains("12 frames in files") && out.contains(&folder), "{out}");
+    assert!(o.status.success() && out.contains("18 frames in files") && out.contains(&folder), "{out}");
     // shards of a second campaign: their frames in the shard's file, merged back into files
     let more = write(
         dir.path(),
         "more.toml",
-        &FOUR.replace("name = \"frames\"", "name = \"more\"").replace("[1.0, 8.0]", "[2.0]"),
+        &SIX.replace("name = \"shards\"", "name = \"more\"").replace("[1.0, 8.0, 28.0]", "[2.0]"),
     );
     assert!(settle(&["run", &more, "--db", &files, "--submit-only"], None).status.success());
     let o = settle(&["export-shards", "more", "--db", &files, "--into", &p("shards"), "--shards", "2"], None);
@@ -129,7 +113,7 @@ fn frames_kept_in_files_are_the_bits_of_an_ordinary_store_and_move_with_their_jo
         let o = settle(&["merge", &files, &shard(k)], None);
         assert!(o.status.success(), "{}", stderr(&o));
     }
-    assert_eq!(value(&files, "SELECT COUNT(*) FROM frames WHERE in_file = 1"), "18");
+    assert_eq!(value(&files, "SELECT COUNT(*) FROM frames WHERE in_file = 1"), "24");
     // a missing file is named by the read
     let sum = value(&files, "SELECT checksum FROM frames WHERE job_id = 1 AND idx = 10");
     let lost = format!("{folder}/{}/{sum}.npy", &sum[..2]);
@@ -143,17 +127,15 @@ fn frames_kept_in_files_are_the_bits_of_an_ordinary_store_and_move_with_their_jo
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
         o.status.success()
-            && out.contains("18 frames moved from")
+            && out.contains("24 frames moved from")
             && out.contains("new frames go into the database"),
         "{out}"
     );
-    let first: Vec<String> =
-        data(&files).lines().filter(|l| data(&whole).contains(*l)).map(String::from).collect();
-    assert_eq!(
-        first.len(),
-        12 + 1,
-        "every frame of the first campaign (and the header) as in the ordinary store"
-    );
+    let lines = |db: &str| data(db).lines().map(String::from).collect::<std::collections::BTreeSet<_>>();
+    let (ordinary, back) = (lines(&whole), lines(&files));
+    assert_eq!(ordinary.len(), 18 + 1, "18 frames and the header");
+    assert!(ordinary.is_subset(&back), "every frame of the first campaign as the ordinary store has it");
+    assert_eq!(back.len(), ordinary.len() + 6, "and the second campaign's 6");
     assert_eq!(value(&files, "SELECT COUNT(*) FROM store_settings"), "0");
     // the files no frame names now: the folder is no longer the store's, so it is named;
     // its files are young (under an hour), so kept

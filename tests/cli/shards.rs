@@ -6,7 +6,8 @@
 
 use super::{query, settle, stderr, write};
 
-const SIX: &str = r#"
+/// Six jobs of n = 5 to t = 10 with frames every 5 (also the frames test's campaign).
+pub(super) const SIX: &str = r#"
 name = "shards"
 [base.sheet]
 n = 5
