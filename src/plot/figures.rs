@@ -191,8 +191,8 @@ pub(super) fn d_of_t(curves: &[Curve]) -> Result<Option<Figure>> {
         chart
             .configure_mesh()
             .light_line_style(TRANSPARENT)
-            .x_label_formatter(&|v| fmt(*v))
-            .y_label_formatter(&|v| fmt(*v))
+            .x_label_formatter(&linear_tick)
+            .y_label_formatter(&linear_tick)
             .x_desc("t")
             .y_desc("d")
             .draw()
