@@ -107,6 +107,22 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
     Ok(Some(("phase-diagram", svg)))
 }
 
+/// A tick label of a linear axis: the value to ten significant digits, trailing zeros
+/// left out (the axis's key points are sums of steps: 0.6000000000000001 shows as 0.6).
+fn linear_tick(v: &f64) -> String {
+    if *v == 0.0 || !v.is_finite() {
+        return fmt(*v);
+    }
+    let decimals = (9 - v.abs().log10().floor() as i32).clamp(0, 15) as usize;
+    let text = format!("{v:.decimals$}");
+    let text = if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.') } else { &text };
+    if text == "-0" {
+        "0".into()
+    } else {
+        text.to_string()
+    }
+}
+
 /// The x axis's description: the tilt, and the order of the d0 values side by side.
 fn tilt_desc(d0s: &[f64]) -> String {
     if d0s.len() > 1 {
@@ -297,4 +313,28 @@ pub(super) fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
         root.present().map_err(e)?;
     }
     Ok(Some(("free-space", svg)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::linear_tick;
+
+    /// Ticks that are sums of steps print as the numbers they stand for (the d(t) figure
+    /// of a run settling at d 0.3 showed 1.5999999999999999 and 0.6000000000000001).
+    #[test]
+    fn a_linear_axis_tick_is_the_number_it_stands_for() {
+        for (v, text) in [
+            (0.6000000000000001, "0.6"),
+            (1.5999999999999999, "1.6"),
+            (0.2, "0.2"),
+            (1600.0, "1600"),
+            (0.0, "0"),
+            (-0.4, "-0.4"),
+            (2.5e-5, "0.000025"),
+            (0.1 + 0.2, "0.3"),
+            (1234.5678, "1234.5678"),
+        ] {
+            assert_eq!(linear_tick(&v), text, "{v:?}");
+        }
+    }
 }

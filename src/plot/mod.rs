@@ -335,22 +335,6 @@ fn spaced(px: &[f64], gap: f64) -> Vec<usize> {
     kept
 }
 
-/// A tick label of a linear axis: the value to ten significant digits, trailing zeros
-/// left out (the axis's key points are sums of steps: 0.6000000000000001 shows as 0.6).
-fn linear_tick(v: &f64) -> String {
-    if *v == 0.0 || !v.is_finite() {
-        return fmt(*v);
-    }
-    let decimals = (9 - v.abs().log10().floor() as i32).clamp(0, 15) as usize;
-    let text = format!("{v:.decimals$}");
-    let text = if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.') } else { &text };
-    if text == "-0" {
-        "0".into()
-    } else {
-        text.to_string()
-    }
-}
-
 /// A tick label of a log axis: 1, 2, 5, 10, 20, ... as written, others left out (the
 /// default labels every minor tick, which crowds the axis with "10.0"-style labels).
 fn log_tick(v: &f64) -> String {
@@ -381,26 +365,7 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
 
 #[cfg(test)]
 mod tests {
-    use super::{linear_tick, spaced};
-
-    /// Ticks that are sums of steps print as the numbers they stand for (the d(t) figure
-    /// of a run settling at d 0.3 showed 1.5999999999999999 and 0.6000000000000001).
-    #[test]
-    fn a_linear_axis_tick_is_the_number_it_stands_for() {
-        for (v, text) in [
-            (0.6000000000000001, "0.6"),
-            (1.5999999999999999, "1.6"),
-            (0.2, "0.2"),
-            (1600.0, "1600"),
-            (0.0, "0"),
-            (-0.4, "-0.4"),
-            (2.5e-5, "0.000025"),
-            (0.1 + 0.2, "0.3"),
-            (1234.5678, "1234.5678"),
-        ] {
-            assert_eq!(linear_tick(&v), text, "{v:?}");
-        }
-    }
+    use super::spaced;
 
     /// 100 tilts across 600 px (6 px apart): labels 44 px apart, both ends kept; few tilts:
     /// every one.
