@@ -8,8 +8,8 @@ pub fn code() -> runner::CodeIdentity {
     static SHA: OnceLock<String> = OnceLock::new();
     let sha = SHA.get_or_init(|| {
         std::env::current_exe()
-            .and_then(std::fs::read)
-            .map(|b| queue::checksum(&b))
+            .and_then(std::fs::File::open)
+            .and_then(queue::checksum_of_reader)
             .unwrap_or_else(|e| format!("unknown ({e})"))
     });
     runner::CodeIdentity {

@@ -148,17 +148,18 @@ pub async fn export(
     chunk: usize,
 ) -> Result<Vec<(PathBuf, usize)>> {
     crate::db::out_dir(out)?;
-    let (mut ids, names) = match store.campaign_record(campaign).await? {
-        Some(c) => (
-            store.cells(c.id, &[]).await?.into_iter().map(|c| c.job).collect::<Vec<i64>>(),
-            store.param_names(c.id).await?,
-        ),
-        None => (Vec::new(), Vec::new()),
+    let Some(c) = store.campaign_record(campaign).await? else {
+        return Files::create(&[], out)?.finish();
     };
-    ids.sort_unstable();
-    let mut files = Files::create(&names, out)?;
-    for chunk in ids.chunks(chunk.max(1)) {
-        files.add(store, chunk).await?;
+    let mut files = Files::create(&store.param_names(c.id).await?, out)?;
+    // the jobs a chunk at a time, each chunk read after the last (no list of every job)
+    let (size, mut after) = (chunk.max(1) as i64, i64::MIN);
+    loop {
+        let ids: Vec<i64> =
+            store.cells_after(c.id, &[], after, size).await?.into_iter().map(|c| c.job).collect();
+        let Some(&last) = ids.last() else { break };
+        files.add(store, &ids).await?;
+        after = last;
     }
     files.finish()
 }
@@ -281,9 +282,19 @@ fn series(rows: &[(i64, i64, SampleRecord)]) -> Table {
     let mut t = Table::new();
     t.i64("job_id", rows.iter().map(|r| Some(r.0)).collect());
     t.i64("idx", rows.iter().map(|r| Some(r.1)).collect());
-    let values: Vec<Vec<(&'static str, f64)>> = rows.iter().map(|r| r.2.columns()).collect();
-    for n in SampleRecord::NAMES {
-        t.f64(n, values.iter().map(|c| c.iter().find(|x| x.0 == *n).map(|x| x.1)).collect());
+    // a column a name, filled a sample at a time: `columns` is in the order of `NAMES`,
+    // absent columns left out (each sample's list let go at once: 10^5 of them held
+    // together were 77 MB)
+    let mut cols: Vec<Vec<Option<f64>>> =
+        SampleRecord::NAMES.iter().map(|_| Vec::with_capacity(rows.len())).collect();
+    for r in rows {
+        let mut present = r.2.columns().into_iter().peekable();
+        for (n, col) in SampleRecord::NAMES.iter().zip(cols.iter_mut()) {
+            col.push(present.next_if(|x| x.0 == *n).map(|x| x.1));
+        }
+    }
+    for (n, col) in SampleRecord::NAMES.iter().zip(cols) {
+        t.f64(n, col);
     }
     t
 }

@@ -84,8 +84,7 @@ pub fn run(args: SensitivityArgs) -> Result<ExitCode> {
         );
         let r = report(&store, &base, &choices, &variants, &command, started.elapsed().as_secs_f64()).await?;
         for name in variants.iter().map(|v| v.name.as_str()).chain([base.file.name.as_str()]) {
-            let view = study::CampaignView::load_labels(&store, Some(name)).await?;
-            crate::plot::figures(&store, &view, &args.out.join(name)).await?;
+            crate::plot::figures(&store, Some(name), &args.out.join(name)).await?;
         }
         let stem = format!("sensitivity-{}", base.file.name);
         write_atomic(&args.out.join(format!("{stem}.md")), &r.md)?;

@@ -6,8 +6,8 @@ use super::*;
 /// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
 /// side, their offsets and the axis ranges taken from the data; a ring around the labels
 /// that `rings` names (under-resolved, fragile), with a legend entry for each kind.
-pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) -> Result<Option<Figure>> {
-    let Some((lo, hi)) = span(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)), true) else {
+pub(super) fn phase_diagram(wall: &Diagram, caption: &str) -> Result<Option<Figure>> {
+    let Some((lo, hi)) = wall.e_g_span() else {
         return Ok(None);
     };
     let (alphas, d0s, gap, step) = tilt_layout(wall);
@@ -17,7 +17,7 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
         (i - (d0s.len().max(1) - 1) as f64 / 2.0) * step
     };
     let (xlo, xhi) = (alphas[0] - 0.5 * gap, alphas[alphas.len() - 1] + 0.5 * gap);
-    let e_gs = few_values(wall.iter().filter_map(|l| l.param(sweep::axis::E_G)));
+    let e_gs = wall.e_g_values();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 600)).into_drawing_area();
@@ -75,32 +75,26 @@ pub(super) fn phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) ->
             root.draw(&Text::new(fmt(g), (x - 6, y), style)).map_err(e)?;
         }
         let mut entries = Vec::new();
+        let at = |(e_g, alpha, d0): (f64, f64, Option<f64>)| (alpha + offset(d0), e_g);
         for phase in Phase::ALL.into_iter().filter(|p| p.is_wall()) {
-            let pts: Vec<(f64, f64)> = wall
-                .iter()
-                .filter(|l| l.phase == phase)
-                .filter_map(|l| {
-                    Some((
-                        l.param(sweep::axis::ALPHA_DEG)? + offset(l.param(sweep::axis::D0)),
-                        l.param(sweep::axis::E_G)?,
-                    ))
-                })
-                .collect();
-            if !pts.is_empty() {
+            let (places, runs) = wall.places_of(phase);
+            if runs > 0 {
                 // a marker per place (10^5 replicas drawn one on another made 12 MB)
-                for p in distinct(&pts) {
-                    draw_marker(chart.plotting_area(), phase, p)?;
+                for p in places {
+                    draw_marker(chart.plotting_area(), phase, at(p))?;
                 }
-                entries.push((format!("{phase} ({})", pts.len()), Glyph::Marker(phase)));
+                entries.push((format!("{phase} ({runs})"), Glyph::Marker(phase)));
             }
         }
-        let at = |l: &Labelled| {
-            Some((
-                l.param(sweep::axis::ALPHA_DEG)? + offset(l.param(sweep::axis::D0)),
-                l.param(sweep::axis::E_G)?,
-            ))
-        };
-        entries.extend(draw_rings(chart.plotting_area(), wall, rings, &at)?);
+        for ring in [Ring::Fragile, Ring::UnderResolved] {
+            let (places, runs) = wall.ringed(ring);
+            for p in places {
+                draw_ring(chart.plotting_area(), ring, at(p))?;
+            }
+            if runs > 0 {
+                entries.push((format!("{} ({runs})", ring.word()), Glyph::Ring(ring)));
+            }
+        }
         legend(&side, "label (runs)", &entries)?;
         root.present().map_err(e)?;
     }
@@ -137,45 +131,13 @@ fn tilt_desc(d0s: &[f64]) -> String {
 
 /// The phase diagram's tilts and d0 values (distinct, in order), the tilts' smallest
 /// spacing (10 with one tilt) and the offset between the d0 values of a cell.
-fn tilt_layout(wall: &[&Labelled]) -> (Vec<f64>, Vec<f64>, f64, f64) {
-    let values = |name: &str| -> Vec<f64> {
-        let set: BTreeSet<GridKey> = wall.iter().filter_map(|l| l.param(name)).map(GridKey::of).collect();
-        set.into_iter().map(GridKey::value).collect()
-    };
-    let (alphas, d0s) = (values(sweep::axis::ALPHA_DEG), values(sweep::axis::D0));
+fn tilt_layout(wall: &Diagram) -> (Vec<f64>, Vec<f64>, f64, f64) {
+    let (alphas, d0s) = wall.axes();
     // the tilts' smallest spacing sets the room for the d0 offsets
     let gap = alphas.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
     let gap = if gap.is_finite() { gap } else { 10.0 };
     let step = if d0s.len() > 1 { 0.4 * gap / (d0s.len() - 1) as f64 } else { 0.0 };
     (alphas, d0s, gap, step)
-}
-
-/// The distinct points of `pts`, in their first order (equal as grid keys).
-fn distinct(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    let mut seen = BTreeSet::new();
-    pts.iter().copied().filter(|p| seen.insert((GridKey::of(p.0), GridKey::of(p.1)))).collect()
-}
-
-/// Draws the rings of `rings` around their labels' markers (placed by `at`); returns a
-/// legend entry per kind of ring drawn.
-fn draw_rings<DB: DrawingBackend, CT: CoordTranslate<From = (f64, f64)>>(
-    area: &DrawingArea<DB, CT>,
-    wall: &[&Labelled],
-    rings: &Rings,
-    at: &dyn Fn(&Labelled) -> Option<(f64, f64)>,
-) -> Result<Vec<(String, Glyph)>> {
-    let mut entries = Vec::new();
-    for ring in [Ring::Fragile, Ring::UnderResolved] {
-        let pts: Vec<(f64, f64)> =
-            wall.iter().filter(|l| rings.get(&l.job) == Some(&ring)).filter_map(|l| at(l)).collect();
-        for p in distinct(&pts) {
-            draw_ring(area, ring, p)?;
-        }
-        if !pts.is_empty() {
-            entries.push((format!("{} ({})", ring.word(), pts.len()), Glyph::Ring(ring)));
-        }
-    }
-    Ok(entries)
 }
 
 /// d(t) of every wall run, coloured by label, one legend entry per label.
@@ -248,22 +210,19 @@ pub(super) fn d_of_t(curves: &[Curve]) -> Result<Option<Figure>> {
 }
 
 /// Terminal settling velocity and final B against E_G of the free-space runs.
-pub(super) fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
-    let pts: Vec<(f64, f64, f64, Phase)> = free
-        .iter()
-        .filter_map(|l| {
-            Some((
-                l.param(sweep::axis::E_G)?,
-                l.metric(classify::metric::V_TERMINAL)?,
-                l.metric(classify::metric::B_FINAL)?,
-                l.phase,
-            ))
-        })
-        .collect();
-    let Some((lo, hi)) = span(pts.iter().map(|p| p.0), true) else {
+pub(super) fn free_space(free: &FreeRuns) -> Result<Option<Figure>> {
+    let pts = free.points();
+    let [Some((lo, hi)), v_span, b_span] = free.spans() else {
         return Ok(None);
     };
-    let e_gs = few_values(pts.iter().map(|p| p.0));
+    let e_gs = free.e_g_values();
+    // past FREE_PER_E_G runs at an E_G, the first of them in job order are drawn
+    let counted: usize = free.counts().values().sum();
+    let thinned = if free.drawn() < counted {
+        format!(" ({} of {counted} runs drawn, {FREE_PER_E_G} an E_G)", free.drawn())
+    } else {
+        String::new()
+    };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 800)).into_drawing_area();
@@ -272,10 +231,10 @@ pub(super) fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
         let panels = plot.split_evenly((2, 1));
         for (k, panel) in panels.iter().enumerate() {
             let y = |p: &(f64, f64, f64, Phase)| if k == 0 { p.1 } else { p.2 };
-            let Some((ylo, yhi)) = span(pts.iter().map(y), false) else { continue };
+            let Some((ylo, yhi)) = (if k == 0 { v_span } else { b_span }) else { continue };
             let mut chart = ChartBuilder::on(panel)
                 .caption(
-                    if k == 0 { "terminal settling velocity" } else { "final wrinkling B" },
+                    format!("{}{thinned}", ["terminal settling velocity", "final wrinkling B"][k]),
                     ("sans-serif", 20),
                 )
                 .margin(15)
@@ -305,7 +264,7 @@ pub(super) fn free_space(free: &[&Labelled]) -> Result<Option<Figure>> {
         let entries: Vec<(String, Glyph)> = Phase::ALL
             .into_iter()
             .filter_map(|phase| {
-                let n = pts.iter().filter(|p| p.3 == phase).count();
+                let n = free.counts().get(&phase).copied().unwrap_or(0);
                 (n > 0).then(|| (format!("{phase} ({n})"), Glyph::Dot(color(phase))))
             })
             .collect();

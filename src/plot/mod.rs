@@ -11,13 +11,15 @@ use classify::Phase;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use queue::Store;
-use study::{CampaignView, GridKey, Labelled};
+use study::{GridKey, Labelled};
 
 use crate::db::{open_read_only, runtime};
 use study::fmt;
 
+mod digest;
 mod figures;
 mod map;
+pub use digest::{Diagram, Digest, FreeRuns, FREE_PER_E_G};
 use figures::{d_of_t, free_space, phase_diagram};
 pub use map::map_svg;
 
@@ -133,26 +135,28 @@ pub type Figure = (&'static str, String);
 /// The most runs d(t) draws.
 const D_OF_T_RUNS: usize = 300;
 
-/// The figures that a campaign's labels allow, as SVG text (nothing written); the wall
-/// runs' samples are read for d(t).
-pub async fn figure_svgs(store: &Store, view: &CampaignView) -> Result<Vec<Figure>> {
-    let wall: Vec<&Labelled> = view.wall().collect();
-    let free: Vec<&Labelled> = view.free().collect();
+/// The figures that the labels of a campaign (or, with `None`, of the whole store) allow,
+/// as SVG text (nothing written): the labels folded a page at a time ([`Digest`]), the
+/// samples of the d(t) runs read one run at a time.
+pub async fn figure_svgs(store: &Store, campaign: Option<&str>) -> Result<Vec<Figure>> {
+    let digest = Digest::read(store, campaign).await?;
     let mut made = Vec::new();
-    made.extend(phase_diagram(&wall, &under_resolved(&wall), "phase diagram beside a tilted wall")?);
-    if !wall.is_empty() {
-        // d(t) of every run up to D_OF_T_RUNS, beyond that as many evenly through the
-        // labels' order (each run's samples are read: the figure's cost stays bounded)
-        let step = wall.len().div_ceil(D_OF_T_RUNS);
+    made.extend(phase_diagram(&digest.wall, "phase diagram beside a tilted wall")?);
+    if !digest.wall.is_empty() {
+        // d(t) of every run up to D_OF_T_RUNS, beyond that of as many places' first runs
+        // evenly through the places (each run's samples are read: the cost stays bounded)
         let mut curves = Vec::new();
-        for l in wall.iter().step_by(step) {
-            let xy: Vec<(f64, f64)> =
-                view.samples(store, l.job).await?.into_iter().filter_map(|r| Some((r.t, r.d?))).collect();
-            curves.push((l.phase, l.param(sweep::axis::E_G).unwrap_or(f64::NAN), xy));
+        for (job, phase, e_g) in digest.wall.curve_runs() {
+            let xy: Vec<(f64, f64)> = runner::label::samples_of(store, job)
+                .await?
+                .into_iter()
+                .filter_map(|r| Some((r.t, r.d?)))
+                .collect();
+            curves.push((phase, e_g, xy));
         }
         made.extend(d_of_t(&curves)?);
     }
-    made.extend(free_space(&free)?);
+    made.extend(free_space(&digest.free)?);
     Ok(made)
 }
 
@@ -169,9 +173,10 @@ pub fn write_figures(figures: &[Figure], out: &Path) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-/// Draws and writes the figures of a view's labels into `out`; returns the SVG paths.
-pub async fn figures(store: &Store, view: &CampaignView, out: &Path) -> Result<Vec<PathBuf>> {
-    write_figures(&figure_svgs(store, view).await?, out)
+/// Draws and writes the figures of a campaign's labels (or of the whole store's) into
+/// `out`; returns the SVG paths.
+pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
+    write_figures(&figure_svgs(store, campaign).await?, out)
 }
 
 /// Width of the legend panel at the right of every figure: a legend inside the plot
@@ -180,7 +185,7 @@ const LEGEND_W: u32 = 190;
 
 /// A ring around a phase-diagram marker: what the label's resolution or certification
 /// says (a certified label has none).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Ring {
     /// Some variant of `settle study certify` moved it: a grey circle.
     Fragile,
@@ -200,18 +205,14 @@ impl Ring {
 /// The rings of a diagram's labels, by job.
 pub type Rings = BTreeMap<i64, Ring>;
 
-/// The under-resolved labels among `wall` (their smallest gap over the window below
-/// `classify::threshold::RESOLVED_GAP_LMIN` node spacings).
-pub fn under_resolved(wall: &[&Labelled]) -> Rings {
-    wall.iter()
-        .filter(|l| classify::under_resolved(l.metric(classify::metric::GAP_MIN_LMIN)) == Some(true))
-        .map(|l| (l.job, Ring::UnderResolved))
-        .collect()
-}
-
-/// The phase diagram of `wall` with the rings given (`settle study certify`'s figure).
+/// The phase diagram of `wall` with the rings given by job (`settle study certify`'s
+/// figure); the labels without a ring get none.
 pub fn ringed_phase_diagram(wall: &[&Labelled], rings: &Rings, caption: &str) -> Result<Option<Figure>> {
-    phase_diagram(wall, rings, caption)
+    let mut d = Diagram::default();
+    for l in wall {
+        d.add(l, rings.get(&l.job).copied());
+    }
+    phase_diagram(&d, caption)
 }
 
 fn draw_ring<DB: DrawingBackend, CT: CoordTranslate>(
@@ -309,12 +310,9 @@ fn legend<DB: DrawingBackend>(
     Ok(())
 }
 
-/// The distinct values of `v` in order, when they are few enough to label each one (the
-/// swept E_G values, as the paper's axes show them); `None` when there are more.
-fn few_values(v: impl IntoIterator<Item = f64>) -> Option<Vec<f64>> {
-    let set: BTreeSet<GridKey> = v.into_iter().filter(|x| x.is_finite()).map(GridKey::of).collect();
-    (set.len() <= 16).then(|| set.into_iter().map(GridKey::value).collect())
-}
+/// The most distinct values an axis labels one by one (the swept E_G values, as the
+/// paper's axes show them); with more, the axis's own ticks.
+const FEW_VALUES: usize = 16;
 
 /// Which of the positions `px` (increasing, in pixels) to mark so that marks are at least
 /// `gap` apart: the first, then each one far enough from the last kept; the last position
@@ -350,8 +348,7 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     runtime()?.block_on(async {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, args.campaign.as_deref()).await?;
-        let view = CampaignView::load_labels(&store, args.campaign.as_deref()).await?;
-        let files = figures(&store, &view, &args.out).await?;
+        let files = figures(&store, args.campaign.as_deref(), &args.out).await?;
         if files.is_empty() {
             println!("no figures: no labelled run has a value to plot (run `settle classify` after the campaign; undetermined runs have no metrics)");
         }

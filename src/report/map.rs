@@ -4,6 +4,12 @@
 use anyhow::Result;
 use study::map::{Map, MapOptions};
 
+/// Whether a campaign's name is that of a campaign stored by `settle map`
+/// (`BASE.map-X-Y`).
+pub(crate) fn is_map(name: &str) -> bool {
+    name.rsplit_once(".map-").is_some_and(|(_, axes)| axes.contains('-'))
+}
+
 /// The map that a campaign stored by `settle map` is (named `BASE.map-X-Y`), with the
 /// slices of its labels; `None` for any other campaign.
 pub(crate) fn stored_map(

@@ -62,11 +62,9 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
             None => 0,
         };
         if let Some(c) = record.filter(|_| args.paged || members >= paged::PAGED_JOBS) {
-            // the labels alone for the figures (no jobs, no results), let go before the cells
-            let drawn = {
-                let view = CampaignView::load_labels(&store, Some(&args.campaign)).await?;
-                Drawn::of(&store, &view, false).await?
-            };
+            // the figures from the labels folded a page at a time (no view of them held)
+            let shell = CampaignView::shell(&args.campaign, store.campaign(&args.campaign).await?);
+            let drawn = Drawn::of(&store, &shell, false).await?;
             let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("report-{}", args.campaign)));
             let summary = paged::write_paged(
                 &store,
@@ -156,17 +154,27 @@ pub struct Drawn {
 impl Drawn {
     /// Draws the figures and, when `atlas`, the atlas of a view.
     pub async fn of(store: &Store, view: &CampaignView, atlas: bool) -> Result<Drawn> {
-        let figures = crate::plot::figure_svgs(store, view).await?;
+        let figures = crate::plot::figure_svgs(store, view.name.as_deref()).await?;
         let atlas = if view.labels().is_empty() || !atlas {
             None
         } else {
             Some(crate::atlas::atlas_svg(store, view).await?)
         };
         let map = match (&view.name, &view.campaign) {
-            (Some(name), Some(c)) => match map::stored_map(name, &c.file, &c.definition, view.labels()) {
-                Some((map, slices)) => Some(map::map_html(name, &map, &slices)?),
-                None => None,
-            },
+            (Some(name), Some(c)) if map::is_map(name) => {
+                // a map's labels (as many as its budget of points) for its boundaries
+                let read;
+                let labels = if view.labels().is_empty() {
+                    read = CampaignView::load_labels(store, Some(name)).await?;
+                    read.labels()
+                } else {
+                    view.labels()
+                };
+                match map::stored_map(name, &c.file, &c.definition, labels) {
+                    Some((map, slices)) => Some(map::map_html(name, &map, &slices)?),
+                    None => None,
+                }
+            }
             _ => None,
         };
         Ok(Drawn { figures, atlas, map })

@@ -3,8 +3,9 @@
 //! one more swept axis with each cell's label counts, the figures, the sections' pages), a
 //! page per cell of that table (`cells/`, its jobs' lines) and a page per
 //! [`SECTIONS_PER_PAGE`] sections (`sections/`). Written a cell at a time from the store:
-//! memory holds one cell's lines and labels, never every job's (the figures read the
-//! labels once, before the cells, and let them go).
+//! memory holds the cells' job ids (8 bytes a job) and one cell's lines and labels, never
+//! every job's lines or labels (the figures fold the labels a page at a time,
+//! `plot::Digest`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -119,11 +120,18 @@ pub async fn write_paged(
     let first = store.job_page(cid, queue::JobOrder::Seq, 0, 1).await?;
     let (row, col) = first.first().map(|j| axes(&j.params)).unwrap_or((None, None));
     let names: Vec<&str> = row.iter().chain(col.iter()).map(String::as_str).collect();
+    // the cells' job ids (8 bytes a job), read a page of jobs at a time in job order
     let mut grid: BTreeMap<CellKey, Vec<i64>> = BTreeMap::new();
-    for c in store.cells(cid, &names).await? {
-        let v = |k: usize| c.values.get(k).copied().flatten().map(GridKey::of);
-        let key = (row.as_ref().and_then(|_| v(0)), col.as_ref().and_then(|_| v(1)));
-        grid.entry(key).or_default().push(c.job);
+    let mut after = i64::MIN;
+    loop {
+        let page = store.cells_after(cid, &names, after, CHUNK as i64).await?;
+        let Some(last) = page.last().map(|c| c.job) else { break };
+        for c in page {
+            let v = |k: usize| c.values.get(k).copied().flatten().map(GridKey::of);
+            let key = (row.as_ref().and_then(|_| v(0)), col.as_ref().and_then(|_| v(1)));
+            grid.entry(key).or_default().push(c.job);
+        }
+        after = last;
     }
     let chosen = super::job::chosen(store, campaign, n, sections).await?;
     let page_of: BTreeMap<i64, usize> =

@@ -32,6 +32,13 @@ series = pq.read_table(parquet + "/series.parquet")
 assert series.num_rows == con.execute("SELECT COUNT(*) FROM samples").fetchone()[0] == 21
 assert series.schema.field("d").type == "double" and series.schema.field("job_id").type == "int64"
 assert series.column("t").to_pylist() == [float(k) for k in range(21)]
+# every observable of the series equals the store's typed column (null where the scene has none)
+cols = [d[0] for d in con.execute("SELECT * FROM samples LIMIT 0").description]
+stored = con.execute("SELECT * FROM samples ORDER BY job_id, idx").fetchall()
+shared = [c for c in series.schema.names if c in cols and c not in ("job_id", "idx")]
+assert len(shared) >= 15 and "d" in shared and "min_wall_gap" in shared, shared
+for c in shared:
+    assert series.column(c).to_pylist() == [r[cols.index(c)] for r in stored], c
 labels = pq.read_table(parquet + "/labels.parquet").to_pylist()
 assert [l["label"] for l in labels] == [r[0] for r in con.execute("SELECT label FROM labels ORDER BY job_id")]
 assert [json.loads(l["metrics"]) for l in labels] == [json.loads(r[0]) for r in con.execute("SELECT metrics FROM labels ORDER BY job_id")]

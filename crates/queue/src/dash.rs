@@ -311,17 +311,47 @@ impl Store {
     /// values of the parameters `names` (bound, never written into the SQL), the label left
     /// None (the parameters do not change; the labels come from `labels_of`).
     pub async fn cells(&self, campaign: i64, names: &[&str]) -> Result<Vec<Cell>, QueueError> {
+        self.cells_where(campaign, names, None).await
+    }
+
+    /// A page of a campaign's cells (as [`Store::cells`]): at most `limit` of the jobs after
+    /// job `after`, in job order, a range of the memberships' primary key; a reader goes on
+    /// from the last job of the page it has, so it holds a page at a time.
+    pub async fn cells_after(
+        &self,
+        campaign: i64,
+        names: &[&str],
+        after: i64,
+        limit: i64,
+    ) -> Result<Vec<Cell>, QueueError> {
+        self.cells_where(campaign, names, Some((after, limit))).await
+    }
+
+    async fn cells_where(
+        &self,
+        campaign: i64,
+        names: &[&str],
+        page: Option<(i64, i64)>,
+    ) -> Result<Vec<Cell>, QueueError> {
         let db = self.db();
         let cols: String = (0..names.len()).map(|k| format!(", p{k}.value")).collect();
         let joins: String = (0..names.len())
             .map(|k| format!(" LEFT JOIN params p{k} ON p{k}.job_id = m.job_id AND p{k}.name = ${}", k + 2))
             .collect();
-        let sql = format!(
-            "SELECT m.job_id{cols} FROM memberships m{joins} WHERE m.campaign_id = $1 ORDER BY m.seq"
-        );
+        let tail = match page {
+            Some(_) => {
+                let at = names.len() + 2;
+                format!("AND m.job_id > ${at} ORDER BY m.job_id LIMIT ${}", at + 1)
+            }
+            None => "ORDER BY m.seq".to_string(),
+        };
+        let sql = format!("SELECT m.job_id{cols} FROM memberships m{joins} WHERE m.campaign_id = $1 {tail}");
         let mut q = sqlx::query(&sql).bind(campaign);
         for n in names {
             q = q.bind(*n);
+        }
+        if let Some((after, limit)) = page {
+            q = q.bind(after).bind(limit);
         }
         let rows = q.fetch_all(&self.reader).await.map_err(&db)?;
         rows.iter()

@@ -57,7 +57,9 @@ pub use dash::{CampaignProgress, CampaignRecord, Cell, JobDetail, JobLine, JobOr
 pub use error::QueueError;
 pub use frames::{frame_path, FramesCollected, FramesHome, FramesMoved, GC_AGE_S};
 pub use integrity::RowCheck;
-pub use open::{checksum, create_database, is_postgres, redacted, split_password, Backend, Store};
+pub use open::{
+    checksum, checksum_of_reader, create_database, is_postgres, redacted, split_password, Backend, Store,
+};
 pub use shard::Merged;
 pub use sql::QueryEnd;
 pub use submit::SUBMIT_PROGRESS_EVERY;

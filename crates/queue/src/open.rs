@@ -292,7 +292,26 @@ fn tempfile_probe(dir: &Path) -> bool {
 
 /// Digest of checkpoint data.
 pub fn checksum(data: &[u8]) -> String {
-    Sha256::digest(data).iter().map(|b| format!("{b:02x}")).collect()
+    hex(&Sha256::digest(data))
+}
+
+/// The SHA-256 of what `r` reads, as [`checksum`] writes it, read 64 KiB at a time (a file
+/// hashed without holding it: the executable is 29 MB).
+pub fn checksum_of_reader(mut r: impl std::io::Read) -> std::io::Result<String> {
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 64 * 1024];
+    loop {
+        match r.read(&mut buf) {
+            Ok(0) => return Ok(hex(&h.finalize())),
+            Ok(n) => h.update(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 impl Store {
@@ -716,5 +735,29 @@ mod tests {
         for plain in ["postgres://settle@h:5432/db", "postgres://h:5432/db", "settle.db", "/tmp/a:b@c.db"] {
             assert_eq!(redacted(plain), plain);
         }
+    }
+
+    /// The streamed SHA-256 is the one-shot one, across reads of 64 KiB and a reader that
+    /// hands out odd lengths; and SHA-256 itself (FIPS 180-2's "abc").
+    #[test]
+    fn a_reader_s_checksum_is_the_checksum_of_its_bytes() {
+        assert_eq!(
+            super::checksum(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        let data: Vec<u8> = (0..200_000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+        assert_eq!(super::checksum_of_reader(&data[..]).unwrap(), super::checksum(&data));
+        /// Reads at most 1000 bytes a call.
+        struct Dribble<'a>(&'a [u8]);
+        impl std::io::Read for Dribble<'_> {
+            fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+                let n = buf.len().min(1000).min(self.0.len());
+                buf[..n].copy_from_slice(&self.0[..n]);
+                self.0 = &self.0[n..];
+                Ok(n)
+            }
+        }
+        assert_eq!(super::checksum_of_reader(Dribble(&data)).unwrap(), super::checksum(&data));
+        assert_eq!(super::checksum_of_reader(&[][..]).unwrap(), super::checksum(&[]));
     }
 }

@@ -315,42 +315,35 @@ impl Store {
             .collect())
     }
 
-    /// Labels of classifier version `version` of a campaign's jobs with ids in `lo..hi`,
-    /// in job order: a campaign read a range of jobs at a time, two statements a range (no
-    /// list of bound ids).
-    pub async fn labels_in_range(
+    /// A page of the labels of classifier version `version` (of campaign `campaign`, or of
+    /// the whole store): at most `limit` of them, of the jobs after job `after`, in job
+    /// order, with their jobs' parameters. Two statements a page, both ranges of a primary
+    /// key (no list of bound ids); a reader goes on from the last job of the page it has, so
+    /// it holds a page at a time however many labels there are.
+    pub async fn labels_after(
         &self,
-        campaign: i64,
-        (lo, hi): (i64, i64),
-        version: i64,
+        (campaign, version): (Option<i64>, i64),
+        after: i64,
+        limit: i64,
     ) -> Result<Vec<LabelRow>, QueueError> {
-        let rows = sqlx::query(
-            "SELECT l.job_id, l.label, l.metrics FROM labels l JOIN memberships m ON m.job_id = l.job_id
-             WHERE m.campaign_id = $1 AND l.classifier_version = $2 AND l.job_id >= $3 AND l.job_id < $4
-             ORDER BY l.job_id",
-        )
-        .bind(campaign)
-        .bind(version)
-        .bind(lo)
-        .bind(hi)
-        .fetch_all(&self.reader)
-        .await
-        .map_err(self.db())?;
-        let mut params: HashMap<i64, Params> = HashMap::new();
-        for r in sqlx::query(
-            "SELECT p.job_id, p.name, p.value FROM params p JOIN memberships m ON m.job_id = p.job_id
-             WHERE m.campaign_id = $1 AND p.job_id >= $2 AND p.job_id < $3",
-        )
-        .bind(campaign)
-        .bind(lo)
-        .bind(hi)
-        .fetch_all(&self.reader)
-        .await
-        .map_err(self.db())?
-        {
-            params.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
-        }
+        let q = match campaign {
+            Some(c) => sqlx::query(
+                "SELECT l.job_id, l.label, l.metrics FROM memberships m
+                 JOIN labels l ON l.job_id = m.job_id AND l.classifier_version = $2
+                 WHERE m.campaign_id = $1 AND m.job_id > $3 ORDER BY m.job_id LIMIT $4",
+            )
+            .bind(c),
+            None => sqlx::query(
+                "SELECT l.job_id, l.label, l.metrics FROM labels l
+                 WHERE l.classifier_version = $1 AND l.job_id > $2 ORDER BY l.job_id LIMIT $3",
+            ),
+        };
+        let rows =
+            q.bind(version).bind(after).bind(limit).fetch_all(&self.reader).await.map_err(self.db())?;
         self.count_reads(&self.reads.labels, &self.reads.label_rows, rows.len());
+        let (Some(first), Some(last)) = (rows.first(), rows.last()) else { return Ok(Vec::new()) };
+        let range: (i64, i64) = (first.get(0), last.get(0));
+        let mut params = self.labelled_params_in_range((campaign, version), range).await?;
         Ok(rows
             .into_iter()
             .map(|r| {
@@ -358,6 +351,35 @@ impl Store {
                 label_row(&r, params.remove(&job).unwrap_or_default())
             })
             .collect())
+    }
+
+    /// The parameters of the jobs with ids in `lo..=hi` that have a label of classifier
+    /// version `version` (of campaign `campaign`, or of any): a page's, however many jobs
+    /// without a label lie between.
+    async fn labelled_params_in_range(
+        &self,
+        (campaign, version): (Option<i64>, i64),
+        (lo, hi): (i64, i64),
+    ) -> Result<HashMap<i64, Params>, QueueError> {
+        let q = match campaign {
+            Some(c) => sqlx::query(
+                "SELECT p.job_id, p.name, p.value FROM memberships m
+                 JOIN labels l ON l.job_id = m.job_id AND l.classifier_version = $2
+                 JOIN params p ON p.job_id = m.job_id
+                 WHERE m.campaign_id = $1 AND m.job_id >= $3 AND m.job_id <= $4",
+            )
+            .bind(c),
+            None => sqlx::query(
+                "SELECT p.job_id, p.name, p.value FROM labels l JOIN params p ON p.job_id = l.job_id
+                 WHERE l.classifier_version = $1 AND l.job_id >= $2 AND l.job_id <= $3",
+            ),
+        };
+        let q = q.bind(version);
+        let mut params: HashMap<i64, Params> = HashMap::new();
+        for r in q.bind(lo).bind(hi).fetch_all(&self.reader).await.map_err(self.db())? {
+            params.entry(r.get(0)).or_default().insert(r.get(1), r.get(2));
+        }
+        Ok(params)
     }
 
     /// Labels of classifier version `version` of the jobs `ids` (those that have one), in

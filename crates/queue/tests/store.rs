@@ -883,6 +883,67 @@ both! {
 }
 
 both! {
+    /// Labels and cells read a page at a time, each page after the last job of the one
+    /// before: the pages of every size join into the whole read (a campaign's labels as
+    /// `labels` reads them, of this version only, parameters and all; the store's; the
+    /// cells in job order), jobs without a label between labelled ones (and another
+    /// campaign's jobs) left out, and nothing after the last.
+    fn labels_and_cells_read_a_page_at_a_time_are_the_whole_read(f) {
+        submit(&f.s, "pages", &jobs(12, "pages"), 1).await;
+        submit(&f.s, "else", &jobs(2, "else"), 1).await;
+        let ids: Vec<i64> = f.s.campaign_jobs("pages").await.unwrap().iter().map(|j| j.id).collect();
+        let other: Vec<i64> = f.s.campaign_jobs("else").await.unwrap().iter().map(|j| j.id).collect();
+        let label = |job: i64, version: i64| queue::NewLabel {
+            job,
+            version,
+            label: if job % 2 == 0 { "sliding".into() } else { "trapped".into() },
+            metrics: format!("{{\"d_s\": {job}}}"),
+        };
+        // every job but the 4th and 9th, and one of another version, and the other campaign's
+        let mut put: Vec<queue::NewLabel> =
+            ids.iter().enumerate().filter(|(k, _)| *k != 3 && *k != 8).map(|(_, &j)| label(j, 5)).collect();
+        put.push(label(ids[3], 4));
+        put.extend(other.iter().map(|&j| label(j, 5)));
+        f.s.put_labels(&put, 0.0).await.unwrap();
+        let id = f.s.campaign_record("pages").await.unwrap().unwrap().id;
+        let whole = f.s.labels(Some("pages"), 5).await.unwrap();
+        assert_eq!(whole.len(), 10);
+        let store_whole = f.s.labels(None, 5).await.unwrap();
+        assert_eq!(store_whole.len(), 12);
+        let cells = f.s.cells(id, &["e_g"]).await.unwrap();
+        for size in [1, 3, 10, 50] {
+            for (campaign, expected) in [(Some(id), &whole), (None, &store_whole)] {
+                let (mut read, mut after, mut pages) = (Vec::new(), i64::MIN, 0);
+                loop {
+                    let page = f.s.labels_after((campaign, 5), after, size).await.unwrap();
+                    assert!(page.len() <= size as usize);
+                    let Some(last) = page.last() else { break };
+                    after = last.job;
+                    read.extend(page);
+                    pages += 1;
+                }
+                let key = |l: &queue::LabelRow| (l.job, l.label.clone(), l.metrics.clone(), l.params.clone());
+                assert_eq!(read.iter().map(key).collect::<Vec<_>>(), expected.iter().map(key).collect::<Vec<_>>());
+                assert_eq!(pages, expected.len().div_ceil(size as usize), "pages of {size}");
+            }
+            let (mut read, mut after) = (Vec::new(), i64::MIN);
+            loop {
+                let page = f.s.cells_after(id, &["e_g"], after, size).await.unwrap();
+                let Some(last) = page.last() else { break };
+                after = last.job;
+                read.extend(page.into_iter().map(|c| (c.job, c.values)));
+            }
+            let mut all: Vec<(i64, Vec<Option<f64>>)> = cells.iter().map(|c| (c.job, c.values.clone())).collect();
+            all.sort_by_key(|c| c.0);
+            assert_eq!(read, all, "cells in pages of {size}");
+            assert_eq!(read.len(), 12);
+        }
+        assert!(f.s.labels_after((Some(id), 5), ids[11], 5).await.unwrap().is_empty());
+        assert!(f.s.labels_after((Some(id), 3), i64::MIN, 5).await.unwrap().is_empty());
+    }
+}
+
+both! {
     /// A live reader's labels: all of a campaign's (every version, in job and version
     /// order), or those stored since a time, with the count of labelled jobs beside them.
     fn a_campaign_s_labels_are_read_whole_or_since_a_time_with_their_count(f) {

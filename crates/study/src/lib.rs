@@ -41,4 +41,4 @@ pub mod view;
 pub use error::StudyError;
 pub use grid::{Grid, GridKey};
 pub use labels::{by_params, fmt, Labelled, Metrics};
-pub use view::{CampaignView, Finished};
+pub use view::{CampaignView, Finished, LabelPages};

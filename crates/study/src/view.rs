@@ -7,7 +7,7 @@ use queue::{JobBrief, ResultRow, Store, StoredCampaign};
 use runner::{SampleRecord, StoredResult};
 
 use crate::error::StudyError;
-use crate::labels::{decode_all, Labelled};
+use crate::labels::Labelled;
 
 /// A finished job's result: the stored row and its summary decoded (once).
 #[derive(Debug, Clone)]
@@ -34,31 +34,59 @@ pub struct CampaignView {
     by_job: BTreeMap<i64, usize>,
 }
 
-/// Labels of a campaign read a chunk of jobs at a time and decoded as they come, so that
-/// the rows as read and the labels decoded are never all in memory together (10^5 labels:
-/// 458 MB for `settle table` read at once); the whole store's (`None`) in one read.
-async fn labels_in_chunks(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelled>, StudyError> {
-    let version = CLASSIFIER_VERSION as i64;
-    let record = match campaign {
-        Some(name) => store.campaign_record(name).await?,
-        None => None,
-    };
-    let Some(c) = record else { return decode_all(store.labels(campaign, version).await?) };
-    let mut ids: Vec<i64> = store.cells(c.id, &[]).await?.into_iter().map(|c| c.job).collect();
-    ids.sort_unstable();
-    let mut out = Vec::new();
-    for chunk in ids.chunks(LABEL_CHUNK) {
-        let range = (chunk[0], chunk[chunk.len() - 1] + 1);
-        for row in store.labels_in_range(c.id, range, version).await? {
-            out.push(Labelled::decode(row)?);
+/// The labels of this classifier version of a campaign (or, with `None`, of the whole
+/// store), read a page of [`LABEL_PAGE`] jobs at a time in job order and decoded as they
+/// come (`Store::labels_after`): a reader that folds the pages holds one page, however many
+/// labels there are; one that keeps them ([`CampaignView::load_labels`]) never holds the
+/// rows as read and the labels decoded all together (10^5 labels read at once: 458 MB for
+/// `settle table`).
+pub struct LabelPages<'a> {
+    store: &'a Store,
+    campaign: Option<i64>,
+    after: i64,
+    done: bool,
+}
+
+/// Jobs whose labels are read in one page.
+pub const LABEL_PAGE: usize = 5000;
+
+impl<'a> LabelPages<'a> {
+    /// The pages of a campaign's labels (none for a name the store does not know), or of
+    /// every label of the store.
+    pub async fn open(store: &'a Store, campaign: Option<&str>) -> Result<LabelPages<'a>, StudyError> {
+        let (campaign, done) = match campaign {
+            Some(name) => match store.campaign_record(name).await? {
+                Some(c) => (Some(c.id), false),
+                None => (None, true),
+            },
+            None => (None, false),
+        };
+        Ok(LabelPages { store, campaign, after: i64::MIN, done })
+    }
+
+    /// The next page, in job order; `None` after the last.
+    pub async fn next(&mut self) -> Result<Option<Vec<Labelled>>, StudyError> {
+        if self.done {
+            return Ok(None);
         }
+        let version = CLASSIFIER_VERSION as i64;
+        let rows = self.store.labels_after((self.campaign, version), self.after, LABEL_PAGE as i64).await?;
+        self.done = rows.len() < LABEL_PAGE;
+        let Some(last) = rows.last() else { return Ok(None) };
+        self.after = last.job;
+        Ok(Some(rows.into_iter().map(Labelled::decode).collect::<Result<Vec<_>, _>>()?))
+    }
+}
+
+async fn labels_in_pages(store: &Store, campaign: Option<&str>) -> Result<Vec<Labelled>, StudyError> {
+    let mut pages = LabelPages::open(store, campaign).await?;
+    let mut out = Vec::new();
+    while let Some(page) = pages.next().await? {
+        out.extend(page);
     }
     crate::labels::sort_by_params(&mut out);
     Ok(out)
 }
-
-/// Jobs whose labels are read in one statement by a view.
-const LABEL_CHUNK: usize = 5000;
 
 impl CampaignView {
     /// Reads the campaign: jobs, results and labels, one read of each.
@@ -70,7 +98,7 @@ impl CampaignView {
             let decoded = StoredResult::from_json(&row.result.summary, row.job)?;
             results.insert(row.job, Finished { row, stored: decoded });
         }
-        let labels = labels_in_chunks(store, Some(campaign)).await?;
+        let labels = labels_in_pages(store, Some(campaign)).await?;
         let mut view = CampaignView {
             name: Some(campaign.to_string()),
             campaign: stored,
@@ -87,7 +115,7 @@ impl CampaignView {
     /// [`CampaignView::result_of`]): for readers of a large campaign that need few results
     /// (the report's sections), so that memory does not grow with every job's summary.
     pub async fn load_lean(store: &Store, campaign: &str) -> Result<CampaignView, StudyError> {
-        let labels = labels_in_chunks(store, Some(campaign)).await?;
+        let labels = labels_in_pages(store, Some(campaign)).await?;
         let mut view = CampaignView {
             name: Some(campaign.to_string()),
             campaign: store.campaign(campaign).await?,
@@ -127,7 +155,7 @@ impl CampaignView {
     /// The labels of a campaign (or, with `None`, of the whole store) alone: no jobs and no
     /// results, for the tables and figures that need nothing else.
     pub async fn load_labels(store: &Store, campaign: Option<&str>) -> Result<CampaignView, StudyError> {
-        let labels = labels_in_chunks(store, campaign).await?;
+        let labels = labels_in_pages(store, campaign).await?;
         let mut view = CampaignView {
             name: campaign.map(str::to_string),
             campaign: None,
