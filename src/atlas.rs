@@ -26,16 +26,6 @@ pub struct AtlasArgs {
     pub out: Option<PathBuf>,
 }
 
-/// One image of a campaign's final shapes on its grid: a row per E_G (largest at the top,
-/// as in the phase diagram), a column per value of the other swept parameters (alpha, d0
-/// side by side, ...), each cell the job's last frame with its label. Returns the PNG and
-/// the number of cells drawn.
-pub async fn atlas(store: &Store, view: &CampaignView, out: &Path) -> Result<(PathBuf, usize)> {
-    let (svg, drawn) = atlas_svg(store, view).await?;
-    write_atlas(&svg, out)?;
-    Ok((out.with_extension("png"), drawn))
-}
-
 /// Writes an atlas's SVG text as the PNG `out`.
 pub fn write_atlas(svg: &str, out: &Path) -> Result<PathBuf> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -49,14 +39,83 @@ fn wall_distance(scene: &Scene, x: &[[f64; 3]]) -> f64 {
     sheet_core::observe::centre_of_mass(&scene.mesh().areas, x)[1]
 }
 
-/// The atlas as SVG text, and the number of cells drawn.
+/// A point of the sweep's axes (E_G, alpha, d0, phi), as grid keys.
+type Point = [Option<GridKey>; 4];
+
+fn point(l: &Labelled) -> Point {
+    sweep::axis::ALL.map(|k| l.param(k).map(GridKey::of))
+}
+
+/// What an atlas draws of a campaign's labels: every run up to [`ATLAS_MAX_SHAPES`]; past
+/// that the first run (in job order) of each point of the sweep's axes, with the number of
+/// runs at each point. Read a page of labels at a time ([`AtlasRuns::read`]), it holds the
+/// points, not the runs (10^5 labels held for the atlas were most of its 479 MB).
+#[derive(Default)]
+pub struct AtlasRuns {
+    all: Vec<Labelled>,
+    first: Vec<Labelled>,
+    at_point: std::collections::BTreeMap<Point, usize>,
+    runs: usize,
+}
+
+impl AtlasRuns {
+    fn add(&mut self, l: &Labelled) {
+        self.runs += 1;
+        if self.runs <= ATLAS_MAX_SHAPES {
+            self.all.push(l.clone());
+        } else if !self.all.is_empty() {
+            self.all = Vec::new();
+        }
+        let n = self.at_point.entry(point(l)).or_default();
+        *n += 1;
+        if *n == 1 {
+            self.first.push(l.clone());
+        }
+    }
+
+    /// The runs of labels already read (a view's).
+    pub fn of(labels: &[Labelled]) -> AtlasRuns {
+        let mut a = AtlasRuns::default();
+        for l in labels {
+            a.add(l);
+        }
+        a
+    }
+
+    /// The runs of a campaign's labels, read a page at a time.
+    pub async fn read(store: &Store, campaign: &str) -> Result<AtlasRuns> {
+        let mut a = AtlasRuns::default();
+        let mut pages = study::LabelPages::open(store, Some(campaign)).await?;
+        while let Some(page) = pages.next().await? {
+            for l in &page {
+                a.add(l);
+            }
+        }
+        Ok(a)
+    }
+
+    /// The labels drawn, in the order of tables.
+    fn drawn(&self) -> Vec<Labelled> {
+        let mut l = if self.runs <= ATLAS_MAX_SHAPES { self.all.clone() } else { self.first.clone() };
+        study::labels::sort_by_params(&mut l);
+        l
+    }
+}
+
+/// The atlas of a view's labels as SVG text, and the number of cells drawn.
 pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, usize)> {
+    atlas_of(store, view, &AtlasRuns::of(view.labels())).await
+}
+
+/// The atlas of `runs` as SVG text (each drawn run's result read as it is drawn, through
+/// `view`), and the number of cells drawn.
+async fn atlas_of(store: &Store, view: &CampaignView, runs: &AtlasRuns) -> Result<(String, usize)> {
     let campaign = view.name.as_deref().unwrap_or("every campaign");
-    let labels = view.labels();
+    let labels = runs.drawn();
     if labels.is_empty() {
         bail!("campaign {campaign} has no labelled runs yet (`settle classify`, or let its jobs finish)");
     }
-    let (grid, one_a_cell) = layout(campaign, labels)?;
+    let (grid, one_a_cell) = layout(campaign, &labels, runs.runs)?;
     let rows: Vec<GridKey> = grid.rows.iter().rev().copied().collect();
     let cols = &grid.cols;
     // columns that vary: their names head the columns
@@ -84,10 +143,10 @@ pub async fn atlas_svg(store: &Store, view: &CampaignView) -> Result<(String, us
     let mut drawn = 0;
     for (r, row) in rows.iter().enumerate() {
         for (c, col) in cols.iter().enumerate() {
-            let runs = grid.cell(*row, col);
-            let shown = if one_a_cell { &runs[..runs.len().min(1)] } else { runs };
-            let of = if shown.len() < runs.len() { runs.len() } else { 1 };
-            for l in shown {
+            for l in grid.cell(*row, col) {
+                // past ATLAS_MAX_SHAPES runs a cell is a point of the axes, drawn by its
+                // first run
+                let of = if one_a_cell { runs.at_point.get(&point(l)).copied().unwrap_or(1) } else { 1 };
                 let at = (left + cw * c as f64, top + ch * r as f64);
                 drawn += cell(&mut svg, store, view, (l, of), at, (cw, ch)).await?;
             }
@@ -104,8 +163,8 @@ pub const ATLAS_MAX_SHAPES: usize = 600;
 /// point of the other parameters; past [`ATLAS_MAX_SHAPES`] runs (replicas, or an axis
 /// beyond the sweep's own) a column per point of the sweep's axes, one run a cell (10^5
 /// runs drew a picture of 10^5 shapes, 15 GB and growing); refused past that many cells.
-fn layout<'a>(campaign: &str, labels: &'a [Labelled]) -> Result<(Grid<'a>, bool)> {
-    let one_a_cell = labels.len() > ATLAS_MAX_SHAPES;
+fn layout<'a>(campaign: &str, labels: &'a [Labelled], runs: usize) -> Result<(Grid<'a>, bool)> {
+    let one_a_cell = runs > ATLAS_MAX_SHAPES;
     let grid = if one_a_cell {
         let axes: Vec<&str> = [sweep::axis::ALPHA_DEG, sweep::axis::D0, sweep::axis::PHI_DEG]
             .into_iter()
@@ -118,8 +177,7 @@ fn layout<'a>(campaign: &str, labels: &'a [Labelled]) -> Result<(Grid<'a>, bool)
     let cells = grid.rows.len() * grid.cols.len();
     if cells > ATLAS_MAX_SHAPES {
         bail!(
-            "campaign {campaign}: an atlas of {} labelled runs on {cells} cells is more than the {ATLAS_MAX_SHAPES} shapes one picture shows: `settle render` draws single runs",
-            labels.len()
+            "campaign {campaign}: an atlas of {runs} labelled runs on {cells} cells is more than the {ATLAS_MAX_SHAPES} shapes one picture shows: `settle render` draws single runs"
         );
     }
     Ok((grid, one_a_cell))
@@ -176,9 +234,11 @@ pub fn run_atlas(args: AtlasArgs) -> Result<ExitCode> {
         let store = open_read_only(&args.db).await?;
         crate::db::known_campaign(&store, Some(&args.campaign)).await?;
         let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("atlas-{}.png", args.campaign)));
-        // the labels and jobs; each drawn run's result read as it is drawn
-        let view = CampaignView::load_lean(&store, &args.campaign).await?;
-        let (png, n) = atlas(&store, &view, &out).await?;
+        // the labels a page at a time; each drawn run's result read as it is drawn
+        let runs = AtlasRuns::read(&store, &args.campaign).await?;
+        let view = CampaignView::shell(&args.campaign, None);
+        let (svg, n) = atlas_of(&store, &view, &runs).await?;
+        let png = write_atlas(&svg, &out)?;
         println!("{} ({n} shapes)", png.display());
         store.close().await;
         Ok(ExitCode::SUCCESS)
@@ -216,17 +276,26 @@ mod tests {
     /// the sweep's axes; a grid of more cells than that is refused with the counts.
     #[test]
     fn a_large_campaign_s_atlas_draws_one_run_a_cell_and_a_huge_one_is_refused() {
-        let few = runs(12, 5, 10);
-        let (grid, one) = layout("c", &few).unwrap();
+        let few = AtlasRuns::of(&runs(12, 5, 10));
+        let drawn = few.drawn();
+        assert_eq!(drawn.len(), 600);
+        let (grid, one) = layout("c", &drawn, few.runs).unwrap();
         assert!(!one);
         assert_eq!((grid.rows.len(), grid.cols.len()), (12, 50));
-        let many = runs(12, 5, 11);
-        let (grid, one) = layout("c", &many).unwrap();
+        // 660 runs: the first run of each point of the axes, standing for its 11 replicas
+        let many = AtlasRuns::of(&runs(12, 5, 11));
+        let drawn = many.drawn();
+        assert_eq!(drawn.len(), 60);
+        let (grid, one) = layout("c", &drawn, many.runs).unwrap();
         assert!(one);
         assert_eq!((grid.rows.len(), grid.cols.len()), (12, 5));
-        assert_eq!(grid.cell(grid.rows[0], &grid.cols[0]).len(), 11, "a cell holds its replicas");
-        let huge = runs(30, 21, 1);
-        let e = layout("c", &huge).unwrap_err().to_string();
+        let cell = grid.cell(grid.rows[0], &grid.cols[0]);
+        assert_eq!(cell.len(), 1);
+        assert_eq!(cell[0].param("replica"), Some(0.0), "the first of the cell's runs");
+        assert_eq!(many.at_point.get(&point(cell[0])), Some(&11), "it stands for its replicas");
+        let huge = AtlasRuns::of(&runs(30, 21, 1));
+        let drawn = huge.drawn();
+        let e = layout("c", &drawn, huge.runs).unwrap_err().to_string();
         assert!(e.contains("630 labelled runs on 630 cells"), "{e}");
     }
 

@@ -1,12 +1,9 @@
 //! What the figures draw of a campaign's labels, folded a page of labels at a time
-//! (`study::LabelPages`): memory bounded by the places of the sweep (its E_G x tilt x d0
+//! (`study::LabelPages`), the free-space part in `free.rs`: memory bounded by the places of the sweep (its E_G x tilt x d0
 //! values) and a fixed number of runs, never by the number of jobs. A campaign of 10^5 jobs
 //! held every label for its figures (about 1.1 KB a label: 157 MB for `settle plot`).
 
 use super::*;
-
-/// The most free-space runs drawn at one E_G (all are counted in the legend and the axes).
-pub const FREE_PER_E_G: usize = 64;
 
 /// A place of the phase diagram: E_G, the wall tilt and d0 (unset: `None`), as grid keys.
 type Place = (GridKey, GridKey, Option<GridKey>);
@@ -40,7 +37,7 @@ pub struct Diagram {
 
 /// The smallest and largest of some values.
 #[derive(Clone, Copy)]
-struct Extent(f64, f64);
+pub(super) struct Extent(f64, f64);
 
 impl Default for Extent {
     fn default() -> Extent {
@@ -49,19 +46,19 @@ impl Default for Extent {
 }
 
 impl Extent {
-    fn add(&mut self, v: f64) {
+    pub(super) fn add(&mut self, v: f64) {
         self.0 = self.0.min(v);
         self.1 = self.1.max(v);
     }
 
     /// The axis range of the values (as `span` of all of them gives).
-    fn span(self, log: bool) -> Option<(f64, f64)> {
+    pub(super) fn span(self, log: bool) -> Option<(f64, f64)> {
         span([self.0, self.1], log)
     }
 }
 
 /// Adds `v` to a set of distinct values that stops growing past what `few_values` labels.
-fn add_value(set: &mut BTreeSet<GridKey>, v: f64) {
+pub(super) fn add_value(set: &mut BTreeSet<GridKey>, v: f64) {
     if v.is_finite() && (set.len() <= FEW_VALUES || set.contains(&GridKey::of(v))) {
         set.insert(GridKey::of(v));
     }
@@ -165,76 +162,6 @@ impl Diagram {
     }
 }
 
-/// A free-space run as the figure draws it: E_G, terminal velocity, final B, label.
-pub(super) type FreePoint = (f64, f64, f64, Phase);
-
-/// The free-space runs' part: settling velocity and wrinkling against E_G.
-#[derive(Default)]
-pub struct FreeRuns {
-    /// Up to [`FREE_PER_E_G`] runs an E_G, in job order, with their parameters (for the
-    /// order of tables).
-    kept: BTreeMap<GridKey, Vec<(queue::Params, i64, FreePoint)>>,
-    counts: BTreeMap<Phase, usize>,
-    e_g: Extent,
-    v: Extent,
-    b: Extent,
-    e_g_values: BTreeSet<GridKey>,
-}
-
-impl FreeRuns {
-    /// Adds a free-space run's label (one without the three values is not drawn).
-    pub fn add(&mut self, l: &Labelled) {
-        let (Some(e_g), Some(v), Some(b)) = (
-            l.param(sweep::axis::E_G),
-            l.metric(classify::metric::V_TERMINAL),
-            l.metric(classify::metric::B_FINAL),
-        ) else {
-            return;
-        };
-        *self.counts.entry(l.phase).or_default() += 1;
-        if e_g.is_finite() && e_g > 0.0 {
-            self.e_g.add(e_g);
-        }
-        for (ext, x) in [(&mut self.v, v), (&mut self.b, b)] {
-            if x.is_finite() {
-                ext.add(x);
-            }
-        }
-        add_value(&mut self.e_g_values, e_g);
-        let kept = self.kept.entry(GridKey::of(e_g)).or_default();
-        if kept.len() < FREE_PER_E_G {
-            kept.push((l.params.clone(), l.job, (e_g, v, b, l.phase)));
-        }
-    }
-
-    /// The runs drawn, in the order of tables.
-    pub(super) fn points(&self) -> Vec<FreePoint> {
-        let mut all: Vec<&(queue::Params, i64, FreePoint)> = self.kept.values().flatten().collect();
-        all.sort_by(|a, b| study::by_params(&a.0, &b.0).then(a.1.cmp(&b.1)));
-        all.into_iter().map(|k| k.2).collect()
-    }
-
-    /// Runs by label (all of them, drawn or not).
-    pub(super) fn counts(&self) -> &BTreeMap<Phase, usize> {
-        &self.counts
-    }
-
-    /// The axes' ranges: E_G (log), velocity, B.
-    pub(super) fn spans(&self) -> [Option<(f64, f64)>; 3] {
-        [self.e_g.span(true), self.v.span(false), self.b.span(false)]
-    }
-
-    /// The E_G values when few enough to label each.
-    pub(super) fn e_g_values(&self) -> Option<Vec<f64>> {
-        (self.e_g_values.len() <= FEW_VALUES).then(|| self.e_g_values.iter().map(|k| k.value()).collect())
-    }
-
-    /// How many runs were kept to draw (at most [`FREE_PER_E_G`] an E_G).
-    pub(super) fn drawn(&self) -> usize {
-        self.kept.values().map(Vec::len).sum()
-    }
-}
-
 /// A campaign's labels as its figures need them.
 #[derive(Default)]
 pub struct Digest {
@@ -251,15 +178,26 @@ impl Digest {
         let mut d = Digest::default();
         let mut pages = study::LabelPages::open(store, campaign).await?;
         while let Some(page) = pages.next().await? {
-            for l in &page {
-                if l.is_wall() {
-                    d.wall.add(l, l.under_resolved().then_some(Ring::UnderResolved));
-                } else {
-                    d.free.add(l);
-                }
-            }
+            d.add_all(&page);
         }
         Ok(d)
+    }
+
+    /// The digest of labels already read (a view's, which `settle run` reads once).
+    pub fn of(labels: &[Labelled]) -> Digest {
+        let mut d = Digest::default();
+        d.add_all(labels);
+        d
+    }
+
+    fn add_all(&mut self, labels: &[Labelled]) {
+        for l in labels {
+            if l.is_wall() {
+                self.wall.add(l, l.under_resolved().then_some(Ring::UnderResolved));
+            } else {
+                self.free.add(l);
+            }
+        }
     }
 }
 
@@ -352,39 +290,5 @@ mod tests {
         assert!(curves.iter().enumerate().all(|(i, c)| c.0 == 3 * i as i64), "{:?}", &curves[..4]);
         assert_eq!(wide.e_g_values(), None);
         assert_eq!(wide.e_g_span(), Some((1.0 / 1.5, 700.0 * 1.5)));
-    }
-
-    /// Past FREE_PER_E_G runs at an E_G the first in job order are drawn; the legend's
-    /// counts and the axes' ranges are those of every run.
-    #[test]
-    fn free_space_runs_are_drawn_up_to_a_number_an_e_g_and_counted_all() {
-        let mut f = FreeRuns::default();
-        for k in 0..100 {
-            let m = format!(
-                "{{\"{}\": {k}, \"{}\": {}}}",
-                classify::metric::V_TERMINAL,
-                classify::metric::B_FINAL,
-                2 * k
-            );
-            let mut l = label(k, (8.0, 0.0, 0.0, 90.0 - k as f64 * 0.1), Phase::ConvexTaco, &m);
-            l.params.retain(|name, _| name == sweep::axis::E_G || name == sweep::axis::PHI_DEG);
-            f.add(&l);
-        }
-        // a run without its metrics is not drawn nor counted
-        f.add(&label(500, (8.0, 0.0, 0.0, 90.0), Phase::Flat, "{}"));
-        assert_eq!(f.drawn(), FREE_PER_E_G);
-        assert_eq!(f.counts().get(&Phase::ConvexTaco), Some(&100));
-        assert_eq!(f.counts().get(&Phase::Flat), None);
-        let [e_g, v, b] = f.spans();
-        assert_eq!(e_g, Some((8.0 / 1.5, 12.0)));
-        let near = |a: Option<(f64, f64)>, b: (f64, f64)| {
-            a.is_some_and(|a| (a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12)
-        };
-        assert!(near(v, (-9.9, 108.9)), "{v:?}");
-        assert!(near(b, (-19.8, 217.8)), "{b:?}");
-        // drawn in the order of tables: phi ascending, so the 64th run first
-        let pts = f.points();
-        assert_eq!(pts.len(), 64);
-        assert_eq!((pts[0].1, pts[63].1), (63.0, 0.0));
     }
 }

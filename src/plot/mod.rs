@@ -18,9 +18,11 @@ use study::fmt;
 
 mod digest;
 mod figures;
+mod free;
 mod map;
-pub use digest::{Diagram, Digest, FreeRuns, FREE_PER_E_G};
+pub use digest::{Diagram, Digest};
 use figures::{d_of_t, free_space, phase_diagram};
+pub use free::{FreeRuns, FREE_PER_E_G};
 pub use map::map_svg;
 
 /// `settle plot`.
@@ -135,11 +137,10 @@ pub type Figure = (&'static str, String);
 /// The most runs d(t) draws.
 const D_OF_T_RUNS: usize = 300;
 
-/// The figures that the labels of a campaign (or, with `None`, of the whole store) allow,
-/// as SVG text (nothing written): the labels folded a page at a time ([`Digest`]), the
-/// samples of the d(t) runs read one run at a time.
-pub async fn figure_svgs(store: &Store, campaign: Option<&str>) -> Result<Vec<Figure>> {
-    let digest = Digest::read(store, campaign).await?;
+/// The figures that a digest of labels allows ([`Digest::read`]: a campaign's, or the
+/// store's, folded a page at a time; [`Digest::of`]: labels already read), as SVG text
+/// (nothing written); the samples of the d(t) runs read one run at a time.
+pub async fn figure_svgs(store: &Store, digest: &Digest) -> Result<Vec<Figure>> {
     let mut made = Vec::new();
     made.extend(phase_diagram(&digest.wall, "phase diagram beside a tilted wall")?);
     if !digest.wall.is_empty() {
@@ -176,7 +177,7 @@ pub fn write_figures(figures: &[Figure], out: &Path) -> Result<Vec<PathBuf>> {
 /// Draws and writes the figures of a campaign's labels (or of the whole store's) into
 /// `out`; returns the SVG paths.
 pub async fn figures(store: &Store, campaign: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
-    write_figures(&figure_svgs(store, campaign).await?, out)
+    write_figures(&figure_svgs(store, &Digest::read(store, campaign).await?).await?, out)
 }
 
 /// Width of the legend panel at the right of every figure: a legend inside the plot

@@ -154,7 +154,14 @@ pub struct Drawn {
 impl Drawn {
     /// Draws the figures and, when `atlas`, the atlas of a view.
     pub async fn of(store: &Store, view: &CampaignView, atlas: bool) -> Result<Drawn> {
-        let figures = crate::plot::figure_svgs(store, view.name.as_deref()).await?;
+        // a view's labels when it holds them (`settle run` reads each label once), else
+        // the campaign's folded a page at a time
+        let digest = if view.labels().is_empty() {
+            crate::plot::Digest::read(store, view.name.as_deref()).await?
+        } else {
+            crate::plot::Digest::of(view.labels())
+        };
+        let figures = crate::plot::figure_svgs(store, &digest).await?;
         let atlas = if view.labels().is_empty() || !atlas {
             None
         } else {
