@@ -1,7 +1,8 @@
 //! What the figures draw of a campaign's labels, folded a page of labels at a time
-//! (`study::LabelPages`), the free-space part in `free.rs`: memory bounded by the places of the sweep (its E_G x tilt x d0
-//! values) and a fixed number of runs, never by the number of jobs. A campaign of 10^5 jobs
-//! held every label for its figures (about 1.1 KB a label: 157 MB for `settle plot`).
+//! (`study::LabelPages`; the free-space part in `free.rs`): memory bounded by the places
+//! of the sweep (its E_G x tilt x d0 values) and a fixed number of runs, never by the
+//! number of jobs. A campaign of 10^5 jobs held every label for its figures (about 1.1 KB
+//! a label: 157 MB for `settle plot`).
 
 use super::*;
 
@@ -28,11 +29,11 @@ pub struct Diagram {
     d0s: BTreeSet<GridKey>,
     /// The smallest and largest positive E_G.
     e_g: Extent,
-    /// The distinct E_G values, up to one more than [`few_values`] labels.
-    e_g_values: BTreeSet<GridKey>,
+    /// The distinct E_G values.
+    e_g_values: Distinct,
     runs: usize,
     /// Every wall run while there are at most [`D_OF_T_RUNS`].
-    few: Vec<Labelled>,
+    every: Vec<Labelled>,
 }
 
 /// The smallest and largest of some values.
@@ -57,10 +58,21 @@ impl Extent {
     }
 }
 
-/// Adds `v` to a set of distinct values that stops growing past what `few_values` labels.
-pub(super) fn add_value(set: &mut BTreeSet<GridKey>, v: f64) {
-    if v.is_finite() && (set.len() <= FEW_VALUES || set.contains(&GridKey::of(v))) {
-        set.insert(GridKey::of(v));
+/// The distinct values of an axis, as many as it labels one by one ([`FEW_VALUES`]) and
+/// one more (which says there are too many).
+#[derive(Default)]
+pub(super) struct Distinct(BTreeSet<GridKey>);
+
+impl Distinct {
+    pub(super) fn add(&mut self, v: f64) {
+        if v.is_finite() && (self.0.len() <= FEW_VALUES || self.0.contains(&GridKey::of(v))) {
+            self.0.insert(GridKey::of(v));
+        }
+    }
+
+    /// The values in order when few enough to label each.
+    pub(super) fn few(&self) -> Option<Vec<f64>> {
+        (self.0.len() <= FEW_VALUES).then(|| self.0.iter().map(|k| k.value()).collect())
     }
 }
 
@@ -73,15 +85,15 @@ impl Diagram {
         self.d0s.extend(d0.map(GridKey::of));
         self.runs += 1;
         if self.runs <= D_OF_T_RUNS {
-            self.few.push(l.clone());
-        } else {
-            self.few = Vec::new();
+            self.every.push(l.clone());
+        } else if !self.every.is_empty() {
+            self.every = Vec::new();
         }
         let Some(e_g) = l.param(sweep::axis::E_G) else { return };
         if e_g.is_finite() && e_g > 0.0 {
             self.e_g.add(e_g);
         }
-        add_value(&mut self.e_g_values, e_g);
+        self.e_g_values.add(e_g);
         let Some(alpha) = alpha else { return };
         let at = self.places.entry((GridKey::of(e_g), GridKey::of(alpha), d0.map(GridKey::of))).or_default();
         *at.phases.entry(l.phase).or_default() += 1;
@@ -98,7 +110,7 @@ impl Diagram {
 
     /// The swept E_G values when few enough to label each.
     pub(super) fn e_g_values(&self) -> Option<Vec<f64>> {
-        (self.e_g_values.len() <= FEW_VALUES).then(|| self.e_g_values.iter().map(|k| k.value()).collect())
+        self.e_g_values.few()
     }
 
     /// The distinct tilts and d0 values, in order.
@@ -108,32 +120,27 @@ impl Diagram {
 
     /// The places (E_G, tilt, d0) of the runs of label `phase`, in order, and how many runs.
     pub(super) fn places_of(&self, phase: Phase) -> (Vec<(f64, f64, Option<f64>)>, usize) {
-        let mut runs = 0;
-        let places = self
-            .places
-            .iter()
-            .filter_map(|(k, at)| {
-                let n = at.phases.get(&phase).copied().unwrap_or(0);
-                runs += n;
-                (n > 0).then(|| (k.0.value(), k.1.value(), k.2.map(GridKey::value)))
-            })
-            .collect();
-        (places, runs)
+        self.places_where(|at| at.phases.get(&phase).copied().unwrap_or(0))
     }
 
     /// The places of the runs with ring `ring`, in order, and how many runs.
     pub(super) fn ringed(&self, ring: Ring) -> (Vec<(f64, f64, Option<f64>)>, usize) {
-        let mut runs = 0;
+        self.places_where(|at| at.rings.get(&ring).copied().unwrap_or(0))
+    }
+
+    /// The places where `runs` counts some, in order, and the sum of the counts.
+    fn places_where(&self, runs: impl Fn(&AtPlace) -> usize) -> (Vec<(f64, f64, Option<f64>)>, usize) {
+        let mut sum = 0;
         let places = self
             .places
             .iter()
             .filter_map(|(k, at)| {
-                let n = at.rings.get(&ring).copied().unwrap_or(0);
-                runs += n;
+                let n = runs(at);
+                sum += n;
                 (n > 0).then(|| (k.0.value(), k.1.value(), k.2.map(GridKey::value)))
             })
             .collect();
-        (places, runs)
+        (places, sum)
     }
 
     /// The runs whose d(t) is drawn (job, label, E_G): every wall run up to
@@ -141,9 +148,9 @@ impl Diagram {
     /// as that evenly through the places' order.
     pub(super) fn curve_runs(&self) -> Vec<(i64, Phase, f64)> {
         if self.runs <= D_OF_T_RUNS {
-            let mut few = self.few.clone();
-            study::labels::sort_by_params(&mut few);
-            return few
+            let mut every = self.every.clone();
+            study::labels::sort_by_params(&mut every);
+            return every
                 .iter()
                 .map(|l| (l.job, l.phase, l.param(sweep::axis::E_G).unwrap_or(f64::NAN)))
                 .collect();

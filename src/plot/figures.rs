@@ -4,8 +4,9 @@
 use super::*;
 
 /// The phase diagram: E_G (log) against the wall tilt; the d0 values of a cell side by
-/// side, their offsets and the axis ranges taken from the data; a ring around the labels
-/// that `rings` names (under-resolved, fragile), with a legend entry for each kind.
+/// side, their offsets and the axis ranges taken from the data; a ring around the places
+/// of the runs the diagram holds with a ring (under-resolved, fragile), with a legend
+/// entry for each kind.
 pub(super) fn phase_diagram(wall: &Diagram, caption: &str) -> Result<Option<Figure>> {
     let Some((lo, hi)) = wall.e_g_span() else {
         return Ok(None);

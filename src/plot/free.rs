@@ -1,7 +1,7 @@
 //! The free-space runs as their figure draws them (a part of [`super::Digest`]): at most
 //! [`FREE_PER_E_G`] runs an E_G kept to draw, every run counted.
 
-use super::digest::{add_value, Extent};
+use super::digest::{Distinct, Extent};
 use super::*;
 
 /// The most free-space runs drawn at one E_G (all are counted in the legend and the axes).
@@ -20,7 +20,7 @@ pub struct FreeRuns {
     e_g: Extent,
     v: Extent,
     b: Extent,
-    e_g_values: BTreeSet<GridKey>,
+    e_g_values: Distinct,
 }
 
 impl FreeRuns {
@@ -42,7 +42,7 @@ impl FreeRuns {
                 ext.add(x);
             }
         }
-        add_value(&mut self.e_g_values, e_g);
+        self.e_g_values.add(e_g);
         let kept = self.kept.entry(GridKey::of(e_g)).or_default();
         if kept.len() < FREE_PER_E_G {
             kept.push((l.params.clone(), l.job, (e_g, v, b, l.phase)));
@@ -68,7 +68,7 @@ impl FreeRuns {
 
     /// The E_G values when few enough to label each.
     pub(super) fn e_g_values(&self) -> Option<Vec<f64>> {
-        (self.e_g_values.len() <= FEW_VALUES).then(|| self.e_g_values.iter().map(|k| k.value()).collect())
+        self.e_g_values.few()
     }
 
     /// How many runs were kept to draw (at most [`FREE_PER_E_G`] an E_G).

@@ -20,9 +20,10 @@ mod digest;
 mod figures;
 mod free;
 mod map;
-pub use digest::{Diagram, Digest};
+use digest::Diagram;
+pub use digest::Digest;
 use figures::{d_of_t, free_space, phase_diagram};
-pub use free::{FreeRuns, FREE_PER_E_G};
+use free::{FreeRuns, FREE_PER_E_G};
 pub use map::map_svg;
 
 /// `settle plot`.

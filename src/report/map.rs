@@ -4,10 +4,15 @@
 use anyhow::Result;
 use study::map::{Map, MapOptions};
 
-/// Whether a campaign's name is that of a campaign stored by `settle map`
-/// (`BASE.map-X-Y`).
+/// The two axes of a campaign stored by `settle map` (named `BASE.map-X-Y`); `None` for
+/// any other campaign.
+fn map_axes(name: &str) -> Option<(&str, &str)> {
+    name.rsplit_once(".map-")?.1.split_once('-')
+}
+
+/// Whether a campaign's name is that of a campaign stored by `settle map`.
 pub(crate) fn is_map(name: &str) -> bool {
-    name.rsplit_once(".map-").is_some_and(|(_, axes)| axes.contains('-'))
+    map_axes(name).is_some()
 }
 
 /// The map that a campaign stored by `settle map` is (named `BASE.map-X-Y`), with the
@@ -18,8 +23,7 @@ pub(crate) fn stored_map(
     definition: &str,
     labels: &[study::Labelled],
 ) -> Option<(Map, Vec<study::map::Slice>)> {
-    let (_, axes) = name.rsplit_once(".map-")?;
-    let (x, y) = axes.split_once('-')?;
+    let (x, y) = map_axes(name)?;
     let c = sweep::Campaign::parse(file, definition).ok()?;
     let opts = MapOptions { budget: usize::MAX, batch: 32, min_width: 0.25, replicates: 1 };
     let map = Map::new(&c, &format!("{x},{y}"), opts).ok()?;

@@ -114,9 +114,7 @@ pub(crate) fn write(dir: &Path, sum: &str, data: &[u8]) -> Result<(), QueueError
     if !folder.is_dir() {
         std::fs::create_dir_all(folder).map_err(|e| io_error(folder, "create the folder", e))?;
         // the new subfolder's entry in the frames folder, durable before any file in it
-        std::fs::File::open(dir)
-            .and_then(|f| f.sync_all())
-            .map_err(|e| io_error(dir, "sync the folder", e))?;
+        sync_folder(dir)?;
     }
     let k = NEXT.fetch_add(1, Ordering::Relaxed);
     // unique among the hosts that share the folder: the process, a counter, the clock
@@ -131,23 +129,25 @@ pub(crate) fn write(dir: &Path, sum: &str, data: &[u8]) -> Result<(), QueueError
         let _ = std::fs::remove_file(&tmp);
         return Err(io_error(&path, "write", e));
     }
-    std::fs::File::open(folder).and_then(|f| f.sync_all()).map_err(|e| io_error(folder, "sync the folder", e))
+    sync_folder(folder)
+}
+
+/// Makes a folder's entries durable (its new files and subfolders survive a crash).
+fn sync_folder(d: &Path) -> Result<(), QueueError> {
+    std::fs::File::open(d).and_then(|f| f.sync_all()).map_err(|e| io_error(d, "sync the folder", e))
 }
 
 /// Creates a frames folder and its 256 subfolders, each made durable in its parent, so that
 /// a file written into one survives a crash with its folder.
 fn prepare_folder(dir: &Path) -> Result<(), QueueError> {
-    let sync = |d: &Path| {
-        std::fs::File::open(d).and_then(|f| f.sync_all()).map_err(|e| io_error(d, "sync the folder", e))
-    };
     std::fs::create_dir_all(dir).map_err(|e| io_error(dir, "create the folder", e))?;
     for b in 0..=255u32 {
         let sub = dir.join(format!("{b:02x}"));
         std::fs::create_dir_all(&sub).map_err(|e| io_error(&sub, "create the folder", e))?;
     }
-    sync(dir)?;
+    sync_folder(dir)?;
     if let Some(parent) = dir.parent() {
-        sync(parent)?;
+        sync_folder(parent)?;
     }
     Ok(())
 }
