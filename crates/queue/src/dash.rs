@@ -210,7 +210,10 @@ impl Store {
     ) -> Result<Vec<JobLine>, QueueError> {
         let db = self.db();
         // the page's jobs first, by an order the database computes over the campaign's
-        // attempts (or its membership order), then each one's line
+        // attempts (or its membership order), then each one's line; the worst jobs are
+        // found from the partial indexes of unfinished results and undetermined labels
+        // (migration 15: each condition as the index writes it, the campaign tested per
+        // row), so a cold file is not read row by row for the few bad jobs
         let pick = match order {
             JobOrder::Seq => "SELECT m.job_id FROM memberships m WHERE m.campaign_id = $1 ORDER BY m.seq LIMIT $2 OFFSET $3",
             JobOrder::Slowest => {
@@ -221,11 +224,11 @@ impl Store {
                 "SELECT w.job_id FROM (
                      SELECT j.id AS job_id, 0 AS rank FROM jobs j JOIN memberships m ON m.job_id = j.id
                          WHERE m.campaign_id = $1 AND j.state = 'failed'
-                     UNION SELECT r.job_id, 1 FROM results r JOIN memberships m ON m.job_id = r.job_id
-                         WHERE m.campaign_id = $1 AND r.status <> 'completed'
-                     UNION SELECT l.job_id, 1 FROM labels l JOIN memberships m ON m.job_id = l.job_id
-                         WHERE m.campaign_id = $1 AND l.label = 'undetermined'
-                           AND l.classifier_version = (SELECT MAX(x.classifier_version) FROM labels x WHERE x.job_id = l.job_id)
+                     UNION SELECT r.job_id, 1 FROM results r WHERE r.status <> 'completed'
+                         AND EXISTS (SELECT 1 FROM memberships m WHERE m.campaign_id = $1 AND m.job_id = r.job_id)
+                     UNION SELECT l.job_id, 1 FROM labels l WHERE l.label = 'undetermined'
+                         AND EXISTS (SELECT 1 FROM memberships m WHERE m.campaign_id = $1 AND m.job_id = l.job_id)
+                         AND l.classifier_version = (SELECT MAX(x.classifier_version) FROM labels x WHERE x.job_id = l.job_id)
                  ) w LEFT JOIN attempts a ON a.job_id = w.job_id
                  GROUP BY w.job_id ORDER BY MIN(w.rank), SUM(COALESCE(a.cpu_s, 0)) DESC, w.job_id LIMIT $2 OFFSET $3"
             }

@@ -9,8 +9,8 @@ use std::path::PathBuf;
 
 use proptest::prelude::*;
 use queue::{
-    AttemptEnd, Backend, Claim, Claimant, JobResult, NewCampaign, NewCheckpoint, NewJob, QueueError,
-    ResultStatus, SampleRow, Store,
+    AttemptEnd, Backend, Claim, Claimant, JobResult, JobState, NewCampaign, NewCheckpoint, NewJob,
+    QueueError, ResultStatus, SampleRow, Store,
 };
 
 fn jobs(n: usize, tag: &str) -> Vec<NewJob> {
@@ -321,13 +321,15 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
-        // migration 14 (frame files): its table (its column and index go with frames,
+        // migration 15 (worst jobs): its two indexes; migration 14 (frame files): its table (its column and index go with frames,
         // below); migration 13 (live reads): its two indexes; migration 12 (results by time): its
         // index; migration 11 (outage grace): its
         // column; migration 10 (row checksums): its two columns; migration 9 (typed values): its
         // tables, indexes and columns, and the views it replaced (stand-ins: the migration
         // drops them)
         let mut undo: Vec<String> = [
+            "DROP INDEX results_unfinished",
+            "DROP INDEX labels_undetermined",
             "DROP TABLE store_settings",
             "DROP INDEX labels_by_time",
             "DROP INDEX attempts_cpu",
@@ -809,6 +811,63 @@ both! {
         assert_eq!(page.len(), n);
         assert!(page.windows(2).all(|w| w[0].seq < w[1].seq));
         assert_eq!(page[n - 1].params.get("e_g"), Some(&((n - 1) as f64)));
+    }
+}
+
+both! {
+    /// The worst jobs of a campaign (the dashboard's `?order=worst`, the report's job
+    /// pages): failed jobs first, then numerical outcomes and jobs whose newest label is
+    /// undetermined, each group by its attempts' CPU time, most first; a job undetermined
+    /// only under an older classifier, a completed labelled job and another campaign's
+    /// numerical outcome are not among them.
+    fn the_worst_jobs_are_failed_then_numerical_or_undetermined_by_cpu_time(f) {
+        let s = &f.s;
+        submit(s, "w", &jobs(5, "w"), 1).await;
+        submit(s, "x", &jobs(1, "x"), 1).await;
+        let numerical = JobResult {
+            status: ResultStatus::Numerical,
+            kind: Some("blowup".into()),
+            reason: Some("NaN at t = 3".into()),
+            t_reached: 3.0,
+            ..result()
+        };
+        let mut ids = Vec::new();
+        for (k, cpu_s) in [3.0, 1.0, 5.0, 2.0, 9.0, 7.0].into_iter().enumerate() {
+            let c = s.claim(&who("A", 1), None, k as f64, 100.0).await.unwrap().unwrap();
+            let end = AttemptEnd { cpu_s, ..end() };
+            match k {
+                1 => s.fail(&c, "boom", &end, k as f64).await.unwrap(),
+                2 | 5 => s.complete(&c, &[], &numerical, &end, k as f64).await.unwrap(),
+                _ => s.complete(&c, &[], &result(), &end, k as f64).await.unwrap(),
+            }
+            ids.push(c.job);
+        }
+        let label = |job: i64, version: i64, label: &str| queue::NewLabel {
+            job,
+            version,
+            label: label.into(),
+            metrics: "{}".into(),
+        };
+        s.put_labels(
+            &[
+                label(ids[0], 4, "undetermined"),
+                label(ids[0], 5, "sliding"),
+                label(ids[3], 5, "undetermined"),
+                label(ids[4], 5, "sliding"),
+            ],
+            10.0,
+        )
+        .await
+        .unwrap();
+        let w = s.campaign_record("w").await.unwrap().unwrap().id;
+        let page = s.job_page(w, queue::JobOrder::Worst, 0, 10).await.unwrap();
+        let got: Vec<(i64, JobState)> = page.iter().map(|j| (j.id, j.state)).collect();
+        assert_eq!(got, [(ids[1], JobState::Failed), (ids[2], JobState::Done), (ids[3], JobState::Done)]);
+        assert_eq!(page.iter().map(|j| j.cpu_s).collect::<Vec<_>>(), [1.0, 5.0, 2.0]);
+        assert_eq!(page[2].label, Some(("undetermined".to_string(), 5)));
+        // pages of it, as the dashboard asks
+        let second = s.job_page(w, queue::JobOrder::Worst, 1, 1).await.unwrap();
+        assert_eq!(second.iter().map(|j| j.id).collect::<Vec<_>>(), [ids[2]]);
     }
 }
 
