@@ -118,8 +118,22 @@ impl Store {
         ck: &NewCheckpoint<'_>,
         now: f64,
     ) -> Result<(), QueueError> {
-        let db = self.db();
         let written = self.write_frame_files(samples).await?;
+        self.checkpoint_written(claim, samples, ck, now, written).await
+    }
+
+    /// The transaction of `checkpoint_once`, after its frames were `written` to files of
+    /// that folder (None: none were): the rows keep their numbers unless the store still
+    /// names the folder.
+    async fn checkpoint_written(
+        &self,
+        claim: &Claim,
+        samples: &[SampleRow],
+        ck: &NewCheckpoint<'_>,
+        now: f64,
+        written: Option<std::path::PathBuf>,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
         let (mut tx, now) = self.fenced(claim, JobChange::Progress(ck.t), now).await?;
         let in_files = self.still_named(&mut tx, written).await?;
         put_samples(&mut tx, &self.columns, claim.job, samples, in_files).await.map_err(&db)?;
@@ -210,8 +224,21 @@ impl Store {
         end: &AttemptEnd,
         now: f64,
     ) -> Result<(), QueueError> {
-        let db = self.db();
         let written = self.write_frame_files(samples).await?;
+        self.complete_written(claim, samples, result, (end, now), written).await
+    }
+
+    /// The transaction of `complete_once`, after its frames were `written` (as
+    /// `checkpoint_written`).
+    async fn complete_written(
+        &self,
+        claim: &Claim,
+        samples: &[SampleRow],
+        result: &JobResult,
+        (end, now): (&AttemptEnd, f64),
+        written: Option<std::path::PathBuf>,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
         let (mut tx, now) = self.fenced(claim, JobChange::Done(result.t_reached), now).await?;
         let in_files = self.still_named(&mut tx, written).await?;
         put_samples(&mut tx, &self.columns, claim.job, samples, in_files).await.map_err(&db)?;
@@ -282,5 +309,143 @@ impl Store {
         .bind(claim.attempt);
         let n = with_cost(q, end).execute(&self.writer).await.map_err(self.db())?.rows_affected();
         Ok(n == 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::types::{Claimant, NewCampaign, NewJob, ResultStatus};
+    use crate::*;
+
+    fn frame(k: u64) -> Vec<u8> {
+        [k as f64 + 0.1, -0.0, 1.0 / 3.0].iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// The NumPy files under `dir`, at any depth.
+    fn npy_files(dir: &std::path::Path) -> usize {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .map(|p| {
+                if p.is_dir() {
+                    npy_files(&p)
+                } else {
+                    usize::from(p.extension().is_some_and(|x| x == "npy"))
+                }
+            })
+            .sum()
+    }
+
+    async fn count(s: &Store, sql: &str) -> i64 {
+        let (_, rows) = s.query(sql).await.unwrap();
+        rows[0][0].as_i64().unwrap()
+    }
+
+    /// The race of a frames folder changed between a worker's file writes and its
+    /// transaction (`settle frames --dir` while workers run): the rows of that
+    /// transaction keep their numbers in the database, so nothing names a file in a
+    /// folder the store no longer names; with the folder unchanged they are in files.
+    #[test]
+    fn rows_written_while_the_frames_folder_changes_keep_their_numbers() {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(async {
+            let dir = tempfile::tempdir().unwrap();
+            let s = Store::open(&dir.path().join("q.db")).await.unwrap().with_caller_clock();
+            let campaign = NewCampaign {
+                name: "c",
+                file: "c.toml",
+                definition: "text",
+                checkpoint_interval_s: 60.0,
+                snapshot_dt: 1.0,
+                stop_when_decided: false,
+                priority: 0,
+                max_attempts: 1,
+                replace: false,
+            };
+            let jobs: Vec<NewJob> = (0..2)
+                .map(|i| NewJob {
+                    hash: format!("race{i}aaaaaaaa"),
+                    spec: "{}".into(),
+                    params: vec![("e_g".into(), i as f64)],
+                    t_end: 10.0,
+                })
+                .collect();
+            s.submit(&campaign, &jobs, 0.0).await.unwrap();
+            let rows = |from: u64| -> Vec<SampleRow> {
+                (from..from + 3)
+                    .map(|k| SampleRow {
+                        idx: k as i64,
+                        t: k as f64,
+                        values: vec![None; s.sample_columns().len()],
+                        extra: "{}".into(),
+                        frame: Some(frame(k)),
+                    })
+                    .collect()
+            };
+            let who = Claimant { worker: "A", host: "h", pid: 1 };
+            let end = AttemptEnd {
+                provenance: "{}".into(),
+                wall_s: 1.0,
+                cpu_s: 1.0,
+                steps: 1,
+                rejected: 0,
+                evals: 1,
+            };
+            let result = JobResult {
+                status: ResultStatus::Completed,
+                kind: None,
+                reason: None,
+                t_reached: 10.0,
+                summary: "{}".into(),
+            };
+            let (a_dir, b_dir, c_dir) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+            let a = s.claim(&who, None, 1.0, 100.0).await.unwrap().unwrap();
+            // a checkpoint's files written to a, the store told to keep frames in the
+            // database before its transaction
+            s.set_frames_dir(Some(&a_dir)).await.unwrap();
+            let samples = rows(0);
+            let written = s.write_frame_files(&samples[..2]).await.unwrap();
+            assert_eq!(written.as_deref(), Some(a_dir.as_path()));
+            s.set_frames_dir(None).await.unwrap();
+            let ck = NewCheckpoint { t: 1.0, samples_total: 2, data: b"state" };
+            s.checkpoint_written(&a, &samples[..2], &ck, 2.0, written).await.unwrap();
+            // the completion's files written to b, the store moved on to c before it
+            s.set_frames_dir(Some(&b_dir)).await.unwrap();
+            let written = s.write_frame_files(&samples[2..]).await.unwrap();
+            assert_eq!(written.as_deref(), Some(b_dir.as_path()));
+            s.set_frames_dir(Some(&c_dir)).await.unwrap();
+            s.complete_written(&a, &samples[2..], &result, (&end, 3.0), written).await.unwrap();
+            assert_eq!(
+                count(&s, "SELECT COUNT(*) FROM frames WHERE in_file = 0 AND LENGTH(data) = 24").await,
+                3
+            );
+            assert_eq!(count(&s, "SELECT COUNT(*) FROM frames WHERE in_file = 1").await, 0);
+            // each frame read back as written, from the database (a, b and c hold no
+            // file any row names; c none at all)
+            let back: Vec<Vec<u8>> = s
+                .frames(a.job)
+                .await
+                .unwrap()
+                .iter()
+                .map(|f| f.positions.iter().flatten().flat_map(|v| v.to_le_bytes()).collect())
+                .collect();
+            assert_eq!(back, (0..3).map(frame).collect::<Vec<_>>());
+            assert_eq!(npy_files(&c_dir), 0);
+            assert_eq!(
+                (npy_files(&a_dir), npy_files(&b_dir)),
+                (2, 1),
+                "the files written before each change"
+            );
+            // the folder unchanged between the two: the rows name their files in c
+            let b = s.claim(&who, None, 4.0, 100.0).await.unwrap().unwrap();
+            let samples = rows(10);
+            let written = s.write_frame_files(&samples).await.unwrap();
+            s.complete_written(&b, &samples, &result, (&end, 5.0), written).await.unwrap();
+            assert_eq!(
+                count(&s, "SELECT COUNT(*) FROM frames WHERE in_file = 1 AND LENGTH(data) = 0").await,
+                3
+            );
+            assert_eq!(s.frames(b.job).await.unwrap().len(), 3);
+        });
     }
 }
