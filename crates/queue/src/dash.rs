@@ -213,7 +213,8 @@ impl Store {
         // attempts (or its membership order), then each one's line; the worst jobs are
         // found from the partial indexes of unfinished results and undetermined labels
         // (migration 15: each condition as the index writes it, the campaign tested per
-        // row), so a cold file is not read row by row for the few bad jobs
+        // row), so a cold file is not read row by row for the few bad jobs; one rank a job
+        // (a job in two of the sets would have its attempts' CPU time counted twice)
         let pick = match order {
             JobOrder::Seq => "SELECT m.job_id FROM memberships m WHERE m.campaign_id = $1 ORDER BY m.seq LIMIT $2 OFFSET $3",
             JobOrder::Slowest => {
@@ -221,7 +222,7 @@ impl Store {
                  GROUP BY a.job_id ORDER BY SUM(COALESCE(a.cpu_s, 0)) DESC, a.job_id LIMIT $2 OFFSET $3"
             }
             JobOrder::Worst => {
-                "SELECT w.job_id FROM (
+                "SELECT w.job_id FROM (SELECT u.job_id, MIN(u.rank) AS rank FROM (
                      SELECT j.id AS job_id, 0 AS rank FROM jobs j JOIN memberships m ON m.job_id = j.id
                          WHERE m.campaign_id = $1 AND j.state = 'failed'
                      UNION SELECT r.job_id, 1 FROM results r WHERE r.status <> 'completed'
@@ -229,7 +230,7 @@ impl Store {
                      UNION SELECT l.job_id, 1 FROM labels l WHERE l.label = 'undetermined'
                          AND EXISTS (SELECT 1 FROM memberships m WHERE m.campaign_id = $1 AND m.job_id = l.job_id)
                          AND l.classifier_version = (SELECT MAX(x.classifier_version) FROM labels x WHERE x.job_id = l.job_id)
-                 ) w LEFT JOIN attempts a ON a.job_id = w.job_id
+                 ) u GROUP BY u.job_id) w LEFT JOIN attempts a ON a.job_id = w.job_id
                  GROUP BY w.job_id ORDER BY MIN(w.rank), SUM(COALESCE(a.cpu_s, 0)) DESC, w.job_id LIMIT $2 OFFSET $3"
             }
         };

@@ -321,12 +321,11 @@ fn a_version_3_database_migrates_and_its_stale_running_attempts_end() {
         // one connection: writable_schema is a setting of the connection
         use sqlx::Connection;
         let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display())).await.unwrap();
-        // migration 15 (worst jobs): its two indexes; migration 14 (frame files): its table (its column and index go with frames,
-        // below); migration 13 (live reads): its two indexes; migration 12 (results by time): its
-        // index; migration 11 (outage grace): its
-        // column; migration 10 (row checksums): its two columns; migration 9 (typed values): its
-        // tables, indexes and columns, and the views it replaced (stand-ins: the migration
-        // drops them)
+        // migration 15 (worst jobs): its two indexes; migration 14 (frame files): its table (its
+        // column and index go with frames, below); migration 13 (live reads): its two indexes;
+        // migration 12 (results by time): its index; migration 11 (outage grace): its column;
+        // migration 10 (row checksums): its two columns; migration 9 (typed values): its tables,
+        // indexes and columns, and the views it replaced (stand-ins: the migration drops them)
         let mut undo: Vec<String> = [
             "DROP INDEX results_unfinished",
             "DROP INDEX labels_undetermined",
