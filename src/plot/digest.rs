@@ -218,11 +218,8 @@ mod tests {
             (sweep::axis::ALPHA_DEG, alpha),
             (sweep::axis::D0, d0),
             (sweep::axis::PHI_DEG, phi),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect();
-        Labelled { job, params, phase, metrics: study::Metrics::parse(metrics).expect("metrics") }
+        ];
+        crate::plot::test_label(job, &params, phase, metrics)
     }
 
     /// Replicates at a place count as runs of their labels at one place; the rings count

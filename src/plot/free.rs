@@ -82,11 +82,7 @@ mod tests {
     use super::*;
 
     fn label(job: i64, (e_g, phi): (f64, f64), phase: Phase, metrics: &str) -> Labelled {
-        let params = [(sweep::axis::E_G, e_g), (sweep::axis::PHI_DEG, phi)]
-            .into_iter()
-            .map(|(k, v)| (k.to_string(), v))
-            .collect();
-        Labelled { job, params, phase, metrics: study::Metrics::parse(metrics).expect("metrics") }
+        crate::plot::test_label(job, &[(sweep::axis::E_G, e_g), (sweep::axis::PHI_DEG, phi)], phase, metrics)
     }
 
     /// Past FREE_PER_E_G runs at an E_G the first in job order are drawn; the legend's

@@ -362,6 +362,13 @@ pub fn plot(args: PlotArgs) -> Result<ExitCode> {
     })
 }
 
+/// A label of the run `job` with the parameters `params` (a test's run).
+#[cfg(test)]
+pub(crate) fn test_label(job: i64, params: &[(&str, f64)], phase: Phase, metrics: &str) -> Labelled {
+    let params = params.iter().map(|&(k, v)| (k.to_string(), v)).collect();
+    Labelled { job, params, phase, metrics: study::Metrics::parse(metrics).expect("metrics") }
+}
+
 #[cfg(test)]
 mod tests {
     use super::spaced;
