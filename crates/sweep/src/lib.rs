@@ -122,6 +122,24 @@ pub struct RunControl {
     /// Not part of a job's identity: the samples of a run that ended early are those of the
     /// full run up to there, and `settle extend --decided` continues it.
     pub stop_when: Option<StopWhen>,
+    /// Two passes where a label is in doubt: every wall run first runs at `tol`; one whose
+    /// label is undetermined, a numerical outcome, or within a factor `within` of a
+    /// threshold of the classifier (`classify::wall_margin`) runs again from t = 0 at
+    /// `confirm.tol`, and that run's samples and label are the job's. Part of a job's
+    /// identity.
+    pub confirm: Option<Confirm>,
+}
+
+/// `run.confirm = { tol = 1e-5, within = 2.0 }`: the tighter tolerance a label in doubt is
+/// confirmed at, and how near a threshold (a factor, at least 1) counts as in doubt.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Confirm {
+    /// The tolerance of the confirming run (below the job's `run.tol`).
+    pub tol: f64,
+    /// A label whose metrics lie within this factor of a threshold is confirmed (1: only
+    /// undetermined and numerical ones).
+    pub within: f64,
 }
 
 /// When a campaign's runs end (`run.stop_when`).
@@ -207,6 +225,8 @@ pub struct Campaign {
     pub stop_when: StopWhen,
     /// The axes beyond E_G, alpha, d0 and phi, innermost last (sorted by path).
     pub extra_axes: Vec<SweptAxis>,
+    /// `run.confirm`: labels in doubt run again at a tighter tolerance.
+    pub confirm: Option<Confirm>,
     /// The jobs, in expansion order.
     pub jobs: Vec<Job>,
 }
@@ -392,11 +412,27 @@ pub mod axis {
     pub const ALL: [&str; 4] = [E_G, ALPHA_DEG, D0, PHI_DEG];
 }
 
+/// The key of a job's spec (its hash input) that holds its `run.confirm`; once confirmed,
+/// the spec holds the confirming scene and [`CONFIRMED_KEY`] instead.
+pub const CONFIRM_KEY: &str = "confirm";
+/// The key of a confirmed job's spec that records its first pass (tolerance, label, margin).
+pub const CONFIRMED_KEY: &str = "confirmed";
+
 /// The identity of a scene: canonical JSON of the hash input and its SHA-256.
 pub fn identity(spec: &SceneSpec) -> (String, String) {
+    identity_confirmed(spec, None)
+}
+
+/// The identity of a scene run with `run.confirm` (the same as [`identity`] without one):
+/// the confirmation is a key of the hash input beside the scene, so a job confirmed in
+/// doubt is a job of its own.
+pub fn identity_confirmed(spec: &SceneSpec, confirm: Option<&Confirm>) -> (String, String) {
     let mut map = BTreeMap::new();
     map.insert("model_version", serde_json::json!(MODEL_VERSION));
     map.insert("scene", serde_json::to_value(spec).expect("scene specs serialise"));
+    if let Some(c) = confirm {
+        map.insert(CONFIRM_KEY, serde_json::to_value(c).expect("confirm settings serialise"));
+    }
     let text = canonical(&serde_json::to_value(map).expect("maps serialise"));
     let hash = Sha256::digest(text.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
     (text, hash)
@@ -413,7 +449,7 @@ impl Campaign {
         for (pi, point) in file.points.iter().enumerate() {
             picks.push(point_pick(point, &axes).map_err(|m| err(format!("`points` entry {}: {m}", pi + 1)))?);
         }
-        let jobs = expand(&base, &axes, &picks).map_err(err)?;
+        let jobs = expand(&base, &axes, &picks, file.run.confirm.as_ref()).map_err(err)?;
         if !file.allow_printed_blakelet {
             if let Some(job) = jobs.iter().find(|j| {
                 j.spec.wall.as_ref().is_some_and(|w| w.blakelet == sheet_core::scene::BlakeletForm::Printed)
@@ -427,12 +463,14 @@ impl Campaign {
         }
         let extra_axes = axes.into_iter().filter(|a| !CLASSIC.contains(&a.path)).collect();
         let stop_when = file.run.stop_when.unwrap_or_default();
+        let confirm = file.run.confirm;
         Ok(Campaign {
             file,
             path: path.to_string(),
             checkpoint_interval_s,
             snapshot_dt,
             stop_when,
+            confirm,
             extra_axes,
             jobs,
         })
@@ -504,6 +542,28 @@ fn validated(file: &CampaignFile) -> Result<(SceneSpec, f64, f64), String> {
     }
     // the base's values first (a NaN cannot travel through JSON to the jobs)
     base.validate().map_err(|e| format!("in the base scene: {e}"))?;
+    if let Some(c) = &rc.confirm {
+        if !(c.tol.is_finite() && c.tol > 0.0) {
+            return Err(format!("`run.confirm.tol` = {}: must be a positive number", c.tol));
+        }
+        if !(c.within.is_finite() && c.within >= 1.0) {
+            return Err(format!(
+                "`run.confirm.within` = {}: must be a factor of at least 1 (1: confirm only undetermined and numerical labels)",
+                c.within
+            ));
+        }
+        if base.wall.is_none() {
+            return Err(
+                "`run.confirm`: only wall runs are confirmed (their labels' margins are the wall classifier's); `[base.wall]` is absent".into(),
+            );
+        }
+        if base.run.integrator.fixed().is_some() {
+            return Err(format!(
+                "`run.confirm`: the integrator `{}` has a fixed step and no tolerance to tighten",
+                base.run.integrator.name()
+            ));
+        }
+    }
     Ok((base, checkpoint_interval_s, snapshot_dt))
 }
 
@@ -607,7 +667,12 @@ fn point_pick(point: &toml::Table, axes: &[SweptAxis]) -> Result<Pick, String> {
 /// The jobs: each pick set in the base's JSON and read back as a scene (so an axis can
 /// never reach a key the vocabulary does not have), checked completely, with its identity
 /// and stored parameters; a job that repeats an earlier one is refused.
-fn expand(base: &SceneSpec, axes: &[SweptAxis], picks: &[Pick]) -> Result<Vec<Job>, String> {
+fn expand(
+    base: &SceneSpec,
+    axes: &[SweptAxis],
+    picks: &[Pick],
+    confirm: Option<&Confirm>,
+) -> Result<Vec<Job>, String> {
     let base_json = serde_json::to_value(base).expect("scene specs serialise");
     let get = |path: &str| path.split('.').try_fold(&base_json, |v, k| v.get(k)).and_then(Value::as_f64);
     let mut jobs: Vec<Job> = Vec::new();
@@ -647,7 +712,25 @@ fn expand(base: &SceneSpec, axes: &[SweptAxis], picks: &[Pick]) -> Result<Vec<Jo
         // building the scene checks every value, including the start geometry
         sheet_core::Scene::check(&spec)
             .map_err(|e| format!("job {} ({}): {e}", jobs.len(), describe(&params)))?;
-        let (canonical, hash) = identity(&spec);
+        if let Some(c) = confirm.filter(|_| spec.run.integrator.fixed().is_some()) {
+            return Err(format!(
+                "job {} ({}): `run.confirm` (tol = {}) needs an adaptive integrator; `{}` has a fixed step",
+                jobs.len(),
+                describe(&params),
+                c.tol,
+                spec.run.integrator.name()
+            ));
+        }
+        if let Some(c) = confirm.filter(|c| !(c.tol < spec.run.tol)) {
+            return Err(format!(
+                "job {} ({}): `run.confirm.tol` = {} is not below its `run.tol` = {}",
+                jobs.len(),
+                describe(&params),
+                c.tol,
+                spec.run.tol
+            ));
+        }
+        let (canonical, hash) = identity_confirmed(&spec, confirm);
         jobs.push(Job { index: jobs.len(), spec, canonical, hash, params });
     }
     let mut seen = std::collections::HashSet::new();
@@ -1004,6 +1087,35 @@ t_end = 1.0
         assert!(e.contains("line 3") && e.contains("did you mean `kb_ratio`"), "{e}");
         let e = error_of("name = \"x\"\n[axes]\ne_g = [8.0]\n\"sheet.e_g\" = [9.0]\n");
         assert!(e.contains("already"), "{e}");
+    }
+
+    /// `run.confirm`: part of the identity (a job with it is another job), its bad values
+    /// named by key and value.
+    #[test]
+    fn confirm_is_part_of_the_identity_and_its_bad_values_are_named() {
+        let wall = "name = \"w\"\n[base.wall]\n[axes]\ne_g = [1.0, 8.0]\n[run]\nintegrator = \"rosw\"\ntol = 1e-4\n";
+        let plain = Campaign::parse("w.toml", wall).unwrap();
+        let text = format!("{wall}confirm = {{ tol = 1e-5, within = 2.0 }}\n");
+        let c = Campaign::parse("w.toml", &text).unwrap();
+        assert_eq!(c.confirm, Some(Confirm { tol: 1e-5, within: 2.0 }));
+        for (a, b) in plain.jobs.iter().zip(&c.jobs) {
+            assert_eq!(a.spec, b.spec, "the scene is the same");
+            assert_ne!(a.hash, b.hash, "the confirmation is part of the identity");
+            assert_eq!(identity(&a.spec).1, a.hash, "without it the identity is the scene's");
+            assert!(b.canonical.contains("\"confirm\":{\"tol\":0.00001,\"within\":2.0}"), "{}", b.canonical);
+        }
+        let e = error_of(&text.replace("within = 2.0", "within = 0.5"));
+        assert!(e.contains("run.confirm.within") && e.contains("0.5"), "{e}");
+        let e = error_of(&text.replace("tol = 1e-5,", "tol = -1e-5,"));
+        assert!(e.contains("run.confirm.tol") && e.contains("-0.00001"), "{e}");
+        let e = error_of(&text.replace("tol = 1e-5,", "tol = 1e-3,"));
+        assert!(e.contains("run.confirm.tol") && e.contains("0.001") && e.contains("not below"), "{e}");
+        let e = error_of(&text.replace("within = 2.0", "near = 2.0"));
+        assert!(e.contains("near") && e.contains("within"), "{e}");
+        let e = error_of(&text.replace("integrator = \"rosw\"", "integrator = \"euler\""));
+        assert!(e.contains("run.confirm") && e.contains("euler"), "{e}");
+        let e = error_of(&text.replace("[base.wall]\n", ""));
+        assert!(e.contains("run.confirm") && e.contains("[base.wall]"), "{e}");
     }
 
     #[test]
