@@ -282,6 +282,27 @@ impl Store {
         tx.commit().await.map_err(&db)
     }
 
+    /// One try of `requeue_confirming` (documented with the public operation, in `retry`).
+    pub(crate) async fn requeue_confirming_once(
+        &self,
+        claim: &Claim,
+        spec: &str,
+        end: &AttemptEnd,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        let db = self.db();
+        let (mut tx, now) = self.fenced(claim, JobChange::Requeue(spec), now).await?;
+        for sql in [
+            "DELETE FROM samples WHERE job_id = $1",
+            "DELETE FROM frames WHERE job_id = $1",
+            "DELETE FROM checkpoints WHERE job_id = $1",
+        ] {
+            sqlx::query(sql).bind(claim.job).execute(&mut *tx).await.map_err(&db)?;
+        }
+        end_attempt(&mut tx, claim, AttemptOutcome::Done, None, end, now).await.map_err(&db)?;
+        tx.commit().await.map_err(&db)
+    }
+
     /// One try of `fail` (documented with the public operation, in `retry`).
     pub(crate) async fn fail_once(
         &self,

@@ -225,6 +225,26 @@ impl Store {
         .await
     }
 
+    /// Ends the attempt of a job whose label is in doubt (`run.confirm`) and queues the job
+    /// again from t = 0 with `spec` (its confirming scene), in one transaction: its
+    /// samples, frames and checkpoints go (the first pass's attempt row, its cost and
+    /// provenance stay), its attempts are allowed anew. The attempt's outcome is `done`.
+    pub async fn requeue_confirming(
+        &self,
+        claim: &Claim,
+        spec: &str,
+        end: &AttemptEnd,
+        now: f64,
+    ) -> Result<(), QueueError> {
+        self.retrying(|k| async move {
+            match self.requeue_confirming_once(claim, spec, end, now).await {
+                Err(QueueError::LeaseLost { .. }) if k > 0 && self.ended_as(claim, "done").await? => Ok(()),
+                other => other,
+            }
+        })
+        .await
+    }
+
     /// `release` once more after a write failed (a full disk): on SQLite the write-ahead
     /// log is first moved into the database file as far as it goes, so that the release's
     /// few pages can reuse the log's space instead of growing it.
