@@ -52,6 +52,14 @@ pub enum Event {
         /// Wall seconds of this attempt.
         wall_s: f64,
     },
+    /// The job's first pass ended with its label in doubt (`run.confirm`): it is queued
+    /// again at the tighter tolerance.
+    Confirming {
+        /// Job id.
+        job: i64,
+        /// What the first pass found.
+        first: crate::confirm::FirstPass,
+    },
     /// A graceful stop gave the job back at simulated time `t`.
     Released {
         /// Job id.

@@ -6,7 +6,8 @@
 //! - [`records`]: the results schema (sample, result, cost, `simulate`'s summary), used by
 //!   every writer and reader.
 //! - [`label`]: labels of finished jobs from their stored series; [`decide`]: early ends
-//!   once a wall run's label is decided (`run.stop_when = "decided"`).
+//!   once a wall run's label is decided (`run.stop_when = "decided"`); [`confirm`]: a label
+//!   in doubt run again at a tighter tolerance (`run.confirm`).
 //! - [`submit`]: a parsed campaign into the store.
 //! - [`clock`]: the injected clock; [`events`]: what workers report (the runner never
 //!   prints); [`provenance`]: host, CPU time, the attempt's provenance.
@@ -20,6 +21,7 @@
 
 pub mod attempt;
 pub mod clock;
+pub mod confirm;
 pub mod decide;
 mod error;
 pub mod events;

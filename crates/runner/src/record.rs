@@ -4,7 +4,10 @@
 use queue::{AttemptEnd, Claim, JobResult, QueueError, ResultStatus, Store};
 use sheet_core::Outcome;
 
+use sweep::Confirm;
+
 use crate::attempt::{store_checkpoint, AttemptRun};
+use crate::confirm::{confirming_spec, in_doubt, FirstPass};
 use crate::error::RunnerError;
 use crate::records::{ResultRecord, SampleRecord, StoredResult};
 
@@ -31,6 +34,9 @@ pub enum JobEnd {
         /// The error.
         error: String,
     },
+    /// Its label was in doubt (`run.confirm`): the job is queued again at the tighter
+    /// tolerance, from t = 0.
+    Confirming(FirstPass),
 }
 
 /// The result the store keeps for a run that ended (completed, decided early, or
@@ -81,13 +87,14 @@ async fn give_back(store: &Store, claim: &Claim, end: &AttemptEnd, now: f64, cau
     !matches!(cause, QueueError::Unreachable { .. }) && store.release(claim, end, now).await.is_ok()
 }
 
-/// Records the end of `claim`'s attempt. `lost` says the lease was lost while it ran.
+/// Records the end of `claim`'s attempt. `lost` says the lease was lost while it ran;
+/// `confirm`, the job's `run.confirm` while it is not yet confirmed.
 pub async fn record(
     store: &Store,
     claim: &Claim,
     mut run: AttemptRun,
     end: &AttemptEnd,
-    lost: bool,
+    (lost, confirm): (bool, Option<&Confirm>),
     now: f64,
 ) -> Result<JobEnd, RunnerError> {
     if lost {
@@ -108,10 +115,10 @@ pub async fn record(
             Err(QueueError::LeaseLost { .. }) => return lease_lost(store, claim, end).await,
             Err(cause) => return Err(RunnerError::Unwritable { job: claim.job, released: false, cause }),
         }
-        return complete(store, claim, &run, end, now).await;
+        return complete(store, claim, &run, end, confirm, now).await;
     }
     match &run.outcome {
-        Outcome::Completed | Outcome::Failed { .. } => complete(store, claim, &run, end, now).await,
+        Outcome::Completed | Outcome::Failed { .. } => complete(store, claim, &run, end, confirm, now).await,
         Outcome::Stopped => {
             // graceful stop: keep everything computed, give the job back
             let t = run.sim.time();
@@ -129,31 +136,70 @@ pub async fn record(
     }
 }
 
-/// The result of `run` into the store, the job done.
+/// The result of `run` into the store, the job done; or, with `confirm` and its label in
+/// doubt, the job queued again at the tighter tolerance.
 async fn complete(
     store: &Store,
     claim: &Claim,
     run: &AttemptRun,
     end: &AttemptEnd,
+    confirm: Option<&Confirm>,
     now: f64,
 ) -> Result<JobEnd, RunnerError> {
     // an attempt resumed from the checkpoint written at the run's end (the worker was
     // killed between that checkpoint and the result) takes no sample: the result's last
     // sample is the stored one, so that it equals the uninterrupted run's byte for byte
-    let stored_last = if run.sim.samples().is_empty() {
+    let unreadable = async |e: RunnerError| {
+        let cause = QueueError::Query(format!("cannot read the stored samples of job {}: {e}", claim.job));
+        let released = give_back(store, claim, end, now, &cause).await;
+        RunnerError::Unwritable { job: claim.job, released, cause }
+    };
+    let stored = if run.sim.samples().is_empty() || confirm.is_some() {
         match crate::label::samples_of(store, claim.job).await {
-            Ok(mut s) => s.pop(),
-            Err(e) => {
-                let cause =
-                    QueueError::Query(format!("cannot read the stored samples of job {}: {e}", claim.job));
-                let released = give_back(store, claim, end, now, &cause).await;
-                return Err(RunnerError::Unwritable { job: claim.job, released, cause });
-            }
+            Ok(s) => Some(s),
+            Err(e) => return Err(unreadable(e).await),
         }
     } else {
         None
     };
+    let stored_last = if run.sim.samples().is_empty() { stored.as_ref().and_then(|s| s.last().cloned()) } else { None };
     let result = job_result_ending(run, stored_last);
+    if let (Some(c), Some(mut samples)) = (confirm, stored) {
+        let columns = store.sample_columns();
+        for row in &run.pending {
+            match SampleRecord::from_row(row, columns, claim.job) {
+                Ok(r) => samples.push(r),
+                Err(e) => return Err(unreadable(e).await),
+            }
+        }
+        let numerical = (result.status == ResultStatus::Numerical)
+            .then(|| (result.kind.clone().unwrap_or_default(), result.reason.clone().unwrap_or_default()));
+        let spec = run.sim.scene().spec();
+        let decision = in_doubt(spec, c, &samples, numerical, result.t_reached, claim.job)
+            .and_then(|d| d.map(|first| confirming_spec(&claim.spec, &first).map(|s| (first, s))).transpose());
+        let decision = match decision {
+            Ok(d) => d,
+            // a spec or series the confirmation cannot read fails the attempt, as a bad spec
+            Err(e) => {
+                let error = format!("run.confirm: {e}");
+                return match store.fail(claim, &error, end, now).await {
+                    Ok(()) => Ok(JobEnd::Failed { error }),
+                    Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
+                    Err(cause) => Err(RunnerError::Unwritable { job: claim.job, released: false, cause }),
+                };
+            }
+        };
+        if let Some((first, again)) = decision {
+            return match store.requeue_confirming(claim, &again, end, now).await {
+                Ok(()) => Ok(JobEnd::Confirming(first)),
+                Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
+                Err(cause) => {
+                    let released = give_back(store, claim, end, now, &cause).await;
+                    Err(RunnerError::Unwritable { job: claim.job, released, cause })
+                }
+            };
+        }
+    }
     match store.complete(claim, &run.pending, &result, end, now).await {
         Ok(()) => Ok(JobEnd::Done(result.status)),
         Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,

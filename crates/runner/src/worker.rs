@@ -54,6 +54,8 @@ pub struct WorkReport {
     pub failed: usize,
     /// Attempts whose job was cancelled while they ran.
     pub cancelled: usize,
+    /// First passes whose label was in doubt (`run.confirm`): queued again.
+    pub confirming: usize,
 }
 
 impl WorkReport {
@@ -64,6 +66,7 @@ impl WorkReport {
             JobEnd::LeaseLost => self.lost += 1,
             JobEnd::Failed { .. } => self.failed += 1,
             JobEnd::Cancelled => self.cancelled += 1,
+            JobEnd::Confirming(_) => self.confirming += 1,
         }
     }
 
@@ -73,6 +76,7 @@ impl WorkReport {
         self.lost += o.lost;
         self.failed += o.failed;
         self.cancelled += o.cancelled;
+        self.confirming += o.confirming;
     }
 }
 
@@ -225,10 +229,11 @@ async fn worker_steps(
     Ok(())
 }
 
-fn checked_spec(claim: &Claim) -> Result<SceneSpec, String> {
+fn checked_spec(claim: &Claim) -> Result<(SceneSpec, Option<sweep::Confirm>), String> {
     let spec = spec_of(&claim.spec).map_err(|e| e.to_string())?;
     Scene::check(&spec).map_err(|e| e.to_string())?;
-    Ok(spec)
+    let confirm = crate::confirm::confirm_of(&claim.spec).map_err(|e| e.to_string())?;
+    Ok((spec, confirm))
 }
 
 /// Runs one claimed job to its end: resume point, heartbeat, simulation, record.
@@ -236,7 +241,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
     let (store, cfg, clock) = (&ctx.store, &ctx.config, &ctx.clock);
     let started = Instant::now();
     let cpu0 = process_cpu_seconds();
-    let spec = match checked_spec(&claim) {
+    let (spec, confirm) = match checked_spec(&claim) {
         Ok(s) => s,
         Err(e) => {
             let error = format!("bad job spec: {e}");
@@ -307,7 +312,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         evals: cost.evals as i64,
     };
     let wall_s = end.wall_s;
-    let job_end = record(store, &claim, run, &end, signals.is_lost(), clock.now()).await?;
+    let job_end = record(store, &claim, run, &end, (signals.is_lost(), confirm.as_ref()), clock.now()).await?;
     if cfg.label_each {
         label_done(store, &job_end, claim.job, clock.now()).await;
     }
@@ -317,6 +322,7 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         JobEnd::LeaseLost => ctx.events.on(&Event::LeaseLost { job: claim.job }),
         JobEnd::Cancelled => ctx.events.on(&Event::Cancelled { job: claim.job }),
         JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
+        JobEnd::Confirming(first) => ctx.events.on(&Event::Confirming { job: claim.job, first: first.clone() }),
     }
     Ok(job_end)
 }

@@ -581,6 +581,103 @@ fn a_decided_run_ends_early_resumes_to_the_same_end_and_continues_to_the_full_ru
     });
 }
 
+/// Stops its workers at the first checkpoint after a first pass was found in doubt.
+struct StopInSecondPass {
+    confirming: AtomicBool,
+    stop: Arc<AtomicBool>,
+}
+
+impl Events for StopInSecondPass {
+    fn on(&self, e: &Event) {
+        match e {
+            Event::Confirming { .. } => self.confirming.store(true, Ordering::SeqCst),
+            Event::Checkpointed { .. } if self.confirming.load(Ordering::SeqCst) => {
+                self.stop.store(true, Ordering::SeqCst)
+            }
+            _ => {}
+        }
+    }
+}
+
+/// `run.confirm`: a wall run whose label is in doubt runs again from t = 0 at the tighter
+/// tolerance; its samples, frames and result are those of the same scene submitted at that
+/// tolerance, bit for bit; its spec records the first pass (and asks for no second
+/// confirmation); a worker stopped in the second pass resumes it to the same end; and a
+/// label not in doubt is kept at the first pass's tolerance.
+#[test]
+fn a_label_in_doubt_runs_again_at_the_tighter_tolerance_as_a_run_at_it_would() {
+    // n = 5 beside the vertical wall, escaping, decided well before t = 120
+    let direct_text = CAMPAIGN
+        .replace("t_end = 6.0", "t_end = 120.0")
+        .replace("sample_dt = 0.5", "sample_dt = 1.0")
+        .replace("snapshot_dt = 2.0", "snapshot_dt = 5.0\nstop_when = \"decided\"");
+    let loose = direct_text.replace("tol = 1e-6", "tol = 1e-4");
+    // every label lies within a factor 1e6 of its thresholds: in doubt
+    let doubt_text = format!("{loose}confirm = {{ tol = 1e-6, within = 1e6 }}\n");
+    // a factor 1: only an undetermined label is in doubt
+    let sure_text = format!("{loose}confirm = {{ tol = 1e-6, within = 1.0 }}\n");
+    rt().block_on(async {
+        let dir = tempfile::tempdir().unwrap();
+        let clock = Arc::new(ManualClock::new(1000.0, 1.0));
+        let open = |name: &'static str, text: String| {
+            let (dir, clock) = (&dir, clock.clone());
+            async move {
+                let store = Store::open(&dir.path().join(name)).await.unwrap();
+                let c = sweep::Campaign::parse("unit.toml", &text).unwrap();
+                runner::submit::submit(&store, "unit.toml", &text, &c, clock.now(), false).await.unwrap();
+                store
+            }
+        };
+        let none = || Arc::new(AtomicBool::new(false));
+        let work = |s: &Store, stop: Arc<AtomicBool>, events: Arc<dyn Events>| {
+            runner::work(context(s, clock.clone(), events, stop))
+        };
+        let direct = open("direct.db", direct_text.clone()).await;
+        assert_eq!(work(&direct, none(), Arc::new(Silent)).await.unwrap().done, 1);
+        let want = physics(&direct).await;
+        assert!(!want.2.is_empty(), "the run keeps frames");
+
+        let doubt = open("doubt.db", doubt_text.clone()).await;
+        let report = work(&doubt, none(), Arc::new(Silent)).await.unwrap();
+        assert_eq!((report.done, report.confirming), (1, 1), "{report:?}");
+        assert_eq!(physics(&doubt).await, want, "the confirmed run is not the run at the tighter tolerance");
+        let job = doubt.results(None, None).await.unwrap()[0].job;
+        let spec = doubt.job_spec(job).await.unwrap();
+        let first = runner::confirm::first_pass_of(&spec).expect("the spec records the first pass");
+        assert_eq!((first.tol, first.confirm.tol, first.label.as_str()), (1e-4, 1e-6, "escaping"), "{first:?}");
+        assert!(first.margin.is_some_and(|m| m > 0.0 && m < 1e6f64.ln()), "{first:?}");
+        assert!(first.t_reached > 20.0 && first.t_reached < 120.0, "{first:?}");
+        assert_eq!(runner::confirm::confirm_of(&spec).unwrap(), None, "confirmed twice");
+        assert_eq!(runner::records::spec_of(&spec).unwrap().run.tol, 1e-6);
+        let attempts = doubt.attempts(job).await.unwrap();
+        assert_eq!(attempts.iter().map(|a| a.outcome).collect::<Vec<_>>(), [AttemptOutcome::Done; 2]);
+        // the first pass's cost is kept with its attempt: fewer steps than the second's
+        assert!(attempts[0].steps.unwrap() < attempts[1].steps.unwrap(), "{attempts:?}");
+
+        // stopped at a checkpoint of the second pass and resumed: the same end
+        let stopped = open("stopped.db", doubt_text.clone()).await;
+        let stop = none();
+        let events = Arc::new(StopInSecondPass { confirming: AtomicBool::new(false), stop: stop.clone() });
+        let report = work(&stopped, stop, events).await.unwrap();
+        assert_eq!((report.done, report.confirming, report.released), (0, 1, 1), "{report:?}");
+        assert_eq!(work(&stopped, none(), Arc::new(Silent)).await.unwrap().done, 1);
+        assert_eq!(physics(&stopped).await, want, "the resumed second pass differs");
+
+        // not in doubt: kept at the first pass's tolerance, its spec unchanged
+        let sure = open("sure.db", sure_text.clone()).await;
+        let report = work(&sure, none(), Arc::new(Silent)).await.unwrap();
+        assert_eq!((report.done, report.confirming), (1, 0), "{report:?}");
+        let job = sure.results(None, None).await.unwrap()[0].job;
+        let spec = sure.job_spec(job).await.unwrap();
+        assert_eq!(
+            runner::confirm::confirm_of(&spec).unwrap(),
+            Some(sweep::Confirm { tol: 1e-6, within: 1.0 })
+        );
+        assert!(runner::confirm::first_pass_of(&spec).is_none());
+        assert_ne!(physics(&sure).await.0, want.0, "the first pass's samples are not the tighter run's");
+    });
+}
+
 /// Every column of a sample has a typed column in the store (none falls back to the row's
 /// JSON), and a stored row reads back as the record it was made from.
 #[test]
