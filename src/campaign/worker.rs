@@ -185,6 +185,16 @@ impl Events for Printer {
             )),
             Event::HeartbeatFailed { job, error } => self.say(format!("warning: heartbeat of job {job} failed: {error}")),
             Event::Failed { job, error } => self.ended_saying(*job, format!("job {job} failed: {error}")),
+            Event::Confirming { job, first } => self.ended_saying(*job, format!(
+                "job {job}: {} at tol {:e} is in doubt ({}); running it again at tol {:e}",
+                first.label,
+                first.tol,
+                match first.margin {
+                    Some(m) => format!("within a factor {:.2} of a threshold", m.exp()),
+                    None => "no margin".into(),
+                },
+                first.confirm.tol
+            )),
             _ => {}
         }
     }

@@ -165,14 +165,16 @@ pub async fn figure_svgs(store: &Store, digest: &Digest) -> Result<Vec<Figure>> 
 /// Writes figures (SVG, and PNG beside each) into `out`; returns the SVG paths.
 pub fn write_figures(figures: &[Figure], out: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut written = Vec::new();
-    for (stem, svg) in figures {
-        let path = out.join(format!("{stem}.svg"));
-        crate::db::write_atomic(&path, svg)?;
-        png_of(&path)?;
-        written.push(path);
-    }
-    Ok(written)
+    use rayon::prelude::*;
+    figures
+        .par_iter()
+        .map(|(stem, svg)| {
+            let path = out.join(format!("{stem}.svg"));
+            crate::db::write_atomic(&path, svg)?;
+            png_of(&path)?;
+            Ok(path)
+        })
+        .collect()
 }
 
 /// Draws and writes the figures of a campaign's labels (or of the whole store's) into

@@ -149,13 +149,21 @@ async fn shapes_part(
         let pick: Vec<usize> =
             if m == 1 { vec![n - 1] } else { (0..m).map(|k| k * (n - 1) / (m - 1)).collect() };
         h.push_str("<div class=\"shapes\">");
-        for k in pick {
-            let (t, x) = &frames[k];
-            let (w, ht) = (170.0, 140.0);
-            let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{ht}\" viewBox=\"0 0 {w} {ht}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
-            crate::render::thumbnail(&mut svg, &scene, x, (2.0, 2.0, w - 4.0, ht - 4.0));
-            svg.push_str("</svg>");
-            let png = crate::plot::png_bytes(svg.as_bytes())?;
+        // the pictures are drawn on every core (most of a large report's time), then
+        // written in their order
+        use rayon::prelude::*;
+        let pngs: Vec<Vec<u8>> = pick
+            .par_iter()
+            .map(|&k| {
+                let (w, ht) = (170.0, 140.0);
+                let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{ht}\" viewBox=\"0 0 {w} {ht}\"><rect width=\"100%\" height=\"100%\" fill=\"white\"/>");
+                crate::render::thumbnail(&mut svg, &scene, &frames[k].1, (2.0, 2.0, w - 4.0, ht - 4.0));
+                svg.push_str("</svg>");
+                crate::plot::png_bytes(svg.as_bytes())
+            })
+            .collect::<Result<_>>()?;
+        for (k, png) in pick.into_iter().zip(pngs) {
+            let t = &frames[k].0;
             let _ = write!(
                 h,
                 "<figure>{}<figcaption>t = {}{note}</figcaption></figure>",

@@ -149,9 +149,21 @@ pub struct Drawn {
     pub atlas: Option<(String, usize)>,
     /// The phase boundaries' section, for a campaign of `settle map`.
     pub map: Option<String>,
+    /// The atlas as a PNG, rendered once for its file and the report alike.
+    atlas_png: std::sync::OnceLock<Vec<u8>>,
 }
 
 impl Drawn {
+    /// The atlas as a PNG (rendered at the first call), if there is an atlas.
+    pub fn atlas_png(&self) -> Result<Option<&[u8]>> {
+        let Some((svg, _)) = &self.atlas else { return Ok(None) };
+        if let Some(png) = self.atlas_png.get() {
+            return Ok(Some(png));
+        }
+        let png = crate::plot::png_bytes(svg.as_bytes())?;
+        Ok(Some(self.atlas_png.get_or_init(|| png)))
+    }
+
     /// Draws the figures and, when `atlas`, the atlas of a view.
     pub async fn of(store: &Store, view: &CampaignView, atlas: bool) -> Result<Drawn> {
         // a view's labels when it holds them (`settle run` reads each label once), else
@@ -184,7 +196,7 @@ impl Drawn {
             }
             _ => None,
         };
-        Ok(Drawn { figures, atlas, map })
+        Ok(Drawn { figures, atlas, map, atlas_png: std::sync::OnceLock::new() })
     }
 }
 
@@ -328,7 +340,7 @@ pub(crate) fn figures(h: &mut String, d: &Drawn, labelled: usize) -> Result<()> 
         let body = svg.find("<svg").map(|i| &svg[i..]).unwrap_or(svg);
         let _ = write!(h, "<figure>{body}</figure>");
     }
-    let Some((atlas, drawn)) = d.atlas.as_ref().filter(|a| a.1 <= ATLAS_CELLS) else {
+    let Some((_, drawn)) = d.atlas.as_ref().filter(|a| a.1 <= ATLAS_CELLS) else {
         let _ = write!(
             h,
             "<p id=\"atlas\">The atlas of final shapes is not embedded for {labelled} labelled runs (at most {ATLAS_CELLS}): <code>settle atlas</code> draws it as a file.</p>"
@@ -338,7 +350,7 @@ pub(crate) fn figures(h: &mut String, d: &Drawn, labelled: usize) -> Result<()> 
     let _ = write!(
         h,
         "<h3 id=\"atlas\">Atlas ({drawn} final shapes)</h3>{}",
-        img(&crate::plot::png_bytes(atlas.as_bytes())?, "atlas of final shapes", "atlas")
+        img(d.atlas_png()?.unwrap_or_default(), "atlas of final shapes", "atlas")
     );
     Ok(())
 }
