@@ -130,7 +130,8 @@ async fn outputs(store: &Store, name: &str, dir: &Path, jobs: usize, max: usize)
     // each figure and the atlas drawn once, for their files and the report alike
     let drawn = crate::report::Drawn::of(store, &view, true).await?;
     // the figures' PNGs and the atlas's (the largest picture) on two cores at once
-    let (files, atlas_png) = rayon::join(|| crate::plot::write_figures(&drawn.figures, dir), || drawn.atlas_png());
+    let (files, atlas_png) =
+        rayon::join(|| crate::plot::write_figures(&drawn.figures, dir), || drawn.atlas_png());
     let files = files?;
     if let (Some((_, shapes)), Some(png)) = (&drawn.atlas, atlas_png?) {
         let atlas = dir.join("atlas.png");
@@ -264,9 +265,12 @@ pub fn work(cmd: WorkCmd) -> Result<ExitCode> {
 /// The runs whose first pass was in doubt and ran again at the tighter tolerance
 /// (`run.confirm`): the first pass's label and margin, and the label they carry now.
 fn print_confirmed(view: &study::CampaignView) {
-    let now: std::collections::BTreeMap<i64, &str> = view.labels().iter().map(|l| (l.job, l.phase.as_str())).collect();
-    let confirmed: Vec<(i64, runner::confirm::FirstPass)> =
-        view.results().filter_map(|f| Some((f.row.job, runner::confirm::first_pass_of(&f.row.spec)?))).collect();
+    let now: std::collections::BTreeMap<i64, &str> =
+        view.labels().iter().map(|l| (l.job, l.phase.as_str())).collect();
+    let confirmed: Vec<(i64, runner::confirm::FirstPass)> = view
+        .results()
+        .filter_map(|f| Some((f.row.job, runner::confirm::first_pass_of(&f.row.spec)?)))
+        .collect();
     let Some((_, first)) = confirmed.first() else { return };
     println!(
         "confirmed: {} runs in doubt at tol {:e} (undetermined, or within a factor {} of a threshold) ran again at tol {:e}:",
@@ -276,7 +280,9 @@ fn print_confirmed(view: &study::CampaignView) {
         first.confirm.tol
     );
     for (job, f) in &confirmed {
-        let margin = f.margin.map_or("undetermined or numerical".into(), |m| format!("a factor {:.2} from a threshold", m.exp()));
+        let margin = f.margin.map_or("undetermined or numerical".into(), |m| {
+            format!("a factor {:.2} from a threshold", m.exp())
+        });
         println!(
             "  job {job}: {} ({margin}) at tol {:e}, {} at tol {:e}",
             f.label,

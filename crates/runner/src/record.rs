@@ -162,7 +162,8 @@ async fn complete(
     } else {
         None
     };
-    let stored_last = if run.sim.samples().is_empty() { stored.as_ref().and_then(|s| s.last().cloned()) } else { None };
+    let stored_last =
+        if run.sim.samples().is_empty() { stored.as_ref().and_then(|s| s.last().cloned()) } else { None };
     let result = job_result_ending(run, stored_last);
     if let (Some(c), Some(mut samples)) = (confirm, stored) {
         let columns = store.sample_columns();
@@ -175,8 +176,9 @@ async fn complete(
         let numerical = (result.status == ResultStatus::Numerical)
             .then(|| (result.kind.clone().unwrap_or_default(), result.reason.clone().unwrap_or_default()));
         let spec = run.sim.scene().spec();
-        let decision = in_doubt(spec, c, &samples, numerical, result.t_reached, claim.job)
-            .and_then(|d| d.map(|first| confirming_spec(&claim.spec, &first).map(|s| (first, s))).transpose());
+        let decision = in_doubt(spec, c, &samples, numerical, result.t_reached, claim.job).and_then(|d| {
+            d.map(|first| confirming_spec(&claim.spec, &first).map(|s| (first, s))).transpose()
+        });
         let decision = match decision {
             Ok(d) => d,
             // a spec or series the confirmation cannot read fails the attempt, as a bad spec

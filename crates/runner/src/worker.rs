@@ -312,7 +312,8 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         evals: cost.evals as i64,
     };
     let wall_s = end.wall_s;
-    let job_end = record(store, &claim, run, &end, (signals.is_lost(), confirm.as_ref()), clock.now()).await?;
+    let job_end =
+        record(store, &claim, run, &end, (signals.is_lost(), confirm.as_ref()), clock.now()).await?;
     if cfg.label_each {
         label_done(store, &job_end, claim.job, clock.now()).await;
     }
@@ -322,7 +323,9 @@ pub async fn run_job(ctx: &Context, claim: Claim) -> Result<JobEnd, RunnerError>
         JobEnd::LeaseLost => ctx.events.on(&Event::LeaseLost { job: claim.job }),
         JobEnd::Cancelled => ctx.events.on(&Event::Cancelled { job: claim.job }),
         JobEnd::Failed { error } => ctx.events.on(&Event::Failed { job: claim.job, error: error.clone() }),
-        JobEnd::Confirming(first) => ctx.events.on(&Event::Confirming { job: claim.job, first: first.clone() }),
+        JobEnd::Confirming(first) => {
+            ctx.events.on(&Event::Confirming { job: claim.job, first: first.clone() })
+        }
     }
     Ok(job_end)
 }

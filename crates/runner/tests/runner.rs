@@ -644,7 +644,11 @@ fn a_label_in_doubt_runs_again_at_the_tighter_tolerance_as_a_run_at_it_would() {
         let job = doubt.results(None, None).await.unwrap()[0].job;
         let spec = doubt.job_spec(job).await.unwrap();
         let first = runner::confirm::first_pass_of(&spec).expect("the spec records the first pass");
-        assert_eq!((first.tol, first.confirm.tol, first.label.as_str()), (1e-4, 1e-6, "escaping"), "{first:?}");
+        assert_eq!(
+            (first.tol, first.confirm.tol, first.label.as_str()),
+            (1e-4, 1e-6, "escaping"),
+            "{first:?}"
+        );
         assert!(first.margin.is_some_and(|m| m > 0.0 && m < 1e6f64.ln()), "{first:?}");
         assert!(first.t_reached > 20.0 && first.t_reached < 120.0, "{first:?}");
         assert_eq!(runner::confirm::confirm_of(&spec).unwrap(), None, "confirmed twice");

@@ -1093,7 +1093,8 @@ t_end = 1.0
     /// named by key and value.
     #[test]
     fn confirm_is_part_of_the_identity_and_its_bad_values_are_named() {
-        let wall = "name = \"w\"\n[base.wall]\n[axes]\ne_g = [1.0, 8.0]\n[run]\nintegrator = \"rosw\"\ntol = 1e-4\n";
+        let wall =
+            "name = \"w\"\n[base.wall]\n[axes]\ne_g = [1.0, 8.0]\n[run]\nintegrator = \"rosw\"\ntol = 1e-4\n";
         let plain = Campaign::parse("w.toml", wall).unwrap();
         let text = format!("{wall}confirm = {{ tol = 1e-5, within = 2.0 }}\n");
         let c = Campaign::parse("w.toml", &text).unwrap();
