@@ -244,6 +244,50 @@ both! {
 }
 
 both! {
+    /// `run.confirm`'s requeue: a first pass in doubt goes back to queued with its
+    /// confirming spec, in one transaction: its samples, frames and checkpoints gone, its
+    /// attempt ended as done (cost kept), the old holder fenced, the attempts allowed anew,
+    /// and the next claim gets the new spec from t = 0.
+    fn a_confirming_requeue_starts_the_job_again_with_its_new_spec(f) {
+        let s = &f.s;
+        submit(s, "c", &jobs(1, "a"), 2).await;
+        let c = s.claim(&who("W", 1), None, 0.0, 10.0).await.unwrap().expect("claimable");
+        assert_eq!(c.spec, "{\"job\": 0}");
+        work_with_frames_partly(s, &c, &frames_of(1), 1.0).await;
+        for table in ["samples", "frames"] {
+            assert_eq!(count(s, &format!("SELECT COUNT(*) FROM {table}")).await, 2, "{table}");
+        }
+        assert_eq!(count(s, "SELECT COUNT(*) FROM checkpoints").await, 1);
+        let spec = "{\"confirmed\": {\"tol\": 0.0001}, \"job\": 0}";
+        s.requeue_confirming(&c, spec, &end(), 2.0).await.unwrap();
+        for (sql, want) in [
+            ("SELECT COUNT(*) FROM samples", 0),
+            ("SELECT COUNT(*) FROM frames", 0),
+            ("SELECT COUNT(*) FROM checkpoints", 0),
+            ("SELECT COUNT(*) FROM results", 0),
+            ("SELECT COUNT(*) FROM jobs WHERE state = 'queued' AND progress_t = 0 AND lease_owner IS NULL", 1),
+            ("SELECT COUNT(*) FROM attempts WHERE outcome = 'done' AND evals = 20", 1),
+            ("SELECT attempts FROM jobs", 1),
+            ("SELECT max_attempts FROM jobs", 3),
+        ] {
+            assert_eq!(count(s, sql).await, want, "{sql}");
+        }
+        // the first pass's holder can write nothing more
+        let late = s.checkpoint(&c, &[], &ck(3.0, 0, b"late"), 2.5).await;
+        assert!(matches!(late, Err(QueueError::LeaseLost { .. })), "{late:?}");
+        // two more attempts, as many as the job had, each a worker that dies at once
+        let mut t = 3.0;
+        for k in 0..2 {
+            let again = s.claim(&who("W", 2), None, t, 1.0).await.unwrap().expect("attempts allowed anew");
+            assert_eq!((again.spec.as_str(), again.attempt_no), (spec, 2 + k));
+            t += 2.0;
+        }
+        assert!(s.claim(&who("W", 2), None, t, 1.0).await.unwrap().is_none());
+        assert_eq!(count(s, "SELECT COUNT(*) FROM jobs WHERE state = 'failed'").await, 1);
+    }
+}
+
+both! {
     fn a_graceful_release_does_not_use_an_attempt(f) {
         let s = &f.s;
         submit(s, "c", &jobs(1, "a"), 1).await;
@@ -1047,10 +1091,9 @@ fn frames_of(job: u64) -> Vec<Vec<u8>> {
         .collect()
 }
 
-/// Works job `job`'s claim through a checkpoint and its completion, its samples carrying
-/// `frames`.
-async fn work_with_frames(s: &Store, c: &Claim, frames: &[Vec<u8>], t: f64) {
-    let rows: Vec<SampleRow> = frames
+/// Sample rows 0, 1, ... of a job, each carrying its frame.
+fn rows_with(s: &Store, frames: &[Vec<u8>]) -> Vec<SampleRow> {
+    frames
         .iter()
         .enumerate()
         .map(|(i, f)| SampleRow {
@@ -1060,7 +1103,18 @@ async fn work_with_frames(s: &Store, c: &Claim, frames: &[Vec<u8>], t: f64) {
             extra: "{}".into(),
             frame: Some(f.clone()),
         })
-        .collect();
+        .collect()
+}
+
+/// A checkpoint of job `job`'s claim with the first two of its samples, carrying `frames`.
+async fn work_with_frames_partly(s: &Store, c: &Claim, frames: &[Vec<u8>], t: f64) {
+    s.checkpoint(c, &rows_with(s, &frames[..2]), &ck(1.0, 2, b"state"), t).await.unwrap();
+}
+
+/// Works job `job`'s claim through a checkpoint and its completion, its samples carrying
+/// `frames`.
+async fn work_with_frames(s: &Store, c: &Claim, frames: &[Vec<u8>], t: f64) {
+    let rows = rows_with(s, frames);
     s.checkpoint(c, &rows[..2], &ck(1.0, 2, b"state"), t).await.unwrap();
     s.complete(c, &rows[2..], &result(), &end(), t + 1.0).await.unwrap();
 }
