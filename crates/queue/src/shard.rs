@@ -3,7 +3,8 @@
 //! holding a disjoint part of a campaign's queued jobs, to be worked anywhere
 //! (`settle work --db shard-03.db`). Merging brings a shard's finished jobs back, matched
 //! by identity (hash): their attempts, checkpoints, samples, frames, results and labels,
-//! in one transaction. A shard whose jobs the database does not hold (another database,
+//! and the job's spec and attempts allowed (a job confirmed in the shard, `run.confirm`,
+//! ran with another spec than it was exported with), in one transaction. A shard whose jobs the database does not hold (another database,
 //! or another model version, whose identities differ), a job finished here with other
 //! bits, a damaged or truncated file, a row of the jobs it brings that does not match its
 //! checksum (`integrity`): refused with the reason, the database untouched.
@@ -266,7 +267,8 @@ async fn merge_attached(
         )));
     }
     sqlx::query(
-        "CREATE TEMP TABLE m AS SELECT s.id AS sid, t.id AS tid, s.state, s.attempts, s.progress_t, s.last_error
+        "CREATE TEMP TABLE m AS SELECT s.id AS sid, t.id AS tid, s.state, s.attempts, s.progress_t, s.last_error,
+                s.spec, s.max_attempts
          FROM shard.jobs s JOIN main.jobs t ON t.hash = s.hash WHERE s.state IN ('done', 'failed')",
     )
     .execute(&mut *conn)
@@ -317,7 +319,7 @@ async fn merge_attached(
     copy_rows(conn, columns).await?;
     let merged = sqlx::query(
         "UPDATE main.jobs SET state = m.state, attempts = m.attempts, progress_t = m.progress_t, last_error = m.last_error,
-                lease_owner = NULL, lease_expires = NULL, updated_at = $1
+                spec = m.spec, max_attempts = m.max_attempts, lease_owner = NULL, lease_expires = NULL, updated_at = $1
          FROM m WHERE main.jobs.id = m.tid",
     )
     .bind(now)

@@ -287,6 +287,38 @@ both! {
     }
 }
 
+/// A job confirmed inside a shard (its spec replaced there, `run.confirm`) comes back
+/// with the spec its results were computed from, and its attempts allowed.
+#[test]
+fn a_job_confirmed_in_a_shard_merges_with_its_confirming_spec() {
+    rt().block_on(async {
+        let f = Fixture::new(Backend::Sqlite).await.unwrap();
+        let s = &f.s;
+        submit(s, "c", &jobs(2, "a"), 2).await;
+        let out = f._dir.path().join("shards");
+        let files = s.export_shards("c", &out, 1).await.unwrap();
+        let shard = Store::open(&files[0].0).await.unwrap().with_caller_clock();
+        let c = shard.claim(&who("W", 1), None, 0.0, 10.0).await.unwrap().expect("claimable");
+        work_with_frames_partly(&shard, &c, &frames_of(1), 1.0).await;
+        let spec = "{\"confirmed\": {\"tol\": 0.0001}, \"job\": 0}";
+        shard.requeue_confirming(&c, spec, &end(), 2.0).await.unwrap();
+        let mut t = 3.0;
+        while let Some(c) = shard.claim(&who("W", 1), None, t, 10.0).await.unwrap() {
+            work_with_frames(&shard, &c, &frames_of(c.job as u64), t).await;
+            t += 3.0;
+        }
+        shard.close().await;
+        let merged = s.merge(&files[0].0, t).await.unwrap();
+        assert_eq!(merged.merged, 2);
+        let (_, rows) =
+            s.query("SELECT spec, max_attempts, attempts, state FROM jobs ORDER BY id").await.unwrap();
+        let row = |k: usize| rows[k].iter().map(|v| v.to_string()).collect::<Vec<_>>().join(" ");
+        assert_eq!(row(0), format!("{} 3 2 \"done\"", serde_json::json!(spec)), "{rows:?}");
+        assert_eq!(row(1), "\"{\\\"job\\\": 1}\" 2 1 \"done\"", "{rows:?}");
+        assert_eq!(count(s, "SELECT COUNT(*) FROM results").await, 2);
+    })
+}
+
 both! {
     fn a_graceful_release_does_not_use_an_attempt(f) {
         let s = &f.s;
