@@ -154,10 +154,20 @@ async fn complete(
         let released = give_back(store, claim, end, now, &cause).await;
         RunnerError::Unwritable { job: claim.job, released, cause }
     };
+    // the store unreachable: the job given back for another try; a row that does not
+    // decode: the same on every try, so the attempt fails with the reason
+    let fail = async |error: String| match store.fail(claim, &error, end, now).await {
+        Ok(()) => Ok(JobEnd::Failed { error }),
+        Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
+        Err(cause) => Err(RunnerError::Unwritable { job: claim.job, released: false, cause }),
+    };
     let stored = if run.sim.samples().is_empty() || confirm.is_some() {
         match crate::label::samples_of(store, claim.job).await {
             Ok(s) => Some(s),
-            Err(e) => return Err(unreadable(e).await),
+            Err(e @ RunnerError::Store(_)) => return Err(unreadable(e).await),
+            Err(e) => {
+                return fail(format!("a stored sample of job {} does not decode: {e}", claim.job)).await
+            }
         }
     } else {
         None
@@ -170,7 +180,9 @@ async fn complete(
         for row in &run.pending {
             match SampleRecord::from_row(row, columns, claim.job) {
                 Ok(r) => samples.push(r),
-                Err(e) => return Err(unreadable(e).await),
+                Err(e) => {
+                    return fail(format!("run.confirm: a sample of this attempt does not decode: {e}")).await
+                }
             }
         }
         let numerical = (result.status == ResultStatus::Numerical)
@@ -182,14 +194,7 @@ async fn complete(
         let decision = match decision {
             Ok(d) => d,
             // a spec or series the confirmation cannot read fails the attempt, as a bad spec
-            Err(e) => {
-                let error = format!("run.confirm: {e}");
-                return match store.fail(claim, &error, end, now).await {
-                    Ok(()) => Ok(JobEnd::Failed { error }),
-                    Err(QueueError::LeaseLost { .. }) => lease_lost(store, claim, end).await,
-                    Err(cause) => Err(RunnerError::Unwritable { job: claim.job, released: false, cause }),
-                };
-            }
+            Err(e) => return fail(format!("run.confirm: {e}")).await,
         };
         if let Some((first, again)) = decision {
             return match store.requeue_confirming(claim, &again, end, now).await {
