@@ -77,6 +77,16 @@ pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
         Ok((job, row.spec, stored, result, attempts, rows))
     })?;
     say_rows(job, &rows);
+    // a confirmed job's first pass (run.confirm) produced none of its stored values: its
+    // attempts, at the first pass's tolerance, are left out of the provenance below
+    let first_tol = runner::confirm::first_pass_of(&spec).map(|f| f.tol);
+    let attempts: Vec<queue::AttemptRow> = attempts
+        .into_iter()
+        .filter(|a| {
+            let tol = a.provenance.as_deref().and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok());
+            first_tol.is_none() || tol.and_then(|p| p.get("tol")?.as_f64()) != first_tol
+        })
+        .collect();
     let spec = runner::records::spec_of(&spec)?;
     let mut sim =
         sheet_core::Simulation::new(Scene::new(spec, sheet_core::Exec::threads(args.threads.max(1)))?)?;
