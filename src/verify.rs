@@ -77,16 +77,7 @@ pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
         Ok((job, row.spec, stored, result, attempts, rows))
     })?;
     say_rows(job, &rows);
-    // a confirmed job's first pass (run.confirm) produced none of its stored values: its
-    // attempts, at the first pass's tolerance, are left out of the provenance below
     let first_tol = runner::confirm::first_pass_of(&spec).map(|f| f.tol);
-    let attempts: Vec<queue::AttemptRow> = attempts
-        .into_iter()
-        .filter(|a| {
-            let tol = a.provenance.as_deref().and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok());
-            first_tol.is_none() || tol.and_then(|p| p.get("tol")?.as_f64()) != first_tol
-        })
-        .collect();
     let spec = runner::records::spec_of(&spec)?;
     let mut sim =
         sheet_core::Simulation::new(Scene::new(spec, sheet_core::Exec::threads(args.threads.max(1)))?)?;
@@ -136,18 +127,23 @@ pub fn verify(args: VerifyArgs) -> Result<ExitCode> {
     for d in differ.iter().take(10) {
         println!("  {d}");
     }
-    say_provenance(&attempts, args.threads.max(1));
+    say_provenance(&attempts, first_tol, args.threads.max(1));
     Ok(ExitCode::from(4))
 }
 
-/// Which of the producing attempts' provenance differs from this run's.
-fn say_provenance(attempts: &[queue::AttemptRow], threads: usize) {
+/// Which of the producing attempts' provenance differs from this run's. `first_tol`: a
+/// confirmed job's first-pass tolerance (`run.confirm`); its attempts at it produced none of
+/// the stored values and are left out.
+fn say_provenance(attempts: &[queue::AttemptRow], first_tol: Option<f64>, threads: usize) {
     let now = this_run(threads);
     for a in attempts.iter().filter(|a| {
         matches!(a.outcome, AttemptOutcome::Done | AttemptOutcome::Released | AttemptOutcome::Lost)
     }) {
         let p: serde_json::Value =
             a.provenance.as_deref().and_then(|p| serde_json::from_str(p).ok()).unwrap_or_default();
+        if first_tol.is_some() && p.get("tol").and_then(|t| t.as_f64()) == first_tol {
+            continue;
+        }
         let diffs: Vec<String> = now
             .iter()
             .filter(|(k, v)| p.get(*k) != Some(v))

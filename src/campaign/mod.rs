@@ -280,12 +280,10 @@ fn print_confirmed(view: &study::CampaignView) {
         first.confirm.tol
     );
     for (job, f) in &confirmed {
-        let margin = f.margin.map_or("undetermined or numerical".into(), |m| {
-            format!("a factor {:.2} from a threshold", m.exp())
-        });
         println!(
-            "  job {job}: {} ({margin}) at tol {:e}, {} at tol {:e}",
+            "  job {job}: {} ({}) at tol {:e}, {} at tol {:e}",
             f.label,
+            f.doubt(),
             f.tol,
             now.get(job).copied().unwrap_or("unlabelled"),
             f.confirm.tol

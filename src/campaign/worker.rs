@@ -189,10 +189,7 @@ impl Events for Printer {
                 "job {job}: {} at tol {:e} is in doubt ({}); running it again at tol {:e}",
                 first.label,
                 first.tol,
-                match first.margin {
-                    Some(m) => format!("within a factor {:.2} of a threshold", m.exp()),
-                    None => "no margin".into(),
-                },
+                first.doubt(),
                 first.confirm.tol
             )),
             _ => {}

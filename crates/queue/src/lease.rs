@@ -96,11 +96,11 @@ impl Store {
                 "updated_at = $3, state = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END,
                  lease_owner = NULL, lease_expires = NULL, last_error = $4"
             }
-            JobChange::Requeue(_) => {
+            JobChange::Requeue(_) => concat!(
                 "updated_at = $3, state = 'queued', lease_owner = NULL, lease_expires = NULL, progress_t = 0, spec = $4,
-                 last_error = NULL,
-                 max_attempts = attempts + COALESCE(attempts_allowed, CASE WHEN max_attempts > 1 THEN max_attempts ELSE 1 END)"
-            }
+                 last_error = NULL, ",
+                attempts_anew!()
+            ),
         };
         let sql = format!("UPDATE jobs SET {set} WHERE id = $1 AND lease_token = $2 AND state = 'running'");
         let q = sqlx::query(&sql).bind(claim.job).bind(claim.token).bind(now);
@@ -108,7 +108,7 @@ impl Store {
             JobChange::Touch | JobChange::Release => q,
             JobChange::Progress(t) | JobChange::Done(t) => q.bind(t),
             JobChange::Renew { lease_s, progress_t } => q.bind(lease_s).bind(progress_t),
-            JobChange::Fail(error) | JobChange::Requeue(error) => q.bind(error),
+            JobChange::Fail(text) | JobChange::Requeue(text) => q.bind(text),
         };
         let n = q.execute(&mut *tx).await.map_err(self.db())?.rows_affected();
         if n == 1 {

@@ -36,6 +36,15 @@
 #![deny(clippy::print_stdout, clippy::print_stderr, clippy::dbg_macro)]
 #![warn(unreachable_pub)]
 
+/// The SQL that gives a job queued again as many attempts as it had at submission (its
+/// `attempts_allowed`, or for a store from before that column its `max_attempts`), beyond
+/// those it used: `retry`, `extend` and the confirming requeue. A literal, for `concat!`.
+macro_rules! attempts_anew {
+    () => {
+        "max_attempts = attempts + COALESCE(attempts_allowed, CASE WHEN max_attempts > 1 THEN max_attempts ELSE 1 END)"
+    };
+}
+
 mod dash;
 mod error;
 mod frames;

@@ -14,8 +14,11 @@ impl Store {
     pub async fn retry(&self, selector: &str, now: f64) -> Result<u64, QueueError> {
         self.update_selected(
             selector,
-            &["UPDATE jobs SET state = 'queued', max_attempts = attempts + COALESCE(attempts_allowed, CASE WHEN max_attempts > 1 THEN max_attempts ELSE 1 END), updated_at = $2,
-                 last_error = NULL WHERE id = $1 AND state IN ('failed', 'cancelled')"],
+            &[concat!(
+                "UPDATE jobs SET state = 'queued', ",
+                attempts_anew!(),
+                ", updated_at = $2, last_error = NULL WHERE id = $1 AND state IN ('failed', 'cancelled')"
+            )],
             now,
         )
         .await
@@ -134,13 +137,13 @@ impl Store {
         let db = self.db();
         let mut tx = self.begin().await?;
         let now = self.now_in(&mut tx, now).await?;
-        let n = sqlx::query(
-            "UPDATE jobs SET spec = $2, t_end = $3, extended_from = COALESCE(extended_from, t_end), state = 'queued',
-                 max_attempts = attempts + COALESCE(attempts_allowed, CASE WHEN max_attempts > 1 THEN max_attempts ELSE 1 END), last_error = NULL,
-                 updated_at = $4
+        let n = sqlx::query(concat!(
+            "UPDATE jobs SET spec = $2, t_end = $3, extended_from = COALESCE(extended_from, t_end), state = 'queued', ",
+            attempts_anew!(),
+            ", last_error = NULL, updated_at = $4
              WHERE id = $1 AND state = 'done'
                AND (t_end < $3 OR EXISTS (SELECT 1 FROM results r WHERE r.job_id = $1 AND r.kind = 'decided'))",
-        )
+        ))
         .bind(job)
         .bind(spec)
         .bind(t_end)

@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 
 use runner::confirm::{first_pass_of, in_doubt};
-use runner::label::{label_of, samples_of};
+use runner::label::{label_of, numerical_of, samples_of};
 use runner::records::{spec_of, StoredResult};
 
 /// A point's key: its swept parameters' bits.
@@ -49,9 +49,7 @@ fn main() {
             let stored = StoredResult::from_json(&row.result.summary, row.job).unwrap();
             let label = label_of(row, &stored, &samples).unwrap().label;
             let confirm = sweep::Confirm { tol: 0.0, within };
-            let numerical = (row.result.status == queue::ResultStatus::Numerical).then(|| {
-                (row.result.kind.clone().unwrap_or_default(), row.result.reason.clone().unwrap_or_default())
-            });
+            let numerical = numerical_of(&row.result);
             let found = match first_pass_of(&row.spec) {
                 Some(first) => Some((first.label, first.margin, "confirmed already")),
                 None => in_doubt(&spec, &confirm, &samples, numerical, row.result.t_reached, row.job)

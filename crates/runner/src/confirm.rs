@@ -32,6 +32,16 @@ pub struct FirstPass {
     pub t_reached: f64,
 }
 
+impl FirstPass {
+    /// Why it was in doubt, in words: "within a factor 1.84 of a threshold", or
+    /// "undetermined or numerical".
+    pub fn doubt(&self) -> String {
+        self.margin.map_or("undetermined or numerical".into(), |m| {
+            format!("within a factor {:.2} of a threshold", m.exp())
+        })
+    }
+}
+
 /// The `run.confirm` of a job's spec (its hash input), if it asks for one and is not yet
 /// confirmed.
 pub fn confirm_of(canonical: &str) -> Result<Option<Confirm>, RunnerError> {
@@ -73,13 +83,13 @@ pub fn in_doubt(
     }))
 }
 
-/// The spec a job in doubt is queued again with: its scene at `confirm.tol`, and its first
-/// pass under `confirmed` in place of `confirm`.
-pub fn confirming_spec(canonical: &str, first: &FirstPass) -> Result<String, RunnerError> {
+/// The spec a job in doubt is queued again with: its scene (`spec`, the scene of
+/// `canonical`) at `confirm.tol`, and its first pass under `confirmed` in place of `confirm`.
+pub fn confirming_spec(canonical: &str, spec: &SceneSpec, first: &FirstPass) -> Result<String, RunnerError> {
     let bad = |cause: String| RunnerError::Record { what: "the job spec".into(), cause };
     let mut doc: serde_json::Value = serde_json::from_str(canonical).map_err(|e| bad(e.to_string()))?;
     let obj = doc.as_object_mut().ok_or_else(|| bad("not a JSON object".into()))?;
-    let mut spec = crate::records::spec_of(canonical)?;
+    let mut spec = spec.clone();
     spec.run.tol = first.confirm.tol;
     obj.remove(CONFIRM_KEY);
     obj.insert("scene".into(), serde_json::to_value(&spec).map_err(|e| bad(e.to_string()))?);

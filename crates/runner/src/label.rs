@@ -3,7 +3,7 @@
 //! back to the store under `CLASSIFIER_VERSION`.
 
 use classify::{classify_free, classify_wall, Label, Phase, RunInfo, Series, CLASSIFIER_VERSION};
-use queue::{NewLabel, ResultRow, ResultStatus, Store};
+use queue::{JobResult, NewLabel, ResultRow, ResultStatus, Store};
 use sheet_core::mesh::Mesh;
 
 use crate::error::RunnerError;
@@ -43,6 +43,12 @@ pub fn run_info(spec: &sheet_core::SceneSpec, numerical: Option<(String, String)
     }
 }
 
+/// The numerical trouble a result ended on (its kind and reason), for [`run_info`].
+pub fn numerical_of(result: &JobResult) -> Option<(String, String)> {
+    (result.status == ResultStatus::Numerical)
+        .then(|| (result.kind.clone().unwrap_or_default(), result.reason.clone().unwrap_or_default()))
+}
+
 /// A job's stored samples, decoded, in order.
 pub async fn samples_of(store: &Store, job: i64) -> Result<Vec<SampleRecord>, RunnerError> {
     let columns = store.sample_columns();
@@ -59,10 +65,7 @@ pub fn label_of(
     let spec = spec_of(&row.spec)?;
     let wall = spec.wall.is_some();
     let series = series_of(samples, wall, row.job)?;
-    let numerical = (row.result.status == ResultStatus::Numerical).then(|| {
-        (row.result.kind.clone().unwrap_or_default(), row.result.reason.clone().unwrap_or_default())
-    });
-    let info = run_info(&spec, numerical);
+    let info = run_info(&spec, numerical_of(&row.result));
     if wall {
         return Ok(classify_wall(&series, &info));
     }

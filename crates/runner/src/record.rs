@@ -149,11 +149,6 @@ async fn complete(
     // an attempt resumed from the checkpoint written at the run's end (the worker was
     // killed between that checkpoint and the result) takes no sample: the result's last
     // sample is the stored one, so that it equals the uninterrupted run's byte for byte
-    let unreadable = async |e: RunnerError| {
-        let cause = QueueError::Query(format!("cannot read the stored samples of job {}: {e}", claim.job));
-        let released = give_back(store, claim, end, now, &cause).await;
-        RunnerError::Unwritable { job: claim.job, released, cause }
-    };
     // the store unreachable: the job given back for another try; a row that does not
     // decode: the same on every try, so the attempt fails with the reason
     let fail = async |error: String| match store.fail(claim, &error, end, now).await {
@@ -164,7 +159,12 @@ async fn complete(
     let stored = if run.sim.samples().is_empty() || confirm.is_some() {
         match crate::label::samples_of(store, claim.job).await {
             Ok(s) => Some(s),
-            Err(e @ RunnerError::Store(_)) => return Err(unreadable(e).await),
+            Err(e @ RunnerError::Store(_)) => {
+                let cause =
+                    QueueError::Query(format!("cannot read the stored samples of job {}: {e}", claim.job));
+                let released = give_back(store, claim, end, now, &cause).await;
+                return Err(RunnerError::Unwritable { job: claim.job, released, cause });
+            }
             Err(e) => {
                 return fail(format!("a stored sample of job {} does not decode: {e}", claim.job)).await
             }
@@ -185,11 +185,10 @@ async fn complete(
                 }
             }
         }
-        let numerical = (result.status == ResultStatus::Numerical)
-            .then(|| (result.kind.clone().unwrap_or_default(), result.reason.clone().unwrap_or_default()));
         let spec = run.sim.scene().spec();
+        let numerical = crate::label::numerical_of(&result);
         let decision = in_doubt(spec, c, &samples, numerical, result.t_reached, claim.job).and_then(|d| {
-            d.map(|first| confirming_spec(&claim.spec, &first).map(|s| (first, s))).transpose()
+            d.map(|first| confirming_spec(&claim.spec, spec, &first).map(|s| (first, s))).transpose()
         });
         let decision = match decision {
             Ok(d) => d,

@@ -557,12 +557,7 @@ fn validated(file: &CampaignFile) -> Result<(SceneSpec, f64, f64), String> {
                 "`run.confirm`: only wall runs are confirmed (their labels' margins are the wall classifier's); `[base.wall]` is absent".into(),
             );
         }
-        if base.run.integrator.fixed().is_some() {
-            return Err(format!(
-                "`run.confirm`: the integrator `{}` has a fixed step and no tolerance to tighten",
-                base.run.integrator.name()
-            ));
-        }
+        // the integrator (an axis can set it) and `confirm.tol` against `run.tol`: per job
     }
     Ok((base, checkpoint_interval_s, snapshot_dt))
 }
